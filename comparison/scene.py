@@ -1,0 +1,292 @@
+"""Scenes: declarative, validated run configurations.
+
+A scene is a TOML file (see ``docs/scenes.md``)::
+
+    model = "continuum"            # which model runs it
+    name = "fig1a"
+    description = "..."
+    seed = 1                       # optional; --seed overrides
+    effects = ["geometric_source", "inflow"]   # what is simulated; the rest is not computed
+
+    [section]
+    key = value
+
+Each model declares a :class:`Schema`: its sections, their keys (:class:`Field`: type, default,
+allowed range) and the effects it knows. :func:`validate` checks a raw mapping against it
+*before any work starts* and returns the resolved configuration with every default filled in;
+any problem raises :class:`SceneError` whose message names the key and the allowed range.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+__all__ = [
+    "REQUIRED",
+    "Field",
+    "Schema",
+    "SceneError",
+    "load_toml",
+    "apply_overrides",
+    "validate",
+]
+
+TOP_LEVEL_KEYS = ("model", "name", "description", "seed", "effects")
+SEED_MAX = 2**63 - 1
+
+
+class SceneError(ValueError):
+    """A scene is malformed: unknown key, wrong type or value out of range."""
+
+
+class _Required:
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED = _Required()
+
+
+@dataclass(frozen=True)
+class Field:
+    """One scene key.
+
+    Parameters
+    ----------
+    kind : ``int``, ``float``, ``str``, ``bool`` or ``list`` (a list of numbers).
+    default : value used when the key is absent; ``REQUIRED`` makes it mandatory; ``None``
+        means "absent" (the model decides).
+    lo, hi : inclusive bounds for numbers (list elements too); ``lo_open``/``hi_open`` make them
+        exclusive.
+    choices : allowed values for strings.
+    doc : one line for ``docs/scenes.md`` and ``egress describe``.
+    """
+
+    kind: type
+    default: Any = REQUIRED
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[str, ...] | None = None
+    doc: str = ""
+
+    def allowed(self) -> str:
+        """Human-readable allowed range."""
+        if self.choices is not None:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        name = {int: "an integer", float: "a number", str: "a string", bool: "true or false",
+                list: "a list of numbers"}[self.kind]
+        if self.lo is None and self.hi is None:
+            return name
+        left = "(" if self.lo_open else "["
+        right = ")" if self.hi_open else "]"
+        lo = "-inf" if self.lo is None else _fmt(self.lo)
+        hi = "inf" if self.hi is None else _fmt(self.hi)
+        return f"{name} in {left}{lo}, {hi}{right}"
+
+    def check(self, where: str, value: Any) -> Any:
+        """Return ``value`` coerced to the field type, or raise :class:`SceneError`."""
+        if value is None and self.default is None:
+            return None
+        if self.kind is list:
+            if not isinstance(value, (list, tuple)):
+                raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
+            return [self._number(f"{where}[{i}]", v, float) for i, v in enumerate(value)]
+        if self.kind is bool:
+            if not isinstance(value, bool):
+                raise SceneError(f"{where}: expected true or false, got {value!r}")
+            return value
+        if self.kind is str:
+            if not isinstance(value, str):
+                raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
+            if self.choices is not None and value not in self.choices:
+                raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
+            return value
+        return self._number(where, value, self.kind)
+
+    def _number(self, where: str, value: Any, kind: type) -> float | int:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
+        if kind is int:
+            if isinstance(value, float):
+                if not value.is_integer():
+                    raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
+                value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise SceneError(f"{where}: expected a finite number ({self.allowed()}), got {value!r}")
+        bad = False
+        if self.lo is not None:
+            bad |= value <= self.lo if self.lo_open else value < self.lo
+        if self.hi is not None:
+            bad |= value >= self.hi if self.hi_open else value > self.hi
+        if bad:
+            raise SceneError(f"{where}: {value!r} is out of range; allowed: {self.allowed()}")
+        return value
+
+
+@dataclass(frozen=True)
+class Schema:
+    """What a model accepts.
+
+    ``sections`` maps section name -> key -> :class:`Field`. ``effects`` maps effect name -> one
+    line of documentation; ``default_effects`` are used when a scene names none. ``check`` is an
+    optional cross-field check on the resolved configuration returning a list of messages
+    (each naming its keys).
+    """
+
+    model: str
+    sections: Mapping[str, Mapping[str, Field]]
+    effects: Mapping[str, str]
+    default_effects: Sequence[str] = ()
+    check: Callable[[dict], list[str]] | None = None
+    doc: str = ""
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
+
+
+def load_toml(path: str | Path) -> dict:
+    """Read a scene file. Raises :class:`SceneError` (not a traceback) on any I/O or syntax error."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise SceneError(f"{p}: no such scene file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{p}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise SceneError(f"{p}: cannot read: {exc}") from None
+
+
+def _parse_value(text: str) -> Any:
+    """Parse one ``--set`` value as a TOML value; bare words are strings."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(raw: dict, overrides: Sequence[str]) -> dict:
+    """Apply ``--set section.key=value`` (or ``key=value`` for top-level keys) to a raw scene.
+
+    Values are parsed as TOML (``3``, ``0.5``, ``true``, ``"free"``, ``[1, 2]``); a bare word
+    is taken as a string. Unknown keys are caught later by :func:`validate`.
+    """
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
+    for item in overrides:
+        if "=" not in item:
+            raise SceneError(f"--set {item!r}: expected section.key=value")
+        path, text = item.split("=", 1)
+        parts = path.strip().split(".")
+        if len(parts) == 1:
+            out[parts[0]] = _parse_value(text.strip())
+        elif len(parts) == 2:
+            sec = out.setdefault(parts[0], {})
+            if not isinstance(sec, dict):
+                raise SceneError(f"--set {item!r}: {parts[0]!r} is not a section")
+            sec[parts[1]] = _parse_value(text.strip())
+        else:
+            raise SceneError(f"--set {item!r}: expected section.key=value")
+    return out
+
+
+def validate(raw: Mapping[str, Any], schemas: Mapping[str, Schema]) -> dict:
+    """Validate a raw scene mapping and return the resolved configuration.
+
+    The result has the top-level keys ``model``, ``name``, ``description``, ``seed`` (int or
+    None), ``effects`` (sorted list) and one dict per schema section with every key present.
+    """
+    if "model" not in raw:
+        raise SceneError(f"model: missing; allowed: one of {', '.join(map(repr, schemas))}")
+    model = raw["model"]
+    if model not in schemas:
+        raise SceneError(f"model: {model!r} is unknown; allowed: one of {', '.join(map(repr, schemas))}")
+    schema = schemas[model]
+    cfg: dict[str, Any] = {"model": model}
+    for key in ("name", "description"):
+        v = raw.get(key, "")
+        if not isinstance(v, str):
+            raise SceneError(f"{key}: expected a string, got {v!r}")
+        cfg[key] = v
+    seed = raw.get("seed")
+    if seed is not None:
+        seed = Field(int, None, lo=0, hi=SEED_MAX).check("seed", seed)
+    cfg["seed"] = seed
+
+    effects = raw.get("effects", list(schema.default_effects))
+    if not isinstance(effects, (list, tuple)) or not all(isinstance(e, str) for e in effects):
+        raise SceneError(f"effects: expected a list of effect names from {sorted(schema.effects)}, got {effects!r}")
+    for e in effects:
+        if e not in schema.effects:
+            raise SceneError(f"effects: {e!r} is unknown for model {model!r}; allowed: {', '.join(sorted(schema.effects))}")
+    if len(set(effects)) != len(effects):
+        raise SceneError(f"effects: {list(effects)!r} names an effect twice")
+    cfg["effects"] = sorted(effects)
+
+    for key, value in raw.items():
+        if key in TOP_LEVEL_KEYS:
+            continue
+        if key not in schema.sections:
+            known = ", ".join(list(TOP_LEVEL_KEYS) + [f"[{s}]" for s in schema.sections])
+            raise SceneError(f"{key}: unknown key for model {model!r}; allowed: {known}")
+        if not isinstance(value, dict):
+            raise SceneError(f"{key}: expected a [{key}] section (a table), got {value!r}")
+
+    for sec, fields in schema.sections.items():
+        given = raw.get(sec, {})
+        for key in given:
+            if key not in fields:
+                raise SceneError(f"{sec}.{key}: unknown key; allowed in [{sec}]: {', '.join(fields)}")
+        out = {}
+        for key, f in fields.items():
+            where = f"{sec}.{key}"
+            if key in given:
+                out[key] = f.check(where, given[key])
+            elif f.default is REQUIRED:
+                raise SceneError(f"{where}: missing; expected {f.allowed()}")
+            else:
+                out[key] = f.default
+        cfg[sec] = out
+
+    if schema.check is not None:
+        problems = schema.check(cfg)
+        if problems:
+            raise SceneError("; ".join(problems))
+    return cfg
+
+
+def describe(schema: Schema) -> str:
+    """Markdown table of a schema (used by ``egress describe`` and ``docs/scenes.md``)."""
+    lines = [f"### model `{schema.model}`", "", schema.doc, "", "Effects:", ""]
+    for e, d in schema.effects.items():
+        star = " (default)" if e in schema.default_effects else ""
+        lines.append(f"- `{e}`{star}: {d}")
+    for sec, fields in schema.sections.items():
+        lines += ["", f"`[{sec}]`", "", "| key | default | allowed | meaning |", "|---|---|---|---|"]
+        for key, f in fields.items():
+            d = "required" if f.default is REQUIRED else ("unset" if f.default is None else repr(f.default))
+            lines.append(f"| `{key}` | {d} | {f.allowed()} | {f.doc} |")
+    return "\n".join(lines) + "\n"
+
+
+@dataclass
+class RunResult:
+    """What a model's scene runner returns: summary numbers and named tables.
+
+    ``summary`` holds JSON-serialisable scalars; ``tables`` maps a table name (written as
+    ``<name>.parquet``) to a DataFrame with documented columns.
+    """
+
+    summary: dict[str, Any] = field(default_factory=dict)
+    tables: dict[str, Any] = field(default_factory=dict)
+
+
+__all__ += ["RunResult", "describe"]
