@@ -1,0 +1,195 @@
+"""The ``egress`` command line: a thin layer over the library.
+
+::
+
+    egress run SCENE --out DIR [--seed N] [--set section.key=value ...]
+    egress validate SCENE [--set ...]      # check a scene, print the resolved configuration
+    egress describe [MODEL]                # every scene key with its default and allowed range
+    egress scenes                          # the built-in scenes
+    egress reproduce [--out egress-out] [--scale quick|full] [--seed N] [--only STUDY ...]
+
+SCENE is a path to a TOML file or the name of a built-in scene (``fig1a``, ``fig1b``, ``fig2``).
+A bad scene or bad arguments give one line on stderr naming the key and the allowed range, exit
+status 2, no traceback and no output written.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Sequence
+
+from comparison import models
+from comparison.progress import Progress
+from comparison.scene import SEED_MAX, SceneError, apply_overrides, describe, load_toml, validate
+
+__all__ = ["main", "resolve_scene", "load_scene", "run_scene", "builtin_scenes"]
+
+EXIT_USAGE = 2
+
+
+def builtin_scenes() -> dict[str, Path]:
+    """Built-in scene name -> path (the TOML files shipped in the ``scenes`` package)."""
+    root = resources.files("scenes")
+    return {p.name[:-5]: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def resolve_scene(scene: str) -> Path:
+    """A scene argument as a path: an existing file, else a built-in scene name."""
+    p = Path(scene)
+    if p.exists() or p.suffix == ".toml":
+        return p
+    builtin = builtin_scenes()
+    if scene in builtin:
+        return builtin[scene]
+    raise SceneError(f"scene {scene!r}: no such file and no built-in scene of that name; "
+                     f"built-in: {', '.join(sorted(builtin))}")
+
+
+def load_scene(scene: str, overrides: Sequence[str] = ()) -> dict:
+    """Read, override and validate a scene; returns the resolved configuration."""
+    raw = load_toml(resolve_scene(scene))
+    raw = apply_overrides(raw, overrides)
+    return validate(raw, models.schemas())
+
+
+def _resolve_seed(cli_seed: int | None, config: dict) -> int:
+    if cli_seed is not None:
+        return cli_seed
+    if config.get("seed") is not None:
+        return int(config["seed"])
+    import numpy as np
+
+    # No seed given anywhere: draw one and record it, so the run can still be repeated.
+    return int(np.random.SeedSequence().entropy % SEED_MAX)
+
+
+def run_scene(config: dict, out_dir: str | Path, *, seed: int, progress: Progress | None = None) -> dict:
+    """Run a validated configuration and write its results; returns the run record."""
+    from comparison.store import write_run
+
+    adapter = models.adapter(config["model"])
+    progress = progress or Progress(config.get("name") or config["model"])
+    t0 = time.perf_counter()
+    result = adapter.run(config, seed=seed, progress=progress)
+    wall = time.perf_counter() - t0
+    progress(1.0, "done")
+    return write_run(out_dir, config=config, seed=seed, summary=result.summary,
+                     tables=result.tables, wall_time_s=wall)
+
+
+def _seed_arg(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seed: expected an integer in [0, {SEED_MAX}], got {text!r}") from None
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"--seed: {v} is out of range; allowed: an integer in [0, {SEED_MAX}]")
+    return v
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="egress", description="Bottleneck-flow cross-validation suite "
+                                "(Helbing et al., PRL 97, 168001, 2006).")
+    p.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = p.add_subparsers(dest="command")
+
+    r = sub.add_parser("run", help="run one scene and write DIR/run.json plus Parquet tables")
+    r.add_argument("scene", help="scene TOML file or built-in scene name")
+    r.add_argument("--out", required=True, help="output directory")
+    r.add_argument("--seed", type=_seed_arg, default=None, help="root seed (overrides the scene's)")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override a scene value (TOML syntax); repeatable")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+
+    v = sub.add_parser("validate", help="validate a scene and print the resolved configuration")
+    v.add_argument("scene")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
+
+    d = sub.add_parser("describe", help="print the scene keys of a model (or all models)")
+    d.add_argument("model", nargs="?", default=None)
+
+    sub.add_parser("scenes", help="list the built-in scenes")
+
+    rp = sub.add_parser("reproduce", help="reproduce the paper's figures, the accuracy-cost studies and the report")
+    rp.add_argument("--out", default="egress-out", help="output directory (default: egress-out)")
+    rp.add_argument("--scale", choices=("quick", "full"), default="quick",
+                    help="quick (default, a few minutes) or full (publication statistics, long)")
+    rp.add_argument("--seed", type=_seed_arg, default=2006, help="root seed (default 2006)")
+    rp.add_argument("--only", action="append", default=None, metavar="STUDY",
+                    help="run only this study (repeatable)")
+    rp.add_argument("--quiet", action="store_true", help="no progress output")
+    return p
+
+
+def _fail(msg: str) -> int:
+    print(f"egress: error: {msg}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``egress`` console script; returns the exit status."""
+    args = _parser().parse_args(argv)
+    if args.version:
+        from comparison.store import package_version
+
+        print(package_version())
+        return 0
+    try:
+        if args.command == "run":
+            config = load_scene(args.scene, args.overrides)
+            out = Path(args.out)
+            if out.exists() and not out.is_dir():
+                raise SceneError(f"--out {out}: exists and is not a directory")
+            seed = _resolve_seed(args.seed, config)
+            progress = Progress(config.get("name") or config["model"], enabled=not args.quiet)
+            record = run_scene(config, out, seed=seed, progress=progress)
+            print(json.dumps({"out": str(out), "seed": seed, "key": record["key"],
+                              "summary": record["summary"]}, indent=2))
+            return 0
+        if args.command == "validate":
+            config = load_scene(args.scene, args.overrides)
+            print(json.dumps(config, indent=2))
+            return 0
+        if args.command == "describe":
+            schemas = models.schemas()
+            if args.model is not None and args.model not in schemas:
+                raise SceneError(f"model {args.model!r}: unknown; allowed: one of {', '.join(schemas)}")
+            for name, schema in schemas.items():
+                if args.model in (None, name):
+                    print(describe(schema))
+            return 0
+        if args.command == "scenes":
+            for name, path in sorted(builtin_scenes().items()):
+                print(f"{name:12s} {path}")
+            return 0
+        if args.command == "reproduce":
+            from comparison.reproduce import STUDIES, reproduce
+
+            only = args.only
+            if only:
+                for s in only:
+                    if s not in STUDIES:
+                        raise SceneError(f"--only {s!r}: unknown study; allowed: one of {', '.join(STUDIES)}")
+            out = Path(args.out)
+            if out.exists() and not out.is_dir():
+                raise SceneError(f"--out {out}: exists and is not a directory")
+            summary = reproduce(out, scale=args.scale, seed=args.seed, only=only,
+                                progress=Progress("reproduce", enabled=not args.quiet))
+            print(json.dumps({"out": str(out), "report": str(out / "report.md"),
+                              "wall_time_s": summary["wall_time_s"]}, indent=2))
+            return 0
+        _parser().print_help()
+        return EXIT_USAGE
+    except SceneError as exc:
+        return _fail(str(exc))
+    except ValueError as exc:
+        # A model's own argument check (raised before it starts work).
+        return _fail(str(exc))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

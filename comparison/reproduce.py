@@ -1,0 +1,127 @@
+"""``egress reproduce``: the paper's figures, the accuracy-versus-cost studies and the report.
+
+Each study is a module with ``reproduce(out_dir, *, scale, seed, progress) -> ReportSection``.
+Studies write into a staging directory next to the output directory; only when every study has
+succeeded are the files moved into place (``os.replace``, one by one) and ``report.md`` and
+``summary.json`` written last. A failed study leaves the previous output untouched.
+
+Seeds: study ``i`` gets ``SeedSequence(seed, spawn_key=(i,))`` reduced to an integer, so a
+study's numbers do not depend on which other studies run (``--only``).
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import platform
+import shutil
+import tempfile
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from comparison.progress import Progress, silent
+from comparison.report import ReportSection
+from comparison.store import package_version, write_json
+
+__all__ = ["STUDIES", "reproduce", "study_seed"]
+
+# study name -> module; the order is the report's order and fixes each study's seed index.
+STUDIES: dict[str, str] = {
+    "continuum": "comparison.study_continuum",
+    "shell": "comparison.study_shell",
+}
+
+
+def study_seed(root: int, name: str) -> int:
+    """Integer seed of a study: independent of which other studies run."""
+    index = list(STUDIES).index(name)
+    return int(np.random.SeedSequence(root, spawn_key=(index,)).generate_state(1, np.uint64)[0] >> 1)
+
+
+def _move_tree(src: Path, dst: Path) -> None:
+    for path in sorted(src.rglob("*")):
+        if path.is_file():
+            target = dst / path.relative_to(src)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(path, target)
+
+
+def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
+              only: Sequence[str] | None = None, progress: Progress | None = None) -> dict:
+    """Run the studies and write figures, tables, ``report.md`` and ``summary.json``.
+
+    Returns the summary dictionary (also written to ``summary.json``).
+    """
+    if scale not in ("quick", "full"):
+        raise ValueError(f"scale: {scale!r}; allowed: 'quick' or 'full'")
+    names = list(STUDIES) if not only else [n for n in STUDIES if n in only]
+    unknown = set(only or ()) - set(STUDIES)
+    if unknown:
+        raise ValueError(f"only: unknown studies {sorted(unknown)}; allowed: {', '.join(STUDIES)}")
+    progress = progress or silent()
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
+    t_start = time.perf_counter()
+    sections: list[ReportSection] = []
+    timings: dict[str, float] = {}
+    try:
+        for i, name in enumerate(names):
+            module = importlib.import_module(STUDIES[name])
+            sub = progress.sub(i / len(names), (i + 1) / len(names))
+            sub(0.0, f"study {name}")
+            t0 = time.perf_counter()
+            section = module.reproduce(staging, scale=scale, seed=study_seed(seed, name), progress=sub)
+            timings[name] = time.perf_counter() - t0
+            sub(1.0, f"study {name} done in {timings[name]:.1f} s")
+            sections.append(section)
+        out.mkdir(parents=True, exist_ok=True)
+        _move_tree(staging, out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+    wall = time.perf_counter() - t_start
+    summary = {
+        "egress_version": package_version(),
+        "command": f"egress reproduce --scale {scale} --seed {seed}" + "".join(f" --only {n}" for n in only or ()),
+        "scale": scale,
+        "seed": seed,
+        "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "machine": {"python": platform.python_version(), "platform": platform.platform(),
+                    "cpus": os.cpu_count()},
+        "wall_time_s": wall,
+        "study_wall_time_s": timings,
+        "studies": {s.key: s.summary for s in sections},
+        "files": sorted({f for s in sections for f in s.files}),
+    }
+    _write_report(out, sections, summary)
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def _write_report(out: Path, sections: list[ReportSection], summary: dict) -> None:
+    from comparison.store import atomic_path
+
+    lines = [
+        "# egress report",
+        "",
+        "Reproduction of Helbing, Johansson, Mathiesen, Jensen & Hansen, *Analytical approach to "
+        "continuous and intermittent bottleneck flows*, PRL 97, 168001 (2006), with measured "
+        "accuracy-versus-cost studies.",
+        "",
+        f"- command: `{summary['command']}`",
+        f"- egress {summary['egress_version']}, Python {summary['machine']['python']}, "
+        f"{summary['machine']['cpus']} CPUs, {summary['created_utc']}",
+        f"- wall time: {summary['wall_time_s']:.1f} s "
+        + "(" + ", ".join(f"{k} {v:.1f} s" for k, v in summary["study_wall_time_s"].items()) + ")",
+        "- numbers behind every figure are in the CSV files next to it; `summary.json` holds the "
+        "headline numbers.",
+        "",
+    ]
+    for s in sections:
+        lines += [f"## {s.title}", "", s.markdown.strip(), ""]
+    with atomic_path(out / "report.md") as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
