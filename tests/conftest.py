@@ -1,0 +1,59 @@
+"""Shared fixtures: a tiny registered model for testing the scene/CLI/store machinery."""
+from __future__ import annotations
+
+import sys
+import types
+
+import pandas as pd
+import pytest
+
+from comparison import models
+from comparison.scene import Field, RunResult, Schema
+
+
+def _dummy_module() -> types.ModuleType:
+    mod = types.ModuleType("egress_test_dummy_model")
+    calls: list[dict] = []
+
+    def check(cfg):
+        if cfg["grid"]["n"] < cfg["grid"]["n_min"]:
+            return [f"grid.n ({cfg['grid']['n']}) must be >= grid.n_min ({cfg['grid']['n_min']})"]
+        return []
+
+    mod.SCHEMA = Schema(
+        model="dummy",
+        sections={
+            "grid": {
+                "n": Field(int, 10, lo=1, hi=1000, doc="cells"),
+                "n_min": Field(int, 1, lo=1, hi=1000, doc="lower bound for n"),
+                "x": Field(float, 0.5, lo=0.0, hi=1.0, hi_open=True, doc="a fraction"),
+                "scheme": Field(str, "a", choices=("a", "b"), doc="scheme"),
+                "flag": Field(bool, False, doc="a switch"),
+                "times": Field(list, [1.0], lo=0.0, doc="times"),
+                "opt": Field(float, None, lo=0.0, doc="optional"),
+            },
+        },
+        effects={"noise": "adds noise", "inflow": "adds inflow"},
+        default_effects=("inflow",),
+        check=check,
+        doc="A test model.",
+    )
+
+    def run(config, *, seed, progress):
+        calls.append({"config": config, "seed": seed})
+        if config["grid"]["scheme"] == "b":
+            raise RuntimeError("scheme b fails on purpose")
+        df = pd.DataFrame({"i": range(config["grid"]["n"]), "seed": seed})
+        return RunResult(summary={"n": config["grid"]["n"], "nan": float("nan")}, tables={"cells": df})
+
+    mod.run = run
+    mod.calls = calls
+    return mod
+
+
+@pytest.fixture
+def dummy_model(monkeypatch):
+    mod = _dummy_module()
+    monkeypatch.setitem(sys.modules, mod.__name__, mod)
+    monkeypatch.setitem(models.MODELS, "dummy", mod.__name__)
+    return mod

@@ -1,0 +1,73 @@
+"""The reproduce orchestrator: all-or-nothing output, study seeds independent of --only."""
+from __future__ import annotations
+
+import json
+import sys
+import types
+
+import pytest
+
+from comparison import reproduce as rp
+from comparison.report import ReportSection
+
+
+def _study(name, fail=False):
+    mod = types.ModuleType(f"egress_test_study_{name}")
+    mod.seeds = []
+
+    def reproduce(out_dir, *, scale, seed, progress):
+        mod.seeds.append(seed)
+        (out_dir / f"{name}.csv").write_text("a\n1\n")
+        if fail:
+            raise RuntimeError("study failed on purpose")
+        return ReportSection(title=name, markdown=f"text {name}", key=name, summary={"v": 1},
+                             files=[f"{name}.csv"])
+
+    mod.reproduce = reproduce
+    return mod
+
+
+@pytest.fixture
+def studies(monkeypatch):
+    mods = {"one": _study("one"), "two": _study("two")}
+    for m in mods.values():
+        monkeypatch.setitem(sys.modules, m.__name__, m)
+    monkeypatch.setattr(rp, "STUDIES", {k: m.__name__ for k, m in mods.items()})
+    return mods
+
+
+def test_writes_report_summary_and_files(studies, tmp_path):
+    out = tmp_path / "out"
+    summary = rp.reproduce(out, seed=1)
+    assert sorted(p.name for p in out.iterdir()) == ["one.csv", "report.md", "summary.json", "two.csv"]
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["studies"] == {"one": {"v": 1}, "two": {"v": 1}} == summary["studies"]
+    assert "## one" in (out / "report.md").read_text()
+    assert not list(tmp_path.glob(".out.staging-*"))
+
+
+def test_study_seed_independent_of_only(studies, tmp_path):
+    rp.reproduce(tmp_path / "a", seed=7)
+    rp.reproduce(tmp_path / "b", seed=7, only=["two"])
+    assert studies["two"].seeds[0] == studies["two"].seeds[1]
+    assert studies["one"].seeds[0] != studies["two"].seeds[0]
+
+
+def test_failure_leaves_previous_output(studies, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    rp.reproduce(out, seed=1)
+    before = (out / "summary.json").read_text()
+    bad = _study("two", fail=True)
+    monkeypatch.setitem(sys.modules, bad.__name__ + "_bad", bad)
+    monkeypatch.setitem(rp.STUDIES, "two", bad.__name__ + "_bad")
+    with pytest.raises(RuntimeError):
+        rp.reproduce(out, seed=2)
+    assert (out / "summary.json").read_text() == before
+    assert not list(tmp_path.glob(".out.staging-*"))
+
+
+def test_bad_arguments(studies, tmp_path):
+    with pytest.raises(ValueError, match="scale"):
+        rp.reproduce(tmp_path, scale="huge")
+    with pytest.raises(ValueError, match="only"):
+        rp.reproduce(tmp_path, only=["three"])

@@ -1,0 +1,54 @@
+"""Results store: atomic writes, complete records, provenance in the Parquet metadata."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from comparison import store
+
+
+def test_round_trip_and_metadata(tmp_path):
+    df = pd.DataFrame({"t": [0.0, 1.0], "rho": [0.1, np.nan]})
+    rec = store.write_run(tmp_path / "r", config={"model": "m", "a": 1}, seed=3,
+                          summary={"x": np.float64(2.5), "bad": float("inf")}, tables={"profile": df})
+    back, tables = store.read_run(tmp_path / "r")
+    assert back["key"] == rec["key"] and back["seed"] == 3
+    assert back["summary"] == {"x": 2.5, "bad": None}  # inf is not JSON: stored as null
+    pd.testing.assert_frame_equal(tables["profile"], df)
+    meta = json.loads(pq.read_schema(tmp_path / "r" / "profile.parquet").metadata[b"egress"])
+    assert meta["key"] == rec["key"] and meta["config"]["a"] == 1
+    # nothing temporary left behind
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["profile.parquet", "run.json"]
+
+
+def test_key_depends_on_config_and_seed_not_on_prose():
+    a = store.run_key({"model": "m", "x": 1, "name": "a"}, 1, "v")
+    assert a == store.run_key({"x": 1, "model": "m", "name": "b", "description": "z"}, 1, "v")
+    assert a != store.run_key({"model": "m", "x": 2}, 1, "v")
+    assert a != store.run_key({"model": "m", "x": 1}, 2, "v")
+
+
+def test_failed_write_leaves_no_partial_record(tmp_path, monkeypatch):
+    out = tmp_path / "r"
+    store.write_run(out, config={"model": "m"}, seed=1, summary={}, tables={"a": pd.DataFrame({"x": [1]})})
+
+    def boom(*a, **k):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(pq, "write_table", boom)
+    with pytest.raises(OSError):
+        store.write_run(out, config={"model": "m"}, seed=2, summary={}, tables={"a": pd.DataFrame({"x": [2]})})
+    # The old record is invalidated (its tables were about to be replaced) and no temp file is left.
+    assert not (out / "run.json").exists()
+    assert [p.name for p in out.iterdir()] == ["a.parquet"]
+    with pytest.raises(FileNotFoundError):
+        store.read_run(out)
+
+
+def test_bad_table_name(tmp_path):
+    with pytest.raises(ValueError, match="table name"):
+        store.write_run(tmp_path, config={}, seed=0, summary={}, tables={"a b": pd.DataFrame()})
