@@ -6,6 +6,7 @@
     egress validate SCENE [--set ...]      # check a scene, print the resolved configuration
     egress describe [MODEL]                # every scene key with its default and allowed range
     egress scenes                          # the built-in scenes
+    egress sweep SCENE --out DIR --vary section.key=v1,v2,... [--replicates R] [--workers W]
     egress reproduce [--out egress-out] [--scale quick|full] [--seed N] [--only STUDY ...]
 
 SCENE is a path to a TOML file or the name of a built-in scene (``fig1a``, ``fig1b``, ``fig2``).
@@ -114,6 +115,17 @@ def _parser() -> argparse.ArgumentParser:
 
     sub.add_parser("scenes", help="list the built-in scenes")
 
+    sw = sub.add_parser("sweep", help="run a scene over a parameter grid and replicate seeds")
+    sw.add_argument("scene")
+    sw.add_argument("--out", required=True, help="output directory (runs/<key>/ and sweep.parquet)")
+    sw.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
+                    help="a swept key and its values; repeatable (grid = product)")
+    sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    sw.add_argument("--replicates", type=int, default=1, help="seeds per grid point (default 1)")
+    sw.add_argument("--seed", type=_seed_arg, default=0, help="root seed (default 0)")
+    sw.add_argument("--workers", type=int, default=1, help="processes (default 1); results do not depend on it")
+    sw.add_argument("--quiet", action="store_true")
+
     rp = sub.add_parser("reproduce", help="reproduce the paper's figures, the accuracy-cost studies and the report")
     rp.add_argument("--out", default="egress-out", help="output directory (default: egress-out)")
     rp.add_argument("--scale", choices=("quick", "full"), default="quick",
@@ -165,6 +177,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "scenes":
             for name, path in sorted(builtin_scenes().items()):
                 print(f"{name:12s} {path}")
+            return 0
+        if args.command == "sweep":
+            from comparison.sweep import parse_vary, plan, run_sweep
+
+            if args.workers < 1:
+                raise SceneError(f"--workers: {args.workers} is out of range; allowed: an integer >= 1")
+            raw = load_toml(resolve_scene(args.scene))
+            tasks = plan(raw, parse_vary(args.vary), replicates=args.replicates, root_seed=args.seed,
+                         overrides=args.overrides)
+            out = Path(args.out)
+            if out.exists() and not out.is_dir():
+                raise SceneError(f"--out {out}: exists and is not a directory")
+            df = run_sweep(tasks, out, workers=args.workers,
+                           progress=Progress("sweep", enabled=not args.quiet))
+            print(json.dumps({"out": str(out), "runs": len(df), "cached": int(df["cached"].sum())}))
             return 0
         if args.command == "reproduce":
             from comparison.reproduce import STUDIES, reproduce
