@@ -32,6 +32,7 @@ __all__ = ["STUDIES", "reproduce", "study_seed"]
 STUDIES: dict[str, str] = {
     "continuum": "comparison.study_continuum",
     "shell": "comparison.study_shell",
+    "experiments": "comparison.study_experiments",
 }
 
 

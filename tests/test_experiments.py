@@ -61,3 +61,13 @@ def test_registry_files_exist():
 
     for name in DATASETS:
         assert data_path(name).exists()
+
+
+def test_real_runs_do_not_clog():
+    """These non-competitive runs never clog (data README): the tail exponent of the lapses must
+    come out above 2 (finite mean lapse) with its whole confidence interval."""
+    from comparison.study_experiments import lapse_table
+
+    table, _, fits = lapse_table(seed=0, n_bootstrap=0)
+    assert (table["verdict"] == "flowing").all()
+    assert (table["alpha_lo"] > 2).all()
