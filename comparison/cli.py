@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from importlib import resources
@@ -214,7 +215,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SceneError as exc:
         return _fail(str(exc))
     except ValueError as exc:
-        # A model's own argument check (raised before it starts work).
+        # A model's own argument check (raised before it starts work). EGRESS_DEBUG=1 shows where.
+        if os.environ.get("EGRESS_DEBUG"):
+            raise
         return _fail(str(exc))
 
 
