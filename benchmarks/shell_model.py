@@ -1,0 +1,103 @@
+"""Throughput of the stochastic shell model: shell-updates per second (cells x steps x seeds / s).
+
+Compares the compiled kernels (:mod:`continuum._shell_kernels`, one core) with a plain numpy step
+loop (vectorised over shells, Python loop over steps, numpy's Generator.binomial) run in the same
+process, and prints ratios. Target: >= 2e7 shell-updates/s for the stochastic kernel.
+
+    python benchmarks/shell_model.py [--quick]
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+# Run as a script, this directory comes first on sys.path and benchmarks/continuum.py would shadow
+# the continuum package: put the repository root first instead.
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
+
+import numpy as np  # noqa: E402
+
+from continuum import _shell_kernels as K  # noqa: E402
+from continuum import shell_model as sm  # noqa: E402
+
+
+def numpy_paper_steps(r0: float, n_shells: int, steps: int, seed: int, *, beta=3.0, gamma=0.4, eps=0.01,
+                      q_in=4.0) -> np.ndarray:
+    """Baseline: eq. min / eleven, paper variant, p from the sending shell, round N; returns the outflow."""
+    geo = sm.shell_geometry(r0, n_shells)
+    area, r = geo["area"].to_numpy(), geo["r"].to_numpy()
+    limit = eps * (gamma - 1.0 / r)
+    c = sm.exit_fraction(r0)
+    rng = np.random.default_rng(seed)
+    N = np.zeros(n_shells + 1)
+    out = np.empty(steps)
+    for t in range(steps):
+        Nu, Nd, Au, Ad = N[1:], N[:-1], area[1:], area[:-1]
+        fill = Nu / Au
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            X = np.where(fill <= 0, np.inf, r[1:] * np.maximum(1.0 / np.maximum(fill, 1e-300) - 1.0, 0.0) ** beta
+                         + limit[1:])
+            p = np.where(X > 0, np.where(np.isinf(X), 1.0, X / (1.0 + X)), 0.0)
+        m = np.maximum(1, np.floor(Nu + 0.5)).astype(np.int64)
+        xi = rng.binomial(m, p) / m
+        J = np.minimum(xi * (1.0 - Nd / Ad) * np.minimum(Nu, Ad), Ad - Nd)
+        J = np.where(Nu > 0, np.maximum(J, 0.0), 0.0)
+        o = c * N[0]
+        jin = min(q_in, area[-1] - N[-1])
+        N[:-1] += J
+        N[1:] -= J
+        N[0] -= o
+        N[-1] += jin
+        out[t] = o
+    return out
+
+
+def _rate(fn, cells: int, steps: int, reps: int = 2) -> float:
+    best = math.inf
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return cells * steps / best
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer steps")
+    a = ap.parse_args(argv)
+    steps = 50_000 if a.quick else 300_000
+    np_steps = 2_000 if a.quick else 10_000
+    sm.run(r0_over_dr=5, steps=10, burn_in=0, seed=0)  # compile (cached on disk after the first run)
+    sm.run(r0_over_dr=5, steps=10, burn_in=0, seed=0, variant="particles")
+    sm.run(r0_over_dr=5, steps=10, burn_in=0, seed=0, coordination_noise=False)
+    print(f"{'case':58s} {'shell-updates/s':>16s} {'vs numpy':>9s}")
+    for r0, n in [(5.0, 30), (5.0, 300), (100.0, 300)]:
+        cells = n + 1
+        base = _rate(lambda: numpy_paper_steps(r0, n, np_steps, 1), cells, np_steps, reps=1)
+        print(f"{'numpy step loop, paper, r0=%g n=%d' % (r0, n):58s} {base:16.3g} {1.0:9.2f}")
+        same = _rate(lambda: sm.run(r0_over_dr=r0, n_shells=n, steps=np_steps, burn_in=0, seed=1), cells, np_steps, 5)
+        print(f"{'numba paper, same %d steps from empty' % np_steps:58s} {same:16.3g} {same / base:9.1f}")
+        for label, kw in [("numba paper (binomial xi)", {}), ("numba particles", dict(variant="particles")),
+                          ("numba paper, coordination_noise off", dict(coordination_noise=False))]:
+            rate = _rate(lambda: sm.run(r0_over_dr=r0, n_shells=n, steps=steps, burn_in=0, seed=1, **kw), cells, steps)
+            print(f"{label + ', %d steps, r0=%g n=%d' % (steps, r0, n):58s} {rate:16.3g} {rate / base:9.1f}")
+    # the draw itself
+    for nn, p in [(16, 0.0037), (50, 0.3), (500, 0.3)]:
+        m = 2_000_000
+        t0 = time.perf_counter()
+        K.binomial_many(nn, p, m, 1)
+        dt = time.perf_counter() - t0
+        rng = np.random.default_rng(1)
+        t0 = time.perf_counter()
+        rng.binomial(nn, p, size=m)
+        dn = time.perf_counter() - t0
+        print(f"{'binomial draw n=%d p=%g (draws/s)' % (nn, p):58s} {m / dt:16.3g} {dn / dt:9.1f}  (vs numpy vectorised)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,320 @@
+"""Compiled kernels of the stochastic shell model (eqs. ``min`` and ``eleven``).
+
+Shell units throughout: dr = dt = v0 = rho_max = 1, so a cell's capacity is its area.
+Cell 0 is the exit half-disc (area A0 = pi r0^2/2, eq. ``eleven``); cell j >= 1 is the shell of
+inner radius r0 + (j-1) dr and area f pi r dr. Interface j (j = 1..n) carries the flux from cell
+j to cell j-1, computed from the start-of-step state (one random factor per interface, so the
+xi+ of the receiving cell equals the xi- of the sending one and particles are conserved).
+
+There is one kernel per (variant, coordination_noise) pair, so an effect that is off has no
+code in the loop (no p evaluation, no binomial draws). Inflow off is a branch that skips the
+inflow entirely (q_in is never read).
+
+Random numbers: numba's own generator, seeded once per run with ``np.random.seed`` inside the
+kernel, so a run depends only on its own seed.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# Inversion is O(n p); above this mean numba's BTPE-based np.random.binomial is cheaper.
+_INVERSION_MAX_MEAN = 20.0
+
+INFLOW_FREE_SPACE = 0
+INFLOW_EQ_MIN = 1
+P_SENDING = 0
+P_RECEIVING = 1
+
+
+@njit(cache=True)
+def seed_numba(seed: int) -> None:
+    """Seed numba's generator (the per-thread state used by ``np.random`` in njit code)."""
+    np.random.seed(seed)
+
+
+@njit(cache=True)
+def binomial(n: int, p: float) -> int:
+    """Draw k ~ Binomial(n, p) cheaply: no draw for p in {0, 1}, inversion for small n*min(p, 1-p)."""
+    if n <= 0 or p <= 0.0:
+        return 0
+    if p >= 1.0:
+        return n
+    flip = p > 0.5
+    pp = 1.0 - p if flip else p
+    if n * pp > _INVERSION_MAX_MEAN:
+        k = np.random.binomial(n, pp)
+    else:
+        # Sequential inversion of the CDF, P(k+1)/P(k) = (n-k)/(k+1) * pp/(1-pp).
+        qq = 1.0 - pp
+        s = pp / qq
+        a = (n + 1) * s
+        prob = qq ** n
+        u = np.random.random()
+        k = 0
+        while u > prob and k < n:
+            u -= prob
+            k += 1
+            prob *= a / k - s
+    return n - k if flip else k
+
+
+@njit(cache=True)
+def p_unobstructed(fill: float, radius: float, beta: float, limit_term: float) -> float:
+    """p(rho, r) of the paper: p = X/(1+X), X = (r/dr)(rho_max/rho - 1)^beta + eps(gamma - dr/r).
+
+    ``fill`` is rho/rho_max, ``limit_term`` is eps(gamma - dr/r) (precomputed per cell).
+    Returns 1 for fill <= 0 (X = inf), X/(1+X) with X = limit_term for fill >= 1, and 0 where
+    X <= 0 (the paper's "otherwise p := 0"). Never NaN or outside [0, 1].
+    """
+    if fill <= 0.0:
+        return 1.0
+    if fill >= 1.0:
+        x = limit_term
+    else:
+        d = 1.0 / fill - 1.0
+        # the paper's beta = 3 without a pow call (the kernel's second most expensive operation)
+        x = radius * (d * d * d if beta == 3.0 else d ** beta) + limit_term
+    if not (x > 0.0):
+        return 0.0
+    if x == math.inf:
+        return 1.0
+    return x / (1.0 + x)
+
+
+@njit(cache=True)
+def _binomial_n(n_sending: float, stochastic: bool) -> int:
+    """Trials of the binomial xi = k/N: max(1, round(N)), or floor + Bernoulli(frac)."""
+    if stochastic:
+        fl = math.floor(n_sending)
+        m = int(fl)
+        if np.random.random() < n_sending - fl:
+            m += 1
+    else:
+        m = int(math.floor(n_sending + 0.5))
+    return m if m > 1 else 1
+
+
+@njit(cache=True)
+def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+              p_which, stochastic_n, noise, seed, burn_in, steps, outflow, inflow, occupancy,
+              record_occupancy, diag):
+    """Eq. ``min`` / ``eleven`` with continuous occupancies (variant ``"paper"``), in place.
+
+    count : float64[n+1] occupancies N (modified). outflow/inflow : float64[steps] per recorded
+    step. occupancy : float64[steps, n+1] if record_occupancy. diag : float64[4] gets
+    [max |balance| per step, cumulative balance, total in, total out] over all steps.
+    ``noise`` False is the deterministic limit xi = 1 (no p, no draws).
+    """
+    if noise:
+        np.random.seed(seed)
+    n = count.shape[0]
+    flux = np.zeros(n + 1)
+    max_bal = 0.0
+    cum_bal = 0.0
+    tot_in = 0.0
+    tot_out = 0.0
+    c_bal = 0.0
+    c_in = 0.0
+    c_out = 0.0
+    total = 0.0
+    for j in range(n):
+        total += count[j]
+    for t in range(burn_in + steps):
+        # Interface fluxes J_j from cell j to j-1: xi q(j-1) min[N_j, A_{j-1} rho_max].
+        for j in range(1, n):
+            nj = count[j]
+            if nj <= 0.0:
+                flux[j] = 0.0
+                continue
+            free = 1.0 - count[j - 1] / area[j - 1]
+            if free <= 0.0:
+                flux[j] = 0.0
+                continue
+            cand = nj if nj < area[j - 1] else area[j - 1]
+            if noise:
+                if p_which == 0:
+                    p = p_unobstructed(nj / area[j], radius[j], beta, limit_term[j])
+                else:
+                    p = p_unobstructed(count[j - 1] / area[j - 1], radius[j - 1], beta, limit_term[j - 1])
+                if p <= 0.0:
+                    flux[j] = 0.0
+                    continue
+                if p < 1.0:
+                    m = _binomial_n(nj, stochastic_n)
+                    cand *= binomial(m, p) / m
+            cand *= free
+            room = area[j - 1] - count[j - 1]
+            flux[j] = cand if cand < room else room
+        # Exit (eq. eleven): 2 r0 rho0 v0 dt = (4 dr / (pi r0)) N0, capped at N0.
+        out = exit_frac * count[0]
+        # Inflow into the outermost cell (deterministic).
+        jin = 0.0
+        if has_inflow:
+            last = n - 1
+            room = area[last] - count[last]
+            if room < 0.0:
+                room = 0.0
+            if inflow_rule == 0:
+                jin = q_in if q_in < room else room
+            else:
+                jin = (room / area[last]) * (q_in if q_in < area[last] else area[last])
+        for j in range(1, n - 1):
+            count[j] += flux[j + 1] - flux[j]
+        if n > 1:
+            count[0] += flux[1]
+            count[n - 1] -= flux[n - 1]
+        count[0] -= out
+        count[n - 1] += jin
+        new_total = 0.0
+        for j in range(n):
+            new_total += count[j]
+        bal = jin - out - (new_total - total)
+        total = new_total
+        ab = abs(bal)
+        if ab > max_bal:
+            max_bal = ab
+        # compensated (Kahan) sums, so the long-run totals are exact to ~1 ulp
+        y = bal - c_bal
+        tt = cum_bal + y
+        c_bal = (tt - cum_bal) - y
+        cum_bal = tt
+        y = jin - c_in
+        tt = tot_in + y
+        c_in = (tt - tot_in) - y
+        tot_in = tt
+        y = out - c_out
+        tt = tot_out + y
+        c_out = (tt - tot_out) - y
+        tot_out = tt
+        if t >= burn_in:
+            i = t - burn_in
+            outflow[i] = out
+            inflow[i] = jin
+            if record_occupancy:
+                for j in range(n):
+                    occupancy[i, j] = count[j]
+    diag[0] = max_bal
+    diag[1] = cum_bal
+    diag[2] = tot_in
+    diag[3] = tot_out
+
+
+@njit(cache=True)
+def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                  p_which, seed, burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag):
+    """Integer-occupancy variant (``"particles"``), in place.
+
+    count : int64[n+1] (modified), capacity : int64[n+1] integer shell capacities. Each of the
+    min(N_j, C_{j-1}) candidates moves with probability p * (free fraction of j-1); the draw is
+    clipped to the free slots of j-1 at the start of the step, which keeps 0 <= N <= C exactly.
+    Each particle in the exit half-disc leaves with probability exit_frac = min(1, 4 dr/(pi r0)).
+    Inflow: m = stochastic rounding of q_in candidates; ``free_space`` rule moves min(m, free)
+    of them, ``eq_min`` each of min(m, C) with probability (free fraction), clipped to free.
+    diag as in :func:`run_paper`.
+    """
+    np.random.seed(seed)
+    n = count.shape[0]
+    flux = np.zeros(n + 1, dtype=np.int64)
+    max_bal = 0.0
+    cum_bal = 0.0
+    tot_in = 0.0
+    tot_out = 0.0
+    c_bal = 0.0
+    c_in = 0.0
+    c_out = 0.0
+    total = 0
+    for j in range(n):
+        total += count[j]
+    q_floor = math.floor(q_in)
+    q_frac = q_in - q_floor
+    for t in range(burn_in + steps):
+        for j in range(1, n):
+            nj = count[j]
+            room = capacity[j - 1] - count[j - 1]
+            if nj <= 0 or room <= 0:
+                flux[j] = 0
+                continue
+            cand = nj if nj < capacity[j - 1] else capacity[j - 1]
+            if p_which == 0:
+                p = p_unobstructed(nj / capacity[j], radius[j], beta, limit_term[j])
+            else:
+                p = p_unobstructed(count[j - 1] / capacity[j - 1], radius[j - 1], beta, limit_term[j - 1])
+            k = binomial(cand, p * (room / capacity[j - 1]))
+            flux[j] = k if k < room else room
+        out = binomial(count[0], exit_frac)
+        jin = 0
+        if has_inflow:
+            last = n - 1
+            m = int(q_floor)
+            if q_frac > 0.0 and np.random.random() < q_frac:
+                m += 1
+            room = capacity[last] - count[last]
+            if room < 0:
+                room = 0
+            if inflow_rule == 0:
+                jin = m if m < room else room
+            else:
+                mm = m if m < capacity[last] else capacity[last]
+                k = binomial(mm, room / capacity[last])
+                jin = k if k < room else room
+        for j in range(1, n - 1):
+            count[j] += flux[j + 1] - flux[j]
+        if n > 1:
+            count[0] += flux[1]
+            count[n - 1] -= flux[n - 1]
+        count[0] -= out
+        count[n - 1] += jin
+        new_total = 0
+        for j in range(n):
+            new_total += count[j]
+        bal = float(jin - out - (new_total - total))
+        total = new_total
+        ab = abs(bal)
+        if ab > max_bal:
+            max_bal = ab
+        # compensated (Kahan) sums, so the long-run totals are exact to ~1 ulp
+        y = bal - c_bal
+        tt = cum_bal + y
+        c_bal = (tt - cum_bal) - y
+        cum_bal = tt
+        y = jin - c_in
+        tt = tot_in + y
+        c_in = (tt - tot_in) - y
+        tot_in = tt
+        y = out - c_out
+        tt = tot_out + y
+        c_out = (tt - tot_out) - y
+        tot_out = tt
+        if t >= burn_in:
+            i = t - burn_in
+            outflow[i] = out
+            inflow[i] = jin
+            if record_occupancy:
+                for j in range(n):
+                    occupancy[i, j] = count[j]
+    diag[0] = max_bal
+    diag[1] = cum_bal
+    diag[2] = tot_in
+    diag[3] = tot_out
+
+
+@njit(cache=True)
+def binomial_many(n: int, p: float, size: int, seed: int) -> np.ndarray:
+    """``size`` draws of :func:`binomial` (n, p) after seeding with ``seed`` (tests, benchmarks)."""
+    np.random.seed(seed)
+    out = np.empty(size, dtype=np.int64)
+    for i in range(size):
+        out[i] = binomial(n, p)
+    return out
+
+
+@njit(cache=True)
+def p_unobstructed_array(fill, radius, beta, gamma, epsilon):
+    """:func:`p_unobstructed` over flat arrays ``fill`` (rho/rho_max) and ``radius`` (r/dr)."""
+    out = np.empty(fill.size)
+    for i in range(fill.size):
+        out[i] = p_unobstructed(fill[i], radius[i], beta, epsilon * (gamma - 1.0 / radius[i]))
+    return out

@@ -1,0 +1,432 @@
+"""Stochastic shell model of a bottleneck (Helbing et al., PRL 97, 168001 (2006), eqs. ``min``, ``eleven``).
+
+The particle bulk in front of an exit of half-width r0 is cut into half-annular shells of
+thickness dr. Per time step dt = dr/v0 the flux from the shell at r to the one at r - dr is
+(eq. ``min``, written for particle numbers N = rho A)::
+
+    J = xi * q(r - dr) * min[N(r), A(r - dr) rho_max],     q = 1 - rho/rho_max,
+
+subtracted from one shell and added to the other, with one random factor xi per interface,
+xi = k/N, k ~ Binomial(N, p(rho, r)) and::
+
+    p(rho, r) = X / (1 + X),  X = (r/dr) (rho_max/rho - 1)^beta + eps (gamma - dr/r),  p := 0 if X <= 0.
+
+The exit half-disc (area A0 = pi r0^2/2) loses (4 dr/(pi r0)) N0 per step (eq. ``eleven``).
+
+Units: shell units dr = dt = v0 = rho_max = 1 (the paper's Fig. 2 uses rho_max = 1/dr^2, i.e. a
+full shell of radius r holds f pi r/dr particles). ``q_in`` is particles per step (Q_in dt).
+
+Cell layout (``occupancy`` columns, :mod:`comparison.columns`): cell 0 is the exit half-disc,
+cell k >= 1 the shell of inner radius r_k = r0 + (k-1) dr, area A_k = f pi r_k dr. With f < 1 the
+exit cell keeps A0 = pi r0^2/2, so A(r0)/A0 = 2 f dr/r0 in eq. ``eleven``.
+
+Choices the paper leaves open (see ``docs/shell_model.md``): p uses the sending shell's density
+and radius (``p_shell="sending"``; ``"receiving"`` selectable); the binomial's N is
+max(1, round(N_sending)) (``binomial_n="round"``; ``"stochastic"`` = floor + Bernoulli(frac));
+the exit fraction 4 dr/(pi r0) is capped at 1 (it exceeds 1 for r0 < 4 dr/pi); inflow into the
+outermost shell is min(Q_in dt, free space) (``inflow_rule="free_space"``) or the literal eq.
+``min`` form q(r_last) min(Q_in dt, A rho_max) (``"eq_min"``); runs start empty (``initial``), as the
+jam is bistable above r_crit(Q_in) (a full jam at r0 = 6 dr never clears).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from continuum import _shell_kernels as _k
+
+__all__ = [
+    "VARIANTS",
+    "STOP_THRESHOLD",
+    "ShellRun",
+    "shell_geometry",
+    "p_unobstructed",
+    "exit_fraction",
+    "default_n_shells",
+    "default_burn_in",
+    "numba_seed",
+    "run",
+    "run_ensemble",
+    "flowing_runs",
+    "ENSEMBLE_COLUMNS",
+]
+
+VARIANTS = ("paper", "particles")
+P_SHELLS = ("sending", "receiving")
+BINOMIAL_N = ("round", "stochastic")
+INFLOW_RULES = ("free_space", "eq_min")
+INITIAL = ("jammed", "empty")
+
+# A step with stopped outflow: at most half a particle left (outflow <= 0.5, the convention of
+# comparison.avalanches: "<= threshold" is a stop). For integer outflows (``particles``) this is
+# exactly "zero outflow"; for continuous outflows (``paper``) it is an outflow that rounds to
+# zero particles.
+STOP_THRESHOLD = 0.5
+
+R0_MAX = 1.0e4
+N_SHELLS_MAX = 1_000_000
+STEPS_MAX = 2_000_000_000
+
+
+def _check_number(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,
+                  integer: bool = False) -> float | int:
+    """Validate one scalar argument; ValueError names it and the allowed range."""
+    left = "(" if lo_open else "["
+    kind = "an integer" if integer else "a number"
+    allowed = f"{kind} in {left}{lo:g}, {hi:g}]"
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name}: expected {allowed}, got {value!r}")
+    if integer:
+        if isinstance(value, (float, np.floating)) and not float(value).is_integer():
+            raise ValueError(f"{name}: expected {allowed}, got {value!r}")
+        value = int(value)
+    else:
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"{name}: expected {allowed}, got {value!r}")
+    if (value <= lo if lo_open else value < lo) or value > hi:
+        raise ValueError(f"{name}: {value!r} is out of range; allowed: {allowed}")
+    return value
+
+
+def _check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
+    if value not in choices:
+        raise ValueError(f"{name}: {value!r}; allowed: one of {', '.join(map(repr, choices))}")
+    return value
+
+
+def _check_bool(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: expected True or False, got {value!r}")
+    return bool(value)
+
+
+def exit_fraction(r0_over_dr: float) -> float:
+    """Fraction of the exit half-disc's particles leaving per step, min(1, 4 dr/(pi r0)) (eq. ``eleven``).
+
+    2 r0 rho0 v0 dt = (4 dr/(pi r0)) N0; it exceeds N0 for r0 < 4 dr/pi, hence the cap.
+    """
+    return min(1.0, 4.0 / (math.pi * r0_over_dr))
+
+
+def shell_geometry(r0_over_dr: float, n_shells: int, f: float = 1.0) -> pd.DataFrame:
+    """Cells of the model in shell units: columns ``shell``, ``r``, ``area``, ``capacity``.
+
+    ``shell`` 0 is the exit half-disc (r = r0, area pi r0^2/2); shell k >= 1 has inner radius
+    r0 + (k-1) dr and area f pi r dr (the paper's A(r)). ``capacity`` is the integer capacity of
+    the ``particles`` variant, max(1, floor(area rho_max)) (at least one slot so every cell can pass
+    particles on).
+    """
+    r0 = float(r0_over_dr)
+    k = np.arange(n_shells + 1)
+    r = np.where(k == 0, r0, r0 + (k - 1.0))
+    area = np.where(k == 0, math.pi * r0 * r0 / 2.0, f * math.pi * r)
+    cap = np.maximum(1, np.floor(area * (1.0 + 1e-12))).astype(np.int64)
+    return pd.DataFrame({"shell": k, "r": r, "area": area, "capacity": cap})
+
+
+def p_unobstructed(rho_over_rho_max: float | np.ndarray, r_over_dr: float | np.ndarray, *,
+                   beta: float = 3.0, gamma: float = 0.4, epsilon: float = 0.01) -> np.ndarray:
+    """p(rho, r), the probability of a particle not to be obstructed (the paper's p, Fig. 2 model).
+
+    p = X/(1+X), X = (r/dr)(rho_max/rho - 1)^beta + eps(gamma - dr/r), p := 0 where X <= 0;
+    rho -> 0 gives p = 1, rho >= rho_max gives X = eps(gamma - dr/r). Vectorised, never NaN.
+    """
+    fill = np.asarray(rho_over_rho_max, dtype=float)
+    rr = np.asarray(r_over_dr, dtype=float)
+    fill, rr = np.broadcast_arrays(fill, rr)
+    out = _k.p_unobstructed_array(np.ascontiguousarray(fill).ravel(), np.ascontiguousarray(rr).ravel(),
+                                  float(beta), float(gamma), float(epsilon)).reshape(fill.shape)
+    return out if out.ndim else out[()]
+
+
+def default_n_shells(r0_over_dr: float) -> int:
+    """Default number of shells: 30, and at least 2 r0/dr.
+
+    The paper does not give the depth of its system. 30 shells (a queue up to 30 particle
+    diameters deep) is a choice, not a converged value: where the queue detaches from the exit
+    (3.5 <~ r0/dr < r_crit(Q_in)/dr) the jam ends up at the inlet and the stationary outflow grows
+    with the inlet radius (measured, docs/shell_model.md), so ``n_shells`` is part of the scene.
+    """
+    return max(30, int(math.ceil(2 * r0_over_dr)))
+
+
+def default_burn_in(n_shells: int, r0_over_dr: float, *, epsilon: float = 0.01, gamma: float = 0.4) -> int:
+    """Default steps discarded before recording: 2 n_shells + n_shells / v_gap.
+
+    v_gap = eps (gamma - dr/r) is the speed (shells per step) at which gaps propagate upstream
+    through a jam (the paper's V-hat at rho_max), taken at the outermost shell and floored at
+    1e-3. A queue formed at the exit recedes at about this speed until it reaches the inlet, so
+    n_shells / v_gap is the time to the stationary state; 2 n_shells covers filling the empty
+    domain at speed v0. Measured for n_shells = 30, r0/dr = 3..5: block means of the outflow are
+    stationary after ~6000 steps; this rule gives 8160.
+    """
+    r_last = r0_over_dr + n_shells - 1.0
+    v_gap = max(epsilon * (gamma - 1.0 / r_last), 1e-3)
+    return int(2 * n_shells + math.ceil(n_shells / v_gap))
+
+
+def numba_seed(seed: int | np.random.SeedSequence) -> int:
+    """The 32-bit integer that seeds numba's generator for one run, derived via SeedSequence."""
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    return int(ss.generate_state(1, np.uint32)[0])
+
+
+def flowing_runs(outflow: np.ndarray, threshold: float = STOP_THRESHOLD) -> np.ndarray:
+    """Sizes (total outflow) of the maximal runs of steps with outflow > ``threshold``.
+
+    A quick summary helper (the avalanche analysis proper is :mod:`comparison.avalanches`). Runs
+    touching the first or last recorded step are censored and dropped.
+    """
+    x = np.asarray(outflow, dtype=float)
+    flowing = x > threshold
+    if x.size == 0:
+        return np.zeros(0)
+    edges = np.diff(np.concatenate(([0], flowing.view(np.int8), [0])))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1)
+    keep = (starts > 0) & (ends < x.size)
+    cs = np.concatenate(([0.0], np.cumsum(x)))
+    return (cs[ends] - cs[starts])[keep]
+
+
+@dataclass
+class ShellRun:
+    """Result of one run of the shell model.
+
+    outflow : float64[steps], particles leaving the exit per dt, one per recorded step.
+    inflow : float64[steps], particles entering the outermost shell per dt.
+    occupancy : float64[steps, n_shells+1] (cell 0 = exit half-disc) or None.
+    final_occupancy : occupancies after the last step.
+    geometry : :func:`shell_geometry` table.
+    params : every parameter of the run, resolved (JSON-serialisable).
+    balance_max : max over all steps (burn-in included) of |inflow - outflow - change of total|.
+    balance_total : the same balance summed over all steps.
+    """
+
+    outflow: np.ndarray
+    inflow: np.ndarray
+    occupancy: np.ndarray | None
+    final_occupancy: np.ndarray
+    geometry: pd.DataFrame
+    params: dict
+    balance_max: float
+    balance_total: float
+    total_in: float
+    total_out: float
+    initial_total: float
+
+    @property
+    def mean_outflow(self) -> float:
+        """Mean particles per step leaving through the exit."""
+        return float(self.outflow.mean()) if self.outflow.size else math.nan
+
+    @property
+    def flowed(self) -> bool:
+        """Whether anything left: at least half a particle in the whole record (else "no outflow")."""
+        return bool(self.outflow.sum() >= STOP_THRESHOLD)
+
+    @property
+    def relative_std(self) -> float:
+        """std/mean of the outflow (Fig. 2b); NaN for no outflow (:attr:`flowed` False), where the
+        ratio of the draining half-disc's geometric tail (eq. ``eleven``) would be meaningless."""
+        m = self.mean_outflow
+        return float(self.outflow.std() / m) if self.flowed and m > 0 else math.nan
+
+    def stopped_fraction(self, threshold: float = STOP_THRESHOLD) -> float:
+        """Fraction of recorded steps with stopped outflow, outflow <= threshold (Fig. 2c)."""
+        return float(np.mean(self.outflow <= threshold)) if self.outflow.size else math.nan
+
+    def occupancy_frame(self) -> pd.DataFrame:
+        """Occupancies as a long table with :data:`comparison.columns.SHELL_OCCUPANCY_COLUMNS`.
+
+        ``t`` is the number of steps done (dt = 1), counted from the start of the burn-in: the
+        occupancy after recorded step i (the step whose outflow is ``outflow[i]``) has
+        t = burn_in + i + 1.
+        """
+        if self.occupancy is None:
+            raise ValueError("record_occupancy: the run did not record occupancies; rerun with record_occupancy=True")
+        steps, ncell = self.occupancy.shape
+        burn = self.params["burn_in"]
+        g = self.geometry
+        return pd.DataFrame({
+            "t": np.repeat(np.arange(burn + 1, burn + steps + 1, dtype=float), ncell),
+            "shell": np.tile(g["shell"].to_numpy(), steps),
+            "r": np.tile(g["r"].to_numpy(), steps),
+            "n": self.occupancy.ravel(),
+            "area": np.tile(g["area"].to_numpy(), steps),
+        })
+
+
+def _resolve(r0_over_dr, steps, variant, beta, gamma, epsilon, q_in, n_shells, burn_in, f, p_shell,
+             binomial_n, inflow_rule, initial, coordination_noise, inflow, record_occupancy) -> dict:
+    """Validate every argument before any work; returns the resolved parameter dict."""
+    r0 = _check_number("r0_over_dr", r0_over_dr, 0.0, R0_MAX, lo_open=True)
+    steps = _check_number("steps", steps, 1, STEPS_MAX, integer=True)
+    variant = _check_choice("variant", variant, VARIANTS)
+    beta = _check_number("beta", beta, 0.0, 100.0)
+    gamma = _check_number("gamma", gamma, 0.0, 1.0e6)
+    epsilon = _check_number("epsilon", epsilon, 0.0, 1.0e6)
+    q_in = _check_number("q_in", q_in, 0.0, 1.0e12)
+    f = _check_number("f", f, 0.0, 1.0, lo_open=True)
+    p_shell = _check_choice("p_shell", p_shell, P_SHELLS)
+    binomial_n = _check_choice("binomial_n", binomial_n, BINOMIAL_N)
+    inflow_rule = _check_choice("inflow_rule", inflow_rule, INFLOW_RULES)
+    initial = _check_choice("initial", initial, INITIAL)
+    coordination_noise = _check_bool("coordination_noise", coordination_noise)
+    inflow = _check_bool("inflow", inflow)
+    record_occupancy = _check_bool("record_occupancy", record_occupancy)
+    if n_shells is None:
+        n_shells = default_n_shells(r0)
+    n_shells = _check_number("n_shells", n_shells, 1, N_SHELLS_MAX, integer=True)
+    if burn_in is None:
+        burn_in = default_burn_in(n_shells, r0, epsilon=epsilon, gamma=gamma)
+    burn_in = _check_number("burn_in", burn_in, 0, STEPS_MAX, integer=True)
+    if variant == "particles" and not coordination_noise:
+        raise ValueError("coordination_noise: False (the deterministic limit xi = 1) needs variant='paper'; "
+                         "the 'particles' variant is stochastic by construction")
+    if record_occupancy and steps * (n_shells + 1) > 5e8:
+        raise ValueError(f"record_occupancy: steps * (n_shells + 1) = {steps * (n_shells + 1):.3g} values; "
+                         "allowed: at most 5e8 (4 GB); record fewer steps")
+    return dict(r0_over_dr=r0, steps=steps, variant=variant, beta=beta, gamma=gamma, epsilon=epsilon,
+                q_in=q_in, n_shells=n_shells, burn_in=burn_in, f=f, p_shell=p_shell, binomial_n=binomial_n,
+                inflow_rule=inflow_rule, initial=initial, coordination_noise=coordination_noise,
+                inflow=inflow, record_occupancy=record_occupancy)
+
+
+def run(*, r0_over_dr: float, steps: int, seed: int | np.random.SeedSequence, variant: str = "paper",
+        beta: float = 3.0, gamma: float = 0.4, epsilon: float = 0.01, q_in: float = 4.0,
+        n_shells: int | None = None, burn_in: int | None = None, f: float = 1.0,
+        p_shell: str = "sending", binomial_n: str = "round", inflow_rule: str = "free_space",
+        initial: str = "empty", coordination_noise: bool = True, inflow: bool = True,
+        record_occupancy: bool = False, initial_occupancy: np.ndarray | None = None) -> ShellRun:
+    """Run the stochastic shell model (eqs. ``min``, ``eleven``) for ``burn_in + steps`` steps.
+
+    Parameters (shell units dr = dt = v0 = rho_max = 1; paper defaults for Fig. 2)
+    ----------
+    r0_over_dr : exit half-width r0/dr, in (0, 1e4].
+    steps : recorded steps (after the burn-in), >= 1.
+    seed : int >= 0 or a ``numpy.random.SeedSequence`` (e.g. a spawned ensemble member).
+    variant : ``"paper"`` (continuous occupancies, eq. ``min`` literally) or ``"particles"``
+        (integer occupancies, each candidate moves with probability p * free fraction).
+    beta, gamma, epsilon : the fit parameters of p(rho, r) (paper: 3, 2/5, 0.01).
+    q_in : inflow Q_in dt, particles per step into the outermost shell (paper: 4).
+    n_shells : number of shells besides the exit half-disc; default :func:`default_n_shells`.
+    burn_in : steps run before recording; default :func:`default_burn_in`.
+    f : opening-angle factor of A(r) = f pi r dr, in (0, 1].
+    p_shell : whose density and radius enter p, ``"sending"`` (default) or ``"receiving"``.
+    binomial_n : N of the binomial, ``"round"`` = max(1, round(N_sending)) or ``"stochastic"``.
+    inflow_rule : ``"free_space"`` (min(Q_in dt, free space)) or ``"eq_min"`` (q(r_last) min(Q_in dt, A)).
+    initial : ``"jammed"`` (every cell full: the queue has formed) or ``"empty"``.
+    coordination_noise : effect; False is the deterministic limit xi = 1 (no draws; ``paper`` only).
+    inflow : effect; False means no inflow at all (a draining queue).
+    record_occupancy : keep the occupancy of every cell after every recorded step.
+    initial_occupancy : optional float[n_shells+1] start state (overrides ``initial``); must lie in
+        [0, capacity] (integer-valued for ``particles``).
+    """
+    prm = _resolve(r0_over_dr, steps, variant, beta, gamma, epsilon, q_in, n_shells, burn_in, f, p_shell,
+                   binomial_n, inflow_rule, initial, coordination_noise, inflow, record_occupancy)
+    if not isinstance(seed, np.random.SeedSequence):
+        seed = _check_number("seed", seed, 0, 2**63 - 1, integer=True)
+        prm["seed"] = seed
+    else:
+        prm["seed"] = {"entropy": str(seed.entropy), "spawn_key": list(seed.spawn_key)}
+    nseed = numba_seed(seed)
+    geo = shell_geometry(prm["r0_over_dr"], prm["n_shells"], prm["f"])
+    ncell = prm["n_shells"] + 1
+    particles = prm["variant"] == "particles"
+    cap = geo["capacity"].to_numpy() if particles else geo["area"].to_numpy()
+    if initial_occupancy is not None:
+        x0 = np.asarray(initial_occupancy, dtype=float)
+        if x0.shape != (ncell,) or not np.all(np.isfinite(x0)) or np.any(x0 < 0) or np.any(x0 > cap * (1 + 1e-12)):
+            raise ValueError(f"initial_occupancy: expected {ncell} finite values in [0, capacity] "
+                             f"(capacity per cell from shell_geometry), got shape {x0.shape}")
+        if particles and not np.all(x0 == np.round(x0)):
+            raise ValueError("initial_occupancy: the 'particles' variant needs integer occupancies")
+        prm["initial"] = "given"
+    else:
+        x0 = cap.astype(float) if prm["initial"] == "jammed" else np.zeros(ncell)
+
+    radius = geo["r"].to_numpy()
+    limit = prm["epsilon"] * (prm["gamma"] - 1.0 / radius)
+    efrac = exit_fraction(prm["r0_over_dr"])
+    nsteps = prm["steps"]
+    outflow = np.zeros(nsteps)
+    inflow_arr = np.zeros(nsteps)
+    occ = np.zeros((nsteps, ncell)) if prm["record_occupancy"] else np.zeros((1, ncell))
+    diag = np.zeros(4)
+    rule = _k.INFLOW_FREE_SPACE if prm["inflow_rule"] == "free_space" else _k.INFLOW_EQ_MIN
+    which = _k.P_SENDING if prm["p_shell"] == "sending" else _k.P_RECEIVING
+    if particles:
+        count = np.round(x0).astype(np.int64)
+        _k.run_particles(count, cap.astype(np.int64), radius, limit, prm["beta"], efrac, prm["q_in"],
+                         prm["inflow"], rule, which, nseed, prm["burn_in"], nsteps, outflow, inflow_arr, occ,
+                         prm["record_occupancy"], diag)
+        final = count.astype(float)
+    else:
+        count = x0.copy()
+        _k.run_paper(count, geo["area"].to_numpy(), radius, limit, prm["beta"], efrac, prm["q_in"],
+                     prm["inflow"], rule, which, prm["binomial_n"] == "stochastic", prm["coordination_noise"],
+                     nseed, prm["burn_in"], nsteps, outflow, inflow_arr, occ, prm["record_occupancy"], diag)
+        final = count
+    return ShellRun(outflow=outflow, inflow=inflow_arr, occupancy=occ if prm["record_occupancy"] else None,
+                    final_occupancy=final, geometry=geo, params=prm, balance_max=float(diag[0]),
+                    balance_total=float(diag[1]), total_in=float(diag[2]), total_out=float(diag[3]),
+                    initial_total=float(x0.sum()))
+
+
+ENSEMBLE_COLUMNS = ("r0_over_dr", "member", "mean_outflow", "std_outflow", "relative_std", "stopped_fraction",
+                    "n_avalanches", "mean_avalanche", "balance_max", "steps")
+
+
+def member_seed(root: int, r0_over_dr: float, member: int) -> np.random.SeedSequence:
+    """Seed of ensemble member ``member`` at ``r0_over_dr``: SeedSequence(root, spawn_key=(round(1000 r0/dr), member)).
+
+    Keyed by the value of r0/dr (to 1e-3) and the member index, so a member's stream does not
+    depend on which other members or outlet sizes run, nor in which order.
+    """
+    return np.random.SeedSequence(root, spawn_key=(int(round(1000 * float(r0_over_dr))), int(member)))
+
+
+__all__.append("member_seed")
+
+
+def run_ensemble(*, r0_over_dr: float | Iterable[float], members: int, seed: int, steps: int,
+                 progress=None, threshold: float = STOP_THRESHOLD, **kwargs) -> pd.DataFrame:
+    """Run ``members`` seeds at each r0/dr; one row per run (columns :data:`ENSEMBLE_COLUMNS`).
+
+    Member i at r0/dr uses :func:`member_seed` ``(seed, r0/dr, i)``; ``kwargs`` go to :func:`run`
+    (same for every member). Columns: ``mean_outflow`` and ``std_outflow`` (particles per dt),
+    ``relative_std`` (std/mean, NaN if no outflow), ``stopped_fraction`` (outflow <= threshold),
+    ``n_avalanches`` and ``mean_avalanche`` (uncensored flowing runs, :func:`flowing_runs`),
+    ``balance_max`` (max per-step particle balance), ``steps``.
+    """
+    r0s = [r0_over_dr] if np.isscalar(r0_over_dr) else list(r0_over_dr)
+    members = _check_number("members", members, 1, 1_000_000, integer=True)
+    seed = _check_number("seed", seed, 0, 2**63 - 1, integer=True)
+    for r0 in r0s:
+        _check_number("r0_over_dr", r0, 0.0, R0_MAX, lo_open=True)
+    _check_number("threshold", threshold, 0.0, 1e12)
+    # validate the shared arguments once, before any work
+    _resolve(r0s[0], steps, kwargs.get("variant", "paper"), kwargs.get("beta", 3.0), kwargs.get("gamma", 0.4),
+             kwargs.get("epsilon", 0.01), kwargs.get("q_in", 4.0), kwargs.get("n_shells"), kwargs.get("burn_in"),
+             kwargs.get("f", 1.0), kwargs.get("p_shell", "sending"), kwargs.get("binomial_n", "round"),
+             kwargs.get("inflow_rule", "free_space"), kwargs.get("initial", "empty"),
+             kwargs.get("coordination_noise", True), kwargs.get("inflow", True), False)
+    kwargs.pop("record_occupancy", None)
+    rows = []
+    total = len(r0s) * members
+    for a, r0 in enumerate(r0s):
+        for i in range(members):
+            res = run(r0_over_dr=r0, steps=steps, seed=member_seed(seed, r0, i), **kwargs)
+            sizes = flowing_runs(res.outflow, threshold)
+            rows.append((float(r0), i, res.mean_outflow, float(res.outflow.std()), res.relative_std,
+                         res.stopped_fraction(threshold), int(sizes.size),
+                         float(sizes.mean()) if sizes.size else math.nan, res.balance_max, steps))
+            if progress is not None:
+                progress((a * members + i + 1) / total, f"shell ensemble r0/dr={r0:g} member {i}")
+    return pd.DataFrame(rows, columns=list(ENSEMBLE_COLUMNS))

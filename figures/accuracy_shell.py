@@ -1,0 +1,65 @@
+"""What accuracy costs in the shell model: CI width versus steps and wall time, and the
+deterministic limit's L1 error against the continuum profile versus dr and wall time."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.ticker import NullFormatter
+
+__all__ = ["draw_accuracy_shell"]
+
+
+def draw_accuracy_shell(ci: pd.DataFrame, conv: pd.DataFrame, path: str | Path) -> Path:
+    """Three panels, saved as PNG (dpi 150).
+
+    ci : :func:`comparison.study_shell.ci_versus_steps` rows (``steps``, ``wall_s``, ``ci_outflow``,
+        ``naive_ci_outflow``, ``mean_outflow``, ``mean_avalanche``, ``ci_avalanche``, ``ci_avalanche_geom``).
+    conv : :func:`comparison.study_shell.continuum_limit` rows (``dr``, ``l1``, ``wall_s``).
+    """
+    g = ci.groupby("steps").mean(numeric_only=True).reset_index()
+    fig, axes = plt.subplots(1, 3, figsize=(15.0, 4.3), constrained_layout=True)
+    series = [
+        ("ci_outflow", "mean_outflow", "o-", "C0", "mean outflow, batch means (20 batches)"),
+        ("naive_ci_outflow", "mean_outflow", "s--", "C0", "mean outflow, naive iid interval"),
+        ("ci_avalanche", "mean_avalanche", "^-", "C1", "mean avalanche size, batch means"),
+        ("ci_avalanche_geom", "mean_avalanche", "v--", "C1", "mean avalanche size, geometric CI (iid)"),
+    ]
+    for ax, xcol, xlabel in [(axes[0], "steps", r"recorded time steps $\Delta t$ ($r_0 = 5\,\Delta r$)"),
+                             (axes[1], "wall_s", "wall time per run (s, one core, burn-in included)")]:
+        for col, mcol, fmt, c, lab in series:
+            ax.loglog(g[xcol], g[col] / g[mcol], fmt, color=c, label=lab, alpha=0.55 if "--" in fmt else 1.0)
+        if xcol == "steps":
+            rel = g["ci_outflow"] / g["mean_outflow"]
+            ax.loglog(g["steps"], rel.iloc[-1] * np.sqrt(g["steps"].iloc[-1] / g["steps"]), ":", color="k", lw=1,
+                      label=r"$\propto$ steps$^{-1/2}$")
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("relative 95 % CI half-width")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left")
+    axes[0].set_title("statistical accuracy vs simulated steps", fontsize=9)
+    axes[1].set_title("statistical accuracy vs wall time", fontsize=9)
+
+    ax = axes[2]
+    ax.loglog(conv["dr"], conv["l1"], "o-", color="C2", label=r"L1 error vs $\rho_-(r, Q_{in})$ ($\xi = 1$)")
+    ax.loglog(conv["dr"], conv["l1"].iloc[0] * conv["dr"] / conv["dr"].iloc[0], ":", color="k", lw=1,
+              label=r"$\propto \Delta r$")
+    ax.set_xlabel(r"shell thickness $\Delta r$ (units of $r_{crit}(Q_{in})$)")
+    ax.set_ylabel(r"L1 error $\sum_k |\rho_k - \rho_-(r_k)|\,\Delta r$ (units of $\rho_{max} r_{crit}$)")
+    ax.invert_xaxis()
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.grid(True, which="both", alpha=0.3)
+    for _, row in conv.iterrows():
+        ax.annotate(f"{row['wall_s'] * 1e3:.1f} ms", (row["dr"], row["l1"]), textcoords="offset points",
+                    xytext=(4, 4), fontsize=7)
+    ax.legend(fontsize=7)
+    ax.set_title("deterministic limit vs continuum (labels: wall time)", fontsize=9)
+    path = Path(path)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path

@@ -1,0 +1,87 @@
+"""Fig. 2 of Helbing et al. (2006) from the stochastic shell model: (a) avalanche sizes, (b) std/mean
+of the outflow and (c) fraction of stopped steps versus r0/dr."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+__all__ = ["draw_fig2"]
+
+_VARIANT_LABEL = {"paper": "paper (continuous N)", "particles": "particles (integer N)"}
+_COLORS = {"paper": "C0", "particles": "C3"}
+
+
+def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataFrame, path: str | Path, *,
+              r0_fig2a: float = 5.0, r_crit_qin: float | None = None, gamma: float = 0.4,
+              tail_fits: Mapping[str, object] | None = None) -> Path:
+    """Draw the three panels and save a PNG (dpi 150).
+
+    sizes : columns ``variant``, ``size``, ``count``, ``expected``, ``band_lo``, ``band_hi`` (one row per
+        integer size; ``expected`` and the band are n times the fitted geometric pmf).
+    fits : variant -> :class:`comparison.stats.GeometricFit` (``mean``, ``ci``, ``p_value``).
+    regimes : :func:`comparison.study_shell.summarize_regimes` table.
+    tail_fits : optional variant -> GeometricFit of the tail s >= s_min, drawn dashed.
+    """
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.0), constrained_layout=True)
+    ax = axes[0]
+    for v, d in sizes.groupby("variant", sort=False):
+        c = _COLORS.get(v, "C2")
+        f = fits[v]
+        nz = d["count"] > 0
+        ax.plot(d["size"][nz], d["count"][nz], "o", ms=3.5, color=c,
+                label=f"{_VARIANT_LABEL.get(v, v)}: {f.n} avalanches")
+        ax.plot(d["size"], d["expected"], "-", color=c, lw=1.2,
+                label=f"geometric fit, mean {f.mean:.2f} [{f.ci[0]:.2f}, {f.ci[1]:.2f}], KS p = {f.p_value:.2f}")
+        ax.fill_between(d["size"], d["band_lo"], d["band_hi"], color=c, alpha=0.25, lw=0)
+        if tail_fits and v in tail_fits:
+            t = tail_fits[v]
+            s = d["size"].to_numpy()
+            s = s[s >= t.s_min]
+            ax.plot(s, t.n * t.pmf(s), "--", color=c, lw=1.0,
+                    label=rf"tail fit $s \geq {t.s_min}$: mean {t.mean:.2f}, KS p = {t.p_value:.2f}")
+    ax.set_yscale("log")
+    ax.set_ylim(bottom=0.5)
+    ax.set_xlabel("avalanche size $s$ (particles between two stopped steps)")
+    ax.set_ylabel("number of avalanches of size $s$")
+    ax.set_title(f"(a) avalanche sizes, $r_0 = {r0_fig2a:g}\\,\\Delta r$", fontsize=10)
+    ax.legend(fontsize=7)
+    ax.grid(True, alpha=0.3)
+
+    for ax, col, ylabel, title in [
+        (axes[1], "relative_std", "std / mean of the outflow per $\\Delta t$", "(b) relative fluctuation of the outflow"),
+        (axes[2], "stopped_fraction", "fraction of time steps $\\Delta t$ with stopped outflow",
+         "(c) stopped outflow"),
+    ]:
+        for (v, n), d in regimes.groupby(["variant", "n_shells"], sort=False):
+            c = _COLORS.get(v, "C2")
+            ls = "-" if n == 0 else "--"
+            lab = f"{_VARIANT_LABEL.get(v, v)}, {'30' if n == 0 else n} shells"
+            ax.errorbar(d["r0_over_dr"], d[col], yerr=d[col + "_se"], fmt="o", ls=ls, ms=3.5, lw=1.1,
+                        capsize=2, color=c, label=lab, alpha=0.9 if n == 0 else 0.6)
+            if col == "relative_std":
+                none = d["members_flowing"] == 0
+                if none.any():
+                    ax.plot(d["r0_over_dr"][none], np.zeros(int(none.sum())), "x", color=c, ms=6,
+                            label=f"{_VARIANT_LABEL.get(v, v)}: no outflow" if n == 0 else None)
+        ax.axvline(1.0 / gamma, color="k", ls=":", lw=1)
+        ax.text(1.0 / gamma, 0.98, " $1/\\gamma = 2.5$", transform=ax.get_xaxis_transform(), fontsize=8, va="top")
+        if r_crit_qin is not None:
+            ax.axvline(r_crit_qin, color="0.4", ls="-.", lw=1)
+            ax.text(r_crit_qin, 0.45 if col == "relative_std" else 0.12, " $r_{crit}(Q_{in})$",
+                    transform=ax.get_xaxis_transform(), fontsize=8, va="top")
+        ax.set_xlabel("exit half-width $r_0 / \\Delta r$")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right" if col == "relative_std" else "center right")
+    path = Path(path)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
