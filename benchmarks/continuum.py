@@ -1,0 +1,117 @@
+"""Continuum benchmarks (timings live here, never in tests).
+
+    python benchmarks/continuum.py               # cell-updates/s, 1e3..1e6 cells, every scheme
+    python benchmarks/continuum.py --accuracy    # full-scale accuracy-vs-cost study -> DIR
+
+Throughput: first-order Godunov (Greenshields closed form and the tabulated Weidmann path),
+the well-balanced schemes (first order, and second order with SSP-RK2) and MUSCL + SSP-RK2/RK3, each as cell-updates per second of wall time
+(one update = one cell advanced by one full time step, all RK stages included), and the ratio
+against a plain numpy vectorised Godunov step measured in the same process. numba is warmed up
+first; each figure is the best of 3 repeats.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import continuum as C  # noqa: E402
+from continuum import kernels as K  # noqa: E402
+from continuum.solver import _Stepper  # noqa: E402
+
+
+def _steps_for(n: int) -> int:
+    return max(20, int(2e8 // n) // 10)  # ~2e7 cell-updates per timing
+
+
+def numpy_rate(n: int) -> float:
+    g = C.Grid.polar(1.0, 10.0, n)
+    rho = np.full(n, 0.2)
+    dt = C.time_step(g, C.greenshields(), C.Scheme())
+    inv_A = 1 / g.areas
+    steps = max(5, int(2e7 // n) // 10)
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            K.numpy_godunov_step(rho, g.widths, inv_A, dt, 0.2)
+        best = min(best, time.perf_counter() - t0)
+    return n * steps / best
+
+
+def kernel_rate(n: int, fd, scheme: C.Scheme) -> float:
+    g = C.Grid.polar(1.0, 10.0, n)
+    rho = np.full(n, 0.2 * fd.rho_max)
+    st = _Stepper(g, fd, C.InflowDensity(0.2 * fd.rho_max), C.FreeExit(), scheme)
+    dt = C.time_step(g, fd, scheme)
+    steps = _steps_for(n) // (4 if scheme.name != "godunov" else 1)
+    st.advance(rho, dt, 2)
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        st.advance(rho, dt, steps)
+        best = min(best, time.perf_counter() - t0)
+    return n * steps / best
+
+
+def throughput() -> None:
+    C.warmup()
+    gs, wd = C.greenshields(), C.weidmann()
+    cases = [
+        ("godunov (greenshields)", gs, C.Scheme("godunov")),
+        ("godunov (weidmann, tabulated)", wd, C.Scheme("godunov")),
+        ("wb (greenshields)", gs, C.Scheme("wb")),
+        ("muscl-mc-rk2", gs, C.Scheme("muscl", limiter="mc", rk=2)),
+        ("muscl-mc-rk3", gs, C.Scheme("muscl", limiter="mc", rk=3)),
+        ("wb2-mc-rk2", gs, C.Scheme("wb2", limiter="mc", rk=2)),
+    ]
+    print(f"{'N':>9} {'numpy godunov':>14} " + " ".join(f"{c[0]:>30}" for c in cases))
+    for n in (1_000, 10_000, 100_000, 1_000_000):
+        base = numpy_rate(n)
+        rates = [kernel_rate(n, fd, sc) for _, fd, sc in cases]
+        print(f"{n:>9} {base / 1e6:>11.1f} M/s " +
+              " ".join(f"{r / 1e6:>14.1f} M/s ({r / base:>6.1f}x)" for r in rates), flush=True)
+    print("M/s = 1e6 cell-updates per second (full time steps); ratio against numpy godunov at the same N")
+
+
+def accuracy(out: Path, scale: str) -> None:
+    import comparison.study_continuum as S
+    from comparison.progress import Progress
+    from comparison.report import markdown_table
+    from figures.accuracy_continuum import draw_accuracy
+
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    table = S.accuracy_table(scale, progress=Progress("accuracy"))
+    table.to_csv(out / "accuracy_continuum.csv", index=False)
+    orders = S.observed_orders(table)
+    cheap = (S.cheapest(table, "steady", [1e-4, 1e-5, 1e-6, 1e-7]),
+             S.cheapest(table, "shock", [3e-3, 1e-3, 3e-4, 1e-4]),
+             S.cheapest(table, "transient", [1e-4, 1e-5, 1e-6, 1e-7]))
+    draw_accuracy(table, out / "accuracy_continuum.png")
+    print(markdown_table(table))
+    print(markdown_table(orders))
+    for c in cheap:
+        print(markdown_table(c))
+    print(f"wall time {time.perf_counter() - t0:.1f} s; files in {out}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--accuracy", action="store_true", help="run the accuracy-vs-cost study instead")
+    ap.add_argument("--scale", default="full", choices=("quick", "full"))
+    ap.add_argument("--out", type=Path, default=Path("bench_out/continuum"))
+    a = ap.parse_args()
+    if a.accuracy:
+        accuracy(a.out, a.scale)
+    else:
+        throughput()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,361 @@
+"""Scene adapter for the continuum model: ``SCHEMA`` and ``run(config, *, seed, progress)``.
+
+Tables returned by :func:`run`:
+
+- ``profile``: columns ``t``, ``r``, ``rho`` (cell centres; one block per profile time);
+- ``stationary``: ``r``, ``rho_free`` (rho_-(r, Q_in)), ``rho_jammed`` (rho_+(r, Q_out)) on 401
+  radii (NaN where no stationary state exists) -- the asymptotic curves of Fig. 1;
+- ``history``: ``t``, ``mass``, ``inflow``, ``outflow``, ``flux_in``, ``flux_out``,
+  ``mass_balance`` per output time;
+- ``shock`` (initial.profile = "step" only): ``t``, ``R_numerical``, ``R_theory`` (shock
+  equation; NaN unless polar Greenshields), ``error_over_dr``.
+
+The model is deterministic: ``seed`` is accepted and ignored.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+import continuum as C
+from comparison.scene import Field, RunResult, Schema
+
+__all__ = ["SCHEMA", "run", "build", "shock_location"]
+
+EFFECTS = {
+    "geometric_source": "the merging term -rho V / r of eq. cont (hopper of opening f pi r); off: planar 1D LWR "
+                        "on [r0, r_in] (a kernel path without widths; flows per unit width)",
+    "inflow": "inflow at r_in (flow.Q_in or flow.rho_in, ghost cell entering through its demand); off: closed "
+              "inlet, no inflow computed",
+    "capacity_exit": "capacity-limited exit F_0 = min(w_0 D(rho_0), Q_out) with exit.Q_out; off: the exit of "
+                     "exit.floating (free, zero_gradient or closed)",
+}
+
+SECTIONS = {
+    "geometry": {
+        "r0": Field(float, 2.0, lo=0.0, hi=1e6, doc="exit radius r0 (half exit width), length units"),
+        "r_in": Field(float, 12.0, lo=0.0, hi=1e6, lo_open=True, doc="inlet radius r_in > r0"),
+        "f": Field(float, 1.0, lo=0.0, hi=1.0, lo_open=True, doc="opening factor f (f = 1: half circle)"),
+    },
+    "fundamental": {
+        "relation": Field(str, "greenshields", choices=("greenshields", "weidmann"),
+                          doc="velocity-density relation: eq. velocity, or Weidmann (1993)"),
+        "v0": Field(float, None, lo=0.0, lo_open=True, hi=1e6,
+                    doc="free speed; unset: 1 (greenshields) or 1.34 (weidmann)"),
+        "rho_max": Field(float, None, lo=0.0, lo_open=True, hi=1e6,
+                         doc="jam density; unset: 1 (greenshields) or 5.4 (weidmann)"),
+        "gamma": Field(float, 1.913, lo=0.0, lo_open=True, hi=1e6, doc="Weidmann gamma (density units)"),
+    },
+    "grid": {
+        "n_cells": Field(int, 400, lo=3, hi=10_000_000, doc="number of cells on [r0, r_in]"),
+        "stretch": Field(float, 1.0, lo=0.5, hi=2.0,
+                         doc="ratio of successive cell sizes (1: uniform; > 1: fine cells at the exit)"),
+    },
+    "flow": {
+        "given": Field(str, "Q_in", choices=("Q_in", "rho_in"),
+                       doc="which key sets the inflow: Q_in (then rho_in = rho_-(r_in, Q_in)) or rho_in"),
+        "Q_in": Field(float, None, lo=0.0, hi=1e6, doc="overall inflow Q_in (per unit width if planar)"),
+        "rho_in": Field(float, None, lo=0.0, hi=1e6, doc="inflow density at r_in, <= rho_max"),
+    },
+    "exit": {
+        "floating": Field(str, "free", choices=("free", "zero_gradient", "closed"),
+                          doc="exit without capacity_exit: free F0 = w0 D(rho0), zero-gradient ghost, or closed"),
+        "Q_out": Field(float, None, lo=0.0, hi=1e6,
+                       doc="capacity of the exit (capacity_exit); unset: min(2 r0 q_max, f pi r0 q_max)"),
+    },
+    "initial": {
+        "profile": Field(str, "stationary_free", choices=("stationary_free", "hump", "step", "uniform"),
+                         doc="initial data: rho_-(r, Q_in); rho_- plus a Gaussian hump; step rho_+(Q_out) "
+                             "below step_R0 and rho_-(Q_in) above; or a constant"),
+        "rho": Field(float, 0.0, lo=0.0, hi=1e6, doc="density of the uniform profile, <= rho_max"),
+        "hump_amplitude": Field(float, 0.2, lo=0.0, hi=1e6, doc="hump height (result clipped to [0, rho_max])"),
+        "hump_centre": Field(float, None, lo=0.0, hi=1e6, doc="hump centre radius; unset: (r0 + r_in)/2"),
+        "hump_width": Field(float, 0.8, lo=0.0, hi=1e6, lo_open=True, doc="hump standard deviation (length)"),
+        "step_R0": Field(float, None, lo=0.0, hi=1e6, doc="initial shock position R0 in (r0, r_in) for profile = step"),
+    },
+    "solver": {
+        "scheme": Field(str, "godunov", choices=("godunov", "muscl", "wb", "wb2"),
+                        doc="first-order Godunov, second-order MUSCL + SSP-RK, well-balanced first order, or "
+                            "well-balanced second order"),
+        "limiter": Field(str, "mc", choices=("minmod", "mc", "vanleer"), doc="slope limiter (muscl, wb2)"),
+        "rk": Field(int, 2, lo=2, hi=3, doc="SSP Runge-Kutta order (muscl, wb2)"),
+        "cfl": Field(float, None, lo=0.0, lo_open=True, hi=1.0,
+                     doc="CFL number of the area-aware step; <= 0.5 for muscl, wb2; unset: 0.9 (0.45)"),
+    },
+    "output": {
+        "t_end": Field(float, 40.0, lo=0.0, lo_open=True, hi=1e7, doc="final time"),
+        "profile_times": Field(list, None, lo=0.0, hi=1e7,
+                               doc="times of the profile table (<= t_end); unset: n_profiles equally spaced"),
+        "n_profiles": Field(int, 6, lo=2, hi=1000, doc="number of equally spaced profile times incl. 0, t_end"),
+        "n_shock_times": Field(int, 81, lo=2, hi=100_000, doc="times of the shock table (profile = step)"),
+    },
+}
+
+
+def _fd(cfg) -> C.FundamentalDiagram:
+    fsec = cfg["fundamental"]
+    if fsec["relation"] == "greenshields":
+        return C.greenshields(v0=fsec["v0"] or 1.0, rho_max=fsec["rho_max"] or 1.0)
+    return C.weidmann(v0=fsec["v0"] or 1.34, gamma=fsec["gamma"], rho_max=fsec["rho_max"] or 5.4)
+
+
+def _polar(cfg) -> bool:
+    return "geometric_source" in cfg["effects"]
+
+
+def _width(cfg, r: float) -> float:
+    return cfg["geometry"]["f"] * math.pi * r if _polar(cfg) else 1.0
+
+
+def _q_in(cfg, fd) -> float | None:
+    """Overall inflow (per unit width if planar) from flow.Q_in or flow.rho_in."""
+    fl = cfg["flow"]
+    if fl["given"] == "Q_in":
+        return fl["Q_in"]
+    if fl["rho_in"] is not None:
+        return _width(cfg, cfg["geometry"]["r_in"]) * float(fd.q(fl["rho_in"]))
+    return None
+
+
+def _q_out(cfg, fd) -> float:
+    """Largest outflow the exit allows (used for rho_+ and the shock law)."""
+    r0 = cfg["geometry"]["r0"]
+    if "capacity_exit" in cfg["effects"]:
+        q = cfg["exit"]["Q_out"]
+        if q is None:
+            q = min(2 * r0 * fd.q_max, _width(cfg, r0) * fd.q_max) if _polar(cfg) else fd.q_max
+        return q
+    if cfg["exit"]["floating"] == "closed":
+        return 0.0
+    return _width(cfg, r0) * fd.q_max
+
+
+def _check(cfg) -> list[str]:
+    out = []
+    g, fl, ini, so = cfg["geometry"], cfg["flow"], cfg["initial"], cfg["solver"]
+    if g["r_in"] <= g["r0"]:
+        out.append(f"geometry.r_in ({g['r_in']:g}) must be > geometry.r0 ({g['r0']:g})")
+        return out
+    try:
+        fd = _fd(cfg)
+    except ValueError as exc:
+        return [f"fundamental: {exc}"]
+    if fl["rho_in"] is not None and fl["rho_in"] > fd.rho_max:
+        out.append(f"flow.rho_in ({fl['rho_in']:g}) must be in [0, rho_max={fd.rho_max:g}]")
+    needs_q = "inflow" in cfg["effects"] or ini["profile"] in ("stationary_free", "hump", "step")
+    key = fl["given"]
+    if needs_q and fl[key] is None:
+        out.append(f"flow.{key} is required (flow.given = {key!r}; needed by effect inflow or initial.profile "
+                   f"{ini['profile']!r})")
+    if key == "Q_in" and fl["Q_in"] is not None:
+        cap = _width(cfg, g["r_in"]) * fd.q_max
+        if fl["Q_in"] > cap:
+            out.append(f"flow.Q_in ({fl['Q_in']:g}) must be in [0, {cap:g}] (= w(r_in) q_max: no free-flow state "
+                       "at r_in above it; r_in must be >= r_crit(Q_in))")
+    if ini["rho"] > fd.rho_max:
+        out.append(f"initial.rho ({ini['rho']:g}) must be in [0, rho_max={fd.rho_max:g}]")
+    if ini["profile"] == "step":
+        R0 = ini["step_R0"]
+        if R0 is None or not g["r0"] < R0 < g["r_in"]:
+            out.append(f"initial.step_R0 must be in (geometry.r0={g['r0']:g}, geometry.r_in={g['r_in']:g}) for "
+                       f"profile 'step', got {R0!r}")
+        elif _polar(cfg) and not out:
+            qo = _q_out(cfg, fd)
+            rc = qo / (g["f"] * math.pi * fd.q_max)
+            if rc > g["r0"]:
+                out.append(f"exit.Q_out ({qo:g}): rho_+(r, Q_out) does not exist below r_crit(Q_out) = {rc:g} > "
+                           f"geometry.r0; Q_out must be <= {g['f'] * math.pi * g['r0'] * fd.q_max:g}")
+    if ini["hump_centre"] is not None and not g["r0"] <= ini["hump_centre"] <= g["r_in"]:
+        out.append(f"initial.hump_centre ({ini['hump_centre']:g}) must be in [geometry.r0, geometry.r_in]")
+    if so["cfl"] is not None and so["scheme"] in ("muscl", "wb2") and so["cfl"] > 0.5:
+        out.append(f"solver.cfl ({so['cfl']:g}) must be in (0, 0.5] for scheme {so['scheme']!r}")
+    pt = cfg["output"]["profile_times"]
+    if pt is not None and (len(pt) == 0 or max(pt) > cfg["output"]["t_end"]):
+        out.append(f"output.profile_times must be a non-empty list of times in [0, output.t_end="
+                   f"{cfg['output']['t_end']:g}]")
+    return out
+
+
+SCHEMA = Schema(
+    model="continuum",
+    sections=SECTIONS,
+    effects=EFFECTS,
+    default_effects=("geometric_source", "inflow"),
+    check=_check,
+    doc="Finite-volume solution of the polar continuity equation (eq. cont) with a velocity-density relation "
+        "(eq. velocity or Weidmann); see docs/continuum.md.",
+)
+
+
+def _initial(cfg, fd, grid, Q_in, Q_out) -> np.ndarray:
+    ini = cfg["initial"]
+    r = grid.centres
+    f = cfg["geometry"]["f"]
+    polar = _polar(cfg)
+
+    def free():
+        if polar:
+            rho = fd.rho_stationary(r, Q_in, "free", f=f)
+        else:
+            rho = np.full(r.size, float(fd.rho_of_q(Q_in, "free")))
+        # below r_crit(Q_in) there is no free state: use rho_c (the capacity state) there
+        return np.where(np.isnan(rho), fd.rho_c, rho)
+
+    if ini["profile"] == "uniform":
+        return np.full(r.size, ini["rho"])
+    if ini["profile"] == "stationary_free":
+        return free()
+    if ini["profile"] == "hump":
+        c = ini["hump_centre"] if ini["hump_centre"] is not None else 0.5 * (grid.r0 + grid.r_in)
+        rho = free() + ini["hump_amplitude"] * np.exp(-0.5 * ((r - c) / ini["hump_width"]) ** 2)
+        return np.clip(rho, 0.0, fd.rho_max)
+    # step: rho_+(r, Q_out) below R0, rho_-(r, Q_in) above
+    if polar:
+        jam = fd.rho_stationary(r, Q_out, "jammed", f=f)
+    else:
+        jam = np.full(r.size, float(fd.rho_of_q(Q_out, "jammed")))
+    jam = np.where(np.isnan(jam), fd.rho_c, jam)
+    R0 = ini["step_R0"]
+    rho = np.where(r < R0, jam, free())
+    # the cell cut by R0 gets the length-weighted mix, so the initial shock sits exactly at R0
+    k = int(np.searchsorted(grid.faces, R0)) - 1
+    if 0 <= k < grid.n_cells:
+        phi = (R0 - grid.faces[k]) / grid.dr[k]
+        rho[k] = phi * jam[k] + (1.0 - phi) * free()[k]
+    return rho
+
+
+def build(cfg) -> dict:
+    """Objects of a validated configuration: grid, fd, rho0, inlet, exit, scheme, Q_in, Q_out."""
+    fd = _fd(cfg)
+    g = cfg["geometry"]
+    if _polar(cfg):
+        grid = C.Grid.polar(g["r0"], g["r_in"], cfg["grid"]["n_cells"], f=g["f"], stretch=cfg["grid"]["stretch"])
+    else:
+        grid = C.Grid.planar(g["r0"], g["r_in"], cfg["grid"]["n_cells"], stretch=cfg["grid"]["stretch"])
+    Q_in = _q_in(cfg, fd)
+    Q_out = _q_out(cfg, fd)
+    if "inflow" in cfg["effects"]:
+        fl = cfg["flow"]
+        inlet = C.InflowRate(fl["Q_in"]) if fl["given"] == "Q_in" else C.InflowDensity(fl["rho_in"])
+    else:
+        inlet = C.ClosedInlet()
+    if "capacity_exit" in cfg["effects"]:
+        exit_ = C.CapacityExit(Q_out)
+    else:
+        exit_ = {"free": C.FreeExit(), "zero_gradient": C.ZeroGradientExit(),
+                 "closed": C.ClosedExit()}[cfg["exit"]["floating"]]
+    so = cfg["solver"]
+    scheme = C.Scheme(so["scheme"], limiter=so["limiter"], rk=so["rk"], cfl=so["cfl"])
+    rho0 = _initial(cfg, fd, grid, Q_in, Q_out)
+    return dict(grid=grid, fd=fd, rho0=rho0, inlet=inlet, exit=exit_, scheme=scheme, Q_in=Q_in, Q_out=Q_out)
+
+
+def shock_location(grid: C.Grid, rho: np.ndarray, rho_free: np.ndarray, rho_jam: np.ndarray,
+                   window: int = 8) -> float:
+    """Sub-cell shock position from a profile (volume-of-fluid estimate).
+
+    The jammed fraction phi_i = clip((rho_i - rho_free_i)/(rho_jam_i - rho_free_i), 0, 1) is
+    summed over +-``window`` cells around the upstream-most cell with phi >= 1/2:
+    R = r_{lo-1/2} + sum phi_i dr_i. For a sharp shock this is exact; smearing by the scheme
+    conserves the jammed length, so the estimate is insensitive to it. NaN if no cell is jammed.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        phi = np.clip((rho - rho_free) / (rho_jam - rho_free), 0.0, 1.0)
+    phi = np.where(np.isfinite(phi), phi, 0.0)
+    jam = np.nonzero(phi >= 0.5)[0]
+    if jam.size == 0:
+        return float("nan")
+    k = int(jam[-1])
+    lo, hi = max(k - window, 0), min(k + window + 1, rho.size)
+    return float(grid.faces[lo] + np.sum(phi[lo:hi] * grid.dr[lo:hi]))
+
+
+def _stationary_table(cfg, fd, Q_in, Q_out) -> pd.DataFrame:
+    g = cfg["geometry"]
+    r = np.linspace(g["r0"], g["r_in"], 401)
+    if _polar(cfg):
+        free = fd.rho_stationary(r, Q_in, "free", f=g["f"]) if Q_in is not None else np.full(r.size, np.nan)
+        jam = fd.rho_stationary(r, Q_out, "jammed", f=g["f"])
+    else:
+        free = np.full(r.size, float(fd.rho_of_q(Q_in, "free")) if Q_in is not None else np.nan)
+        jam = np.full(r.size, float(fd.rho_of_q(Q_out, "jammed")))
+    return pd.DataFrame({"r": r, "rho_free": free, "rho_jammed": jam})
+
+
+def _free_cell_averages(cfg, fd, grid, Q_in) -> np.ndarray:
+    """Exact area-weighted cell averages of rho_-(r, Q_in) (Gauss-Legendre, 8 nodes per cell)."""
+    if not _polar(cfg):
+        return np.full(grid.n_cells, float(fd.rho_of_q(Q_in, "free")))
+    x, w = np.polynomial.legendre.leggauss(8)
+    a, b = grid.faces[:-1, None], grid.faces[1:, None]
+    r = 0.5 * (a + b) + 0.5 * (b - a) * x[None, :]
+    rho = fd.rho_stationary(r, Q_in, "free", f=cfg["geometry"]["f"])
+    return np.sum(w * r * rho, axis=1) / np.sum(w * r, axis=1)
+
+
+def run(config: dict, *, seed: int, progress) -> RunResult:
+    """Run a validated continuum scene (deterministic; ``seed`` is ignored)."""
+    b = build(config)
+    grid, fd = b["grid"], b["fd"]
+    out = config["output"]
+    t_end = out["t_end"]
+    pt = out["profile_times"]
+    profile_times = np.unique(np.asarray(pt if pt is not None else np.linspace(0.0, t_end, out["n_profiles"])))
+    step = config["initial"]["profile"] == "step"
+    shock_times = np.linspace(0.0, t_end, out["n_shock_times"]) if step else np.array([])
+    times = np.unique(np.concatenate([profile_times, shock_times, [t_end]]))
+    sol = C.solve(grid, fd, b["rho0"], times, inlet=b["inlet"], exit=b["exit"], scheme=b["scheme"],
+                  progress=progress)
+    prof = sol.profiles
+    d = sol.diagnostics
+    summary = {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in d.as_dict().items()}
+    summary.update(n_cells=grid.n_cells, dr_min=float(grid.dr.min()), dr_max=float(grid.dr.max()),
+                   Q_in=b["Q_in"], Q_out=b["Q_out"], rho_in=None)
+    if b["Q_in"] is not None:
+        summary["rho_in"] = float(fd.rho_of_q(b["Q_in"] / _width(config, grid.r_in), "free"))
+    Q_in = b["Q_in"]
+    tables = {"profile": prof[np.isin(prof["t"].to_numpy(), profile_times)].reset_index(drop=True),
+              "stationary": _stationary_table(config, fd, Q_in, b["Q_out"]),
+              "history": d.history}
+    if Q_in is not None and not step:
+        ex = _free_cell_averages(config, fd, grid, Q_in)
+        if np.all(np.isfinite(ex)):
+            err = np.abs(sol.rho - ex)
+            summary["L1_error_free"] = float(np.sum(err * grid.dr) / (grid.r_in - grid.r0))
+            summary["Linf_error_free"] = float(np.max(err))
+        else:
+            summary["L1_error_free"] = None  # r0 < r_crit(Q_in): no stationary free flow
+    if step:
+        g = config["geometry"]
+        r = grid.centres
+        if _polar(config):
+            free = fd.rho_stationary(r, Q_in, "free", f=g["f"])
+            jam = fd.rho_stationary(r, b["Q_out"], "jammed", f=g["f"])
+        else:
+            free = np.full(r.size, float(fd.rho_of_q(Q_in, "free")))
+            jam = np.full(r.size, float(fd.rho_of_q(b["Q_out"], "jammed")))
+        # below r_crit(Q_in) there is no free state; the initial data use rho_c there (see _initial)
+        free = np.where(np.isnan(free), fd.rho_c, free)
+        R_num = np.array([shock_location(grid, prof.loc[prof["t"] == t, "rho"].to_numpy(), free, jam)
+                          for t in shock_times])
+        R_th = np.full(shock_times.size, np.nan)
+        if _polar(config) and fd.name == "greenshields":
+            try:
+                R_th = C.shock_position(shock_times, config["initial"]["step_R0"], Q_in, b["Q_out"],
+                                        v0=fd.v0, rho_max=fd.rho_max, f=g["f"])
+            except ValueError:
+                pass
+            # beyond the inlet the law no longer applies (the queue throttles the inflow)
+            R_th = np.where(R_th < grid.r_in, R_th, np.nan)
+        dr_loc = np.interp(np.nan_to_num(R_num, nan=grid.r0), r, grid.dr)
+        shock = pd.DataFrame({"t": shock_times, "R_numerical": R_num, "R_theory": R_th,
+                              "error_over_dr": np.abs(R_num - R_th) / dr_loc})
+        tables["shock"] = shock
+        e = shock["error_over_dr"].to_numpy()
+        summary["shock_error_max_over_dr"] = float(np.nanmax(e)) if np.any(np.isfinite(e)) else None
+        summary["R_final_numerical"] = float(R_num[-1])
+        summary["R_final_theory"] = float(R_th[-1]) if np.isfinite(R_th[-1]) else None
+    return RunResult(summary=summary, tables=tables)

@@ -1,0 +1,451 @@
+"""Compiled (numba) finite-volume kernels for eq. ``cont`` in area-weighted form.
+
+Conserved variable: the particle number A_i rho_i of cell i. Update (flux form, exactly
+conservative):
+
+    A_i d rho_i/dt = F_{i+1/2} - F_{i-1/2},   F_{i-1/2} = w_{i-1/2} min(D(rho_up), S(rho_down)),
+
+where face j = i-1/2 lies between cell j (upstream, larger r) and cell j-1 (downstream), w is
+the face width (f pi r in the hopper) and D, S are demand and supply of the fundamental diagram
+(the Godunov flux for a concave flux, i.e. the cell transmission model). F is the *overall*
+flow towards the exit through the face. The planar kernels (geometric source off) drop w and
+use A_i = dr_i: a separate loop, not widths set to 1.
+
+Fundamental diagram arguments (see :mod:`continuum.fundamental`): ``kind`` (0 Greenshields
+closed form, 1 tabulated), ``fp`` = [v0, rho_max, rho_c, q_max, 1/h_free, 1/h_jam,
+v0/rho_max], ``tab`` (2, M) tables of q on the two branches.
+
+Boundary codes: inlet 0 = ghost density ``rho_in`` entering through its demand only,
+F_in = w_in min(D(rho_in), S(rho_{N-1})); inlet 1 = closed (no inflow computed).
+Exit 0 = free exit F_0 = w_0 D(rho_0) (particles leave into uncongested space);
+1 = zero-gradient ghost F_0 = w_0 q(rho_0); 2 = capacity F_0 = min(w_0 D(rho_0), Q_out);
+3 = closed F_0 = 0.
+
+Every multi-step kernel returns (int F_in dt, int F_out dt) over its steps, Kahan-summed, so the
+controller can report the particle balance M(t) - M(0) - int (F_in - F_out) dt.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+INLET_DENSITY, INLET_CLOSED = 0, 1
+EXIT_FREE, EXIT_ZERO_GRADIENT, EXIT_CAPACITY, EXIT_CLOSED = 0, 1, 2, 3
+LIMITERS = {"minmod": 0, "mc": 1, "vanleer": 2}
+
+
+# --- fundamental diagram -------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _interp(tab, b, x):
+    m = tab.shape[1] - 1
+    k = int(x)
+    if k >= m:
+        return tab[b, m]
+    s = x - k
+    return tab[b, k] + s * (tab[b, k + 1] - tab[b, k])
+
+
+@njit(cache=True, inline="always")
+def flux_q(rho, kind, fp, tab):
+    """q(rho) = rho V(rho)."""
+    if kind == 0:
+        return fp[6] * rho * (fp[1] - rho)
+    if rho <= fp[2]:
+        return _interp(tab, 0, rho * fp[4])
+    if rho >= fp[1]:  # exactly 0 at rho_max (the table index may round below its end)
+        return 0.0
+    return _interp(tab, 1, (rho - fp[2]) * fp[5])
+
+
+@njit(cache=True, inline="always")
+def demand(rho, kind, fp, tab):
+    """D(rho) = q(min(rho, rho_c))."""
+    if kind == 0:
+        r = min(rho, fp[2])
+        return fp[6] * r * (fp[1] - r)
+    if rho >= fp[2]:
+        return fp[3]
+    return _interp(tab, 0, rho * fp[4])
+
+
+@njit(cache=True, inline="always")
+def supply(rho, kind, fp, tab):
+    """S(rho) = q(max(rho, rho_c))."""
+    if kind == 0:
+        r = max(rho, fp[2])
+        return fp[6] * r * (fp[1] - r)
+    if rho <= fp[2]:
+        return fp[3]
+    if rho >= fp[1]:
+        return 0.0
+    return _interp(tab, 1, (rho - fp[2]) * fp[5])
+
+
+@njit(cache=True, inline="always")
+def _exit_flux(rho0, D0, w0, exit_kind, q_cap, kind, fp, tab):
+    if exit_kind == 0:
+        return w0 * D0
+    if exit_kind == 1:
+        return w0 * flux_q(rho0, kind, fp, tab)
+    if exit_kind == 2:
+        return min(w0 * D0, q_cap)
+    return 0.0
+
+
+# --- first-order Godunov: fused multi-step kernels -----------------------------------------
+@njit(cache=True)
+def godunov_steps(rho, w, inv_A, dt, n_steps, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
+    """n_steps forward-Euler Godunov steps in place (area-weighted). Returns (int F_in dt, int F_out dt)."""
+    n = rho.size
+    acc_in = 0.0
+    c_in = 0.0
+    acc_out = 0.0
+    c_out = 0.0
+    D_in = demand(rho_in, kind, fp, tab)
+    for _ in range(n_steps):
+        r0 = rho[0]
+        f_prev = _exit_flux(r0, demand(r0, kind, fp, tab), w[0], exit_kind, q_cap, kind, fp, tab)
+        f_exit = f_prev
+        s_prev = supply(r0, kind, fp, tab)
+        for i in range(1, n):
+            ri = rho[i]
+            f = w[i] * min(demand(ri, kind, fp, tab), s_prev)
+            s_prev = supply(ri, kind, fp, tab)
+            rho[i - 1] += dt * inv_A[i - 1] * (f - f_prev)
+            f_prev = f
+        f_in = w[n] * min(D_in, s_prev) if inlet_kind == 0 else 0.0
+        rho[n - 1] += dt * inv_A[n - 1] * (f_in - f_prev)
+        # Kahan sums of the boundary transfers (round-off stays ~eps after 1e6 steps)
+        y = dt * f_in - c_in
+        t = acc_in + y
+        c_in = (t - acc_in) - y
+        acc_in = t
+        y = dt * f_exit - c_out
+        t = acc_out + y
+        c_out = (t - acc_out) - y
+        acc_out = t
+    return acc_in, acc_out
+
+
+@njit(cache=True)
+def godunov_steps_planar(rho, inv_dx, dt, n_steps, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
+    """Planar 1D LWR Godunov steps (no width factors). Returns (int F_in dt, int F_out dt) per unit width."""
+    n = rho.size
+    acc_in = 0.0
+    c_in = 0.0
+    acc_out = 0.0
+    c_out = 0.0
+    D_in = demand(rho_in, kind, fp, tab)
+    for _ in range(n_steps):
+        r0 = rho[0]
+        f_prev = _exit_flux(r0, demand(r0, kind, fp, tab), 1.0, exit_kind, q_cap, kind, fp, tab)
+        f_exit = f_prev
+        s_prev = supply(r0, kind, fp, tab)
+        for i in range(1, n):
+            ri = rho[i]
+            f = min(demand(ri, kind, fp, tab), s_prev)
+            s_prev = supply(ri, kind, fp, tab)
+            rho[i - 1] += dt * inv_dx[i - 1] * (f - f_prev)
+            f_prev = f
+        f_in = min(D_in, s_prev) if inlet_kind == 0 else 0.0
+        rho[n - 1] += dt * inv_dx[n - 1] * (f_in - f_prev)
+        y = dt * f_in - c_in
+        t = acc_in + y
+        c_in = (t - acc_in) - y
+        acc_in = t
+        y = dt * f_exit - c_out
+        t = acc_out + y
+        c_out = (t - acc_out) - y
+        acc_out = t
+    return acc_in, acc_out
+
+
+# --- face fluxes (used by the residual, WB and MUSCL) ---------------------------------------
+@njit(cache=True)
+def godunov_fluxes(rho, F, w, planar, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
+    """Face fluxes F[0..N] of the first-order scheme (w ignored if planar)."""
+    n = rho.size
+    w0 = 1.0 if planar else w[0]
+    F[0] = _exit_flux(rho[0], demand(rho[0], kind, fp, tab), w0, exit_kind, q_cap, kind, fp, tab)
+    for j in range(1, n):
+        g = min(demand(rho[j], kind, fp, tab), supply(rho[j - 1], kind, fp, tab))
+        F[j] = g if planar else w[j] * g
+    if inlet_kind == 0:
+        g = min(demand(rho_in, kind, fp, tab), supply(rho[n - 1], kind, fp, tab))
+        F[n] = g if planar else w[n] * g
+    else:
+        F[n] = 0.0
+
+
+@njit(cache=True)
+def wb_fluxes(rho, F, w, ratio_lo, ratio_hi, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
+    """Well-balanced face fluxes (hydrostatic-reconstruction analogue, numerics §1.2c).
+
+    Each cell state moves from its centre to the face along its stationary curve
+    w q(rho) = w_c,i q(rho_i) on its own branch (rho_i <= rho_c: free); with no root it is
+    clipped to rho_c. Demand and supply of the moved state need only its q:
+    D = min(q_max, q_i wc_i/w_face) on the free branch, q_max on the jammed one; S the mirror.
+    ratio_lo[i] = wc_i / w_{i-1/2}, ratio_hi[i] = wc_i / w_{i+1/2}.
+    """
+    n = rho.size
+    rc = fp[2]
+    qm = fp[3]
+    r0 = rho[0]
+    q0 = flux_q(r0, kind, fp, tab)
+    qf0 = min(qm, q0 * ratio_lo[0])
+    d0 = qf0 if r0 <= rc else qm
+    if exit_kind == 1:
+        F[0] = w[0] * qf0
+    else:
+        F[0] = _exit_flux(r0, d0, w[0], exit_kind, q_cap, kind, fp, tab)
+    ri = r0
+    qi = q0
+    for j in range(1, n):
+        # supply of cell j-1 moved to its upper face j
+        s_dn = min(qm, qi * ratio_hi[j - 1]) if ri >= rc else qm
+        ri = rho[j]
+        qi = flux_q(ri, kind, fp, tab)
+        d_up = min(qm, qi * ratio_lo[j]) if ri <= rc else qm
+        F[j] = w[j] * min(d_up, s_dn)
+    if inlet_kind == 0:
+        s_dn = min(qm, qi * ratio_hi[n - 1]) if ri >= rc else qm
+        F[n] = w[n] * min(demand(rho_in, kind, fp, tab), s_dn)
+    else:
+        F[n] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _minmod2(a, b):
+    if a * b <= 0.0:
+        return 0.0
+    return a if abs(a) < abs(b) else b
+
+
+@njit(cache=True, inline="always")
+def _limited(a, b, cm, cp, cs, limiter):
+    """Half-cell increment delta = s dr/2 of a limited slope s, clipped to min(|a|, |b|).
+
+    a, b: differences to the downstream/upstream neighbour; cm = (dr/2)/hm, cp = (dr/2)/hp,
+    cs = (dr/2)/(hm + hp) with hm, hp the centre distances (precomputed: no divisions here).
+    minmod(a cm, b cp); MC minmod(2 a cm, (a + b) cs, 2 b cp); van Leer 2 (a cm)(b cp)/(a cm + b cp).
+    """
+    if a * b <= 0.0:
+        return 0.0
+    x = a * cm
+    y = b * cp
+    if limiter == 0:
+        d = _minmod2(x, y)
+    elif limiter == 1:
+        d = _minmod2(_minmod2(2.0 * x, (a + b) * cs), 2.0 * y)
+    else:
+        d = 2.0 * x * y / (x + y)
+    lim = min(abs(a), abs(b))
+    if abs(d) > lim:
+        d = lim if d > 0 else -lim
+    return d
+
+
+@njit(cache=True)
+def muscl_fluxes(rho, F, delta, w, planar, cm, cp, cs, limiter, kind, fp, tab,
+                 inlet_kind, rho_in, exit_kind, q_cap):
+    """Second-order MUSCL face fluxes: limited linear reconstruction, Godunov flux at the faces.
+
+    Slopes use centre distances (non-uniform grids, see :func:`_limited`); the half-cell
+    increment delta_i is clipped to |delta_i| <= min(|a|, |b|) (a, b the neighbour differences)
+    so face values stay between neighbour values, hence in [0, rho_max]. The exit and inlet
+    cells are first order (delta = 0). The time stepper uses the fused :func:`muscl_stage`.
+    """
+    n = rho.size
+    delta[0] = 0.0
+    delta[n - 1] = 0.0
+    for i in range(1, n - 1):
+        delta[i] = _limited(rho[i] - rho[i - 1], rho[i + 1] - rho[i], cm[i], cp[i], cs[i], limiter)
+    w0 = 1.0 if planar else w[0]
+    F[0] = _exit_flux(rho[0], demand(rho[0], kind, fp, tab), w0, exit_kind, q_cap, kind, fp, tab)
+    for j in range(1, n):
+        up = rho[j] - delta[j]
+        dn = rho[j - 1] + delta[j - 1]
+        g = min(demand(up, kind, fp, tab), supply(dn, kind, fp, tab))
+        F[j] = g if planar else w[j] * g
+    if inlet_kind == 0:
+        g = min(demand(rho_in, kind, fp, tab), supply(rho[n - 1], kind, fp, tab))
+        F[n] = g if planar else w[n] * g
+    else:
+        F[n] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _kahan(acc, comp, x):
+    y = x - comp
+    t = acc + y
+    return t, (t - acc) - y
+
+
+@njit(cache=True)
+def wb_steps(rho, F, w, inv_A, ratio_lo, ratio_hi, dt, n_steps, kind, fp, tab,
+             inlet_kind, rho_in, exit_kind, q_cap):
+    """n_steps forward-Euler steps of the well-balanced first-order scheme."""
+    n = rho.size
+    acc_in = 0.0
+    c_in = 0.0
+    acc_out = 0.0
+    c_out = 0.0
+    for _ in range(n_steps):
+        wb_fluxes(rho, F, w, ratio_lo, ratio_hi, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+        for i in range(n):
+            rho[i] += dt * inv_A[i] * (F[i + 1] - F[i])
+        acc_in, c_in = _kahan(acc_in, c_in, dt * F[n])
+        acc_out, c_out = _kahan(acc_out, c_out, dt * F[0])
+    return acc_in, acc_out
+
+
+@njit(cache=True)
+def muscl_stage(src, dst, u0, a0, a1, dt, w, inv_A, planar, cm, cp, cs, limiter, kind, fp, tab,
+                inlet_kind, rho_in, exit_kind, q_cap):
+    """One fused SSP-RK stage of MUSCL: dst = a0 u0 + a1 (src + dt L(src)) in a single pass.
+
+    Same reconstruction and fluxes as :func:`muscl_fluxes` (first-order exit and inlet cells).
+    ``dst`` must not alias ``src``; ``u0`` may alias ``dst``. Returns (F_in, F_exit).
+    """
+    n = src.size
+    r_prev = src[0]
+    w0 = 1.0 if planar else w[0]
+    f_prev = _exit_flux(r_prev, demand(r_prev, kind, fp, tab), w0, exit_kind, q_cap, kind, fp, tab)
+    f_exit = f_prev
+    d_prev = 0.0
+    for j in range(1, n):
+        rj = src[j]
+        dj = 0.0
+        if j < n - 1:
+            dj = _limited(rj - r_prev, src[j + 1] - rj, cm[j], cp[j], cs[j], limiter)
+        g = min(demand(rj - dj, kind, fp, tab), supply(r_prev + d_prev, kind, fp, tab))
+        f = g if planar else w[j] * g
+        dst[j - 1] = a0 * u0[j - 1] + a1 * (r_prev + dt * inv_A[j - 1] * (f - f_prev))
+        f_prev = f
+        d_prev = dj
+        r_prev = rj
+    if inlet_kind == 0:
+        g = min(demand(rho_in, kind, fp, tab), supply(r_prev, kind, fp, tab))
+        f_in = g if planar else w[n] * g
+    else:
+        f_in = 0.0
+    dst[n - 1] = a0 * u0[n - 1] + a1 * (r_prev + dt * inv_A[n - 1] * (f_in - f_prev))
+    return f_in, f_exit
+
+
+@njit(cache=True)
+def wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter, kind, fp, tab,
+              inlet_kind, rho_in, exit_kind, q_cap):
+    """One SSP-RK stage of the second-order well-balanced scheme ("wb2").
+
+    Reconstructs the equilibrium variable K_i = wc_i q(rho_i) (constant in a stationary state,
+    eq. C) with a limited slope, on the branch of each cell (slope 0 where a neighbour is on the
+    other branch, and |delta K| <= K_i so face values stay >= 0). A face state has
+    q = K_face / w_face on its cell's branch (clipped to q_max), whose demand and supply need
+    only q: free branch D = min(q_max, q), S = q_max; jammed D = q_max, S = min(q_max, q).
+    Stationary states rho_+- at cell centres are exact (all slopes vanish). Exit and inlet
+    cells are first order (the wb scheme there). Returns (F_in, F_exit).
+    """
+    n = src.size
+    rc = fp[2]
+    qm = fp[3]
+    r_prev = src[0]
+    k_prev = wc[0] * flux_q(r_prev, kind, fp, tab)
+    free_prev = r_prev <= rc
+    qf0 = min(qm, k_prev * inv_w[0])
+    if exit_kind == 1:
+        f_prev = w[0] * qf0
+    else:
+        f_prev = _exit_flux(r_prev, qf0 if free_prev else qm, w[0], exit_kind, q_cap, kind, fp, tab)
+    f_exit = f_prev
+    d_prev = 0.0
+    k_next = wc[1] * flux_q(src[1], kind, fp, tab) if n > 1 else 0.0
+    for j in range(1, n):
+        rj = src[j]
+        kj = k_next
+        free_j = rj <= rc
+        dj = 0.0
+        if j < n - 1:
+            r_nx = src[j + 1]
+            k_next = wc[j + 1] * flux_q(r_nx, kind, fp, tab)
+            if free_j == free_prev and free_j == (r_nx <= rc):
+                dj = _limited(kj - k_prev, k_next - kj, cm[j], cp[j], cs[j], limiter)
+                if abs(dj) > kj:
+                    dj = kj if dj > 0 else -kj
+        d_up = min(qm, (kj - dj) * inv_w[j]) if free_j else qm
+        s_dn = qm if free_prev else min(qm, (k_prev + d_prev) * inv_w[j])
+        f = w[j] * min(d_up, s_dn)
+        dst[j - 1] = a0 * u0[j - 1] + a1 * (r_prev + dt * inv_A[j - 1] * (f - f_prev))
+        f_prev = f
+        d_prev = dj
+        r_prev = rj
+        k_prev = kj
+        free_prev = free_j
+    if inlet_kind == 0:
+        s_dn = qm if free_prev else min(qm, k_prev * inv_w[n])
+        f_in = w[n] * min(demand(rho_in, kind, fp, tab), s_dn)
+    else:
+        f_in = 0.0
+    dst[n - 1] = a0 * u0[n - 1] + a1 * (r_prev + dt * inv_A[n - 1] * (f_in - f_prev))
+    return f_in, f_exit
+
+
+@njit(cache=True)
+def rk_steps(rho, u1, u2, w, inv_w, wc, inv_A, planar, wb, cm, cp, cs, limiter, rk, dt, n_steps,
+             kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
+    """n_steps of SSP-RK2/RK3 (Shu-Osher form) with fused MUSCL (wb = False) or wb2 (wb = True)
+    stages. Boundary transfers use the RK weights (RK2: 1/2, 1/2; RK3: 1/6, 1/6, 2/3), so the
+    particle balance is exact up to round-off. Returns (int F_in dt, int F_out dt)."""
+    acc_in = 0.0
+    c_in = 0.0
+    acc_out = 0.0
+    c_out = 0.0
+    for _ in range(n_steps):
+        if wb:
+            a1, b1 = wb2_stage(rho, u1, rho, 0.0, 1.0, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
+                               kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+        else:
+            a1, b1 = muscl_stage(rho, u1, rho, 0.0, 1.0, dt, w, inv_A, planar, cm, cp, cs, limiter,
+                                 kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+        if rk == 2:
+            if wb:
+                a2, b2 = wb2_stage(u1, rho, rho, 0.5, 0.5, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
+                                   kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+            else:
+                a2, b2 = muscl_stage(u1, rho, rho, 0.5, 0.5, dt, w, inv_A, planar, cm, cp, cs, limiter,
+                                     kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+            fin = 0.5 * (a1 + a2)
+            fout = 0.5 * (b1 + b2)
+        else:
+            if wb:
+                a2, b2 = wb2_stage(u1, u2, rho, 0.75, 0.25, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
+                                   kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+                a3, b3 = wb2_stage(u2, rho, rho, 1.0 / 3.0, 2.0 / 3.0, dt, w, inv_w, wc, inv_A, cm, cp, cs,
+                                   limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+            else:
+                a2, b2 = muscl_stage(u1, u2, rho, 0.75, 0.25, dt, w, inv_A, planar, cm, cp, cs, limiter,
+                                     kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+                a3, b3 = muscl_stage(u2, rho, rho, 1.0 / 3.0, 2.0 / 3.0, dt, w, inv_A, planar, cm, cp, cs,
+                                     limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+            fin = (a1 + a2) / 6.0 + (2.0 / 3.0) * a3
+            fout = (b1 + b2) / 6.0 + (2.0 / 3.0) * b3
+        acc_in, c_in = _kahan(acc_in, c_in, dt * fin)
+        acc_out, c_out = _kahan(acc_out, c_out, dt * fout)
+    return acc_in, acc_out
+
+
+def numpy_godunov_step(rho: np.ndarray, w: np.ndarray, inv_A: np.ndarray, dt: float, rho_in: float,
+                       v0: float = 1.0, rho_max: float = 1.0) -> None:
+    """Baseline for the benchmark: one vectorised-numpy Greenshields Godunov step, free exit."""
+    rc = 0.5 * rho_max
+    c = v0 / rho_max
+    dmin = np.minimum(rho, rc)
+    smax = np.maximum(rho, rc)
+    D = c * dmin * (rho_max - dmin)
+    S = c * smax * (rho_max - smax)
+    F = np.empty(rho.size + 1)
+    F[0] = w[0] * D[0]
+    F[1:-1] = w[1:-1] * np.minimum(D[1:], S[:-1])
+    din = min(rho_in, rc)
+    F[-1] = w[-1] * min(c * din * (rho_max - din), S[-1])
+    rho += dt * inv_A * (F[1:] - F[:-1])
