@@ -84,8 +84,9 @@ class Field:
             return name
         left = "(" if self.lo_open else "["
         right = ")" if self.hi_open else "]"
-        lo = "-inf" if self.lo is None else _fmt(self.lo)
-        hi = "inf" if self.hi is None else _fmt(self.hi)
+        fmt = (lambda v: str(int(v))) if self.kind is int else _fmt
+        lo = "-inf" if self.lo is None else fmt(self.lo)
+        hi = "inf" if self.hi is None else fmt(self.hi)
         return f"{name} in {left}{lo}, {hi}{right}"
 
     def check(self, where: str, value: Any) -> Any:

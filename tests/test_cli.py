@@ -82,16 +82,28 @@ def test_describe_lists_keys(dummy_model, capsys):
 
 @pytest.mark.parametrize("name", ["fig1a", "fig1b", "fig2"])
 def test_builtin_scenes_validate(name):
-    if name not in cli.builtin_scenes():
-        pytest.skip(f"scene {name} not shipped yet")
+    assert name in cli.builtin_scenes()
     cfg = cli.load_scene(name)
     assert cfg["model"] in models.schemas()
 
 
+def test_every_builtin_scene_validates():
+    for name in cli.builtin_scenes():
+        cli.load_scene(name)
+
+
+def test_scene_keys_doc_is_current(capsys):
+    """docs/scene-keys.md is the output of `egress describe`; regenerate it with
+    `egress describe > docs/scene-keys.md` when a schema changes."""
+    from pathlib import Path
+
+    assert cli.main(["describe"]) == 0
+    doc = Path(__file__).resolve().parents[1] / "docs" / "scene-keys.md"
+    assert doc.read_text() == capsys.readouterr().out
+
+
 def test_console_script_bad_key_exit_status(tmp_path):
     scene = _toml(tmp_path, 'model = "continuum"\n[no_such_section]\nx = 1\n')
-    if "continuum" not in models.schemas():
-        pytest.skip("continuum adapter not available")
     proc = subprocess.run([sys.executable, "-m", "comparison.cli", "run", str(scene), "--out",
                            str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 2
