@@ -62,6 +62,44 @@ def binomial(n: int, p: float) -> int:
 
 
 @njit(cache=True)
+def binomial_cached(n: int, p: float, j: int, key_n, key_p, p0) -> int:
+    """:func:`binomial` with the inversion's start value P(0) = (1-p)^n cached per interface ``j``.
+
+    In a jam most interfaces see the same (n, p) step after step (p = p(rho_max) to the last bit,
+    n = round(A)), and the pow is the dearest part of a small-mean draw. The cache only stores a
+    value that :func:`binomial` would compute identically, so the draws are bit-identical to
+    :func:`binomial` with the same generator state (tested). ``key_n``, ``key_p``, ``p0``: int64 /
+    float64 / float64 arrays, one entry per interface, ``key_n`` initialised to -1.
+    """
+    if n <= 0 or p <= 0.0:
+        return 0
+    if p >= 1.0:
+        return n
+    flip = p > 0.5
+    pp = 1.0 - p if flip else p
+    if n * pp > _INVERSION_MAX_MEAN:
+        k = np.random.binomial(n, pp)
+    else:
+        qq = 1.0 - pp
+        s = pp / qq
+        a = (n + 1) * s
+        if key_n[j] == n and key_p[j] == p:
+            prob = p0[j]
+        else:
+            prob = qq ** n
+            key_n[j] = n
+            key_p[j] = p
+            p0[j] = prob
+        u = np.random.random()
+        k = 0
+        while u > prob and k < n:
+            u -= prob
+            k += 1
+            prob *= a / k - s
+    return n - k if flip else k
+
+
+@njit(cache=True)
 def p_unobstructed(fill: float, radius: float, beta: float, limit_term: float) -> float:
     """p(rho, r) of the paper: p = X/(1+X), X = (r/dr)(rho_max/rho - 1)^beta + eps(gamma - dr/r).
 
@@ -85,6 +123,24 @@ def p_unobstructed(fill: float, radius: float, beta: float, limit_term: float) -
 
 
 @njit(cache=True)
+def p_from_count(n: float, capacity: float, radius: float, beta: float, limit_term: float) -> float:
+    """:func:`p_unobstructed` at rho/rho_max = n/capacity, written with one division:
+    rho_max/rho - 1 = (capacity - n)/n (cheaper, and exact where n is close to capacity)."""
+    if n <= 0.0:
+        return 1.0
+    if n >= capacity:
+        x = limit_term
+    else:
+        d = (capacity - n) / n
+        x = radius * (d * d * d if beta == 3.0 else d ** beta) + limit_term
+    if not (x > 0.0):
+        return 0.0
+    if x == math.inf:
+        return 1.0
+    return x / (1.0 + x)
+
+
+@njit(cache=True)
 def _binomial_n(n_sending: float, stochastic: bool) -> int:
     """Trials of the binomial xi = k/N: max(1, round(N)), or floor + Bernoulli(frac)."""
     if stochastic:
@@ -97,7 +153,7 @@ def _binomial_n(n_sending: float, stochastic: bool) -> int:
     return m if m > 1 else 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
               p_which, stochastic_n, noise, seed, burn_in, steps, outflow, inflow, occupancy,
               record_occupancy, diag):
@@ -112,6 +168,9 @@ def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow
         np.random.seed(seed)
     n = count.shape[0]
     flux = np.zeros(n + 1)
+    key_n = np.full(n + 1, -1, dtype=np.int64)
+    key_p = np.zeros(n + 1)
+    p0 = np.zeros(n + 1)
     max_bal = 0.0
     cum_bal = 0.0
     tot_in = 0.0
@@ -136,15 +195,15 @@ def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow
             cand = nj if nj < area[j - 1] else area[j - 1]
             if noise:
                 if p_which == 0:
-                    p = p_unobstructed(nj / area[j], radius[j], beta, limit_term[j])
+                    p = p_from_count(nj, area[j], radius[j], beta, limit_term[j])
                 else:
-                    p = p_unobstructed(count[j - 1] / area[j - 1], radius[j - 1], beta, limit_term[j - 1])
+                    p = p_from_count(count[j - 1], area[j - 1], radius[j - 1], beta, limit_term[j - 1])
                 if p <= 0.0:
                     flux[j] = 0.0
                     continue
                 if p < 1.0:
                     m = _binomial_n(nj, stochastic_n)
-                    cand *= binomial(m, p) / m
+                    cand *= binomial_cached(m, p, j, key_n, key_p, p0) / m
             cand *= free
             room = area[j - 1] - count[j - 1]
             flux[j] = cand if cand < room else room
@@ -202,7 +261,7 @@ def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow
     diag[3] = tot_out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
                   p_which, seed, burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag):
     """Integer-occupancy variant (``"particles"``), in place.
@@ -218,6 +277,9 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
     np.random.seed(seed)
     n = count.shape[0]
     flux = np.zeros(n + 1, dtype=np.int64)
+    key_n = np.full(n + 2, -1, dtype=np.int64)
+    key_p = np.zeros(n + 2)
+    p0 = np.zeros(n + 2)
     max_bal = 0.0
     cum_bal = 0.0
     tot_in = 0.0
@@ -239,12 +301,12 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
                 continue
             cand = nj if nj < capacity[j - 1] else capacity[j - 1]
             if p_which == 0:
-                p = p_unobstructed(nj / capacity[j], radius[j], beta, limit_term[j])
+                p = p_from_count(float(nj), float(capacity[j]), radius[j], beta, limit_term[j])
             else:
-                p = p_unobstructed(count[j - 1] / capacity[j - 1], radius[j - 1], beta, limit_term[j - 1])
-            k = binomial(cand, p * (room / capacity[j - 1]))
+                p = p_from_count(float(count[j - 1]), float(capacity[j - 1]), radius[j - 1], beta, limit_term[j - 1])
+            k = binomial_cached(cand, p * (room / capacity[j - 1]), j, key_n, key_p, p0)
             flux[j] = k if k < room else room
-        out = binomial(count[0], exit_frac)
+        out = binomial_cached(count[0], exit_frac, 0, key_n, key_p, p0)
         jin = 0
         if has_inflow:
             last = n - 1
@@ -258,7 +320,7 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
                 jin = m if m < room else room
             else:
                 mm = m if m < capacity[last] else capacity[last]
-                k = binomial(mm, room / capacity[last])
+                k = binomial_cached(mm, room / capacity[last], n + 1, key_n, key_p, p0)
                 jin = k if k < room else room
         for j in range(1, n - 1):
             count[j] += flux[j + 1] - flux[j]
@@ -302,12 +364,16 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
 
 
 @njit(cache=True)
-def binomial_many(n: int, p: float, size: int, seed: int) -> np.ndarray:
-    """``size`` draws of :func:`binomial` (n, p) after seeding with ``seed`` (tests, benchmarks)."""
+def binomial_many(n: int, p: float, size: int, seed: int, cached: bool = False) -> np.ndarray:
+    """``size`` draws of :func:`binomial` (n, p) after seeding with ``seed`` (tests, benchmarks);
+    ``cached`` uses :func:`binomial_cached` on one interface instead."""
     np.random.seed(seed)
     out = np.empty(size, dtype=np.int64)
+    key_n = np.full(1, -1, dtype=np.int64)
+    key_p = np.zeros(1)
+    p0 = np.zeros(1)
     for i in range(size):
-        out[i] = binomial(n, p)
+        out[i] = binomial_cached(n, p, 0, key_n, key_p, p0) if cached else binomial(n, p)
     return out
 
 

@@ -9,7 +9,9 @@ where face j = i-1/2 lies between cell j (upstream, larger r) and cell j-1 (down
 the face width (f pi r in the hopper) and D, S are demand and supply of the fundamental diagram
 (the Godunov flux for a concave flux, i.e. the cell transmission model). F is the *overall*
 flow towards the exit through the face. The planar kernels (geometric source off) drop w and
-use A_i = dr_i: a separate loop, not widths set to 1.
+use A_i = dr_i: separate compiled specialisations (``godunov_steps_planar``, and
+``rk_steps_muscl_planar`` built from the inlined stage with ``planar`` a compile-time constant),
+not widths set to 1 and not a runtime branch in the time-stepping loops.
 
 Fundamental diagram arguments (see :mod:`continuum.fundamental`): ``kind`` (0 Greenshields
 closed form, 1 tabulated), ``fp`` = [v0, rho_max, rho_c, q_max, 1/h_free, 1/h_jam,
@@ -299,10 +301,13 @@ def wb_steps(rho, F, w, inv_A, ratio_lo, ratio_hi, dt, n_steps, kind, fp, tab,
     return acc_in, acc_out
 
 
-@njit(cache=True)
-def muscl_stage(src, dst, u0, a0, a1, dt, w, inv_A, planar, cm, cp, cs, limiter, kind, fp, tab,
+@njit(cache=True, inline="always")
+def _muscl_stage_impl(src, dst, u0, a0, a1, dt, w, inv_A, planar, cm, cp, cs, limiter, kind, fp, tab,
                 inlet_kind, rho_in, exit_kind, q_cap):
     """One fused SSP-RK stage of MUSCL: dst = a0 u0 + a1 (src + dt L(src)) in a single pass.
+
+    Inlined into :func:`muscl_stage` (planar = False) and :func:`muscl_stage_planar` (planar =
+    True): ``planar`` is a compile-time constant there, so the width branch is folded away.
 
     Same reconstruction and fluxes as :func:`muscl_fluxes` (first-order exit and inlet cells).
     ``dst`` must not alias ``src``; ``u0`` may alias ``dst``. Returns (F_in, F_exit).
@@ -331,6 +336,22 @@ def muscl_stage(src, dst, u0, a0, a1, dt, w, inv_A, planar, cm, cp, cs, limiter,
         f_in = 0.0
     dst[n - 1] = a0 * u0[n - 1] + a1 * (r_prev + dt * inv_A[n - 1] * (f_in - f_prev))
     return f_in, f_exit
+
+
+@njit(cache=True)
+def muscl_stage(src, dst, u0, a0, a1, dt, w, inv_A, cm, cp, cs, limiter, kind, fp, tab,
+                inlet_kind, rho_in, exit_kind, q_cap):
+    """Area-weighted MUSCL stage (polar or channel: face widths w). Returns (F_in, F_exit)."""
+    return _muscl_stage_impl(src, dst, u0, a0, a1, dt, w, inv_A, False, cm, cp, cs, limiter, kind, fp, tab,
+                             inlet_kind, rho_in, exit_kind, q_cap)
+
+
+@njit(cache=True)
+def muscl_stage_planar(src, dst, u0, a0, a1, dt, inv_dx, cm, cp, cs, limiter, kind, fp, tab,
+                       inlet_kind, rho_in, exit_kind, q_cap):
+    """Planar MUSCL stage (geometric source off: no width factors). Returns (F_in, F_exit) per width."""
+    return _muscl_stage_impl(src, dst, u0, a0, a1, dt, inv_dx, inv_dx, True, cm, cp, cs, limiter, kind, fp,
+                             tab, inlet_kind, rho_in, exit_kind, q_cap)
 
 
 @njit(cache=True)
@@ -390,48 +411,69 @@ def wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter
     return f_in, f_exit
 
 
-@njit(cache=True)
-def rk_steps(rho, u1, u2, w, inv_w, wc, inv_A, planar, wb, cm, cp, cs, limiter, rk, dt, n_steps,
+@njit(cache=True, inline="always")
+def _stage(stage, src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter, kind, fp, tab,
+           inlet_kind, rho_in, exit_kind, q_cap):
+    """Stage kind as a compile-time constant: 0 area-weighted MUSCL, 1 planar MUSCL, 2 wb2."""
+    if stage == 2:
+        return wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter, kind, fp, tab,
+                         inlet_kind, rho_in, exit_kind, q_cap)
+    return _muscl_stage_impl(src, dst, u0, a0, a1, dt, w, inv_A, stage == 1, cm, cp, cs, limiter, kind, fp, tab,
+                             inlet_kind, rho_in, exit_kind, q_cap)
+
+
+@njit(cache=True, inline="always")
+def _rk_impl(stage, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, rk, dt, n_steps,
              kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
-    """n_steps of SSP-RK2/RK3 (Shu-Osher form) with fused MUSCL (wb = False) or wb2 (wb = True)
-    stages. Boundary transfers use the RK weights (RK2: 1/2, 1/2; RK3: 1/6, 1/6, 2/3), so the
-    particle balance is exact up to round-off. Returns (int F_in dt, int F_out dt)."""
+    """n_steps of SSP-RK2/RK3 (Shu-Osher form) with fused stages of kind ``stage``
+    (a compile-time constant in the three wrappers below: no runtime geometry/scheme branch).
+    Boundary transfers use the RK weights (RK2: 1/2, 1/2; RK3: 1/6, 1/6, 2/3), so the particle balance is exact up to round-off. Returns (int F_in dt, int F_out dt)."""
     acc_in = 0.0
     c_in = 0.0
     acc_out = 0.0
     c_out = 0.0
     for _ in range(n_steps):
-        if wb:
-            a1, b1 = wb2_stage(rho, u1, rho, 0.0, 1.0, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
-                               kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
-        else:
-            a1, b1 = muscl_stage(rho, u1, rho, 0.0, 1.0, dt, w, inv_A, planar, cm, cp, cs, limiter,
-                                 kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+        a1, b1 = _stage(stage, rho, u1, rho, 0.0, 1.0, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
+                        kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
         if rk == 2:
-            if wb:
-                a2, b2 = wb2_stage(u1, rho, rho, 0.5, 0.5, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
-                                   kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
-            else:
-                a2, b2 = muscl_stage(u1, rho, rho, 0.5, 0.5, dt, w, inv_A, planar, cm, cp, cs, limiter,
-                                     kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+            a2, b2 = _stage(stage, u1, rho, rho, 0.5, 0.5, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
+                            kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
             fin = 0.5 * (a1 + a2)
             fout = 0.5 * (b1 + b2)
         else:
-            if wb:
-                a2, b2 = wb2_stage(u1, u2, rho, 0.75, 0.25, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
-                                   kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
-                a3, b3 = wb2_stage(u2, rho, rho, 1.0 / 3.0, 2.0 / 3.0, dt, w, inv_w, wc, inv_A, cm, cp, cs,
-                                   limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
-            else:
-                a2, b2 = muscl_stage(u1, u2, rho, 0.75, 0.25, dt, w, inv_A, planar, cm, cp, cs, limiter,
-                                     kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
-                a3, b3 = muscl_stage(u2, rho, rho, 1.0 / 3.0, 2.0 / 3.0, dt, w, inv_A, planar, cm, cp, cs,
-                                     limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+            a2, b2 = _stage(stage, u1, u2, rho, 0.75, 0.25, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter,
+                            kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+            a3, b3 = _stage(stage, u2, rho, rho, 1.0 / 3.0, 2.0 / 3.0, dt, w, inv_w, wc, inv_A, cm, cp, cs,
+                            limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
             fin = (a1 + a2) / 6.0 + (2.0 / 3.0) * a3
             fout = (b1 + b2) / 6.0 + (2.0 / 3.0) * b3
         acc_in, c_in = _kahan(acc_in, c_in, dt * fin)
         acc_out, c_out = _kahan(acc_out, c_out, dt * fout)
     return acc_in, acc_out
+
+
+@njit(cache=True)
+def rk_steps_muscl(rho, u1, u2, w, inv_A, cm, cp, cs, limiter, rk, dt, n_steps,
+                   kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
+    """SSP-RK MUSCL steps, area-weighted (polar or channel). Returns (int F_in dt, int F_out dt)."""
+    return _rk_impl(0, rho, u1, u2, w, w, w, inv_A, cm, cp, cs, limiter, rk, dt, n_steps,
+                    kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+
+
+@njit(cache=True)
+def rk_steps_muscl_planar(rho, u1, u2, inv_dx, cm, cp, cs, limiter, rk, dt, n_steps,
+                          kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
+    """SSP-RK MUSCL steps, planar (geometric source off; no width arrays at all)."""
+    return _rk_impl(1, rho, u1, u2, inv_dx, inv_dx, inv_dx, inv_dx, cm, cp, cs, limiter, rk, dt, n_steps,
+                    kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
+
+
+@njit(cache=True)
+def rk_steps_wb2(rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, rk, dt, n_steps,
+                 kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
+    """SSP-RK steps of the second-order well-balanced scheme (area-weighted)."""
+    return _rk_impl(2, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, rk, dt, n_steps,
+                    kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap)
 
 
 def numpy_godunov_step(rho: np.ndarray, w: np.ndarray, inv_A: np.ndarray, dt: float, rho_in: float,

@@ -232,7 +232,8 @@ class _Stepper:
             self.cs = self.half_dr / (self.hm + self.hp)
             self.wc = np.ascontiguousarray(wc)
             w = grid.widths
-            self.inv_w = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), 0.0)
+            with np.errstate(over="ignore"):  # a denormal face width (hypothesis draws r0 ~ 1e-310) overflows
+                self.inv_w = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), 0.0)
 
     def _fd(self):
         return self.fd.kind, self.fd.params, self.fd.table
@@ -249,9 +250,16 @@ class _Stepper:
         if self.name == "wb":
             return K.wb_steps(rho, self.F, self.w, self.inv_A, self.ratio_lo, self.ratio_hi, dt, n_steps,
                               kind, fp, tab, ik, rin, ek, qc)
-        return K.rk_steps(rho, self.u1, self.u2, self.w, self.inv_w, self.wc, self.inv_A, self.planar,
-                          self.name == "wb2", self.cm, self.cp, self.cs, self.limiter, self.scheme.rk, dt,
-                          n_steps, kind, fp, tab, ik, rin, ek, qc)
+        if self.name == "wb2":
+            return K.rk_steps_wb2(rho, self.u1, self.u2, self.w, self.inv_w, self.wc, self.inv_A, self.cm,
+                                  self.cp, self.cs, self.limiter, self.scheme.rk, dt, n_steps,
+                                  kind, fp, tab, ik, rin, ek, qc)
+        if self.planar:
+            return K.rk_steps_muscl_planar(rho, self.u1, self.u2, self.inv_A, self.cm, self.cp, self.cs,
+                                           self.limiter, self.scheme.rk, dt, n_steps, kind, fp, tab,
+                                           ik, rin, ek, qc)
+        return K.rk_steps_muscl(rho, self.u1, self.u2, self.w, self.inv_A, self.cm, self.cp, self.cs,
+                                self.limiter, self.scheme.rk, dt, n_steps, kind, fp, tab, ik, rin, ek, qc)
 
     def rate(self, rho: np.ndarray) -> tuple[np.ndarray, float, float]:
         """(d rho/dt per cell, F_in, F_out) of the scheme's spatial operator at state rho."""
