@@ -7,7 +7,8 @@ Throughput: first-order Godunov (Greenshields closed form and the tabulated Weid
 the well-balanced schemes (first order, and second order with SSP-RK2) and MUSCL + SSP-RK2/RK3, each as cell-updates per second of wall time
 (one update = one cell advanced by one full time step, all RK stages included), and the ratio
 against a plain numpy vectorised Godunov step measured in the same process. numba is warmed up
-first; each figure is the best of 3 repeats.
+first; each figure is the best of 3 repeats. Then (also alone with ``--planar``) the cost of
+the effect geometric_source: planar vs polar vs channel kernels, ratio planar/polar.
 """
 from __future__ import annotations
 
@@ -44,8 +45,13 @@ def numpy_rate(n: int) -> float:
     return n * steps / best
 
 
-def kernel_rate(n: int, fd, scheme: C.Scheme) -> float:
-    g = C.Grid.polar(1.0, 10.0, n)
+def kernel_rate(n: int, fd, scheme: C.Scheme, geometry: str = "polar") -> float:
+    if geometry == "polar":
+        g = C.Grid.polar(1.0, 10.0, n)
+    elif geometry == "planar":
+        g = C.Grid.planar(1.0, 10.0, n)
+    else:  # converging channel, exponential taper
+        g = C.Grid.channel(np.linspace(1.0, 10.0, n + 1), lambda x: 0.5 * np.exp(0.2 * x))
     rho = np.full(n, 0.2 * fd.rho_max)
     st = _Stepper(g, fd, C.InflowDensity(0.2 * fd.rho_max), C.FreeExit(), scheme)
     dt = C.time_step(g, fd, scheme)
@@ -77,6 +83,25 @@ def throughput() -> None:
         print(f"{n:>9} {base / 1e6:>11.1f} M/s " +
               " ".join(f"{r / 1e6:>14.1f} M/s ({r / base:>6.1f}x)" for r in rates), flush=True)
     print("M/s = 1e6 cell-updates per second (full time steps); ratio against numpy godunov at the same N")
+    planar_vs_polar()
+
+
+def planar_vs_polar() -> None:
+    """The effect geometric_source off (planar) must cost no more than on (polar): separate
+    compiled specialisations, no runtime branch. Ratio = planar rate / polar rate (>= 1 expected)."""
+    gs = C.greenshields()
+    cases = [("godunov", C.Scheme("godunov")), ("muscl-mc-rk2", C.Scheme("muscl", limiter="mc", rk=2)),
+             ("muscl-mc-rk3", C.Scheme("muscl", limiter="mc", rk=3))]
+    print()
+    print("geometric_source off vs on (M/s; ratio planar/polar; channel = exponential taper)")
+    print(f"{'N':>9} " + " ".join(f"{name + ' ' + geo:>24}" for name, _ in cases for geo in ("polar", "planar", "channel"))
+          + " " + " ".join(f"{name + ' planar/polar':>26}" for name, _ in cases))
+    for n in (1_000, 10_000, 100_000, 1_000_000):
+        rates = {(name, geo): kernel_rate(n, gs, sc, geo) for name, sc in cases for geo in ("polar", "planar", "channel")}
+        print(f"{n:>9} " + " ".join(f"{rates[(name, geo)] / 1e6:>20.1f} M/s" for name, _ in cases
+                                     for geo in ("polar", "planar", "channel"))
+              + " " + " ".join(f"{rates[(name, 'planar')] / rates[(name, 'polar')]:>26.2f}" for name, _ in cases),
+              flush=True)
 
 
 def accuracy(out: Path, scale: str) -> None:
@@ -104,11 +129,15 @@ def accuracy(out: Path, scale: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--accuracy", action="store_true", help="run the accuracy-vs-cost study instead")
+    ap.add_argument("--planar", action="store_true", help="only the planar-vs-polar (effect off/on) comparison")
     ap.add_argument("--scale", default="full", choices=("quick", "full"))
     ap.add_argument("--out", type=Path, default=Path("bench_out/continuum"))
     a = ap.parse_args()
     if a.accuracy:
         accuracy(a.out, a.scale)
+    elif a.planar:
+        C.warmup()
+        planar_vs_polar()
     else:
         throughput()
 

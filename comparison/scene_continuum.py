@@ -8,13 +8,20 @@ Tables returned by :func:`run`:
 - ``history``: ``t``, ``mass``, ``inflow``, ``outflow``, ``flux_in``, ``flux_out``,
   ``mass_balance`` per output time;
 - ``shock`` (initial.profile = "step" only): ``t``, ``R_numerical``, ``R_theory`` (shock
-  equation; NaN unless polar Greenshields), ``error_over_dr``.
+  equation dR/dt = -(Q_in - Q_out) / (w(R) [rho_-(R, Q_in) - rho_+(R, Q_out)]) with the
+  diagram's stationary branches: closed form for polar Greenshields, numerical otherwise; w = 1
+  when planar; NaN once R leaves (r0, r_in)), ``error_over_dr``.
+
+Geometry (``[geometry] kind``): "polar" -- the hopper of eq. ``cont``, width f pi r; "channel" --
+the width-varying form of the paper's closing section, d rho/dt + d(rho V)/dx =
+-(rho V / w) dw/dx, on x in [r0, r_in] (x = distance upstream from the exit) with w(x) from
+``width_law``: "linear" w = w_exit + (w_in - w_exit) s, "exponential" w = w_exit (w_in/w_exit)^s,
+s = (x - r0)/(r_in - r0). With the effect geometric_source off either kind runs planar 1D LWR.
 
 The model is deterministic: ``seed`` is accepted and ignored.
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pandas as pd
@@ -22,11 +29,12 @@ import pandas as pd
 import continuum as C
 from comparison.scene import Field, RunResult, Schema
 
-__all__ = ["SCHEMA", "run", "build", "shock_location"]
+__all__ = ["SCHEMA", "run", "build", "shock_location", "shock_theory", "width_function"]
 
 EFFECTS = {
-    "geometric_source": "the merging term -rho V / r of eq. cont (hopper of opening f pi r); off: planar 1D LWR "
-                        "on [r0, r_in] (a kernel path without widths; flows per unit width)",
+    "geometric_source": "the merging term of eq. cont, -rho V / r (geometry.kind = polar: hopper of opening "
+                        "f pi r), or -(rho V / w) dw/dx (kind = channel); off: planar 1D LWR on [r0, r_in] "
+                        "(a kernel path without widths; flows per unit width)",
     "inflow": "inflow at r_in (flow.Q_in or flow.rho_in, ghost cell entering through its demand); off: closed "
               "inlet, no inflow computed",
     "capacity_exit": "capacity-limited exit F_0 = min(w_0 D(rho_0), Q_out) with exit.Q_out; off: the exit of "
@@ -35,9 +43,19 @@ EFFECTS = {
 
 SECTIONS = {
     "geometry": {
-        "r0": Field(float, 2.0, lo=0.0, hi=1e6, doc="exit radius r0 (half exit width), length units"),
-        "r_in": Field(float, 12.0, lo=0.0, hi=1e6, lo_open=True, doc="inlet radius r_in > r0"),
-        "f": Field(float, 1.0, lo=0.0, hi=1.0, lo_open=True, doc="opening factor f (f = 1: half circle)"),
+        "kind": Field(str, "polar", choices=("polar", "channel"),
+                      doc="polar: hopper, width f pi r (eq. cont); channel: width w(x) from width_law "
+                          "(closing section of the paper)"),
+        "r0": Field(float, 2.0, lo=0.0, hi=1e6,
+                    doc="polar: exit radius r0 (half exit width); channel: coordinate x of the exit"),
+        "r_in": Field(float, 12.0, lo=0.0, hi=1e6, lo_open=True,
+                      doc="inlet radius (polar) or inlet coordinate x (channel), > r0"),
+        "f": Field(float, 1.0, lo=0.0, hi=1.0, lo_open=True, doc="opening factor f (f = 1: half circle); polar"),
+        "width_law": Field(str, "linear", choices=("linear", "exponential"),
+                           doc="channel width between w_exit at r0 and w_in at r_in: linear, or exponential "
+                               "(constant relative taper (dw/dx)/w)"),
+        "w_exit": Field(float, None, lo=0.0, lo_open=True, hi=1e6, doc="channel width at the exit x = r0"),
+        "w_in": Field(float, None, lo=0.0, lo_open=True, hi=1e6, doc="channel width at the inlet x = r_in"),
     },
     "fundamental": {
         "relation": Field(str, "greenshields", choices=("greenshields", "weidmann"),
@@ -102,20 +120,49 @@ def _fd(cfg) -> C.FundamentalDiagram:
 
 
 def _polar(cfg) -> bool:
+    """Geometric source on (polar hopper or channel)."""
     return "geometric_source" in cfg["effects"]
 
 
+def _geometry(cfg) -> str:
+    """'polar', 'channel' or 'planar' (geometric source off)."""
+    return cfg["geometry"]["kind"] if _polar(cfg) else "planar"
+
+
+def width_function(cfg):
+    """w(x) of the scene as a vectorised callable (f pi r; the channel law; 1 when planar)."""
+    g = cfg["geometry"]
+    geo = _geometry(cfg)
+    if geo == "polar":
+        f = g["f"]
+        return lambda x: f * np.pi * np.asarray(x, dtype=float)
+    if geo == "planar":
+        return lambda x: np.ones_like(np.asarray(x, dtype=float))
+    r0, L, we, wi = g["r0"], g["r_in"] - g["r0"], g["w_exit"], g["w_in"]
+    if g["width_law"] == "linear":
+        return lambda x: we + (wi - we) * (np.asarray(x, dtype=float) - r0) / L
+    return lambda x: we * (wi / we) ** ((np.asarray(x, dtype=float) - r0) / L)
+
+
 def _width(cfg, r: float) -> float:
-    return cfg["geometry"]["f"] * math.pi * r if _polar(cfg) else 1.0
+    return float(width_function(cfg)(np.array([float(r)]))[0])
+
+
+def _branch(cfg, fd, x, Q, branch: str) -> np.ndarray:
+    """Stationary branch w(x) q(rho) = Q (NaN where Q / w(x) > q_max)."""
+    return C.stationary_width_profile(x, Q, branch, fd, width_function(cfg))
 
 
 def _q_in(cfg, fd) -> float | None:
-    """Overall inflow (per unit width if planar) from flow.Q_in or flow.rho_in."""
+    """Overall inflow (per unit width if planar) from flow.Q_in or flow.rho_in.
+
+    With rho_in given, the inlet ghost state sends its demand, so Q_in = w(r_in) D(rho_in)
+    (= w q(rho_in) for rho_in <= rho_c; a jammed rho_in sends q_max, the Godunov boundary flux)."""
     fl = cfg["flow"]
     if fl["given"] == "Q_in":
         return fl["Q_in"]
     if fl["rho_in"] is not None:
-        return _width(cfg, cfg["geometry"]["r_in"]) * float(fd.q(fl["rho_in"]))
+        return _width(cfg, cfg["geometry"]["r_in"]) * float(fd.demand(fl["rho_in"]))
     return None
 
 
@@ -125,7 +172,10 @@ def _q_out(cfg, fd) -> float:
     if "capacity_exit" in cfg["effects"]:
         q = cfg["exit"]["Q_out"]
         if q is None:
-            q = min(2 * r0 * fd.q_max, _width(cfg, r0) * fd.q_max) if _polar(cfg) else fd.q_max
+            # polar: the paper's min(2 r0 q_max, f pi r0 q_max); channel: w_exit q_max; planar: q_max
+            q = _width(cfg, r0) * fd.q_max
+            if _geometry(cfg) == "polar":
+                q = min(2 * r0 * fd.q_max, q)
         return q
     if cfg["exit"]["floating"] == "closed":
         return 0.0
@@ -138,6 +188,11 @@ def _check(cfg) -> list[str]:
     if g["r_in"] <= g["r0"]:
         out.append(f"geometry.r_in ({g['r_in']:g}) must be > geometry.r0 ({g['r0']:g})")
         return out
+    if g["kind"] == "channel":
+        missing = [k for k in ("w_exit", "w_in") if g[k] is None]
+        if missing:
+            return [f"geometry.{k} is required for geometry.kind = 'channel' (a width in (0, 1e6])"
+                    for k in missing]
     try:
         fd = _fd(cfg)
     except ValueError as exc:
@@ -161,12 +216,14 @@ def _check(cfg) -> list[str]:
         if R0 is None or not g["r0"] < R0 < g["r_in"]:
             out.append(f"initial.step_R0 must be in (geometry.r0={g['r0']:g}, geometry.r_in={g['r_in']:g}) for "
                        f"profile 'step', got {R0!r}")
-        elif _polar(cfg) and not out:
+        elif not out:
             qo = _q_out(cfg, fd)
-            rc = qo / (g["f"] * math.pi * fd.q_max)
-            if rc > g["r0"]:
-                out.append(f"exit.Q_out ({qo:g}): rho_+(r, Q_out) does not exist below r_crit(Q_out) = {rc:g} > "
-                           f"geometry.r0; Q_out must be <= {g['f'] * math.pi * g['r0'] * fd.q_max:g}")
+            x = np.linspace(g["r0"], R0, 257)
+            w_min = float(np.min(width_function(cfg)(x)))
+            if qo > w_min * fd.q_max * (1 + 1e-12):
+                out.append(f"exit.Q_out ({qo:g}): rho_+(x, Q_out) does not exist everywhere on [geometry.r0, "
+                           f"initial.step_R0] (narrowest width {w_min:g}); Q_out must be in [0, "
+                           f"{w_min * fd.q_max:g}] for profile 'step'")
     if ini["hump_centre"] is not None and not g["r0"] <= ini["hump_centre"] <= g["r_in"]:
         out.append(f"initial.hump_centre ({ini['hump_centre']:g}) must be in [geometry.r0, geometry.r_in]")
     if so["cfl"] is not None and so["scheme"] in ("muscl", "wb2") and so["cfl"] > 0.5:
@@ -192,14 +249,9 @@ SCHEMA = Schema(
 def _initial(cfg, fd, grid, Q_in, Q_out) -> np.ndarray:
     ini = cfg["initial"]
     r = grid.centres
-    f = cfg["geometry"]["f"]
-    polar = _polar(cfg)
 
     def free():
-        if polar:
-            rho = fd.rho_stationary(r, Q_in, "free", f=f)
-        else:
-            rho = np.full(r.size, float(fd.rho_of_q(Q_in, "free")))
+        rho = _branch(cfg, fd, r, Q_in, "free")
         # below r_crit(Q_in) there is no free state: use rho_c (the capacity state) there
         return np.where(np.isnan(rho), fd.rho_c, rho)
 
@@ -212,10 +264,7 @@ def _initial(cfg, fd, grid, Q_in, Q_out) -> np.ndarray:
         rho = free() + ini["hump_amplitude"] * np.exp(-0.5 * ((r - c) / ini["hump_width"]) ** 2)
         return np.clip(rho, 0.0, fd.rho_max)
     # step: rho_+(r, Q_out) below R0, rho_-(r, Q_in) above
-    if polar:
-        jam = fd.rho_stationary(r, Q_out, "jammed", f=f)
-    else:
-        jam = np.full(r.size, float(fd.rho_of_q(Q_out, "jammed")))
+    jam = _branch(cfg, fd, r, Q_out, "jammed")
     jam = np.where(np.isnan(jam), fd.rho_c, jam)
     R0 = ini["step_R0"]
     rho = np.where(r < R0, jam, free())
@@ -231,8 +280,12 @@ def build(cfg) -> dict:
     """Objects of a validated configuration: grid, fd, rho0, inlet, exit, scheme, Q_in, Q_out."""
     fd = _fd(cfg)
     g = cfg["geometry"]
-    if _polar(cfg):
+    geo = _geometry(cfg)
+    if geo == "polar":
         grid = C.Grid.polar(g["r0"], g["r_in"], cfg["grid"]["n_cells"], f=g["f"], stretch=cfg["grid"]["stretch"])
+    elif geo == "channel":
+        faces = C.polar_faces(g["r0"], g["r_in"], cfg["grid"]["n_cells"], stretch=cfg["grid"]["stretch"])
+        grid = C.Grid.channel(faces, width_function(cfg))
     else:
         grid = C.Grid.planar(g["r0"], g["r_in"], cfg["grid"]["n_cells"], stretch=cfg["grid"]["stretch"])
     Q_in = _q_in(cfg, fd)
@@ -273,27 +326,55 @@ def shock_location(grid: C.Grid, rho: np.ndarray, rho_free: np.ndarray, rho_jam:
     return float(grid.faces[lo] + np.sum(phi[lo:hi] * grid.dr[lo:hi]))
 
 
+def shock_theory(cfg, fd, t: np.ndarray, Q_in: float, Q_out: float) -> np.ndarray:
+    """R(t) of the shock equation for the scene (NaN after R leaves the range where both
+    stationary branches exist): :func:`continuum.shock_position` for polar Greenshields (closed-form
+    rho_+-), :func:`continuum.shock_position_general` with the scene's w(x) otherwise."""
+    R0 = cfg["initial"]["step_R0"]
+    g = cfg["geometry"]
+
+    def law(tt):
+        if _geometry(cfg) == "polar" and fd.name == "greenshields":
+            return C.shock_position(tt, R0, Q_in, Q_out, v0=fd.v0, rho_max=fd.rho_max, f=g["f"])
+        return C.shock_position_general(tt, R0, Q_in, Q_out, fd=fd, width=width_function(cfg))
+
+    t = np.asarray(t, dtype=float)
+    out = np.full(t.size, np.nan)
+    try:
+        return law(t)
+    except ValueError:
+        pass
+    # the shock reaches a radius without both branches: keep the longest valid prefix (bisection)
+    lo, hi = 0, t.size  # law(t[:lo]) works, law(t[:hi]) fails
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        try:
+            law(t[:mid])
+            lo = mid
+        except ValueError:
+            hi = mid
+    if lo:
+        out[:lo] = law(t[:lo])
+    return out
+
+
 def _stationary_table(cfg, fd, Q_in, Q_out) -> pd.DataFrame:
     g = cfg["geometry"]
     r = np.linspace(g["r0"], g["r_in"], 401)
-    if _polar(cfg):
-        free = fd.rho_stationary(r, Q_in, "free", f=g["f"]) if Q_in is not None else np.full(r.size, np.nan)
-        jam = fd.rho_stationary(r, Q_out, "jammed", f=g["f"])
-    else:
-        free = np.full(r.size, float(fd.rho_of_q(Q_in, "free")) if Q_in is not None else np.nan)
-        jam = np.full(r.size, float(fd.rho_of_q(Q_out, "jammed")))
+    free = _branch(cfg, fd, r, Q_in, "free") if Q_in is not None else np.full(r.size, np.nan)
+    jam = _branch(cfg, fd, r, Q_out, "jammed")
     return pd.DataFrame({"r": r, "rho_free": free, "rho_jammed": jam})
 
 
 def _free_cell_averages(cfg, fd, grid, Q_in) -> np.ndarray:
-    """Exact area-weighted cell averages of rho_-(r, Q_in) (Gauss-Legendre, 8 nodes per cell)."""
-    if not _polar(cfg):
-        return np.full(grid.n_cells, float(fd.rho_of_q(Q_in, "free")))
+    """Exact width-weighted cell averages int w rho dx / int w dx of rho_-(x, Q_in) (w(x) q = Q_in;
+    Gauss-Legendre, 8 nodes per cell; rho_- is analytic away from r_crit)."""
     x, w = np.polynomial.legendre.leggauss(8)
     a, b = grid.faces[:-1, None], grid.faces[1:, None]
     r = 0.5 * (a + b) + 0.5 * (b - a) * x[None, :]
-    rho = fd.rho_stationary(r, Q_in, "free", f=cfg["geometry"]["f"])
-    return np.sum(w * r * rho, axis=1) / np.sum(w * r, axis=1)
+    rho = _branch(cfg, fd, r, Q_in, "free")
+    wr = width_function(cfg)(r)
+    return np.sum(w * wr * rho, axis=1) / np.sum(w * wr, axis=1)
 
 
 def run(config: dict, *, seed: int, progress) -> RunResult:
@@ -314,7 +395,9 @@ def run(config: dict, *, seed: int, progress) -> RunResult:
     summary = {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in d.as_dict().items()}
     summary.update(n_cells=grid.n_cells, dr_min=float(grid.dr.min()), dr_max=float(grid.dr.max()),
                    Q_in=b["Q_in"], Q_out=b["Q_out"], rho_in=None)
-    if b["Q_in"] is not None:
+    if isinstance(b["inlet"], C.InflowDensity):
+        summary["rho_in"] = float(b["inlet"].rho_in)
+    elif b["Q_in"] is not None:
         summary["rho_in"] = float(fd.rho_of_q(b["Q_in"] / _width(config, grid.r_in), "free"))
     Q_in = b["Q_in"]
     tables = {"profile": prof[np.isin(prof["t"].to_numpy(), profile_times)].reset_index(drop=True),
@@ -331,25 +414,15 @@ def run(config: dict, *, seed: int, progress) -> RunResult:
     if step:
         g = config["geometry"]
         r = grid.centres
-        if _polar(config):
-            free = fd.rho_stationary(r, Q_in, "free", f=g["f"])
-            jam = fd.rho_stationary(r, b["Q_out"], "jammed", f=g["f"])
-        else:
-            free = np.full(r.size, float(fd.rho_of_q(Q_in, "free")))
-            jam = np.full(r.size, float(fd.rho_of_q(b["Q_out"], "jammed")))
+        free = _branch(config, fd, r, Q_in, "free")
+        jam = _branch(config, fd, r, b["Q_out"], "jammed")
         # below r_crit(Q_in) there is no free state; the initial data use rho_c there (see _initial)
         free = np.where(np.isnan(free), fd.rho_c, free)
         R_num = np.array([shock_location(grid, prof.loc[prof["t"] == t, "rho"].to_numpy(), free, jam)
                           for t in shock_times])
-        R_th = np.full(shock_times.size, np.nan)
-        if _polar(config) and fd.name == "greenshields":
-            try:
-                R_th = C.shock_position(shock_times, config["initial"]["step_R0"], Q_in, b["Q_out"],
-                                        v0=fd.v0, rho_max=fd.rho_max, f=g["f"])
-            except ValueError:
-                pass
-            # beyond the inlet the law no longer applies (the queue throttles the inflow)
-            R_th = np.where(R_th < grid.r_in, R_th, np.nan)
+        R_th = shock_theory(config, fd, shock_times, Q_in, b["Q_out"])
+        # outside (r0, r_in) the law no longer applies (the shock left, or the queue throttles the inflow)
+        R_th = np.where((R_th > grid.r0) & (R_th < grid.r_in), R_th, np.nan)
         dr_loc = np.interp(np.nan_to_num(R_num, nan=grid.r0), r, grid.dr)
         shock = pd.DataFrame({"t": shock_times, "R_numerical": R_num, "R_theory": R_th,
                               "error_over_dr": np.abs(R_num - R_th) / dr_loc})

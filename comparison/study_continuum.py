@@ -233,6 +233,13 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 0,
                out_dir / "fig1b_continuum.png")
     res_b.tables["shock"].to_csv(out_dir / "fig1b_shock.csv", index=False)
     files += ["fig1_continuum.png", "fig1a_continuum.png", "fig1b_continuum.png", "fig1b_shock.csv"]
+    # the width-varying form (paper's closing section): converging corridor, Weidmann diagram
+    from figures.fig1 import draw_channel
+    cfg_c, res_c = run_scene("channel", f"grid.n_cells={n_fig}")
+    draw_channel(res_c.tables["profile"], res_c.tables["stationary"], res_c.tables["shock"],
+                 out_dir / "channel_continuum.png")
+    res_c.tables["shock"].to_csv(out_dir / "channel_shock.csv", index=False)
+    files += ["channel_continuum.png", "channel_shock.csv"]
 
     table = accuracy_table(scale, progress=progress.sub(0.1, 0.95))
     orders = observed_orders(table)
@@ -248,7 +255,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 0,
     files += ["accuracy_continuum.csv", "accuracy_orders_continuum.csv", "accuracy_cheapest_continuum.csv",
               "accuracy_continuum.md", "accuracy_continuum.png"]
 
-    sa, sb = res_a.summary, res_b.summary
+    sa, sb, sc = res_a.summary, res_b.summary, res_c.summary
     fin = table[(table["case"] == "shock")].sort_values("n_cells").groupby("scheme").tail(1)
     shock_dr = ", ".join(f"{r.scheme} {r.error_over_dr:.3g} dr (N={r.n_cells})" for r in fin.itertuples())
     ordd = {f"{r.scheme}/{r.case}": round(r.order, 3) for r in orders.itertuples()}
@@ -271,6 +278,15 @@ rho_-(r, Q_in) is {sa['L1_error_free']:.2e} (first order, O(dr)). Particle balan
 rho_+(r, Q_out) behind the exit; the shock moves upstream and follows the shock equation: R(8) =
 {sb['R_final_numerical']:.4f} against {sb['R_final_theory']:.4f}, max error {sb['shock_error_max_over_dr']:.2f} dr over
 t in [0, 8] (table `fig1b_shock.csv`). Particle balance {sb['mass_balance']:.1e}.
+
+**Channel** (`scenes/channel.toml`: the width-varying form d rho/dt + d(rho V)/dx = -(rho V/w) dw/dx of the
+paper's closing section; a corridor narrowing linearly from 8 m to a 1.2 m door over 20 m, Weidmann diagram,
+Q_in = 3 persons/s against the door capacity Q_out = {sc['Q_out']:.3f} persons/s): a queue on the jammed branch
+w(x) q(rho) = Q_out grows upstream; its front follows the shock equation with f pi R replaced by w(R) and the
+diagram's numerical branches: R(60 s) = {sc['R_final_numerical']:.3f} m against {sc['R_final_theory']:.3f} m,
+max error {sc['shock_error_max_over_dr']:.2f} dr (table `channel_shock.csv`). Particle balance {sc['mass_balance']:.1e}.
+
+![channel](channel_continuum.png)
 
 **What accuracy costs.** Error against wall time for each scheme ({scale} scale, N = {', '.join(map(str, SIZES[scale]))};
 numba warmed up). Steady: L1 against exact cell averages of rho_- (Fig. 1a set-up without hump, to t = 60).
@@ -305,6 +321,9 @@ Full table: `accuracy_continuum.csv`.
         "fig1b_mass_balance": sb["mass_balance"], "orders": ordd,
         "cheapest": {f"{r['case']}@{r['target']:g}": r["cheapest"] for r in cheap.to_dict("records")},
         "n_cells_fig1": n_fig,
+        "channel_shock_error_max_over_dr": sc["shock_error_max_over_dr"],
+        "channel_R60_numerical": sc["R_final_numerical"], "channel_R60_theory": sc["R_final_theory"],
+        "channel_mass_balance": sc["mass_balance"],
     }
     progress(1.0, "continuum done")
     return ReportSection(title="Continuum model: Fig. 1 and accuracy versus cost", markdown=md, key="continuum",

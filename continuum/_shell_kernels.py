@@ -22,6 +22,10 @@ from numba import njit
 
 # Inversion is O(n p); above this mean numba's BTPE-based np.random.binomial is cheaper.
 _INVERSION_MAX_MEAN = 20.0
+# 1/k for the inversion's recursion (a multiply instead of a division per step); k beyond the
+# table (possible only far in the tail, P < 1e-20 at mean <= 20) falls back to the division.
+_INV_K_SIZE = 128
+_INV_K = 1.0 / np.arange(1, _INV_K_SIZE + 1, dtype=np.float64)
 
 INFLOW_FREE_SPACE = 0
 INFLOW_EQ_MIN = 1
@@ -57,45 +61,7 @@ def binomial(n: int, p: float) -> int:
         while u > prob and k < n:
             u -= prob
             k += 1
-            prob *= a / k - s
-    return n - k if flip else k
-
-
-@njit(cache=True)
-def binomial_cached(n: int, p: float, j: int, key_n, key_p, p0) -> int:
-    """:func:`binomial` with the inversion's start value P(0) = (1-p)^n cached per interface ``j``.
-
-    In a jam most interfaces see the same (n, p) step after step (p = p(rho_max) to the last bit,
-    n = round(A)), and the pow is the dearest part of a small-mean draw. The cache only stores a
-    value that :func:`binomial` would compute identically, so the draws are bit-identical to
-    :func:`binomial` with the same generator state (tested). ``key_n``, ``key_p``, ``p0``: int64 /
-    float64 / float64 arrays, one entry per interface, ``key_n`` initialised to -1.
-    """
-    if n <= 0 or p <= 0.0:
-        return 0
-    if p >= 1.0:
-        return n
-    flip = p > 0.5
-    pp = 1.0 - p if flip else p
-    if n * pp > _INVERSION_MAX_MEAN:
-        k = np.random.binomial(n, pp)
-    else:
-        qq = 1.0 - pp
-        s = pp / qq
-        a = (n + 1) * s
-        if key_n[j] == n and key_p[j] == p:
-            prob = p0[j]
-        else:
-            prob = qq ** n
-            key_n[j] = n
-            key_p[j] = p
-            p0[j] = prob
-        u = np.random.random()
-        k = 0
-        while u > prob and k < n:
-            u -= prob
-            k += 1
-            prob *= a / k - s
+            prob *= (a * _INV_K[k - 1] if k <= _INV_K_SIZE else a / k) - s
     return n - k if flip else k
 
 
@@ -168,9 +134,7 @@ def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow
         np.random.seed(seed)
     n = count.shape[0]
     flux = np.zeros(n + 1)
-    key_n = np.full(n + 1, -1, dtype=np.int64)
-    key_p = np.zeros(n + 1)
-    p0 = np.zeros(n + 1)
+    inv_area = 1.0 / area  # a multiply per interface instead of a division
     max_bal = 0.0
     cum_bal = 0.0
     tot_in = 0.0
@@ -188,7 +152,7 @@ def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow
             if nj <= 0.0:
                 flux[j] = 0.0
                 continue
-            free = 1.0 - count[j - 1] / area[j - 1]
+            free = 1.0 - count[j - 1] * inv_area[j - 1]
             if free <= 0.0:
                 flux[j] = 0.0
                 continue
@@ -203,7 +167,11 @@ def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow
                     continue
                 if p < 1.0:
                     m = _binomial_n(nj, stochastic_n)
-                    cand *= binomial_cached(m, p, j, key_n, key_p, p0) / m
+                    k = binomial(m, p)
+                    if k == 0:
+                        flux[j] = 0.0
+                        continue
+                    cand *= k / m
             cand *= free
             room = area[j - 1] - count[j - 1]
             flux[j] = cand if cand < room else room
@@ -277,9 +245,6 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
     np.random.seed(seed)
     n = count.shape[0]
     flux = np.zeros(n + 1, dtype=np.int64)
-    key_n = np.full(n + 2, -1, dtype=np.int64)
-    key_p = np.zeros(n + 2)
-    p0 = np.zeros(n + 2)
     max_bal = 0.0
     cum_bal = 0.0
     tot_in = 0.0
@@ -304,9 +269,9 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
                 p = p_from_count(float(nj), float(capacity[j]), radius[j], beta, limit_term[j])
             else:
                 p = p_from_count(float(count[j - 1]), float(capacity[j - 1]), radius[j - 1], beta, limit_term[j - 1])
-            k = binomial_cached(cand, p * (room / capacity[j - 1]), j, key_n, key_p, p0)
+            k = binomial(cand, p * (room / capacity[j - 1]))
             flux[j] = k if k < room else room
-        out = binomial_cached(count[0], exit_frac, 0, key_n, key_p, p0)
+        out = binomial(count[0], exit_frac)
         jin = 0
         if has_inflow:
             last = n - 1
@@ -320,7 +285,7 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
                 jin = m if m < room else room
             else:
                 mm = m if m < capacity[last] else capacity[last]
-                k = binomial_cached(mm, room / capacity[last], n + 1, key_n, key_p, p0)
+                k = binomial(mm, room / capacity[last])
                 jin = k if k < room else room
         for j in range(1, n - 1):
             count[j] += flux[j + 1] - flux[j]
@@ -364,16 +329,12 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
 
 
 @njit(cache=True)
-def binomial_many(n: int, p: float, size: int, seed: int, cached: bool = False) -> np.ndarray:
-    """``size`` draws of :func:`binomial` (n, p) after seeding with ``seed`` (tests, benchmarks);
-    ``cached`` uses :func:`binomial_cached` on one interface instead."""
+def binomial_many(n: int, p: float, size: int, seed: int) -> np.ndarray:
+    """``size`` draws of :func:`binomial` (n, p) after seeding with ``seed`` (tests, benchmarks)."""
     np.random.seed(seed)
     out = np.empty(size, dtype=np.int64)
-    key_n = np.full(1, -1, dtype=np.int64)
-    key_p = np.zeros(1)
-    p0 = np.zeros(1)
     for i in range(size):
-        out[i] = binomial_cached(n, p, 0, key_n, key_p, p0) if cached else binomial(n, p)
+        out[i] = binomial(n, p)
     return out
 
 

@@ -7,7 +7,9 @@ Units: v0, rho_max and the opening factor f are parameters (defaults 1). All flo
 - :func:`r_crit` -- r_crit(Q0) = Q0 / (f pi q_max).
 - :func:`q_out` -- Q_out = min(Q_in, 2 r0 q_max, f pi r0 q_max).
 - :func:`rho_stationary` -- eq. ``dens``, rho_+-(r, Q0).
-- :func:`shock_position` -- R(t) from the shock equation.
+- :func:`shock_position` -- R(t) from the shock equation (Greenshields, polar: closed-form rho_+-).
+- :func:`stationary_width_profile` -- w(x) q(rho) = Q0 on one branch, any diagram and width.
+- :func:`shock_position_general` -- the shock equation for any diagram and any width w(x).
 - :func:`stationary_cell_averages` -- exact area-weighted cell averages of rho_+-.
 - :func:`riemann_planar` -- exact planar LWR Riemann solution (geometric source off).
 """
@@ -17,7 +19,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 __all__ = ["q_max", "r_crit", "q_out", "rho_stationary", "shock_position",
-           "stationary_cell_averages", "riemann_planar"]
+           "stationary_cell_averages", "riemann_planar", "stationary_width_profile",
+           "shock_position_general"]
 
 
 def _pos(name: str, x: float) -> float:
@@ -171,3 +174,94 @@ def riemann_planar(r, t: float, rho_up: float, rho_down: float, r_c: float, *, v
     c_down = -v0 * (1.0 - 2.0 * rho_down / rho_max)
     fan = 0.5 * rho_max * (1.0 + xi / v0)
     return np.where(xi >= c_up, rho_up, np.where(xi <= c_down, rho_down, fan))
+
+
+def _check_fd(fd) -> None:
+    from continuum.fundamental import FundamentalDiagram
+    if not isinstance(fd, FundamentalDiagram):
+        raise ValueError(f"fd must be a continuum.fundamental.FundamentalDiagram (greenshields(), weidmann(), "
+                         f"from_callable(V)), got {type(fd).__name__}")
+
+
+def _width_fn(width, f: float):
+    if width is None:
+        f = _f(f)
+        return lambda x: f * np.pi * np.asarray(x, dtype=float)
+    if not callable(width):
+        raise ValueError(f"width must be None (polar, w = f pi r) or a callable w(x) > 0, got {width!r}")
+    return width
+
+
+def stationary_width_profile(x, Q0: float, branch: str, fd, width=None, *, f: float = 1.0) -> np.ndarray:
+    """Stationary profile of the width-varying form (eq. ``C`` generalised): w(x) q(rho) = Q0.
+
+    fd : a :class:`continuum.fundamental.FundamentalDiagram` (its exact q, inverted numerically on
+        the branch "free" (rho <= rho_c) or "jammed" (rho >= rho_c)).
+    width : callable w(x) > 0, or None for the hopper w = f pi r (then this is eq. ``dens`` for
+        Greenshields). NaN where Q0 / w(x) > q_max (no stationary state there).
+    """
+    Q0 = float(Q0)
+    if not np.isfinite(Q0) or Q0 < 0:
+        raise ValueError(f"Q0 must be a finite number in [0, inf), got {Q0!r}")
+    _check_fd(fd)
+    if branch not in ("free", "jammed"):
+        raise ValueError(f"branch must be one of 'free', 'jammed', got {branch!r}")
+    w = np.asarray(_width_fn(width, f)(np.asarray(x, dtype=float)), dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        target = np.where(w > 0, Q0 / np.where(w > 0, w, 1.0), np.inf)
+    return fd.rho_of_q(target, branch)
+
+
+def shock_position_general(t, R0: float, Q_in: float, Q_out: float, *, fd, width=None, f: float = 1.0,
+                           rtol: float = 1e-10) -> np.ndarray:
+    """Shock position R(t) for any velocity-density relation and any width w(x):
+
+        dR/dt = -(Q_in - Q_out) / (w(R) [rho_-(R, Q_in) - rho_+(R, Q_out)]),  R(0) = R0,
+
+    (the paper's shock equation with f pi R -> w(R); Rankine-Hugoniot for the overall flows)
+    where rho_-(R, Q_in) and rho_+(R, Q_out) are the stationary branches w(R) q(rho) = Q of the
+    diagram ``fd``, found numerically (:meth:`FundamentalDiagram.rho_of_q`, bisection to round-off).
+    width=None is the hopper w = f pi r; for Greenshields this is :func:`shock_position`.
+    Integrated with DOP853 (rtol, atol = 1e-14 R0). ValueError if R0 or R(t) leaves the range
+    where both branches exist (Q / w(R) <= q_max).
+    """
+    t = np.asarray(t, dtype=float)
+    if t.size and (not np.all(np.isfinite(t)) or np.min(t) < 0):
+        raise ValueError("t must be finite times in [0, inf)")
+    R0 = _pos("R0", R0)
+    for name, Q in (("Q_in", Q_in), ("Q_out", Q_out)):
+        if not np.isfinite(float(Q)) or float(Q) < 0:
+            raise ValueError(f"{name} must be a finite number in [0, inf), got {Q!r}")
+    Q_in, Q_out = float(Q_in), float(Q_out)
+    _check_fd(fd)
+    wf = _width_fn(width, f)
+
+    def branches(R):
+        w = float(np.asarray(wf(np.array([R])), dtype=float)[0])
+        return w, float(fd.rho_of_q(Q_in / w, "free")), float(fd.rho_of_q(Q_out / w, "jammed"))
+
+    w0, rm0, rp0 = branches(R0)
+    if not (np.isfinite(rm0) and np.isfinite(rp0)):
+        raise ValueError(f"R0 = {R0:g}: rho_-(R0, Q_in) or rho_+(R0, Q_out) does not exist there "
+                         f"(needs max(Q_in, Q_out) / w(R0) <= q_max = {fd.q_max:g})")
+    t_end = float(np.max(t)) if t.size else 0.0
+    if Q_in == Q_out or t_end == 0.0:
+        return np.full(t.shape, R0)
+
+    def rhs(_t, y):
+        w, rm, rp = branches(y[0])
+        return [-(Q_in - Q_out) / (w * (rm - rp))]
+
+    # where a branch stops existing both meet rho_c and dR/dt diverges: stop there
+    def gap(_t, y):
+        w, rm, rp = branches(y[0])
+        return (rp - rm) if np.isfinite(rm) and np.isfinite(rp) else -1.0
+
+    gap.terminal = True
+    sol = solve_ivp(rhs, (0.0, t_end), [R0], method="DOP853", rtol=rtol, atol=1e-14 * R0,
+                    dense_output=True, events=gap)
+    if sol.status == 1 or not sol.success:
+        t_hit = float(sol.t[-1])
+        raise ValueError(f"the shock reaches a radius without both stationary branches near t = {t_hit:g} "
+                         f"< max(t) = {t_end:g}")
+    return sol.sol(t.ravel())[0].reshape(t.shape)

@@ -16,7 +16,9 @@ Non-Greenshields relations are tabulated for the compiled kernels: q on a unifor
 branch ([0, rho_c] and [rho_c, rho_max], ``n_table`` nodes each) with linear interpolation. This
 keeps demand non-decreasing and supply non-increasing (so the Godunov flux stays monotone) and is
 exact at rho = 0, rho_c, rho_max; the interpolation error is <= max|q''| h^2 / 8 (h = branch
-length / (n_table - 1)), about 1e-9 q_max for the default 4097 nodes.
+length / (n_table - 1)); for Weidmann with the default 4097 nodes the measured maximum is
+3.5e-8 q_max (just above rho_c, where the jammed-branch nodes are coarser), so use 4e-8 q_max as
+the bound (more nodes: error ~ n_table^-2).
 """
 from __future__ import annotations
 

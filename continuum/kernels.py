@@ -9,9 +9,9 @@ where face j = i-1/2 lies between cell j (upstream, larger r) and cell j-1 (down
 the face width (f pi r in the hopper) and D, S are demand and supply of the fundamental diagram
 (the Godunov flux for a concave flux, i.e. the cell transmission model). F is the *overall*
 flow towards the exit through the face. The planar kernels (geometric source off) drop w and
-use A_i = dr_i: separate compiled specialisations (``godunov_steps_planar``, and
-``rk_steps_muscl_planar`` built from the inlined stage with ``planar`` a compile-time constant),
-not widths set to 1 and not a runtime branch in the time-stepping loops.
+use A_i = dr_i: separate compiled specialisations (``godunov_steps_planar``;
+``muscl_stage_planar``, the MUSCL stage body inlined with ``planar`` a compile-time constant, driven
+by ``rk_steps_muscl_planar``), not widths set to 1 and no geometry branch inside a cell loop.
 
 Fundamental diagram arguments (see :mod:`continuum.fundamental`): ``kind`` (0 Greenshields
 closed form, 1 tabulated), ``fp`` = [v0, rho_max, rho_c, q_max, 1/h_free, 1/h_jam,
@@ -411,22 +411,28 @@ def wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter
     return f_in, f_exit
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _stage(stage, src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter, kind, fp, tab,
            inlet_kind, rho_in, exit_kind, q_cap):
-    """Stage kind as a compile-time constant: 0 area-weighted MUSCL, 1 planar MUSCL, 2 wb2."""
+    """One stage of kind 0 (area-weighted MUSCL), 1 (planar MUSCL) or 2 (wb2): the choice is made
+    once per stage; each cell loop is its own compiled specialisation without a geometry branch.
+    (Not inlined at numba level: inlining the stage bodies into every RK call site multiplied the
+    compile time by ~5.)"""
     if stage == 2:
         return wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter, kind, fp, tab,
                          inlet_kind, rho_in, exit_kind, q_cap)
-    return _muscl_stage_impl(src, dst, u0, a0, a1, dt, w, inv_A, stage == 1, cm, cp, cs, limiter, kind, fp, tab,
-                             inlet_kind, rho_in, exit_kind, q_cap)
+    if stage == 1:
+        return muscl_stage_planar(src, dst, u0, a0, a1, dt, inv_A, cm, cp, cs, limiter, kind, fp, tab,
+                                  inlet_kind, rho_in, exit_kind, q_cap)
+    return muscl_stage(src, dst, u0, a0, a1, dt, w, inv_A, cm, cp, cs, limiter, kind, fp, tab,
+                       inlet_kind, rho_in, exit_kind, q_cap)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rk_impl(stage, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, rk, dt, n_steps,
              kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
-    """n_steps of SSP-RK2/RK3 (Shu-Osher form) with fused stages of kind ``stage``
-    (a compile-time constant in the three wrappers below: no runtime geometry/scheme branch).
+    """n_steps of SSP-RK2/RK3 (Shu-Osher form) with fused stages of kind ``stage`` (see
+    :func:`_stage`; fixed by the three wrappers below, no geometry branch inside a cell loop).
     Boundary transfers use the RK weights (RK2: 1/2, 1/2; RK3: 1/6, 1/6, 2/3), so the particle balance is exact up to round-off. Returns (int F_in dt, int F_out dt)."""
     acc_in = 0.0
     c_in = 0.0

@@ -31,8 +31,10 @@ jam is bistable above r_crit(Q_in) (a full jam at r0 = 6 dr never clears).
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 import pandas as pd
@@ -395,38 +397,103 @@ def member_seed(root: int, r0_over_dr: float, member: int) -> np.random.SeedSequ
 __all__.append("member_seed")
 
 
+def default_workers() -> int:
+    """Worker threads for ensembles: the cores this process may use (``os.sched_getaffinity``)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _check_ensemble(r0_over_dr, members, seed, steps, workers, kwargs) -> tuple[list[float], int, int, int]:
+    """Validate an ensemble's arguments (all of them, before any work); returns (r0s, members, seed, workers)."""
+    r0s = [r0_over_dr] if np.isscalar(r0_over_dr) else list(r0_over_dr)
+    if not r0s:
+        raise ValueError("r0_over_dr: expected at least one value in (0, 1e4], got an empty sequence")
+    members = _check_number("members", members, 1, 1_000_000, integer=True)
+    seed = _check_number("seed", seed, 0, 2**63 - 1, integer=True)
+    workers = default_workers() if workers is None else _check_number("workers", workers, 1, 1024, integer=True)
+    unknown = set(kwargs) - set(_RUN_KEYS)
+    if unknown:
+        raise ValueError(f"{sorted(unknown)[0]}: not an argument of continuum.shell_model.run; allowed: "
+                         f"{', '.join(_RUN_KEYS)}")
+    for r0 in r0s:
+        # every outlet with the shared arguments, so a bad combination fails before any run
+        _resolve(r0, steps, kwargs.get("variant", "paper"), kwargs.get("beta", 3.0), kwargs.get("gamma", 0.4),
+                 kwargs.get("epsilon", 0.01), kwargs.get("q_in", 4.0), kwargs.get("n_shells"), kwargs.get("burn_in"),
+                 kwargs.get("f", 1.0), kwargs.get("p_shell", "sending"), kwargs.get("binomial_n", "round"),
+                 kwargs.get("inflow_rule", "free_space"), kwargs.get("initial", "empty"),
+                 kwargs.get("coordination_noise", True), kwargs.get("inflow", True),
+                 kwargs.get("record_occupancy", False))
+    return [float(r) for r in r0s], members, seed, workers
+
+
+_RUN_KEYS = ("variant", "beta", "gamma", "epsilon", "q_in", "n_shells", "burn_in", "f", "p_shell", "binomial_n",
+             "inflow_rule", "initial", "coordination_noise", "inflow", "record_occupancy", "initial_occupancy")
+
+
+def ensemble_runs(*, r0_over_dr: float | Iterable[float], members: int, seed: int, steps: int,
+                  workers: int | None = None, progress=None, **kwargs) -> Iterator[tuple[float, int, ShellRun]]:
+    """Run ``members`` seeds at each r0/dr on ``workers`` threads; yields ``(r0_over_dr, member, ShellRun)``
+    in the order r0 (as given), then member.
+
+    Member i at r0/dr uses :func:`member_seed` ``(seed, r0/dr, i)``. The compiled kernels release the
+    GIL and numba's generator is per thread, seeded at the start of each kernel call, so a member's
+    result is bit-identical to ``run(seed=member_seed(seed, r0, i), ...)`` for any ``workers`` (tested).
+    ``workers`` defaults to :func:`default_workers`; 1 runs in the calling thread. Every argument is
+    validated before the first run.
+    """
+    r0s, members, seed, workers = _check_ensemble(r0_over_dr, members, seed, steps, workers, kwargs)
+    return _ensemble_iter(r0s, members, seed, steps, workers, progress, kwargs)
+
+
+def _ensemble_iter(r0s, members, seed, steps, workers, progress, kwargs):
+    """The generator of :func:`ensemble_runs` (separate, so validation happens at the call)."""
+    tasks = [(r0, i) for r0 in r0s for i in range(members)]
+    total = len(tasks)
+
+    def one(task):
+        r0, i = task
+        return r0, i, run(r0_over_dr=r0, steps=steps, seed=member_seed(seed, r0, i), **kwargs)
+
+    if workers == 1 or total == 1:
+        results: Iterable = map(one, tasks)
+        pool = None
+    else:
+        pool = ThreadPoolExecutor(max_workers=min(workers, total), thread_name_prefix="shell-ensemble")
+        results = pool.map(one, tasks)
+    try:
+        for c, (r0, i, res) in enumerate(results):
+            if progress is not None:
+                progress((c + 1) / total, f"shell ensemble r0/dr={r0:g} member {i}")
+            yield r0, i, res
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
 def run_ensemble(*, r0_over_dr: float | Iterable[float], members: int, seed: int, steps: int,
-                 progress=None, threshold: float = STOP_THRESHOLD, **kwargs) -> pd.DataFrame:
+                 progress=None, threshold: float = STOP_THRESHOLD, workers: int | None = None,
+                 **kwargs) -> pd.DataFrame:
     """Run ``members`` seeds at each r0/dr; one row per run (columns :data:`ENSEMBLE_COLUMNS`).
 
     Member i at r0/dr uses :func:`member_seed` ``(seed, r0/dr, i)``; ``kwargs`` go to :func:`run`
-    (same for every member). Columns: ``mean_outflow`` and ``std_outflow`` (particles per dt),
+    (same for every member); ``workers`` threads share the runs (:func:`ensemble_runs`; results do
+    not depend on it). Columns: ``mean_outflow`` and ``std_outflow`` (particles per dt),
     ``relative_std`` (std/mean, NaN if no outflow), ``stopped_fraction`` (outflow <= threshold),
     ``n_avalanches`` and ``mean_avalanche`` (uncensored flowing runs, :func:`flowing_runs`),
     ``balance_max`` (max per-step particle balance), ``steps``.
     """
-    r0s = [r0_over_dr] if np.isscalar(r0_over_dr) else list(r0_over_dr)
-    members = _check_number("members", members, 1, 1_000_000, integer=True)
-    seed = _check_number("seed", seed, 0, 2**63 - 1, integer=True)
-    for r0 in r0s:
-        _check_number("r0_over_dr", r0, 0.0, R0_MAX, lo_open=True)
     _check_number("threshold", threshold, 0.0, 1e12)
-    # validate the shared arguments once, before any work
-    _resolve(r0s[0], steps, kwargs.get("variant", "paper"), kwargs.get("beta", 3.0), kwargs.get("gamma", 0.4),
-             kwargs.get("epsilon", 0.01), kwargs.get("q_in", 4.0), kwargs.get("n_shells"), kwargs.get("burn_in"),
-             kwargs.get("f", 1.0), kwargs.get("p_shell", "sending"), kwargs.get("binomial_n", "round"),
-             kwargs.get("inflow_rule", "free_space"), kwargs.get("initial", "empty"),
-             kwargs.get("coordination_noise", True), kwargs.get("inflow", True), False)
     kwargs.pop("record_occupancy", None)
     rows = []
-    total = len(r0s) * members
-    for a, r0 in enumerate(r0s):
-        for i in range(members):
-            res = run(r0_over_dr=r0, steps=steps, seed=member_seed(seed, r0, i), **kwargs)
-            sizes = flowing_runs(res.outflow, threshold)
-            rows.append((float(r0), i, res.mean_outflow, float(res.outflow.std()), res.relative_std,
-                         res.stopped_fraction(threshold), int(sizes.size),
-                         float(sizes.mean()) if sizes.size else math.nan, res.balance_max, steps))
-            if progress is not None:
-                progress((a * members + i + 1) / total, f"shell ensemble r0/dr={r0:g} member {i}")
+    for r0, i, res in ensemble_runs(r0_over_dr=r0_over_dr, members=members, seed=seed, steps=steps,
+                                    workers=workers, progress=progress, **kwargs):
+        sizes = flowing_runs(res.outflow, threshold)
+        rows.append((r0, i, res.mean_outflow, float(res.outflow.std()), res.relative_std,
+                     res.stopped_fraction(threshold), int(sizes.size),
+                     float(sizes.mean()) if sizes.size else math.nan, res.balance_max, res.params["steps"]))
     return pd.DataFrame(rows, columns=list(ENSEMBLE_COLUMNS))
+
+
+__all__ += ["ensemble_runs", "default_workers"]

@@ -16,33 +16,35 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-__all__ = ["draw_fig1a", "draw_fig1b", "draw_fig1"]
+__all__ = ["draw_fig1a", "draw_fig1b", "draw_fig1", "draw_channel"]
 
 R_LABEL = r"distance from the exit $r$ (length unit; $v_0=\rho_{\max}=1$)"
 RHO_LABEL = r"density $\rho/\rho_{\max}$"
 
 
-def _profiles(ax, profile: pd.DataFrame, stationary: pd.DataFrame, *, free: bool, jammed: bool) -> None:
+def _profiles(ax, profile: pd.DataFrame, stationary: pd.DataFrame, *, free: bool, jammed: bool,
+              xlabel: str = R_LABEL, ylabel: str = RHO_LABEL, scale: float = 1.0, t_unit: str = "",
+              x_name: str = "r") -> None:
     times = np.sort(profile["t"].unique())
     cmap = plt.get_cmap("viridis")
     for k, t in enumerate(times):
         p = profile[profile["t"] == t]
-        ax.plot(p["r"], p["rho"], color=cmap(k / max(len(times) - 1, 1)), lw=1.3, label=f"$t$ = {t:g}")
+        ax.plot(p["r"], p["rho"] / scale, color=cmap(k / max(len(times) - 1, 1)), lw=1.3, label=f"$t$ = {t:g}{t_unit}")
     if free:
-        ax.plot(stationary["r"], stationary["rho_free"], "k--", lw=1.0, label=r"$\rho_-(r, Q_{\rm in})$")
+        ax.plot(stationary["r"], stationary["rho_free"] / scale, "k--", lw=1.0, label=rf"$\rho_-({x_name}, Q_{{\rm in}})$")
     if jammed:
-        ax.plot(stationary["r"], stationary["rho_jammed"], "r:", lw=1.4, label=r"$\rho_+(r, Q_{\rm out})$")
-    ax.set_xlabel(R_LABEL)
-    ax.set_ylabel(RHO_LABEL)
+        ax.plot(stationary["r"], stationary["rho_jammed"] / scale, "r:", lw=1.4, label=rf"$\rho_+({x_name}, Q_{{\rm out}})$")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="best")
 
 
-def _shock(ax, shock: pd.DataFrame) -> None:
+def _shock(ax, shock: pd.DataFrame, *, t_unit: str = "time unit", r_unit: str = "length unit") -> None:
     ax.plot(shock["t"], shock["R_theory"], "k-", lw=1.2, label="shock equation $R(t)$")
     ax.plot(shock["t"], shock["R_numerical"], "o", ms=3, mfc="none", color="C3", label="simulation")
-    ax.set_xlabel("time $t$ (time unit)")
-    ax.set_ylabel(r"shock position $R$ (length unit)")
+    ax.set_xlabel(f"time $t$ ({t_unit})")
+    ax.set_ylabel(f"shock position $R$ ({r_unit})")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, loc="lower right")
 
@@ -83,4 +85,18 @@ def draw_fig1(profile_a: pd.DataFrame, stationary_a: pd.DataFrame, profile_b: pd
     axs[1].set_title("(b) inflow above maximum outflow, step", fontsize=9)
     _shock(axs[2], shock_b)
     axs[2].set_title("(b) shock position vs shock equation", fontsize=9)
+    return _save(fig, path)
+
+
+def draw_channel(profile: pd.DataFrame, stationary: pd.DataFrame, shock: pd.DataFrame, path: str | Path) -> Path:
+    """Converging pedestrian corridor (``scenes/channel.toml``, Weidmann diagram, SI units): density
+    profiles with the branches w(x) q(rho) = Q_in (free) and = Q_out (jammed), and the queue front
+    against the general shock equation."""
+    fig, axs = plt.subplots(1, 2, figsize=(9.0, 3.6), constrained_layout=True)
+    _profiles(axs[0], profile, stationary, free=True, jammed=True,
+              xlabel=r"distance upstream from the door $x$ (m)", ylabel=r"density $\rho$ (persons/m$^2$)",
+              t_unit=" s", x_name="x")
+    axs[0].set_title("converging corridor: queue behind a 1.2 m door", fontsize=9)
+    _shock(axs[1], shock, t_unit="s", r_unit="m")
+    axs[1].set_title("queue front vs shock equation (Weidmann)", fontsize=9)
     return _save(fig, path)

@@ -130,3 +130,17 @@ def test_step_needs_existing_rho_plus():
     # Q_out above pi r0 q_max: r_crit(Q_out) > r0, rho_+ undefined at the exit
     with pytest.raises(SceneError, match="exit.Q_out"):
         _cfg("fig1b", "exit.Q_out=0.5")
+
+
+def test_jammed_inflow_density_sends_its_demand():
+    # a ghost state above rho_c sends D(rho_in) = q_max (Godunov boundary flux), not q(rho_in):
+    # the scene's Q_in must be the flow the inlet really supplies when not throttled
+    cfg = _cfg("fig1a", 'flow.given="rho_in"', "flow.rho_in=0.8", "grid.n_cells=40", "output.t_end=1.0",
+               "output.profile_times=[1.0]", 'initial.profile="uniform"', "initial.rho=0.0")
+    b = SC.build(cfg)
+    assert b["Q_in"] == pytest.approx(np.pi * 12.0 * 0.25, rel=1e-14)  # w(r_in) q_max
+    res = SC.run(cfg, seed=0, progress=silent())
+    # empty domain: the first inflow face flux is the full demand w(r_in) q_max
+    h = res.tables["history"]
+    assert h["flux_in"].iloc[-1] == pytest.approx(b["Q_in"], rel=1e-12)
+    assert res.summary["rho_in"] == 0.8
