@@ -75,6 +75,7 @@ def main(argv=None) -> None:
     sm.run(r0_over_dr=5, steps=10, burn_in=0, seed=0)  # compile (cached on disk after the first run)
     sm.run(r0_over_dr=5, steps=10, burn_in=0, seed=0, variant="particles")
     sm.run(r0_over_dr=5, steps=10, burn_in=0, seed=0, coordination_noise=False)
+    K.binomial_many(10, 0.1, 10, 1)
     print(f"{'case':58s} {'shell-updates/s':>16s} {'vs numpy':>9s}")
     for r0, n in [(5.0, 30), (5.0, 300), (100.0, 300)]:
         cells = n + 1
@@ -86,18 +87,30 @@ def main(argv=None) -> None:
                           ("numba paper, coordination_noise off", dict(coordination_noise=False))]:
             rate = _rate(lambda: sm.run(r0_over_dr=r0, n_shells=n, steps=steps, burn_in=0, seed=1, **kw), cells, steps)
             print(f"{label + ', %d steps, r0=%g n=%d' % (steps, r0, n):58s} {rate:16.3g} {rate / base:9.1f}")
-    # the draw itself
-    for nn, p in [(16, 0.0037), (50, 0.3), (500, 0.3)]:
+    # ensembles on all cores (threads; the kernels release the GIL): ratio against one worker
+    nw = sm.default_workers()
+    ens = dict(r0_over_dr=[3.0, 4.0, 5.0, 8.0], members=4, seed=1, steps=steps // 5)
+    cells_steps = sum((sm.default_n_shells(r) + 1) * (steps // 5 + sm.default_burn_in(sm.default_n_shells(r), r))
+                      for r in ens["r0_over_dr"]) * ens["members"]
+    t0 = time.perf_counter()
+    sm.run_ensemble(workers=1, **ens)
+    t1 = time.perf_counter()
+    sm.run_ensemble(workers=nw, **ens)
+    t2 = time.perf_counter()
+    print(f"{'ensemble 4 r0 x 4 seeds, paper, workers=1':58s} {cells_steps / (t1 - t0):16.3g} {1.0:9.2f}")
+    print(f"{'ensemble, same, workers=%d' % nw:58s} {cells_steps / (t2 - t1):16.3g} {(t1 - t0) / (t2 - t1):9.2f}"
+          "  (vs workers=1)")
+    # the draw itself: numba per draw vs numpy vectorised
+    for nn, p in [(960, 0.0039), (16, 0.0037), (50, 0.3), (500, 0.3)]:
         m = 2_000_000
         t0 = time.perf_counter()
         K.binomial_many(nn, p, m, 1)
-        dt = time.perf_counter() - t0
+        r = m / (time.perf_counter() - t0)
         rng = np.random.default_rng(1)
         t0 = time.perf_counter()
         rng.binomial(nn, p, size=m)
-        dn = time.perf_counter() - t0
-        print(f"{'binomial draw n=%d p=%g (draws/s)' % (nn, p):58s} {m / dt:16.3g} {dn / dt:9.1f}  (vs numpy vectorised)")
-
+        rn = m / (time.perf_counter() - t0)
+        print(f"{'binomial draw n=%d p=%g (draws/s)' % (nn, p):58s} {r:16.3g} {r / rn:9.1f}  (vs numpy vectorised)")
 
 if __name__ == "__main__":
     main()

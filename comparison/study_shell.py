@@ -11,6 +11,8 @@ Data functions (DataFrames with documented columns; drawing is in :mod:`figures.
   geometric CI of the mean avalanche size versus simulated steps and wall time.
 - :func:`continuum_limit` -- deterministic limit xi = 1: L1 error against rho_-(r, Q_in) versus dr
   and wall time.
+- :func:`godunov_transient` -- deterministic limit xi = 1 against the continuum Godunov solver while
+  the domain fills (behind the front and at the front, versus dr).
 - :func:`reproduce` -- the report section (figures, CSV tables, Markdown).
 """
 from __future__ import annotations
@@ -28,7 +30,7 @@ from comparison.report import ReportSection, markdown_table
 from continuum import shell_model as sm
 
 __all__ = ["SCALES", "avalanche_data", "regime_data", "summarize_regimes", "batch_means_ci",
-           "ci_versus_steps", "continuum_limit", "reproduce"]
+           "ci_versus_steps", "continuum_limit", "godunov_transient", "reproduce"]
 
 R0_FIG2A = 5.0
 TAIL_S_MIN = 5
@@ -39,7 +41,7 @@ SCALES = {
     "quick": dict(
         aval_members=4, aval_steps=40_000, n_resamples=499,
         r0_grid=[1.0, 1.5, 2.0, 2.25, 2.5, 2.6, 2.75, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0, 10.0, 12.0],
-        members=4, steps=20_000, n_shells_alt=60,
+        members=8, steps=20_000, n_shells_alt=60,
         ci_steps=[1_000, 3_000, 10_000, 30_000, 100_000, 300_000], ci_members=4,
         dr_list=[0.2, 0.1, 0.05, 0.025, 0.0125],
     ),
@@ -68,8 +70,12 @@ def _sizes(outflow: np.ndarray, threshold: float) -> np.ndarray:
 
 def avalanche_data(*, seed: int, members: int, steps: int, r0_over_dr: float = R0_FIG2A,
                    variants=("paper", "particles"), n_resamples: int = 499,
-                   threshold: float = sm.STOP_THRESHOLD, progress: Progress | None = None, **kwargs):
+                   threshold: float = sm.STOP_THRESHOLD, progress: Progress | None = None,
+                   workers: int | None = None, **kwargs):
     """Fig. 2a data: pooled avalanche sizes of ``members`` runs per variant and their geometric fit.
+
+    Member i is ``run(seed=member_seed(seed, r0_over_dr, i))``; ``workers`` threads (default: all
+    cores, :func:`continuum.shell_model.default_workers`) share the runs.
 
     Returns ``(sizes, fits)``: ``sizes`` a DataFrame with columns ``variant``, ``member``,
     ``size`` (int, particles in one avalanche), and ``fits`` a dict variant -> GeometricFit.
@@ -81,9 +87,9 @@ def avalanche_data(*, seed: int, members: int, steps: int, r0_over_dr: float = R
     fits = {}
     for a, v in enumerate(variants):
         pooled = []
-        for i in range(members):
-            res = sm.run(r0_over_dr=r0_over_dr, steps=steps, seed=sm.member_seed(seed, r0_over_dr, i),
-                         variant=v, **kwargs)
+        # members on all cores (results do not depend on the number of workers)
+        for _, i, res in sm.ensemble_runs(r0_over_dr=r0_over_dr, members=members, seed=seed, steps=steps,
+                                          variant=v, workers=workers, **kwargs):
             s = _sizes(res.outflow, threshold)
             pooled.append(s)
             rows.append(pd.DataFrame({"variant": v, "member": i, "size": s}))
@@ -96,7 +102,8 @@ def avalanche_data(*, seed: int, members: int, steps: int, r0_over_dr: float = R
 def regime_data(*, seed: int, r0_grid, members: int, steps: int, variants=("paper", "particles"),
                 n_shells_list=(None,), progress: Progress | None = None, **kwargs) -> pd.DataFrame:
     """Fig. 2b/2c data: one row per run, columns ``variant``, ``n_shells`` (0 = default), then
-    :data:`continuum.shell_model.ENSEMBLE_COLUMNS`."""
+    :data:`continuum.shell_model.ENSEMBLE_COLUMNS`. ``kwargs`` go to
+    :func:`continuum.shell_model.run_ensemble` (e.g. ``workers``; default all cores)."""
     progress = progress or silent()
     parts = []
     combos = [(v, n) for v in variants for n in n_shells_list]
@@ -219,6 +226,41 @@ def continuum_limit(dr_list, *, r0: float = 2.0, r_in: float = 12.0, r_crit: flo
     return pd.DataFrame(rows)
 
 
+def godunov_transient(dr_list, *, r0: float = 2.0, r_in: float = 12.0, q_total: float = math.pi / 4,
+                      t_end: float = 6.0) -> pd.DataFrame:
+    """Deterministic limit xi = 1 against the continuum Godunov solver during filling (same problem).
+
+    Both start empty with inflow ``q_total`` (particles per unit time, v0 = rho_max = f = 1) and a free
+    exit; compared at ``t_end`` on the same cells. Columns: ``dr``, ``l1_behind_front`` (sum over
+    cells with r > r_in - t_end + 2 of |rho_shell - rho_godunov| dr), ``l1_front`` (the same over
+    the front region r_in - t_end - 0.5 < r < r_in - t_end + 0.6), ``l1_total``, ``l1_norm`` (of the
+    Godunov solution), ``front_shell`` (leading edge of the shell solution) and ``front_exact``
+    (r_in - v0 t_end, the edge of the rarefaction fan).
+    """
+    from continuum.fundamental import greenshields
+    from continuum.grid import Grid
+    from continuum.solver import FreeExit, InflowRate, Scheme, solve
+
+    rows = []
+    for h in dr_list:
+        n = int(round((r_in - r0) / h))
+        steps = int(round(t_end / h))
+        res = sm.run(r0_over_dr=r0 / h, n_shells=n, q_in=q_total / h, steps=1, burn_in=steps - 1, seed=0,
+                     coordination_noise=False)
+        a = res.final_occupancy[1:] / res.geometry["area"].to_numpy()[1:]
+        grid = Grid.polar(r0, r_in, n)
+        b = solve(grid, greenshields(), np.zeros(n), [t_end], inlet=InflowRate(q_total), exit=FreeExit(),
+                  scheme=Scheme("godunov")).rho
+        r = grid.centres
+        d = np.abs(a - b) * h
+        edge = r_in - t_end
+        rows.append(dict(dr=h, l1_behind_front=float(d[r > edge + 2].sum()),
+                         l1_front=float(d[(r > edge - 0.5) & (r < edge + 0.6)].sum()), l1_total=float(d.sum()),
+                         l1_norm=float(np.sum(b) * h), front_shell=float(r[np.argmax(a > 0)] - h / 2),
+                         front_exact=edge))
+    return pd.DataFrame(rows)
+
+
 def _regime_text(summ: pd.DataFrame) -> str:
     """The three regimes as measured (paper variant, default depth), boundaries located on the grid."""
     p = summ[(summ.variant == "paper") & (summ.n_shells == 0)].sort_values("r0_over_dr")
@@ -279,6 +321,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     ci = ci_versus_steps(seed=seed, steps_list=cfg["ci_steps"], members=cfg["ci_members"],
                          progress=progress.sub(0.75, 0.95))
     conv = continuum_limit(cfg["dr_list"])
+    trans = godunov_transient(cfg["dr_list"][:4])
     progress(0.97, "figures")
 
     # tables
@@ -308,7 +351,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
                                       ci_avalanche_geom=("ci_avalanche_geom", "mean")).reset_index()
     for name, df in [("fig2a_sizes.csv", fig2a), ("fig2a_fit.csv", fit_tab), ("fig2bc_runs.csv", reg),
                      ("fig2bc.csv", summ), ("shell_ci_vs_steps_runs.csv", ci), ("shell_ci_vs_steps.csv", ci_summ),
-                     ("shell_continuum_limit.csv", conv)]:
+                     ("shell_continuum_limit.csv", conv), ("shell_godunov_transient.csv", trans)]:
         df.to_csv(out / name, index=False)
         files.append(name)
     draw_fig2(fig2a, fits, summ, out / "fig2.png", r0_fig2a=R0_FIG2A, r_crit_qin=R_CRIT_QIN, tail_fits=tails)
@@ -384,8 +427,19 @@ cost grows as dr^-2 (shells x steps). The L-infinity error does not converge
 2 r0 rho0 v0 (no (1 - rho) factor), so its stationary density is Q_in/(2 r0 v0), not rho_-(r0), and the
 first shell adjusts to it; a one-cell boundary layer, O(dr) in L1.
 
+**The deterministic limit in a transient** (`shell_godunov_transient.csv`): the same geometry filled
+from empty (Q = pi/4, t = 6) against the continuum Godunov solver on the same cells. Behind the front
+the difference falls like dr ({trans.l1_behind_front.iloc[0]:.1e} to {trans.l1_behind_front.iloc[-1]:.1e}); at the
+front it does not ({trans.l1_front.iloc[0]:.1e} to {trans.l1_front.iloc[-1]:.1e}, against an L1 norm of
+{trans.l1_norm.iloc[-1]:.2f}): the entropy solution is a rarefaction fan into vacuum, but with dt = dr/v0 a
+shell in front of an empty shell passes all its particles on in one step, so the shell model moves
+a jump at exactly v0 (leading edge at {trans.front_shell.iloc[-1]:.3f}, fan edge {trans.front_exact.iloc[-1]:.3f}).
+The paper's discretisation reproduces the continuum's stationary states and smooth parts, not its
+fans into empty space (docs/shell_model.md).
+
 {markdown_table(ci_summ)}
 {markdown_table(conv)}
+{markdown_table(trans)}
 """
     summary = {
         "fig2a_paper_mean": fp.mean, "fig2a_paper_ci": list(fp.ci), "fig2a_paper_p_value": fp.p_value,
@@ -395,6 +449,8 @@ first shell adjusts to it; a one-cell boundary layer, O(dr) in L1.
         "fig2a_particles_tail_p_value": tails["particles"].p_value,
         "clog_threshold_r0_over_dr": 2.5, "r_crit_qin_over_dr": R_CRIT_QIN,
         "continuum_limit_order": order, "continuum_limit_l1_finest": float(conv.l1.iloc[-1]),
+        "godunov_transient_l1_front_finest": float(trans.l1_front.iloc[-1]),
+        "godunov_transient_l1_behind_front_finest": float(trans.l1_behind_front.iloc[-1]),
         "mean_outflow_r0_5_30_shells": float(s30.loc[5.0, "mean_outflow"]),
         "mean_outflow_r0_5_alt_shells": float(s60.loc[5.0, "mean_outflow"]),
         "wall_time_s": wall,

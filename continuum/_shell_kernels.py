@@ -6,12 +6,14 @@ inner radius r0 + (j-1) dr and area f pi r dr. Interface j (j = 1..n) carries th
 j to cell j-1, computed from the start-of-step state (one random factor per interface, so the
 xi+ of the receiving cell equals the xi- of the sending one and particles are conserved).
 
-There is one kernel per (variant, coordination_noise) pair, so an effect that is off has no
-code in the loop (no p evaluation, no binomial draws). Inflow off is a branch that skips the
-inflow entirely (q_in is never read).
+There is one compiled kernel per (variant, coordination_noise) pair (``run_paper_noise``,
+``run_paper_xi1``, ``run_particles``; the paper body is inlined with ``noise`` a constant), so an
+effect that is off has no code in the loop (no p evaluation, no binomial draws). Inflow off is
+a branch that skips the inflow entirely (q_in is never read).
 
-Random numbers: numba's own generator, seeded once per run with ``np.random.seed`` inside the
-kernel, so a run depends only on its own seed.
+Random numbers: numba's own generator, whose state is per thread, seeded once per run with
+``np.random.seed`` inside the kernel, so a run depends only on its own seed, also when several
+runs execute at once on ensemble threads (the run kernels are ``nogil``).
 """
 from __future__ import annotations
 
@@ -119,11 +121,14 @@ def _binomial_n(n_sending: float, stochastic: bool) -> int:
     return m if m > 1 else 1
 
 
-@njit(cache=True, nogil=True)
-def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-              p_which, stochastic_n, noise, seed, burn_in, steps, outflow, inflow, occupancy,
-              record_occupancy, diag):
+@njit(inline="always")
+def _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                p_which, stochastic_n, noise, seed, burn_in, steps, outflow, inflow, occupancy,
+                record_occupancy, diag):
     """Eq. ``min`` / ``eleven`` with continuous occupancies (variant ``"paper"``), in place.
+
+    Inlined into :func:`run_paper_noise` (``noise`` = True) and :func:`run_paper_xi1` (False), where
+    ``noise`` is a constant, so each compiled kernel holds only its own branch.
 
     count : float64[n+1] occupancies N (modified). outflow/inflow : float64[steps] per recorded
     step. occupancy : float64[steps, n+1] if record_occupancy. diag : float64[4] gets
@@ -227,6 +232,44 @@ def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow
     diag[1] = cum_bal
     diag[2] = tot_in
     diag[3] = tot_out
+
+
+@njit(cache=True, nogil=True)
+def run_paper_noise(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                    p_which, stochastic_n, seed, burn_in, steps, outflow, inflow, occupancy,
+                    record_occupancy, diag):
+    """Variant ``paper`` with coordination noise (binomial xi); arguments as :func:`run_paper`."""
+    _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                p_which, stochastic_n, True, seed, burn_in, steps, outflow, inflow, occupancy,
+                record_occupancy, diag)
+
+
+@njit(cache=True, nogil=True)
+def run_paper_xi1(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                  burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag):
+    """Variant ``paper``, deterministic limit xi = 1 (no p, no generator, no draws)."""
+    _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                0, False, False, 0, burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag)
+
+
+def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+              p_which, stochastic_n, noise, seed, burn_in, steps, outflow, inflow, occupancy,
+              record_occupancy, diag):
+    """Eq. ``min`` / ``eleven`` with continuous occupancies (variant ``"paper"``), in place.
+
+    count : float64[n+1] occupancies N (modified). outflow/inflow : float64[steps] per recorded
+    step. occupancy : float64[steps, n+1] if record_occupancy. diag : float64[4] gets
+    [max |balance| per step, cumulative balance, total in, total out] over all steps.
+    ``noise`` selects the compiled kernel: :func:`run_paper_noise` or, for False, the
+    deterministic limit xi = 1 :func:`run_paper_xi1` (no p evaluation, no draws).
+    """
+    if noise:
+        run_paper_noise(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                        p_which, stochastic_n, seed, burn_in, steps, outflow, inflow, occupancy,
+                        record_occupancy, diag)
+    else:
+        run_paper_xi1(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                      burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag)
 
 
 @njit(cache=True, nogil=True)

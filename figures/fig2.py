@@ -68,7 +68,9 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
             if col == "relative_std":
                 none = d["members_flowing"] == 0
                 if none.any():
-                    ax.plot(d["r0_over_dr"][none], np.zeros(int(none.sum())), "x", color=c, ms=6,
+                    # different open markers per variant, so coinciding points stay visible
+                    ax.plot(d["r0_over_dr"][none], np.zeros(int(none.sum())), "x" if v == "paper" else "s",
+                            color=c, ms=6 if v == "paper" else 8, mfc="none", ls="none",
                             label=f"{_VARIANT_LABEL.get(v, v)}: no outflow" if n == 0 else None)
         ax.axvline(1.0 / gamma, color="k", ls=":", lw=1)
         ax.text(1.0 / gamma, 0.98, " $1/\\gamma = 2.5$", transform=ax.get_xaxis_transform(), fontsize=8, va="top")

@@ -80,3 +80,13 @@ def test_three_regimes_long_runs():
     assert (p.loc[[5.5, 8.0], "stopped_fraction"] == 0.0).all() and (p.loc[[5.5, 8.0], "relative_std"] < 0.05).all()
     # std/mean falls through the intermittent range (the clog-dominated end is the most erratic)
     assert p.loc[2.55, "relative_std"] > p.loc[3.0, "relative_std"] > p.loc[5.0, "relative_std"]
+
+
+def test_godunov_transient_table():
+    df = st.godunov_transient([0.1, 0.05])
+    assert list(df.columns) == ["dr", "l1_behind_front", "l1_front", "l1_total", "l1_norm", "front_shell",
+                                "front_exact"]
+    # behind the front: first order (ratio ~2 per halving; [1.6, 2.5] rejects order 0.7 or 1.3)
+    assert 1.6 < df.l1_behind_front.iloc[0] / df.l1_behind_front.iloc[1] < 2.5
+    # at the front: the shell model's jump does not converge to the fan (measured ratio 1.12)
+    assert df.l1_front.iloc[1] > 5e-3 and df.l1_front.iloc[0] / df.l1_front.iloc[1] < 1.4
