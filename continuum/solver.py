@@ -212,8 +212,10 @@ class _Stepper:
         wl = grid.widths[:-1]
         if self.name == "wb":
             # a zero-width face (r0 = 0) carries no flux; a huge finite ratio avoids 0 * inf
-            self.ratio_lo = np.where(wl > 0, wc / np.where(wl > 0, wl, 1.0), 1e300)
-            self.ratio_hi = np.ascontiguousarray(wc / grid.widths[1:])
+            # (denormal widths overflow the ratio: clip to 1e300 so that 0 * ratio stays 0, not NaN)
+            with np.errstate(over="ignore"):
+                self.ratio_lo = np.minimum(np.where(wl > 0, wc / np.where(wl > 0, wl, 1.0), 1e300), 1e300)
+                self.ratio_hi = np.ascontiguousarray(np.minimum(wc / grid.widths[1:], 1e300))
         if self.name in ("muscl", "wb2"):
             c = grid.centres
             self.delta = np.zeros(n)
