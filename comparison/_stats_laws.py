@@ -21,7 +21,9 @@ __all__ = ["fit_geometric", "fit_power_law", "fit_lognormal", "fit_weibull",
 def _log1mexp(d: np.ndarray) -> np.ndarray:
     """log(1 - exp(d)) for d <= 0, accurate near 0 and for large |d|."""
     d = np.asarray(d, dtype=float)
-    return np.where(d > -0.693, np.log(-np.expm1(d)), np.log1p(-np.exp(d)))
+    # np.where evaluates both branches; log(0) = -inf at d = 0 is the right answer, not a warning.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(d > -0.693, np.log(-np.expm1(d)), np.log1p(-np.exp(d)))
 
 
 def loglik_geometric(s: np.ndarray, s_min: int, p: float) -> np.ndarray:

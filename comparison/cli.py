@@ -31,6 +31,52 @@ from comparison.scene import SEED_MAX, SceneError, apply_overrides, describe, lo
 __all__ = ["main", "resolve_scene", "load_scene", "run_scene", "builtin_scenes"]
 
 EXIT_USAGE = 2
+EXIT_IO = 1
+DEFAULT_SEED = 0
+WORKERS_MAX = 1024
+REPLICATES_MAX = 1_000_000
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors, like the rest of the CLI."""
+
+    def error(self, message: str):  # type: ignore[override]
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def check_out_dir(path: str) -> Path:
+    """Refuse an output directory that cannot be created, before any work starts."""
+    if not str(path).strip():
+        raise SceneError("--out: empty; expected a directory path")
+    out = Path(path)
+    if out.exists():
+        if not out.is_dir():
+            raise SceneError(f"--out {out}: exists and is not a directory")
+        if not os.access(out, os.W_OK | os.X_OK):
+            raise SceneError(f"--out {out}: directory is not writable")
+        return out
+    parent = out.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise SceneError(f"--out {out}: cannot be created ({parent} is not a directory)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SceneError(f"--out {out}: cannot be created ({parent} is not writable)")
+    return out
+
+
+def _int_range(name: str, lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text!r}") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is out of range; allowed: an integer in [{lo}, {hi}]")
+        return v
+    parse.__name__ = name
+    return parse
 
 
 def builtin_scenes() -> dict[str, Path]:
@@ -63,10 +109,8 @@ def _resolve_seed(cli_seed: int | None, config: dict) -> int:
         return cli_seed
     if config.get("seed") is not None:
         return int(config["seed"])
-    import numpy as np
-
-    # No seed given anywhere: draw one and record it, so the run can still be repeated.
-    return int(np.random.SeedSequence().entropy % SEED_MAX)
+    # No seed anywhere: a fixed default, so repeating a command repeats its numbers (and run key).
+    return DEFAULT_SEED
 
 
 def run_scene(config: dict, out_dir: str | Path, *, seed: int, progress: Progress | None = None) -> dict:
@@ -83,26 +127,20 @@ def run_scene(config: dict, out_dir: str | Path, *, seed: int, progress: Progres
                      tables=result.tables, wall_time_s=wall)
 
 
-def _seed_arg(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed: expected an integer in [0, {SEED_MAX}], got {text!r}") from None
-    if not 0 <= v <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"--seed: {v} is out of range; allowed: an integer in [0, {SEED_MAX}]")
-    return v
+_seed_arg = _int_range("seed", 0, SEED_MAX)
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="egress", description="Bottleneck-flow cross-validation suite "
+    p = _Parser(prog="egress", description="Bottleneck-flow cross-validation suite "
                                 "(Helbing et al., PRL 97, 168001, 2006).")
     p.add_argument("--version", action="store_true", help="print the version and exit")
-    sub = p.add_subparsers(dest="command")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
 
     r = sub.add_parser("run", help="run one scene and write DIR/run.json plus Parquet tables")
     r.add_argument("scene", help="scene TOML file or built-in scene name")
     r.add_argument("--out", required=True, help="output directory")
-    r.add_argument("--seed", type=_seed_arg, default=None, help="root seed (overrides the scene's)")
+    r.add_argument("--seed", type=_seed_arg, default=None,
+                   help=f"root seed (overrides the scene's; default: the scene's, else {DEFAULT_SEED})")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scene value (TOML syntax); repeatable")
     r.add_argument("--quiet", action="store_true", help="no progress output")
@@ -122,9 +160,11 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
                     help="a swept key and its values; repeatable (grid = product)")
     sw.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE")
-    sw.add_argument("--replicates", type=int, default=1, help="seeds per grid point (default 1)")
+    sw.add_argument("--replicates", type=_int_range("replicates", 1, REPLICATES_MAX), default=1,
+                    help="seeds per grid point (default 1)")
     sw.add_argument("--seed", type=_seed_arg, default=0, help="root seed (default 0)")
-    sw.add_argument("--workers", type=int, default=1, help="processes (default 1); results do not depend on it")
+    sw.add_argument("--workers", type=_int_range("workers", 1, WORKERS_MAX), default=1,
+                    help="processes (default 1, at most the CPU count is used); results do not depend on it")
     sw.add_argument("--quiet", action="store_true")
 
     rp = sub.add_parser("reproduce", help="reproduce the paper's figures, the accuracy-cost studies and the report")
@@ -154,9 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "run":
             config = load_scene(args.scene, args.overrides)
-            out = Path(args.out)
-            if out.exists() and not out.is_dir():
-                raise SceneError(f"--out {out}: exists and is not a directory")
+            out = check_out_dir(args.out)
             seed = _resolve_seed(args.seed, config)
             progress = Progress(config.get("name") or config["model"], enabled=not args.quiet)
             record = run_scene(config, out, seed=seed, progress=progress)
@@ -182,15 +220,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "sweep":
             from comparison.sweep import parse_vary, plan, run_sweep
 
-            if args.workers < 1:
-                raise SceneError(f"--workers: {args.workers} is out of range; allowed: an integer >= 1")
             raw = load_toml(resolve_scene(args.scene))
+            out = check_out_dir(args.out)
             tasks = plan(raw, parse_vary(args.vary), replicates=args.replicates, root_seed=args.seed,
                          overrides=args.overrides)
-            out = Path(args.out)
-            if out.exists() and not out.is_dir():
-                raise SceneError(f"--out {out}: exists and is not a directory")
-            df = run_sweep(tasks, out, workers=args.workers,
+            workers = min(args.workers, len(tasks), os.cpu_count() or 1)
+            df = run_sweep(tasks, out, workers=workers,
                            progress=Progress("sweep", enabled=not args.quiet))
             print(json.dumps({"out": str(out), "runs": len(df), "cached": int(df["cached"].sum())}))
             return 0
@@ -202,9 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 for s in only:
                     if s not in STUDIES:
                         raise SceneError(f"--only {s!r}: unknown study; allowed: one of {', '.join(STUDIES)}")
-            out = Path(args.out)
-            if out.exists() and not out.is_dir():
-                raise SceneError(f"--out {out}: exists and is not a directory")
+            out = check_out_dir(args.out)
             summary = reproduce(out, scale=args.scale, seed=args.seed, only=only,
                                 progress=Progress("reproduce", enabled=not args.quiet))
             print(json.dumps({"out": str(out), "report": str(out / "report.md"),
@@ -219,7 +252,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         if os.environ.get("EGRESS_DEBUG"):
             raise
         return _fail(str(exc))
+    except OSError as exc:
+        # Writing the results failed (disk full, permissions changed during the run).
+        if os.environ.get("EGRESS_DEBUG"):
+            raise
+        print(f"egress: error: {exc}", file=sys.stderr)
+        return EXIT_IO
+
+
+def console() -> int:
+    """Console-script entry point: ``main`` plus quiet handling of a closed pipe (``| head``)."""
+    try:
+        return main()
+    except BrokenPipeError:
+        # Python's documented recipe: silence the flush at exit, then leave with status 1.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(console())

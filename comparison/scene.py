@@ -163,6 +163,8 @@ def load_toml(path: str | Path) -> dict:
         raise SceneError(f"{p}: no such scene file") from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{p}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise SceneError(f"{p}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     except OSError as exc:
         raise SceneError(f"{p}: cannot read: {exc}") from None
 

@@ -26,7 +26,9 @@ from comparison.progress import Progress, silent
 from comparison.scene import SceneError, apply_overrides, validate
 from comparison.store import atomic_path, run_key
 
-__all__ = ["task_seed", "parse_vary", "plan", "run_sweep"]
+__all__ = ["task_seed", "parse_vary", "plan", "run_sweep", "MAX_TASKS"]
+
+MAX_TASKS = 1_000_000
 
 
 def task_seed(root: int, *spawn_key: int) -> int:
@@ -45,6 +47,8 @@ def parse_vary(items: Sequence[str]) -> dict[str, list[str]]:
         if "=" not in item:
             raise SceneError(f"--vary {item!r}: expected section.key=v1,v2,...")
         key, text = item.split("=", 1)
+        if key.strip() in out:
+            raise SceneError(f"--vary {key.strip()}: given twice; list all its values in one --vary")
         values = [text] if text.strip().startswith("[") else [v for v in text.split(",") if v.strip()]
         if not values:
             raise SceneError(f"--vary {item!r}: no values")
@@ -57,8 +61,11 @@ def plan(raw_scene: Mapping[str, Any], vary: Mapping[str, Sequence[str]], *, rep
     """Validate every point of the sweep before any work starts; return the task list."""
     if replicates < 1:
         raise SceneError(f"--replicates: {replicates} is out of range; allowed: an integer >= 1")
-    schemas = models.schemas()
     keys = list(vary)
+    n_tasks = replicates * int(np.prod([len(vary[k]) for k in keys], dtype=np.float64))
+    if n_tasks > MAX_TASKS:
+        raise SceneError(f"sweep: {n_tasks:.0f} runs (grid points x replicates); allowed: at most {MAX_TASKS}")
+    schemas = models.schemas()
     tasks = []
     for i, combo in enumerate(itertools.product(*(vary[k] for k in keys))):
         sets = list(overrides) + [f"{k}={v}" for k, v in zip(keys, combo)]

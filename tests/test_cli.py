@@ -32,11 +32,13 @@ def test_cli_seed_overrides_scene_seed(dummy_model, tmp_path):
     assert dummy_model.calls[-1]["seed"] == 9
 
 
-def test_missing_seed_is_drawn_and_recorded(dummy_model, tmp_path):
+def test_missing_seed_defaults_to_zero_and_is_recorded(dummy_model, tmp_path):
     scene = _toml(tmp_path, 'model = "dummy"\n')
     assert cli.main(["run", str(scene), "--out", str(tmp_path / "o"), "--quiet"]) == 0
-    rec, _ = read_run(tmp_path / "o")
-    assert rec["seed"] == dummy_model.calls[-1]["seed"]
+    assert cli.main(["run", str(scene), "--out", str(tmp_path / "p"), "--quiet"]) == 0
+    (a, _), (b, _) = read_run(tmp_path / "o"), read_run(tmp_path / "p")
+    assert a["seed"] == b["seed"] == dummy_model.calls[-1]["seed"] == cli.DEFAULT_SEED
+    assert a["key"] == b["key"]  # same command, same run key
 
 
 @pytest.mark.parametrize("text, extra, needle", [
@@ -109,3 +111,61 @@ def test_console_script_bad_key_exit_status(tmp_path):
     assert proc.returncode == 2
     assert "no_such_section: unknown key" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("out, needle", [
+    ("", "--out: empty"),
+    ("afile/sub", "cannot be created"),
+    ("afile", "exists and is not a directory"),
+])
+def test_bad_out_dir_refused_before_work(dummy_model, tmp_path, monkeypatch, capsys, out, needle):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    scene = _toml(tmp_path, 'model = "dummy"\n')
+    assert cli.main(["run", str(scene), "--out", out, "--quiet"]) == 2
+    assert needle in capsys.readouterr().err
+    assert dummy_model.calls == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "scene.toml"]
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--workers", "2000"], "2000 is out of range; allowed: an integer in [1, 1024]"),
+    (["--replicates", "100000000000"], "out of range; allowed: an integer in [1, 1000000]"),
+    (["--replicates", "1000000", "--vary", "grid.n=1,2"], "2000000 runs"),
+    (["--vary", "grid.n=1", "--vary", "grid.n=2"], "given twice"),
+])
+def test_sweep_limits(dummy_model, tmp_path, capsys, args, needle):
+    scene = _toml(tmp_path, 'model = "dummy"\n')
+    assert _exit_code(["sweep", str(scene), "--out", str(tmp_path / "o"), "--quiet", *args]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "o").exists() and dummy_model.calls == []
+
+
+def _exit_code(argv) -> int:
+    """Exit status of ``egress argv``, whether argparse (SystemExit) or main refuses it."""
+    try:
+        return cli.main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def test_argparse_errors_are_one_line(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["run", "fig2", "--out", "o", "--seed", "-1"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "-1 is out of range" in err and err.count("--seed") == 1
+
+
+def test_undecodable_scene_names_the_file(tmp_path, capsys):
+    bad = tmp_path / "bin.toml"
+    bad.write_bytes(b"\xff\xfe\x00model")
+    assert cli.main(["validate", str(bad)]) == 2
+    assert "bin.toml: not a UTF-8 text file" in capsys.readouterr().err
+
+
+def test_broken_pipe_is_quiet(tmp_path):
+    proc = subprocess.run(f"{sys.executable} -m comparison.cli describe | head -1", shell=True,
+                          capture_output=True, text=True)
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
