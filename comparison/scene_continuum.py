@@ -12,6 +12,16 @@ Tables returned by :func:`run`:
   diagram's stationary branches: closed form for polar Greenshields, numerical otherwise; w = 1
   when planar; NaN once R leaves (r0, r_in)), ``error_over_dr``.
 
+Summary: the solver diagnostics, ``n_cells``, ``dr_min``, ``dr_max``, ``Q_in``, ``Q_out``, ``rho_in``;
+always ``L1_error_free`` / ``Linf_error_free`` (final profile against exact width-weighted cell
+averages of rho_-(x, Q_in); None when no free stationary state exists on all of [r0, r_in]: no
+Q_in, or r0 < r_crit(Q_in)); for profile = "step" also ``shock_error_max_over_dr``,
+``R_final_numerical``, ``R_final_theory``.
+
+Cross-field check (``SCHEMA.check``): a key that only applies under another geometry kind, relation
+or scheme (``ONLY_IN``) is refused when the scene sets it; keys of the switches flow.given,
+initial.profile and of the effects may stay, and are range-checked whenever set.
+
 Geometry (``[geometry] kind``): "polar" -- the hopper of eq. ``cont``, width f pi r; "channel" --
 the width-varying form of the paper's closing section, d rho/dt + d(rho V)/dx =
 -(rho V / w) dw/dx, on x in [r0, r_in] (x = distance upstream from the exit) with w(x) from
@@ -50,12 +60,12 @@ SECTIONS = {
                     doc="polar: exit radius r0 (half exit width); channel: coordinate x of the exit"),
         "r_in": Field(float, 12.0, lo=0.0, hi=1e6, lo_open=True,
                       doc="inlet radius (polar) or inlet coordinate x (channel), > r0"),
-        "f": Field(float, 1.0, lo=0.0, hi=1.0, lo_open=True, doc="opening factor f (f = 1: half circle); polar"),
+        "f": Field(float, 1.0, lo=0.0, hi=1.0, lo_open=True, doc="opening factor f (f = 1: half circle); kind = polar only"),
         "width_law": Field(str, "linear", choices=("linear", "exponential"),
                            doc="channel width between w_exit at r0 and w_in at r_in: linear, or exponential "
-                               "(constant relative taper (dw/dx)/w)"),
-        "w_exit": Field(float, None, lo=0.0, lo_open=True, hi=1e6, doc="channel width at the exit x = r0"),
-        "w_in": Field(float, None, lo=0.0, lo_open=True, hi=1e6, doc="channel width at the inlet x = r_in"),
+                               "(constant relative taper (dw/dx)/w); kind = channel only"),
+        "w_exit": Field(float, None, lo=0.0, lo_open=True, hi=1e6, doc="channel width at the exit x = r0; kind = channel only (required there)"),
+        "w_in": Field(float, None, lo=0.0, lo_open=True, hi=1e6, doc="channel width at the inlet x = r_in; kind = channel only (required there)"),
     },
     "fundamental": {
         "relation": Field(str, "greenshields", choices=("greenshields", "weidmann"),
@@ -64,7 +74,7 @@ SECTIONS = {
                     doc="free speed; unset: 1 (greenshields) or 1.34 (weidmann)"),
         "rho_max": Field(float, None, lo=0.0, lo_open=True, hi=1e6,
                          doc="jam density; unset: 1 (greenshields) or 5.4 (weidmann)"),
-        "gamma": Field(float, 1.913, lo=0.0, lo_open=True, hi=1e6, doc="Weidmann gamma (density units)"),
+        "gamma": Field(float, 1.913, lo=0.0, lo_open=True, hi=1e6, doc="Weidmann gamma (density units); relation = weidmann only"),
     },
     "grid": {
         "n_cells": Field(int, 400, lo=3, hi=10_000_000, doc="number of cells on [r0, r_in]"),
@@ -91,14 +101,14 @@ SECTIONS = {
         "hump_amplitude": Field(float, 0.2, lo=0.0, hi=1e6, doc="hump height (result clipped to [0, rho_max])"),
         "hump_centre": Field(float, None, lo=0.0, hi=1e6, doc="hump centre radius; unset: (r0 + r_in)/2"),
         "hump_width": Field(float, 0.8, lo=0.0, hi=1e6, lo_open=True, doc="hump standard deviation (length)"),
-        "step_R0": Field(float, None, lo=0.0, hi=1e6, doc="initial shock position R0 in (r0, r_in) for profile = step"),
+        "step_R0": Field(float, None, lo=0.0, hi=1e6, doc="initial shock position R0 in (r0, r_in), required for profile = step (checked whenever set)"),
     },
     "solver": {
         "scheme": Field(str, "godunov", choices=("godunov", "muscl", "wb", "wb2"),
                         doc="first-order Godunov, second-order MUSCL + SSP-RK, well-balanced first order, or "
                             "well-balanced second order"),
-        "limiter": Field(str, "mc", choices=("minmod", "mc", "vanleer"), doc="slope limiter (muscl, wb2)"),
-        "rk": Field(int, 2, lo=2, hi=3, doc="SSP Runge-Kutta order (muscl, wb2)"),
+        "limiter": Field(str, "mc", choices=("minmod", "mc", "vanleer"), doc="slope limiter; scheme = muscl or wb2 only"),
+        "rk": Field(int, 2, lo=2, hi=3, doc="SSP Runge-Kutta order; scheme = muscl or wb2 only"),
         "cfl": Field(float, None, lo=0.0, lo_open=True, hi=1.0,
                      doc="CFL number of the area-aware step; <= 0.5 for muscl, wb2; unset: 0.9 (0.45)"),
     },
@@ -182,8 +192,43 @@ def _q_out(cfg, fd) -> float:
     return _width(cfg, r0) * fd.q_max
 
 
-def _check(cfg) -> list[str]:
+# Keys that only mean something for one value of a mode key: (section, key, mode section, mode key,
+# modes where it applies). Setting one under another mode is refused (it would be silently ignored).
+# flow.given, initial.profile and the effects are switches, not listed here: scenes carry the keys
+# of the alternatives so that one --set switches (fig1a.toml ships rho_in for given = "rho_in";
+# channel.toml's step_R0 stays when a run switches to profile = "uniform"); those keys are
+# range-checked whenever they are set.
+ONLY_IN = (
+    ("geometry", "f", "geometry", "kind", ("polar",)),
+    ("geometry", "width_law", "geometry", "kind", ("channel",)),
+    ("geometry", "w_exit", "geometry", "kind", ("channel",)),
+    ("geometry", "w_in", "geometry", "kind", ("channel",)),
+    ("fundamental", "gamma", "fundamental", "relation", ("weidmann",)),
+    ("solver", "limiter", "solver", "scheme", ("muscl", "wb2")),
+    ("solver", "rk", "solver", "scheme", ("muscl", "wb2")),
+)
+
+
+def _set_explicitly(cfg, sec: str, key: str) -> bool:
+    """Whether the scene set ``sec.key``: exact for keys whose default is unset (None; TOML has no
+    null), "differs from the default" otherwise (the resolved config does not say whether a
+    default-valued key was written, so such a key is indistinguishable from an absent one)."""
+    return cfg[sec][key] != SECTIONS[sec][key].default
+
+
+def _mode_problems(cfg) -> list[str]:
     out = []
+    for sec, key, msec, mkey, modes in ONLY_IN:
+        mode = cfg[msec][mkey]
+        if mode not in modes and _set_explicitly(cfg, sec, key):
+            where = " or ".join(repr(m) for m in modes)
+            out.append(f"{sec}.{key} applies only when {msec}.{mkey} = {where} (this scene: {mode!r}); "
+                       f"remove {sec}.{key} or set {msec}.{mkey}")
+    return out
+
+
+def _check(cfg) -> list[str]:
+    out = _mode_problems(cfg)
     g, fl, ini, so = cfg["geometry"], cfg["flow"], cfg["initial"], cfg["solver"]
     if g["r_in"] <= g["r0"]:
         out.append(f"geometry.r_in ({g['r_in']:g}) must be > geometry.r0 ({g['r0']:g})")
@@ -191,12 +236,12 @@ def _check(cfg) -> list[str]:
     if g["kind"] == "channel":
         missing = [k for k in ("w_exit", "w_in") if g[k] is None]
         if missing:
-            return [f"geometry.{k} is required for geometry.kind = 'channel' (a width in (0, 1e6])"
-                    for k in missing]
+            return out + [f"geometry.{k} is required for geometry.kind = 'channel' (a width in (0, 1e6])"
+                          for k in missing]
     try:
         fd = _fd(cfg)
     except ValueError as exc:
-        return [f"fundamental: {exc}"]
+        return out + [f"fundamental: {exc}"]
     if fl["rho_in"] is not None and fl["rho_in"] > fd.rho_max:
         out.append(f"flow.rho_in ({fl['rho_in']:g}) must be in [0, rho_max={fd.rho_max:g}]")
     needs_q = "inflow" in cfg["effects"] or ini["profile"] in ("stationary_free", "hump", "step")
@@ -204,18 +249,21 @@ def _check(cfg) -> list[str]:
     if needs_q and fl[key] is None:
         out.append(f"flow.{key} is required (flow.given = {key!r}; needed by effect inflow or initial.profile "
                    f"{ini['profile']!r})")
-    if key == "Q_in" and fl["Q_in"] is not None:
+    if fl["Q_in"] is not None:  # whenever set, also if flow.given = "rho_in" (a switch)
         cap = _width(cfg, g["r_in"]) * fd.q_max
         if fl["Q_in"] > cap:
             out.append(f"flow.Q_in ({fl['Q_in']:g}) must be in [0, {cap:g}] (= w(r_in) q_max: no free-flow state "
                        "at r_in above it; r_in must be >= r_crit(Q_in))")
     if ini["rho"] > fd.rho_max:
         out.append(f"initial.rho ({ini['rho']:g}) must be in [0, rho_max={fd.rho_max:g}]")
-    if ini["profile"] == "step":
-        R0 = ini["step_R0"]
-        if R0 is None or not g["r0"] < R0 < g["r_in"]:
-            out.append(f"initial.step_R0 must be in (geometry.r0={g['r0']:g}, geometry.r_in={g['r_in']:g}) for "
-                       f"profile 'step', got {R0!r}")
+    R0 = ini["step_R0"]
+    if R0 is not None and not g["r0"] < R0 < g["r_in"]:
+        # whenever set, also for another profile (initial.profile is a switch)
+        out.append(f"initial.step_R0 ({R0:g}) must be in (geometry.r0={g['r0']:g}, geometry.r_in={g['r_in']:g})")
+    elif ini["profile"] == "step":
+        if R0 is None:
+            out.append(f"initial.step_R0 is required for initial.profile = 'step' (a radius in "
+                       f"(geometry.r0={g['r0']:g}, geometry.r_in={g['r_in']:g}))")
         elif not out:
             qo = _q_out(cfg, fd)
             x = np.linspace(g["r0"], R0, 257)
@@ -403,14 +451,15 @@ def run(config: dict, *, seed: int, progress) -> RunResult:
     tables = {"profile": prof[np.isin(prof["t"].to_numpy(), profile_times)].reset_index(drop=True),
               "stationary": _stationary_table(config, fd, Q_in, b["Q_out"]),
               "history": d.history}
-    if Q_in is not None and not step:
+    # always present; None when there is no free stationary state on all of [r0, r_in] (no Q_in, or
+    # r0 < r_crit(Q_in)); for a queue (step) it measures how far the final profile is from free flow
+    summary["L1_error_free"] = summary["Linf_error_free"] = None
+    if Q_in is not None:
         ex = _free_cell_averages(config, fd, grid, Q_in)
         if np.all(np.isfinite(ex)):
             err = np.abs(sol.rho - ex)
             summary["L1_error_free"] = float(np.sum(err * grid.dr) / (grid.r_in - grid.r0))
             summary["Linf_error_free"] = float(np.max(err))
-        else:
-            summary["L1_error_free"] = None  # r0 < r_crit(Q_in): no stationary free flow
     if step:
         g = config["geometry"]
         r = grid.centres

@@ -84,7 +84,7 @@ def draw_fig1(profile_a: pd.DataFrame, stationary_a: pd.DataFrame, profile_b: pd
     _profiles(axs[1], profile_b, stationary_b, free=True, jammed=True)
     axs[1].set_title("(b) inflow above maximum outflow, step", fontsize=9)
     _shock(axs[2], shock_b)
-    axs[2].set_title("(b) shock position vs shock equation", fontsize=9)
+    axs[2].set_title("(c) shock position vs shock equation", fontsize=9)
     return _save(fig, path)
 
 
