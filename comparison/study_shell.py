@@ -5,8 +5,13 @@ Data functions (DataFrames with documented columns; drawing is in :mod:`figures.
 
 - :func:`avalanche_data` -- Fig. 2a: avalanche sizes at r0 = 5 dr pooled over seeds, the geometric
   (discrete exponential) fit of :func:`comparison.stats.exponential_gof`.
+- :func:`likelihood_ratio_table` -- Fig. 2a: the geometric law against power law, lognormal and
+  stretched exponential (likelihood-ratio tests of :func:`comparison.stats.exponential_vs`).
 - :func:`regime_data` -- Fig. 2b/2c: std/mean of the outflow and the fraction of stopped steps
-  versus r0/dr, one row per (variant, n_shells, r0/dr, member).
+  versus r0/dr, one row per (variant, n_shells, r0/dr, member); :func:`summarize_regimes` and
+  :func:`regime_boundaries` (no outflow / jammed / free flow, located on the grid from the data).
+- :func:`free_flow_fluctuations` -- fill fraction of the first shell in free flow, both variants
+  (why the integer variant still jams above r_crit(Q_in)).
 - :func:`ci_versus_steps` -- batch-means confidence intervals of the mean outflow and the exact
   geometric CI of the mean avalanche size versus simulated steps and wall time.
 - :func:`continuum_limit` -- deterministic limit xi = 1: L1 error against rho_-(r, Q_in) versus dr
@@ -29,8 +34,9 @@ from comparison.progress import Progress, silent
 from comparison.report import ReportSection, markdown_table
 from continuum import shell_model as sm
 
-__all__ = ["SCALES", "avalanche_data", "regime_data", "summarize_regimes", "batch_means_ci",
-           "ci_versus_steps", "continuum_limit", "godunov_transient", "reproduce"]
+__all__ = ["SCALES", "avalanche_data", "likelihood_ratio_table", "regime_data", "summarize_regimes",
+           "regime_boundaries", "free_flow_fluctuations", "batch_means_ci", "ci_versus_steps", "continuum_limit",
+           "godunov_transient", "reproduce"]
 
 R0_FIG2A = 5.0
 TAIL_S_MIN = 5
@@ -101,7 +107,8 @@ def avalanche_data(*, seed: int, members: int, steps: int, r0_over_dr: float = R
 
 def regime_data(*, seed: int, r0_grid, members: int, steps: int, variants=("paper", "particles"),
                 n_shells_list=(None,), progress: Progress | None = None, **kwargs) -> pd.DataFrame:
-    """Fig. 2b/2c data: one row per run, columns ``variant``, ``n_shells`` (0 = default), then
+    """Fig. 2b/2c data: one row per run, columns ``variant``, ``default_depth`` (bool: n_shells was
+    left to :func:`continuum.shell_model.default_n_shells`), ``n_shells`` (the number simulated), then
     :data:`continuum.shell_model.ENSEMBLE_COLUMNS`. ``kwargs`` go to
     :func:`continuum.shell_model.run_ensemble` (e.g. ``workers``; default all cores)."""
     progress = progress or silent()
@@ -110,29 +117,39 @@ def regime_data(*, seed: int, r0_grid, members: int, steps: int, variants=("pape
     for c, (v, n) in enumerate(combos):
         df = sm.run_ensemble(r0_over_dr=r0_grid, members=members, seed=seed, steps=steps, variant=v,
                              n_shells=n, progress=progress.sub(c / len(combos), (c + 1) / len(combos)), **kwargs)
-        df.insert(0, "n_shells", 0 if n is None else int(n))
+        # the depth actually simulated (default_n_shells(r0) when n is None)
+        df.insert(0, "n_shells", [sm.default_n_shells(r) if n is None else int(n) for r in df.r0_over_dr])
+        df.insert(0, "default_depth", n is None)
         df.insert(0, "variant", v)
         parts.append(df)
     return pd.concat(parts, ignore_index=True)
 
 
-def summarize_regimes(df: pd.DataFrame) -> pd.DataFrame:
+def summarize_regimes(df: pd.DataFrame, *, q_in: float = Q_IN, free_tol: float = 0.05) -> pd.DataFrame:
     """Mean and standard error over members of ``relative_std`` and ``stopped_fraction``.
 
-    Columns: ``variant``, ``n_shells``, ``r0_over_dr``, ``members``, ``mean_outflow``,
-    ``relative_std``, ``relative_std_se``, ``stopped_fraction``, ``stopped_fraction_se``,
-    ``members_flowing`` (runs with a non-zero mean outflow; relative_std is averaged over them).
+    Columns: ``variant``, ``default_depth``, ``r0_over_dr``, ``n_shells``, ``members``,
+    ``mean_outflow``, ``relative_std``, ``relative_std_se``, ``stopped_fraction``,
+    ``stopped_fraction_se``, ``members_flowing`` (runs with a non-zero mean outflow; relative_std
+    is averaged over them), ``members_free`` (runs whose mean outflow is ``q_in`` within
+    ``free_tol`` relative: the stationary free flow carries the inflow) and ``members_jammed``
+    (flowing runs below that: a jam throttles the outflow).
     """
     def se(x):
         x = x.dropna()
         return float(x.std(ddof=1) / math.sqrt(len(x))) if len(x) > 1 else math.nan
 
-    g = df.groupby(["variant", "n_shells", "r0_over_dr"], sort=True)
-    out = g.agg(members=("member", "size"), mean_outflow=("mean_outflow", "mean"),
+    d = df.assign(_free=(df.mean_outflow - q_in).abs() <= free_tol * q_in)
+    d = d.assign(_jam=d.relative_std.notna() & ~d._free)
+    g = d.groupby(["variant", "default_depth", "r0_over_dr"], sort=True)
+    out = g.agg(n_shells=("n_shells", "max"), members=("member", "size"), mean_outflow=("mean_outflow", "mean"),
                 relative_std=("relative_std", "mean"), relative_std_se=("relative_std", se),
                 stopped_fraction=("stopped_fraction", "mean"), stopped_fraction_se=("stopped_fraction", se),
-                members_flowing=("relative_std", lambda x: int(x.notna().sum())))
-    return out.reset_index()
+                members_flowing=("relative_std", lambda x: int(x.notna().sum())),
+                members_free=("_free", "sum"), members_jammed=("_jam", "sum"))
+    out = out.reset_index()
+    out["default_depth"] = out["default_depth"].astype(bool)
+    return out
 
 
 def batch_means_ci(x: np.ndarray, *, n_batches: int = 20, level: float = 0.95) -> tuple[float, float]:
@@ -197,14 +214,18 @@ def ci_versus_steps(*, seed: int, steps_list, members: int, r0_over_dr: float = 
 
 
 def continuum_limit(dr_list, *, r0: float = 2.0, r_in: float = 12.0, r_crit: float = 1.0,
-                    transits: int = 6) -> pd.DataFrame:
+                    transits: int = 6, repeats: int = 5) -> pd.DataFrame:
     """Deterministic limit xi = 1 against the continuum stationary profile rho_-(r, Q_in) (eq. ``dens``).
 
     Fixed physical geometry (r0, r_in in units where v0 = rho_max = f = 1, Q_in = pi r_crit / 4);
     shell units r0/dr, n_shells = (r_in - r0)/dr, q_in = Q_in/dr particles per step (rho_max = 1/dr^2).
     Columns: ``dr``, ``n_shells``, ``steps``, ``l1`` (sum over shells |rho_k - rho_-(r_k)| dr),
-    ``linf``, ``outflow_error`` (|Q_out - Q_in| / Q_in at the end), ``wall_s``, ``shell_updates_per_s``.
+    ``linf``, ``outflow_error`` (|Q_out - Q_in| / Q_in at the end), ``wall_s`` (best of ``repeats``
+    runs after a warm-up run at the same size, so neither compilation nor a cold cache is timed),
+    ``shell_updates_per_s``.
     """
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ValueError(f"repeats: must be an integer >= 1, got {repeats!r}")
     from continuum.analytic import rho_stationary
 
     Q = math.pi * r_crit / 4.0
@@ -213,10 +234,13 @@ def continuum_limit(dr_list, *, r0: float = 2.0, r_in: float = 12.0, r_crit: flo
     for h in dr_list:
         n = int(round((r_in - r0) / h))
         steps = transits * n
-        t0 = time.perf_counter()
-        res = sm.run(r0_over_dr=r0 / h, n_shells=n, q_in=Q / h, steps=1, burn_in=steps, seed=0,
-                     coordination_noise=False, initial="empty")
-        wall = time.perf_counter() - t0
+        walls = []
+        for _ in range(repeats + 1):  # the first is the warm-up
+            t0 = time.perf_counter()
+            res = sm.run(r0_over_dr=r0 / h, n_shells=n, q_in=Q / h, steps=1, burn_in=steps, seed=0,
+                         coordination_noise=False, initial="empty")
+            walls.append(time.perf_counter() - t0)
+        wall = min(walls[1:])
         g = res.geometry
         rho = res.final_occupancy[1:] / g["area"].to_numpy()[1:]
         err = np.abs(rho - rho_stationary(g["r"].to_numpy()[1:] * h, Q, "free"))
@@ -261,45 +285,169 @@ def godunov_transient(dr_list, *, r0: float = 2.0, r_in: float = 12.0, q_total: 
     return pd.DataFrame(rows)
 
 
-def _regime_text(summ: pd.DataFrame) -> str:
-    """The three regimes as measured (paper variant, default depth), boundaries located on the grid."""
-    p = summ[(summ.variant == "paper") & (summ.n_shells == 0)].sort_values("r0_over_dr")
+def _ranges(x: pd.Series, fmt: str) -> str:
+    lo, hi = float(x.min()), float(x.max())
+    return format(lo, fmt) if format(lo, fmt) == format(hi, fmt) else f"{lo:{fmt}}-{hi:{fmt}}"
+
+
+def regime_boundaries(summ: pd.DataFrame, variant: str) -> dict:
+    """Where the regimes of one variant (default depth) lie on the r0/dr grid, from the data.
+
+    Returns ``none_max`` (largest r0/dr with no outflow in any run), ``free_min`` (smallest r0/dr
+    from which on every run at every larger grid point is free flow, ``members_free == members``),
+    ``jammed`` (r0/dr with every flowing run jammed) and ``mixed`` (r0/dr with free and jammed runs);
+    NaN / empty where a regime does not occur.
+    """
+    p = summ[(summ.variant == variant) & summ.default_depth].sort_values("r0_over_dr")
     none = p[p.members_flowing == 0]
-    smooth = p[p.stopped_fraction == 0.0]
-    # the smooth regime: from the smallest r0 after which no run had a stopped step
-    r_s = math.inf
-    for r in p.r0_over_dr[::-1]:
-        if r in set(smooth.r0_over_dr):
-            r_s = r
+    free_min = math.nan
+    for r, m, f in zip(p.r0_over_dr[::-1], p.members[::-1], p.members_free[::-1]):
+        if f == m:
+            free_min = float(r)
         else:
             break
-    inter = p[(p.members_flowing > 0) & (p.r0_over_dr < r_s)]
+    below = p[(p.members_flowing > 0) & ~(p.r0_over_dr >= free_min)]
+    return dict(none_max=float(none.r0_over_dr.max()) if len(none) else math.nan, free_min=free_min,
+                jammed=[float(r) for r in below[below.members_free == 0].r0_over_dr],
+                mixed=[float(r) for r in below[below.members_free > 0].r0_over_dr])
+
+
+def _regime_text(summ: pd.DataFrame, variant: str, label: str) -> str:
+    """The regimes of one variant as measured (default depth), every number from ``summ``."""
+    p = summ[(summ.variant == variant) & summ.default_depth].sort_values("r0_over_dr")
+    b = regime_boundaries(summ, variant)
     parts = []
-    if len(none):
-        parts.append(f"no outflow in any run for r0/dr <= {none.r0_over_dr.max():g}")
+    if math.isfinite(b["none_max"]):
+        parts.append(f"no outflow in any run for r0/dr <= {b['none_max']:g}")
+    inter = p[p.r0_over_dr.isin(b["jammed"] + b["mixed"])]
     if len(inter):
-        parts.append(f"intermittent for {inter.r0_over_dr.min():g} <= r0/dr <= {inter.r0_over_dr.max():g} "
-                     f"(std/mean {inter.relative_std.min():.2f}-{inter.relative_std.max():.2f}, stopped fraction "
-                     f"{inter.stopped_fraction.min():.2f}-{inter.stopped_fraction.max():.2f})")
-    if math.isfinite(r_s):
-        sm_ = p[p.r0_over_dr >= r_s]
-        parts.append(f"smooth for r0/dr >= {r_s:g} (no stopped step in any run, std/mean "
-                     f"{sm_.relative_std.min():.3f}-{sm_.relative_std.max():.3f})")
-    return "Paper variant, 30 shells: " + "; ".join(parts) + "."
+        jam = p[p.r0_over_dr.isin(b["jammed"])]
+        txt = (f"jammed/intermittent for {inter.r0_over_dr.min():g} <= r0/dr <= {inter.r0_over_dr.max():g} "
+               f"(mean outflow {_ranges(inter.mean_outflow, '.2f')} of Q_in = {Q_IN:g}, std/mean "
+               f"{_ranges(inter.relative_std, '.2f')}, stopped fraction {_ranges(inter.stopped_fraction, '.2f')}")
+        if b["mixed"]:
+            mx = p[p.r0_over_dr.isin(b["mixed"])]
+            txt += "; " + ", ".join(f"{int(j)} of {int(m)} runs jammed at {r:g}"
+                                    for r, j, m in zip(mx.r0_over_dr, mx.members_jammed, mx.members))
+        elif len(jam):
+            txt += "; every run jammed"
+        parts.append(txt + ")")
+    if math.isfinite(b["free_min"]):
+        f = p[p.r0_over_dr >= b["free_min"]]
+        parts.append(f"free flow carrying Q_in in every run for r0/dr >= {b['free_min']:g} (std/mean "
+                     f"{_ranges(f.relative_std, '.3f')}, stopped fraction {_ranges(f.stopped_fraction, '.3f')})")
+    else:
+        parts.append("no grid point where every run carries Q_in")
+    n = _ranges(p.n_shells.astype(float), ".0f")
+    return f"{label}, {n} shells: " + "; ".join(parts) + "."
 
 
-def _tail_verdict(t) -> str:
-    if t.p_value > 0.05:
-        return "The exponential tail of Fig. 2a comes out; the small avalanches deviate from it."
-    return (f"With {t.n} tail avalanches even the paper variant's tail is distinguishable from a geometric "
-            f"law (KS distance {t.statistic:.4f}), although it is a straight line in the plot to the eye.")
+def free_flow_fluctuations(*, r0_over_dr: float = 7.0, steps: int = 5000, seed: int = 1) -> pd.DataFrame:
+    """Fill fraction N/capacity of the first shell in stationary free flow, both variants.
+
+    Columns ``variant``, ``r0_over_dr``, ``fill_mean``, ``fill_std``, ``fill_max`` (over the recorded
+    steps, one run): how far noise pushes the shell next to the exit towards rho_max, where the
+    bistable jam (p -> p(rho_max)) takes over.
+    """
+    rows = []
+    for v in ("paper", "particles"):
+        r = sm.run(r0_over_dr=r0_over_dr, variant=v, steps=steps, seed=seed, record_occupancy=True)
+        cap = r.geometry["area" if v == "paper" else "capacity"].to_numpy()[1]
+        fill = r.occupancy[:, 1] / cap
+        rows.append(dict(variant=v, r0_over_dr=r0_over_dr, fill_mean=float(fill.mean()),
+                         fill_std=float(fill.std()), fill_max=float(fill.max())))
+    return pd.DataFrame(rows)
+
+
+def likelihood_ratio_table(sizes: pd.DataFrame, s_mins=(1, TAIL_S_MIN)) -> pd.DataFrame:
+    """Geometric law against power law, lognormal and stretched exponential (Vuong / nested LR tests).
+
+    One row per (variant, s_min, alternative): ``variant``, ``s_min``, ``n``, ``alternative``,
+    ``log_likelihood_ratio`` (> 0 favours the exponential), ``normalized_ratio``, ``p_value``,
+    ``favoured`` (:meth:`comparison.stats.LikelihoodRatio.favoured` at 5 %), ``alternative_params``,
+    ``stretched_beta`` (the stretched exponential's fitted beta: < 1 a heavier tail than the
+    exponential, > 1 a lighter one; NaN for the other laws).
+    """
+    from comparison.stats import ALTERNATIVES, exponential_vs
+
+    rows = []
+    for v, d in sizes.groupby("variant", sort=False):
+        s = d["size"].to_numpy()
+        for s_min in s_mins:
+            for alt in ALTERNATIVES:
+                r = exponential_vs(s, alt, s_min=int(s_min))
+                rows.append(dict(variant=v, s_min=int(s_min), n=r.n, alternative=alt,
+                                 log_likelihood_ratio=r.log_likelihood_ratio, normalized_ratio=r.normalized_ratio,
+                                 p_value=r.p_value, favoured=r.favoured(),
+                                 alternative_params=", ".join(f"{k}={x:.3g}" for k, x in r.alternative_params.items()),
+                                 stretched_beta=r.alternative_params.get("beta", math.nan) if alt == "stretched_exponential"
+                                 else math.nan))
+    return pd.DataFrame(rows)
+
+
+_LABEL = {"paper": "paper", "particles": "integer"}
+
+
+def _verdict(p_value: float) -> str:
+    return "not rejected" if p_value > 0.05 else "rejected"
+
+
+def _alt_name(alternative: str, beta: float) -> str:
+    if alternative != "stretched_exponential" or not math.isfinite(beta):
+        return alternative.replace("_", " ")
+    return f"stretched exponential (beta {beta:.2f}, {'heavier' if beta < 1 else 'lighter'} tail)"
+
+
+def _lrt_sentence(lrt: pd.DataFrame, variant: str, s_min: int) -> str:
+    d = lrt[(lrt.variant == variant) & (lrt.s_min == s_min)]
+    alt = [_alt_name(a, b) for a, f, b in zip(d.alternative, d.favoured, d.stretched_beta) if f == a]
+    exp = [a.replace("_", " ") for a, f in zip(d.alternative, d.favoured) if f == "exponential"]
+    inc = [a.replace("_", " ") for a, f in zip(d.alternative, d.favoured) if f == "inconclusive"]
+    out = []
+    if alt:
+        out.append(f"{', '.join(alt)} favoured over the exponential")
+    if exp:
+        out.append(f"the exponential favoured over {', '.join(exp)}")
+    if inc:
+        out.append(f"inconclusive against {', '.join(inc)}")
+    return "; ".join(out)
+
+
+def _claim_text(fits: dict, tails: dict, lrt: pd.DataFrame, fmt_p) -> str:
+    """What the tests say about the paper's "exponentially distributed avalanche sizes"."""
+    ok, bad = [], []
+    for v, d in (("full range", fits), (f"s >= {TAIL_S_MIN}", tails)):
+        for var, f in d.items():
+            l = lrt[(lrt.variant == var) & (lrt.s_min == f.s_min)]
+            favoured_alt = [_alt_name(a, b) for a, x, b in zip(l.alternative, l.favoured, l.stretched_beta) if x == a]
+            name = f"{_LABEL.get(var, var)} variant, {v}"
+            if f.p_value > 0.05 and not favoured_alt:
+                ok.append(name)
+            else:
+                why = []
+                if f.p_value <= 0.05:
+                    why.append(f"KS p {fmt_p(f.p_value)}")
+                if favoured_alt:
+                    why.append(", ".join(favoured_alt) + " preferred")
+                bad.append(f"{name} ({'; '.join(why)})")
+    txt = "**The paper's claim of exponentially distributed avalanche sizes** "
+    if ok and not bad:
+        return txt + "holds in every case tested here: " + "; ".join(ok) + "."
+    if not ok:
+        return (txt + "is not reproduced: the exponential (geometric) law is rejected by the KS test or "
+                "beaten by another law in every case: " + "; ".join(bad) + ".")
+    return (txt + "holds only in part. The exponential is consistent with the data (KS not rejected, no "
+            "alternative preferred) for: " + "; ".join(ok) + ". It is not for: " + "; ".join(bad) +
+            "." + (" So an exponential describes at most the tail of the distribution (of the variants "
+                   "listed), not the whole of it." if all("full range" not in o for o in ok) else "") +
+            " A straight line in log-linear axes, the paper's evidence, does not distinguish these cases.")
 
 
 def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
               progress: Progress | None = None) -> ReportSection:
     """Write Fig. 2 (a, b, c), the accuracy-versus-cost figure and their CSV tables; return the section."""
     from figures.accuracy_shell import draw_accuracy_shell
-    from figures.fig2 import draw_fig2
+    from figures.fig2 import draw_fig2, format_p_value
 
     if scale not in SCALES:
         raise ValueError(f"scale: {scale!r}; allowed: one of {', '.join(map(repr, SCALES))}")
@@ -343,31 +491,70 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     fit_tab = pd.DataFrame([dict(variant=v, s_min=f.s_min, n=f.n, mean=f.mean, ci_lo=f.ci[0], ci_hi=f.ci[1],
                                  lam=f.lam, ks=f.statistic, p_value=f.p_value)
                             for d in (fits, tails) for v, f in d.items()])
+    lrt = likelihood_ratio_table(sizes)
+    fluct = free_flow_fluctuations()
     ci_summ = ci.groupby("steps").agg(wall_s=("wall_s", "mean"), ci_outflow=("ci_outflow", "mean"),
                                       naive_ci_outflow=("naive_ci_outflow", "mean"),
                                       spread_of_means=("mean_outflow", "std"), tau_int=("tau_int", "mean"),
                                       n_avalanches=("n_avalanches", "mean"),
                                       ci_avalanche=("ci_avalanche", "mean"),
                                       ci_avalanche_geom=("ci_avalanche_geom", "mean")).reset_index()
-    for name, df in [("fig2a_sizes.csv", fig2a), ("fig2a_fit.csv", fit_tab), ("fig2bc_runs.csv", reg),
+    for name, df in [("fig2a_sizes.csv", fig2a), ("fig2a_fit.csv", fit_tab), ("fig2a_lrt.csv", lrt),
+                     ("shell_free_flow_fluctuations.csv", fluct), ("fig2bc_runs.csv", reg),
                      ("fig2bc.csv", summ), ("shell_ci_vs_steps_runs.csv", ci), ("shell_ci_vs_steps.csv", ci_summ),
                      ("shell_continuum_limit.csv", conv), ("shell_godunov_transient.csv", trans)]:
         df.to_csv(out / name, index=False)
         files.append(name)
-    draw_fig2(fig2a, fits, summ, out / "fig2.png", r0_fig2a=R0_FIG2A, r_crit_qin=R_CRIT_QIN, tail_fits=tails)
+    draw_fig2(fig2a, fits, summ, out / "fig2.png", r0_fig2a=R0_FIG2A, r_crit_qin=R_CRIT_QIN, tail_fits=tails,
+              n_resamples=cfg["n_resamples"])
     draw_accuracy_shell(ci, conv, out / "accuracy_shell.png")
     files += ["fig2.png", "accuracy_shell.png"]
 
-    fp = fits["paper"]
+    fp, fq = fits["paper"], fits["particles"]
+    tp, tq = tails["paper"], tails["particles"]
+
+    def fmt_p(x):
+        return format_p_value(x, cfg["n_resamples"])
+
     # convergence order from the last two resolutions
     order = float(np.log(conv.l1.iloc[-2] / conv.l1.iloc[-1]) / np.log(conv.dr.iloc[-2] / conv.dr.iloc[-1]))
-    s30 = summ[(summ.variant == "paper") & (summ.n_shells == 0)].set_index("r0_over_dr")
-    s60 = summ[(summ.variant == "paper") & (summ.n_shells == cfg["n_shells_alt"])].set_index("r0_over_dr")
+    # measured cost scaling: wall ~ dr^-a, least squares over all dr and over the two finest
+    cost_all = -float(np.polyfit(np.log(conv.dr), np.log(conv.wall_s), 1)[0])
+    cost_fine = -float(np.log(conv.wall_s.iloc[-1] / conv.wall_s.iloc[-2]) / np.log(conv.dr.iloc[-1] / conv.dr.iloc[-2]))
+    work = -float(np.polyfit(np.log(conv.dr), np.log(conv.n_shells * conv.steps), 1)[0])
+    s30 = summ[(summ.variant == "paper") & summ.default_depth].set_index("r0_over_dr")
+    s60 = summ[(summ.variant == "paper") & ~summ.default_depth].set_index("r0_over_dr")
+    n_default = int(s30.n_shells.max())
+    # the largest avalanche against the fitted law: expected number of avalanches at least that large
+    big = {v: int(sizes.loc[sizes.variant == v, "size"].max()) for v in fits}
+    big_expected = {v: float(f.n * f.sf(big[v])) for v, f in fits.items()}
+    bp, bq = regime_boundaries(summ, "paper"), regime_boundaries(summ, "particles")
+    fl = fluct.set_index("variant")
+
+    def where_free(b):
+        return f"r0/dr >= {b['free_min']:g}" if math.isfinite(b["free_min"]) else "nowhere on the grid"
+
+    def jam_max(b):
+        return max(b["jammed"] + b["mixed"]) if b["jammed"] or b["mixed"] else math.nan
+
+    if math.isfinite(bp["free_min"]) and math.isfinite(bq["free_min"]) and bq["free_min"] > bp["free_min"]:
+        shift = (f"So the integer variant still jams at r0/dr = {jam_max(bq):g}, {jam_max(bq) - R_CRIT_QIN:.2f} dr above "
+                 f"r_crit(Q_in), and flows freely only from {bq['free_min']:g} on this grid (paper variant: jams up "
+                 f"to {jam_max(bp):g}, free from {bp['free_min']:g}). ")
+    else:
+        shift = (f"Free flow in every run: paper variant {where_free(bp)}, integer variant {where_free(bq)}. ")
+    q_free = summ[(summ.variant == "particles") & summ.default_depth & (summ.r0_over_dr >= bq["free_min"])]
+    if len(q_free) and q_free.stopped_fraction.min() > 0:
+        q_free_txt = (f"The integer variant's free flow has stopped fraction {_ranges(q_free.stopped_fraction, '.3f')} "
+                      f"(the exit's Binomial count is sometimes 0) and std/mean {_ranges(q_free.relative_std, '.2f')}, "
+                      f"so \"no stopped step\" cannot mark its free flow; the mean outflow does.")
+    else:
+        q_free_txt = ""
     wall = time.perf_counter() - t_start
     md = f"""
 Stochastic shell model (eqs. `min`, `eleven`) with the paper's parameters beta = 3, gamma = 2/5,
 epsilon = 0.01, Q_in = 4/dt, shell units dr = dt = v0 = rho_max = 1; p from the sending shell, binomial
-N = max(1, round(N)), inflow min(Q_in dt, free space), start empty, 30 shells unless stated
+N = max(1, round(N)), inflow min(Q_in dt, free space), start empty, {n_default} shells unless stated
 (choices and reasons: `docs/shell_model.md`). A step is *stopped* when its outflow is <= 0.5
 particles (exactly zero for the integer `particles` variant); an avalanche is the number of
 particles between two stopped steps (censored ends dropped). Scale `{scale}`, seed {seed},
@@ -379,34 +566,58 @@ particles between two stopped steps (censored ends dropped). Scale `{scale}`, se
 (discrete exponential) fits with exact 95 % bands.
 
 {markdown_table(fit_tab)}
-The geometric law is {'not rejected' if fp.p_value > 0.05 else 'rejected'} for the paper variant
-(parametric-bootstrap KS with refit, p = {fp.p_value:.3f}, {fp.n} avalanches, mean {fp.mean:.2f}
-particles) and {'not rejected' if fits['particles'].p_value > 0.05 else 'rejected'} for the integer
-variant (p = {fits['particles'].p_value:.3f}, KS distance {fits['particles'].statistic:.4f}; with
-{fits['particles'].n} avalanches the test sees deviations far below what the plot shows). The paper
-variant's distribution is not one straight line: a steep part for s <~ 5 and a slower exponential
-tail. Fitted on the tail s >= {TAIL_S_MIN} (experiments fit the tail too), the geometric law is
-{'not rejected' if tails['paper'].p_value > 0.05 else 'rejected'} for the paper variant (mean
-{tails['paper'].mean:.2f}, KS p = {tails['paper'].p_value:.3f}) and
-{'not rejected' if tails['particles'].p_value > 0.05 else 'rejected'} for the integer variant (KS p =
-{tails['particles'].p_value:.3f}). {_tail_verdict(tails['paper'])}
-The integer variant is close to one straight line over the whole range. At r0 = 5 dr the queue has detached from
-the exit (below), so these avalanches are released by the jam at the inlet.
+Full range (s >= 1): the geometric law is {_verdict(fp.p_value)} for the paper variant
+(parametric-bootstrap KS with refit, p {fmt_p(fp.p_value)}, {fp.n} avalanches, mean {fp.mean:.2f}
+particles, KS distance {fp.statistic:.4f}) and {_verdict(fq.p_value)} for the integer variant
+(p {fmt_p(fq.p_value)}, {fq.n} avalanches, mean {fq.mean:.2f}, KS distance {fq.statistic:.4f}).
+Tail s >= {TAIL_S_MIN} (refitted on the tail, as experiments do): {_verdict(tp.p_value)} for the paper
+variant ({tp.n} avalanches, mean {tp.mean:.2f}, p {fmt_p(tp.p_value)}) and {_verdict(tq.p_value)} for the
+integer variant ({tq.n} avalanches, mean {tq.mean:.2f}, p {fmt_p(tq.p_value)}). The largest avalanche is
+{big['paper']} particles (paper variant; the full-range fit expects {big_expected['paper']:.2g} avalanches
+that large or larger) and {big['particles']} (integer variant; expected {big_expected['particles']:.2g}).
+
+Likelihood-ratio tests of the exponential against other laws (`comparison.stats.exponential_vs`;
+Vuong's test for the non-nested power law and lognormal, the nested LR test for the stretched
+exponential, whose beta = 1 is the geometric law; R > 0 favours the exponential; verdict at 5 %;
+`fig2a_lrt.csv`):
+
+{markdown_table(lrt)}
+Paper variant, full range: {_lrt_sentence(lrt, 'paper', 1)}. Paper variant, s >= {TAIL_S_MIN}:
+{_lrt_sentence(lrt, 'paper', TAIL_S_MIN)}. Integer variant, full range: {_lrt_sentence(lrt, 'particles', 1)}.
+Integer variant, s >= {TAIL_S_MIN}: {_lrt_sentence(lrt, 'particles', TAIL_S_MIN)}.
+
+{_claim_text(fits, tails, lrt, fmt_p)}
+At r0 = 5 dr the queue has detached from the exit (below), so these avalanches are released by the
+jam at the inlet.
 
 **Fig. 2b/2c** ({cfg['members']} seeds x {cfg['steps']} steps per point; error bars: standard error over
-seeds). {_regime_text(summ)}
+seeds; a run is *free flow* when its mean outflow is Q_in within 5 %, *jammed* when it flows but less).
+{_regime_text(summ, 'paper', 'Paper variant')} {_regime_text(summ, 'particles', 'Integer variant')}
 The expected boundaries are 1/gamma = 2.5 (p(rho_max, r0) = 0 at the exit interface: the clogged
 state is absorbing, tested) and r_crit(Q_in) = 16/pi dr = {R_CRIT_QIN:.2f} dr, above which a stationary
-free flow carrying Q_in exists (for Q_in = 4 the paper's "large outlets"). Just above r_crit(Q_in) the
-noise can still start a jam that never clears (the jam is bistable: started from a full jam, r0 = 6
-and 8 stay jammed, docs/shell_model.md), so where the smooth regime begins depends on the run length.
+free flow carrying Q_in exists (for Q_in = 4 the paper's "large outlets"). Above r_crit(Q_in) the jam
+is bistable (started from a full jam, r0 = 6 and 8 stay jammed, docs/shell_model.md): noise can start
+a jam that never clears, so where free flow begins depends on the noise and the run length.
+{shift}The reason is the noise, not the mean flux: in stationary free flow at r0 = {fl.loc['paper', 'r0_over_dr']:g} dr the
+first shell's fill fraction N/capacity is {fl.loc['paper', 'fill_mean']:.3f} +- {fl.loc['paper', 'fill_std']:.3f}
+(max {fl.loc['paper', 'fill_max']:.2f}) in the paper variant and {fl.loc['particles', 'fill_mean']:.3f} +-
+{fl.loc['particles', 'fill_std']:.3f} (max {fl.loc['particles', 'fill_max']:.2f}) in the integer variant
+(`shell_free_flow_fluctuations.csv`). In the paper variant only the coordination draw is random
+(J = q min(N, A) k/N, k ~ Binomial(N, p), p close to 1 in free flow, so Var J ~ q^2 N p (1 - p) is
+small); in the integer variant every particle also draws whether it finds a free slot
+(Binomial(m, p q), Var ~ m p q (1 - p q)), on integer counts of a few particles, and the exit
+releases Binomial numbers. These fluctuations fill the first shell now and then, p drops to
+p(rho_max) and the bistable jam takes over; the further above r_crit(Q_in), the rarer (times to the
+first jam: docs/shell_model.md). The integer capacity floor(A) does not move the mean-field
+threshold (a first shell of capacity floor(pi r0) carries at most floor(pi r0)/4, and
+floor(pi r0) >= 16 is the same condition as pi r0 >= 16). {q_free_txt}
 
 *What does not match a naive reading:* inside the intermittent range the queue does not stay at the
 exit for r0/dr >~ 3.5. Gaps run upstream through the jam (speed eps(gamma - dr/r)), the jam front
 recedes, and the jam ends up at the inlet, where the full outermost shell leaks
 p(rho_max, R) A(R - dr) particles per step (tested: agrees within 6 %). The outflow statistics there
 depend on the depth of the system: at r0 = 5 dr the mean outflow is {s30.loc[5.0, 'mean_outflow']:.2f}
-with 30 shells and {s60.loc[5.0, 'mean_outflow']:.2f} with {cfg['n_shells_alt']} shells, the stopped fraction
+with {int(s30.loc[5.0, 'n_shells'])} shells and {s60.loc[5.0, 'mean_outflow']:.2f} with {cfg['n_shells_alt']} shells, the stopped fraction
 {s30.loc[5.0, 'stopped_fraction']:.2f} vs {s60.loc[5.0, 'stopped_fraction']:.2f} (dashed curves). The paper
 does not give its system depth, so Fig. 2b/c are reproduced qualitatively (three regimes, boundaries
 at 2.5 and 16/pi), not as numbers.
@@ -421,8 +632,13 @@ the exact geometric interval, which assumes independent geometric sizes); all fa
 once batches are long, so one more digit costs 100 times the steps. Middle: the same against wall
 time per run (burn-in of ~8000 steps included, compiled kernel). Right: deterministic limit
 (xi = 1) against the continuum rho_-(r, Q_in) at fixed geometry r0 = 2, inlet 12, r_crit = 1: L1 error
-versus dr and wall time, observed order {order:.2f} (first-order monotone flux (1 - rho_d) rho_u); the
-cost grows as dr^-2 (shells x steps). The L-infinity error does not converge
+versus dr and wall time (best of 5 after a warm-up run), observed order {order:.2f} (first-order monotone
+flux (1 - rho_d) rho_u). The work (shells x steps) grows as dr^-{work:.2f}; the measured wall time as
+dr^-{cost_all:.2f} (least squares over dr = {conv.dr.max():g} ... {conv.dr.min():g}, {conv.wall_s.iloc[0] * 1e3:.2f} to
+{conv.wall_s.iloc[-1] * 1e3:.2f} ms per run) and as dr^-{cost_fine:.2f} between the two finest: at coarse dr the
+fixed cost per run (Python set-up, geometry table) is a large part of the time, so the cost approaches
+the work's dr^-2 only at fine dr ({conv.shell_updates_per_s.iloc[0]:.1e} to {conv.shell_updates_per_s.iloc[-1]:.1e}
+shell-updates/s). The L-infinity error does not converge
 ({conv.linf.iloc[-1]:.4f} for every dr, at the first shell): eq. `eleven` lets the half-disc leave at
 2 r0 rho0 v0 (no (1 - rho) factor), so its stationary density is Q_in/(2 r0 v0), not rho_-(r0), and the
 first shell adjusts to it; a one-cell boundary layer, O(dr) in L1.
@@ -447,6 +663,10 @@ fans into empty space (docs/shell_model.md).
         "fig2a_particles_p_value": fits["particles"].p_value,
         "fig2a_paper_tail_mean": tails["paper"].mean, "fig2a_paper_tail_p_value": tails["paper"].p_value,
         "fig2a_particles_tail_p_value": tails["particles"].p_value,
+        "fig2a_lrt_favoured": {f"{v}_s{s}_{a}": f for v, s, a, f in
+                               zip(lrt.variant, lrt.s_min, lrt.alternative, lrt.favoured)},
+        "free_flow_from_r0_over_dr_paper": bp["free_min"], "free_flow_from_r0_over_dr_particles": bq["free_min"],
+        "continuum_limit_wall_exponent": cost_all,
         "clog_threshold_r0_over_dr": 2.5, "r_crit_qin_over_dr": R_CRIT_QIN,
         "continuum_limit_order": order, "continuum_limit_l1_finest": float(conv.l1.iloc[-1]),
         "godunov_transient_l1_front_finest": float(trans.l1_front.iloc[-1]),

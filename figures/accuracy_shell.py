@@ -20,7 +20,8 @@ def draw_accuracy_shell(ci: pd.DataFrame, conv: pd.DataFrame, path: str | Path) 
 
     ci : :func:`comparison.study_shell.ci_versus_steps` rows (``steps``, ``wall_s``, ``ci_outflow``,
         ``naive_ci_outflow``, ``mean_outflow``, ``mean_avalanche``, ``ci_avalanche``, ``ci_avalanche_geom``).
-    conv : :func:`comparison.study_shell.continuum_limit` rows (``dr``, ``l1``, ``wall_s``).
+    conv : :func:`comparison.study_shell.continuum_limit` rows (``dr``, ``l1``, ``wall_s``); the right
+        panel's title gives the least-squares exponent a of wall_s ~ dr^-a.
     """
     g = ci.groupby("steps").mean(numeric_only=True).reset_index()
     fig, axes = plt.subplots(1, 3, figsize=(15.0, 4.3), constrained_layout=True)
@@ -58,7 +59,10 @@ def draw_accuracy_shell(ci: pd.DataFrame, conv: pd.DataFrame, path: str | Path) 
         ax.annotate(f"{row['wall_s'] * 1e3:.1f} ms", (row["dr"], row["l1"]), textcoords="offset points",
                     xytext=(4, 4), fontsize=7)
     ax.legend(fontsize=7)
-    ax.set_title("deterministic limit vs continuum (labels: wall time)", fontsize=9)
+    # measured cost scaling (least squares in log-log), stated rather than assumed
+    a = -np.polyfit(np.log(conv["dr"]), np.log(conv["wall_s"]), 1)[0]
+    ax.set_title("deterministic limit vs continuum\n(labels: wall time per run, best of repeats after warm-up;"
+                 rf" fit: wall $\propto \Delta r^{{-{a:.2f}}}$)", fontsize=9)
     path = Path(path)
     fig.savefig(path, dpi=150)
     plt.close(fig)

@@ -12,15 +12,27 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-__all__ = ["draw_fig2"]
+__all__ = ["draw_fig2", "format_p_value"]
 
 _VARIANT_LABEL = {"paper": "paper (continuous N)", "particles": "particles (integer N)"}
 _COLORS = {"paper": "C0", "particles": "C3"}
 
 
+def format_p_value(p: float, n_resamples: int | None = None) -> str:
+    """``"= 0.4"``-style text for a p-value (2 significant figures), ``"<= 0.002"`` at the bootstrap
+    resolution 1/(n_resamples + 1) (no replicate as extreme as the data), ``"n/a"`` for NaN."""
+    if not np.isfinite(p):
+        return "n/a"
+    if n_resamples:
+        floor = 1.0 / (n_resamples + 1)
+        if p <= floor * (1 + 1e-9):
+            return f"<= {floor:.2g}"
+    return f"= {p:.2g}"
+
+
 def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataFrame, path: str | Path, *,
               r0_fig2a: float = 5.0, r_crit_qin: float | None = None, gamma: float = 0.4,
-              tail_fits: Mapping[str, object] | None = None) -> Path:
+              tail_fits: Mapping[str, object] | None = None, n_resamples: int | None = None) -> Path:
     """Draw the three panels and save a PNG (dpi 150).
 
     sizes : columns ``variant``, ``size``, ``count``, ``expected``, ``band_lo``, ``band_hi`` (one row per
@@ -28,6 +40,8 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
     fits : variant -> :class:`comparison.stats.GeometricFit` (``mean``, ``ci``, ``p_value``).
     regimes : :func:`comparison.study_shell.summarize_regimes` table.
     tail_fits : optional variant -> GeometricFit of the tail s >= s_min, drawn dashed.
+    n_resamples : bootstrap replicates behind the KS p-values (p at the resolution 1/(n+1) is shown as
+        "p <= 1/(n+1)"); default: the fits' own ``n_resamples``.
     """
     fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.0), constrained_layout=True)
     ax = axes[0]
@@ -38,14 +52,14 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
         ax.plot(d["size"][nz], d["count"][nz], "o", ms=3.5, color=c,
                 label=f"{_VARIANT_LABEL.get(v, v)}: {f.n} avalanches")
         ax.plot(d["size"], d["expected"], "-", color=c, lw=1.2,
-                label=f"geometric fit, mean {f.mean:.2f} [{f.ci[0]:.2f}, {f.ci[1]:.2f}], KS p = {f.p_value:.2f}")
+                label=f"geometric fit, mean {f.mean:.2f} [{f.ci[0]:.2f}, {f.ci[1]:.2f}], KS p {format_p_value(f.p_value, n_resamples or f.n_resamples)}")
         ax.fill_between(d["size"], d["band_lo"], d["band_hi"], color=c, alpha=0.25, lw=0)
         if tail_fits and v in tail_fits:
             t = tail_fits[v]
             s = d["size"].to_numpy()
             s = s[s >= t.s_min]
             ax.plot(s, t.n * t.pmf(s), "--", color=c, lw=1.0,
-                    label=rf"tail fit $s \geq {t.s_min}$: mean {t.mean:.2f}, KS p = {t.p_value:.2f}")
+                    label=rf"tail fit $s \geq {t.s_min}$: mean {t.mean:.2f}, KS p {format_p_value(t.p_value, n_resamples or t.n_resamples)}")
     ax.set_yscale("log")
     ax.set_ylim(bottom=0.5)
     ax.set_xlabel("avalanche size $s$ (particles between two stopped steps)")
@@ -59,19 +73,22 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
         (axes[2], "stopped_fraction", "fraction of time steps $\\Delta t$ with stopped outflow",
          "(c) stopped outflow"),
     ]:
-        for (v, n), d in regimes.groupby(["variant", "n_shells"], sort=False):
+        # default depth first in the legend
+        order = regimes.sort_values(["variant", "default_depth"], ascending=[True, False], kind="stable")
+        for (v, default), d in order.groupby(["variant", "default_depth"], sort=False):
             c = _COLORS.get(v, "C2")
-            ls = "-" if n == 0 else "--"
-            lab = f"{_VARIANT_LABEL.get(v, v)}, {'30' if n == 0 else n} shells"
+            ls = "-" if default else "--"
+            lo, hi = int(d["n_shells"].min()), int(d["n_shells"].max())
+            lab = f"{_VARIANT_LABEL.get(v, v)}, {lo if lo == hi else f'{lo}-{hi}'} shells"
             ax.errorbar(d["r0_over_dr"], d[col], yerr=d[col + "_se"], fmt="o", ls=ls, ms=3.5, lw=1.1,
-                        capsize=2, color=c, label=lab, alpha=0.9 if n == 0 else 0.6)
+                        capsize=2, color=c, label=lab, alpha=0.9 if default else 0.6)
             if col == "relative_std":
                 none = d["members_flowing"] == 0
                 if none.any():
                     # different open markers per variant, so coinciding points stay visible
                     ax.plot(d["r0_over_dr"][none], np.zeros(int(none.sum())), "x" if v == "paper" else "s",
                             color=c, ms=6 if v == "paper" else 8, mfc="none", ls="none",
-                            label=f"{_VARIANT_LABEL.get(v, v)}: no outflow" if n == 0 else None)
+                            label=f"{_VARIANT_LABEL.get(v, v)}: no outflow" if default else None)
         ax.axvline(1.0 / gamma, color="k", ls=":", lw=1)
         ax.text(1.0 / gamma, 0.98, " $1/\\gamma = 2.5$", transform=ax.get_xaxis_transform(), fontsize=8, va="top")
         if r_crit_qin is not None:

@@ -49,12 +49,22 @@ def test_reproduce_tiny_scale(tmp_path, monkeypatch):
         assert (tmp_path / f).exists(), f
     assert "fig2.png" in sec.files and "fig2bc.csv" in sec.files
     summ = pd.read_csv(tmp_path / "fig2bc.csv")
-    paper = summ[(summ.variant == "paper") & (summ.n_shells == 0)].set_index("r0_over_dr")
+    paper = summ[(summ.variant == "paper") & summ.default_depth].set_index("r0_over_dr")
+    assert (paper.n_shells == 30).all()                      # the depth simulated, not a 0 placeholder
     assert paper.loc[2.0, "stopped_fraction"] == 1.0          # clogged below 1/gamma
     assert paper.loc[8.0, "stopped_fraction"] == 0.0          # smooth above r_crit(Q_in)
     assert paper.loc[8.0, "relative_std"] < 0.05
     assert paper.loc[3.0, "relative_std"] > 0.5               # intermittent in between
     assert sec.summary["fig2a_paper_n"] > 100
+    lrt = pd.read_csv(tmp_path / "fig2a_lrt.csv")
+    assert len(lrt) == 2 * 2 * 3                              # variants x (s >= 1, s >= 5) x alternatives
+    assert set(lrt.favoured) <= {"exponential", "inconclusive", "power_law", "lognormal", "stretched_exponential"}
+    # every verdict sentence is built from the numbers: the KS p-values quoted are the table's
+    fit = pd.read_csv(tmp_path / "fig2a_fit.csv")
+    from figures.fig2 import format_p_value
+    for p in fit.p_value:
+        assert f"p {format_p_value(p, 19)}" in sec.markdown
+    assert "close to one straight line" not in sec.markdown
 
 
 def test_reproduce_rejects_unknown_scale(tmp_path):
@@ -90,3 +100,65 @@ def test_godunov_transient_table():
     assert 1.6 < df.l1_behind_front.iloc[0] / df.l1_behind_front.iloc[1] < 2.5
     # at the front: the shell model's jump does not converge to the fan (measured ratio 1.12)
     assert df.l1_front.iloc[1] > 5e-3 and df.l1_front.iloc[0] / df.l1_front.iloc[1] < 1.4
+
+
+def test_format_p_value_resolution_and_digits():
+    from figures.fig2 import format_p_value
+
+    # 1/(499+1) = 0.002 is the smallest p a 499-replicate bootstrap can give: shown as a bound
+    assert format_p_value(0.002, 499) == "<= 0.002"
+    assert format_p_value(0.004, 499) == "= 0.004"   # not "0.00"
+    assert format_p_value(0.402, 499) == "= 0.4"
+    assert format_p_value(float("nan"), 499) == "n/a"
+
+
+def _summ(variant, rows):
+    # rows: (r0, members, flowing, free, jammed, mean_outflow, relative_std, stopped_fraction)
+    return pd.DataFrame([dict(variant=variant, default_depth=True, r0_over_dr=r, n_shells=30, members=m,
+                              members_flowing=fl, members_free=fr, members_jammed=j, mean_outflow=mo,
+                              relative_std=rs, stopped_fraction=sf)
+                         for r, m, fl, fr, j, mo, rs, sf in rows])
+
+
+def test_regime_boundaries_and_text_from_the_table():
+    s = _summ("particles", [(2.0, 4, 0, 0, 0, 0.0, math.nan, 1.0), (4.0, 4, 4, 0, 4, 0.38, 1.9, 0.72),
+                            (6.0, 4, 4, 1, 3, 1.2, 1.5, 0.5), (7.0, 4, 4, 4, 0, 4.0, 0.48, 0.016),
+                            (8.0, 4, 4, 4, 0, 4.0, 0.49, 0.015)])
+    b = st.regime_boundaries(s, "particles")
+    assert b == dict(none_max=2.0, free_min=7.0, jammed=[4.0], mixed=[6.0])
+    txt = st._regime_text(s, "particles", "Integer variant")
+    assert "r0/dr <= 2" in txt and "4 <= r0/dr <= 6" in txt and "r0/dr >= 7" in txt
+    assert "3 of 4 runs jammed at 6" in txt and "30 shells" in txt
+    # a free point below a jammed one does not start the free regime
+    s2 = _summ("paper", [(5.0, 2, 2, 2, 0, 4.0, 0.02, 0.0), (6.0, 2, 2, 0, 2, 0.4, 1.5, 0.7),
+                         (7.0, 2, 2, 2, 0, 4.0, 0.01, 0.0)])
+    assert st.regime_boundaries(s2, "paper")["free_min"] == 7.0
+
+
+def test_summarize_regimes_counts_free_and_jammed_runs():
+    runs = pd.DataFrame(dict(variant="particles", default_depth=True, n_shells=30, r0_over_dr=6.0,
+                             member=[0, 1, 2], mean_outflow=[0.39, 3.9, 0.0],
+                             relative_std=[1.6, 0.5, math.nan], stopped_fraction=[0.67, 0.02, 1.0]))
+    s = st.summarize_regimes(runs)
+    row = s.iloc[0]
+    # 3.9 is within 5 % of Q_in = 4 (free), 0.39 flows but is throttled (jammed), 0 does not flow
+    assert (row.members, row.members_flowing, row.members_free, row.members_jammed) == (3, 2, 1, 1)
+    assert row.n_shells == 30
+
+
+def test_likelihood_ratio_table_can_tell_the_laws_apart():
+    rng = np.random.default_rng(3)
+    geo = rng.geometric(0.3, size=5000)
+    # discrete power law alpha = 2.2 by inversion of the continuous Pareto (floor), s >= 1
+    pl = np.floor(rng.pareto(1.2, size=5000) + 1).astype(int)
+    sizes = pd.concat([pd.DataFrame({"variant": "geo", "size": geo}), pd.DataFrame({"variant": "pl", "size": pl})])
+    t = st.likelihood_ratio_table(sizes, s_mins=(1,))
+    assert list(t.columns) == ["variant", "s_min", "n", "alternative", "log_likelihood_ratio", "normalized_ratio",
+                               "p_value", "favoured", "alternative_params", "stretched_beta"]
+    f = t.set_index(["variant", "alternative"]).favoured
+    # 5000 draws: either law beats the other by many standard errors (|z| >> 2)
+    assert f[("geo", "power_law")] == "exponential"
+    assert f[("pl", "power_law")] == "power_law"
+    assert f[("pl", "stretched_exponential")] == "stretched_exponential"
+    beta = t.set_index(["variant", "alternative"]).stretched_beta
+    assert beta[("pl", "stretched_exponential")] < 1 and beta.isna().sum() == 4
