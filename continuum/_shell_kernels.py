@@ -35,6 +35,24 @@ P_SENDING = 0
 P_RECEIVING = 1
 
 
+@njit(inline="always")
+def _kahan_add(total, comp, x):
+    """One step of compensated summation: returns the new (total, compensation)."""
+    y = x - comp
+    t = total + y
+    return t, (t - total) - y
+
+
+@njit(inline="always")
+def _record(i, out, jin, count, outflow, inflow, occupancy, record_occupancy):
+    outflow[i] = out
+    inflow[i] = jin
+    if record_occupancy:
+        for j in range(count.size):
+            occupancy[i, j] = count[j]
+
+
+
 @njit(cache=True)
 def seed_numba(seed: int) -> None:
     """Seed numba's generator (the per-thread state used by ``np.random`` in njit code)."""
@@ -209,25 +227,11 @@ def _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_infl
         if ab > max_bal:
             max_bal = ab
         # compensated (Kahan) sums, so the long-run totals are exact to ~1 ulp
-        y = bal - c_bal
-        tt = cum_bal + y
-        c_bal = (tt - cum_bal) - y
-        cum_bal = tt
-        y = jin - c_in
-        tt = tot_in + y
-        c_in = (tt - tot_in) - y
-        tot_in = tt
-        y = out - c_out
-        tt = tot_out + y
-        c_out = (tt - tot_out) - y
-        tot_out = tt
+        cum_bal, c_bal = _kahan_add(cum_bal, c_bal, bal)
+        tot_in, c_in = _kahan_add(tot_in, c_in, jin)
+        tot_out, c_out = _kahan_add(tot_out, c_out, out)
         if t >= burn_in:
-            i = t - burn_in
-            outflow[i] = out
-            inflow[i] = jin
-            if record_occupancy:
-                for j in range(n):
-                    occupancy[i, j] = count[j]
+            _record(t - burn_in, out, jin, count, outflow, inflow, occupancy, record_occupancy)
     diag[0] = max_bal
     diag[1] = cum_bal
     diag[2] = tot_in
@@ -346,25 +350,11 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
         if ab > max_bal:
             max_bal = ab
         # compensated (Kahan) sums, so the long-run totals are exact to ~1 ulp
-        y = bal - c_bal
-        tt = cum_bal + y
-        c_bal = (tt - cum_bal) - y
-        cum_bal = tt
-        y = jin - c_in
-        tt = tot_in + y
-        c_in = (tt - tot_in) - y
-        tot_in = tt
-        y = out - c_out
-        tt = tot_out + y
-        c_out = (tt - tot_out) - y
-        tot_out = tt
+        cum_bal, c_bal = _kahan_add(cum_bal, c_bal, bal)
+        tot_in, c_in = _kahan_add(tot_in, c_in, jin)
+        tot_out, c_out = _kahan_add(tot_out, c_out, out)
         if t >= burn_in:
-            i = t - burn_in
-            outflow[i] = out
-            inflow[i] = jin
-            if record_occupancy:
-                for j in range(n):
-                    occupancy[i, j] = count[j]
+            _record(t - burn_in, out, jin, count, outflow, inflow, occupancy, record_occupancy)
     diag[0] = max_bal
     diag[1] = cum_bal
     diag[2] = tot_in
