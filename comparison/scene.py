@@ -18,11 +18,12 @@ any problem raises :class:`SceneError` whose message names the key and the allow
 """
 from __future__ import annotations
 
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
+
+from continuum._validate import allowed_range, check_number
 
 __all__ = [
     "REQUIRED",
@@ -78,16 +79,11 @@ class Field:
         """Human-readable allowed range."""
         if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
-        name = {int: "an integer", float: "a number", str: "a string", bool: "true or false",
-                list: "a list of numbers"}[self.kind]
-        if self.lo is None and self.hi is None:
-            return name
-        left = "(" if self.lo_open else "["
-        right = ")" if self.hi_open else "]"
-        fmt = (lambda v: str(int(v))) if self.kind is int else _fmt
-        lo = "-inf" if self.lo is None else fmt(self.lo)
-        hi = "inf" if self.hi is None else fmt(self.hi)
-        return f"{name} in {left}{lo}, {hi}{right}"
+        if self.kind in (int, float, list):
+            text = allowed_range(self.lo, self.hi, lo_open=self.lo_open, hi_open=self.hi_open,
+                                 integer=self.kind is int)
+            return "a list of numbers" + text[len("a number"):] if self.kind is list else text
+        return {str: "a string", bool: "true or false"}[self.kind]
 
     def check(self, where: str, value: Any) -> Any:
         """Return ``value`` coerced to the field type, or raise :class:`SceneError`."""
@@ -110,25 +106,9 @@ class Field:
         return self._number(where, value, self.kind)
 
     def _number(self, where: str, value: Any, kind: type) -> float | int:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
-        if kind is int:
-            if isinstance(value, float):
-                if not value.is_integer():
-                    raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
-                value = int(value)
-        else:
-            value = float(value)
-            if not math.isfinite(value):
-                raise SceneError(f"{where}: expected a finite number ({self.allowed()}), got {value!r}")
-        bad = False
-        if self.lo is not None:
-            bad |= value <= self.lo if self.lo_open else value < self.lo
-        if self.hi is not None:
-            bad |= value >= self.hi if self.hi_open else value > self.hi
-        if bad:
-            raise SceneError(f"{where}: {value!r} is out of range; allowed: {self.allowed()}")
-        return value
+        return check_number(where, value, lo=self.lo, hi=self.hi, lo_open=self.lo_open,
+                            hi_open=self.hi_open, integer=kind is int, allowed=self.allowed(),
+                            error=SceneError)
 
 
 @dataclass(frozen=True)
@@ -147,10 +127,6 @@ class Schema:
     default_effects: Sequence[str] = ()
     check: Callable[[dict], list[str]] | None = None
     doc: str = ""
-
-
-def _fmt(x: float) -> str:
-    return f"{x:g}"
 
 
 def load_toml(path: str | Path) -> dict:

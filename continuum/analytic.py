@@ -18,28 +18,21 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from continuum._validate import check_number, check_positive
+
 __all__ = ["q_max", "r_crit", "q_out", "rho_stationary", "shock_position",
            "stationary_cell_averages", "riemann_planar", "stationary_width_profile",
            "shock_position_general"]
 
 
-def _pos(name: str, x: float) -> float:
-    x = float(x)
-    if not np.isfinite(x) or x <= 0:
-        raise ValueError(f"{name} must be a finite number in (0, inf), got {x!r}")
-    return x
-
-
 def _f(f: float) -> float:
-    f = float(f)
-    if not np.isfinite(f) or not 0 < f <= 1:
-        raise ValueError(f"f must be in (0, 1] (opening factor of the hopper), got {f!r}")
-    return f
+    """The opening factor f of the hopper (f = 1: half circle)."""
+    return check_number("f", f, lo=0.0, hi=1.0, lo_open=True)
 
 
 def q_max(v0: float = 1.0, rho_max: float = 1.0) -> float:
     """Maximum flow per unit width, q_max = v0 rho_max / 4 (below eq. ``dens``)."""
-    return 0.25 * _pos("v0", v0) * _pos("rho_max", rho_max)
+    return 0.25 * check_positive("v0", v0) * check_positive("rho_max", rho_max)
 
 
 def r_crit(Q0: float, *, v0: float = 1.0, rho_max: float = 1.0, f: float = 1.0) -> float:
@@ -55,7 +48,7 @@ def q_out(Q_in: float, r0: float, *, v0: float = 1.0, rho_max: float = 1.0, f: f
     Q_in = float(Q_in)
     if not np.isfinite(Q_in) or Q_in < 0:
         raise ValueError(f"Q_in must be a finite number in [0, inf), got {Q_in!r}")
-    r0 = _pos("r0", r0)
+    r0 = check_positive("r0", r0)
     qm = q_max(v0, rho_max)
     return min(Q_in, 2.0 * r0 * qm, _f(f) * np.pi * r0 * qm)
 
@@ -113,7 +106,7 @@ def shock_position(t, R0: float, Q_in: float, Q_out: float, *, v0: float = 1.0, 
     t = np.asarray(t, dtype=float)
     if t.size and (not np.all(np.isfinite(t)) or np.min(t) < 0):
         raise ValueError("t must be finite times in [0, inf)")
-    R0 = _pos("R0", R0)
+    R0 = check_positive("R0", R0)
     rc_in = r_crit(Q_in, v0=v0, rho_max=rho_max, f=f)
     rc_out = r_crit(Q_out, v0=v0, rho_max=rho_max, f=f)
     r_lim = max(rc_in, rc_out)
@@ -228,7 +221,7 @@ def shock_position_general(t, R0: float, Q_in: float, Q_out: float, *, fd, width
     t = np.asarray(t, dtype=float)
     if t.size and (not np.all(np.isfinite(t)) or np.min(t) < 0):
         raise ValueError("t must be finite times in [0, inf)")
-    R0 = _pos("R0", R0)
+    R0 = check_positive("R0", R0)
     for name, Q in (("Q_in", Q_in), ("Q_out", Q_out)):
         if not np.isfinite(float(Q)) or float(Q) < 0:
             raise ValueError(f"{name} must be a finite number in [0, inf), got {Q!r}")

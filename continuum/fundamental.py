@@ -28,6 +28,8 @@ from typing import Callable
 import numpy as np
 from scipy import optimize
 
+from continuum._validate import check_positive
+
 __all__ = [
     "FundamentalDiagram",
     "greenshields",
@@ -39,13 +41,6 @@ __all__ = [
 
 KIND_GREENSHIELDS = 0
 KIND_TABULATED = 1
-
-
-def _check_positive(name: str, value: float) -> float:
-    value = float(value)
-    if not np.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number in (0, inf), got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -154,8 +149,8 @@ def _tables(q: Callable, rho_c: float, rho_max: float, n_table: int) -> tuple[np
 
 def greenshields(v0: float = 1.0, rho_max: float = 1.0) -> FundamentalDiagram:
     """Linear relation V = v0 (1 - rho/rho_max) (eq. ``velocity``); q_max = v0 rho_max / 4."""
-    v0 = _check_positive("v0", v0)
-    rho_max = _check_positive("rho_max", rho_max)
+    v0 = check_positive("v0", v0)
+    rho_max = check_positive("rho_max", rho_max)
 
     def V(rho):
         return v0 * (1.0 - rho / rho_max)
@@ -194,9 +189,9 @@ def weidmann(v0: float = 1.34, gamma: float = 1.913, rho_max: float = 5.4, *,
 
     Defaults v0 = 1.34 m/s, gamma = 1.913 m^-2, rho_max = 5.4 m^-2. V(0) = v0 (limit).
     """
-    v0 = _check_positive("v0", v0)
-    gamma = _check_positive("gamma", gamma)
-    rho_max = _check_positive("rho_max", rho_max)
+    v0 = check_positive("v0", v0)
+    gamma = check_positive("gamma", gamma)
+    rho_max = check_positive("rho_max", rho_max)
     _check_table(n_table)
 
     def V(rho):
@@ -220,7 +215,7 @@ def from_callable(V: Callable, *, rho_max: float = 1.0, n_table: int = 4097) -> 
     V(rho_max) = 0 (to 1e-12 V(0)), and q = rho V unimodal (non-decreasing then non-increasing
     on a 20001-point sample, up to 1e-12 q_max round-off).
     """
-    rho_max = _check_positive("rho_max", rho_max)
+    rho_max = check_positive("rho_max", rho_max)
     _check_table(n_table)
     if not callable(V):
         raise ValueError(f"V must be a callable V(rho), got {V!r}")

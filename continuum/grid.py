@@ -21,6 +21,8 @@ from typing import Callable
 
 import numpy as np
 
+from continuum._validate import check_number
+
 __all__ = ["Grid", "polar_faces"]
 
 GEOMETRIES = ("polar", "channel", "planar")
@@ -126,9 +128,7 @@ class Grid:
     @classmethod
     def polar(cls, r0: float, r_in: float, n_cells: int, *, f: float = 1.0, stretch: float = 1.0) -> "Grid":
         """Half-annulus grid on [r0, r_in] (uniform or geometrically stretched), w = f pi r."""
-        f = float(f)
-        if not (np.isfinite(f) and 0 < f <= 1):
-            raise ValueError(f"f must be a number in (0, 1], got {f!r}")
+        f = check_number("f", f, lo=0.0, hi=1.0, lo_open=True)
         faces = polar_faces(r0, r_in, n_cells, stretch=stretch)
         return cls("polar", faces, f * np.pi * faces, f=f)
 

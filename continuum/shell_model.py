@@ -40,6 +40,7 @@ import numpy as np
 import pandas as pd
 
 from continuum import _shell_kernels as _k
+from continuum._validate import check_number
 
 __all__ = [
     "VARIANTS",
@@ -77,22 +78,7 @@ STEPS_MAX = 2_000_000_000
 def _check_number(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,
                   integer: bool = False) -> float | int:
     """Validate one scalar argument; ValueError names it and the allowed range."""
-    left = "(" if lo_open else "["
-    kind = "an integer" if integer else "a number"
-    allowed = f"{kind} in {left}{lo:g}, {hi:g}]"
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name}: expected {allowed}, got {value!r}")
-    if integer:
-        if isinstance(value, (float, np.floating)) and not float(value).is_integer():
-            raise ValueError(f"{name}: expected {allowed}, got {value!r}")
-        value = int(value)
-    else:
-        value = float(value)
-        if not math.isfinite(value):
-            raise ValueError(f"{name}: expected {allowed}, got {value!r}")
-    if (value <= lo if lo_open else value < lo) or value > hi:
-        raise ValueError(f"{name}: {value!r} is out of range; allowed: {allowed}")
-    return value
+    return check_number(name, value, lo=lo, hi=hi, lo_open=lo_open, integer=integer)
 
 
 def _check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
