@@ -117,7 +117,8 @@ class Schema:
 
     ``sections`` maps section name -> key -> :class:`Field`. ``effects`` maps effect name -> one
     line of documentation; ``default_effects`` are used when a scene names none. ``check`` is an
-    optional cross-field check on the resolved configuration returning a list of messages
+    optional cross-field check ``check(cfg, given)`` on the resolved configuration and the set of
+    ``"section.key"`` names the scene wrote itself (defaults are not in it), returning a list of messages
     (each naming its keys).
     """
 
@@ -125,7 +126,7 @@ class Schema:
     sections: Mapping[str, Mapping[str, Field]]
     effects: Mapping[str, str]
     default_effects: Sequence[str] = ()
-    check: Callable[[dict], list[str]] | None = None
+    check: Callable[[dict, frozenset[str]], list[str]] | None = None
     doc: str = ""
 
 
@@ -236,7 +237,8 @@ def validate(raw: Mapping[str, Any], schemas: Mapping[str, Schema]) -> dict:
         cfg[sec] = out
 
     if schema.check is not None:
-        problems = schema.check(cfg)
+        given_keys = frozenset(f"{sec}.{key}" for sec in schema.sections for key in raw.get(sec, {}))
+        problems = schema.check(cfg, given_keys)
         if problems:
             raise SceneError("; ".join(problems))
     return cfg

@@ -209,26 +209,19 @@ ONLY_IN = (
 )
 
 
-def _set_explicitly(cfg, sec: str, key: str) -> bool:
-    """Whether the scene set ``sec.key``: exact for keys whose default is unset (None; TOML has no
-    null), "differs from the default" otherwise (the resolved config does not say whether a
-    default-valued key was written, so such a key is indistinguishable from an absent one)."""
-    return cfg[sec][key] != SECTIONS[sec][key].default
-
-
-def _mode_problems(cfg) -> list[str]:
+def _mode_problems(cfg, given: frozenset[str]) -> list[str]:
     out = []
     for sec, key, msec, mkey, modes in ONLY_IN:
         mode = cfg[msec][mkey]
-        if mode not in modes and _set_explicitly(cfg, sec, key):
+        if mode not in modes and f"{sec}.{key}" in given:
             where = " or ".join(repr(m) for m in modes)
             out.append(f"{sec}.{key} applies only when {msec}.{mkey} = {where} (this scene: {mode!r}); "
                        f"remove {sec}.{key} or set {msec}.{mkey}")
     return out
 
 
-def _check(cfg) -> list[str]:
-    out = _mode_problems(cfg)
+def _check(cfg, given: frozenset[str] = frozenset()) -> list[str]:
+    out = _mode_problems(cfg, given)
     g, fl, ini, so = cfg["geometry"], cfg["flow"], cfg["initial"], cfg["solver"]
     if g["r_in"] <= g["r0"]:
         out.append(f"geometry.r_in ({g['r_in']:g}) must be > geometry.r0 ({g['r0']:g})")

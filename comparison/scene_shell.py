@@ -55,7 +55,7 @@ _SHELL = {
 }
 
 
-def _check(cfg: dict) -> list[str]:
+def _check(cfg: dict, given: frozenset[str] = frozenset()) -> list[str]:
     s = cfg["shell"]
     out = []
     if s["variant"] == "particles" and "coordination_noise" not in cfg["effects"]:

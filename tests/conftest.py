@@ -15,7 +15,7 @@ def _dummy_module() -> types.ModuleType:
     mod = types.ModuleType("egress_test_dummy_model")
     calls: list[dict] = []
 
-    def check(cfg):
+    def check(cfg, given):
         if cfg["grid"]["n"] < cfg["grid"]["n_min"]:
             return [f"grid.n ({cfg['grid']['n']}) must be >= grid.n_min ({cfg['grid']['n_min']})"]
         return []

@@ -101,3 +101,15 @@ def test_free_error_keys_always_present():
     s = _summary("fig1a", "grid.n_cells=40")
     assert 1e-5 < s["L1_error_free"] < 5e-3
     assert s["L1_error_free"] <= s["Linf_error_free"] < 5e-2
+
+
+def test_default_valued_key_of_another_mode_is_refused_when_written(tmp_path, capsys):
+    """The check sees which keys the scene wrote, so a key written with its default value in the
+    wrong mode is refused too, and the same key left out is not."""
+    from comparison import cli
+
+    out = tmp_path / "o"
+    code = cli.main(["run", "channel", "--out", str(out), "--quiet", "--set", "geometry.f=1.0"])
+    assert code == 2 and "geometry.f applies only when geometry.kind" in capsys.readouterr().err
+    assert not out.exists()
+    cli.load_scene("channel")  # f not written: accepted
