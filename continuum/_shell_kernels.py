@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from continuum.kernels import _kahan
+
 # Inversion is O(n p); above this mean numba's BTPE-based np.random.binomial is cheaper.
 _INVERSION_MAX_MEAN = 20.0
 # 1/k for the inversion's recursion (a multiply instead of a division per step); k beyond the
@@ -36,21 +38,12 @@ P_RECEIVING = 1
 
 
 @njit(inline="always")
-def _kahan_add(total, comp, x):
-    """One step of compensated summation: returns the new (total, compensation)."""
-    y = x - comp
-    t = total + y
-    return t, (t - total) - y
-
-
-@njit(inline="always")
 def _record(i, out, jin, count, outflow, inflow, occupancy, record_occupancy):
     outflow[i] = out
     inflow[i] = jin
     if record_occupancy:
         for j in range(count.size):
             occupancy[i, j] = count[j]
-
 
 
 @njit(cache=True)
@@ -227,9 +220,9 @@ def _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_infl
         if ab > max_bal:
             max_bal = ab
         # compensated (Kahan) sums, so the long-run totals are exact to ~1 ulp
-        cum_bal, c_bal = _kahan_add(cum_bal, c_bal, bal)
-        tot_in, c_in = _kahan_add(tot_in, c_in, jin)
-        tot_out, c_out = _kahan_add(tot_out, c_out, out)
+        cum_bal, c_bal = _kahan(cum_bal, c_bal, bal)
+        tot_in, c_in = _kahan(tot_in, c_in, jin)
+        tot_out, c_out = _kahan(tot_out, c_out, out)
         if t >= burn_in:
             _record(t - burn_in, out, jin, count, outflow, inflow, occupancy, record_occupancy)
     diag[0] = max_bal
@@ -350,9 +343,9 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
         if ab > max_bal:
             max_bal = ab
         # compensated (Kahan) sums, so the long-run totals are exact to ~1 ulp
-        cum_bal, c_bal = _kahan_add(cum_bal, c_bal, bal)
-        tot_in, c_in = _kahan_add(tot_in, c_in, jin)
-        tot_out, c_out = _kahan_add(tot_out, c_out, out)
+        cum_bal, c_bal = _kahan(cum_bal, c_bal, bal)
+        tot_in, c_in = _kahan(tot_in, c_in, jin)
+        tot_out, c_out = _kahan(tot_out, c_out, out)
         if t >= burn_in:
             _record(t - burn_in, out, jin, count, outflow, inflow, occupancy, record_occupancy)
     diag[0] = max_bal

@@ -94,6 +94,14 @@ def _exit_flux(rho0, D0, w0, exit_kind, q_cap, kind, fp, tab):
     return 0.0
 
 
+@njit(cache=True, inline="always")
+def _kahan(acc, comp, x):
+    """One step of compensated (Kahan) summation: returns the new (sum, compensation)."""
+    y = x - comp
+    t = acc + y
+    return t, (t - acc) - y
+
+
 # --- first-order Godunov: fused multi-step kernels -----------------------------------------
 @njit(cache=True)
 def godunov_steps(rho, w, inv_A, dt, n_steps, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap):
@@ -118,14 +126,8 @@ def godunov_steps(rho, w, inv_A, dt, n_steps, kind, fp, tab, inlet_kind, rho_in,
         f_in = w[n] * min(D_in, s_prev) if inlet_kind == 0 else 0.0
         rho[n - 1] += dt * inv_A[n - 1] * (f_in - f_prev)
         # Kahan sums of the boundary transfers (round-off stays ~eps after 1e6 steps)
-        y = dt * f_in - c_in
-        t = acc_in + y
-        c_in = (t - acc_in) - y
-        acc_in = t
-        y = dt * f_exit - c_out
-        t = acc_out + y
-        c_out = (t - acc_out) - y
-        acc_out = t
+        acc_in, c_in = _kahan(acc_in, c_in, dt * f_in)
+        acc_out, c_out = _kahan(acc_out, c_out, dt * f_exit)
     return acc_in, acc_out
 
 
@@ -151,14 +153,8 @@ def godunov_steps_planar(rho, inv_dx, dt, n_steps, kind, fp, tab, inlet_kind, rh
             f_prev = f
         f_in = min(D_in, s_prev) if inlet_kind == 0 else 0.0
         rho[n - 1] += dt * inv_dx[n - 1] * (f_in - f_prev)
-        y = dt * f_in - c_in
-        t = acc_in + y
-        c_in = (t - acc_in) - y
-        acc_in = t
-        y = dt * f_exit - c_out
-        t = acc_out + y
-        c_out = (t - acc_out) - y
-        acc_out = t
+        acc_in, c_in = _kahan(acc_in, c_in, dt * f_in)
+        acc_out, c_out = _kahan(acc_out, c_out, dt * f_exit)
     return acc_in, acc_out
 
 
@@ -274,13 +270,6 @@ def muscl_fluxes(rho, F, delta, w, planar, cm, cp, cs, limiter, kind, fp, tab,
         F[n] = g if planar else w[n] * g
     else:
         F[n] = 0.0
-
-
-@njit(cache=True, inline="always")
-def _kahan(acc, comp, x):
-    y = x - comp
-    t = acc + y
-    return t, (t - acc) - y
 
 
 @njit(cache=True)
