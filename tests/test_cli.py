@@ -90,8 +90,10 @@ def test_builtin_scenes_validate(name):
 
 
 def test_every_builtin_scene_validates():
-    for name in cli.builtin_scenes():
-        cli.load_scene(name)
+    scenes = cli.builtin_scenes()
+    assert {"fig1a", "fig1b", "fig2", "channel"} <= set(scenes)
+    for name in scenes:
+        assert cli.load_scene(name)["model"] in models.schemas()
 
 
 def test_scene_keys_doc_is_current(capsys):
