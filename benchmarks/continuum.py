@@ -105,9 +105,9 @@ def planar_vs_polar() -> None:
 
 
 def accuracy(out: Path, scale: str) -> None:
-    import comparison.study_continuum as S
-    from comparison.progress import Progress
-    from comparison.report import markdown_table
+    import comparison.studies.continuum as S
+    from comparison.pipeline.progress import Progress
+    from comparison.pipeline.report import markdown_table
     from figures.accuracy_continuum import draw_accuracy
 
     out.mkdir(parents=True, exist_ok=True)

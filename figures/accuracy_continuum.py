@@ -1,6 +1,6 @@
 """Accuracy versus cost of the continuum schemes (error against wall time, log-log).
 
-Input: the table of ``comparison.study_continuum.accuracy_table`` with columns ``scheme``,
+Input: the table of ``comparison.studies.continuum.accuracy_table`` with columns ``scheme``,
 ``case`` ("steady", "shock" or "transient"), ``n_cells``, ``seconds``, ``error``.
 """
 from __future__ import annotations

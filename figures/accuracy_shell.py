@@ -18,9 +18,9 @@ __all__ = ["draw_accuracy_shell"]
 def draw_accuracy_shell(ci: pd.DataFrame, conv: pd.DataFrame, path: str | Path) -> Path:
     """Three panels, saved as PNG (dpi 150).
 
-    ci : :func:`comparison.study_shell.ci_versus_steps` rows (``steps``, ``wall_s``, ``ci_outflow``,
+    ci : :func:`comparison.studies.shell.ci_versus_steps` rows (``steps``, ``wall_s``, ``ci_outflow``,
         ``naive_ci_outflow``, ``mean_outflow``, ``mean_avalanche``, ``ci_avalanche``, ``ci_avalanche_geom``).
-    conv : :func:`comparison.study_shell.continuum_limit` rows (``dr``, ``l1``, ``wall_s``); the right
+    conv : :func:`comparison.studies.shell.continuum_limit` rows (``dr``, ``l1``, ``wall_s``); the right
         panel's title gives the least-squares exponent a of wall_s ~ dr^-a.
     """
     g = ci.groupby("steps").mean(numeric_only=True).reset_index()

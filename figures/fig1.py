@@ -1,7 +1,7 @@
 """Fig. 1 of Helbing et al. (2006): density profiles at several times with the asymptotic
 rho_-(r, Q_in) and rho_+(r, Q_out) curves, and (extra panel) the shock position against R(t).
 
-Inputs are the tables of ``comparison.scene_continuum.run``: ``profile`` (t, r, rho),
+Inputs are the tables of ``comparison.models.continuum.run``: ``profile`` (t, r, rho),
 ``stationary`` (r, rho_free, rho_jammed) and ``shock`` (t, R_numerical, R_theory).
 No simulation happens here.
 """

@@ -38,7 +38,7 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
     sizes : columns ``variant``, ``size``, ``count``, ``expected``, ``band_lo``, ``band_hi`` (one row per
         integer size; ``expected`` and the band are n times the fitted geometric pmf).
     fits : variant -> :class:`comparison.stats.GeometricFit` (``mean``, ``ci``, ``p_value``).
-    regimes : :func:`comparison.study_shell.summarize_regimes` table.
+    regimes : :func:`comparison.studies.shell.summarize_regimes` table.
     tail_fits : optional variant -> GeometricFit of the tail s >= s_min, drawn dashed.
     n_resamples : bootstrap replicates behind the KS p-values (p at the resolution 1/(n+1) is shown as
         "p <= 1/(n+1)"); default: the fits' own ``n_resamples``.

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from comparison import models
-from comparison.scene import Field, RunResult, Schema
+from comparison.pipeline.scene import Field, RunResult, Schema
 
 
 def _dummy_module() -> types.ModuleType:
@@ -55,5 +55,5 @@ def _dummy_module() -> types.ModuleType:
 def dummy_model(monkeypatch):
     mod = _dummy_module()
     monkeypatch.setitem(sys.modules, mod.__name__, mod)
-    monkeypatch.setitem(models.MODELS, "dummy", mod.__name__)
+    monkeypatch.setitem(models.MODELS, "dummy", models.ModelSpec(mod.__name__))
     return mod

@@ -7,8 +7,9 @@ import sys
 
 import pytest
 
-from comparison import cli, models
-from comparison.store import read_run
+from comparison import models
+from comparison.pipeline import cli
+from comparison.pipeline.store import read_run
 
 
 def _toml(tmp_path, text):
@@ -108,7 +109,7 @@ def test_scene_keys_doc_is_current(capsys):
 
 def test_console_script_bad_key_exit_status(tmp_path):
     scene = _toml(tmp_path, 'model = "continuum"\n[no_such_section]\nx = 1\n')
-    proc = subprocess.run([sys.executable, "-m", "comparison.cli", "run", str(scene), "--out",
+    proc = subprocess.run([sys.executable, "-m", "comparison.pipeline.cli", "run", str(scene), "--out",
                            str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "no_such_section: unknown key" in proc.stderr and "Traceback" not in proc.stderr
@@ -168,6 +169,6 @@ def test_undecodable_scene_names_the_file(tmp_path, capsys):
 
 
 def test_broken_pipe_is_quiet(tmp_path):
-    proc = subprocess.run(f"{sys.executable} -m comparison.cli describe | head -1", shell=True,
+    proc = subprocess.run(f"{sys.executable} -m comparison.pipeline.cli describe | head -1", shell=True,
                           capture_output=True, text=True)
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr

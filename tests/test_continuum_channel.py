@@ -13,9 +13,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import continuum as C
-import comparison.scene_continuum as SC
-from comparison.progress import silent
-from comparison.scene import SceneError, apply_overrides, load_toml, validate
+import comparison.models.continuum as SC
+from comparison.pipeline.progress import silent
+from comparison.pipeline.scene import SceneError, apply_overrides, load_toml, validate
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 GS = C.greenshields()

@@ -228,7 +228,7 @@ def test_random_invariants(case):
 def test_polar_queue_dissolves_shock_reaches_exit(scheme):
     """Inflow below the exit capacity: the queue on rho_+(r, Q_out) dissolves, the shock moves to
     the exit as the shock equation says, reaches it, and free flow rho_-(r, Q_in) remains."""
-    from comparison.scene_continuum import shock_location
+    from comparison.models.continuum import shock_location
     Q_in, Q_out, R0 = 0.15, 0.25, 2.0
     n = 400
     g = C.Grid.polar(0.5, 2.8, n)

@@ -8,9 +8,9 @@ import pytest
 
 import continuum as C
 from comparison import models
-from comparison.progress import silent
-from comparison.scene import SceneError, apply_overrides, load_toml, validate
-import comparison.scene_continuum as SC
+from comparison.pipeline.progress import silent
+from comparison.pipeline.scene import SceneError, apply_overrides, load_toml, validate
+import comparison.models.continuum as SC
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 

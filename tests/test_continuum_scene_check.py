@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 
-import comparison.scene_continuum as SC
-from comparison import cli
-from comparison.progress import silent
-from comparison.scene import apply_overrides, load_toml, validate
+import comparison.models.continuum as SC
+from comparison.pipeline import cli
+from comparison.pipeline.progress import silent
+from comparison.pipeline.scene import apply_overrides, load_toml, validate
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
@@ -106,7 +106,7 @@ def test_free_error_keys_always_present():
 def test_default_valued_key_of_another_mode_is_refused_when_written(tmp_path, capsys):
     """The check sees which keys the scene wrote, so a key written with its default value in the
     wrong mode is refused too, and the same key left out is not."""
-    from comparison import cli
+    from comparison.pipeline import cli
 
     out = tmp_path / "o"
     code = cli.main(["run", "channel", "--out", str(out), "--quiet", "--set", "geometry.f=1.0"])

@@ -83,7 +83,7 @@ def test_godunov_does_not_keep_rho_minus_at_centres():
 
 @pytest.mark.parametrize("scheme", [C.Scheme("godunov"), C.Scheme("muscl"), C.Scheme("wb"), C.Scheme("wb2")])
 def test_fig1b_shock_follows_the_shock_equation(scheme):
-    from comparison.scene_continuum import shock_location
+    from comparison.models.continuum import shock_location
     Q_in = np.pi * 2.8 * 0.09
     Q_out = 0.25
     t = np.linspace(0, 8, 17)

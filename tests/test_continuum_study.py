@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 import continuum as C
-import comparison.study_continuum as S
+import comparison.studies.continuum as S
 
 
 def test_accuracy_table_small_and_orders():

@@ -66,7 +66,7 @@ def test_registry_files_exist():
 def test_real_runs_do_not_clog():
     """These non-competitive runs never clog (data README): the tail exponent of the lapses must
     come out above 2 (finite mean lapse) with its whole confidence interval."""
-    from comparison.study_experiments import lapse_table
+    from comparison.studies.experiments import lapse_table
 
     table, _, fits = lapse_table(seed=0, n_bootstrap=0)
     assert (table["verdict"] == "flowing").all()

@@ -7,8 +7,8 @@ import types
 
 import pytest
 
-from comparison import reproduce as rp
-from comparison.report import ReportSection
+from comparison.pipeline import reproduce as rp
+from comparison.pipeline.report import ReportSection
 
 
 def _study(name, fail=False):

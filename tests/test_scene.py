@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from comparison import models
-from comparison.scene import Field, SceneError, apply_overrides, validate
+from comparison.pipeline.scene import Field, SceneError, apply_overrides, validate
 
 
 def _v(raw):

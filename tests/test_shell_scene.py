@@ -6,10 +6,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.cli import load_scene, run_scene
-from comparison.progress import silent
-from comparison.scene import SceneError
-from comparison.scene_shell import SCHEMA, run
+from comparison.pipeline.runner import load_scene, run_scene
+from comparison.pipeline.progress import silent
+from comparison.pipeline.scene import SceneError
+from comparison.models.shell import SCHEMA, run
 from continuum import shell_model as sm
 
 

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 from scipy.signal import lfilter
 
-from comparison import study_shell as st
+from comparison.studies import shell as st
 
 
 def test_batch_means_matches_ar1_variance():

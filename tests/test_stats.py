@@ -17,8 +17,8 @@ import pytest
 from scipy import optimize, special, stats
 
 from comparison import stats as cs
-from comparison._stats_kernels import ks_geometric_rows, pareto_scan
-from comparison._stats_laws import loglik_geometric, loglik_weibull
+from comparison.stats._kernels import ks_geometric_rows, pareto_scan
+from comparison.stats.laws import loglik_geometric, loglik_weibull
 
 
 def streams(root: int, n: int):

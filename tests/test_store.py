@@ -8,7 +8,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
-from comparison import store
+from comparison.pipeline import store
 
 
 def test_round_trip_and_metadata(tmp_path):

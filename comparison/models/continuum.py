@@ -37,7 +37,7 @@ import numpy as np
 import pandas as pd
 
 import continuum as C
-from comparison.scene import Field, RunResult, Schema
+from comparison.pipeline.scene import Field, RunResult, Schema
 
 __all__ = ["SCHEMA", "run", "build", "shock_location", "shock_theory", "width_function"]
 

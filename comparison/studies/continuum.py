@@ -24,14 +24,14 @@ import numpy as np
 import pandas as pd
 
 import continuum as C
-import comparison.scene_continuum as SC
-from comparison.progress import Progress, silent
-from comparison.report import ReportSection, markdown_table
-from comparison.scene import apply_overrides, load_toml, validate
+import comparison.models.continuum as SC
+from comparison.pipeline.progress import Progress, silent
+from comparison.pipeline.report import ReportSection, markdown_table
+from comparison.pipeline.runner import builtin_scenes
+from comparison.pipeline.scene import apply_overrides, load_toml, validate
 
 __all__ = ["SCHEME_SET", "accuracy_table", "observed_orders", "cheapest", "run_scene", "reproduce"]
 
-SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
 # label -> Scheme; MUSCL with the MC limiter and SSP-RK2 is the second-order default
 SCHEME_SET = {
@@ -53,7 +53,7 @@ T_STEADY = 60.0  # ~5 transits of [2, 12]: converged to round-off at every N use
 
 def run_scene(name: str, *sets: str) -> tuple[dict, object]:
     """Validate scenes/<name>.toml with overrides and run it; returns (config, RunResult)."""
-    raw = apply_overrides(load_toml(SCENES / f"{name}.toml"), list(sets))
+    raw = apply_overrides(load_toml(builtin_scenes()[name]), list(sets))
     cfg = validate(raw, {"continuum": SC.SCHEMA})
     return cfg, SC.run(cfg, seed=0, progress=silent())
 
@@ -82,7 +82,7 @@ def _steady(n: int, scheme: C.Scheme) -> dict:
 
 
 def _shock(n: int, scheme: C.Scheme) -> dict:
-    raw = apply_overrides(load_toml(SCENES / "fig1b.toml"), [f"grid.n_cells={n}"])
+    raw = apply_overrides(load_toml(builtin_scenes()["fig1b"]), [f"grid.n_cells={n}"])
     cfg = validate(raw, {"continuum": SC.SCHEMA})
     b = SC.build(cfg)
     g, fd = b["grid"], b["fd"]
@@ -105,7 +105,7 @@ REF_FACTOR = 8     # reference grid = REF_FACTOR x the finest grid of the transi
 
 
 def _hump_setup(n: int):
-    raw = apply_overrides(load_toml(SCENES / "fig1a.toml"), [f"grid.n_cells={n}"])
+    raw = apply_overrides(load_toml(builtin_scenes()["fig1a"]), [f"grid.n_cells={n}"])
     b = SC.build(validate(raw, {"continuum": SC.SCHEMA}))
     return b
 

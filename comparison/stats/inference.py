@@ -26,9 +26,9 @@ from typing import Literal
 import numpy as np
 from scipy import special, stats
 
-from . import _stats_laws as laws
+from . import laws
 from ._checks import as_1d_finite, as_count, as_probability, as_rng, as_sizes
-from ._stats_kernels import cvm_from_codes, ks_geometric_rows, pareto_scan
+from ._kernels import cvm_from_codes, ks_geometric_rows, pareto_scan
 
 __all__ = [
     "GeometricFit", "exponential_gof",

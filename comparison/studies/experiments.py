@@ -14,8 +14,8 @@ import pandas as pd
 
 from comparison.avalanches import avalanche_sizes, time_lapses
 from comparison.experiments import DATASETS, escape_events, flow_summary
-from comparison.progress import Progress
-from comparison.report import ReportSection, markdown_table
+from comparison.pipeline.progress import Progress
+from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.stats import tail_exponent
 
 __all__ = ["reproduce", "lapse_table"]

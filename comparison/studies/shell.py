@@ -30,8 +30,8 @@ import numpy as np
 import pandas as pd
 from scipy import stats as sstats
 
-from comparison.progress import Progress, silent
-from comparison.report import ReportSection, markdown_table
+from comparison.pipeline.progress import Progress, silent
+from comparison.pipeline.report import ReportSection, markdown_table
 from continuum import shell_model as sm
 
 __all__ = ["SCALES", "avalanche_data", "likelihood_ratio_table", "regime_data", "summarize_regimes",

@@ -19,20 +19,18 @@ import argparse
 import json
 import os
 import sys
-import time
-from importlib import resources
 from pathlib import Path
 from typing import Sequence
 
 from comparison import models
-from comparison.progress import Progress
-from comparison.scene import SEED_MAX, SceneError, apply_overrides, describe, load_toml, validate
+from comparison.pipeline.progress import Progress
+from comparison.pipeline.runner import DEFAULT_SEED, builtin_scenes, load_scene, resolve_scene, resolve_seed, run_scene
+from comparison.pipeline.scene import SEED_MAX, SceneError, describe, load_toml
 
-__all__ = ["main", "resolve_scene", "load_scene", "run_scene", "builtin_scenes"]
+__all__ = ["main", "console"]
 
 EXIT_USAGE = 2
 EXIT_IO = 1
-DEFAULT_SEED = 0
 WORKERS_MAX = 1024
 REPLICATES_MAX = 1_000_000
 
@@ -77,54 +75,6 @@ def _int_range(name: str, lo: int, hi: int):
         return v
     parse.__name__ = name
     return parse
-
-
-def builtin_scenes() -> dict[str, Path]:
-    """Built-in scene name -> path (the TOML files shipped in the ``scenes`` package)."""
-    root = resources.files("scenes")
-    return {p.name[:-5]: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
-
-
-def resolve_scene(scene: str) -> Path:
-    """A scene argument as a path: an existing file, else a built-in scene name."""
-    p = Path(scene)
-    if p.exists() or p.suffix == ".toml":
-        return p
-    builtin = builtin_scenes()
-    if scene in builtin:
-        return builtin[scene]
-    raise SceneError(f"scene {scene!r}: no such file and no built-in scene of that name; "
-                     f"built-in: {', '.join(sorted(builtin))}")
-
-
-def load_scene(scene: str, overrides: Sequence[str] = ()) -> dict:
-    """Read, override and validate a scene; returns the resolved configuration."""
-    raw = load_toml(resolve_scene(scene))
-    raw = apply_overrides(raw, overrides)
-    return validate(raw, models.schemas())
-
-
-def _resolve_seed(cli_seed: int | None, config: dict) -> int:
-    if cli_seed is not None:
-        return cli_seed
-    if config.get("seed") is not None:
-        return int(config["seed"])
-    # No seed anywhere: a fixed default, so repeating a command repeats its numbers (and run key).
-    return DEFAULT_SEED
-
-
-def run_scene(config: dict, out_dir: str | Path, *, seed: int, progress: Progress | None = None) -> dict:
-    """Run a validated configuration and write its results; returns the run record."""
-    from comparison.store import write_run
-
-    adapter = models.adapter(config["model"])
-    progress = progress or Progress(config.get("name") or config["model"])
-    t0 = time.perf_counter()
-    result = adapter.run(config, seed=seed, progress=progress)
-    wall = time.perf_counter() - t0
-    progress(1.0, "done")
-    return write_run(out_dir, config=config, seed=seed, summary=result.summary,
-                     tables=result.tables, wall_time_s=wall)
 
 
 _seed_arg = _int_range("seed", 0, SEED_MAX)
@@ -187,7 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``egress`` console script; returns the exit status."""
     args = _parser().parse_args(argv)
     if args.version:
-        from comparison.store import package_version
+        from comparison.pipeline.store import package_version
 
         print(package_version())
         return 0
@@ -195,7 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "run":
             config = load_scene(args.scene, args.overrides)
             out = check_out_dir(args.out)
-            seed = _resolve_seed(args.seed, config)
+            seed = resolve_seed(args.seed, config)
             progress = Progress(config.get("name") or config["model"], enabled=not args.quiet)
             record = run_scene(config, out, seed=seed, progress=progress)
             print(json.dumps({"out": str(out), "seed": seed, "key": record["key"],
@@ -218,7 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{name:12s} {path}")
             return 0
         if args.command == "sweep":
-            from comparison.sweep import parse_vary, plan, run_sweep
+            from comparison.pipeline.sweep import parse_vary, plan, run_sweep
 
             raw = load_toml(resolve_scene(args.scene))
             out = check_out_dir(args.out)
@@ -230,7 +180,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(json.dumps({"out": str(out), "runs": len(df), "cached": int(df["cached"].sum())}))
             return 0
         if args.command == "reproduce":
-            from comparison.reproduce import STUDIES, reproduce
+            from comparison.pipeline.reproduce import STUDIES, reproduce
 
             only = args.only
             if only:

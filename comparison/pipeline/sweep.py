@@ -4,7 +4,7 @@ Seeding: point ``i`` (row-major over the grid), replicate ``j`` runs with the in
 derived from ``SeedSequence(root, spawn_key=(i, j))``, so a run's result is the same whether it
 runs alone, in a sweep of any size, on one core or on many.
 
-Results: one run directory per task under ``out_dir/runs/<key>/`` (``comparison.store``), where
+Results: one run directory per task under ``out_dir/runs/<key>/`` (``comparison.pipeline.store``), where
 ``key`` is the content key of (configuration, seed, version). A task whose directory already holds
 a complete ``run.json`` with that key is not run again (a cache), so an interrupted sweep resumes.
 ``out_dir/sweep.parquet`` collects one row per task: the varied values, the replicate, the seed,
@@ -22,9 +22,9 @@ import numpy as np
 import pandas as pd
 
 from comparison import models
-from comparison.progress import Progress, silent
-from comparison.scene import SceneError, apply_overrides, validate
-from comparison.store import atomic_path, run_key
+from comparison.pipeline.progress import Progress, silent
+from comparison.pipeline.scene import SceneError, apply_overrides, validate
+from comparison.pipeline.store import atomic_path, run_key
 
 __all__ = ["task_seed", "parse_vary", "plan", "run_sweep", "MAX_TASKS"]
 
@@ -78,7 +78,7 @@ def plan(raw_scene: Mapping[str, Any], vary: Mapping[str, Sequence[str]], *, rep
 
 
 def _run_task(task: dict, out_dir: str) -> dict:
-    from comparison.cli import run_scene
+    from comparison.pipeline.runner import run_scene
 
     run_dir = Path(out_dir) / "runs" / task["key"]
     run_file = run_dir / "run.json"

@@ -24,8 +24,8 @@ import math
 import numpy as np
 import pandas as pd
 
-from comparison.progress import Progress
-from comparison.scene import Field, RunResult, Schema
+from comparison.pipeline.progress import Progress
+from comparison.pipeline.scene import Field, RunResult, Schema
 from continuum import shell_model as sm
 
 __all__ = ["SCHEMA", "run"]

@@ -22,17 +22,17 @@ from typing import Sequence
 
 import numpy as np
 
-from comparison.progress import Progress, silent
-from comparison.report import ReportSection
-from comparison.store import package_version, write_json
+from comparison.pipeline.progress import Progress, silent
+from comparison.pipeline.report import ReportSection
+from comparison.pipeline.store import package_version, write_json
 
 __all__ = ["STUDIES", "reproduce", "study_seed"]
 
 # study name -> module; the order is the report's order and fixes each study's seed index.
 STUDIES: dict[str, str] = {
-    "continuum": "comparison.study_continuum",
-    "shell": "comparison.study_shell",
-    "experiments": "comparison.study_experiments",
+    "continuum": "comparison.studies.continuum",
+    "shell": "comparison.studies.shell",
+    "experiments": "comparison.studies.experiments",
 }
 
 
@@ -104,7 +104,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
 
 
 def _write_report(out: Path, sections: list[ReportSection], summary: dict) -> None:
-    from comparison.store import atomic_path
+    from comparison.pipeline.store import atomic_path
 
     lines = [
         "# egress report",

@@ -1,0 +1,71 @@
+"""Running one scene: resolve a scene name, load and validate it, run its model, store the result.
+
+This sits below the CLI and is used by it, by sweeps (:mod:`comparison.pipeline.sweep`) and by
+studies; it never imports the CLI.
+"""
+from __future__ import annotations
+
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Sequence
+
+from comparison import models
+from comparison.pipeline.progress import Progress
+from comparison.pipeline.scene import SceneError, apply_overrides, load_toml, validate
+
+__all__ = ["DEFAULT_SEED", "builtin_scenes", "resolve_scene", "load_scene", "resolve_seed", "run_scene"]
+
+# The seed of a run whose scene and command name none: fixed, so a repeated command repeats its numbers.
+DEFAULT_SEED = 0
+
+
+def builtin_scenes() -> dict[str, Path]:
+    """Built-in scene name -> path (the TOML files shipped in the ``scenes`` package)."""
+    root = resources.files("scenes")
+    return {p.name[:-5]: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def resolve_scene(scene: str) -> Path:
+    """A scene argument as a path: an existing file, else a built-in scene name."""
+    p = Path(scene)
+    if p.exists() or p.suffix == ".toml":
+        return p
+    builtin = builtin_scenes()
+    if scene in builtin:
+        return builtin[scene]
+    raise SceneError(f"scene {scene!r}: no such file and no built-in scene of that name; "
+                     f"built-in: {', '.join(sorted(builtin))}")
+
+
+def load_scene(scene: str, overrides: Sequence[str] = ()) -> dict:
+    """Read, override and validate a scene; returns the resolved configuration."""
+    raw = load_toml(resolve_scene(scene))
+    raw = apply_overrides(raw, overrides)
+    return validate(raw, models.schemas())
+
+
+def resolve_seed(cli_seed: int | None, config: dict) -> int:
+    """The run's root seed: the command's, else the scene's, else :data:`DEFAULT_SEED`."""
+    if cli_seed is not None:
+        return cli_seed
+    if config.get("seed") is not None:
+        return int(config["seed"])
+    # No seed anywhere: a fixed default, so repeating a command repeats its numbers (and run key).
+    return DEFAULT_SEED
+
+
+def run_scene(config: dict, out_dir: str | Path, *, seed: int, progress: Progress | None = None) -> dict:
+    """Run a validated configuration and write its results; returns the run record."""
+    from comparison.pipeline.store import write_run
+
+    adapter = models.adapter(config["model"])
+    progress = progress or Progress(config.get("name") or config["model"])
+    t0 = time.perf_counter()
+    result = adapter.run(config, seed=seed, progress=progress)
+    wall = time.perf_counter() - t0
+    progress(1.0, "done")
+    return write_run(out_dir, config=config, seed=seed, summary=result.summary,
+                     tables=result.tables, wall_time_s=wall)
+
+
