@@ -22,6 +22,23 @@ discrete models by counting particles in half-annuli around the exit:
 ``area``    float      shell area A(r) = f pi r dr (A0 = pi r0^2 / 2 for shell 0)
 ==========  =========  =============================================================
 
+Shell transitions (one row per sample interval and shell with ``n >= 1``), made by
+:mod:`discrete.extraction` from positions (hopper, crowd, real trajectories) and by the shell model
+(its binomial draws), consumed by the fit of p(rho, r) (:mod:`comparison.calibrate`):
+
+=================  =====  ====================================================================
+``t``              float  start of the interval (the earlier sample)
+``dt``             float  length of the interval
+``shell``          int    shell index j at the start (0 = exit half-disc)
+``r``              float  shell radius (r0 for shell 0, inner edge r0 + (j-1) dr for j >= 1)
+``area``           float  shell area (inside the accessible domain)
+``n``              int    particles in shell j at ``t``
+``moved``          int    of those, how many were further in, past the exit line or exited at t + dt
+``density``        float  n / area (number density of shell j at ``t``)
+``n_inner``        int    particles in the receiving shell j - 1 at ``t`` (0 for shell 0)
+``density_inner``  float  n_inner / area of shell j - 1 (0 for shell 0)
+=================  =====  ====================================================================
+
 Density profiles (continuum solver): ``t``, ``r``, ``rho``.
 """
 from __future__ import annotations
@@ -38,10 +55,17 @@ RADIUS: Final = "r"
 COUNT: Final = "n"
 AREA: Final = "area"
 DENSITY: Final = "rho"
+DT: Final = "dt"
+MOVED: Final = "moved"
+SHELL_DENSITY: Final = "density"
+COUNT_INNER: Final = "n_inner"
+DENSITY_INNER: Final = "density_inner"
 
 ESCAPE_EVENT_COLUMNS: Final = (RUN, PARTICLE, TIME)
 SHELL_OCCUPANCY_COLUMNS: Final = (TIME, SHELL, RADIUS, COUNT, AREA)
 PROFILE_COLUMNS: Final = (TIME, RADIUS, DENSITY)
+TRANSITION_COLUMNS: Final = (TIME, DT, SHELL, RADIUS, AREA, COUNT, MOVED, SHELL_DENSITY, COUNT_INNER, DENSITY_INNER)
+CLOG_COLUMNS: Final = ("start", "duration", "attempts")
 
 
 def require_columns(df: pd.DataFrame, columns: tuple[str, ...], what: str) -> None:

@@ -9,7 +9,10 @@ passage of each person counts (as in PedPy's ``compute_n_t``).
 
 The shipped data (``comparison/data/pedestrian_bottleneck/``, see its README for sources,
 licence and the experiment DOIs to cite) are registered in :data:`DATASETS` with the
-measurement lines of PedPy's user guide.
+measurement lines of PedPy's user guide, and the shells in front of each bottleneck (the
+entrance of the bottleneck is the exit of the paper's half-annuli; the waiting area is the
+domain that cuts them). Escape events, shell occupancies and transitions come from the shared
+extraction :mod:`discrete.extraction`, the same code the simulators use.
 """
 from __future__ import annotations
 
@@ -22,31 +25,40 @@ import numpy as np
 import pandas as pd
 
 from comparison.columns import PARTICLE, RUN, TIME
+from discrete.extraction import ShellGeometry, exit_crossings, shell_occupancies, shell_transitions
 
 __all__ = ["Dataset", "DATASETS", "data_path", "load_trajectories", "crossing_times", "flow_summary",
-           "escape_events"]
+           "escape_events", "shell_geometry", "shells", "transitions"]
 
 
 @dataclass(frozen=True)
 class Dataset:
-    """A shipped experiment: file, measurement line (two points, metres) and a description."""
+    """A shipped experiment: file, measurement line (two points, metres), bottleneck width, a
+    description, and the shells' exit: the centre and inward direction of the bottleneck
+    entrance and the waiting area (polygon, metres) that bounds the shells."""
 
     file: str
     line: tuple[tuple[float, float], tuple[float, float]]
     width_m: float
     description: str
+    exit_center: tuple[float, float] = (0.0, 0.0)
+    inward: tuple[float, float] = (0.0, -1.0)
+    domain: tuple[tuple[float, float], ...] | None = None
 
 
 DATASETS: dict[str, Dataset] = {
     "wuppertal2018_040_c_56_h-": Dataset(
         "wuppertal2018_040_c_56_h-.txt", ((0.4, 0.0), (-0.4, 0.0)), 0.5,
-        "Wuppertal 2018 entrance experiment, 0.5 m bottleneck (doi:10.34735/ped.2018.1)"),
+        "Wuppertal 2018 entrance experiment, 0.5 m bottleneck (doi:10.34735/ped.2018.1)",
+        (0.0, 0.0), (0.0, -1.0), ((-2.8, 0.0), (2.8, 0.0), (2.8, 7.0), (-2.8, 7.0))),
     "wuppertal2018_030_c_56_h0": Dataset(
         "wuppertal2018_030_c_56_h0.txt", ((0.4, 0.0), (-0.4, 0.0)), 0.5,
-        "Wuppertal 2018 entrance experiment, 0.5 m bottleneck (doi:10.34735/ped.2018.1)"),
+        "Wuppertal 2018 entrance experiment, 0.5 m bottleneck (doi:10.34735/ped.2018.1)",
+        (0.0, 0.0), (0.0, -1.0), ((-2.8, 0.0), (2.8, 0.0), (2.8, 7.0), (-2.8, 7.0))),
     "ao_300": Dataset(
         "ao_300_traj.txt", ((-0.60, 0.0), (2.40, 0.0)), 3.0,
-        "2009 AO_300 wide bottleneck, 3.0 m (Liao et al., doi:10.1016/j.trpro.2014.09.005)"),
+        "2009 AO_300 wide bottleneck, 3.0 m (Liao et al., doi:10.1016/j.trpro.2014.09.005)",
+        (0.9, -0.53), (0.0, 1.0), ((-2.25, -8.5), (4.0, -8.5), (4.0, -0.53), (-2.25, -0.53))),
 }
 
 
@@ -88,33 +100,10 @@ def load_trajectories(path: str | Path, *, fps: float | None = None) -> pd.DataF
     return df
 
 
-def _cross(ax, ay, bx, by):
-    return ax * by - ay * bx
-
-
 def crossing_times(traj: pd.DataFrame, line: tuple[tuple[float, float], tuple[float, float]]) -> pd.DataFrame:
-    """First passage of each person through ``line``: columns ``particle``, ``frame``, ``t``.
-
-    Vectorised over all movements; sorted by time.
-    """
-    (x1, y1), (x2, y2) = line
-    if (x1, y1) == (x2, y2):
-        raise ValueError("line: the two end points must differ")
-    same = traj[PARTICLE].to_numpy()[1:] == traj[PARTICLE].to_numpy()[:-1]
-    consecutive = same & (np.diff(traj["frame"].to_numpy()) > 0)
-    xs, ys = traj["x"].to_numpy(), traj["y"].to_numpy()
-    px, py, qx, qy = xs[:-1], ys[:-1], xs[1:], ys[1:]
-    dx, dy = x2 - x1, y2 - y1
-    s_start = _cross(dx, dy, px - x1, py - y1)   # side of the movement's start
-    s_end = _cross(dx, dy, qx - x1, qy - y1)     # side of its end
-    mx, my = qx - px, qy - py
-    a_side = _cross(mx, my, x1 - px, y1 - py)    # sides of the line's end points w.r.t. the movement
-    b_side = _cross(mx, my, x2 - px, y2 - py)
-    crossed = consecutive & (s_end != 0) & (s_start * s_end <= 0) & (a_side * b_side <= 0)
-    idx = np.flatnonzero(crossed) + 1  # the crossing counts at the movement's end frame
-    ev = traj.iloc[idx][[PARTICLE, "frame", TIME]]
-    ev = ev.groupby(PARTICLE, sort=False).head(1)
-    return ev.sort_values([TIME, PARTICLE], kind="stable").reset_index(drop=True)
+    """First passage of each person through ``line``: columns ``particle``, ``frame``, ``t``
+    (:func:`discrete.extraction.exit_crossings`, PedPy's crossing rule)."""
+    return exit_crossings(traj, line)
 
 
 def escape_events(name: str, *, run: int = 0) -> pd.DataFrame:
@@ -135,3 +124,36 @@ def flow_summary(event_times: np.ndarray) -> dict[str, float]:
     gaps = np.diff(t)
     return {"n": int(t.size), "flow": float((t.size - 1) / (t[-1] - t[0])),
             "gap_median": float(np.median(gaps)), "gap_max": float(gaps.max())}
+
+
+def _dataset(name: str) -> Dataset:
+    ds = DATASETS.get(name)
+    if ds is None:
+        raise ValueError(f"dataset {name!r}: unknown; allowed: one of {', '.join(DATASETS)}")
+    return ds
+
+
+def shell_geometry(name: str, *, dr: float, n_shells: int) -> ShellGeometry:
+    """Shells of thickness ``dr`` (m) in front of the bottleneck of a shipped experiment:
+    r0 = half its width, centred on its entrance, cut by the waiting area."""
+    ds = _dataset(name)
+    return ShellGeometry(center=ds.exit_center, inward=ds.inward, r0=ds.width_m / 2, dr=dr,
+                         n_shells=n_shells, domain=ds.domain)
+
+
+def shells(name: str, *, dr: float, n_shells: int, dt_sample: float | None = None) -> pd.DataFrame:
+    """Shell occupancies of a shipped experiment (``t`` s, ``r`` m, ``area`` m^2)."""
+    return shell_occupancies(load_trajectories(data_path(name)), shell_geometry(name, dr=dr, n_shells=n_shells),
+                             dt_sample=dt_sample)
+
+
+def transitions(name: str, *, dr: float, n_shells: int, dt_sample: float | None = None,
+                run: int | None = None) -> pd.DataFrame:
+    """Shell transitions of a shipped experiment (densities in 1/m^2), every ``dt_sample`` s;
+    with ``run`` given, a ``run`` column is added (for bootstraps over runs)."""
+    traj = load_trajectories(data_path(name))
+    geo = shell_geometry(name, dr=dr, n_shells=n_shells)
+    tr = shell_transitions(traj, geo, events=None, dt_sample=dt_sample)
+    if run is not None:
+        tr.insert(0, RUN, int(run))
+    return tr

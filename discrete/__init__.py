@@ -1,10 +1,12 @@
-"""Discrete microsimulations (later issues): a pymunk hopper of frictionless disks and a
-social-force pedestrian simulator (Helbing, Farkas & Vicsek, Nature 407, 487, 2000).
+"""Discrete microsimulations and the extraction they share.
 
-They plug into the same machinery as the continuum models: an adapter
-``comparison/scene_<model>.py`` with a ``SCHEMA`` (sections, keys, ranges, effects such as
-``friction``, ``restitution``, ``wall_friction``) and ``run(config, *, seed, progress)`` returning
-tables with the columns of :mod:`comparison.columns`: escape events (``run``, ``particle``, ``t``)
-and shell occupancies (``t``, ``shell``, ``r``, ``n``, ``area``), which the avalanche statistics
-(:mod:`comparison.avalanches`) and the p(rho, r) calibration consume unchanged.
+- :mod:`discrete.hopper`: a pymunk 2D hopper of frictionless disks (units d = g = 1).
+- :mod:`discrete.social_force`: the social-force evacuation simulator of Helbing, Farkas &
+  Vicsek, Nature 407, 487 (2000) (SI units).
+- :mod:`discrete.extraction`: escape events, shell occupancies and shell transitions from
+  positions by particle id at sample times, the one implementation that the simulators and the
+  real trajectories (:mod:`comparison.experiments`) go through.
+
+Both simulators plug into the scene machinery through adapters in :mod:`comparison.models` and
+emit tables with the columns of :mod:`comparison.columns` (documented in ``docs/tables.md``).
 """

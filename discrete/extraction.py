@@ -1,0 +1,388 @@
+"""Escape events, shell occupancies and shell transitions from particle positions.
+
+One implementation, shared by every source of trajectories: the pymunk hopper
+(:mod:`discrete.hopper`), the social-force crowd (:mod:`discrete.social_force`) and the real
+experiments (:mod:`comparison.experiments`). It takes positions by particle id at sample times
+and returns the tables the comparison layer consumes (columns in :mod:`comparison.columns`,
+documented in ``docs/tables.md``).
+
+Shells (the paper's subdivision of the bulk in front of the exit, Helbing et al. 2006, text
+before eq. ``min``): around the exit centre c, with ``inward`` the unit vector of the flow
+through the exit (from the bulk to the outside), a point p is *upstream* if (p - c)·inward <= 0.
+Upstream points with r = |p - c| < r0 are in shell 0 (the exit half-disc of eq. ``eleven``);
+r0 + (k-1) dr <= r < r0 + k dr is shell k = 1..n_shells (half-annuli of thickness dr).
+Downstream points have passed the exit line and belong to no shell.
+
+Shell areas are the areas of the half-disc / half-annuli, or, with a ``domain`` polygon (the
+accessible region: silo, hopper wedge, room), of their intersection with it, so that
+``density = n / area`` is a number density where walls cut the shells (the paper's
+A(r) = f pi r dr for a hopper of opening f).
+
+Transitions (for fitting p(rho, r), :mod:`comparison.calibrate`): for consecutive samples
+t_a < t_b and every shell j, ``n`` particles were in shell j at t_a and ``moved`` of them were,
+at t_b, in a shell further in (index < j), downstream of the exit line, or had exited in
+(t_a, t_b] (an exit event; a re-injected hopper disk is caught by its event). A particle absent
+at t_b without an exit event (it left the recorded area upstream, or the record ended for it)
+is censored: it is counted in neither ``n`` nor ``moved`` (see :attr:`ShellRecorder.n_censored`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from comparison.columns import (AREA, COUNT, DENSITY_INNER, DT, MOVED, COUNT_INNER, PARTICLE, RADIUS,
+                                SHELL, SHELL_DENSITY, SHELL_OCCUPANCY_COLUMNS, TIME, TRANSITION_COLUMNS)
+
+__all__ = [
+    "DOWNSTREAM",
+    "ShellGeometry",
+    "ShellRecorder",
+    "shell_occupancies",
+    "shell_transitions",
+    "exit_crossings",
+    "sample_times",
+]
+
+#: Shell index of a point that has passed the exit line.
+DOWNSTREAM = -1
+
+
+def _finite(name: str, v, *, positive: bool = False) -> float:
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a finite number, got {v!r}") from None
+    if not math.isfinite(x) or (positive and x <= 0):
+        raise ValueError(f"{name}: expected a finite number{' > 0' if positive else ''}, got {v!r}")
+    return x
+
+
+def _points_in_polygon(px: np.ndarray, py: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """Even-odd rule, vectorised over points (poly: (m, 2), closed implicitly)."""
+    inside = np.zeros(px.shape, dtype=bool)
+    x0, y0 = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    for ax, ay, bx, by in zip(x0, y0, x1, y1):
+        if ay == by:
+            continue
+        cond = (ay > py) != (by > py)
+        xc = ax + (py - ay) * (bx - ax) / (by - ay)
+        inside ^= cond & (px < xc)
+    return inside
+
+
+@dataclass(frozen=True)
+class ShellGeometry:
+    """Half-annular shells around an exit (see the module docstring).
+
+    center : (x, y) of the exit centre (the middle of the exit line).
+    inward : direction of the flow through the exit (normalised here), e.g. (0, -1) for a silo
+        draining downwards.
+    r0 : exit half-width (the radius of shell 0), > 0.
+    dr : shell thickness (the paper's Delta r), > 0.
+    n_shells : number of shells besides shell 0, >= 1.
+    domain : optional polygon [(x, y), ...] of the accessible region; areas become the area of
+        each shell inside it (computed once by quadrature on ``area_samples`` x ``area_samples``
+        points per shell; exact areas without a domain).
+    """
+
+    center: tuple[float, float]
+    inward: tuple[float, float]
+    r0: float
+    dr: float
+    n_shells: int
+    domain: tuple[tuple[float, float], ...] | None = None
+    area_samples: int = 200
+    _areas: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        cx = _finite("center[0]", self.center[0])
+        cy = _finite("center[1]", self.center[1])
+        ux = _finite("inward[0]", self.inward[0])
+        uy = _finite("inward[1]", self.inward[1])
+        norm = math.hypot(ux, uy)
+        if norm == 0:
+            raise ValueError("inward: expected a non-zero direction, got (0, 0)")
+        object.__setattr__(self, "center", (cx, cy))
+        object.__setattr__(self, "inward", (ux / norm, uy / norm))
+        object.__setattr__(self, "r0", _finite("r0", self.r0, positive=True))
+        object.__setattr__(self, "dr", _finite("dr", self.dr, positive=True))
+        if isinstance(self.n_shells, bool) or not isinstance(self.n_shells, (int, np.integer)) or not 1 <= self.n_shells <= 100_000:
+            raise ValueError(f"n_shells: expected an integer in [1, 100000], got {self.n_shells!r}")
+        object.__setattr__(self, "n_shells", int(self.n_shells))
+        if not isinstance(self.area_samples, (int, np.integer)) or not 10 <= self.area_samples <= 10_000:
+            raise ValueError(f"area_samples: expected an integer in [10, 10000], got {self.area_samples!r}")
+        if self.domain is not None:
+            poly = np.asarray(self.domain, dtype=float)
+            if poly.ndim != 2 or poly.shape[1] != 2 or poly.shape[0] < 3 or not np.all(np.isfinite(poly)):
+                raise ValueError(f"domain: expected a polygon of at least 3 finite (x, y) points, got shape {poly.shape}")
+            object.__setattr__(self, "domain", tuple(map(tuple, poly.tolist())))
+        object.__setattr__(self, "_areas", self._compute_areas())
+
+    @property
+    def edges(self) -> np.ndarray:
+        """Outer radii of shells 0..n_shells: r0, r0 + dr, ..., r0 + n_shells dr."""
+        return self.r0 + self.dr * np.arange(self.n_shells + 1, dtype=float)
+
+    @property
+    def radii(self) -> np.ndarray:
+        """The ``r`` column: r0 for shell 0, the inner radius r0 + (k-1) dr for shell k >= 1."""
+        return np.concatenate(([self.r0], self.edges[:-1]))
+
+    @property
+    def areas(self) -> np.ndarray:
+        """Area of every shell (inside ``domain`` if given)."""
+        return self._areas.copy()
+
+    def _compute_areas(self) -> np.ndarray:
+        inner = np.concatenate(([0.0], self.edges[:-1]))
+        outer = self.edges
+        exact = 0.5 * math.pi * (outer ** 2 - inner ** 2)
+        if self.domain is None:
+            return exact
+        # Midpoint quadrature in (r^2, theta): equal-area cells, so the inside fraction is the area fraction.
+        m = self.area_samples
+        frac = (np.arange(m) + 0.5) / m
+        ux, uy = self.inward
+        base = math.atan2(uy, ux)  # the half-plane (p - c).u <= 0 is theta in [base + pi/2, base + 3 pi/2]
+        theta = base + math.pi / 2 + math.pi * frac
+        poly = np.asarray(self.domain)
+        out = np.empty_like(exact)
+        for k in range(exact.size):
+            r = np.sqrt(inner[k] ** 2 + frac * (outer[k] ** 2 - inner[k] ** 2))
+            rr, tt = np.meshgrid(r, theta, indexing="ij")
+            px = self.center[0] + rr * np.cos(tt)
+            py = self.center[1] + rr * np.sin(tt)
+            out[k] = exact[k] * _points_in_polygon(px.ravel(), py.ravel(), poly).mean()
+        return out
+
+    def classify(self, xy: np.ndarray) -> np.ndarray:
+        """Shell index of each point: 0..n_shells, :data:`DOWNSTREAM` (-1) past the exit line,
+        ``n_shells + 1`` beyond the outermost shell."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        dx = xy[:, 0] - self.center[0]
+        dy = xy[:, 1] - self.center[1]
+        along = dx * self.inward[0] + dy * self.inward[1]
+        r = np.hypot(dx, dy)
+        k = np.where(r < self.r0, 0, 1 + np.floor((r - self.r0) / self.dr))
+        k = np.minimum(k, self.n_shells + 1).astype(np.int64)
+        k[along > 0] = DOWNSTREAM
+        return k
+
+
+def _as_ids(ids, name: str = "ids") -> np.ndarray:
+    a = np.asarray(ids)
+    if a.ndim != 1 or not (np.issubdtype(a.dtype, np.integer) or a.size == 0):
+        raise ValueError(f"{name}: expected a 1-D array of integer particle ids, got dtype {a.dtype}, shape {a.shape}")
+    return a.astype(np.int64, copy=False)
+
+
+class ShellRecorder:
+    """Streaming extraction: call :meth:`add` once per sample time, in increasing time.
+
+    Memory grows with samples x shells (not with particles), so it runs inside a long
+    simulation loop. :meth:`shells` and :meth:`transitions` return the tables.
+    """
+
+    def __init__(self, geometry: ShellGeometry):
+        self.geometry = geometry
+        self._areas = geometry.areas
+        self._radii = geometry.radii
+        nsh = geometry.n_shells + 1
+        self._nsh = nsh
+        self._t: list[float] = []
+        self._counts: list[np.ndarray] = []
+        self._tr_t: list[float] = []
+        self._tr_dt: list[float] = []
+        self._tr_n: list[np.ndarray] = []
+        self._tr_moved: list[np.ndarray] = []
+        self._tr_inner: list[np.ndarray] = []
+        self._prev_t: float | None = None
+        self._prev_ids: np.ndarray | None = None  # sorted ids of particles in shells 0..n_shells
+        self._prev_shell: np.ndarray | None = None
+        self._prev_counts: np.ndarray | None = None
+        #: particles in a shell at one sample, absent at the next without an exit event
+        self.n_censored = 0
+
+    def add(self, t: float, ids, xy, exited=None) -> None:
+        """Record the sample at time ``t``: particle ``ids`` at positions ``xy`` (N, 2); ``exited``
+        are the ids that left through the exit since the previous sample (events)."""
+        t = _finite("t", t)
+        if self._prev_t is not None and not t > self._prev_t:
+            raise ValueError(f"t: samples must come in increasing time; got {t} after {self._prev_t}")
+        ids = _as_ids(ids)
+        xy = np.asarray(xy, dtype=float)
+        if xy.shape != (ids.size, 2):
+            raise ValueError(f"xy: expected shape ({ids.size}, 2) to match ids, got {xy.shape}")
+        shell = self.geometry.classify(xy)
+        in_shells = (shell >= 0) & (shell < self._nsh)
+        counts = np.bincount(shell[in_shells], minlength=self._nsh).astype(np.int64)
+        self._t.append(t)
+        self._counts.append(counts)
+        if self._prev_t is not None and self._prev_ids.size:
+            order = np.argsort(ids, kind="stable")
+            sid, sshell = ids[order], shell[order]
+            pos = np.searchsorted(sid, self._prev_ids)
+            pos_c = np.minimum(pos, max(sid.size - 1, 0))
+            present = (pos < sid.size) & (sid[pos_c] == self._prev_ids) if sid.size else np.zeros(self._prev_ids.size, bool)
+            now = np.where(present, sshell[pos_c] if sid.size else 0, self._nsh + 1)
+            gone = np.zeros(self._prev_ids.size, dtype=bool)
+            if exited is not None:
+                ex = _as_ids(exited, "exited")
+                if ex.size:
+                    gone = np.isin(self._prev_ids, ex)
+            moved = gone | (present & (now < self._prev_shell))
+            valid = present | gone
+            self.n_censored += int((~valid).sum())
+            n = np.bincount(self._prev_shell[valid], minlength=self._nsh)
+            mv = np.bincount(self._prev_shell[moved], minlength=self._nsh)
+            self._tr_t.append(self._prev_t)
+            self._tr_dt.append(t - self._prev_t)
+            self._tr_n.append(n)
+            self._tr_moved.append(mv)
+            self._tr_inner.append(self._prev_counts)
+        keep = in_shells
+        order = np.argsort(ids[keep], kind="stable")
+        self._prev_ids = ids[keep][order]
+        self._prev_shell = shell[keep][order]
+        self._prev_counts = counts
+        self._prev_t = t
+
+    def shells(self) -> pd.DataFrame:
+        """Occupancies: one row per sample and shell, columns ``t, shell, r, n, area``."""
+        ns = len(self._t)
+        return pd.DataFrame({
+            TIME: np.repeat(np.asarray(self._t, dtype=float), self._nsh),
+            SHELL: np.tile(np.arange(self._nsh, dtype=np.int64), ns),
+            RADIUS: np.tile(self._radii, ns),
+            COUNT: (np.concatenate(self._counts) if ns else np.zeros(0, np.int64)),
+            AREA: np.tile(self._areas, ns),
+        }, columns=list(SHELL_OCCUPANCY_COLUMNS))
+
+    def transitions(self) -> pd.DataFrame:
+        """Transitions: one row per sample interval and shell with ``n >= 1``; columns
+        :data:`comparison.columns.TRANSITION_COLUMNS` (see ``docs/tables.md``)."""
+        m = len(self._tr_t)
+        if m == 0:
+            return pd.DataFrame({c: pd.Series(dtype=float if c not in (SHELL, COUNT, MOVED, COUNT_INNER) else np.int64)
+                                 for c in TRANSITION_COLUMNS})
+        n = np.concatenate(self._tr_n)
+        moved = np.concatenate(self._tr_moved)
+        # receiving shell j-1 at the start of the interval; nothing beyond the exit line
+        inner = np.concatenate([np.concatenate(([0], c[:-1])) for c in self._tr_inner])
+        area_inner = np.concatenate(([np.inf], self._areas[:-1]))
+        df = pd.DataFrame({
+            TIME: np.repeat(np.asarray(self._tr_t, dtype=float), self._nsh),
+            DT: np.repeat(np.asarray(self._tr_dt, dtype=float), self._nsh),
+            SHELL: np.tile(np.arange(self._nsh, dtype=np.int64), m),
+            RADIUS: np.tile(self._radii, m),
+            AREA: np.tile(self._areas, m),
+            COUNT: n.astype(np.int64),
+            MOVED: moved.astype(np.int64),
+            SHELL_DENSITY: n / np.tile(self._areas, m),
+            COUNT_INNER: inner.astype(np.int64),
+            DENSITY_INNER: inner / np.tile(area_inner, m),
+        }, columns=list(TRANSITION_COLUMNS))
+        return df[df[COUNT] >= 1].reset_index(drop=True)
+
+
+def sample_times(times: Iterable[float], dt_sample: float | None = None) -> np.ndarray:
+    """The sample times to use from a record's time stamps: all of them, or a subsequence
+    spaced by at least ``dt_sample`` (greedy from the first)."""
+    t = np.unique(np.asarray(list(times) if not isinstance(times, np.ndarray) else times, dtype=float))
+    if dt_sample is None or t.size == 0:
+        return t
+    dt_sample = _finite("dt_sample", dt_sample, positive=True)
+    keep = [0]
+    for i in range(1, t.size):
+        if t[i] - t[keep[-1]] >= dt_sample * (1 - 1e-9):
+            keep.append(i)
+    return t[np.asarray(keep)]
+
+
+def _check_positions(positions: pd.DataFrame) -> None:
+    missing = [c for c in (TIME, PARTICLE, "x", "y") if c not in positions.columns]
+    if missing:
+        raise ValueError(f"positions: missing columns {missing}; expected at least ['t', 'particle', 'x', 'y']")
+
+
+def _record(positions: pd.DataFrame, geometry: ShellGeometry, events: pd.DataFrame | None,
+            dt_sample: float | None) -> ShellRecorder:
+    _check_positions(positions)
+    times = sample_times(positions[TIME].to_numpy(), dt_sample)
+    pos = positions[positions[TIME].isin(times)].sort_values(TIME, kind="stable")
+    ev_t = ev_id = None
+    if events is not None:
+        for c in (PARTICLE, TIME):
+            if c not in events.columns:
+                raise ValueError(f"events: missing column {c!r}; expected at least ['particle', 't']")
+        ev = events.sort_values(TIME, kind="stable")
+        ev_t, ev_id = ev[TIME].to_numpy(float), ev[PARTICLE].to_numpy(np.int64)
+    rec = ShellRecorder(geometry)
+    t_all = pos[TIME].to_numpy()
+    bounds = np.searchsorted(t_all, times, side="left")
+    bounds = np.append(bounds, t_all.size)
+    ids_all = pos[PARTICLE].to_numpy(np.int64)
+    xy_all = pos[["x", "y"]].to_numpy(float)
+    prev = -np.inf
+    for i, t in enumerate(times):
+        sl = slice(bounds[i], bounds[i + 1])
+        exited = None
+        if ev_t is not None:
+            a, b = np.searchsorted(ev_t, [prev, t], side="right")
+            exited = ev_id[a:b]
+        rec.add(t, ids_all[sl], xy_all[sl], exited)
+        prev = t
+    return rec
+
+
+def shell_occupancies(positions: pd.DataFrame, geometry: ShellGeometry, *,
+                      dt_sample: float | None = None) -> pd.DataFrame:
+    """Shell occupancies of a positions table (columns ``t, particle, x, y``) at its sample times
+    (or every ``dt_sample``); columns ``t, shell, r, n, area``."""
+    return _record(positions, geometry, None, dt_sample).shells()
+
+
+def shell_transitions(positions: pd.DataFrame, geometry: ShellGeometry, *, events: pd.DataFrame | None = None,
+                      dt_sample: float | None = None) -> pd.DataFrame:
+    """Shell transitions of a positions table between consecutive sample times (see the module
+    docstring); ``events`` (columns ``particle, t``) mark exits between samples."""
+    return _record(positions, geometry, events, dt_sample).transitions()
+
+
+def _cross(ax, ay, bx, by):
+    return ax * by - ay * bx
+
+
+def exit_crossings(positions: pd.DataFrame, line: Sequence[Sequence[float]]) -> pd.DataFrame:
+    """First passage of each particle through the segment ``line`` = ((x1, y1), (x2, y2)).
+
+    ``positions`` has columns ``particle, frame, t, x, y``. As PedPy's crossing frames define it,
+    a movement from frame f-1 to frame f that crosses the line counts at frame f; a movement that
+    ends on the line does not cross it, one that starts on it does. Only the first passage of each
+    particle counts (as PedPy's ``compute_n_t``). Returns ``particle, frame, t`` sorted by time.
+    """
+    (x1, y1), (x2, y2) = line
+    if (x1, y1) == (x2, y2):
+        raise ValueError("line: the two end points must differ")
+    traj = positions.sort_values([PARTICLE, "frame"], kind="stable")
+    pid = traj[PARTICLE].to_numpy()
+    same = pid[1:] == pid[:-1]
+    consecutive = same & (np.diff(traj["frame"].to_numpy()) > 0)
+    xs, ys = traj["x"].to_numpy(), traj["y"].to_numpy()
+    px, py, qx, qy = xs[:-1], ys[:-1], xs[1:], ys[1:]
+    dx, dy = x2 - x1, y2 - y1
+    s_start = _cross(dx, dy, px - x1, py - y1)   # side of the movement's start
+    s_end = _cross(dx, dy, qx - x1, qy - y1)     # side of its end
+    mx, my = qx - px, qy - py
+    a_side = _cross(mx, my, x1 - px, y1 - py)    # sides of the line's end points w.r.t. the movement
+    b_side = _cross(mx, my, x2 - px, y2 - py)
+    crossed = consecutive & (s_end != 0) & (s_start * s_end <= 0) & (a_side * b_side <= 0)
+    idx = np.flatnonzero(crossed) + 1  # the crossing counts at the movement's end frame
+    ev = traj.iloc[idx][[PARTICLE, "frame", TIME]]
+    ev = ev.groupby(PARTICLE, sort=False).head(1)
+    return ev.sort_values([TIME, PARTICLE], kind="stable").reset_index(drop=True)
