@@ -33,6 +33,8 @@ class ModelSpec:
 MODELS: dict[str, ModelSpec] = {
     "continuum": ModelSpec("comparison.models.continuum"),
     "shell": ModelSpec("comparison.models.shell"),
+    "social_force": ModelSpec("comparison.models.social_force"),
+    "hopper": ModelSpec("comparison.models.hopper"),
 }
 
 

@@ -1,0 +1,155 @@
+"""Scene adapter of the pymunk granular hopper (:mod:`discrete.hopper`, issue 8).
+
+Units d = g = 1, time sqrt(d/g) (docs/hopper.md). The scene keys of all four sections are the keyword
+names of :func:`discrete.hopper.run`, so ``egress run scenes/hopper.toml --set hopper.orifice_width=4``
+works. Sections: ``[hopper]`` geometry, filling, materials and feeding; ``[solver]`` pymunk settings
+and the loop; ``[sampling]`` shells and the measuring window; ``[clogging]`` the stop rule and the
+unclogging protocol. Effects: ``friction``, ``restitution``, ``polydispersity``, ``reinjection``,
+``unclogging`` (an effect that is off is not computed: see docs/hopper.md).
+
+Tables: ``events`` (run, particle, t), ``clogs`` (start, duration, attempts, method, removed),
+``shells`` (t, shell, r, n, area) and ``transitions`` (columns of
+:data:`comparison.columns.TRANSITION_COLUMNS`) when ``sampling.record_shells`` is true.
+"""
+from __future__ import annotations
+
+import math
+
+from comparison.pipeline.progress import Progress
+from comparison.pipeline.scene import Field, RunResult, Schema
+from discrete import hopper as hp
+
+__all__ = ["SCHEMA", "run", "estimate_output_bytes"]
+
+
+def _f(key: str, default=None, *, kind=None) -> Field:
+    k, lo, hi, lo_open, doc = hp.RANGES[key]
+    d = hp.DEFAULTS.get(key) if default is None else default
+    return Field(kind or k, d, lo=lo, hi=hi, lo_open=lo_open, doc=doc)
+
+
+_SECTIONS = {
+    "hopper": {
+        "orifice_width": _f("orifice_width", 6.0),
+        "duration": _f("duration", 100.0),
+        "n_particles": _f("n_particles"),
+        "width": _f("width"),
+        "f": _f("f"),
+        "height": _f("height"),
+        "polydispersity": _f("polydispersity"),
+        "restitution": _f("restitution"),
+        "friction": _f("friction"),
+        "feed": Field(str, hp.DEFAULTS["feed"], choices=hp.FEEDS,
+                      doc="'reinject': an exited disk goes straight back in; 'rate': fed at q_in"),
+        "q_in": _f("q_in"),
+        "inject_rows": _f("inject_rows"),
+        "inject_speed": _f("inject_speed"),
+        "exit_depth": _f("exit_depth"),
+    },
+    "solver": {
+        "dt": _f("dt"),
+        "iterations": _f("iterations"),
+        "collision_slop": _f("collision_slop"),
+        "spatial_index": Field(str, hp.DEFAULTS["spatial_index"], choices=hp.SPATIAL_INDEXES,
+                               doc="pymunk broad phase: AABB tree or spatial hash"),
+        "check_every": _f("check_every"),
+        "chunk_steps": _f("chunk_steps"),
+    },
+    "sampling": {
+        "dt_s": _f("dt_s"),
+        "transient": _f("transient"),
+        "dr": _f("dr"),
+        "n_shells": _f("n_shells"),
+        "record_shells": Field(bool, True, doc="write the shells and transitions tables"),
+    },
+    "clogging": {
+        "t_clog": _f("t_clog"),
+        "kick_speed": _f("kick_speed"),
+        "kick_growth": _f("kick_growth"),
+        "kick_interval": _f("kick_interval"),
+        "max_kicks": _f("max_kicks"),
+        "kick_reach": _f("kick_reach"),
+    },
+}
+
+# keys that only mean something with an effect on (a scene that writes one with the effect off is refused)
+_EFFECT_KEYS = {
+    "hopper.friction": "friction", "hopper.restitution": "restitution",
+    "hopper.polydispersity": "polydispersity", "hopper.feed": "reinjection", "hopper.q_in": "reinjection",
+    "clogging.kick_speed": "unclogging", "clogging.kick_growth": "unclogging",
+    "clogging.kick_interval": "unclogging", "clogging.max_kicks": "unclogging",
+}
+
+
+def _keys(cfg: dict) -> dict:
+    out = {}
+    for sec in _SECTIONS:
+        out.update(cfg[sec])
+    return out
+
+
+def _check(cfg: dict, given: frozenset[str] = frozenset()) -> list[str]:
+    out = []
+    for key, eff in _EFFECT_KEYS.items():
+        if key in given and eff not in cfg["effects"]:
+            out.append(f"{key}: applies only with the effect {eff!r}, which this scene does not list")
+    if "hopper.q_in" in given and cfg["hopper"]["feed"] != "rate":
+        out.append("hopper.q_in: applies only with hopper.feed = 'rate'")
+    keys = _keys(cfg)
+    D, dur = keys.pop("orifice_width"), keys.pop("duration")
+    try:
+        hp.validate_params(D, dur, 0, cfg["effects"], keys)
+    except hp.HopperError as exc:
+        sec = next((s for s, fl in _SECTIONS.items() if str(exc).split(":")[0] in fl), "hopper")
+        out.append(f"{sec}.{exc}")
+    return out
+
+
+SCHEMA = Schema(
+    model="hopper",
+    sections=_SECTIONS,
+    effects={
+        "friction": "Coulomb friction mu between disks and with the walls; off = frictionless (mu = 0)",
+        "restitution": "pair restitution e; off = e = 0 (perfectly inelastic)",
+        "polydispersity": "radii uniform in [0.5 (1 - delta), 0.5 (1 + delta)]; off = monodisperse 0.5",
+        "reinjection": "exited disks are re-injected above the pile (stationary run); off = the silo drains",
+        "unclogging": "a clog is broken by escalating kicks, then arch removal; off = clogs stay until they break",
+    },
+    default_effects=hp.DEFAULT_EFFECTS,
+    check=_check,
+    doc="pymunk 2D silo/hopper of disks (issue 8), units d = g = 1, time sqrt(d/g).",
+)
+
+
+def estimate_output_bytes(config: dict) -> int:
+    """Upper estimate of the tables' size in bytes (uncompressed), for a guard before the run."""
+    h, s = config["hopper"], config["sampling"]
+    D, dur = h["orifice_width"], h["duration"]
+    # 2D Beverloo W = C (D - k)^1.5 (notes: C = 1.23, k = 0.83), doubled as a margin
+    W = 2.0 * 1.3 * max(D - 0.5, 0.5) ** 1.5
+    n_events = W * dur
+    rows = 0.0
+    if s["record_shells"]:
+        n_samples = max(0.0, dur - s["transient"]) / s["dt_s"] + 1
+        rows = n_samples * (s["n_shells"] + 1)
+    n_clogs = dur / config["clogging"]["t_clog"]
+    return int(n_events * 3 * 8 + rows * (5 + 10) * 8 + n_clogs * 5 * 8 + 4096)
+
+
+def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
+    """Run a validated ``hopper`` scene: summary numbers and the events/clogs/shells/transitions tables."""
+    keys = _keys(config)
+    res = hp.run(seed=seed, effects=config["effects"], progress=progress, **keys)
+    d = res.diagnostics
+    tables = {"events": res.events, "clogs": res.clogs}
+    if config["sampling"]["record_shells"]:
+        tables["shells"] = res.shells
+        tables["transitions"] = res.transitions
+    summary = {k: d[k] for k in ("flow_rate", "n_exits", "n_clogs", "n_avalanches", "mean_avalanche",
+                                 "stopped_fraction", "max_penetration", "max_speed", "n_outside", "balance",
+                                 "n_injected", "n_removed", "n_present", "n_reservoir", "steps")}
+    summary = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in summary.items()}
+    summary["height"] = res.params["height"]
+    summary["dt_s"] = res.params["dt_s"]
+    summary["pymunk_version"] = d["pymunk_version"]
+    return RunResult(summary=summary, tables=tables)

@@ -1,0 +1,715 @@
+"""Granular hopper: a pymunk (Chipmunk2D) silo of disks draining through an orifice (issue 8).
+
+Units: mean disk diameter d = 1, gravity g = 1, time unit sqrt(d/g); every length, time and rate in
+the API, the scenes and the tables is in these units (flow rate W in disks per sqrt(d/g)).
+
+Geometry: a container of width ``width`` = L with static segment walls, the orifice of width
+``orifice_width`` = D = 2 r0 centred at x = 0 on y = 0. ``f = 1`` is a flat-bottom silo; ``f < 1`` a
+wedge hopper whose two bottom walls rise from the orifice edges at (1 - f) 90 deg above the
+horizontal, so the sector open to the flow around the orifice centre spans f 180 deg (the paper's
+shell area A(r) = f pi r dr). A lid closes the top (elastic disks cannot leave over the walls).
+
+Disks: radii uniform in [0.5 (1 - delta), 0.5 (1 + delta)] (effect ``polydispersity``, delta =
+``polydispersity``; off = monodisperse 0.5), mass pi r^2. Pair restitution ``restitution`` = e
+(effect ``restitution``; off = e = 0, pymunk's default, perfectly inelastic) and pair friction
+``friction`` = mu (effect ``friction``; off = 0, frictionless): pymunk multiplies the two shapes'
+values, so each shape (walls included) gets sqrt(e) and sqrt(mu).
+
+Protocol (``run``): the space is stepped with ``dt`` in chunks; every ``check_every`` steps all
+positions and velocities are read in one :mod:`pymunk.batch` call. A disk whose centre is below
+``y = -exit_depth`` has left: one escape event (time interpolated to the crossing of that depth).
+With ``reinjection`` on it is re-inserted with a new particle id at a random free slot of
+``inject_rows`` rows under the lid (free = no disk centre closer than r_new + r_max + 0.02), moving
+down at ``inject_speed``, immediately (``feed = "reinject"``) or at the rate ``q_in``
+(``feed = "rate"``); an exited disk that finds no free slot waits in a reservoir (removed from the
+space). Particle balance: present + left - injected = initial, exactly, where left = exits + arch
+removals.
+
+Clogs: a stop is no exit for ``t_clog`` while a disk is near the orifice. Its start is the last exit,
+its end the next exit. With ``unclogging`` on the stop is broken like the experiments' air blow:
+every ``kick_interval`` the disks within r0 + ``kick_reach`` of the orifice centre get a random
+velocity kick (mostly upward) of amplitude ``kick_speed * kick_growth**k`` (k = 0, 1, ...); after
+``max_kicks`` failed kicks the arch is removed: the disks within r0 + 1 of the centre (upstream)
+are taken out and re-injected, and the kicks start again. Each clog's start, duration, attempts and
+method ('kick', 'removal', 'spontaneous', or 'open' at the end of the run) go to ``clogs``.
+Avalanche = exits between two clogs.
+
+Observables: ``events`` (run, particle, t), ``shells``/``transitions`` from the shared streaming
+:class:`discrete.extraction.ShellRecorder` sampled every ``dt_s`` after ``transient``; diagnostics
+(max penetration from the contact arbiters, max speed, disks found outside the walls, balance).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping
+
+import numpy as np
+import pandas as pd
+import pymunk
+import pymunk.batch as pb
+
+from comparison.columns import ESCAPE_EVENT_COLUMNS, PARTICLE, RUN, TIME
+from discrete._hopper_batch import BodyReader, min_contact_distance
+
+__all__ = ["EFFECTS", "DEFAULT_EFFECTS", "DEFAULTS", "RANGES", "CLOG_COLUMNS", "HopperResult",
+           "HopperError", "validate_params", "build", "run", "avalanche_sizes", "fill_capacity"]
+
+EFFECTS = ("friction", "restitution", "polydispersity", "reinjection", "unclogging")
+DEFAULT_EFFECTS = ("polydispersity", "restitution", "reinjection", "unclogging")
+CLOG_COLUMNS = ("start", "duration", "attempts", "method", "removed")
+FEEDS = ("reinject", "rate")
+SPATIAL_INDEXES = ("tree", "hash")
+
+R_MEAN = 0.5
+WALL_RADIUS = 0.05
+SLOT_PITCH = 1.15        # injection slot spacing (> max diameter 1.1 at delta <= 0.1... checked)
+FREE_GAP = 0.02          # extra clearance of a free injection slot
+ROW_DY = 1.0             # initial lattice: row spacing and x pitch (offset rows)
+DURATION_MAX = 1e6
+N_MAX = 20000
+
+# Keyword -> default. None = derived (documented per key in RANGES' docs).
+DEFAULTS: dict[str, Any] = {
+    # geometry / filling
+    "n_particles": 1200, "width": 40.0, "f": 1.0, "height": None,
+    # materials (used only with their effect on)
+    "polydispersity": 0.1, "restitution": 0.5, "friction": 0.5,
+    # solver
+    "dt": 0.01, "iterations": 10, "collision_slop": 0.01, "spatial_index": "tree",
+    # loop / sampling
+    "check_every": 5, "chunk_steps": 250, "dt_s": 0.25, "transient": 10.0, "dr": 1.0,
+    "n_shells": 20, "record_shells": True, "exit_depth": 1.5,
+    # feeding
+    "feed": "reinject", "q_in": 10.0, "inject_rows": 8, "inject_speed": 3.0,
+    # clogging
+    "t_clog": 5.0, "kick_speed": 1.0, "kick_growth": 2.0, "kick_interval": 1.0, "max_kicks": 4,
+    "kick_reach": 2.0,
+}
+
+# key -> (kind, lo, hi, lo_open, doc); choices for strings in _CHOICES.
+RANGES: dict[str, tuple] = {
+    "orifice_width": (float, 1.0, 100.0, True, "orifice width D = 2 r0 (d); > one largest disk is not required"),
+    "duration": (float, 0.0, DURATION_MAX, True, "simulated time (sqrt(d/g))"),
+    "n_particles": (int, 1, N_MAX, False, "disks N"),
+    "width": (float, 2.0, 500.0, False, "container width L (d), > D + 1"),
+    "f": (float, 0.2, 1.0, False, "opening factor: the flow sector spans f 180 deg (1 = flat silo)"),
+    "height": (float, 2.0, 2000.0, False, "wall height (d); default: initial fill + injection rows + 2"),
+    "polydispersity": (float, 0.0, 0.1, False, "relative half-width delta of the radius distribution"),
+    "restitution": (float, 0.0, 1.0, False, "pair restitution e (each shape sqrt(e))"),
+    "friction": (float, 0.0, 2.0, False, "pair friction mu (each shape sqrt(mu))"),
+    "dt": (float, 0.0, 0.02, True, "time step (sqrt(d/g))"),
+    "iterations": (int, 1, 100, False, "pymunk solver iterations"),
+    "collision_slop": (float, 0.0, 0.1, False, "allowed overlap before correction (d)"),
+    "check_every": (int, 1, 50, False, "steps between read-outs (exit detection, invariants)"),
+    "chunk_steps": (int, 1, 100_000, False, "steps between progress calls"),
+    "dt_s": (float, 0.0, 100.0, True, "shell sampling interval (rounded to whole read-outs)"),
+    "transient": (float, 0.0, DURATION_MAX, False, "time before shells are recorded and W is measured"),
+    "dr": (float, 0.1, 10.0, False, "shell thickness (d)"),
+    "n_shells": (int, 1, 500, False, "shells besides the exit half-disc"),
+    "exit_depth": (float, 0.6, 20.0, False, "a disk below y = -exit_depth has left"),
+    "q_in": (float, 0.0, 1e4, True, "feed rate with feed = 'rate' (disks per sqrt(d/g))"),
+    "inject_rows": (int, 1, 50, False, "rows of injection slots under the lid"),
+    "inject_speed": (float, 0.0, 20.0, False, "downward speed of an injected disk"),
+    "t_clog": (float, 0.0, 1e4, True, "no exit for this long = a clog"),
+    "kick_speed": (float, 0.0, 100.0, True, "first kick amplitude (sqrt(g d))"),
+    "kick_growth": (float, 1.0, 10.0, False, "amplitude factor per failed kick"),
+    "kick_interval": (float, 0.0, 1e3, True, "time between kicks"),
+    "max_kicks": (int, 0, 100, False, "failed kicks before the arch is removed"),
+    "kick_reach": (float, 0.5, 20.0, False, "kicked disks are within r0 + kick_reach of the orifice centre"),
+}
+_CHOICES = {"spatial_index": SPATIAL_INDEXES, "feed": FEEDS}
+_BOOLS = ("record_shells",)
+
+
+class HopperError(ValueError):
+    """A hopper argument is missing, of the wrong type or out of range."""
+
+
+@dataclass
+class HopperResult:
+    """Outcome of :func:`run`. Tables have documented columns (docs/hopper.md)."""
+
+    exit_times: np.ndarray
+    events: pd.DataFrame
+    shells: pd.DataFrame
+    transitions: pd.DataFrame
+    clogs: pd.DataFrame
+    params: dict
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def flow_rate(self) -> float:
+        """Exits per time unit after the transient (W)."""
+        return self.diagnostics["flow_rate"]
+
+
+# --------------------------------------------------------------------------- validation
+
+def _num(key: str, value: Any) -> float | int:
+    kind, lo, hi, lo_open, _ = RANGES[key]
+    rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise HopperError(f"{key}: expected a {'whole ' if kind is int else ''}number in {rng}, got {value!r}")
+    if kind is int:
+        if float(value) != int(value):
+            raise HopperError(f"{key}: expected a whole number in {rng}, got {value!r}")
+        value = int(value)
+    else:
+        value = float(value)
+    if not math.isfinite(value) or value < lo or value > hi or (lo_open and value == lo):
+        raise HopperError(f"{key}: {value!r} is out of range; allowed: {rng}")
+    return value
+
+
+def fill_capacity(width: float, f: float, r0: float, height: float, r_max: float) -> int:
+    """Disks the initial lattice places below ``height`` (the container's capacity at start)."""
+    return _lattice(width, f, r0, height, r_max, N_MAX + 1).shape[0]
+
+
+def _tan_alpha(f: float) -> float:
+    return math.tan((1.0 - f) * math.pi / 2.0)
+
+
+def _wall_x(y: np.ndarray | float, width: float, f: float, r0: float):
+    """Half-width available at height y (centre line of the walls)."""
+    ta = _tan_alpha(f)
+    if ta <= 1e-12:
+        return np.full_like(np.asarray(y, float), width / 2.0)
+    return np.minimum(r0 + np.asarray(y, float) / ta, width / 2.0)
+
+
+def _lattice(width, f, r0, y_top, r_max, n_max) -> np.ndarray:
+    """Offset-row lattice of centres inside the container below y_top (pitch 2 r_max + gap)."""
+    pitch = 2.0 * r_max + 0.02
+    dy = max(ROW_DY, pitch * math.sqrt(3.0) / 2.0 + 0.01)
+    clear = r_max + WALL_RADIUS + 0.02
+    ta = _tan_alpha(f)
+    pts = []
+    y = clear + (0.0 if ta <= 1e-12 else 0.0)
+    row = 0
+    count = 0
+    while y <= y_top - clear and count < n_max:
+        # distance from a slanted wall: centre must be `clear` from the wall line
+        if ta <= 1e-12:
+            half = width / 2.0 - clear
+        else:
+            cos_a = 1.0 / math.sqrt(1.0 + ta * ta)
+            half = min(r0 + (y - clear / cos_a) / ta, width / 2.0 - clear)
+        xs = np.arange(-half + (pitch / 2.0 if row % 2 else 0.0), half + 1e-9, pitch)
+        if xs.size:
+            xs = xs - (xs[0] + xs[-1]) / 2.0  # centre the row
+            pts.append(np.column_stack([xs, np.full(xs.size, y)]))
+            count += xs.size
+        y += dy
+        row += 1
+    if not pts:
+        return np.zeros((0, 2))
+    return np.concatenate(pts)[:n_max]
+
+
+def validate_params(orifice_width: Any, duration: Any, seed: Any, effects: Iterable[str] | None,
+                    keys: Mapping[str, Any]) -> dict:
+    """Resolve and check every argument (before any work); raise :class:`HopperError` naming the key."""
+    unknown = sorted(set(keys) - set(DEFAULTS))
+    if unknown:
+        raise HopperError(f"{unknown[0]}: unknown hopper key; allowed: {', '.join(sorted(DEFAULTS))}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**63:
+        raise HopperError(f"seed: expected a whole number in [0, 2**63 - 1], got {seed!r}")
+    eff = tuple(DEFAULT_EFFECTS if effects is None else effects)
+    bad = [e for e in eff if e not in EFFECTS]
+    if bad or isinstance(effects, str):
+        raise HopperError(f"effects: {bad or effects!r} unknown; allowed: a list from {', '.join(EFFECTS)}")
+    p: dict[str, Any] = {"orifice_width": _num("orifice_width", orifice_width),
+                         "duration": _num("duration", duration), "seed": int(seed),
+                         "effects": sorted(set(eff))}
+    for key, default in DEFAULTS.items():
+        v = keys.get(key, default)
+        if key in _CHOICES:
+            if v not in _CHOICES[key]:
+                raise HopperError(f"{key}: expected one of {', '.join(map(repr, _CHOICES[key]))}, got {v!r}")
+        elif key in _BOOLS:
+            if not isinstance(v, bool):
+                raise HopperError(f"{key}: expected true or false, got {v!r}")
+        elif v is not None:
+            v = _num(key, v)
+        p[key] = v
+    on = set(p["effects"])
+    D = p["orifice_width"]
+    r0 = D / 2.0
+    delta = p["polydispersity"] if "polydispersity" in on else 0.0
+    r_max = R_MEAN * (1.0 + delta)
+    L = p["width"]
+    if L < D + 1.0:
+        raise HopperError(f"width: {L} must exceed orifice_width + 1 = {D + 1.0} (walls beside the orifice)")
+    if p["dt"] * p["check_every"] > p["dt_s"] + 1e-12:
+        raise HopperError(f"dt_s: {p['dt_s']} is shorter than one read-out dt * check_every = "
+                          f"{p['dt'] * p['check_every']:g}; allowed: dt_s >= dt * check_every")
+    # geometry of the injection zone and the wall height
+    inject_depth = p["inject_rows"] * SLOT_PITCH + 0.2
+    h_wedge = (L / 2.0 - r0) * _tan_alpha(p["f"])
+    if p["height"] is None:
+        lat = _lattice(L, p["f"], r0, 1e6, r_max, p["n_particles"])
+        p["height"] = float(max(lat[:, 1].max(), h_wedge) + r_max + inject_depth + 2.0)
+    H = p["height"]
+    if H <= h_wedge + inject_depth:
+        raise HopperError(f"height: {H} leaves no room for the {p['inject_rows']} injection rows above the "
+                          f"hopper walls (top at y = {h_wedge:.3g}); allowed: height > {h_wedge + inject_depth:.3g}")
+    cap = fill_capacity(L, p["f"], r0, H, r_max)
+    if p["n_particles"] > cap:
+        raise HopperError(f"n_particles: {p['n_particles']} disks do not fit in the container "
+                          f"(width {L}, height {H}): allowed at most {cap} (raise height or width)")
+    # no tunnelling: the fastest disk (free fall over the height plus the injection speed, or the
+    # largest kick) must move less than half the smallest radius per step.
+    r_min = R_MEAN * (1.0 - delta)
+    v_fall = math.sqrt(2.0 * H) + p["inject_speed"]
+    v_kick = p["kick_speed"] * p["kick_growth"] ** max(0, p["max_kicks"] - 1) if "unclogging" in on else 0.0
+    v_max = max(v_fall, v_kick + math.sqrt(2.0 * (p["orifice_width"] + p["kick_reach"])))
+    if v_max * p["dt"] > 0.5 * r_min:
+        raise HopperError(f"dt: {p['dt']} lets the fastest disk (v ~ {v_max:.3g}: free fall over height {H:.3g} "
+                          f"plus injection or kick) move {v_max * p['dt']:.3g} d per step; allowed: "
+                          f"dt <= {0.5 * r_min / v_max:.3g} (half the smallest radius per step)")
+    n_check = max(1, int(round(p["dt_s"] / (p["dt"] * p["check_every"]))))
+    p["dt_s"] = n_check * p["dt"] * p["check_every"]
+    p["r_max"] = r_max
+    p["r_min"] = r_min
+    return p
+
+
+# --------------------------------------------------------------------------- model
+
+
+class _Hopper:
+    """The pymunk space, the bodies (slots), walls and injection slots of one run."""
+
+    def __init__(self, p: dict, rng: np.random.Generator):
+        self.p = p
+        on = set(p["effects"])
+        self.L, self.f, self.H = p["width"], p["f"], p["height"]
+        self.r0 = p["orifice_width"] / 2.0
+        self.ta = _tan_alpha(self.f)
+        self.h_wedge = (self.L / 2.0 - self.r0) * self.ta
+        e = p["restitution"] if "restitution" in on else 0.0
+        mu = p["friction"] if "friction" in on else 0.0
+        self.e_shape, self.mu_shape = math.sqrt(e), math.sqrt(mu)
+        space = pymunk.Space()
+        space.gravity = (0.0, -1.0)
+        space.iterations = p["iterations"]
+        space.collision_slop = p["collision_slop"]
+        # collision_bias stays pymunk's default (10 % of an overlap corrected per 1/60 time unit),
+        # the setting of the measured flow rates (notes section 1.6).
+        n = p["n_particles"]
+        if p["spatial_index"] == "hash":
+            space.use_spatial_hash(2.0 * R_MEAN, 10 * n)
+        self.space = space
+        self._walls()
+        # disks
+        delta = p["polydispersity"] if "polydispersity" in on else 0.0
+        radii = R_MEAN * (1.0 + delta * rng.uniform(-1.0, 1.0, n)) if delta > 0 else np.full(n, R_MEAN)
+        self.radii = radii
+        lat = _lattice(self.L, self.f, self.r0, self.H - (p["inject_rows"] * SLOT_PITCH + 0.2), p["r_max"], n)
+        if lat.shape[0] < n:  # brim: the injection zone is used for the initial fill too
+            lat = _lattice(self.L, self.f, self.r0, self.H, p["r_max"], n)
+        self.bodies: list[pymunk.Body] = []
+        self.shapes: list[pymunk.Circle] = []
+        for i in range(n):
+            m = math.pi * radii[i] ** 2
+            moment = pymunk.moment_for_circle(m, 0.0, radii[i]) if mu > 0 else float("inf")
+            b = pymunk.Body(m, moment)
+            b.position = (float(lat[i, 0]), float(lat[i, 1]))
+            s = pymunk.Circle(b, float(radii[i]))
+            s.elasticity = self.e_shape
+            s.friction = self.mu_shape
+            space.add(b, s)
+            self.bodies.append(b)
+            self.shapes.append(s)
+        self.in_space = np.ones(n, dtype=bool)
+        self.reader = BodyReader(space, self.bodies)
+        self.slots = self._slots()
+
+    def _walls(self) -> None:
+        L, H, r0 = self.L, self.H, self.r0
+        hw = self.h_wedge
+        sb = self.space.static_body
+        segs = [((-L / 2, H), (-L / 2, hw)), ((-L / 2, hw), (-r0, 0.0)), ((r0, 0.0), (L / 2, hw)),
+                ((L / 2, hw), (L / 2, H)), ((-L / 2, H), (L / 2, H))]
+        for a, b in segs:
+            if a == b:
+                continue
+            s = pymunk.Segment(sb, a, b, WALL_RADIUS)
+            s.elasticity = self.e_shape
+            s.friction = self.mu_shape
+            self.space.add(s)
+
+    def domain(self) -> list[tuple[float, float]]:
+        """Accessible region as a polygon (for the shell areas)."""
+        L, H, r0, hw = self.L, self.H, self.r0, self.h_wedge
+        pts = [(-L / 2, H), (-L / 2, hw), (-r0, 0.0), (r0, 0.0), (L / 2, hw), (L / 2, H)]
+        out = []
+        for q in pts:
+            if not out or q != out[-1]:
+                out.append(q)
+        return out
+
+    def _slots(self) -> np.ndarray:
+        p = self.p
+        clear = p["r_max"] + WALL_RADIUS + 0.02
+        pts = []
+        for k in range(p["inject_rows"]):
+            y = self.H - clear - k * SLOT_PITCH
+            if y < self.h_wedge + clear:
+                break
+            half = float(_wall_x(y, self.L, self.f, self.r0)) - clear
+            xs = np.arange(-half, half + 1e-9, SLOT_PITCH)
+            xs = xs - (xs[0] + xs[-1]) / 2.0 if xs.size else xs
+            pts.append(np.column_stack([xs, np.full(xs.size, y)]))
+        return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+    def free_slots(self, pos: np.ndarray, present: np.ndarray) -> np.ndarray:
+        """Indices of injection slots with no disk centre within 2 r_max + gap (vectorised)."""
+        if self.slots.shape[0] == 0:
+            return np.zeros(0, dtype=np.intp)
+        reach = 2.0 * self.p["r_max"] + FREE_GAP
+        y_lo = self.slots[:, 1].min() - reach
+        near = present & (pos[:, 1] > y_lo)
+        q = pos[near]
+        if q.shape[0] == 0:
+            return np.arange(self.slots.shape[0])
+        d2 = ((self.slots[:, None, :] - q[None, :, :]) ** 2).sum(-1)
+        return np.flatnonzero(d2.min(axis=1) >= reach * reach)
+
+    def outside(self, pos: np.ndarray, prev: np.ndarray, present: np.ndarray, tol: float = 0.05) -> int:
+        """Disks whose centre has crossed a wall since the previous read-out (tunnelling)."""
+        x, y = pos[:, 0], pos[:, 1]
+        bad = (np.abs(x) > self.L / 2 + tol) | (y > self.H + tol)
+        if self.ta > 1e-12:  # above the slanted walls
+            ax = np.abs(x)
+            bad |= (y >= 0) & (ax > self.r0) & (y < (ax - self.r0) * self.ta - tol)
+        # a centre that went below y = 0 must have crossed it inside the orifice
+        cross = (prev[:, 1] >= 0.0) & (y < 0.0)
+        if cross.any():
+            y0, y1 = prev[cross, 1], y[cross]
+            xc = prev[cross, 0] + (x[cross] - prev[cross, 0]) * y0 / (y0 - y1)
+            bad_c = np.zeros_like(bad)
+            bad_c[np.flatnonzero(cross)] = np.abs(xc) > self.r0 + tol
+            bad |= bad_c
+        return int(np.count_nonzero(bad & present))
+
+
+def build(orifice_width: float, *, seed: int = 0, effects: Iterable[str] | None = None, **keys):
+    """The validated parameters and the set-up hopper (space, bodies) without running (benchmarks)."""
+    p = validate_params(orifice_width, 1.0, seed, effects, keys)
+    rng = np.random.default_rng(np.random.SeedSequence(p["seed"]))
+    return p, _Hopper(p, rng), rng
+
+
+def _no_progress(fraction: float, message: str = "") -> None:
+    return None
+
+
+def run(*, orifice_width: float, duration: float, seed: int, effects: Iterable[str] | None = None,
+        progress: Callable[[float, str], Any] | None = None, **scene_keys) -> HopperResult:
+    """Run the hopper for ``duration`` (sqrt(d/g)) with orifice width ``orifice_width`` (d).
+
+    ``effects``: names from :data:`EFFECTS` (default :data:`DEFAULT_EFFECTS`); ``scene_keys``: see
+    :data:`DEFAULTS`/:data:`RANGES` and docs/hopper.md. Every argument is checked before any work
+    (:class:`HopperError` names the key and the allowed range). Same seed -> identical exit times.
+    """
+    p = validate_params(orifice_width, duration, seed, effects, scene_keys)
+    progress = progress or _no_progress
+    t_wall0 = time.perf_counter()
+    ss = np.random.SeedSequence(p["seed"])
+    rng_build, rng_run = (np.random.default_rng(s) for s in ss.spawn(2))
+    hop = _Hopper(p, rng_build)
+    return _Loop(hop, p, rng_run, progress, t_wall0).run()
+
+
+class _Loop:
+    """The stepping loop with read-out, exits, feeding, clogs and shell recording."""
+
+    def __init__(self, hop: _Hopper, p: dict, rng: np.random.Generator, progress, t_wall0: float):
+        self.hop, self.p, self.rng, self.progress, self.t_wall0 = hop, p, rng, progress, t_wall0
+        on = set(p["effects"])
+        self.reinject = "reinjection" in on
+        self.unclog = "unclogging" in on
+        n = p["n_particles"]
+        self.pid = np.arange(n, dtype=np.int64)
+        self.next_pid = n
+        self.reservoir: list[int] = []         # slots waiting for injection (removed from the space)
+        self.exit_t: list[float] = []
+        self.exit_pid: list[int] = []
+        self.n_exits = 0
+        self.n_removed = 0
+        self.n_injected = 0
+        self.n_outside = 0
+        self.max_speed = 0.0
+        self.min_dist = math.inf
+        self.sample_exited: list[int] = []
+        self.rec = None
+        if p["record_shells"]:
+            from discrete.extraction import ShellGeometry, ShellRecorder
+            geo = ShellGeometry(center=(0.0, 0.0), inward=(0.0, -1.0), r0=hop.r0, dr=p["dr"],
+                                n_shells=p["n_shells"], domain=hop.domain())
+            self.rec = ShellRecorder(geo)
+        self.clogs: list[tuple] = []
+        self.clog: dict | None = None          # the open clog
+        self.t_last_exit = 0.0
+        # feed = 'rate': a credit of q_in per time unit, capped so a long wait gives no burst
+        self.rate_feed = self.reinject and p["feed"] == "rate"
+        self.q_check = p["q_in"] * p["dt"] * p["check_every"]
+        self.credit = 0.0
+        self.credit_cap = 1.0 + self.q_check
+        self.n_samples = 0
+
+    # -- one read-out ---------------------------------------------------------------------------
+    def run(self) -> HopperResult:
+        p, hop = self.p, self.hop
+        space, reader = hop.space, hop.reader
+        dt, ce = p["dt"], p["check_every"]
+        n_checks = int(math.ceil(p["duration"] / (dt * ce) - 1e-9))
+        checks_per_sample = int(round(p["dt_s"] / (dt * ce)))
+        checks_per_chunk = max(1, p["chunk_steps"] // ce)
+        step = space.step
+        present = reader.read()
+        prev = reader.pos.copy()
+        t = 0.0
+        sample_next = p["transient"]
+        buf_arb = pb.Buffer()
+        self.progress(0.0, f"hopper D={p['orifice_width']:g}, N={p['n_particles']}")
+        k = 0
+        while k < n_checks:
+            k_end = min(n_checks, k + checks_per_chunk)
+            while k < k_end:
+                for _ in range(ce):
+                    step(dt)
+                k += 1
+                t = k * ce * dt
+                present = reader.read()
+                pos, vel = reader.pos, reader.vel
+                # invariants (vectorised): finite, inside the walls, max speed
+                v2 = (vel[present] ** 2).sum(axis=1)
+                vmax2 = float(v2.max()) if v2.size else 0.0
+                if not math.isfinite(vmax2):
+                    raise FloatingPointError(f"hopper: non-finite velocity at t = {t:.6g} (dt = {dt}); "
+                                             "the solver blew up")
+                if vmax2 > self.max_speed ** 2:
+                    self.max_speed = math.sqrt(vmax2)
+                self.n_outside += hop.outside(pos, prev, present)
+                if t >= sample_next - 1e-9:
+                    # contacts first: a teleport below would falsify their distances (pymunk
+                    # recomputes a contact's distance from the bodies' current positions)
+                    self.min_dist = min(self.min_dist, min_contact_distance(space, buf_arb))
+                gone = np.flatnonzero(present & (pos[:, 1] < -p["exit_depth"]))
+                if gone.size:
+                    self._exits(gone, t, dt * ce, pos, vel)
+                if self.rate_feed:
+                    self.credit = min(self.credit + self.q_check, self.credit_cap)
+                if self.reservoir:
+                    self._feed(t)
+                self._clog_logic(t, pos)
+                if t >= sample_next - 1e-9:
+                    self._sample(t, buf_arb)
+                    sample_next = t + p["dt_s"]
+                prev[:] = pos
+            self.progress(k / n_checks, f"t = {t:.1f}, exits = {self.n_exits}, clogs = {len(self.clogs)}")
+        return self._result(t)
+
+    def _exits(self, gone: np.ndarray, t: float, dt_check: float, pos, vel) -> None:
+        p = self.p
+        vy = np.minimum(vel[gone, 1], -1e-12)
+        back = np.clip((-p["exit_depth"] - pos[gone, 1]) / vy, 0.0, dt_check)  # time since crossing
+        te = t - back
+        order = np.argsort(te, kind="stable")
+        gone, te = gone[order], te[order]
+        self.exit_t.extend(te.tolist())
+        self.exit_pid.extend(self.pid[gone].tolist())
+        self.sample_exited.extend(self.pid[gone].tolist())
+        self.n_exits += gone.size
+        self.t_last_exit = float(te[-1])
+        if self.clog is not None:
+            self._close_clog(float(te[0]))
+        if self.reinject and not self.rate_feed:
+            # straight back in where a slot is free (a teleport: no removal, no remap)
+            placed = self._place(gone.tolist(), in_space=True)
+            gone = gone[placed:]
+        if gone.size:
+            self._take_out(gone)
+
+    def _take_out(self, slots: np.ndarray) -> None:
+        """Disks that left (exit or arch removal): into the reservoir (reinjection) or gone."""
+        hop = self.hop
+        for s in slots.tolist():
+            b = hop.bodies[s]
+            hop.space.remove(b, hop.shapes[s])
+            hop.in_space[s] = False
+            if self.reinject:
+                self.reservoir.append(s)
+        hop.reader.present[slots] = False
+
+    def _feed(self, t: float) -> None:
+        """Inject waiting disks from the reservoir (all that find a slot, or the rate's credit)."""
+        if not self.reservoir:
+            return
+        want = len(self.reservoir)
+        if self.rate_feed:
+            want = min(want, int(math.floor(self.credit)))
+        if want <= 0:
+            return
+        m = self._place(self.reservoir[:want], in_space=False)
+        del self.reservoir[:m]
+        if self.rate_feed:
+            self.credit -= m
+
+    def _place(self, slots: list[int], *, in_space: bool) -> int:
+        """Put the first disks of ``slots`` at random free injection slots; returns how many."""
+        p, hop = self.p, self.hop
+        free = hop.free_slots(hop.reader.pos, hop.reader.present)
+        m = min(len(slots), free.size)
+        if m == 0:
+            return 0
+        pick = self.rng.choice(free, size=m, replace=False)
+        v_in = -p["inject_speed"]
+        for j in range(m):
+            s = slots[j]
+            x, y = hop.slots[pick[j]]
+            b = hop.bodies[s]
+            b.position = (float(x), float(y))
+            b.velocity = (0.0, v_in)
+            b.angular_velocity = 0.0
+            if not in_space:
+                hop.space.add(b, hop.shapes[s])
+                hop.in_space[s] = True
+            hop.reader.present[s] = True
+            hop.reader.pos[s] = (x, y)  # later placements in this call see it
+            self.pid[s] = self.next_pid
+            self.next_pid += 1
+        self.n_injected += m
+        return m
+
+    # -- clogs ----------------------------------------------------------------------------------
+    def _near(self, pos, reach: float) -> np.ndarray:
+        present = self.hop.reader.present
+        d2 = pos[:, 0] ** 2 + pos[:, 1] ** 2
+        return np.flatnonzero(present & (d2 < (self.hop.r0 + reach) ** 2) & (pos[:, 1] > -0.5))
+
+    def _clog_logic(self, t: float, pos) -> None:
+        p = self.p
+        if self.clog is None:
+            if t - self.t_last_exit < p["t_clog"]:
+                return
+            if self._near(pos, p["kick_reach"]).size == 0:
+                return  # nothing near the orifice: drained, not clogged
+            self.clog = {"start": self.t_last_exit, "attempts": 0, "kicks": 0, "method": "spontaneous",
+                         "removed": 0, "next": t}
+        c = self.clog
+        if not self.unclog or t < c["next"] - 1e-9:
+            return
+        if c["kicks"] < p["max_kicks"]:
+            amp = p["kick_speed"] * p["kick_growth"] ** c["kicks"]
+            idx = self._near(pos, p["kick_reach"])
+            ang = self.rng.uniform(-0.75 * math.pi, -0.25 * math.pi, idx.size) + math.pi  # mostly upward
+            mag = amp * self.rng.uniform(0.5, 1.0, idx.size)
+            for j, s in enumerate(idx.tolist()):
+                b = self.hop.bodies[s]
+                vx, vy = b.velocity
+                b.velocity = (vx + mag[j] * math.cos(ang[j]), vy + mag[j] * math.sin(ang[j]))
+            c["kicks"] += 1
+            c["method"] = "kick"
+        else:
+            # arch removal: the disks in the exit region r < r0 + 1 (upstream) leave and are re-fed
+            idx = self._near(pos, 1.0)
+            idx = idx[pos[idx, 1] >= -0.1]
+            if idx.size:
+                self._take_out(idx)
+                self.n_removed += idx.size
+                c["removed"] += int(idx.size)
+                self._feed(t)
+            c["kicks"] = 0
+            c["method"] = "removal"
+        c["attempts"] += 1
+        c["next"] = t + p["kick_interval"]
+
+    def _close_clog(self, t_end: float) -> None:
+        c = self.clog
+        self.clogs.append((c["start"], t_end - c["start"], c["attempts"], c["method"], c["removed"]))
+        self.clog = None
+
+    # -- sampling -------------------------------------------------------------------------------
+    def _sample(self, t: float, buf_arb) -> None:
+        hop = self.hop
+        if self.rec is not None:
+            present = hop.reader.present
+            # exits before the first sample belong to no recorded interval
+            exited = np.asarray(self.sample_exited if self.n_samples else [], dtype=np.int64)
+            self.rec.add(t, self.pid[present], hop.reader.pos[present], exited)
+        self.sample_exited.clear()
+        self.n_samples += 1
+
+    # -- result ---------------------------------------------------------------------------------
+    def _result(self, t_end: float) -> HopperResult:
+        p, hop = self.p, self.hop
+        if self.clog is not None:
+            c = self.clog
+            self.clogs.append((c["start"], t_end - c["start"], c["attempts"], "open", c["removed"]))
+            self.clog = None
+        exit_times = np.asarray(self.exit_t, dtype=np.float64)
+        events = pd.DataFrame({RUN: np.zeros(exit_times.size, dtype=np.int64),
+                               PARTICLE: np.asarray(self.exit_pid, dtype=np.int64), TIME: exit_times},
+                              columns=list(ESCAPE_EVENT_COLUMNS))
+        clogs = pd.DataFrame(self.clogs, columns=list(CLOG_COLUMNS)).astype(
+            {"start": float, "duration": float, "attempts": np.int64, "method": str, "removed": np.int64})
+        if self.rec is not None:
+            shells, transitions = self.rec.shells(), self.rec.transitions()
+        else:
+            shells = transitions = pd.DataFrame()
+        n_present = int(np.count_nonzero(hop.in_space))
+        left = self.n_exits + self.n_removed
+        balance = n_present + left - self.n_injected - p["n_particles"]
+        t0 = min(p["transient"], t_end)
+        span = t_end - t0
+        W = float(np.count_nonzero(exit_times >= t0) / span) if span > 0 else math.nan
+        stopped = float(sum(min(s + d, t_end) - max(s, t0) for s, d, *_ in self.clogs if s + d > t0))
+        diag = {
+            "flow_rate": W,
+            "n_exits": self.n_exits,
+            "n_removed": self.n_removed,
+            "n_injected": self.n_injected,
+            "n_present": n_present,
+            "n_reservoir": len(self.reservoir),
+            "balance": int(balance),
+            "n_clogs": int(len(clogs)),
+            "stopped_fraction": stopped / span if span > 0 else math.nan,
+            "max_penetration": max(0.0, -self.min_dist) if math.isfinite(self.min_dist) else 0.0,
+            "max_speed": self.max_speed,
+            "n_outside": self.n_outside,
+            "steps": int(round(t_end / p["dt"])),
+            "t_end": t_end,
+            "wall_time_s": time.perf_counter() - self.t_wall0,
+            "remaps": hop.reader.remaps,
+            "pymunk_version": pymunk.version,
+        }
+        av = avalanche_sizes(exit_times, clogs)
+        diag["n_avalanches"] = int(av.size)
+        diag["mean_avalanche"] = float(av.mean()) if av.size else math.nan
+        params = {k: v for k, v in p.items()}
+        return HopperResult(exit_times=exit_times, events=events, shells=shells, transitions=transitions,
+                            clogs=clogs, params=params, diagnostics=diag)
+
+
+def avalanche_sizes(exit_times: np.ndarray, clogs: pd.DataFrame) -> np.ndarray:
+    """Exits between consecutive clogs: the avalanche before each clog start, after the previous end.
+
+    The first avalanche (before the first clog) starts at t = 0, so it includes the start-up; callers
+    that want only stationary avalanches drop the first. Exits after the last clog are an open
+    avalanche and not returned.
+    """
+    if len(clogs) == 0:
+        return np.zeros(0, dtype=np.int64)
+    starts = clogs["start"].to_numpy()
+    ends = starts + clogs["duration"].to_numpy()
+    lo = np.concatenate([[-np.inf], ends[:-1]])
+    # an avalanche runs from the exit that ended the previous clog to the exit that started this one
+    c_hi = np.searchsorted(exit_times, starts, side="right")
+    c_lo = np.searchsorted(exit_times, lo, side="left")
+    return (c_hi - c_lo).astype(np.int64)
