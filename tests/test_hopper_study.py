@@ -1,0 +1,182 @@
+"""Hopper study helpers against synthetic data with known answers, and a tiny end-to-end smoke run."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from comparison.studies import hopper as st
+
+
+def _synthetic_blocks(rng, D, C=1.2, k=0.8, a=1.5, n_blocks=40, rel=0.04):
+    """Block rates around the exact law: Gaussian, relative sd ``rel`` per block."""
+    W = C * (D - k) ** a
+    return [w * (1 + rel * rng.standard_normal(n_blocks)) for w in W]
+
+
+def test_beverloo_fit_recovers_parameters_within_intervals():
+    D = np.arange(3.0, 11.0)
+    hits = {"C": 0, "k": 0, "a": 0}
+    trials = 40
+    for t in range(trials):
+        rng = np.random.default_rng(100 + t)
+        blocks = _synthetic_blocks(rng, D)
+        W = np.array([b.mean() for b in blocks])
+        se = np.array([b.std(ddof=1) / math.sqrt(b.size) for b in blocks])
+        fit = st.beverloo_fit(D, W, se)
+        for name, true in (("C", 1.2), ("k", 0.8), ("a", 1.5)):
+            est = getattr(fit, name)
+            hits[name] += abs(est - true) <= 1.96 * fit.se[name]
+    # nominal 95 % coverage; 40 trials: Binomial(40, 0.95) >= 33 with probability > 0.99
+    for name, h in hits.items():
+        assert h >= 33, (name, h)
+
+
+def test_beverloo_fit_bootstrap_and_fixed_exponent():
+    rng = np.random.default_rng(7)
+    D = np.arange(3.0, 11.0)
+    blocks = _synthetic_blocks(rng, D, C=1.0, k=1.0, a=1.5, rel=0.02)
+    W = np.array([b.mean() for b in blocks])
+    se = np.array([b.std(ddof=1) / math.sqrt(b.size) for b in blocks])
+    fit = st.beverloo_fit(D, W, se, blocks=blocks, n_boot=200, seed=1)
+    assert fit.n_boot >= 190
+    for name, true in (("C", 1.0), ("k", 1.0), ("a", 1.5)):
+        lo, hi = fit.ci[name]
+        assert lo <= true <= hi, (name, lo, hi)
+        assert hi - lo < 0.2 * abs(true) + 0.2
+    fixed = st.beverloo_fit(D, W, se, a_fixed=1.5)
+    assert fixed.a == 1.5 and abs(fixed.k - 1.0) < 0.1 and fixed.dof == D.size - 2
+    assert fixed.p_value > 0.001
+
+
+def test_beverloo_fit_flags_a_wrong_law():
+    # data from a = 2 law: a fit with a fixed at 3/2 must misfit (small p) and the free fit find ~2
+    rng = np.random.default_rng(3)
+    D = np.arange(3.0, 11.0)
+    blocks = _synthetic_blocks(rng, D, C=0.5, k=0.5, a=2.0, rel=0.01)
+    W = np.array([b.mean() for b in blocks])
+    se = np.array([b.std(ddof=1) / math.sqrt(b.size) for b in blocks])
+    assert st.beverloo_fit(D, W, se, a_fixed=1.5).p_value < 1e-3
+    free = st.beverloo_fit(D, W, se)
+    assert abs(free.a - 2.0) < 4 * free.se["a"] and free.se["a"] < 0.1
+
+
+def test_beverloo_fit_rejects_bad_input():
+    with pytest.raises(ValueError, match="W_se"):
+        st.beverloo_fit([3, 4, 5, 6], [1, 2, 3, 4], [0.1, 0.0, 0.1, 0.1])
+    with pytest.raises(ValueError, match="lengths"):
+        st.beverloo_fit([3, 4, 5], [1, 2, 3], [0.1, 0.1, 0.1])
+
+
+def test_block_rates():
+    t = np.arange(0.05, 20.0, 0.1)  # 10 exits per time unit
+    r = st.block_rates(t, t_start=0.0, t_end=20.0, block=5.0)
+    assert r.shape == (4,) and np.allclose(r, 10.0)
+    with pytest.raises(ValueError, match="block"):
+        st.block_rates(t, t_start=0.0, t_end=2.0, block=5.0)
+
+
+def _geometric_sizes(rng, mean, n):
+    return rng.geometric(1.0 / mean, size=n)
+
+
+def test_mean_size_fit_recovers_slope_in_D_squared():
+    # <s> = exp(b + c D^2) with b = -1, c = 0.9; geometric sizes, 2000 avalanches per D
+    b, c = -1.0, 0.9
+    Ds = np.array([1.5, 1.75, 2.0, 2.25, 2.5])
+    hits = 0
+    trials = 30
+    for t in range(trials):
+        rng = np.random.default_rng(50 + t)
+        rows = [pd.DataFrame({"friction": 0.0, "D": D, "run": 0,
+                              "size": _geometric_sizes(rng, math.exp(b + c * D * D), 2000)}) for D in Ds]
+        tab = st.avalanche_table(pd.concat(rows))
+        fit = st.mean_size_fit(tab.D, tab.mean_size, tab.se_log)
+        hits += fit.ci_c[0] <= c <= fit.ci_c[1]
+    assert hits >= 25  # 95 % nominal; Binomial(30, .95) >= 25 with probability > 0.98
+    # a sharp divergence at D_c = 2.7 (<s> ~ (D_c - D)^-3) is not a straight line in D^2
+    rng = np.random.default_rng(9)
+    Dd = np.array([1.5, 1.8, 2.1, 2.4, 2.55, 2.6])
+    rows = [pd.DataFrame({"friction": 0.0, "D": D, "run": 0,
+                          "size": _geometric_sizes(rng, min(2.0 * (2.7 - D) ** -3.0, 5e4), 3000)}) for D in Dd]
+    tab = st.avalanche_table(pd.concat(rows))
+    assert st.mean_size_fit(tab.D, tab.mean_size, tab.se_log).p_value < 1e-3
+
+
+def test_clogging_width_and_shift():
+    f0 = st.MeanSizeFit(b=-1.0, c=1.0, se_b=0.05, se_c=0.02, cov_bc=0.0, ci_c=(0.96, 1.04), chi2=1.0, dof=3,
+                        p_value=0.8, n_points=5)
+    d, (lo, hi) = st.clogging_width(f0, s_star=math.exp(3.0))
+    assert d == pytest.approx(2.0)
+    assert lo < 2.0 < hi and hi - lo < 0.1
+    flat = st.MeanSizeFit(b=1.0, c=-0.1, se_b=0.1, se_c=0.1, cov_bc=0.0, ci_c=(-0.3, 0.1), chi2=1.0, dof=3,
+                          p_value=0.8, n_points=5)
+    assert math.isnan(st.clogging_width(flat)[0])
+
+
+def test_task_seed_independent_streams():
+    a = {st.task_seed(1, g, i) for g in range(3) for i in range(50)}
+    assert len(a) == 150
+    assert st.task_seed(1, 0, 0) == st.task_seed(1, 0, 0) != st.task_seed(2, 0, 0)
+
+
+def test_lapse_table_separates_heavy_and_light_tails():
+    rng = np.random.default_rng(4)
+    heavy = (1.0 - rng.random(3000)) ** (-1.0 / 0.6)  # Pareto alpha = 1.6 < 2: clogging
+    light = rng.exponential(0.1, 3000)
+    tab = st.lapse_table({"heavy": heavy, "light": light}, min_tail=50)
+    h = tab.set_index("case")
+    assert h.loc["heavy", "verdict"] == "clogged"
+    assert abs(h.loc["heavy", "alpha"] - 1.6) < 0.15
+    assert h.loc["light", "alpha"] > 2.0
+
+
+TINY = dict(
+    D_list=[3.0, 4.0, 5.0, 6.0], replicates=1, duration=15.0, transient=5.0,
+    flow_keys=dict(width=15.0, fill_height=8.0),
+    silo_D=5.0, widths=[8.0, 15.0], heights=[4.0], silo_base_width=15.0, silo_base_height=8.0,
+    silo_replicates=1, silo_duration=10.0, n_boot=20,
+    clog_keys=dict(width=6.0, fill_height=6.0, t_clog=2.0),
+    clog_D=[1.5, 2.0], clog_main_D=1.5, clog_replicates=1, clog_duration=35.0,
+    friction=0.5, friction_D=[2.0, 3.0], friction_duration=25.0, friction_replicates=1,
+    flow_lapse_D=3.0, t_clog_scan=[1.0, 2.0, 5.0], n_resamples=19,
+    acc_keys=dict(width=12.0, fill_height=6.0), acc_reference=dict(dt=0.005, iterations=15, collision_slop=0.005),
+    acc_variations=dict(dt=[0.02]), acc_D_flow=5.0, acc_D_clog=1.5, acc_replicates_flow=1,
+    acc_replicates_clog=0, acc_duration_flow=10.0, acc_duration_clog=20.0,
+)
+
+
+def test_reproduce_tiny_scale(tmp_path, monkeypatch):
+    monkeypatch.setitem(st.SCALES, "tiny", TINY)
+    sec = st.reproduce(tmp_path, scale="tiny", seed=3, workers=2)
+    for f in sec.files:
+        assert (tmp_path / f).exists(), f
+    for f in ("hopper_beverloo.png", "hopper_clogging.png", "hopper_accuracy.png", "hopper_beverloo.csv"):
+        assert f in sec.files
+    w = pd.read_csv(tmp_path / "hopper_beverloo.csv").set_index("D")
+    # W grows with D, and lies within a factor 2 of the notes' measured table (3.8 at D=3, 14.6 at D=6)
+    assert w.W.is_monotonic_increasing
+    assert 1.9 < w.loc[3.0, "W"] < 7.6 and 7.3 < w.loc[6.0, "W"] < 29
+    runs = pd.read_csv(tmp_path / "hopper_flow_runs.csv")
+    assert (runs.diag_balance == 0).all() and (runs.diag_n_outside == 0).all()
+    acc = pd.read_csv(tmp_path / "hopper_accuracy.csv")
+    assert list(acc.setting) == ["reference", "default", "dt=0.02"]
+    assert acc.W_rel_err.iloc[0] == 0.0
+    assert "Granular hopper" in sec.title and "a = " in sec.markdown
+
+
+def test_reproduce_rejects_unknown_scale(tmp_path):
+    with pytest.raises(ValueError, match="scale"):
+        st.reproduce(tmp_path, scale="huge", seed=1)
+
+
+def test_bad_run_arguments_refused_before_any_run():
+    from discrete.hopper import HopperError
+
+    tasks = st._tasks(0, 1, [dict(orifice_width=5.0, width=25.0, fill_height=10.0),
+                             dict(orifice_width=5.0, width=25.0, fill_height=10.0, dt=0.5)], 1, 10.0)
+    with pytest.raises(HopperError, match="dt"):
+        st.run_tasks(tasks, workers=1)
+    assert tasks[0]["n_particles"] == st.n_for_fill(25.0, 10.0) == 268
