@@ -1,0 +1,172 @@
+"""Scene adapter of the social-force evacuation model (:mod:`discrete.social_force`,
+Helbing, Farkas & Vicsek, Nature 407, 487, 2000).
+
+Sections: ``[crowd]`` (people, door, room, speed, duration), ``[forces]`` (the paper's
+parameters), ``[numerics]`` (time-step control, cut-off), ``[geometry]`` (optional walls / a
+JuPedSim geometry XML instead of the default room), ``[output]`` (shells, trajectories). Keys are
+the keyword names of :func:`discrete.social_force.run`.
+
+Effects: ``repulsion``, ``body_force``, ``friction``, ``walls``, ``fluctuations``; an effect that
+is off runs a different compiled kernel.
+
+Tables: ``events`` (run, particle, t: exit-line crossings, s), ``shells`` (t, shell, r, n, area:
+m, m^2), ``transitions`` (:data:`comparison.columns.TRANSITION_COLUMNS`, densities in 1/m^2),
+``trajectories`` (particle, frame, t, x, y) with ``output.trajectories = true``.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+from comparison.pipeline.progress import Progress
+from comparison.pipeline.scene import Field, RunResult, Schema
+
+__all__ = ["SCHEMA", "run", "estimate_output_bytes"]
+
+
+def _f(name, **kw):
+    from discrete.social_force import DEFAULTS
+
+    default, lo, hi, lo_open, doc = DEFAULTS[name]
+    return Field(float, default, lo=lo, hi=hi, lo_open=lo_open, doc=doc, **kw)
+
+
+_CROWD = {
+    "n_pedestrians": Field(int, 200, lo=1, hi=200_000, doc="people, random non-overlapping starts in the room"),
+    "door_width": Field(float, 1.0, lo=0.0, lo_open=True, hi=100.0, doc="door width (m), default room"),
+    "desired_speed": Field(float, 1.0, lo=0.0, hi=20.0, doc="desired speed v0 (m/s)"),
+    "duration": Field(float, 300.0, lo=0.0, lo_open=True, hi=1e5, doc="simulated time limit (s); ends earlier when the room is empty"),
+    "room_width": _f("room_width"),
+    "room_depth": _f("room_depth"),
+    "corridor_length": _f("corridor_length"),
+    "diameter_min": _f("diameter_min"),
+    "diameter_max": _f("diameter_max"),
+    "wall_clearance": _f("wall_clearance"),
+}
+_FORCES = {name: _f(name) for name in ("mass", "tau", "A", "B", "k", "kappa", "noise", "cutoff")}
+_NUMERICS = {name: _f(name) for name in ("dt_max", "dt_safety", "max_displacement", "dt_fixed",
+                                        "removal_distance", "door_lookahead")}
+_GEOMETRY = {
+    "geometry_xml": Field(str, "", doc="JuPedSim/JPSreport geometry XML whose walls replace the default room ('' = default room)"),
+    "walls": Field(list, [], doc="extra wall segments as a flat list x1, y1, x2, y2, ... (m); replaces the default room"),
+    "door": Field(list, [], doc="exit line x1, y1, x2, y2 (m); required with walls/geometry_xml"),
+    "outward": Field(list, [], doc="direction of passage (2 numbers); default: away from the room"),
+}
+_OUTPUT = {
+    "shells": Field(bool, True, doc="record shell occupancies and transitions"),
+    "shell_dr": _f("shell_dr"),
+    "shell_dt": _f("shell_dt"),
+    "n_shells": Field(int, None, lo=1, hi=1000, doc="shells besides the exit half-disc (default: up to the far end of the room)"),
+    "trajectories": Field(bool, False, doc="write the trajectories table"),
+    "sample_dt": _f("sample_dt"),
+}
+
+
+def _check(cfg: dict, given: frozenset[str] = frozenset()) -> list[str]:
+    out = []
+    c, g = cfg["crowd"], cfg["geometry"]
+    if c["diameter_min"] > c["diameter_max"]:
+        out.append(f"crowd.diameter_min ({c['diameter_min']}) > crowd.diameter_max ({c['diameter_max']}); allowed: min <= max")
+    if c["door_width"] < c["diameter_min"] and not (g["walls"] or g["geometry_xml"]):
+        out.append(f"crowd.door_width: {c['door_width']} m is narrower than every body (crowd.diameter_min = "
+                   f"{c['diameter_min']} m); allowed: >= crowd.diameter_min")
+    if c["door_width"] >= c["room_width"]:
+        out.append(f"crowd.door_width: {c['door_width']} must be smaller than crowd.room_width ({c['room_width']})")
+    if len(g["walls"]) % 4:
+        out.append(f"geometry.walls: {len(g['walls'])} numbers; allowed: a multiple of 4 (x1, y1, x2, y2 per segment)")
+    if g["door"] and len(g["door"]) != 4:
+        out.append("geometry.door: allowed: 4 numbers x1, y1, x2, y2")
+    if (g["walls"] or g["geometry_xml"]) and not g["door"]:
+        out.append("geometry.door: required with geometry.walls or geometry.geometry_xml")
+    if g["door"] and not (g["walls"] or g["geometry_xml"]):
+        out.append("geometry.door: applies only with geometry.walls or geometry.geometry_xml")
+    if g["outward"] and len(g["outward"]) != 2:
+        out.append("geometry.outward: allowed: 2 numbers")
+    if cfg["forces"]["cutoff"] < c["diameter_max"]:
+        out.append(f"forces.cutoff: {cfg['forces']['cutoff']} m is shorter than crowd.diameter_max; allowed: >= diameter_max")
+    o = cfg["output"]
+    if "output.sample_dt" in given and not o["trajectories"]:
+        out.append("output.sample_dt: applies only with output.trajectories = true")
+    if estimate_output_bytes(cfg) > 4e9:
+        out.append(f"output: the tables would take about {estimate_output_bytes(cfg) / 1e9:.1f} GB; "
+                   "allowed: at most 4 GB (raise output.sample_dt / output.shell_dt or shorten crowd.duration)")
+    return out
+
+
+SCHEMA = Schema(
+    model="social_force",
+    sections={"crowd": _CROWD, "forces": _FORCES, "numerics": _NUMERICS, "geometry": _GEOMETRY, "output": _OUTPUT},
+    effects={
+        "repulsion": "psychological repulsion A exp((r_ij - d_ij)/B) between people (and from walls with 'walls')",
+        "body_force": "body force k g(r_ij - d_ij) at contact",
+        "friction": "sliding friction kappa g(r_ij - d_ij) Dv^t at contact (walls: -kappa g (v.t) t)",
+        "walls": "every wall force (off: walls are not felt)",
+        "fluctuations": "white-noise force of strength forces.noise (N s^1/2)",
+    },
+    default_effects=("repulsion", "body_force", "friction", "walls"),
+    check=_check,
+    doc="Social-force evacuation (Helbing, Farkas & Vicsek, Nature 407, 487, 2000), SI units (m, s, kg).",
+)
+
+
+def estimate_output_bytes(config: dict) -> int:
+    """Upper bound on the bytes of the tables of a run (8 bytes a value)."""
+    c, o = config["crowd"], config["output"]
+    n, T = int(c["n_pedestrians"]), float(c["duration"])
+    total = n * 3 * 8  # events
+    if o["shells"]:
+        sdt = o["shell_dt"] or (o["shell_dr"] / c["desired_speed"] if c["desired_speed"] > 0 else 1.0)
+        n_sh = (o["n_shells"] or int(math.hypot(c["room_width"], c["room_depth"]) / o["shell_dr"]) + 2) + 1
+        total += int((T / sdt + 2) * n_sh * (5 + 10) * 8)
+    if o["trajectories"]:
+        total += int(n * (T / o["sample_dt"] + 1) * 5 * 8)
+    return int(total)
+
+
+def run_kwargs(config: dict, seed: int) -> dict:
+    """Keyword arguments of :func:`discrete.social_force.run` for a validated configuration."""
+    c, f, nu, g, o = (config[s] for s in ("crowd", "forces", "numerics", "geometry", "output"))
+    kw = dict(c)
+    kw.update(f)
+    kw.update(nu)
+    kw.update(o)
+    kw["seed"] = seed
+    kw["effects"] = list(config["effects"])
+    if g["walls"] or g["geometry_xml"]:
+        kw["walls"] = np.asarray(g["walls"], float).reshape(-1, 4) if g["walls"] else None
+        kw["geometry_xml"] = g["geometry_xml"] or None
+        kw["door"] = np.asarray(g["door"], float).reshape(2, 2)
+        kw["outward"] = tuple(g["outward"]) if g["outward"] else None
+        kw["door_width"] = None
+        for key in ("room_width", "room_depth", "corridor_length"):
+            kw.pop(key)
+    return kw
+
+
+def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
+    """Run a validated ``social_force`` scene; summary numbers and the tables."""
+    from discrete import social_force as sf
+
+    kw = run_kwargs(config, seed)
+    progress(0.0, "social force")
+    res = sf.run(progress=progress, **kw)
+    t = res.exit_times
+    n = res.params["n_pedestrians"]
+    tables = {"events": res.events}
+    if res.shells is not None:
+        tables["shells"] = res.shells
+        tables["transitions"] = res.transitions
+    if res.trajectories is not None:
+        tables["trajectories"] = res.trajectories
+    summary = {
+        "n_pedestrians": n,
+        "n_evacuated": int(t.size),
+        "evacuation_time_s": float(t[-1]) if t.size == n else float("nan"),
+        "first_exit_s": float(t[0]) if t.size else float("nan"),
+        "flow_per_s": float((t.size - 1) / (t[-1] - t[0])) if t.size >= 2 and t[-1] > t[0] else float("nan"),
+        "door_width_m": res.params["door_width"],
+    }
+    summary.update({k: v for k, v in res.diagnostics.items() if isinstance(v, (int, float))})
+    return RunResult(summary=summary, tables=tables)

@@ -1,0 +1,519 @@
+"""Compiled (numba) kernels of the social-force model (Helbing, Farkas & Vicsek, Nature 407, 487, 2000).
+
+One kernel pair (``forces``, ``advance``) is compiled per effect mask by :func:`kernels`: the
+flags are closure constants, so an effect that is off is removed from the machine code (not
+multiplied by zero). Each variant is cached on disk (numba keys the cache on the closure values).
+
+Layout of the float parameter vector ``par`` (indices ``P_*``) and of ``diag`` (``D_*``) is fixed
+here and used by :mod:`discrete.social_force`. Agent status: 0 waiting to enter, 1 in the room,
+2 passed the exit line (still simulated until ``removal`` metres downstream), 3 removed.
+
+Integration (per step, dt from :func:`advance`'s stiffness control):
+
+    v_{n+1} = v0 e + (v_n - v0 e) phi + (F_n / m) tau (1 - phi),   phi = exp(-dt / tau)
+    x_{n+1} = x_n + dt v_{n+1}
+
+i.e. the linear driving term m (v0 e - v)/tau is integrated exactly (free walking has no step
+error) and the contact forces F_n with semi-implicit (symplectic) Euler; fluctuations are the
+exact Ornstein-Uhlenbeck increment of a white-noise force of strength ``noise`` (N s^1/2).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["kernels", "build_cells", "seed_numba_rng", "N_PAR", "N_DIAG"]
+
+WAITING, ACTIVE, EXITED, REMOVED = 0, 1, 2, 3
+
+# par indices
+P_TAU, P_A, P_B, P_K, P_KAPPA, P_CUTOFF, P_DTMAX, P_SAFETY, P_MAXDISP, P_NOISE, P_REMOVAL, P_LOOK = range(12)
+P_CX, P_CY, P_UX, P_UY, P_NX, P_NY, P_HALFW, P_GX0, P_GY0, P_GH, P_DTFIX = range(12, 23)
+N_PAR = 23
+# diag indices
+(D_OVL_PAIR, D_OVL_WALL, D_VMAX, D_FMAX, D_DTMIN, D_DTMAX, D_DTSUM, D_STEPS, D_CROSS, D_LIM_STIFF,
+ D_LIM_DISP, D_LIM_MAX, D_NONFINITE, D_AGENT_STEPS, D_PERSON_SECONDS) = range(15)
+N_DIAG = 15
+
+
+@njit(cache=True)
+def seed_numba_rng(seed):
+    """Seed numba's own generator (used by the fluctuation force) in this thread."""
+    np.random.seed(seed)
+
+
+@njit(cache=True)
+def build_cells(pos, status, x0, y0, h, ncx, ncy, cell_start, cell_items, cell_fill, active):
+    """Counting-sort cell list of the agents with status 1 or 2; returns their number.
+
+    Agents outside the grid are clamped into the border cells: clamping never separates two
+    agents closer than ``h`` by more than one cell, so the neighbour stencil stays complete.
+    """
+    n = pos.shape[0]
+    ncell = ncx * ncy
+    for c in range(ncell + 1):
+        cell_start[c] = 0
+    n_act = 0
+    for i in range(n):
+        s = status[i]
+        if s == 1 or s == 2:
+            fx = (pos[i, 0] - x0) / h
+            fy = (pos[i, 1] - y0) / h
+            cx = 0
+            if fx >= ncx:
+                cx = ncx - 1
+            elif fx >= 0.0:
+                cx = int(fx)
+            cy = 0
+            if fy >= ncy:
+                cy = ncy - 1
+            elif fy >= 0.0:
+                cy = int(fy)
+            c = cx + ncx * cy
+            cell_fill[i] = c  # cell of agent i (reused below as a cursor array)
+            cell_start[c + 1] += 1
+            active[n_act] = i
+            n_act += 1
+    for c in range(ncell):
+        cell_start[c + 1] += cell_start[c]
+    # cursor per cell: reuse the tail of cell_items? keep a separate pass with a running count
+    for a in range(n_act):
+        i = active[a]
+        c = cell_fill[i]
+        cell_items[cell_start[c]] = i
+        cell_start[c] += 1
+    # cell_start now holds the end of each cell: shift back to starts
+    for c in range(ncell, 0, -1):
+        cell_start[c] = cell_start[c - 1]
+    cell_start[0] = 0
+    return n_act
+
+
+@njit(cache=True, inline="always")
+def _seg_param(px, py, ax, ay, bx, by):
+    ex = bx - ax
+    ey = by - ay
+    t = ((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey)
+    if t < 0.0:
+        t = 0.0
+    elif t > 1.0:
+        t = 1.0
+    return t
+
+
+@njit(cache=True, inline="always")
+def _cross(ax, ay, bx, by, cx, cy):
+    return (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+
+
+@njit(cache=True)
+def _segments_intersect(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
+    """Whether the closed segments p1p2 and q1q2 have a point in common (proper or touching)."""
+    d1 = _cross(q1x, q1y, q2x, q2y, p1x, p1y)
+    d2 = _cross(q1x, q1y, q2x, q2y, p2x, p2y)
+    d3 = _cross(p1x, p1y, p2x, p2y, q1x, q1y)
+    d4 = _cross(p1x, p1y, p2x, p2y, q2x, q2y)
+    # a step that ends exactly on a wall is not a crossing; the centre has to pass to the other side
+    return ((d1 > 0.0 and d2 < 0.0) or (d1 < 0.0 and d2 > 0.0)) and ((d3 > 0.0 and d4 < 0.0) or (d3 < 0.0 and d4 > 0.0))
+
+
+_CACHE: dict = {}
+
+
+def kernels(repulsion: bool, body_force: bool, friction: bool, walls: bool, fluctuations: bool):
+    """(forces, advance) compiled for one effect mask (flags are compile-time constants)."""
+    key = (bool(repulsion), bool(body_force), bool(friction), bool(walls), bool(fluctuations))
+    if key not in _CACHE:
+        _CACHE[key] = _make(*key)
+    return _CACHE[key]
+
+
+@njit(cache=True, inline="always")
+def _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
+           cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag):
+    """Interaction forces F (pairs + walls) on the agents in the room, their stiffness sums
+    K = sum of d|f_n|/dd (N/m) and overlap sums G = sum of g (m), and the distance to the
+    nearest wall dmin. Returns the number of agents in the room."""
+    A = par[P_A]
+    B = par[P_B]
+    kk = par[P_K]
+    kap = par[P_KAPPA]
+    cut = par[P_CUTOFF]
+    cut2 = cut * cut
+    ncx = ig[0]
+    ncy = ig[1]
+    n_act = build_cells(pos, status, par[P_GX0], par[P_GY0], par[P_GH], ncx, ncy,
+                        cell_start, cell_items, cell_fill, active)
+    for a in range(n_act):
+        i = active[a]
+        F[i, 0] = 0.0
+        F[i, 1] = 0.0
+        K[i] = 0.0
+        G[i] = 0.0
+        dmin[i] = np.inf
+    ovl_p = diag[D_OVL_PAIR]
+    if REP or BODY or FRIC:
+        for cy in range(ncy):
+            for cx in range(ncx):
+                c = cx + ncx * cy
+                s0 = cell_start[c]
+                s1 = cell_start[c + 1]
+                for p in range(s0, s1):
+                    i = cell_items[p]
+                    xi = pos[i, 0]
+                    yi = pos[i, 1]
+                    ri = rad[i]
+                    vxi = vel[i, 0]
+                    vyi = vel[i, 1]
+                    fxi = 0.0
+                    fyi = 0.0
+                    ki = 0.0
+                    gi = 0.0
+                    # half stencil: rest of own cell, then 4 forward neighbour cells
+                    for nb in range(5):
+                        if nb == 0:
+                            q0 = p + 1
+                            q1 = s1
+                        else:
+                            if nb == 1:
+                                ox = 1
+                                oy = 0
+                            elif nb == 2:
+                                ox = -1
+                                oy = 1
+                            elif nb == 3:
+                                ox = 0
+                                oy = 1
+                            else:
+                                ox = 1
+                                oy = 1
+                            nx_ = cx + ox
+                            ny_ = cy + oy
+                            if nx_ < 0 or nx_ >= ncx or ny_ >= ncy:
+                                continue
+                            c2 = nx_ + ncx * ny_
+                            q0 = cell_start[c2]
+                            q1 = cell_start[c2 + 1]
+                        for q in range(q0, q1):
+                            j = cell_items[q]
+                            dx = xi - pos[j, 0]
+                            dy = yi - pos[j, 1]
+                            d2 = dx * dx + dy * dy
+                            if d2 >= cut2:
+                                continue
+                            if d2 > 1e-24:
+                                d = math.sqrt(d2)
+                                nxx = dx / d
+                                nyy = dy / d
+                            else:  # coincident centres: any fixed direction keeps the force finite
+                                d = 0.0
+                                nxx = 1.0
+                                nyy = 0.0
+                            gap = ri + rad[j] - d
+                            fn = 0.0
+                            st = 0.0
+                            if REP:
+                                e = A * math.exp(gap / B)
+                                fn += e
+                                st += e / B
+                            if gap > 0.0:
+                                if gap > ovl_p:
+                                    ovl_p = gap
+                                if BODY:
+                                    fn += kk * gap
+                                    st += kk
+                                if FRIC:
+                                    tx = -nyy
+                                    ty = nxx
+                                    dvt = (vel[j, 0] - vxi) * tx + (vel[j, 1] - vyi) * ty
+                                    ft = kap * gap * dvt
+                                    fxi += ft * tx
+                                    fyi += ft * ty
+                                    F[j, 0] -= ft * tx
+                                    F[j, 1] -= ft * ty
+                                    gi += gap
+                                    G[j] += gap
+                            fxi += fn * nxx
+                            fyi += fn * nyy
+                            F[j, 0] -= fn * nxx
+                            F[j, 1] -= fn * nyy
+                            ki += st
+                            K[j] += st
+                    F[i, 0] += fxi
+                    F[i, 1] += fyi
+                    K[i] += ki
+                    G[i] += gi
+    diag[D_OVL_PAIR] = ovl_p
+    if WALLS:
+        M = walls.shape[0]
+        ovl_w = diag[D_OVL_WALL]
+        for a in range(n_act):
+            i = active[a]
+            xi = pos[i, 0]
+            yi = pos[i, 1]
+            ri = rad[i]
+            dm = np.inf
+            fxi = 0.0
+            fyi = 0.0
+            ki = 0.0
+            gi = 0.0
+            for s in range(M):
+                ax = walls[s, 0]
+                ay = walls[s, 1]
+                bx = walls[s, 2]
+                by = walls[s, 3]
+                t = _seg_param(xi, yi, ax, ay, bx, by)
+                qx = ax + t * (bx - ax)
+                qy = ay + t * (by - ay)
+                dx = xi - qx
+                dy = yi - qy
+                d2 = dx * dx + dy * dy
+                if d2 < dm:
+                    dm = d2
+                if d2 >= cut2:
+                    continue
+                if t <= 0.0 or t >= 1.0:
+                    # vertex contact: a vertex shared by several segments is one contact, and it
+                    # is only a contact if it is the nearest point of every segment meeting there
+                    # (else a neighbouring segment carries the contact in its interior)
+                    v = vert_of[s, 0] if t <= 0.0 else vert_of[s, 1]
+                    skip = False
+                    for qq in range(vstart[v], vstart[v + 1]):
+                        s2 = vseg[qq]
+                        if s2 == s:
+                            continue
+                        t2 = _seg_param(xi, yi, walls[s2, 0], walls[s2, 1], walls[s2, 2], walls[s2, 3])
+                        at_v = (t2 <= 0.0) if vert_of[s2, 0] == v else (t2 >= 1.0)
+                        if (not at_v) or s2 < s:
+                            skip = True
+                            break
+                    if skip:
+                        continue
+                if d2 > 1e-24:
+                    d = math.sqrt(d2)
+                    nxx = dx / d
+                    nyy = dy / d
+                else:
+                    d = 0.0
+                    nxx = -(by - ay)
+                    nyy = bx - ax
+                    ln = math.sqrt(nxx * nxx + nyy * nyy)
+                    nxx /= ln
+                    nyy /= ln
+                gap = ri - d
+                fn = 0.0
+                st = 0.0
+                if REP:
+                    e = A * math.exp(gap / B)
+                    fn += e
+                    st += e / B
+                if gap > 0.0:
+                    if gap > ovl_w:
+                        ovl_w = gap
+                    if BODY:
+                        fn += kk * gap
+                        st += kk
+                    if FRIC:
+                        # the paper's sign: -kappa g (v_i . t_iW) t_iW (JuPedSim 1.4 has +)
+                        tx = -nyy
+                        ty = nxx
+                        vt = vel[i, 0] * tx + vel[i, 1] * ty
+                        fxi -= kap * gap * vt * tx
+                        fyi -= kap * gap * vt * ty
+                        gi += gap
+                fxi += fn * nxx
+                fyi += fn * nyy
+                ki += st
+            F[i, 0] += fxi
+            F[i, 1] += fyi
+            K[i] += ki
+            G[i] += gi
+            dmin[i] = math.sqrt(dm)
+        diag[D_OVL_WALL] = ovl_w
+    return n_act
+
+
+def _make(REP, BODY, FRIC, WALLS, NOISE):
+    @njit(cache=True)
+    def forces(pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
+               cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag):
+        return _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
+                       cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag)
+
+    @njit(cache=True)
+    def advance(pos, vel, rad, mass, v0, status, t_enter, wait_order, wait_ptr, exit_t,
+                walls, vert_of, vstart, vseg, par, ig,
+                cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag,
+                t, t_stop, max_steps):
+        """Advance from t towards t_stop by at most max_steps steps; returns the new time.
+
+        Step size (stiffness control, docs/social_force.md): per agent omega_i^2 = 2 K_i / m_i and
+        gamma_i = 2 kappa G_i / m_i + 1/tau; semi-implicit Euler on x'' + gamma x' + omega^2 x = 0
+        is stable for dt < h = 4 / (gamma + sqrt(gamma^2 + 4 omega^2)); dt = min(dt_max,
+        safety * h over the worst agent, max_disp / v_max, time to the next stop or entry).
+        A fixed step (par[P_DTFIX] > 0) replaces the control (for accuracy studies)."""
+        tau = par[P_TAU]
+        kap = par[P_KAPPA]
+        dt_max = par[P_DTMAX]
+        safety = par[P_SAFETY]
+        maxdisp = par[P_MAXDISP]
+        dtfix = par[P_DTFIX]
+        noise = par[P_NOISE]
+        removal = par[P_REMOVAL]
+        look = par[P_LOOK]
+        cx = par[P_CX]
+        cy = par[P_CY]
+        ux = par[P_UX]
+        uy = par[P_UY]
+        nx = par[P_NX]
+        ny = par[P_NY]
+        halfw = par[P_HALFW]
+        M = walls.shape[0]
+        n_wait = wait_order.shape[0]
+        steps = 0
+        while t < t_stop and steps < max_steps:
+            ptr = wait_ptr[0]
+            while ptr < n_wait and t_enter[wait_order[ptr]] <= t:
+                status[wait_order[ptr]] = 1
+                ptr += 1
+            wait_ptr[0] = ptr
+            t_next_entry = t_enter[wait_order[ptr]] if ptr < n_wait else np.inf
+            n_act = _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
+                           cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag)
+            if n_act == 0:
+                # empty room: jump to the next entry (or the stop)
+                t = t_next_entry if t_next_entry < t_stop else t_stop
+                continue
+            w2max = 0.0
+            gmax = 0.0
+            vmax = 0.0
+            fmax = diag[D_FMAX]
+            for a in range(n_act):
+                i = active[a]
+                im = 1.0 / mass[i]
+                w2 = 2.0 * K[i] * im
+                if w2 > w2max:
+                    w2max = w2
+                if FRIC:
+                    gm = 2.0 * kap * G[i] * im
+                    if gm > gmax:
+                        gmax = gm
+                sp = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1]
+                if sp > vmax:
+                    vmax = sp
+                f2 = F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1]
+                if f2 > fmax:
+                    fmax = f2
+            diag[D_FMAX] = fmax
+            vmax = math.sqrt(vmax)
+            if vmax > diag[D_VMAX]:
+                diag[D_VMAX] = vmax
+            if dtfix > 0.0:
+                dt = dtfix
+            else:
+                gam = gmax + 1.0 / tau
+                h = 4.0 / (gam + math.sqrt(gam * gam + 4.0 * w2max))
+                dt = dt_max
+                which = D_LIM_MAX
+                if safety * h < dt:
+                    dt = safety * h
+                    which = D_LIM_STIFF
+                if vmax * dt > maxdisp:
+                    dt = maxdisp / vmax
+                    which = D_LIM_DISP
+                diag[which] += 1.0
+            # land exactly on the stop / next entry (no sliver step left behind by round-off)
+            t_lim = t_stop if t_stop < t_next_entry else t_next_entry
+            snap = False
+            if t + dt >= t_lim - 1e-9 * (1.0 + abs(t_lim)):
+                dt = t_lim - t
+                snap = True
+            if dt <= 0.0:
+                t = t_stop if t_next_entry >= t_stop else t_next_entry
+                continue
+            phi = math.exp(-dt / tau)
+            c1 = tau * (1.0 - phi)
+            sig = 0.0
+            if NOISE:
+                sig = noise * math.sqrt(0.5 * tau * (1.0 - phi * phi))
+            for a in range(n_act):
+                i = active[a]
+                x = pos[i, 0]
+                y = pos[i, 1]
+                rx = x - cx
+                ry = y - cy
+                s_old = rx * nx + ry * ny
+                st = status[i]
+                # desired direction: towards the door (nearest point of the door shrunk by the
+                # body radius, `look` metres beyond the line), straight on once past the line
+                if st == 2 or s_old >= 0.0:
+                    ex = nx
+                    ey = ny
+                else:
+                    l = rx * ux + ry * uy
+                    lim = halfw - rad[i]
+                    if lim < 0.0:
+                        lim = 0.0
+                    if l > lim:
+                        l = lim
+                    elif l < -lim:
+                        l = -lim
+                    dx = cx + l * ux + look * nx - x
+                    dy = cy + l * uy + look * ny - y
+                    dd = math.sqrt(dx * dx + dy * dy)
+                    if dd > 1e-9:
+                        ex = dx / dd
+                        ey = dy / dd
+                    else:
+                        ex = nx
+                        ey = ny
+                im = 1.0 / mass[i]
+                wx = v0[i] * ex
+                wy = v0[i] * ey
+                vx = wx + (vel[i, 0] - wx) * phi + F[i, 0] * im * c1
+                vy = wy + (vel[i, 1] - wy) * phi + F[i, 1] * im * c1
+                if NOISE:
+                    vx += sig * im * np.random.standard_normal()
+                    vy += sig * im * np.random.standard_normal()
+                xn = x + dt * vx
+                yn = y + dt * vy
+                if not (math.isfinite(xn) and math.isfinite(yn)):
+                    diag[D_NONFINITE] += 1.0
+                if WALLS:
+                    mv = math.sqrt((xn - x) ** 2 + (yn - y) ** 2)
+                    if mv >= dmin[i] - 1e-12:
+                        for s in range(M):
+                            if _segments_intersect(x, y, xn, yn, walls[s, 0], walls[s, 1], walls[s, 2], walls[s, 3]):
+                                diag[D_CROSS] += 1.0
+                vel[i, 0] = vx
+                vel[i, 1] = vy
+                pos[i, 0] = xn
+                pos[i, 1] = yn
+                s_new = (xn - cx) * nx + (yn - cy) * ny
+                if st == 1 and s_old < 0.0 and s_new >= 0.0:
+                    frac = -s_old / (s_new - s_old)
+                    lat = (x + frac * (xn - x) - cx) * ux + (y + frac * (yn - y) - cy) * uy
+                    if abs(lat) <= halfw + 1e-9:
+                        exit_t[i] = t + frac * dt
+                        status[i] = 2
+                        st = 2
+                if st == 2 and s_new > removal:
+                    status[i] = 3
+            if snap:
+                t = t_lim
+            else:
+                t += dt
+            steps += 1
+            diag[D_STEPS] += 1.0
+            diag[D_AGENT_STEPS] += n_act
+            diag[D_PERSON_SECONDS] += n_act * dt
+            diag[D_DTSUM] += dt
+            if dt < diag[D_DTMIN]:
+                diag[D_DTMIN] = dt
+            if dt > diag[D_DTMAX]:
+                diag[D_DTMAX] = dt
+        return t
+
+    return forces, advance

@@ -1,0 +1,73 @@
+"""Social-force model (discrete.social_force): analytic single-agent and pair checks, invariants."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from discrete import social_force as sf
+
+A, B, K, KAPPA = 2000.0, 0.08, 1.2e5, 2.4e5
+
+
+def test_default_room_runs_and_conserves_people():
+    res = sf.run(n_pedestrians=40, door_width=1.0, desired_speed=1.0, duration=20.0, seed=3)
+    d = res.diagnostics
+    assert d["n_evacuated"] + d["n_present"] + d["n_waiting"] == 40
+    assert d["n_evacuated"] == len(res.exit_times) == len(res.events)
+    assert res.events["particle"].is_unique
+    assert np.all(np.diff(res.exit_times) >= 0)
+    assert d["wall_crossings"] == 0
+    assert d["n_evacuated"] >= 5  # people near the door get out within 20 s
+    assert np.isfinite(d["max_force_N"])
+
+
+def test_same_seed_same_exit_times():
+    a = sf.run(n_pedestrians=30, duration=15.0, seed=11, shells=False)
+    b = sf.run(n_pedestrians=30, duration=15.0, seed=11, shells=False)
+    c = sf.run(n_pedestrians=30, duration=15.0, seed=12, shells=False)
+    np.testing.assert_array_equal(a.exit_times, b.exit_times)
+    assert not np.array_equal(a.final[["x", "y"]].to_numpy(), c.final[["x", "y"]].to_numpy())
+
+
+def test_pair_force_matches_the_paper_formula():
+    # two people overlapping by 5 cm, sliding past each other at 1 m/s
+    r = np.array([0.3, 0.3])
+    d = 0.55
+    pos = np.array([[0.0, 0.0], [d, 0.0]])
+    vel = np.array([[0.0, 0.0], [0.0, 1.0]])
+    F = sf.interaction_forces(pos, vel, r)
+    g = 0.6 - d
+    fn = A * math.exp(g / B) + K * g
+    # n_12 = (x1 - x2)/d = (-1, 0); t_12 = (0, -1); dv^t_21 = (v2 - v1).t = -1
+    expected_1 = np.array([-fn, KAPPA * g * (-1.0) * (-1.0)])
+    np.testing.assert_allclose(F[0], expected_1, rtol=1e-12)
+    np.testing.assert_allclose(F[1], -expected_1, rtol=1e-12)
+
+
+def test_wall_friction_has_the_papers_sign():
+    # an agent sliding along a wall at 1 m/s with 2 cm overlap is slowed, not pushed (JuPedSim 1.4 bug)
+    walls = [((-5.0, 0.0), (5.0, 0.0))]
+    F = sf.interaction_forces([[0.0, 0.28]], [[1.0, 0.0]], [0.3], walls=walls)
+    g = 0.02
+    np.testing.assert_allclose(F[0, 0], -KAPPA * g * 1.0, rtol=1e-12)
+    np.testing.assert_allclose(F[0, 1], A * math.exp(g / B) + K * g, rtol=1e-12)
+
+
+def test_free_acceleration_is_exponential_relaxation():
+    # a lone person far from walls with every effect on accelerates as v0 (1 - exp(-t/tau))
+    walls = [((-100.0, -100.0), (-99.0, -100.0))]
+    tau, v0 = 0.5, 1.3
+    res = sf.run(n_pedestrians=None, door_width=None, desired_speed=v0, duration=2.0, seed=0,
+                 walls=walls, door=((30.0, -1.0), (30.0, 1.0)), outward=(1.0, 0.0),
+                 starts=[[0.0, 0.0, 0.0]], radii=[0.3], shells=False, trajectories=True, sample_dt=0.1,
+                 removal_distance=1.0, door_lookahead=0.0)
+    tr = res.trajectories
+    t = tr["t"].to_numpy()
+    x = tr["x"].to_numpy()
+    exact = v0 * (t - tau * (1 - np.exp(-t / tau)))
+    # the velocity is integrated exactly; x_{n+1} = x_n + dt v_{n+1} is first order: error <= v0 dt
+    dt = res.diagnostics["dt_max_s"]
+    assert np.max(np.abs(x - exact)) <= v0 * dt
+    assert np.max(np.abs(x - exact)) > 0  # the check sees the step error, it is not vacuous
