@@ -121,6 +121,8 @@ class BodyReader:
         self._row_ids = np.zeros(0, dtype=np.uintp)
         self._rows = np.zeros(0, dtype=np.intp)
         self._slots = np.zeros(0, dtype=np.intp)
+        self._fast: slice | None = None
+        self._row_bytes = b""
         self.remaps = 0
 
     def _remap(self, ids: np.ndarray) -> None:
@@ -130,21 +132,60 @@ class BodyReader:
         self._rows = np.flatnonzero(known)
         self._slots = self._sorter[k_clip[known]]
         self._row_ids = ids.copy()
+        # common case: the rows are the slots in order (the static body's row, if any, first or
+        # last): plain slices instead of fancy indexing
+        self._fast = None
+        n = self._sorted_ids.size
+        if self._rows.size == n and np.array_equal(self._slots, np.arange(n)) and \
+                self._rows[-1] - self._rows[0] == n - 1:
+            self._fast = slice(int(self._rows[0]), int(self._rows[0]) + n)
         self.present[:] = False
         self.present[self._slots] = True
         self.remaps += 1
+
+    def slots_of(self, ids: np.ndarray) -> np.ndarray:
+        """Slot of each body id; -1 for ids that are not slots (the static body)."""
+        k = np.minimum(np.searchsorted(self._sorted_ids, ids), self._sorted_ids.size - 1)
+        return np.where(self._sorted_ids[k] == ids, self._sorter[k], -1)
 
     def read(self) -> np.ndarray:
         buf = self.buf
         buf.clear()
         pb.get_space_bodies(self.space, self.FLAGS | F.BODY_ID, buf)
-        ids = np.frombuffer(buf.int_buf(), np.uintp)
-        if ids.size != self._row_ids.size or not np.array_equal(ids, self._row_ids):
+        raw = buf.int_buf()
+        if raw != self._row_bytes:  # a memcmp: rows unchanged is the common case
+            ids = np.frombuffer(raw, np.uintp)
             self._remap(ids)
-        rec = np.frombuffer(buf.float_buf(), np.float64).reshape(-1, self.stride)[self._rows]
-        self.pos[self._slots] = rec[:, self.po:self.po + 2]
-        self.vel[self._slots] = rec[:, self.vo:self.vo + 2]
+            self._row_bytes = bytes(raw)
+        rec = np.frombuffer(buf.float_buf(), np.float64).reshape(-1, self.stride)
+        if self._fast is not None:
+            rec = rec[self._fast]
+            self.pos[:] = rec[:, self.po:self.po + 2]
+            self.vel[:] = rec[:, self.vo:self.vo + 2]
+        else:
+            rec = rec[self._rows]
+            self.pos[self._slots] = rec[:, self.po:self.po + 2]
+            self.vel[self._slots] = rec[:, self.vo:self.vo + 2]
         return self.present
+
+
+def contact_pairs(space: pymunk.Space, buf: pb.Buffer | None = None) -> np.ndarray:
+    """Body ids (n, 2) of the space's arbiters, cached ones included (pymunk iterates its arbiter
+    cache, which keeps pairs for ``collision_persistence`` steps after they separate).
+
+    The ids are symmetric in A and B, so only the record stride (two ints) matters, not their order.
+    A pymunk arbiter's own contact distance is recomputed from the bodies' *current* positions and
+    its stored contact offsets, so it is meaningless for a teleported body (notes 1.4, artifact (a));
+    callers compute overlaps from positions instead.
+    """
+    buf = buf or pb.Buffer()
+    buf.clear()
+    pb.get_space_arbiters(space, pb.ArbiterFields.BODY_A_ID | pb.ArbiterFields.BODY_B_ID, buf)
+    ids = np.frombuffer(buf.int_buf(), np.uintp)
+    if ids.size % 2:
+        raise BatchLayoutError(f"pymunk {pymunk.version}: arbiter BODY_A_ID|BODY_B_ID gave {ids.size} ints, "
+                               "expected two per arbiter")
+    return ids.reshape(-1, 2)
 
 
 def min_contact_distance(space: pymunk.Space, buf: pb.Buffer | None = None) -> float:
@@ -160,4 +201,4 @@ def min_contact_distance(space: pymunk.Space, buf: pb.Buffer | None = None) -> f
     return float(d.min()) if d.size else float("inf")
 
 
-__all__ += ["min_contact_distance"]
+__all__ += ["min_contact_distance", "contact_pairs"]

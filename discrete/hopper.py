@@ -51,7 +51,8 @@ import pymunk
 import pymunk.batch as pb
 
 from comparison.columns import ESCAPE_EVENT_COLUMNS, PARTICLE, RUN, TIME
-from discrete._hopper_batch import BodyReader, min_contact_distance
+from discrete import _hopper_kernels as kern
+from discrete._hopper_batch import BodyReader, contact_pairs
 
 __all__ = ["EFFECTS", "DEFAULT_EFFECTS", "DEFAULTS", "RANGES", "CLOG_COLUMNS", "HopperResult",
            "HopperError", "validate_params", "build", "run", "avalanche_sizes", "fill_capacity"]
@@ -334,13 +335,28 @@ class _Hopper:
         sb = self.space.static_body
         segs = [((-L / 2, H), (-L / 2, hw)), ((-L / 2, hw), (-r0, 0.0)), ((r0, 0.0), (L / 2, hw)),
                 ((L / 2, hw), (L / 2, H)), ((-L / 2, H), (L / 2, H))]
+        self.seg_a, self.seg_b = [], []
         for a, b in segs:
             if a == b:
                 continue
+            self.seg_a.append(a)
+            self.seg_b.append(b)
             s = pymunk.Segment(sb, a, b, WALL_RADIUS)
             s.elasticity = self.e_shape
             s.friction = self.mu_shape
             self.space.add(s)
+        self._seg_a = np.asarray(self.seg_a, dtype=np.float64)
+        self._seg_b = np.asarray(self.seg_b, dtype=np.float64)
+
+    def overlaps(self, pairs: np.ndarray) -> tuple[float, float]:
+        """Largest disk-disk and disk-wall overlap (d) from the current positions.
+
+        Disk pairs are the arbiters' (``pairs``: body ids); walls are checked against every present
+        disk. Positions, not pymunk's stored contact distances, so teleported disks cannot fake one."""
+        rd = self.reader
+        sl = rd.slots_of(pairs) if pairs.size else np.zeros((0, 2), dtype=np.intp)
+        return kern.overlaps(rd.pos, rd.present, self.radii, sl.astype(np.intp, copy=False),
+                             self._seg_a, self._seg_b, WALL_RADIUS)
 
     def domain(self) -> list[tuple[float, float]]:
         """Accessible region as a polygon (for the shell areas)."""
@@ -353,48 +369,37 @@ class _Hopper:
         return out
 
     def _slots(self) -> np.ndarray:
+        """Injection slots: ``inject_rows`` rows of pitch SLOT_PITCH under the lid, a regular grid.
+
+        Validation keeps every row above the hopper walls, so all rows span the full width."""
         p = self.p
         clear = p["r_max"] + WALL_RADIUS + 0.02
-        pts = []
-        for k in range(p["inject_rows"]):
-            y = self.H - clear - k * SLOT_PITCH
-            if y < self.h_wedge + clear:
-                break
-            half = float(_wall_x(y, self.L, self.f, self.r0)) - clear
-            xs = np.arange(-half, half + 1e-9, SLOT_PITCH)
-            xs = xs - (xs[0] + xs[-1]) / 2.0 if xs.size else xs
-            pts.append(np.column_stack([xs, np.full(xs.size, y)]))
-        return np.concatenate(pts) if pts else np.zeros((0, 2))
+        half = self.L / 2.0 - clear
+        xs = np.arange(-half, half + 1e-9, SLOT_PITCH)
+        xs = xs - (xs[0] + xs[-1]) / 2.0
+        ys = self.H - clear - SLOT_PITCH * np.arange(p["inject_rows"])
+        assert ys[-1] >= self.h_wedge + clear
+        self._slot_x0, self._slot_y0 = float(xs[0]), float(ys[0])
+        self._slot_shape = (ys.size, xs.size)
+        self._blocked = np.zeros(ys.size * xs.size, dtype=np.bool_)
+        gx, gy = np.meshgrid(xs, ys)  # row-major: slot = row * n_cols + col
+        return np.column_stack([gx.ravel(), gy.ravel()])
 
     def free_slots(self, pos: np.ndarray, present: np.ndarray) -> np.ndarray:
-        """Indices of injection slots with no disk centre within 2 r_max + gap (vectorised)."""
-        if self.slots.shape[0] == 0:
-            return np.zeros(0, dtype=np.intp)
+        """Indices of injection slots with no disk centre closer than 2 r_max + gap (vectorised).
+
+        The reach (<= 1.12) is below the slot pitch (1.15), so a disk can block only the 2 x 2 slots
+        around it: O(disks near the slots), not slots x disks."""
         reach = 2.0 * self.p["r_max"] + FREE_GAP
-        y_lo = self.slots[:, 1].min() - reach
-        near = present & (pos[:, 1] > y_lo)
-        q = pos[near]
-        if q.shape[0] == 0:
-            return np.arange(self.slots.shape[0])
-        d2 = ((self.slots[:, None, :] - q[None, :, :]) ** 2).sum(-1)
-        return np.flatnonzero(d2.min(axis=1) >= reach * reach)
+        nr, nc = self._slot_shape
+        kern.free_slots(pos, present, self._slot_x0, self._slot_y0, SLOT_PITCH, nr, nc, reach, self._blocked)
+        return np.flatnonzero(~self._blocked)
 
     def outside(self, pos: np.ndarray, prev: np.ndarray, present: np.ndarray, tol: float = 0.05) -> int:
         """Disks whose centre has crossed a wall since the previous read-out (tunnelling)."""
-        x, y = pos[:, 0], pos[:, 1]
-        bad = (np.abs(x) > self.L / 2 + tol) | (y > self.H + tol)
-        if self.ta > 1e-12:  # above the slanted walls
-            ax = np.abs(x)
-            bad |= (y >= 0) & (ax > self.r0) & (y < (ax - self.r0) * self.ta - tol)
-        # a centre that went below y = 0 must have crossed it inside the orifice
-        cross = (prev[:, 1] >= 0.0) & (y < 0.0)
-        if cross.any():
-            y0, y1 = prev[cross, 1], y[cross]
-            xc = prev[cross, 0] + (x[cross] - prev[cross, 0]) * y0 / (y0 - y1)
-            bad_c = np.zeros_like(bad)
-            bad_c[np.flatnonzero(cross)] = np.abs(xc) > self.r0 + tol
-            bad |= bad_c
-        return int(np.count_nonzero(bad & present))
+        _, bad, _ = kern.scan(pos, np.zeros_like(pos), prev, present, self.L / 2, self.H, self.r0, self.ta,
+                              -np.inf, tol, np.zeros(pos.shape[0], dtype=np.intp), np.zeros(pos.shape[0]), 0.0)
+        return int(bad)
 
 
 def build(orifice_width: float, *, seed: int = 0, effects: Iterable[str] | None = None, **keys):
@@ -428,6 +433,9 @@ def run(*, orifice_width: float, duration: float, seed: int, effects: Iterable[s
 class _Loop:
     """The stepping loop with read-out, exits, feeding, clogs and shell recording."""
 
+    time_steps = False  # benchmarks set it to measure the CPU time spent in space.step
+    step_wall = 0.0
+
     def __init__(self, hop: _Hopper, p: dict, rng: np.random.Generator, progress, t_wall0: float):
         self.hop, self.p, self.rng, self.progress, self.t_wall0 = hop, p, rng, progress, t_wall0
         on = set(p["effects"])
@@ -444,7 +452,8 @@ class _Loop:
         self.n_injected = 0
         self.n_outside = 0
         self.max_speed = 0.0
-        self.min_dist = math.inf
+        self.max_overlap = 0.0        # disk-disk, at sample times
+        self.max_wall_overlap = 0.0   # disk-wall, at sample times
         self.sample_exited: list[int] = []
         self.rec = None
         if p["record_shells"]:
@@ -468,7 +477,6 @@ class _Loop:
         space, reader = hop.space, hop.reader
         dt, ce = p["dt"], p["check_every"]
         n_checks = int(math.ceil(p["duration"] / (dt * ce) - 1e-9))
-        checks_per_sample = int(round(p["dt_s"] / (dt * ce)))
         checks_per_chunk = max(1, p["chunk_steps"] // ce)
         step = space.step
         present = reader.read()
@@ -476,33 +484,43 @@ class _Loop:
         t = 0.0
         sample_next = p["transient"]
         buf_arb = pb.Buffer()
+        kern.warm_up()
+        gone_buf = np.zeros(p["n_particles"], dtype=np.intp)
+        back_buf = np.zeros(p["n_particles"])
+        half_w, exit_y = hop.L / 2.0, -p["exit_depth"]
+        max_v2 = 0.0
         self.progress(0.0, f"hopper D={p['orifice_width']:g}, N={p['n_particles']}")
         k = 0
         while k < n_checks:
             k_end = min(n_checks, k + checks_per_chunk)
             while k < k_end:
-                for _ in range(ce):
-                    step(dt)
+                if self.time_steps:  # benchmarks only: CPU time inside space.step
+                    t_s = time.process_time()
+                    for _ in range(ce):
+                        step(dt)
+                    self.step_wall += time.process_time() - t_s
+                else:
+                    for _ in range(ce):
+                        step(dt)
                 k += 1
                 t = k * ce * dt
                 present = reader.read()
                 pos, vel = reader.pos, reader.vel
-                # invariants (vectorised): finite, inside the walls, max speed
-                v2 = (vel[present] ** 2).sum(axis=1)
-                vmax2 = float(v2.max()) if v2.size else 0.0
+                # one compiled pass: max speed, wall crossings since the last read-out, exits
+                vmax2, bad, n_gone = kern.scan(pos, vel, prev, present, half_w, hop.H, hop.r0, hop.ta,
+                                               exit_y, 0.05, gone_buf, back_buf, dt * ce)
                 if not math.isfinite(vmax2):
                     raise FloatingPointError(f"hopper: non-finite velocity at t = {t:.6g} (dt = {dt}); "
                                              "the solver blew up")
-                if vmax2 > self.max_speed ** 2:
-                    self.max_speed = math.sqrt(vmax2)
-                self.n_outside += hop.outside(pos, prev, present)
+                if vmax2 > max_v2:
+                    max_v2 = vmax2
+                self.n_outside += bad
                 if t >= sample_next - 1e-9:
-                    # contacts first: a teleport below would falsify their distances (pymunk
-                    # recomputes a contact's distance from the bodies' current positions)
-                    self.min_dist = min(self.min_dist, min_contact_distance(space, buf_arb))
-                gone = np.flatnonzero(present & (pos[:, 1] < -p["exit_depth"]))
-                if gone.size:
-                    self._exits(gone, t, dt * ce, pos, vel)
+                    dd, dw = hop.overlaps(contact_pairs(space, buf_arb))
+                    self.max_overlap = max(self.max_overlap, dd)
+                    self.max_wall_overlap = max(self.max_wall_overlap, dw)
+                if n_gone:
+                    self._exits(gone_buf[:n_gone].copy(), t - back_buf[:n_gone])
                 if self.rate_feed:
                     self.credit = min(self.credit + self.q_check, self.credit_cap)
                 if self.reservoir:
@@ -512,16 +530,15 @@ class _Loop:
                     self._sample(t, buf_arb)
                     sample_next = t + p["dt_s"]
                 prev[:] = pos
+            self.max_speed = math.sqrt(max_v2)
             self.progress(k / n_checks, f"t = {t:.1f}, exits = {self.n_exits}, clogs = {len(self.clogs)}")
         return self._result(t)
 
-    def _exits(self, gone: np.ndarray, t: float, dt_check: float, pos, vel) -> None:
-        p = self.p
-        vy = np.minimum(vel[gone, 1], -1e-12)
-        back = np.clip((-p["exit_depth"] - pos[gone, 1]) / vy, 0.0, dt_check)  # time since crossing
-        te = t - back
-        order = np.argsort(te, kind="stable")
-        gone, te = gone[order], te[order]
+    def _exits(self, gone: np.ndarray, te: np.ndarray) -> None:
+        """Record exits (slots ``gone`` crossed the exit depth at times ``te``) and re-feed them."""
+        if gone.size > 1:
+            order = np.argsort(te, kind="stable")
+            gone, te = gone[order], te[order]
         self.exit_t.extend(te.tolist())
         self.exit_pid.extend(self.pid[gone].tolist())
         self.sample_exited.extend(self.pid[gone].tolist())
@@ -568,7 +585,8 @@ class _Loop:
         m = min(len(slots), free.size)
         if m == 0:
             return 0
-        pick = self.rng.choice(free, size=m, replace=False)
+        # one exit per read-out is the common case; rng.choice without replacement costs ~15 us
+        pick = free[self.rng.integers(free.size, size=1)] if m == 1 else self.rng.choice(free, size=m, replace=False)
         v_in = -p["inject_speed"]
         for j in range(m):
             s = slots[j]
@@ -680,7 +698,9 @@ class _Loop:
             "balance": int(balance),
             "n_clogs": int(len(clogs)),
             "stopped_fraction": stopped / span if span > 0 else math.nan,
-            "max_penetration": max(0.0, -self.min_dist) if math.isfinite(self.min_dist) else 0.0,
+            "max_penetration": max(self.max_overlap, self.max_wall_overlap),
+            "max_overlap_disks": self.max_overlap,
+            "max_overlap_walls": self.max_wall_overlap,
             "max_speed": self.max_speed,
             "n_outside": self.n_outside,
             "steps": int(round(t_end / p["dt"])),

@@ -1,0 +1,119 @@
+"""Compiled (numba) per-read-out scans of the hopper loop: one pass over the disks instead of a
+dozen small numpy calls (each ~5 us, which at N = 500 would be comparable to the stepping)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["scan", "overlaps", "free_slots"]
+
+
+@njit(cache=True)
+def scan(pos, vel, prev, present, half_width, height, r0, tan_a, exit_y, tol, gone_out, back_out, dt_check):
+    """Invariants and exits of one read-out.
+
+    Returns (max squared speed over all rows, disks whose centre crossed a wall since ``prev``,
+    number of exits written to ``gone_out``, with the time since each crossed ``exit_y`` (linear in
+    the current velocity, clipped to [0, dt_check]) in ``back_out``). A wall crossing is: |x| beyond the side walls or y
+    above the lid; below a slanted hopper wall; or a centre that went below y = 0 with the
+    crossing point (linear between the read-outs) outside the orifice |x| <= r0.
+    Rows with ``present`` False (reservoir) keep finite stale values; they count for the speed only.
+    """
+    n = pos.shape[0]
+    vmax2 = 0.0
+    bad = 0
+    k = 0
+    for i in range(n):
+        v2 = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1]
+        if not (v2 <= vmax2):  # also catches NaN
+            vmax2 = v2
+        if not present[i]:
+            continue
+        x = pos[i, 0]
+        y = pos[i, 1]
+        ax = abs(x)
+        out = ax > half_width + tol or y > height + tol
+        if tan_a > 0.0 and y >= 0.0 and ax > r0 and y < (ax - r0) * tan_a - tol:
+            out = True
+        y0 = prev[i, 1]
+        if y0 >= 0.0 and y < 0.0:
+            xc = prev[i, 0] + (x - prev[i, 0]) * y0 / (y0 - y)
+            if abs(xc) > r0 + tol:
+                out = True
+        if out:
+            bad += 1
+        if y < exit_y:
+            gone_out[k] = i
+            vy = min(vel[i, 1], -1e-12)
+            back_out[k] = min(max((exit_y - y) / vy, 0.0), dt_check)
+            k += 1
+    return vmax2, bad, k
+
+
+@njit(cache=True)
+def overlaps(pos, present, radii, pair_slots, seg_a, seg_b, wall_radius):
+    """Largest disk-disk overlap over ``pair_slots`` (rows of two slots, -1 = not a disk) and the
+    largest disk-wall overlap over all present disks and segments, from positions."""
+    dd = 0.0
+    for j in range(pair_slots.shape[0]):
+        a = pair_slots[j, 0]
+        b = pair_slots[j, 1]
+        if a < 0 or b < 0 or not present[a] or not present[b]:
+            continue
+        d = math.hypot(pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1])
+        o = radii[a] + radii[b] - d
+        if o > dd:
+            dd = o
+    dw = 0.0
+    m = seg_a.shape[0]
+    for i in range(pos.shape[0]):
+        if not present[i]:
+            continue
+        for s in range(m):
+            ex = seg_b[s, 0] - seg_a[s, 0]
+            ey = seg_b[s, 1] - seg_a[s, 1]
+            u = ((pos[i, 0] - seg_a[s, 0]) * ex + (pos[i, 1] - seg_a[s, 1]) * ey) / (ex * ex + ey * ey)
+            u = min(1.0, max(0.0, u))
+            d = math.hypot(pos[i, 0] - seg_a[s, 0] - u * ex, pos[i, 1] - seg_a[s, 1] - u * ey)
+            o = radii[i] + wall_radius - d
+            if o > dw:
+                dw = o
+    return dd, dw
+
+
+@njit(cache=True)
+def free_slots(pos, present, x0, y0, pitch, n_rows, n_cols, reach, blocked):
+    """Mark in ``blocked`` (n_rows * n_cols, row-major) the injection slots of the regular grid
+    x0 + c pitch, y0 - r pitch that have a present disk centre closer than ``reach`` (< pitch, so
+    only the 2 x 2 slots around a disk can be hit)."""
+    blocked[:] = False
+    y_lo = y0 - (n_rows - 1) * pitch - reach
+    r2 = reach * reach
+    for i in range(pos.shape[0]):
+        if not present[i] or pos[i, 1] <= y_lo:
+            continue
+        x = pos[i, 0]
+        y = pos[i, 1]
+        c0 = int(math.floor((x - x0) / pitch))
+        q0 = int(math.floor((y0 - y) / pitch))
+        for c in range(c0, c0 + 2):
+            if c < 0 or c >= n_cols:
+                continue
+            for q in range(q0, q0 + 2):
+                if q < 0 or q >= n_rows:
+                    continue
+                dx = x - (x0 + c * pitch)
+                dy = y - (y0 - q * pitch)
+                if dx * dx + dy * dy < r2:
+                    blocked[q * n_cols + c] = True
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) both kernels with the loop's argument types."""
+    z2 = np.zeros((1, 2))
+    pres = np.ones(1, dtype=np.bool_)
+    scan(z2, z2, z2, pres, 1.0, 1.0, 0.5, 0.0, -1.0, 0.05, np.zeros(1, dtype=np.intp), np.zeros(1), 0.05)
+    free_slots(z2, pres, 0.0, 1.0, 1.15, 1, 1, 1.12, np.zeros(1, dtype=np.bool_))
+    overlaps(z2, pres, np.ones(1), np.zeros((0, 2), dtype=np.intp), np.zeros((1, 2)), np.ones((1, 2)), 0.05)
