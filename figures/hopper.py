@@ -128,33 +128,48 @@ def draw_clogging(hist: pd.DataFrame, means: pd.DataFrame, fits: dict, lapse_ccd
 
 
 def draw_accuracy(acc: pd.DataFrame, path: str | Path) -> Path:
-    """Relative error of W (and of <s> if present) against cost (wall time per simulated time unit
-    relative to the default), one series per solver knob; error bars 95 %."""
-    has_s = "s_rel_err" in acc.columns
-    fig, axes = plt.subplots(1, 2 if has_s else 1, figsize=(11.0 if has_s else 6.0, 4.3), constrained_layout=True,
-                             squeeze=False)
+    """Relative error of W (and of <s> if present) and the largest contact penetration against cost
+    (CPU time per simulated time unit relative to the default), one series per solver knob, each
+    through the default; error bars 95 %."""
+    has_s = "s_rel_err" in acc.columns and acc["s_rel_err"].notna().any()
+    has_p = "diag_max_penetration" in acc.columns
+    series = [("W_rel_err", "W_rel_err_se", "flow rate W")]
+    if has_s:
+        series.append(("s_rel_err", "s_rel_err_se", "mean avalanche size <s>"))
+    n = len(series) + has_p
+    fig, axes = plt.subplots(1, n, figsize=(5.3 * n, 4.3), constrained_layout=True, squeeze=False)
     knob = acc.setting.str.split("=").str[0]
-    series = [("W_rel_err", "W_rel_err_se", "flow rate W")] + ([("s_rel_err", "s_rel_err_se", "mean avalanche size <s>")]
-                                                               if has_s else [])
-    for ax, (col, secol, lab) in zip(axes[0], series):
-        for j, k in enumerate(["dt", "iterations", "collision_slop"]):
-            g = acc[knob == k]
-            if len(g):
-                ax.errorbar(g.cost_ratio, 100 * g[col], yerr=196 * g[secol], fmt="o-", color=f"C{j}", capsize=2,
-                            label=k)
-                for _, r in g.iterrows():
-                    ax.annotate(r.setting.split("=")[1], (r.cost_ratio, 100 * r[col]), textcoords="offset points",
-                                xytext=(3, 3), fontsize=7, color=f"C{j}")
+    dflt = acc[acc.setting == "default"]
+    knobs = [k for k in ("dt", "iterations", "collision_slop") if (knob == k).any()]
+
+    def per_knob(ax, ycol, yscale, yerr=None):
+        for j, k in enumerate(knobs):
+            g = pd.concat([acc[knob == k], dflt]).sort_values("cost_ratio")
+            err = None if yerr is None else 196 * g[yerr]
+            ax.errorbar(g.cost_ratio, yscale * g[ycol], yerr=err, fmt="o-", color=f"C{j}", capsize=2, label=k)
+            for _, r in acc[knob == k].iterrows():
+                ax.annotate(r.setting.split("=")[1], (r.cost_ratio, yscale * r[ycol]), textcoords="offset points",
+                            xytext=(3, 3), fontsize=7, color=f"C{j}")
         for name, m, c in (("default", "s", "k"), ("reference", "*", "C3")):
             g = acc[acc.setting == name]
-            ax.errorbar(g.cost_ratio, 100 * g[col], yerr=196 * g[secol], fmt=m, color=c, ms=8, capsize=2, label=name)
-        ax.axhline(0, color="k", lw=0.8)
+            err = None if yerr is None else 196 * g[yerr]
+            ax.errorbar(g.cost_ratio, yscale * g[ycol], yerr=err, fmt=m, color=c, ms=8, capsize=2, label=name)
         ax.set_xscale("log")
-        ax.set_xlabel("wall time per simulated time unit / default's")
-        ax.set_ylabel(f"relative error of {lab} vs reference (%)")
-        ax.set_title(f"{lab}: accuracy versus cost", fontsize=9)
-        ax.legend(fontsize=7)
+        ax.set_xlabel("CPU time per simulated time unit / default's")
         ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+
+    for ax, (col, secol, lab) in zip(axes[0], series):
+        per_knob(ax, col, 100.0, secol)
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_ylabel(f"relative error of {lab} vs reference (%)")
+        ax.set_title(f"{lab}: accuracy versus cost (95 % CI)", fontsize=9)
+    if has_p:
+        ax = axes[0][-1]
+        per_knob(ax, "diag_max_penetration", 1.0)
+        ax.set_yscale("log")
+        ax.set_ylabel("largest contact penetration (d)")
+        ax.set_title("solver overlap versus cost", fontsize=9)
     fig.savefig(path, dpi=150)
     plt.close(fig)
     return Path(path)

@@ -165,6 +165,7 @@ def test_reproduce_tiny_scale(tmp_path, monkeypatch):
     assert list(acc.setting) == ["reference", "default", "dt=0.02"]
     assert acc.W_rel_err.iloc[0] == 0.0
     assert "Granular hopper" in sec.title and "a = " in sec.markdown
+    assert sec.summary["part_wall_time_s"]["cpu_s"] > 0 and sec.summary["expected_full_cpu_hours"] > 0
 
 
 def test_reproduce_rejects_unknown_scale(tmp_path):
@@ -180,3 +181,16 @@ def test_bad_run_arguments_refused_before_any_run():
     with pytest.raises(HopperError, match="dt"):
         st.run_tasks(tasks, workers=1)
     assert tasks[0]["n_particles"] == st.n_for_fill(25.0, 10.0) == 268
+
+
+def test_noise_never_makes_a_setting_accurate():
+    acc = pd.DataFrame({"setting": ["reference", "default", "noisy", "biased"],
+                        "W_rel_err": [0.0, 0.01, 0.0, 0.08], "W_rel_err_se": [0.005, 0.005, 0.05, 0.005]})
+    ok = st.acceptable_settings(acc).tolist()
+    assert ok == [True, True, False, False]
+
+
+def test_scale_work_full_exceeds_quick():
+    q, f = st.scale_work(st.SCALES["quick"]), st.scale_work(st.SCALES["full"])
+    assert set(q) == {"flow", "clogging", "accuracy"}
+    assert all(f[k] > 5 * q[k] for k in q)

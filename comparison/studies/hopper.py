@@ -65,9 +65,9 @@ def _one_run(kwargs: dict) -> dict:
     """Worker: one :func:`discrete.hopper.run`, reduced to what the study needs (picklable)."""
     from discrete import hopper
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = hopper.run(**kwargs)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     params = dict(getattr(res, "params", {}) or {})
     diag = getattr(res, "diagnostics", {}) or {}
     if not isinstance(diag, dict):
@@ -76,7 +76,7 @@ def _one_run(kwargs: dict) -> dict:
             and not isinstance(v, bool)}
     return dict(exit_times=np.asarray(res.exit_times, float), clogs=pd.DataFrame(res.clogs).copy(),
                 params={k: v for k, v in params.items() if isinstance(v, (int, float, str, bool, type(None)))},
-                diagnostics=diag, wall_s=wall)
+                diagnostics=diag, wall_s=wall, cpu_s=cpu)
 
 
 def run_tasks(tasks: Sequence[dict], *, workers: int | None = None, progress: Progress | None = None,
@@ -84,7 +84,7 @@ def run_tasks(tasks: Sequence[dict], *, workers: int | None = None, progress: Pr
     """Run ``tasks`` (keyword dicts for :func:`discrete.hopper.run`) on ``workers`` processes.
 
     Returns the reduced results in task order (``exit_times``, ``clogs``, ``params``,
-    ``diagnostics``, ``wall_s``). ``workers=1`` runs in this process; ``runner`` replaces the
+    ``diagnostics``, ``wall_s``, ``cpu_s``: the run's CPU seconds, less sensitive to a shared machine's load). ``workers=1`` runs in this process; ``runner`` replaces the
     worker function (tests). Ctrl-C cancels the pending runs.
     """
     progress = progress or silent()
@@ -542,7 +542,8 @@ def accuracy_data(*, seed: int, reference: dict, default: dict, variations: dict
     (each run with the other knobs at the default). Columns: ``setting`` ('reference', 'default',
     'dt=...'), ``dt``, ``iterations``, ``collision_slop``, ``W``, ``W_se``, ``W_rel_err``,
     ``W_rel_err_se``, ``mean_size``, ``se_mean``, ``n_avalanches``, ``s_rel_err``, ``s_rel_err_se``,
-    ``wall_per_time`` (wall seconds per simulated time unit, flow runs), ``cost_ratio`` (to the default),
+    ``wall_per_time``, ``cpu_per_time`` (wall and CPU seconds per simulated time unit, flow runs),
+    ``cost_ratio`` (CPU time per time unit relative to the default),
     plus diagnostics averaged over the flow runs (``diag_*``).
     """
     settings = [("reference", dict(reference)), ("default", dict(default))]
@@ -577,7 +578,8 @@ def accuracy_data(*, seed: int, reference: dict, default: dict, variations: dict
         b = np.concatenate([block_rates(r["exit_times"], t_start=transient, t_end=kw["duration"]) for kw, r in fr])
         row = dict(setting=name, **{k: s[k] for k in KNOBS}, W=float(b.mean()),
                    W_se=block_se(b),
-                   wall_per_time=float(np.mean([r["wall_s"] / kw["duration"] for kw, r in fr])))
+                   wall_per_time=float(np.mean([r["wall_s"] / kw["duration"] for kw, r in fr])),
+                   cpu_per_time=float(np.mean([r.get("cpu_s", r["wall_s"]) / kw["duration"] for kw, r in fr])))
         diags = pd.DataFrame([r["diagnostics"] for _, r in fr])
         for k in diags.columns:
             row[f"diag_{k}"] = float(diags[k].max() if "max" in k else diags[k].mean())
@@ -604,8 +606,8 @@ def accuracy_data(*, seed: int, reference: dict, default: dict, variations: dict
         df["s_rel_err"] = df.mean_size / ref.mean_size - 1.0
         df["s_rel_err_se"] = np.sqrt((df.se_mean / ref.mean_size) ** 2
                                      + (df.mean_size * ref.se_mean / ref.mean_size ** 2) ** 2)
-    dflt = df.loc[df.setting == "default", "wall_per_time"].iloc[0]
-    df["cost_ratio"] = df.wall_per_time / dflt
+    dflt = df.loc[df.setting == "default", "cpu_per_time"].iloc[0]
+    df["cost_ratio"] = df.cpu_per_time / dflt
     return df
 
 
@@ -639,7 +641,7 @@ SCALES: dict[str, dict[str, Any]] = {
         n_resamples=199,
         acc_keys=dict(width=15.0, fill_height=16.0), acc_reference=QUICK_REFERENCE_SOLVER,
         acc_variations=dict(dt=[0.02, 0.005], iterations=[5, 20], collision_slop=[0.05, 0.0025]),
-        acc_D_flow=5.0, acc_D_clog=1.75, acc_replicates_flow=1, acc_replicates_clog=0,
+        acc_D_flow=5.0, acc_D_clog=1.75, acc_replicates_flow=2, acc_replicates_clog=0,
         acc_duration_flow=30.0, acc_duration_clog=200.0,
     ),
     "full": dict(
@@ -658,6 +660,26 @@ SCALES: dict[str, dict[str, Any]] = {
         acc_duration_flow=110.0, acc_duration_clog=1000.0,
     ),
 }
+
+
+def scale_work(cfg: dict) -> dict:
+    """Particle-steps (N x duration / dt summed over the runs) of each part of a scale, without running;
+    with the CPU time measured at one scale it estimates the others' (iterations not weighted)."""
+    def n_of(keys):
+        return n_for_fill(keys["width"], keys["fill_height"])
+    dt0 = DEFAULT_SOLVER["dt"]
+    flow = len(cfg["D_list"]) * cfg["replicates"] * cfg["duration"] * n_of(cfg["flow_keys"]) / dt0
+    flow += sum(cfg["silo_replicates"] * cfg["silo_duration"] * n_for_fill(L, H) / dt0
+                for L, H in [(L, cfg["silo_base_height"]) for L in cfg["widths"]]
+                + [(cfg["silo_base_width"], H) for H in cfg["heights"]])
+    nc = n_of(cfg["clog_keys"])
+    clog = (len(cfg["clog_D"]) * cfg["clog_replicates"] * cfg["clog_duration"]
+            + len(cfg["friction_D"]) * cfg["friction_replicates"] * cfg["friction_duration"]) * nc / dt0
+    dts = [cfg["acc_reference"]["dt"], dt0] + [v if k == "dt" else dt0 for k, vals in cfg["acc_variations"].items()
+                                               for v in vals]
+    acc = sum(cfg["acc_replicates_flow"] * cfg["acc_duration_flow"] * n_of(cfg["acc_keys"]) / d
+              + cfg["acc_replicates_clog"] * cfg["acc_duration_clog"] * nc / d for d in dts)
+    return {"flow": flow, "clogging": clog, "accuracy": acc}
 
 
 def _fmt_ci(ci) -> str:
@@ -707,7 +729,16 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     out.mkdir(parents=True, exist_ok=True)
     files: list[str] = []
     walls: dict[str, float] = {}
+    cpus: dict[str, float] = {}
     t_all = time.perf_counter()
+
+    def cpu_now() -> float:
+        # CPU seconds of this process and its joined worker processes: on a shared machine the wall
+        # time grows with the load, the CPU time much less
+        c = os.times()
+        return c.user + c.system + c.children_user + c.children_system
+
+    cpu0 = cpu_now()
 
     # 1. W(D) and the Beverloo fit ------------------------------------------------------------
     t0 = time.perf_counter()
@@ -727,6 +758,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
                                                             if k not in ("width", "fill_height")},
                           workers=workers, progress=progress.sub(0.3, 0.4))
     walls["flow"] = time.perf_counter() - t0
+    cpus["flow"] = cpu_now() - cpu0 - sum(cpus.values())
     fit_tab = pd.DataFrame([dict(fit="free a" if f.a_fixed is None else "a = 3/2", parameter=p,
                                  estimate=getattr(f, p), se=f.se.get(p, 0.0),
                                  ci_lo=f.ci[p][0] if f.ci and p in f.ci else math.nan,
@@ -753,6 +785,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
                                           transient=cfg["transient"], keys=cfg["clog_keys"], workers=workers,
                                           progress=progress.sub(0.65, 0.8), group=5)
     walls["clogging"] = time.perf_counter() - t0
+    cpus["clogging"] = cpu_now() - cpu0 - sum(cpus.values())
     sizes = pd.concat([sizes, fsizes], ignore_index=True)
     crun = pd.concat([crun, frun], ignore_index=True)
     lapses.update(flapses)
@@ -820,29 +853,33 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
                         transient=cfg["transient"], keys=cfg["acc_keys"], clog_keys=cfg["clog_keys"],
                         workers=workers, progress=progress.sub(0.8, 0.98))
     walls["accuracy"] = time.perf_counter() - t0
+    cpus["accuracy"] = cpu_now() - cpu0 - sum(cpus.values())
     acc.to_csv(out / "hopper_accuracy.csv", index=False)
     draw_accuracy(acc, out / "hopper_accuracy.png")
     files += ["hopper_accuracy.csv", "hopper_accuracy.png"]
     wall = time.perf_counter() - t_all
+    walls["cpu_s"] = cpu_now() - cpu0
     progress(1.0, "hopper study done")
 
+    walls.update({f"cpu_{k}_s": v for k, v in cpus.items()})
     md, summary = _markdown(cfg=cfg, scale=scale, seed=seed, wall=wall, walls=walls, wsum=wsum, fit=fit, fit32=fit32,
                             fit_tab=fit_tab, silo=silo, avt=avt, mean_fits=mean_fits, dstar=dstar, gof=gof, lrt=lrt,
                             lap=lap, crun=crun, acc=acc, mu=mu, runs=runs, tcl=tcl)
     return ReportSection(title="Granular hopper (pymunk)", markdown=md, key="hopper", summary=summary, files=files)
 
 
-#: Accuracy targets used for the recommendation: |W error| below W_TOL (or within 2 standard errors)
-#: and |<s> error| below S_TOL (or within 2 standard errors) relative to the fine reference.
-W_TOL = 0.02
-S_TOL = 0.15
+#: Accuracy targets of the recommendation, relative to the fine reference: a setting is *shown
+#: accurate* when |error| + 2 standard errors <= W_TOL for W (and <= S_TOL for <s> if measured),
+#: i.e. the data exclude errors larger than the target; noise alone never makes a setting pass.
+W_TOL = 0.05
+S_TOL = 0.25
 
 
 def acceptable_settings(acc: pd.DataFrame) -> pd.Series:
-    """Which rows of :func:`accuracy_data` meet :data:`W_TOL` / :data:`S_TOL` (see there)."""
-    ok = (acc.W_rel_err.abs() <= W_TOL) | (acc.W_rel_err.abs() <= 2 * acc.W_rel_err_se)
+    """Which rows of :func:`accuracy_data` are shown accurate (:data:`W_TOL`, :data:`S_TOL`)."""
+    ok = acc.W_rel_err.abs() + 2 * acc.W_rel_err_se <= W_TOL
     if "s_rel_err" in acc.columns:
-        ok &= (acc.s_rel_err.abs() <= S_TOL) | (acc.s_rel_err.abs() <= 2 * acc.s_rel_err_se)
+        ok &= (acc.s_rel_err.abs() + 2 * acc.s_rel_err_se <= S_TOL) | acc.s_rel_err.isna()
     return ok
 
 
@@ -874,11 +911,19 @@ def _markdown(*, cfg, scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo,
     L_sat = _saturation(sw, "width") if len(sw) > 1 else math.nan
     H_sat = _saturation(sh, "fill_height") if len(sh) > 1 else math.nan
     D_s = cfg["silo_D"]
-    silo_txt = (f"At D = {D_s:g}, W agrees (within 2 standard errors) with the widest silo's from L = {L_sat:g} d "
-                f"(L/D = {L_sat / D_s:.1f}; Mankoc et al.: L > 2.5 D) and with the deepest fill's from H = {H_sat:g} d "
-                f"(H/L = {H_sat / cfg['silo_base_width']:.2f}; Mankoc et al.: H > ~1.2 L, Janssen saturation, which "
-                f"needs wall friction; these walls are frictionless). Widths and heights are nominal scene values "
-                f"on the tested grid only, so the thresholds are resolved to that grid.")
+    def sat_txt(x_sat, d, col, what, unit_txt):
+        xs = sorted(d[col])
+        if not math.isfinite(x_sat) or x_sat >= xs[-1]:
+            lo, hi = d.sort_values(col).W.iloc[[0, -1]]
+            return (f"W does **not** saturate in {what} on the tested grid ({col} {xs[0]:g}...{xs[-1]:g} d: "
+                    f"W = {lo:.2f} ... {hi:.2f})")
+        return f"W agrees (within 2 standard errors) with the largest {what}'s from {col} = {x_sat:g} d ({unit_txt(x_sat)})"
+    silo_txt = (f"At D = {D_s:g}: " + sat_txt(L_sat, sw, "width", "width", lambda x: f"L/D = {x / D_s:.1f}")
+                + "; Mankoc et al.: L > 2.5 D. " + sat_txt(H_sat, sh, "fill_height", "fill height",
+                                                            lambda x: f"H/L = {x / cfg['silo_base_width']:.2f}")
+                + "; Mankoc et al.: H > ~1.2 L (Janssen screening by wall friction; these walls and disks are "
+                  "frictionless, so the pressure at the orifice keeps growing with the fill, as in a liquid). "
+                  "Widths and heights are nominal (N = 1.07 L H) and resolved only to the tested grid.")
     summary.update(silo_width_saturation=L_sat, fill_height_saturation=H_sat)
 
     # --- clogging verdicts
@@ -949,28 +994,51 @@ def _markdown(*, cfg, scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo,
                f"{cfg['acc_reference']['collision_slop']:g}), which costs {acc.cost_ratio.iloc[0]:.1f}x the default.")
     if "s_rel_err" in acc.columns and math.isfinite(dflt.get("s_rel_err", math.nan)):
         acc_txt += f" <s> error at D = {cfg['acc_D_clog']:g}: {100 * dflt.s_rel_err:+.1f} +- {196 * dflt.s_rel_err_se:.1f} %."
+    target = (f"|W error| + 2 SE <= {100 * W_TOL:g} %"
+              + (f" and |<s> error| + 2 SE <= {100 * S_TOL:g} %" if "s_rel_err" in acc.columns else ""))
+    resolution = float(2 * acc.W_rel_err_se.median())
     if rec is not None:
-        acc_txt += (f" The cheapest setting within the targets (|W error| <= {100 * W_TOL:g} % or within 2 SE"
-                    + (f", |<s> error| <= {100 * S_TOL:g} % or within 2 SE" if "s_rel_err" in acc.columns else "")
-                    + f") is **{rec.setting}** (dt = {rec['dt']:g}, iterations = {int(rec.iterations)}, slop = "
-                    f"{rec.collision_slop:g}) at {rec.cost_ratio:.2f}x the default's cost.")
+        acc_txt += (f" The cheapest setting shown accurate ({target}) is **{rec.setting}** (dt = {rec['dt']:g}, "
+                    f"iterations = {int(rec.iterations)}, slop = {rec.collision_slop:g}) at {rec.cost_ratio:.2f}x the "
+                    f"default's CPU time per simulated time unit.")
+        if rec.setting != "default" and bool(ok[acc.setting == "default"].iloc[0]):
+            acc_txt += " The default is shown accurate too."
         summary.update(recommended_setting=rec.setting, recommended_solver=dict(dt=float(rec["dt"]),
                        iterations=int(rec.iterations), collision_slop=float(rec.collision_slop)))
+    else:
+        acc_txt += (f" No setting is shown accurate ({target}): the statistical resolution at this scale is "
+                    f"about +-{100 * resolution:.1f} % (2 SE of W), so the table bounds the solver errors only at "
+                    f"that level; `--scale full` resolves them better.")
+        summary.update(recommended_setting=None)
     bad = acc[~ok].setting.tolist()
-    if bad:
-        acc_txt += " Outside the targets: " + ", ".join(bad) + "."
+    if bad and rec is not None:
+        acc_txt += " Not shown accurate: " + ", ".join(bad) + "."
+    pen = [c for c in acc.columns if c == "diag_max_penetration"]
+    if pen:
+        acc_txt += (" Largest contact penetration: " + ", ".join(f"{r.setting} {getattr(r, pen[0]):.3f} d"
+                                                           for r in acc.itertuples()) + ".")
     summary.update(default_W_rel_err=float(dflt.W_rel_err), default_W_rel_err_se=float(dflt.W_rel_err_se),
                    accuracy=acc[["setting", "W_rel_err", "W_rel_err_se", "cost_ratio"]].to_dict("records"))
 
+    other = "full" if scale != "full" else "quick"
+    est_txt = ""
+    if other in SCALES and all(f"cpu_{k}_s" in walls for k in ("flow", "clogging", "accuracy")):
+        w_here, w_other = scale_work(cfg), scale_work(SCALES[other])
+        est = sum(walls[f"cpu_{k}_s"] * w_other[k] / w_here[k] for k in w_here)
+        est_txt = (f"Expected cost of `--scale {other}`: about {est / 3600:.1f} CPU hours ({est / 7200:.1f} h on two "
+                   f"idle cores), scaled from this run's CPU time per particle-step of each part.")
+        summary[f"expected_{other}_cpu_hours"] = est / 3600
     show_acc = acc[[c for c in ("setting", "dt", "iterations", "collision_slop", "W", "W_rel_err", "W_rel_err_se",
-                                "mean_size", "s_rel_err", "s_rel_err_se", "wall_per_time", "cost_ratio", "acceptable")
+                                "mean_size", "s_rel_err", "s_rel_err_se", "cpu_per_time", "cost_ratio", "acceptable")
                     if c in acc.columns] + [c for c in acc.columns if c.startswith("diag_") and "penetration" in c]]
     md = f"""
 Flat-bottom silo of frictionless, slightly polydisperse disks (`discrete.hopper`, pymunk; units d = g = 1,
 time sqrt(d/g)); exits re-injected above the pile, so runs are stationary. Flow rates from block means of
 {BLOCK:g} time units after a {cfg['transient']:g}-unit transient; avalanches = exits between two lapses
-longer than the model's `t_clog` (censored ends dropped). Scale `{scale}`, seed {seed}, {wall:.0f} s
-(flow {walls['flow']:.0f} s, clogging {walls['clogging']:.0f} s, accuracy {walls['accuracy']:.0f} s).
+longer than the model's `t_clog` (censored ends dropped). Scale `{scale}`, seed {seed}, {wall:.0f} s wall
+(flow {walls['flow']:.0f} s, clogging {walls['clogging']:.0f} s, accuracy {walls['accuracy']:.0f} s;
+{walls['cpu_s']:.0f} CPU seconds in all processes, i.e. about {walls['cpu_s'] / 2:.0f} s on two idle cores).
+{est_txt}
 
 ![Beverloo](hopper_beverloo.png)
 
@@ -1015,8 +1083,8 @@ describes this protocol, while the flowing D shows the light tail of a continuou
 
 **What accuracy costs** (W at D = {cfg['acc_D_flow']:g}, {cfg['acc_replicates_flow']} x
 {cfg['acc_duration_flow'] - cfg['transient']:g} time units per setting{'' if not cfg['acc_replicates_clog'] else f"; <s> at D = {cfg['acc_D_clog']:g}, {cfg['acc_replicates_clog']} x {cfg['acc_duration_clog'] - cfg['transient']:g} time units"};
-one knob varied at a time from the default; wall time per simulated time unit, machine shared with other
-jobs, so cost ratios are noisy; `hopper_accuracy.csv`):
+one knob varied at a time from the default; cost = CPU seconds per simulated time unit (the machine was
+shared with other jobs, which inflates wall times more than CPU times); `hopper_accuracy.csv`):
 
 {markdown_table(show_acc)}
 {acc_txt}
