@@ -173,14 +173,6 @@ def _tan_alpha(f: float) -> float:
     return math.tan((1.0 - f) * math.pi / 2.0)
 
 
-def _wall_x(y: np.ndarray | float, width: float, f: float, r0: float):
-    """Half-width available at height y (centre line of the walls)."""
-    ta = _tan_alpha(f)
-    if ta <= 1e-12:
-        return np.full_like(np.asarray(y, float), width / 2.0)
-    return np.minimum(r0 + np.asarray(y, float) / ta, width / 2.0)
-
-
 def _lattice(width, f, r0, y_top, r_max, n_max) -> np.ndarray:
     """Offset-row lattice of centres inside the container below y_top (pitch 2 r_max + gap)."""
     pitch = 2.0 * r_max + 0.02
@@ -188,7 +180,7 @@ def _lattice(width, f, r0, y_top, r_max, n_max) -> np.ndarray:
     clear = r_max + WALL_RADIUS + 0.02
     ta = _tan_alpha(f)
     pts = []
-    y = clear + (0.0 if ta <= 1e-12 else 0.0)
+    y = clear
     row = 0
     count = 0
     while y <= y_top - clear and count < n_max:
@@ -390,16 +382,10 @@ class _Hopper:
 
         The reach (<= 1.12) is below the slot pitch (1.15), so a disk can block only the 2 x 2 slots
         around it: O(disks near the slots), not slots x disks."""
-        reach = 2.0 * self.p["r_max"] + FREE_GAP
+        reach = 2.0 * self.p["r_max"] + FREE_GAP  # <= 1.12 < SLOT_PITCH (polydispersity <= 0.1)
         nr, nc = self._slot_shape
         kern.free_slots(pos, present, self._slot_x0, self._slot_y0, SLOT_PITCH, nr, nc, reach, self._blocked)
         return np.flatnonzero(~self._blocked)
-
-    def outside(self, pos: np.ndarray, prev: np.ndarray, present: np.ndarray, tol: float = 0.05) -> int:
-        """Disks whose centre has crossed a wall since the previous read-out (tunnelling)."""
-        _, bad, _ = kern.scan(pos, np.zeros_like(pos), prev, present, self.L / 2, self.H, self.r0, self.ta,
-                              -np.inf, tol, np.zeros(pos.shape[0], dtype=np.intp), np.zeros(pos.shape[0]), 0.0)
-        return int(bad)
 
 
 def build(orifice_width: float, *, seed: int = 0, effects: Iterable[str] | None = None, **keys):

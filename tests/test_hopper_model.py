@@ -53,3 +53,42 @@ def test_same_seed_same_exit_times(flowing):
     assert np.array_equal(again.exit_times, flowing.exit_times)
     other = hp.run(orifice_width=4.0, duration=12.0, seed=4, **SMALL)
     assert not np.array_equal(other.exit_times[:50], flowing.exit_times[:50])
+
+
+def test_same_seed_same_exit_times_in_a_fresh_process():
+    # body ids are pointers and differ between processes; the slot map and pymunk's order must not
+    import subprocess
+    import sys
+    code = ("import numpy as np; from discrete import hopper as hp; "
+            "r = hp.run(orifice_width=4.0, duration=6.0, seed=3, record_shells=False, "
+            "n_particles=250, width=16.0, transient=2.0); print(repr(r.exit_times.tolist()))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    here = hp.run(orifice_width=4.0, duration=6.0, seed=3, record_shells=False, n_particles=250, width=16.0,
+                  transient=2.0)
+    assert eval(out.stdout) == here.exit_times.tolist()
+
+
+def test_wedge_hopper_shell_areas_and_walls():
+    # f = 0.5: walls from the orifice edges (+-r0, 0) at alpha = 45 deg. A circle of radius r about the
+    # orifice centre meets a wall at theta(r) = f pi/2 + asin(r0 sin(alpha) / r) from the vertical, so
+    # the shell area is the integral of 2 theta(r) r dr (-> f pi r dr, the paper's A(r), for r >> r0)
+    r0, f = 1.5, 0.5
+    r = hp.run(orifice_width=2 * r0, duration=8.0, seed=2, f=f, n_particles=200, width=20.0, transient=1.0,
+               n_shells=8)
+    d = r.diagnostics
+    assert d["n_outside"] == 0 and d["balance"] == 0 and d["n_exits"] > 0
+    sh = r.shells[r.shells["t"] == r.shells["t"].iloc[0]].set_index("shell")
+    alpha = (1 - f) * np.pi / 2
+    for k in (2, 4, 6):  # shells inside the wedge part (its walls reach y = 8.5 at x = +-10)
+        rr = np.linspace(sh.loc[k, "r"], sh.loc[k, "r"] + 1.0, 2001)
+        theta = f * np.pi / 2 + np.arcsin(r0 * np.sin(alpha) / rr)
+        exact = np.trapezoid(2 * theta * rr, rr)
+        assert sh.loc[k, "area"] == pytest.approx(exact, rel=0.02)
+
+
+def test_params_are_resolved():
+    p = hp.validate_params(6.0, 10.0, 0, None, {})
+    assert p["effects"] == sorted(hp.DEFAULT_EFFECTS)
+    assert p["height"] > 0 and p["dt_s"] == pytest.approx(0.25)
+    p = hp.validate_params(6.0, 10.0, 0, None, {"dt_s": 0.33})
+    assert p["dt_s"] == pytest.approx(0.35)  # a whole number of read-outs (0.05)

@@ -47,3 +47,22 @@ def test_bad_scene_refused(override, needle):
 
 def test_registered():
     assert "hopper" in models.MODELS and models.adapter("hopper") is adapter
+
+
+def test_clog_scene_runs_and_estimate_bounds_the_output(tmp_path):
+    cfg = load_scene("hopper_clog", ["hopper.duration=25", "hopper.n_particles=150", "hopper.width=12"])
+    run_scene(cfg, tmp_path / "c", seed=2)
+    summary = json.loads((tmp_path / "c" / "run.json").read_text())["summary"]
+    assert summary["balance"] == 0 and summary["n_outside"] == 0
+    clogs = pd.read_parquet(tmp_path / "c" / "clogs.parquet")
+    assert list(clogs.columns) == ["start", "duration", "attempts", "method", "removed"]
+    assert len(clogs) == summary["n_clogs"] >= 1
+    written = sum(p.stat().st_size for p in (tmp_path / "c").glob("*.parquet"))
+    assert written <= adapter.estimate_output_bytes(cfg)
+
+
+def test_effect_keys_need_their_effect():
+    cfg = load_scene("hopper", ["effects=['friction', 'reinjection']", "hopper.friction=0.3"])
+    assert cfg["hopper"]["friction"] == 0.3
+    with pytest.raises(SceneError, match="hopper.friction: applies only with the effect 'friction'"):
+        load_scene("hopper", ["hopper.friction=0.3"])
