@@ -1,0 +1,244 @@
+"""Cross-validation: the shell model run with the fitted p(rho, r) against the discrete record.
+
+The shell model (``continuum.shell_model``, eqs. ``min``, ``eleven``) is run in shell units with
+the fitted beta, gamma, epsilon, the same geometry (r0/Delta r, f, the recorded number of
+shells) and the same feeding (a draining crowd: the measured initial shell occupancies and no
+inflow; a fed hopper: inflow Q_in Delta t), one step = Delta t. The discrete record is put on the
+same clock: its exits binned into steps of Delta t give an outflow series like the shell model's.
+
+Compared (each with an effect size and an interval, never a bare p-value):
+
+- avalanche sizes (maximal runs of steps with outflow > 0, censored first/last dropped) with
+  :func:`comparison.stats.two_sample`: ratio of means model/discrete and its bootstrap interval;
+- the outflow's std/mean and the stopped fraction (Fig. 2b/c): model minus discrete with a
+  bootstrap interval over the discrete record's time blocks (model runs are long, their error
+  is included by resampling the model replicates);
+- the mean outflow per step;
+- p itself: observed moved/n in density x radius bins (Wilson intervals) against the fitted P.
+
+Verdict words: ``"consistent"`` when the 95 % interval of the difference (or of log of the ratio)
+contains 0 *and* lies within the equivalence margin (ratio in [0.8, 1.25], difference in
+[-0.1, 0.1]); ``"differs"`` when it excludes 0; ``"inconclusive"`` otherwise (too few data to
+tell: "not significant" is not "agrees").
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from comparison.calibrate.fit import PFit, _gap_factor, p_model
+
+__all__ = ["predicted_P", "binned_p", "outflow_steps", "flowing_runs", "compare_outflows", "verdict_ratio",
+           "verdict_difference", "shell_with_fit", "RATIO_MARGIN", "DIFF_MARGIN", "Comparison"]
+
+RATIO_MARGIN = (0.8, 1.25)
+DIFF_MARGIN = 0.1
+
+
+def predicted_P(transitions: pd.DataFrame, fit: PFit) -> np.ndarray:
+    """Per row, the fitted probability of a move under the fit's observation model."""
+    p = fit.p(transitions["density"].to_numpy(float), transitions["r"].to_numpy(float))
+    if fit.observation == "gap":
+        p = p * _gap_factor(transitions, transitions["n"].to_numpy(float), fit.rho_max)
+    return p
+
+
+def binned_p(transitions: pd.DataFrame, fit: PFit, *, n_density_bins: int = 10, n_r_bands: int = 3) -> pd.DataFrame:
+    """Observed moved/n against the fitted P in bins of density/rho_max and radius bands.
+
+    Columns: ``r_band`` (label), ``fill_lo``, ``fill_hi``, ``fill`` (n-weighted mean density/rho_max),
+    ``n``, ``moved``, ``p_obs``, ``p_lo``, ``p_hi`` (Wilson 95 %), ``p_fit`` (n-weighted mean fitted P),
+    ``z`` ((moved - sum n P)/sqrt(sum n P (1-P)); binomial scale, no dispersion correction).
+    """
+    tr = transitions[(transitions["shell"] >= 1) & (transitions["n"] >= 1)]
+    fill = np.minimum(tr["density"].to_numpy(float) / fit.rho_max, 1.0)
+    P = predicted_P(tr, fit)
+    r = tr["r"].to_numpy(float)
+    edges_r = np.unique(np.quantile(r, np.linspace(0, 1, n_r_bands + 1)))
+    band = np.clip(np.searchsorted(edges_r, r, side="right") - 1, 0, max(edges_r.size - 2, 0))
+    fb = np.minimum((fill * n_density_bins).astype(int), n_density_bins - 1)
+    n = tr["n"].to_numpy(float)
+    k = tr["moved"].to_numpy(float)
+    df = pd.DataFrame({"band": band, "fb": fb, "n": n, "moved": k, "nf": n * fill, "nP": n * P,
+                       "nPQ": n * P * (1 - P)})
+    g = df.groupby(["band", "fb"]).sum().reset_index()
+    z = stats.norm.ppf(0.975)
+    ph = g["moved"] / g["n"]
+    den = 1 + z * z / g["n"]
+    centre = (ph + z * z / (2 * g["n"])) / den
+    half = z * np.sqrt(ph * (1 - ph) / g["n"] + z * z / (4 * g["n"] ** 2)) / den
+    labels = [f"{edges_r[b] / fit.dr:.3g}-{edges_r[min(b + 1, edges_r.size - 1)] / fit.dr:.3g}" for b in g["band"]]
+    return pd.DataFrame({
+        "r_band": labels, "fill_lo": g["fb"] / n_density_bins, "fill_hi": (g["fb"] + 1) / n_density_bins,
+        "fill": g["nf"] / g["n"], "n": g["n"].astype(int), "moved": g["moved"].astype(int), "p_obs": ph,
+        "p_lo": centre - half, "p_hi": centre + half, "p_fit": g["nP"] / g["n"],
+        "z": (g["moved"] - g["nP"]) / np.sqrt(np.maximum(g["nPQ"], 1e-300)),
+    })
+
+
+def outflow_steps(exit_times: np.ndarray, *, dt: float, t_start: float, t_end: float) -> np.ndarray:
+    """Exits per step of length ``dt`` over [t_start, t_end) (the discrete record on the shell clock)."""
+    if not dt > 0 or not t_end > t_start:
+        raise ValueError(f"outflow_steps: need dt > 0 and t_end > t_start, got dt={dt}, [{t_start}, {t_end})")
+    nsteps = max(1, int(math.floor((t_end - t_start) / dt)))
+    t = np.asarray(exit_times, float)
+    t = t[(t >= t_start) & (t < t_start + nsteps * dt)]
+    return np.bincount(((t - t_start) / dt).astype(np.int64), minlength=nsteps).astype(float)[:nsteps]
+
+
+def flowing_runs(outflow: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """Sizes of the maximal runs of steps with outflow > threshold, censored ends dropped."""
+    from continuum.shell_model import flowing_runs as fr
+
+    return fr(np.asarray(outflow, float), threshold)
+
+
+def verdict_ratio(lo: float, hi: float) -> str:
+    """Verdict for a ratio interval (see module docstring)."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "inconclusive"
+    if hi < 1.0 or lo > 1.0:
+        return "differs"
+    if RATIO_MARGIN[0] <= lo and hi <= RATIO_MARGIN[1]:
+        return "consistent"
+    return "inconclusive"
+
+
+def verdict_difference(lo: float, hi: float, margin: float = DIFF_MARGIN) -> str:
+    """Verdict for a difference interval (see module docstring)."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "inconclusive"
+    if hi < 0.0 or lo > 0.0:
+        return "differs"
+    if -margin <= lo and hi <= margin:
+        return "consistent"
+    return "inconclusive"
+
+
+@dataclass
+class Comparison:
+    """Outcome of :func:`compare_outflows`: ``table`` (one row per quantity, columns ``quantity,
+    discrete, model, effect, effect_lo, effect_hi, effect_kind, verdict, n_discrete, n_model``)
+    and the avalanche sizes of both sides."""
+
+    table: pd.DataFrame
+    sizes_discrete: np.ndarray
+    sizes_model: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+
+def _stat_rows(series: Sequence[np.ndarray]):
+    out = []
+    for x in series:
+        x = np.asarray(x, float)
+        m = x.mean() if x.size else math.nan
+        out.append((m, x.std() / m if m > 0 else math.nan, float(np.mean(x <= 0.5)) if x.size else math.nan))
+    return np.array(out)
+
+
+def _blocks(x: np.ndarray, n_blocks: int) -> list[np.ndarray]:
+    n_blocks = max(1, min(n_blocks, x.size // 5 or 1))
+    return [b for b in np.array_split(x, n_blocks) if b.size]
+
+
+def compare_outflows(discrete: Sequence[np.ndarray], model: Sequence[np.ndarray], *, seed=None,
+                     n_resamples: int = 999, n_blocks: int = 10) -> Comparison:
+    """Compare outflow series (exits per step) of the discrete record and of shell-model runs.
+
+    ``discrete`` and ``model`` are lists of series (one per run). Intervals: two_sample's bootstrap
+    for the avalanche-mean ratio; for std/mean, stopped fraction and mean outflow a bootstrap that
+    resamples blocks (``n_blocks`` contiguous blocks per discrete run; whole model runs).
+    """
+    from comparison.stats import two_sample
+
+    rng = np.random.default_rng(seed)
+    d_sizes = np.concatenate([flowing_runs(x) for x in discrete]) if discrete else np.zeros(0)
+    m_sizes = np.concatenate([flowing_runs(x) for x in model]) if model else np.zeros(0)
+    rows = []
+    # avalanche sizes
+    if d_sizes.size >= 2 and m_sizes.size >= 2:
+        ts = two_sample(np.round(m_sizes).astype(int), np.round(d_sizes).astype(int), seed=rng.integers(2**32),
+                        n_resamples=n_resamples, s_min=1)
+        lo, hi = ts.ratio_ci
+        rows.append({"quantity": "avalanche mean size", "discrete": ts.mean_b, "model": ts.mean_a,
+                     "effect": ts.ratio, "effect_lo": lo, "effect_hi": hi, "effect_kind": "ratio model/discrete",
+                     "verdict": verdict_ratio(lo, hi), "p_value": ts.p_value,
+                     "n_discrete": int(d_sizes.size), "n_model": int(m_sizes.size)})
+    else:
+        rows.append({"quantity": "avalanche mean size", "discrete": float(d_sizes.mean()) if d_sizes.size else math.nan,
+                     "model": float(m_sizes.mean()) if m_sizes.size else math.nan, "effect": math.nan,
+                     "effect_lo": math.nan, "effect_hi": math.nan, "effect_kind": "ratio model/discrete",
+                     "verdict": "inconclusive", "p_value": math.nan,
+                     "n_discrete": int(d_sizes.size), "n_model": int(m_sizes.size)})
+    # std/mean, stopped fraction, mean outflow: pooled over runs; block bootstrap
+    d_blocks = [b for x in discrete for b in _blocks(np.asarray(x, float), n_blocks)]
+    m_runs = [np.asarray(x, float) for x in model]
+
+    def pooled(parts):
+        x = np.concatenate(parts)
+        m = x.mean()
+        return np.array([m, x.std() / m if m > 0 else math.nan, np.mean(x <= 0.5)])
+
+    d_hat, m_hat = pooled(d_blocks), pooled(m_runs)
+    boots = []
+    for _ in range(n_resamples):
+        db = [d_blocks[i] for i in rng.integers(0, len(d_blocks), len(d_blocks))]
+        mb = [m_runs[i] for i in rng.integers(0, len(m_runs), len(m_runs))]
+        boots.append(pooled(mb) - pooled(db))
+    boots = np.array(boots)
+    names = ("mean outflow per step", "outflow std/mean", "stopped fraction")
+    for j, name in enumerate(names):
+        diff = m_hat[j] - d_hat[j]
+        b = boots[:, j][np.isfinite(boots[:, j])]
+        lo, hi = (np.quantile(b, [0.025, 0.975]) if b.size > 10 else (math.nan, math.nan))
+        if j == 0:
+            # mean outflow: relative difference, margin 10 % of the discrete mean
+            scale = d_hat[0] if d_hat[0] > 0 else math.nan
+            kind, margin = "relative difference (model - discrete)/discrete", DIFF_MARGIN
+            diff, lo, hi = diff / scale, lo / scale, hi / scale
+        elif j == 1:
+            kind, margin = "difference model - discrete", DIFF_MARGIN
+        else:
+            kind, margin = "difference model - discrete", 0.05
+        rows.append({"quantity": name, "discrete": d_hat[j], "model": m_hat[j], "effect": diff,
+                     "effect_lo": float(lo), "effect_hi": float(hi), "effect_kind": kind,
+                     "verdict": verdict_difference(float(lo), float(hi), margin), "p_value": math.nan,
+                     "n_discrete": int(sum(x.size for x in discrete)), "n_model": int(sum(x.size for x in model))})
+    return Comparison(table=pd.DataFrame(rows), sizes_discrete=d_sizes, sizes_model=m_sizes)
+
+
+def shell_with_fit(fit: PFit, *, r0_over_dr: float, n_shells: int, steps: int, members: int, seed: int,
+                   f: float = 1.0, q_in: float = 0.0, initial_occupancy: np.ndarray | None = None,
+                   burn_in: int = 0, variant: str = "particles", record_occupancy: bool = False):
+    """Shell-model runs with the fitted p (MLE values; unidentified ones at their MLE too, flagged by
+    the caller). ``q_in`` = 0 means no inflow (a draining crowd from ``initial_occupancy``).
+    Returns the list of :class:`continuum.shell_model.ShellRun`. ``initial_occupancy`` is clipped to
+    the cells' capacities (the fraction clipped is in ``runs[0].params['clipped']``)."""
+    from continuum import shell_model as sm
+
+    geo = sm.shell_geometry(r0_over_dr, n_shells, f)
+    cap = geo["capacity"].to_numpy().astype(float) if variant == "particles" else geo["area"].to_numpy()
+    x0 = None
+    clipped = 0.0
+    if initial_occupancy is not None:
+        raw = np.asarray(initial_occupancy, float)
+        x0 = np.minimum(np.round(raw) if variant == "particles" else raw, cap)
+        clipped = float((raw.sum() - x0.sum()) / max(raw.sum(), 1.0))
+    mle = fit.mle
+    runs = []
+    for i in range(members):
+        ss = np.random.SeedSequence(seed, spawn_key=(i,))
+        kw = dict(r0_over_dr=r0_over_dr, steps=steps, seed=ss, variant=variant, beta=min(mle["beta"], 100.0),
+                  gamma=min(mle["gamma"], 1e6), epsilon=min(mle["epsilon"], 1e6), q_in=max(q_in, 0.0),
+                  n_shells=n_shells, burn_in=burn_in, f=f, inflow=q_in > 0, record_occupancy=record_occupancy)
+        if x0 is not None:
+            kw["initial_occupancy"] = x0
+        res = sm.run(**kw)
+        res.params["clipped"] = clipped
+        runs.append(res)
+    return runs

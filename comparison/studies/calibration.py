@@ -1,0 +1,298 @@
+"""Study: calibration of p(rho, r) and cross-validation of the shell model (issue 10).
+
+Parts (each a table + figure next to it, CSV for every number):
+
+1. Round trip on the shell model's own binomial draws (known beta, gamma, epsilon).
+2. A real experiment (Wuppertal 2018, 0.5 m bottleneck): units measured from the trajectories,
+   p fitted through ``discrete.extraction``, the shell model with the fit against the exits.
+3. The hopper (pymunk silo) at D = 6 d and a smaller orifice; regimes next to the shell model with
+   the fitted p: does the hopper clog where 1/gamma-hat says?
+4. The social-force crowd (a draining room), positions through the same extraction.
+5. Accuracy versus cost: 95 % interval widths against simulated time (prefixes of the records).
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from comparison.calibrate import PARAMS, fit_p
+from comparison.calibrate.crossval import binned_p
+from comparison.pipeline.progress import Progress
+from comparison.pipeline.report import ReportSection, markdown_table
+
+__all__ = ["reproduce", "SCALES", "round_trip", "widths_vs_time"]
+
+SCALES = {
+    "quick": dict(rt_steps=2000, rt_members=2, exp_members=50, n_boot=50, hop_duration=60.0, hop_n=600,
+                  hop_width=30.0, hop_small=3.0, crowd_n=100, crowd_room=10.0, shell_members=5),
+    "full": dict(rt_steps=8000, rt_members=10, exp_members=400, n_boot=400, hop_duration=300.0, hop_n=1200,
+                 hop_width=40.0, hop_small=3.0, crowd_n=200, crowd_room=15.0, shell_members=20),
+}
+TRUE = {"beta": 3.0, "gamma": 0.4, "epsilon": 0.01}
+
+
+def round_trip(*, steps: int, members: int, seed: int) -> tuple[pd.DataFrame, object, pd.DataFrame]:
+    """Fit the shell model's own transitions (r0 = 3 dr, 12 shells, jammed start): one row per
+    member and parameter with the estimate, interval and whether it covers the truth."""
+    from continuum import shell_model as sm
+
+    rows, last, tr_last = [], None, None
+    for i in range(members):
+        res = sm.run(r0_over_dr=3.0, steps=steps, seed=np.random.SeedSequence(seed, spawn_key=(i,)),
+                     record_transitions=True, n_shells=12, initial="jammed", burn_in=100)
+        tr = res.transitions_frame()
+        f = fit_p(tr, dr=1.0, rho_max=1.0)
+        for k in PARAMS:
+            lo, hi = f.ci[k] if f.ci[k] is not None else (None, None)
+            rows.append({"member": i, "parameter": k, "true": TRUE[k], "mle": f.mle[k], "lo": lo, "hi": hi,
+                         "identified": f.identified[k],
+                         "covers": (lo is None or lo <= TRUE[k]) and (hi is None or TRUE[k] <= hi),
+                         "dispersion": f.dispersion, "n_obs": f.n_obs})
+        last, tr_last = f, tr
+    return pd.DataFrame(rows), last, tr_last
+
+
+def widths_vs_time(source: str, transitions: pd.DataFrame, *, dr: float, rho_max: float, fractions,
+                   wall_per_time: float, observation: str = "gap") -> pd.DataFrame:
+    """Relative 95 % profile-interval widths when fitting only the first fraction of the record."""
+    t = transitions["t"].to_numpy()
+    t0, t1 = t.min(), t.max()
+    rows = []
+    for fr in fractions:
+        cut = t0 + fr * (t1 - t0)
+        sub = transitions[t <= cut]
+        T = float(cut - t0)
+        try:
+            f = fit_p(sub, dr=dr, rho_max=rho_max, observation=observation)
+        except ValueError:
+            continue
+        for k in PARAMS:
+            c = f.ci[k]
+            w = (c[1] - c[0]) / f.mle[k] if (c is not None and None not in c and f.mle[k] > 0) else math.nan
+            rows.append({"source": source, "T": T, "wall_s": T * wall_per_time, "parameter": k, "mle": f.mle[k],
+                         "rel_width": w, "identified": f.identified[k], "n_obs": f.n_obs})
+    return pd.DataFrame(rows)
+
+
+def _slope(df: pd.DataFrame) -> dict:
+    out = {}
+    for (src, k), g in df.dropna(subset=["rel_width"]).groupby(["source", "parameter"]):
+        if len(g) >= 3:
+            out[f"{src}:{k}"] = float(np.polyfit(np.log(g["T"]), np.log(g["rel_width"]), 1)[0])
+    return out
+
+
+def _comp_md(cal) -> str:
+    t = cal.comparison.table[["quantity", "discrete", "model", "effect", "effect_lo", "effect_hi", "effect_kind",
+                              "verdict"]]
+    return markdown_table(t)
+
+
+def _fit_md(cal) -> str:
+    rows = [{"parameter": k, "estimate": cal.fit.describe(k),
+             "bootstrap 95 %": ("-" if cal.fit.ci_bootstrap[k] is None else
+                                f"[{cal.fit.ci_bootstrap[k][0]:.3g}, {cal.fit.ci_bootstrap[k][1]:.3g}]")}
+            for k in PARAMS]
+    return markdown_table(pd.DataFrame(rows))
+
+
+def _write_cal(out: Path, tag: str, cal, files: list[str]) -> None:
+    from comparison.pipeline.store import write_json
+    from figures.calibration import draw_crossval, draw_p_check
+
+    cal.binned.to_csv(out / f"calibration_{tag}_p.csv", index=False)
+    cal.comparison.table.to_csv(out / f"calibration_{tag}_crossval.csv", index=False)
+    if not cal.sensitivity.empty:
+        cal.sensitivity.to_csv(out / f"calibration_{tag}_sensitivity.csv", index=False)
+        files.append(f"calibration_{tag}_sensitivity.csv")
+    write_json(out / f"calibration_{tag}.json", cal.to_json())
+    draw_p_check(cal.binned, out / f"calibration_{tag}_p.png", title=f"{cal.source}: moved/n vs fitted P")
+    draw_crossval({"discrete": cal.comparison.sizes_discrete, "shell model (fitted p)": cal.comparison.sizes_model},
+                  out / f"calibration_{tag}_avalanches.png", title=f"{cal.source}: avalanche sizes")
+    files += [f"calibration_{tag}_p.csv", f"calibration_{tag}_crossval.csv", f"calibration_{tag}.json",
+              f"calibration_{tag}_p.png", f"calibration_{tag}_avalanches.png"]
+
+
+def _hopper_record(D: float, cfg: dict, seed: int) -> dict:
+    from discrete import hopper
+
+    t0 = time.perf_counter()
+    res = hopper.run(orifice_width=D, duration=cfg["hop_duration"], seed=seed, n_particles=cfg["hop_n"],
+                     width=cfg["hop_width"])
+    return {"params": res.params, "events": res.events, "shells": res.shells, "transitions": res.transitions,
+            "flow_rate": res.diagnostics["flow_rate"], "clogs": res.clogs, "diagnostics": res.diagnostics,
+            "wall_s": time.perf_counter() - t0}
+
+
+def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> ReportSection:
+    """Report section: fit of p(rho, r), round trip, cross-validation (experiment, hopper, crowd), cost."""
+    from comparison.calibrate.pipeline import calibrate_experiment, calibrate_hopper, calibrate_positions
+    from figures.calibration import draw_accuracy_cost, draw_p_check
+
+    cfg = SCALES[scale]
+    out = Path(out_dir)
+    files: list[str] = []
+    summary: dict = {}
+    ss = np.random.SeedSequence(seed)
+    s_rt, s_exp, s_hop, s_crowd = (int(s.generate_state(1)[0]) for s in ss.spawn(4))
+    md = []
+
+    # 1. round trip ---------------------------------------------------------------------------
+    progress(0.0, "calibration: round trip on the shell model")
+    rt, f_rt, tr_rt = round_trip(steps=cfg["rt_steps"], members=cfg["rt_members"], seed=s_rt)
+    rt.to_csv(out / "calibration_roundtrip.csv", index=False)
+    b_rt = binned_p(tr_rt, f_rt)
+    b_rt.to_csv(out / "calibration_roundtrip_p.csv", index=False)
+    draw_p_check(b_rt, out / "calibration_roundtrip_p.png", title="shell model (beta=3, gamma=0.4, eps=0.01): fit")
+    files += ["calibration_roundtrip.csv", "calibration_roundtrip_p.csv", "calibration_roundtrip_p.png"]
+    cov = rt.groupby("parameter")["covers"].mean().to_dict()
+    summary["round_trip"] = {"coverage": cov, "members": cfg["rt_members"],
+                             "identified": rt.groupby("parameter")["identified"].mean().to_dict(),
+                             "dispersion_mean": float(rt["dispersion"].mean())}
+    md.append(
+        "**Round trip.** The shell model (r0 = 3 dr, 12 shells, jammed start, "
+        f"{cfg['rt_steps']} steps) records its binomial draws (`record_transitions=True`); `fit_p` "
+        "(binomial ML, direct observation model) recovers the parameters it was run with. Per member, "
+        "estimate and 95 % profile interval:\n\n"
+        + markdown_table(rt[["member", "parameter", "true", "mle", "lo", "hi", "identified", "covers", "dispersion"]])
+        + "\nThe slow test `tests/test_calibrate_coverage.py` measures the intervals' coverage over many "
+        "replicates (see docs/calibration.md for the numbers).\n\n![p check](calibration_roundtrip_p.png)\n")
+
+    # 2. real experiment ----------------------------------------------------------------------
+    progress(0.15, "calibration: real experiment")
+    name = "wuppertal2018_040_c_56_h-"
+    cal_e = calibrate_experiment(name, seed=s_exp, members=cfg["exp_members"], n_bootstrap=cfg["n_boot"])
+    _write_cal(out, "experiment", cal_e, files)
+    summary["experiment"] = _summ(cal_e)
+    md.append(
+        f"**Real experiment ({name}).** Units measured from the trajectories: body size dr = "
+        f"{cal_e.units.dr:.3g} m (median nearest-neighbour distance near the exit, densest frames), "
+        f"free exit speed v0 = {cal_e.units.v_free:.3g} m/s, dt = dr/v0 = {cal_e.units.dt:.3g} s, rho_max = "
+        f"{cal_e.units.rho_max:.3g} /m^2 (95th percentile of shell densities). Gap observation model "
+        f"(P = p q_inner m). Over-dispersion chi2/df = {cal_e.fit.dispersion:.2f}.\n\n" + _fit_md(cal_e)
+        + "\nCross-validation, shell model with the fitted p draining the measured initial occupancies "
+        f"({cal_e.shell['members']} runs):\n\n" + _comp_md(cal_e)
+        + "\nSensitivity of the fit to the units (+-20 %):\n\n" + markdown_table(cal_e.sensitivity)
+        + "\nCaveats: " + "; ".join(cal_e.caveats) + ".\n\n"
+        "![p check](calibration_experiment_p.png) ![avalanches](calibration_experiment_avalanches.png)\n")
+
+    # 3. hopper -------------------------------------------------------------------------------
+    progress(0.35, "calibration: hopper")
+    hop_md, hop_summary, widths = _hopper_part(out, cfg, s_hop, files, progress)
+    md.append(hop_md)
+    summary["hopper"] = hop_summary
+
+    # 4. crowd --------------------------------------------------------------------------------
+    progress(0.7, "calibration: crowd")
+    crowd_md, crowd_summary, w_crowd = _crowd_part(out, cfg, s_crowd, files)
+    md.append(crowd_md)
+    summary["crowd"] = crowd_summary
+
+    # 5. accuracy vs cost ---------------------------------------------------------------------
+    progress(0.9, "calibration: accuracy vs cost")
+    w = pd.concat([x for x in (widths, w_crowd) if x is not None and not x.empty], ignore_index=True) \
+        if (widths is not None or w_crowd is not None) else pd.DataFrame()
+    if not w.empty:
+        w.to_csv(out / "calibration_cost.csv", index=False)
+        draw_accuracy_cost(w, out / "calibration_cost.png", title="interval width vs simulated time")
+        files += ["calibration_cost.csv", "calibration_cost.png"]
+        slopes = _slope(w)
+        summary["cost_slopes"] = slopes
+        md.append("**Accuracy versus cost.** Relative 95 % profile-interval widths when fitting the first part "
+                  "of each record (wall time = that fraction of the run's wall time):\n\n"
+                  + markdown_table(w[["source", "T", "wall_s", "parameter", "mle", "rel_width", "identified"]])
+                  + "\nLog-log slopes of width against T (the sqrt(T) law is -0.5): "
+                  + ", ".join(f"{k} {v:.2f}" for k, v in slopes.items()) + ".\n\n![cost](calibration_cost.png)\n")
+    progress(1.0, "calibration done")
+    return ReportSection(title="Calibration of p(rho, r) and cross-validation of the shell model",
+                         markdown="\n".join(md), key="calibration", summary=summary, files=files)
+
+
+def _summ(cal) -> dict:
+    return {"units": cal.units.to_dict(), "parameters": {k: cal.fit.describe(k) for k in PARAMS},
+            "mle": cal.fit.mle, "identified": cal.fit.identified, "dispersion": cal.fit.dispersion,
+            "verdicts": {r["quantity"]: r["verdict"] for r in cal.comparison.table.to_dict("records")}}
+
+
+def _hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
+    from comparison.calibrate.pipeline import calibrate_hopper
+
+    try:
+        rec = _hopper_record(6.0, cfg, seed)
+    except ImportError as exc:  # pragma: no cover - the discrete model is optional at import time
+        return f"**Hopper.** not available ({exc}).\n", {"available": False}, None
+    cal = calibrate_hopper([rec], seed=seed, members=cfg["shell_members"], n_bootstrap=cfg["n_boot"])
+    _write_cal(out, "hopper", cal, files)
+    progress(0.5, "calibration: hopper, small orifice")
+    # regimes: a smaller orifice, and the shell model with the fitted p at both r0/dr
+    small = _hopper_record(cfg["hop_small"], cfg, seed + 1)
+    from comparison.calibrate.crossval import shell_with_fit
+
+    rows = []
+    for D, r in ((6.0, rec), (cfg["hop_small"], small)):
+        t_obs = float(r["params"]["duration"] - r["params"]["transient"])
+        runs = shell_with_fit(cal.fit, r0_over_dr=D / 2, n_shells=int(r["params"]["n_shells"]), steps=2000,
+                              members=cfg["shell_members"], seed=seed, f=1.0,
+                              q_in=cal.extra["flow_rate"] * cal.units.dt, burn_in=2000)
+        rows.append({"D_over_dr": D, "hopper_flow_rate": r["flow_rate"], "hopper_clogs": int(len(r["clogs"])),
+                     "hopper_stopped_fraction": r["diagnostics"].get("stopped_fraction"),
+                     "hopper_time": t_obs,
+                     "shell_mean_outflow_per_dt": float(np.mean([x.mean_outflow for x in runs])),
+                     "shell_stopped_fraction": float(np.mean([x.stopped_fraction() for x in runs])),
+                     "shell_relative_std": float(np.nanmean([x.relative_std for x in runs]))})
+    reg = pd.DataFrame(rows)
+    reg.to_csv(out / "calibration_hopper_regimes.csv", index=False)
+    files.append("calibration_hopper_regimes.csv")
+    g = cal.fit
+    thr = ("unidentified (gamma not pinned down: " + g.describe("gamma") + ")") if not g.identified["gamma"] \
+        else f"{2 / g.gamma:.3g}"
+    md = (f"**Hopper (D = 6 d, {cfg['hop_n']} disks, {cfg['hop_duration']:g} time units).** Units: "
+          f"dr = 1 d (mean diameter), rho_max = {cal.units.rho_max:.3g} /d^2 (pile packing), v0 = W/(D rho_0) = "
+          f"{cal.units.v_free:.3g}, measured dr/v0 = {cal.extra['dt_measured']:.3g} against the sampling "
+          f"interval {cal.units.dt:g} used as the shell step. Over-dispersion chi2/df = {g.dispersion:.2f} "
+          "(particles move together; the profile intervals are too narrow by about its square root, the "
+          "bootstrap over time blocks is the interval to quote).\n\n" + _fit_md(cal)
+          + "\nCross-validation (shell model with the fitted p, inflow W dt):\n\n" + _comp_md(cal)
+          + "\nSensitivity (+-20 %):\n\n" + markdown_table(cal.sensitivity)
+          + f"\nRegimes: the shell model with the fitted p predicts complete clogging for D/dr < 2/gamma-hat = {thr}. "
+          "Hopper runs and the fitted shell model at two orifices:\n\n" + markdown_table(reg)
+          + "\nCaveats: " + "; ".join(cal.caveats) + ".\n\n"
+          "![p check](calibration_hopper_p.png) ![avalanches](calibration_hopper_avalanches.png)\n")
+    widths = widths_vs_time("hopper D=6", cal.transitions, dr=cal.units.dr, rho_max=cal.units.rho_max,
+                            fractions=(0.125, 0.25, 0.5, 1.0), wall_per_time=rec["wall_s"] / rec["params"]["duration"],
+                            observation="direct")
+    return md, {**_summ(cal), "regimes": reg.to_dict("records")}, widths
+
+
+def _crowd_part(out: Path, cfg: dict, seed: int, files: list[str]):
+    from comparison.calibrate.pipeline import calibrate_positions
+
+    try:
+        from discrete import social_force as sf
+    except ImportError as exc:  # pragma: no cover
+        return f"**Crowd.** not available ({exc}).\n", {"available": False}, None
+    t0 = time.perf_counter()
+    room = cfg["crowd_room"]
+    res = sf.run(n_pedestrians=cfg["crowd_n"], door_width=1.0, desired_speed=2.0, duration=300.0, seed=seed,
+                 trajectories=True, room_width=room, room_depth=room)
+    wall = time.perf_counter() - t0
+    (x1, y1), (x2, y2) = res.params["door"]
+    center = (0.5 * (x1 + x2), 0.5 * (y1 + y2))
+    cal = calibrate_positions("crowd", res.trajectories, res.events, center=center, inward=tuple(res.params["outward"]),
+                              r0=0.5, seed=seed, members=cfg["exp_members"], n_bootstrap=cfg["n_boot"])
+    _write_cal(out, "crowd", cal, files)
+    md = (f"**Crowd (social force, {cfg['crowd_n']} people, {room:g} m room, 1 m door, v0 = 2 m/s).** Units "
+          f"measured from its trajectories like the experiment's: dr = {cal.units.dr:.3g} m, v0 = "
+          f"{cal.units.v_free:.3g} m/s, dt = {cal.units.dt:.3g} s, rho_max = {cal.units.rho_max:.3g} /m^2. "
+          f"Over-dispersion chi2/df = {cal.fit.dispersion:.2f}.\n\n" + _fit_md(cal)
+          + "\nCross-validation:\n\n" + _comp_md(cal) + "\nSensitivity (+-20 %):\n\n" + markdown_table(cal.sensitivity)
+          + "\nCaveats: " + "; ".join(cal.caveats) + ".\n\n"
+          "![p check](calibration_crowd_p.png) ![avalanches](calibration_crowd_avalanches.png)\n")
+    t_end = float(res.events["t"].max()) if len(res.events) else 1.0
+    widths = widths_vs_time("crowd", cal.transitions, dr=cal.units.dr, rho_max=cal.units.rho_max,
+                            fractions=(0.25, 0.5, 1.0), wall_per_time=wall / max(t_end, 1e-9))
+    return md, _summ(cal), widths
