@@ -33,6 +33,7 @@ STUDIES: dict[str, str] = {
     "continuum": "comparison.studies.continuum",
     "shell": "comparison.studies.shell",
     "experiments": "comparison.studies.experiments",
+    "hopper": "comparison.studies.hopper",
 }
 
 
