@@ -194,3 +194,41 @@ def test_scale_work_full_exceeds_quick():
     q, f = st.scale_work(st.SCALES["quick"]), st.scale_work(st.SCALES["full"])
     assert set(q) == {"flow", "clogging", "accuracy"}
     assert all(f[k] > 5 * q[k] for k in q)
+
+
+@pytest.mark.slow
+def test_exponential_avalanches_at_the_clogging_width():
+    # ~1000 avalanches at D = 1.75 d (full-scale clogging silo): 8 runs x 1250 time units, ~4 CPU min.
+    # Literature (Zuriguel 2005, Janda 2008, Clement's 2D hopper): exponential avalanche sizes.
+    from comparison.stats import exponential_gof, exponential_vs
+
+    cfg = st.SCALES["full"]
+    sizes, lapses, runs, _ = st.clogging_data(seed=7, cases=[dict(orifice_width=1.75, effects=st.FLOW_EFFECTS)],
+                                              replicates=8, duration=1260.0, transient=cfg["transient"],
+                                              keys=cfg["clog_keys"], workers=2)
+    s = sizes["size"].to_numpy()
+    fit = exponential_gof(s, n_resamples=499, seed=1)
+    print(f"\nD = 1.75: {fit.n} avalanches, <s> = {fit.mean:.3f} {fit.ci}, KS {fit.statistic:.4f}, p = {fit.p_value:.3f}")
+    assert fit.n >= 1000
+    assert fit.p_value > 0.01
+    for alt in ("power_law", "lognormal"):
+        r = exponential_vs(s, alt)
+        print(alt, r.log_likelihood_ratio, r.p_value, r.favoured())
+        assert r.favoured() in ("exponential", "inconclusive")
+    assert exponential_vs(s, "power_law").favoured() == "exponential"
+    te = st.lapse_table({"D=1.75": lapses[(0.0, 1.75)]}, min_tail=20).iloc[0]
+    print("lapse tail", te.to_dict())
+
+
+@pytest.mark.slow
+def test_beverloo_exponent_three_halves():
+    # D = 3...10, 2 runs x 90 time units each (~3 CPU min): the free exponent must be 3/2 within
+    # 3 standard errors, k within the notes' range for frictionless disks.
+    runs, summ, blocks, _ = st.flow_rate_data(seed=11, D_list=[3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0],
+                                              replicates=2, duration=100.0, transient=10.0,
+                                              keys=dict(width=25.0, fill_height=30.0), workers=2)
+    fit = st.beverloo_fit(summ.D, summ.W, summ.W_se)
+    print(f"\nC = {fit.C:.3f} +- {fit.se['C']:.3f}, k = {fit.k:.3f} +- {fit.se['k']:.3f}, "
+          f"a = {fit.a:.3f} +- {fit.se['a']:.3f}, chi2/dof = {fit.chi2:.1f}/{fit.dof}")
+    assert abs(fit.a - 1.5) < 3 * fit.se["a"]
+    assert 0.3 < fit.k < 1.5
