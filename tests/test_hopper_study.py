@@ -232,3 +232,12 @@ def test_beverloo_exponent_three_halves():
           f"a = {fit.a:.3f} +- {fit.se['a']:.3f}, chi2/dof = {fit.chi2:.1f}/{fit.dof}")
     assert abs(fit.a - 1.5) < 3 * fit.se["a"]
     assert 0.3 < fit.k < 1.5
+
+
+def test_same_seed_same_numbers_on_one_or_two_workers():
+    kw = dict(seed=5, D_list=[3.0, 4.0], replicates=1, duration=10.0, transient=5.0,
+              keys=dict(width=10.0, fill_height=6.0))
+    _, a, _, la = st.flow_rate_data(workers=1, **kw)
+    _, b, _, lb = st.flow_rate_data(workers=2, **kw)
+    pd.testing.assert_frame_equal(a.drop(columns=["wall_s"]), b.drop(columns=["wall_s"]))
+    assert all(np.array_equal(la[D], lb[D]) for D in la)

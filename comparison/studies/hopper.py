@@ -682,6 +682,12 @@ def scale_work(cfg: dict) -> dict:
     return {"flow": flow, "clogging": clog, "accuracy": acc}
 
 
+def _silo_txt(keys: dict) -> str:
+    extra = "".join(f", {k} = {v:g}" for k, v in keys.items() if k not in ("width", "fill_height"))
+    return (f"width {keys['width']:g} d, nominal fill height {keys['fill_height']:g} d, "
+            f"N = {n_for_fill(keys['width'], keys['fill_height'])}{extra}")
+
+
 def _fmt_ci(ci) -> str:
     return f"[{ci[0]:.3g}, {ci[1]:.3g}]"
 
@@ -1044,7 +1050,7 @@ longer than the model's `t_clog` (censored ends dropped). Scale `{scale}`, seed 
 
 **Flow rate and the 2D Beverloo law** (D = {', '.join(f'{d:g}' for d in cfg['D_list'])};
 {cfg['replicates']} runs x {cfg['duration'] - cfg['transient']:g} time units per D; silo
-{cfg['flow_keys']}; `hopper_beverloo.csv`, `hopper_beverloo_fit.csv`):
+{_silo_txt(cfg['flow_keys'])}; `hopper_beverloo.csv`, `hopper_beverloo_fit.csv`):
 
 {markdown_table(fit_tab)}
 {a_txt} {chi_txt} With a = 3/2 fixed: C = {fit32.C:.3f} +- {fit32.se['C']:.3f}, k = {fit32.k:.2f} +- {fit32.se['k']:.2f}
@@ -1058,7 +1064,7 @@ k is well below the 1.5-2.5 d quoted for frictional disks, plausible for frictio
 
 ![clogging](hopper_clogging.png)
 
-**Clogging** (silo {cfg['clog_keys']}; {cfg['clog_replicates']} runs x {cfg['clog_duration'] - cfg['transient']:g}
+**Clogging** (silo {_silo_txt(cfg['clog_keys'])}; {cfg['clog_replicates']} runs x {cfg['clog_duration'] - cfg['transient']:g}
 time units per frictionless D, {cfg['friction_replicates']} x {cfg['friction_duration'] - cfg['transient']:g} with
 friction; `hopper_mean_size.csv`, `hopper_avalanches.csv`, `hopper_clog_runs.csv`):
 
