@@ -89,9 +89,9 @@ def main(argv=None) -> None:
             print(f"{label + ', %d steps, r0=%g n=%d' % (steps, r0, n):58s} {rate:16.3g} {rate / base:9.1f}")
     # ensembles on all cores (threads; the kernels release the GIL): ratio against one worker
     nw = sm.default_workers()
-    ens = dict(r0_over_dr=[3.0, 4.0, 5.0, 8.0], members=4, seed=1, steps=steps // 5)
-    cells_steps = sum((sm.default_n_shells(r) + 1) * (steps // 5 + sm.default_burn_in(sm.default_n_shells(r), r))
-                      for r in ens["r0_over_dr"]) * ens["members"]
+    # 30 shells (the former default), so the ratio is comparable with earlier measurements
+    ens = dict(r0_over_dr=[3.0, 4.0, 5.0, 8.0], members=4, seed=1, steps=steps // 5, n_shells=30)
+    cells_steps = sum(31 * (steps // 5 + sm.default_burn_in(30, r)) for r in ens["r0_over_dr"]) * ens["members"]
     t0 = time.perf_counter()
     sm.run_ensemble(workers=1, **ens)
     t1 = time.perf_counter()
@@ -100,6 +100,21 @@ def main(argv=None) -> None:
     print(f"{'ensemble 4 r0 x 4 seeds, paper, workers=1':58s} {cells_steps / (t1 - t0):16.3g} {1.0:9.2f}")
     print(f"{'ensemble, same, workers=%d' % nw:58s} {cells_steps / (t2 - t1):16.3g} {(t1 - t0) / (t2 - t1):9.2f}"
           "  (vs workers=1)")
+    # chunked runs (issue 6): default chunks vs one compiled call for the whole run, and the cost of
+    # the transition record (separate kernel) against the plain run, both at the open-system depth
+    n = sm.default_n_shells(5.0)
+    cells = n + 1
+    one = _rate(lambda: sm.run(r0_over_dr=5.0, steps=steps, seed=1, chunk_steps=10**9), cells,
+                steps + sm.default_burn_in(n, 5.0))
+    chunked = _rate(lambda: sm.run(r0_over_dr=5.0, steps=steps, seed=1), cells, steps + sm.default_burn_in(n, 5.0))
+    print(f"{'open depth (%d shells) r0=5, one call for the whole run' % n:58s} {one:16.3g} {1.0:9.2f}")
+    print(f"{'same, default chunks (%d steps)' % sm.default_chunk_steps(cells):58s} {chunked:16.3g} {chunked / one:9.2f}"
+          "  (vs one call)")
+    ts = steps // 5
+    plain = _rate(lambda: sm.run(r0_over_dr=5.0, steps=ts, seed=1), cells, ts + sm.default_burn_in(n, 5.0))
+    rec = _rate(lambda: sm.run(r0_over_dr=5.0, steps=ts, seed=1, record_transitions=True), cells,
+                ts + sm.default_burn_in(n, 5.0))
+    print(f"{'open depth r0=5, %d steps, record_transitions' % ts:58s} {rec:16.3g} {rec / plain:9.2f}  (vs off)")
     # the draw itself: numba per draw vs numpy vectorised
     for nn, p in [(960, 0.0039), (16, 0.0037), (50, 0.3), (500, 0.3)]:
         m = 2_000_000

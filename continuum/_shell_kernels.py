@@ -11,9 +11,17 @@ There is one compiled kernel per (variant, coordination_noise) pair (``run_paper
 effect that is off has no code in the loop (no p evaluation, no binomial draws). Inflow off is
 a branch that skips the inflow entirely (q_in is never read).
 
-Random numbers: numba's own generator, whose state is per thread, seeded once per run with
-``np.random.seed`` inside the kernel, so a run depends only on its own seed, also when several
-runs execute at once on ensemble threads (the run kernels are ``nogil``).
+Runs advance in chunks of steps (``t_begin .. t_end``): the state that must survive a chunk
+boundary (occupancies, the total, the Kahan-compensated diagnostics) lives in arrays the caller
+keeps, so a run gives bit-identical results whatever the chunk size.
+
+Random numbers: numba's own generator, whose state is per thread and persists between calls;
+:func:`seed_numba` seeds it once per run before the first chunk, on the thread that runs all
+chunks of that run, so a run depends only on its own seed, also when several runs execute at
+once on ensemble threads (the run kernels are ``nogil``).
+
+Transition record (``*_tr`` kernels, ``rec_tr`` a compile-time constant): one row per drawn
+binomial, for the calibration of p(rho, r); the kernels without it have no recording code.
 """
 from __future__ import annotations
 
@@ -132,36 +140,44 @@ def _binomial_n(n_sending: float, stochastic: bool) -> int:
     return m if m > 1 else 1
 
 
+# Carried state of a chunked run (float64[8], read at the start of a chunk, written at its end):
+# the total particle number and the (value, Kahan compensator) pairs of the diagnostics.
+S_TOTAL, S_MAX_BAL, S_CUM_BAL, S_C_BAL, S_IN, S_C_IN, S_OUT, S_C_OUT = range(8)
+STATE_SIZE = 8
+
+
 @njit(inline="always")
 def _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-                p_which, stochastic_n, noise, seed, burn_in, steps, outflow, inflow, occupancy,
-                record_occupancy, diag):
-    """Eq. ``min`` / ``eleven`` with continuous occupancies (variant ``"paper"``), in place.
+                p_which, stochastic_n, noise, t_begin, t_end, burn_in, outflow, inflow, occupancy,
+                record_occupancy, state, rec_tr, tr_t, tr_shell, tr_m, tr_k, tr_nj, tr_ni):
+    """Steps t_begin .. t_end-1 of eq. ``min`` / ``eleven`` with continuous occupancies (variant
+    ``"paper"``), in place; returns the number of transition rows written.
 
-    Inlined into :func:`run_paper_noise` (``noise`` = True) and :func:`run_paper_xi1` (False), where
-    ``noise`` is a constant, so each compiled kernel holds only its own branch.
+    Inlined into the compiled kernels with ``noise`` (binomial xi on/off) and ``rec_tr`` (record
+    the binomial observations) compile-time constants, so each kernel holds only its own branches.
 
     count : float64[n+1] occupancies N (modified). outflow/inflow : float64[steps] per recorded
-    step. occupancy : float64[steps, n+1] if record_occupancy. diag : float64[4] gets
-    [max |balance| per step, cumulative balance, total in, total out] over all steps.
-    ``noise`` False is the deterministic limit xi = 1 (no p, no draws).
+    step (index t - burn_in). occupancy : float64[steps, n+1] if record_occupancy. state :
+    float64[STATE_SIZE] carried across chunks (total; max |balance| per step; cumulative
+    balance, total in, total out with their Kahan compensators). The generator is seeded once
+    by the caller before the first chunk (numba's state is per thread and persists).
+    tr_* : per drawn binomial (0 < p < 1 at an interface whose sending cell is not empty and
+    whose receiving cell is not full), the step t, sending shell j, trials m, successes k, and
+    the start-of-step occupancies N_j and N_{j-1}.
     """
-    if noise:
-        np.random.seed(seed)
     n = count.shape[0]
     flux = np.zeros(n + 1)
     inv_area = 1.0 / area  # a multiply per interface instead of a division
-    max_bal = 0.0
-    cum_bal = 0.0
-    tot_in = 0.0
-    tot_out = 0.0
-    c_bal = 0.0
-    c_in = 0.0
-    c_out = 0.0
-    total = 0.0
-    for j in range(n):
-        total += count[j]
-    for t in range(burn_in + steps):
+    total = state[S_TOTAL]
+    max_bal = state[S_MAX_BAL]
+    cum_bal = state[S_CUM_BAL]
+    c_bal = state[S_C_BAL]
+    tot_in = state[S_IN]
+    c_in = state[S_C_IN]
+    tot_out = state[S_OUT]
+    c_out = state[S_C_OUT]
+    n_tr = 0
+    for t in range(t_begin, t_end):
         # Interface fluxes J_j from cell j to j-1: xi q(j-1) min[N_j, A_{j-1} rho_max].
         for j in range(1, n):
             nj = count[j]
@@ -184,6 +200,14 @@ def _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_infl
                 if p < 1.0:
                     m = _binomial_n(nj, stochastic_n)
                     k = binomial(m, p)
+                    if rec_tr and t >= burn_in:
+                        tr_t[n_tr] = t
+                        tr_shell[n_tr] = j
+                        tr_m[n_tr] = m
+                        tr_k[n_tr] = k
+                        tr_nj[n_tr] = nj
+                        tr_ni[n_tr] = count[j - 1]
+                        n_tr += 1
                     if k == 0:
                         flux[j] = 0.0
                         continue
@@ -225,54 +249,55 @@ def _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_infl
         tot_out, c_out = _kahan(tot_out, c_out, out)
         if t >= burn_in:
             _record(t - burn_in, out, jin, count, outflow, inflow, occupancy, record_occupancy)
-    diag[0] = max_bal
-    diag[1] = cum_bal
-    diag[2] = tot_in
-    diag[3] = tot_out
+    state[S_TOTAL] = total
+    state[S_MAX_BAL] = max_bal
+    state[S_CUM_BAL] = cum_bal
+    state[S_C_BAL] = c_bal
+    state[S_IN] = tot_in
+    state[S_C_IN] = c_in
+    state[S_OUT] = tot_out
+    state[S_C_OUT] = c_out
+    return n_tr
 
 
 @njit(cache=True, nogil=True)
 def run_paper_noise(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-                    p_which, stochastic_n, seed, burn_in, steps, outflow, inflow, occupancy,
-                    record_occupancy, diag):
-    """Variant ``paper`` with coordination noise (binomial xi); arguments as :func:`run_paper`."""
-    _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-                p_which, stochastic_n, True, seed, burn_in, steps, outflow, inflow, occupancy,
-                record_occupancy, diag)
+                    p_which, stochastic_n, t_begin, t_end, burn_in, outflow, inflow, occupancy,
+                    record_occupancy, state):
+    """Variant ``paper`` with coordination noise (binomial xi), no transition record."""
+    z = np.zeros(0, dtype=np.int64)
+    zf = np.zeros(0)
+    return _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                       p_which, stochastic_n, True, t_begin, t_end, burn_in, outflow, inflow, occupancy,
+                       record_occupancy, state, False, z, z, z, z, zf, zf)
+
+
+@njit(cache=True, nogil=True)
+def run_paper_noise_tr(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                       p_which, stochastic_n, t_begin, t_end, burn_in, outflow, inflow, occupancy,
+                       record_occupancy, state, tr_t, tr_shell, tr_m, tr_k, tr_nj, tr_ni):
+    """Variant ``paper`` with coordination noise, recording every drawn binomial (tr_* arrays)."""
+    return _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                       p_which, stochastic_n, True, t_begin, t_end, burn_in, outflow, inflow, occupancy,
+                       record_occupancy, state, True, tr_t, tr_shell, tr_m, tr_k, tr_nj, tr_ni)
 
 
 @njit(cache=True, nogil=True)
 def run_paper_xi1(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-                  burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag):
+                  t_begin, t_end, burn_in, outflow, inflow, occupancy, record_occupancy, state):
     """Variant ``paper``, deterministic limit xi = 1 (no p, no generator, no draws)."""
-    _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-                0, False, False, 0, burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag)
+    z = np.zeros(0, dtype=np.int64)
+    zf = np.zeros(0)
+    return _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                       0, False, False, t_begin, t_end, burn_in, outflow, inflow, occupancy,
+                       record_occupancy, state, False, z, z, z, z, zf, zf)
 
 
-def run_paper(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-              p_which, stochastic_n, noise, seed, burn_in, steps, outflow, inflow, occupancy,
-              record_occupancy, diag):
-    """Eq. ``min`` / ``eleven`` with continuous occupancies (variant ``"paper"``), in place.
-
-    count : float64[n+1] occupancies N (modified). outflow/inflow : float64[steps] per recorded
-    step. occupancy : float64[steps, n+1] if record_occupancy. diag : float64[4] gets
-    [max |balance| per step, cumulative balance, total in, total out] over all steps.
-    ``noise`` selects the compiled kernel: :func:`run_paper_noise` or, for False, the
-    deterministic limit xi = 1 :func:`run_paper_xi1` (no p evaluation, no draws).
-    """
-    if noise:
-        run_paper_noise(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-                        p_which, stochastic_n, seed, burn_in, steps, outflow, inflow, occupancy,
-                        record_occupancy, diag)
-    else:
-        run_paper_xi1(count, area, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-                      burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag)
-
-
-@njit(cache=True, nogil=True)
-def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
-                  p_which, seed, burn_in, steps, outflow, inflow, occupancy, record_occupancy, diag):
-    """Integer-occupancy variant (``"particles"``), in place.
+@njit(inline="always")
+def _particles_body(count, capacity, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                    p_which, t_begin, t_end, burn_in, outflow, inflow, occupancy, record_occupancy, state,
+                    rec_tr, tr_t, tr_shell, tr_m, tr_k, tr_nj, tr_ni):
+    """Steps t_begin .. t_end-1 of the integer-occupancy variant (``"particles"``), in place.
 
     count : int64[n+1] (modified), capacity : int64[n+1] integer shell capacities. Each of the
     min(N_j, C_{j-1}) candidates moves with probability p * (free fraction of j-1); the draw is
@@ -280,24 +305,23 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
     Each particle in the exit half-disc leaves with probability exit_frac = min(1, 4 dr/(pi r0)).
     Inflow: m = stochastic rounding of q_in candidates; ``free_space`` rule moves min(m, free)
     of them, ``eq_min`` each of min(m, C) with probability (free fraction), clipped to free.
-    diag as in :func:`run_paper`.
+    state, tr_* and the return value as in :func:`_paper_body` (here a transition row is a draw
+    Binomial(m, p q) with 0 < p q < 1).
     """
-    np.random.seed(seed)
     n = count.shape[0]
     flux = np.zeros(n + 1, dtype=np.int64)
-    max_bal = 0.0
-    cum_bal = 0.0
-    tot_in = 0.0
-    tot_out = 0.0
-    c_bal = 0.0
-    c_in = 0.0
-    c_out = 0.0
-    total = 0
-    for j in range(n):
-        total += count[j]
+    total = int(state[S_TOTAL])
+    max_bal = state[S_MAX_BAL]
+    cum_bal = state[S_CUM_BAL]
+    c_bal = state[S_C_BAL]
+    tot_in = state[S_IN]
+    c_in = state[S_C_IN]
+    tot_out = state[S_OUT]
+    c_out = state[S_C_OUT]
+    n_tr = 0
     q_floor = math.floor(q_in)
     q_frac = q_in - q_floor
-    for t in range(burn_in + steps):
+    for t in range(t_begin, t_end):
         for j in range(1, n):
             nj = count[j]
             room = capacity[j - 1] - count[j - 1]
@@ -309,7 +333,16 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
                 p = p_from_count(float(nj), float(capacity[j]), radius[j], beta, limit_term[j])
             else:
                 p = p_from_count(float(count[j - 1]), float(capacity[j - 1]), radius[j - 1], beta, limit_term[j - 1])
-            k = binomial(cand, p * (room / capacity[j - 1]))
+            pq = p * (room / capacity[j - 1])
+            k = binomial(cand, pq)
+            if rec_tr and t >= burn_in and pq > 0.0 and pq < 1.0:
+                tr_t[n_tr] = t
+                tr_shell[n_tr] = j
+                tr_m[n_tr] = cand
+                tr_k[n_tr] = k
+                tr_nj[n_tr] = nj
+                tr_ni[n_tr] = count[j - 1]
+                n_tr += 1
             flux[j] = k if k < room else room
         out = binomial(count[0], exit_frac)
         jin = 0
@@ -348,10 +381,36 @@ def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, ha
         tot_out, c_out = _kahan(tot_out, c_out, out)
         if t >= burn_in:
             _record(t - burn_in, out, jin, count, outflow, inflow, occupancy, record_occupancy)
-    diag[0] = max_bal
-    diag[1] = cum_bal
-    diag[2] = tot_in
-    diag[3] = tot_out
+    state[S_TOTAL] = total
+    state[S_MAX_BAL] = max_bal
+    state[S_CUM_BAL] = cum_bal
+    state[S_C_BAL] = c_bal
+    state[S_IN] = tot_in
+    state[S_C_IN] = c_in
+    state[S_OUT] = tot_out
+    state[S_C_OUT] = c_out
+    return n_tr
+
+
+@njit(cache=True, nogil=True)
+def run_particles(count, capacity, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                  p_which, t_begin, t_end, burn_in, outflow, inflow, occupancy, record_occupancy, state):
+    """Integer-occupancy variant (``"particles"``), no transition record; see :func:`_particles_body`."""
+    z = np.zeros(0, dtype=np.int64)
+    zf = np.zeros(0)
+    return _particles_body(count, capacity, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                           p_which, t_begin, t_end, burn_in, outflow, inflow, occupancy, record_occupancy, state,
+                           False, z, z, z, z, zf, zf)
+
+
+@njit(cache=True, nogil=True)
+def run_particles_tr(count, capacity, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                     p_which, t_begin, t_end, burn_in, outflow, inflow, occupancy, record_occupancy, state,
+                     tr_t, tr_shell, tr_m, tr_k, tr_nj, tr_ni):
+    """Integer-occupancy variant recording every drawn binomial; see :func:`_particles_body`."""
+    return _particles_body(count, capacity, radius, limit_term, beta, exit_frac, q_in, has_inflow, inflow_rule,
+                           p_which, t_begin, t_end, burn_in, outflow, inflow, occupancy, record_occupancy, state,
+                           True, tr_t, tr_shell, tr_m, tr_k, tr_nj, tr_ni)
 
 
 @njit(cache=True)

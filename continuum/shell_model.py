@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Iterable, Iterator, Sequence
@@ -50,12 +51,16 @@ __all__ = [
     "p_unobstructed",
     "exit_fraction",
     "default_n_shells",
+    "inlet_leak",
+    "open_system_n_shells",
     "default_burn_in",
     "numba_seed",
     "run",
     "run_ensemble",
     "flowing_runs",
     "ENSEMBLE_COLUMNS",
+    "TRANSITION_COLUMNS",
+    "default_chunk_steps",
 ]
 
 VARIANTS = ("paper", "particles")
@@ -69,6 +74,15 @@ INITIAL = ("jammed", "empty")
 # exactly "zero outflow"; for continuous outflows (``paper``) it is an outflow that rounds to
 # zero particles.
 STOP_THRESHOLD = 0.5
+
+# Columns of ShellRun.transitions_frame(), the same as discrete.extraction's shell transitions.
+TRANSITION_COLUMNS = ("t", "dt", "shell", "r", "area", "n", "moved", "density", "n_inner", "density_inner")
+
+# Work per compiled call (cells x steps): ~0.1-0.5 s at the measured 2e7-1e8 shell-updates/s, so
+# progress is shown and Ctrl-C honoured within about a second.
+CHUNK_WORK = 10_000_000
+# Transition rows buffered per chunk (memory of the record: 40 bytes per row).
+CHUNK_TRANSITION_ROWS = 2_000_000
 
 R0_MAX = 1.0e4
 N_SHELLS_MAX = 1_000_000
@@ -132,30 +146,108 @@ def p_unobstructed(rho_over_rho_max: float | np.ndarray, r_over_dr: float | np.n
     return out if out.ndim else out[()]
 
 
-def default_n_shells(r0_over_dr: float) -> int:
-    """Default number of shells: 30, and at least 2 r0/dr.
+def inlet_leak(r_last: float | np.ndarray, *, f: float = 1.0, gamma: float = 0.4,
+               epsilon: float = 0.01) -> np.ndarray:
+    """Mean outflow of a packed jam in the outermost shell, p(rho_max, R) A(R - dr) (particles per dt).
 
-    The paper does not give the depth of its system. 30 shells (a queue up to 30 particle
-    diameters deep) is a choice, not a converged value: where the queue detaches from the exit
-    (3.5 <~ r0/dr < r_crit(Q_in)/dr) the jam ends up at the inlet and the stationary outflow grows
-    with the inlet radius (measured, docs/shell_model.md), so ``n_shells`` is part of the scene.
+    With ``inflow_rule="free_space"`` a queue that reaches the inlet packs the outermost shell
+    (inner radius R) to exactly rho_max, and it can pass at most this many particles per step
+    into the (nearly empty) shell below: p(rho_max, R) = X/(1+X) with X = eps (gamma - dr/R),
+    A(R - dr) = f pi (R - dr) dr. Linear in R for R >> dr/gamma (~ eps gamma f pi R). Where the
+    queue has detached from the exit this is the whole outflow of the system (measured,
+    ``tests/test_shell_model.py``); 0 where X <= 0.
     """
-    return max(30, int(math.ceil(2 * r0_over_dr)))
+    R = np.asarray(r_last, dtype=float)
+    x = np.maximum(epsilon * (gamma - 1.0 / R), 0.0)
+    out = x / (1.0 + x) * f * math.pi * (R - 1.0)
+    return out if out.ndim else float(out)
 
 
-def default_burn_in(n_shells: int, r0_over_dr: float, *, epsilon: float = 0.01, gamma: float = 0.4) -> int:
-    """Default steps discarded before recording: 2 n_shells + n_shells / v_gap.
+# Cap of the open-system depth (only reached for eps gamma far below the paper's 0.004).
+N_SHELLS_OPEN_MAX = 10_000
 
-    v_gap = eps (gamma - dr/r) is the speed (shells per step) at which gaps propagate upstream
-    through a jam (the paper's V-hat at rho_max), taken at the outermost shell and floored at
-    1e-3. A queue formed at the exit recedes at about this speed until it reaches the inlet, so
-    n_shells / v_gap is the time to the stationary state; 2 n_shells covers filling the empty
-    domain at speed v0. Measured for n_shells = 30, r0/dr = 3..5: block means of the outflow are
-    stationary after ~6000 steps; this rule gives 8160.
+
+def open_system_n_shells(r0_over_dr: float, *, q_in: float = 4.0, f: float = 1.0, gamma: float = 0.4,
+                         epsilon: float = 0.01) -> int:
+    """Smallest depth whose inlet jam leaks at least the inflow: inlet_leak(r0 + n - 1) >= q_in.
+
+    Every stationary throughput is at most min(Q_in, 2 r0 rho_max v0) (the inflow, and the exit's
+    capacity in eq. ``eleven``; the smaller is used), so at this depth a jam packed against the
+    inlet can never be the bottleneck: the queue behind the exit behaves as in an unbounded
+    domain (the open system) and the exit alone sets the outflow statistics. Fig. 2's
+    parameters (Q_in = 4, eps = 0.01, gamma = 0.4): R = 321 dr, 317 shells at r0 = 5 dr. The
+    convergence study (``comparison.studies.shell.depth_convergence``) checks it against deeper
+    systems for every r0 of Fig. 2b/c. At least max(30, 2 r0/dr); ``N_SHELLS_OPEN_MAX`` if the
+    leak never reaches q_in below that (eps gamma ~ 0), where no depth makes the inlet open.
     """
+    base = max(30, int(math.ceil(2 * r0_over_dr)))
+    # the exit passes at most exit_fraction * A0 rho_max per step (2 r0 rho_max v0, eq. eleven)
+    q_in = min(q_in, exit_fraction(r0_over_dr) * math.pi * r0_over_dr ** 2 / 2.0)
+    if q_in <= 0.0:
+        return base
+    if inlet_leak(r0_over_dr + N_SHELLS_OPEN_MAX - 1.0, f=f, gamma=gamma, epsilon=epsilon) < q_in:
+        return max(base, N_SHELLS_OPEN_MAX)
+    lo, hi = 1, N_SHELLS_OPEN_MAX  # leak increasing in n: bisection for the smallest n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if inlet_leak(r0_over_dr + mid - 1.0, f=f, gamma=gamma, epsilon=epsilon) >= q_in:
+            hi = mid
+        else:
+            lo = mid + 1
+    return max(base, lo)
+
+
+def default_n_shells(r0_over_dr: float, *, q_in: float = 4.0, f: float = 1.0, gamma: float = 0.4,
+                     epsilon: float = 0.01, inflow: bool = True) -> int:
+    """Default number of shells: the open-system depth :func:`open_system_n_shells` (issue 7).
+
+    The paper does not give the depth of its system. A shallow system is not the paper's
+    situation: where the queue detaches from the exit (3.5 <~ r0/dr < r_crit(Q_in)/dr) the jam
+    ends up packed against the inlet and the outflow is its leak :func:`inlet_leak`, linear in
+    the inlet radius (30 shells: 0.38 instead of the open system's 1.6 at r0 = 5). At the
+    open-system depth the statistics no longer depend on depth (measured for every r0 of
+    Fig. 2b/c, docs/shell_model.md). Without inflow there is no inlet jam: max(30, 2 r0/dr).
+    """
+    if not inflow:
+        return max(30, int(math.ceil(2 * r0_over_dr)))
+    return open_system_n_shells(r0_over_dr, q_in=q_in, f=f, gamma=gamma, epsilon=epsilon)
+
+
+# Burn-in at the open-system depth: block means of the outflow from an empty start (8 seeds,
+# 320 shells, 2000-step blocks) are stationary after ~2000 steps at r0 = 3 and 5 dr and ~6000 at
+# 4.5 dr (docs/shell_model.md); 1e4 leaves a margin.
+OPEN_SYSTEM_BURN_IN = 10_000
+
+
+def default_burn_in(n_shells: int, r0_over_dr: float, *, epsilon: float = 0.01, gamma: float = 0.4,
+                    q_in: float = 4.0, f: float = 1.0, inflow: bool = True) -> int:
+    """Default steps discarded before recording.
+
+    At or beyond the open-system depth (:func:`open_system_n_shells`): 2 n_shells (filling at v0)
+    + ``OPEN_SYSTEM_BURN_IN``; the queue grows from the exit and the exit statistics are
+    stationary once it is a few thousand steps old (measured).
+
+    Shallower: 2 n_shells + n_shells / v_gap, v_gap = eps (gamma - dr/r) the speed (shells per
+    step) at which gaps propagate upstream through a jam (the paper's V-hat at rho_max), taken at
+    the outermost shell and floored at 1e-3. There a queue formed at the exit recedes at about
+    this speed until it is packed against the inlet, so n_shells / v_gap is the time to the
+    stationary (finite-size) state. Measured for n_shells = 30, r0/dr = 3..5: block means of the
+    outflow are stationary after ~6000 steps; this rule gives 8160.
+    """
+    if inflow and n_shells >= open_system_n_shells(r0_over_dr, q_in=q_in, f=f, gamma=gamma, epsilon=epsilon):
+        return int(2 * n_shells + OPEN_SYSTEM_BURN_IN)
     r_last = r0_over_dr + n_shells - 1.0
     v_gap = max(epsilon * (gamma - 1.0 / r_last), 1e-3)
     return int(2 * n_shells + math.ceil(n_shells / v_gap))
+
+
+def default_chunk_steps(n_cells: int, record_transitions: bool = False) -> int:
+    """Steps per compiled call: CHUNK_WORK / cells (at least 1), and with ``record_transitions`` at
+    most CHUNK_TRANSITION_ROWS / cells, so one chunk takes ~0.1-0.5 s and its buffers stay small."""
+    steps = max(1, CHUNK_WORK // max(1, n_cells))
+    if record_transitions:
+        steps = min(steps, max(1, CHUNK_TRANSITION_ROWS // max(1, n_cells)))
+    return int(steps)
 
 
 def numba_seed(seed: int | np.random.SeedSequence) -> int:
@@ -194,6 +286,8 @@ class ShellRun:
     params : every parameter of the run, resolved (JSON-serialisable).
     balance_max : max over all steps (burn-in included) of |inflow - outflow - change of total|.
     balance_total : the same balance summed over all steps.
+    transitions : with ``record_transitions``, the drawn binomials as arrays (t, shell, m, k,
+        N_sending, N_receiving); see :meth:`transitions_frame`.
     """
 
     outflow: np.ndarray
@@ -207,6 +301,7 @@ class ShellRun:
     total_in: float
     total_out: float
     initial_total: float
+    transitions: tuple | None = None
 
     @property
     def mean_outflow(self) -> float:
@@ -228,6 +323,38 @@ class ShellRun:
     def stopped_fraction(self, threshold: float = STOP_THRESHOLD) -> float:
         """Fraction of recorded steps with stopped outflow, outflow <= threshold (Fig. 2c)."""
         return float(np.mean(self.outflow <= threshold)) if self.outflow.size else math.nan
+
+    def transitions_frame(self) -> pd.DataFrame:
+        """The binomial observations of the run, columns :data:`TRANSITION_COLUMNS`.
+
+        One row per recorded step and interface j >= 1 (sending shell j, receiving cell j-1) at
+        which a binomial was drawn: ``t`` the step (number of steps done before it, counted from
+        the start of the burn-in, so the state the draw used is the occupancy at ``t``), ``dt`` = 1,
+        ``shell`` = j, ``r`` = r_j/dr (inner radius), ``area`` = A_j, ``n`` = trials m, ``moved`` =
+        successes k, ``density`` = N_j/A_j (rho/rho_max), ``n_inner`` = N_{j-1},
+        ``density_inner`` = N_{j-1}/A_{j-1} (j = 1: the exit half-disc).
+
+        ``paper`` variant: k ~ Binomial(m, p(rho_j, r_j)), m = max(1, round(N_j)) (or the
+        stochastic rounding), so moved/n estimates p_unobstructed; the particles that actually
+        move are q_{j-1} min(N_j, A_{j-1}) k/m. ``particles`` variant: k ~ Binomial(m, p q_{j-1})
+        with m = min(N_j, C_{j-1}) candidates and q_{j-1} = 1 - N_{j-1}/C_{j-1} (k clipped to the free
+        slots afterwards), so moved/n estimates p times the receiving free fraction.
+
+        Rows exist only where a draw happened: not where the sending cell is empty or the
+        receiving cell full (no flux, nothing to observe), not where the success probability is
+        0 (X <= 0: a full shell with r < dr/gamma, the clogged exit interface, where k = 0 is
+        certain) or 1 (rho -> 0: k = m is certain), and not in burn-in steps.
+        """
+        if self.transitions is None:
+            raise ValueError("record_transitions: the run did not record transitions; rerun with "
+                             "record_transitions=True")
+        t, shell, m, k, nj, ni = self.transitions
+        area = self.geometry["area"].to_numpy()
+        r = self.geometry["r"].to_numpy()
+        return pd.DataFrame({
+            "t": t.astype(float), "dt": np.ones(t.size), "shell": shell, "r": r[shell], "area": area[shell],
+            "n": m, "moved": k, "density": nj / area[shell], "n_inner": ni, "density_inner": ni / area[shell - 1],
+        }, columns=list(TRANSITION_COLUMNS))
 
     def occupancy_frame(self) -> pd.DataFrame:
         """Occupancies as a long table with :data:`comparison.columns.SHELL_OCCUPANCY_COLUMNS`.
@@ -251,7 +378,8 @@ class ShellRun:
 
 
 def _resolve(r0_over_dr, steps, variant, beta, gamma, epsilon, q_in, n_shells, burn_in, f, p_shell,
-             binomial_n, inflow_rule, initial, coordination_noise, inflow, record_occupancy) -> dict:
+             binomial_n, inflow_rule, initial, coordination_noise, inflow, record_occupancy,
+             record_transitions=False) -> dict:
     """Validate every argument before any work; returns the resolved parameter dict."""
     r0 = _check_number("r0_over_dr", r0_over_dr, 0.0, R0_MAX, lo_open=True)
     steps = _check_number("steps", steps, 1, STEPS_MAX, integer=True)
@@ -268,11 +396,12 @@ def _resolve(r0_over_dr, steps, variant, beta, gamma, epsilon, q_in, n_shells, b
     coordination_noise = _check_bool("coordination_noise", coordination_noise)
     inflow = _check_bool("inflow", inflow)
     record_occupancy = _check_bool("record_occupancy", record_occupancy)
+    record_transitions = _check_bool("record_transitions", record_transitions)
     if n_shells is None:
-        n_shells = default_n_shells(r0)
+        n_shells = default_n_shells(r0, q_in=q_in, f=f, gamma=gamma, epsilon=epsilon, inflow=inflow)
     n_shells = _check_number("n_shells", n_shells, 1, N_SHELLS_MAX, integer=True)
     if burn_in is None:
-        burn_in = default_burn_in(n_shells, r0, epsilon=epsilon, gamma=gamma)
+        burn_in = default_burn_in(n_shells, r0, epsilon=epsilon, gamma=gamma, q_in=q_in, f=f, inflow=inflow)
     burn_in = _check_number("burn_in", burn_in, 0, STEPS_MAX, integer=True)
     if variant == "particles" and not coordination_noise:
         raise ValueError("coordination_noise: False (the deterministic limit xi = 1) needs variant='paper'; "
@@ -280,10 +409,13 @@ def _resolve(r0_over_dr, steps, variant, beta, gamma, epsilon, q_in, n_shells, b
     if record_occupancy and steps * (n_shells + 1) > 5e8:
         raise ValueError(f"record_occupancy: steps * (n_shells + 1) = {steps * (n_shells + 1):.3g} values; "
                          "allowed: at most 5e8 (4 GB); record fewer steps")
+    if record_transitions and steps * n_shells > 2e8:
+        raise ValueError(f"record_transitions: up to steps * n_shells = {steps * n_shells:.3g} rows; "
+                         "allowed: at most 2e8 (~10 GB); record fewer steps")
     return dict(r0_over_dr=r0, steps=steps, variant=variant, beta=beta, gamma=gamma, epsilon=epsilon,
                 q_in=q_in, n_shells=n_shells, burn_in=burn_in, f=f, p_shell=p_shell, binomial_n=binomial_n,
                 inflow_rule=inflow_rule, initial=initial, coordination_noise=coordination_noise,
-                inflow=inflow, record_occupancy=record_occupancy)
+                inflow=inflow, record_occupancy=record_occupancy, record_transitions=record_transitions)
 
 
 def run(*, r0_over_dr: float, steps: int, seed: int | np.random.SeedSequence, variant: str = "paper",
@@ -291,7 +423,8 @@ def run(*, r0_over_dr: float, steps: int, seed: int | np.random.SeedSequence, va
         n_shells: int | None = None, burn_in: int | None = None, f: float = 1.0,
         p_shell: str = "sending", binomial_n: str = "round", inflow_rule: str = "free_space",
         initial: str = "empty", coordination_noise: bool = True, inflow: bool = True,
-        record_occupancy: bool = False, initial_occupancy: np.ndarray | None = None) -> ShellRun:
+        record_occupancy: bool = False, initial_occupancy: np.ndarray | None = None,
+        record_transitions: bool = False, chunk_steps: int | None = None, progress=None) -> ShellRun:
     """Run the stochastic shell model (eqs. ``min``, ``eleven``) for ``burn_in + steps`` steps.
 
     Parameters (shell units dr = dt = v0 = rho_max = 1; paper defaults for Fig. 2)
@@ -315,9 +448,18 @@ def run(*, r0_over_dr: float, steps: int, seed: int | np.random.SeedSequence, va
     record_occupancy : keep the occupancy of every cell after every recorded step.
     initial_occupancy : optional float[n_shells+1] start state (overrides ``initial``); must lie in
         [0, capacity] (integer-valued for ``particles``).
+    record_transitions : keep one binomial observation per drawn interface and recorded step
+        (:meth:`ShellRun.transitions_frame`); off has no recording code in the compiled loop.
+    chunk_steps : steps per compiled call (default :func:`default_chunk_steps`, ~0.1-0.5 s); the
+        result does not depend on it (bit-identical), only how often ``progress`` is called and
+        how soon Ctrl-C (KeyboardInterrupt, raised between chunks) stops the run.
+    progress : optional ``progress(fraction, message)`` called after every chunk.
     """
     prm = _resolve(r0_over_dr, steps, variant, beta, gamma, epsilon, q_in, n_shells, burn_in, f, p_shell,
-                   binomial_n, inflow_rule, initial, coordination_noise, inflow, record_occupancy)
+                   binomial_n, inflow_rule, initial, coordination_noise, inflow, record_occupancy,
+                   record_transitions)
+    if chunk_steps is not None:
+        chunk_steps = _check_number("chunk_steps", chunk_steps, 1, STEPS_MAX, integer=True)
     if not isinstance(seed, np.random.SeedSequence):
         seed = _check_number("seed", seed, 0, 2**63 - 1, integer=True)
         prm["seed"] = seed
@@ -343,28 +485,73 @@ def run(*, r0_over_dr: float, steps: int, seed: int | np.random.SeedSequence, va
     limit = prm["epsilon"] * (prm["gamma"] - 1.0 / radius)
     efrac = exit_fraction(prm["r0_over_dr"])
     nsteps = prm["steps"]
+    burn = prm["burn_in"]
     outflow = np.zeros(nsteps)
     inflow_arr = np.zeros(nsteps)
     occ = np.zeros((nsteps, ncell)) if prm["record_occupancy"] else np.zeros((1, ncell))
-    diag = np.zeros(4)
     rule = _k.INFLOW_FREE_SPACE if prm["inflow_rule"] == "free_space" else _k.INFLOW_EQ_MIN
     which = _k.P_SENDING if prm["p_shell"] == "sending" else _k.P_RECEIVING
+    noise = prm["coordination_noise"]
+    rec_tr = prm["record_transitions"] and noise
+    total_steps = burn + nsteps
+    chunk = default_chunk_steps(ncell, prm["record_transitions"]) if chunk_steps is None else chunk_steps
+    # carried across chunks: total, max |balance|, and the Kahan pairs of balance, in, out
+    state = np.zeros(_k.STATE_SIZE)
+    state[_k.S_TOTAL] = float(x0.sum())
     if particles:
         count = np.round(x0).astype(np.int64)
-        _k.run_particles(count, cap.astype(np.int64), radius, limit, prm["beta"], efrac, prm["q_in"],
-                         prm["inflow"], rule, which, nseed, prm["burn_in"], nsteps, outflow, inflow_arr, occ,
-                         prm["record_occupancy"], diag)
-        final = count.astype(float)
+        capi = cap.astype(np.int64)
     else:
         count = x0.copy()
-        _k.run_paper(count, geo["area"].to_numpy(), radius, limit, prm["beta"], efrac, prm["q_in"],
-                     prm["inflow"], rule, which, prm["binomial_n"] == "stochastic", prm["coordination_noise"],
-                     nseed, prm["burn_in"], nsteps, outflow, inflow_arr, occ, prm["record_occupancy"], diag)
-        final = count
+        area = geo["area"].to_numpy()
+    if noise:
+        # numba's generator is per thread and persists between calls: seeded once, here, on the
+        # thread that runs every chunk of this run
+        _k.seed_numba(nseed)
+    tr_parts: list[tuple[np.ndarray, ...]] = []
+    if rec_tr:
+        cap_rows = chunk * max(ncell - 1, 1)
+        bufs = (np.zeros(cap_rows, np.int64), np.zeros(cap_rows, np.int64), np.zeros(cap_rows, np.int64),
+                np.zeros(cap_rows, np.int64), np.zeros(cap_rows), np.zeros(cap_rows))
+    t0 = 0
+    while t0 < total_steps:
+        t1 = min(total_steps, t0 + chunk)
+        if particles:
+            if rec_tr:
+                nt = _k.run_particles_tr(count, capi, radius, limit, prm["beta"], efrac, prm["q_in"], prm["inflow"],
+                                         rule, which, t0, t1, burn, outflow, inflow_arr, occ,
+                                         prm["record_occupancy"], state, *bufs)
+            else:
+                _k.run_particles(count, capi, radius, limit, prm["beta"], efrac, prm["q_in"], prm["inflow"], rule,
+                                 which, t0, t1, burn, outflow, inflow_arr, occ, prm["record_occupancy"], state)
+        elif noise:
+            if rec_tr:
+                nt = _k.run_paper_noise_tr(count, area, radius, limit, prm["beta"], efrac, prm["q_in"],
+                                           prm["inflow"], rule, which, prm["binomial_n"] == "stochastic", t0, t1,
+                                           burn, outflow, inflow_arr, occ, prm["record_occupancy"], state, *bufs)
+            else:
+                _k.run_paper_noise(count, area, radius, limit, prm["beta"], efrac, prm["q_in"], prm["inflow"],
+                                   rule, which, prm["binomial_n"] == "stochastic", t0, t1, burn, outflow,
+                                   inflow_arr, occ, prm["record_occupancy"], state)
+        else:
+            _k.run_paper_xi1(count, area, radius, limit, prm["beta"], efrac, prm["q_in"], prm["inflow"], rule,
+                             t0, t1, burn, outflow, inflow_arr, occ, prm["record_occupancy"], state)
+        if rec_tr and nt:
+            tr_parts.append(tuple(b[:nt].copy() for b in bufs))
+        t0 = t1
+        if progress is not None:
+            progress(t0 / total_steps, f"shell model r0/dr={prm['r0_over_dr']:g}: step {t0} of {total_steps}")
+    final = count.astype(float) if particles else count
+    transitions = None
+    if prm["record_transitions"]:
+        if tr_parts:
+            transitions = tuple(np.concatenate(c) for c in zip(*tr_parts))
+        else:
+            transitions = (np.zeros(0, np.int64),) * 4 + (np.zeros(0),) * 2
     return ShellRun(outflow=outflow, inflow=inflow_arr, occupancy=occ if prm["record_occupancy"] else None,
-                    final_occupancy=final, geometry=geo, params=prm, balance_max=float(diag[0]),
-                    balance_total=float(diag[1]), total_in=float(diag[2]), total_out=float(diag[3]),
-                    initial_total=float(x0.sum()))
+                    final_occupancy=final, geometry=geo, params=prm, balance_max=float(state[_k.S_MAX_BAL]),
+                    balance_total=float(state[_k.S_CUM_BAL]), total_in=float(state[_k.S_IN]),
+                    total_out=float(state[_k.S_OUT]), initial_total=float(x0.sum()), transitions=transitions)
 
 
 ENSEMBLE_COLUMNS = ("r0_over_dr", "member", "mean_outflow", "std_outflow", "relative_std", "stopped_fraction",
@@ -410,12 +597,15 @@ def _check_ensemble(r0_over_dr, members, seed, steps, workers, kwargs) -> tuple[
                  kwargs.get("f", 1.0), kwargs.get("p_shell", "sending"), kwargs.get("binomial_n", "round"),
                  kwargs.get("inflow_rule", "free_space"), kwargs.get("initial", "empty"),
                  kwargs.get("coordination_noise", True), kwargs.get("inflow", True),
-                 kwargs.get("record_occupancy", False))
+                 kwargs.get("record_occupancy", False), kwargs.get("record_transitions", False))
+        if kwargs.get("chunk_steps") is not None:
+            _check_number("chunk_steps", kwargs["chunk_steps"], 1, STEPS_MAX, integer=True)
     return [float(r) for r in r0s], members, seed, workers
 
 
 _RUN_KEYS = ("variant", "beta", "gamma", "epsilon", "q_in", "n_shells", "burn_in", "f", "p_shell", "binomial_n",
-             "inflow_rule", "initial", "coordination_noise", "inflow", "record_occupancy", "initial_occupancy")
+             "inflow_rule", "initial", "coordination_noise", "inflow", "record_occupancy", "initial_occupancy",
+             "record_transitions", "chunk_steps")
 
 
 def ensemble_runs(*, r0_over_dr: float | Iterable[float], members: int, seed: int, steps: int,
@@ -433,14 +623,27 @@ def ensemble_runs(*, r0_over_dr: float | Iterable[float], members: int, seed: in
     return _ensemble_iter(r0s, members, seed, steps, workers, progress, kwargs)
 
 
+class _Cancelled(Exception):
+    """Raised inside a worker's run when the ensemble was abandoned (Ctrl-C or the consumer stopped)."""
+
+
 def _ensemble_iter(r0s, members, seed, steps, workers, progress, kwargs):
     """The generator of :func:`ensemble_runs` (separate, so validation happens at the call)."""
     tasks = [(r0, i) for r0 in r0s for i in range(members)]
     total = len(tasks)
 
+    cancel = threading.Event()
+
+    def between_chunks(fraction, message):
+        # worker threads cannot receive KeyboardInterrupt; the main thread sets ``cancel`` and
+        # every running member stops at its next chunk boundary
+        if cancel.is_set():
+            raise _Cancelled
+
     def one(task):
         r0, i = task
-        return r0, i, run(r0_over_dr=r0, steps=steps, seed=member_seed(seed, r0, i), **kwargs)
+        return r0, i, run(r0_over_dr=r0, steps=steps, seed=member_seed(seed, r0, i), progress=between_chunks,
+                          **kwargs)
 
     if workers == 1 or total == 1:
         results: Iterable = map(one, tasks)
@@ -455,6 +658,7 @@ def _ensemble_iter(r0s, members, seed, steps, workers, progress, kwargs):
             yield r0, i, res
     finally:
         if pool is not None:
+            cancel.set()
             pool.shutdown(wait=True, cancel_futures=True)
 
 

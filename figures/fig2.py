@@ -45,9 +45,15 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
     """
     fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.0), constrained_layout=True)
     ax = axes[0]
+    # long tails (open system: mean ~60 particles) are drawn in bins of w sizes, counts summed
+    w = max(1, int(np.ceil(sizes["size"].max() / 80)))
     for v, d in sizes.groupby("variant", sort=False):
         c = _COLORS.get(v, "C2")
         f = fits[v]
+        if w > 1:
+            d = d.assign(_b=(d["size"] - 1) // w)
+            d = d.groupby("_b").agg(size=("size", "min"), count=("count", "sum"), expected=("expected", "sum"),
+                                    band_lo=("band_lo", "sum"), band_hi=("band_hi", "sum")).reset_index()
         nz = d["count"] > 0
         ax.plot(d["size"][nz], d["count"][nz], "o", ms=3.5, color=c,
                 label=f"{_VARIANT_LABEL.get(v, v)}: {f.n} avalanches")
@@ -58,12 +64,15 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
             t = tail_fits[v]
             s = d["size"].to_numpy()
             s = s[s >= t.s_min]
-            ax.plot(s, t.n * t.pmf(s), "--", color=c, lw=1.0,
+            tail_y = t.n * t.pmf(s) if w == 1 else np.array([t.n * t.pmf(np.arange(a, a + w)[np.arange(a, a + w) >= t.s_min]).sum()
+                                                             for a in s])
+            ax.plot(s, tail_y, "--", color=c, lw=1.0,
                     label=rf"tail fit $s \geq {t.s_min}$: mean {t.mean:.2f}, KS p {format_p_value(t.p_value, n_resamples or t.n_resamples)}")
     ax.set_yscale("log")
     ax.set_ylim(bottom=0.5)
     ax.set_xlabel("avalanche size $s$ (particles between two stopped steps)")
-    ax.set_ylabel("number of avalanches of size $s$")
+    ax.set_ylabel("number of avalanches of size $s$" if w == 1 else
+                  f"avalanches per bin of {w} sizes")
     ax.set_title(f"(a) avalanche sizes, $r_0 = {r0_fig2a:g}\\,\\Delta r$", fontsize=10)
     ax.legend(fontsize=7)
     ax.grid(True, alpha=0.3)
@@ -74,12 +83,15 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
          "(c) stopped outflow"),
     ]:
         # default depth first in the legend
-        order = regimes.sort_values(["variant", "default_depth"], ascending=[True, False], kind="stable")
-        for (v, default), d in order.groupby(["variant", "default_depth"], sort=False):
+        if "depth" not in regimes:
+            regimes = regimes.assign(depth=np.where(regimes.default_depth, "open", regimes.n_shells.astype(str)))
+        order = regimes.sort_values(["variant", "default_depth", "n_shells"], ascending=[True, False, True],
+                                    kind="stable")
+        for (v, default, _), d in order.groupby(["variant", "default_depth", "depth"], sort=False):
             c = _COLORS.get(v, "C2")
-            ls = "-" if default else "--"
+            ls = "-" if default else (":" if d["n_shells"].max() <= 30 else "--")
             lo, hi = int(d["n_shells"].min()), int(d["n_shells"].max())
-            lab = f"{_VARIANT_LABEL.get(v, v)}, {lo if lo == hi else f'{lo}-{hi}'} shells"
+            lab = f"{_VARIANT_LABEL.get(v, v)}, {lo if lo == hi else f'{lo}-{hi}'} shells" + (" (open)" if default else "")
             ax.errorbar(d["r0_over_dr"], d[col], yerr=d[col + "_se"], fmt="o", ls=ls, ms=3.5, lw=1.1,
                         capsize=2, color=c, label=lab, alpha=0.9 if default else 0.6)
             if col == "relative_std":

@@ -201,10 +201,11 @@ def test_clogging_threshold_at_one_over_gamma(variant):
 # the queue's stationary outflow (jam at the inlet) against the gap-propagation rate
 # ---------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("n_shells", [30, 60])
+@pytest.mark.parametrize("n_shells", [30, 45, 60])
 def test_detached_queue_outflow_equals_inlet_leak(n_shells):
     # For 3.5 <~ r0/dr < r_crit(Q_in) = 16/pi the queue detaches from the exit and ends up at the
-    # inlet (the jam front recedes by gap propagation). The full inlet shell (rho = rho_max) then
+    # inlet (the jam front recedes by gap propagation) when the depth is below the open-system one
+    # (issue 7; three depths: the law is linear in R). The full inlet shell (rho = rho_max) then
     # leaks E[J] = p(rho_max, R) A(R - dr) per step into the nearly empty shell below it, which is
     # the whole outflow. Derived, not fitted: p(rho_max, R) = X/(1+X), X = eps(gamma - dr/R).
     r0 = 5.0
@@ -233,7 +234,9 @@ def _assert_invariants(res, variant):
 
 
 def test_balance_one_million_steps():
-    res = sm.run(r0_over_dr=5.0, steps=1_000_000, burn_in=0, seed=11)
+    # 30 shells (the depth of the measurement in docs/shell_model.md; the open-system default
+    # would make this 10x slower without testing anything else)
+    res = sm.run(r0_over_dr=5.0, steps=1_000_000, burn_in=0, seed=11, n_shells=30)
     # each step: |inflow - outflow - change of total| ~ a few ulp of the total (~2000 particles,
     # ulp ~ 2e-13); 1e-9 per step and 1e-6 summed over 1e6 steps leave room for round-off only.
     assert res.balance_max < 1e-9
@@ -264,7 +267,8 @@ def test_hard_cases_keep_invariants(variant, kw):
 
 
 def test_inflow_far_above_capacity_is_throttled():
-    res = sm.run(r0_over_dr=4.0, q_in=1e9, steps=2000, burn_in=0, seed=1, record_occupancy=True)
+    # a shallow inlet (30 shells): the open-system default depth grows with min(q_in, 2 r0)
+    res = sm.run(r0_over_dr=4.0, q_in=1e9, steps=2000, burn_in=0, seed=1, record_occupancy=True, n_shells=30)
     # the outermost shell can take at most its free space, so inflow <= capacity of that shell
     assert res.inflow.max() <= res.geometry["area"].iloc[-1] * (1 + 1e-12)
     assert res.inflow[100:].mean() < 10  # throttled to the jam's throughput, not 1e9

@@ -9,6 +9,7 @@ import pytest
 from scipy.signal import lfilter
 
 from comparison.studies import shell as st
+from continuum import shell_model as sm
 
 
 def test_batch_means_matches_ar1_variance():
@@ -42,7 +43,8 @@ def test_continuum_limit_table():
 
 def test_reproduce_tiny_scale(tmp_path, monkeypatch):
     tiny = dict(aval_members=2, aval_steps=6000, n_resamples=19, r0_grid=[2.0, 3.0, 5.0, 8.0], members=2,
-                steps=3000, n_shells_alt=40, ci_steps=[1000, 3000], ci_members=2, dr_list=[0.2, 0.1])
+                steps=3000, depths=[30, 60, None], depths_particles=[30, None], ci_steps=[1000, 3000], ci_members=2,
+                dr_list=[0.2, 0.1])
     monkeypatch.setitem(st.SCALES, "quick", tiny)
     sec = st.reproduce(tmp_path, scale="quick", seed=1)
     for f in sec.files:
@@ -50,7 +52,8 @@ def test_reproduce_tiny_scale(tmp_path, monkeypatch):
     assert "fig2.png" in sec.files and "fig2bc.csv" in sec.files
     summ = pd.read_csv(tmp_path / "fig2bc.csv")
     paper = summ[(summ.variant == "paper") & summ.default_depth].set_index("r0_over_dr")
-    assert (paper.n_shells == 30).all()                      # the depth simulated, not a 0 placeholder
+    # the depth simulated (the open-system default), not a 0 placeholder
+    assert (paper.n_shells == [sm.default_n_shells(r) for r in paper.index]).all() and (paper.n_shells > 300).all()
     assert paper.loc[2.0, "stopped_fraction"] == 1.0          # clogged below 1/gamma
     assert paper.loc[8.0, "stopped_fraction"] == 0.0          # smooth above r_crit(Q_in)
     assert paper.loc[8.0, "relative_std"] < 0.05

@@ -13,6 +13,10 @@ Tables:
 - ``outflow``: ``step`` (int, index of the step in the whole run, burn-in included, so the first
   recorded step is ``burn_in``), ``outflow`` (float, particles leaving per dt), ``inflow`` (float,
   particles entering per dt).
+- ``transitions`` (with ``record_transitions = true``): columns of
+  :data:`continuum.shell_model.TRANSITION_COLUMNS` (``t, dt, shell, r, area, n, moved, density,
+  n_inner, density_inner``), one row per drawn binomial; see
+  :meth:`continuum.shell_model.ShellRun.transitions_frame` for which rows exist and why.
 - ``occupancy`` (with ``record_occupancy = true``): columns of
   :data:`comparison.columns.SHELL_OCCUPANCY_COLUMNS` (``t``, ``shell``, ``r``, ``n``, ``area``); ``t``
   is the number of steps done, so the state after outflow step ``step`` has ``t = step + 1``.
@@ -28,7 +32,13 @@ from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import Field, RunResult, Schema
 from continuum import shell_model as sm
 
-__all__ = ["SCHEMA", "run"]
+__all__ = ["SCHEMA", "run", "estimate_output_bytes"]
+
+# Bytes per row of the written tables (parquet of float64/int64 columns, before compression):
+# outflow 3 columns, occupancy 5, transitions 10.
+BYTES_OUTFLOW_ROW = 24
+BYTES_OCCUPANCY_ROW = 40
+BYTES_TRANSITION_ROW = 80
 
 _SHELL = {
     "r0_over_dr": Field(float, 5.0, lo=0.0, lo_open=True, hi=sm.R0_MAX, doc="exit half-width r0 in shell thicknesses dr"),
@@ -39,7 +49,8 @@ _SHELL = {
     "gamma": Field(float, 0.4, lo=0.0, hi=1e6, doc="gamma of p(rho, r); complete clogging for r0/dr < 1/gamma"),
     "epsilon": Field(float, 0.01, lo=0.0, hi=1e6, doc="epsilon of p(rho, r); jam gap speed v0 eps (gamma - dr/r)"),
     "q_in": Field(float, 4.0, lo=0.0, hi=1e12, doc="inflow Q_in dt, particles per step into the outermost shell"),
-    "n_shells": Field(int, None, lo=1, hi=sm.N_SHELLS_MAX, doc="shells besides the exit half-disc (default max(30, 2 r0/dr))"),
+    "n_shells": Field(int, None, lo=1, hi=sm.N_SHELLS_MAX, doc="shells besides the exit half-disc (default: the open-system depth, "
+                                                                          "inlet jam leak >= q_in; 320 for Fig. 2)"),
     "burn_in": Field(int, None, lo=0, hi=sm.STEPS_MAX,
                      doc="steps before recording (default 2 n_shells + n_shells / (eps (gamma - dr/r_last)))"),
     "f": Field(float, 1.0, lo=0.0, lo_open=True, hi=1.0, doc="opening factor of A(r) = f pi r dr"),
@@ -50,9 +61,20 @@ _SHELL = {
                          doc="inflow: min(Q_in dt, free space) or the eq. min form q(r_last) min(Q_in dt, A)"),
     "initial": Field(str, "empty", choices=sm.INITIAL, doc="start empty or from a full jam"),
     "record_occupancy": Field(bool, False, doc="write the occupancy table (steps x (n_shells + 1) rows)"),
+    "record_transitions": Field(bool, False, doc="write the transitions table: one row per drawn binomial "
+                                                 "(interface and recorded step), for calibrating p(rho, r)"),
     "stop_threshold": Field(float, sm.STOP_THRESHOLD, lo=0.0, hi=1e12,
                             doc="a step with outflow <= this is a stop (Fig. 2c); avalanches are the runs between stops"),
 }
+
+
+def _depth(cfg: dict) -> int:
+    """n_shells of a scene: the given one or the open-system default of the model."""
+    s = cfg["shell"]
+    if s["n_shells"] is not None:
+        return int(s["n_shells"])
+    return sm.default_n_shells(s["r0_over_dr"], q_in=s["q_in"], f=s["f"], gamma=s["gamma"], epsilon=s["epsilon"],
+                               inflow="inflow" in cfg["effects"])
 
 
 def _check(cfg: dict, given: frozenset[str] = frozenset()) -> list[str]:
@@ -61,9 +83,17 @@ def _check(cfg: dict, given: frozenset[str] = frozenset()) -> list[str]:
     if s["variant"] == "particles" and "coordination_noise" not in cfg["effects"]:
         out.append("effects: the deterministic limit (coordination_noise off) needs shell.variant = 'paper'")
     if s["record_occupancy"]:
-        n = s["n_shells"] if s["n_shells"] is not None else sm.default_n_shells(s["r0_over_dr"])
+        n = _depth(cfg)
         if s["steps"] * (n + 1) > 5e7:
             out.append(f"shell.record_occupancy: steps * (n_shells + 1) = {s['steps'] * (n + 1):.3g} rows; "
+                       "allowed: at most 5e7 (reduce shell.steps)")
+    if s["record_transitions"]:
+        n = _depth(cfg)
+        if "coordination_noise" not in cfg["effects"]:
+            out.append("shell.record_transitions: needs the coordination_noise effect (without it no binomial "
+                       "is drawn, so there is nothing to record)")
+        if s["steps"] * n > 5e7:
+            out.append(f"shell.record_transitions: up to steps * n_shells = {s['steps'] * n:.3g} rows; "
                        "allowed: at most 5e7 (reduce shell.steps)")
     return out
 
@@ -82,21 +112,42 @@ SCHEMA = Schema(
 )
 
 
+def estimate_output_bytes(config: dict) -> int:
+    """Upper estimate of the bytes the tables of a validated ``shell`` scene take (before writing).
+
+    outflow: one row per recorded step (24 bytes); occupancy: steps x (n_shells + 1) rows (40 bytes);
+    transitions: at most steps x n_shells rows (80 bytes; fewer in practice, only drawn binomials).
+    """
+    s = config["shell"]
+    steps = int(s["steps"])
+    n = _depth(config)
+    total = steps * BYTES_OUTFLOW_ROW
+    if s.get("record_occupancy"):
+        total += steps * (n + 1) * BYTES_OCCUPANCY_ROW
+    if s.get("record_transitions"):
+        total += steps * n * BYTES_TRANSITION_ROW
+    return int(total)
+
+
 def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
-    """Run a validated ``shell`` scene; summary numbers and the ``outflow`` (and ``occupancy``) table."""
+    """Run a validated ``shell`` scene; summary numbers and the ``outflow`` (and ``occupancy``,
+    ``transitions``) tables. The model advances in chunks and reports ``progress`` between them, so
+    Ctrl-C stops it within about a second."""
     from comparison.avalanches import avalanche_sizes
 
     s = dict(config["shell"])
     thr = s.pop("stop_threshold")
     progress(0.0, "shell model")
     res = sm.run(seed=seed, coordination_noise="coordination_noise" in config["effects"],
-                 inflow="inflow" in config["effects"], **s)
+                 inflow="inflow" in config["effects"], progress=progress.sub(0.0, 0.8), **s)
     progress(0.8, "avalanches")
     av = avalanche_sizes(res.outflow, threshold=thr)
     steps = np.arange(res.params["burn_in"], res.params["burn_in"] + res.outflow.size, dtype=np.int64)
     tables = {"outflow": pd.DataFrame({"step": steps, "outflow": res.outflow, "inflow": res.inflow})}
     if res.occupancy is not None:
         tables["occupancy"] = res.occupancy_frame()
+    if res.transitions is not None:
+        tables["transitions"] = res.transitions_frame()
     std = float(res.outflow.std())
     summary = {
         "mean_outflow": res.mean_outflow,

@@ -43,20 +43,23 @@ TAIL_S_MIN = 5
 Q_IN = 4.0
 R_CRIT_QIN = 4.0 * Q_IN / math.pi  # r_crit(Q_in)/dr = Q_in/(pi q_max) with q_max = 1/4
 
+# Depths of the convergence study: n_shells, None = the open-system default
+# (continuum.shell_model.default_n_shells, ~320 shells for Fig. 2); the last one is the limit the
+# others are compared with.
 SCALES = {
     "quick": dict(
         aval_members=4, aval_steps=40_000, n_resamples=499,
-        r0_grid=[1.0, 1.5, 2.0, 2.25, 2.5, 2.6, 2.75, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0, 10.0, 12.0],
-        members=8, steps=20_000, n_shells_alt=60,
-        ci_steps=[1_000, 3_000, 10_000, 30_000, 100_000, 300_000], ci_members=4,
+        r0_grid=[1.5, 2.0, 2.5, 2.6, 2.75, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0, 10.0],
+        members=3, steps=15_000, depths=[30, 60, 120, None, 640], depths_particles=[30, None],
+        ci_steps=[1_000, 3_000, 10_000, 30_000, 100_000], ci_members=3,
         dr_list=[0.2, 0.1, 0.05, 0.025, 0.0125],
     ),
     "full": dict(
         aval_members=20, aval_steps=200_000, n_resamples=999,
         r0_grid=[1.0, 1.5, 2.0, 2.25, 2.4, 2.5, 2.55, 2.6, 2.75, 3.0, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75,
                  5.0, 5.25, 5.5, 6.0, 6.5, 7.0, 8.0, 9.0, 10.0, 12.0, 15.0],
-        members=10, steps=200_000, n_shells_alt=60,
-        ci_steps=[1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000, 3_000_000], ci_members=8,
+        members=6, steps=100_000, depths=[30, 60, 120, 240, None, 960], depths_particles=[30, 120, None],
+        ci_steps=[1_000, 3_000, 10_000, 30_000, 100_000, 300_000, 1_000_000], ci_members=6,
         dr_list=[0.2, 0.1, 0.05, 0.025, 0.0125, 0.00625, 0.003125],
     ),
 }
@@ -141,7 +144,9 @@ def summarize_regimes(df: pd.DataFrame, *, q_in: float = Q_IN, free_tol: float =
 
     d = df.assign(_free=(df.mean_outflow - q_in).abs() <= free_tol * q_in)
     d = d.assign(_jam=d.relative_std.notna() & ~d._free)
-    g = d.groupby(["variant", "default_depth", "r0_over_dr"], sort=True)
+    if "depth" not in d:
+        d = d.assign(depth=np.where(d.default_depth, "open", d.n_shells.astype(str)))
+    g = d.groupby(["variant", "default_depth", "depth", "r0_over_dr"], sort=True)
     out = g.agg(n_shells=("n_shells", "max"), members=("member", "size"), mean_outflow=("mean_outflow", "mean"),
                 relative_std=("relative_std", "mean"), relative_std_se=("relative_std", se),
                 stopped_fraction=("stopped_fraction", "mean"), stopped_fraction_se=("stopped_fraction", se),
@@ -168,6 +173,8 @@ def _integrated_autocorr_time(x: np.ndarray, max_lag: int = 2000) -> float:
     """tau_int = 1 + 2 sum rho(k), summed until the first negative autocorrelation (Geyer-style cut)."""
     x = np.asarray(x, float) - np.mean(x)
     n = x.size
+    if not x.var() > 0:
+        return math.nan  # a constant record (clogged, or exactly steady) has no correlation time
     f = np.fft.rfft(x, 2 * n)
     acf = np.fft.irfft(f * np.conj(f))[:max_lag] / (x.var() * n)
     cut = np.argmax(acf[1:] < 0) + 1 if np.any(acf[1:] < 0) else max_lag
@@ -283,6 +290,155 @@ def godunov_transient(dr_list, *, r0: float = 2.0, r_in: float = 12.0, q_total: 
                          l1_norm=float(np.sum(b) * h), front_shell=float(r[np.argmax(a > 0)] - h / 2),
                          front_exact=edge))
     return pd.DataFrame(rows)
+
+
+CONV_STATS = ("mean_outflow", "relative_std", "stopped_fraction", "mean_avalanche")
+
+
+def _batch_statistics(outflow: np.ndarray, n_batches: int, threshold: float = sm.STOP_THRESHOLD) -> np.ndarray:
+    """The Fig. 2 statistics of each of ``n_batches`` consecutive batches of one run: float[n_batches, 4]
+    (mean outflow, std/mean, stopped fraction, mean avalanche size; NaN where undefined)."""
+    m = outflow.size // n_batches
+    out = np.full((n_batches, 4), math.nan)
+    for b in range(n_batches):
+        x = outflow[b * m:(b + 1) * m]
+        mu = x.mean()
+        out[b, 0] = mu
+        out[b, 1] = x.std() / mu if x.sum() >= threshold and mu > 0 else math.nan
+        out[b, 2] = np.mean(x <= threshold)
+        sz = _sizes(x, threshold)
+        out[b, 3] = sz.mean() if sz.size else math.nan
+    return out
+
+
+def depth_convergence(*, seed: int, r0_grid, depths, members: int, steps: int, variant: str = "paper",
+                      n_batches: int = 20, workers: int | None = None,
+                      progress: Progress | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Fig. 2 statistics versus system depth (the accuracy-versus-cost study of issue 7).
+
+    For every depth in ``depths`` (an int, or ``None`` = the open-system default
+    :func:`continuum.shell_model.default_n_shells`) and every r0/dr, ``members`` runs of ``steps``
+    recorded steps (default burn-in of that depth). Returns ``(batches, cost)``: ``batches`` one row
+    per (depth_label, r0_over_dr, n_shells, member, batch) with the statistics :data:`CONV_STATS` of
+    that batch and ``tau_int`` (of the whole run); ``cost`` one row per depth_label with ``runs``,
+    ``shell_updates`` (cells x all steps, burn-in included) and ``wall_s`` (ensemble wall time x
+    workers / runs: the single-core time of one run, measured on a shared machine); ``runs`` one row
+    per run in the format of :func:`regime_data` (plus ``depth`` and ``tau_int``), the Fig. 2b/c data.
+    """
+    progress = progress or silent()
+    workers = sm.default_workers() if workers is None else workers
+    rows, cost, runs = [], [], []
+    for a, d in enumerate(depths):
+        label = "open" if d is None else str(int(d))
+        t0 = time.perf_counter()
+        updates = 0
+        nrun = 0
+        for r0, i, res in sm.ensemble_runs(r0_over_dr=r0_grid, members=members, seed=seed, steps=steps,
+                                           variant=variant, n_shells=d, workers=workers):
+            n = res.params["n_shells"]
+            updates += (n + 1) * (steps + res.params["burn_in"])
+            nrun += 1
+            b = _batch_statistics(res.outflow, n_batches)
+            tau = _integrated_autocorr_time(res.outflow, max_lag=min(5000, steps // 4))
+            for k in range(n_batches):
+                rows.append((label, r0, n, i, k, *b[k], tau))
+            sizes = sm.flowing_runs(res.outflow)
+            runs.append(dict(variant=variant, default_depth=d is None, depth=label, n_shells=n, r0_over_dr=r0,
+                             member=i, mean_outflow=res.mean_outflow, std_outflow=float(res.outflow.std()),
+                             relative_std=res.relative_std, stopped_fraction=res.stopped_fraction(),
+                             n_avalanches=int(sizes.size), mean_avalanche=float(sizes.mean()) if sizes.size
+                             else math.nan, balance_max=res.balance_max, steps=steps, tau_int=tau))
+        wall = time.perf_counter() - t0
+        cost.append(dict(depth=label, runs=nrun, shell_updates=updates,
+                         wall_s=wall * min(workers, nrun) / nrun))
+        progress((a + 1) / len(depths), f"depth convergence {label}")
+    batches = pd.DataFrame(rows, columns=["depth", "r0_over_dr", "n_shells", "member", "batch", *CONV_STATS,
+                                          "tau_int"])
+    return batches, pd.DataFrame(cost), pd.DataFrame(runs)
+
+
+def summarize_convergence(batches: pd.DataFrame, cost: pd.DataFrame, *, limit: str,
+                          level: float = 0.95) -> pd.DataFrame:
+    """Per (depth, r0/dr): each statistic of :data:`CONV_STATS` (mean over all batches of all
+    members) with its CI half-width ``<stat>_ci`` (t quantile x sd of the batch values / sqrt(number),
+    valid when a batch is much longer than ``tau_int``), ``<stat>_ok`` (within ``tolerance_factor`` x
+    the combined CI sqrt(ci^2 + ci_limit^2) of the ``limit`` depth's value at the same r0; the factor
+    makes the comparisons at one depth family-wise ``level``, Bonferroni over r0 x statistics), ``tau_int`` (mean over
+    members), ``batch_steps``-free cost columns ``shell_updates_per_run`` and ``wall_s`` (per run)."""
+    def agg(x):
+        x = x.dropna()
+        if len(x) < 2:
+            return pd.Series({"v": x.mean() if len(x) else math.nan, "ci": math.nan})
+        return pd.Series({"v": x.mean(), "ci": sstats.t.ppf(0.5 + level / 2, len(x) - 1) * x.std(ddof=1)
+                          / math.sqrt(len(x))})
+
+    g = batches.groupby(["depth", "r0_over_dr"], sort=False)
+    out = g.agg(n_shells=("n_shells", "max"), members=("member", "nunique"), tau_int=("tau_int", "mean"))
+    for st_ in CONV_STATS:
+        a = g[st_].apply(agg).unstack()
+        out[st_] = a["v"]
+        out[st_ + "_ci"] = a["ci"]
+    out = out.reset_index()
+    lim = out[out.depth == limit].set_index("r0_over_dr")
+    # family-wise 95 % per depth: Bonferroni over the r0 x statistics compared at that depth (with
+    # 15 r0 x 4 statistics, plain 95 % intervals would flag ~3 converged points per depth by chance)
+    k = max(1, out.r0_over_dr.nunique() * len(CONV_STATS))
+    factor = float(sstats.norm.ppf(1 - (1 - level) / (2 * k)) / sstats.norm.ppf(0.5 + level / 2))
+    out["tolerance_factor"] = factor
+    for st_ in CONV_STATS:
+        ref, refci = out.r0_over_dr.map(lim[st_]), out.r0_over_dr.map(lim[st_ + "_ci"])
+        both_nan = out[st_].isna() & ref.isna()
+        tol = factor * np.sqrt(out[st_ + "_ci"].fillna(0) ** 2 + refci.fillna(0) ** 2)
+        out[st_ + "_ok"] = both_nan | ((out[st_] - ref).abs() <= tol)
+    c = cost.set_index("depth")
+    out["shell_updates_per_run"] = out.depth.map(c.shell_updates / c.runs)
+    out["wall_s"] = out.depth.map(c.wall_s)
+    return out
+
+
+def converged_depths(summ: pd.DataFrame, depth_order) -> pd.DataFrame:
+    """Per r0/dr and statistic, the smallest depth from which on (in ``depth_order``, shallow to
+    deep) every depth is within its CI of the limit (``<stat>_ok``); columns ``r0_over_dr`` and one
+    per statistic (the n_shells simulated there; NaN if only the limit itself qualifies)."""
+    rows = []
+    for r0, d in summ.groupby("r0_over_dr", sort=True):
+        d = d.set_index("depth").loc[[x for x in depth_order if x in set(d.depth)]]
+        row = {"r0_over_dr": r0}
+        for st_ in CONV_STATS:
+            ok = d[st_ + "_ok"].to_numpy()
+            first = len(ok)
+            for k in range(len(ok) - 1, -1, -1):
+                if ok[k]:
+                    first = k
+                else:
+                    break
+            row[st_] = float(d.n_shells.iloc[first]) if first < len(ok) - 1 else math.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def leak_check(conv_summ: pd.DataFrame, *, limit: str) -> pd.DataFrame:
+    """The inlet-leak law against the measured mean outflow, per (r0/dr, depth).
+
+    Columns ``r0_over_dr``, ``n_shells``, ``R`` (inner radius of the outermost shell, r0 + n - 1),
+    ``inlet_leak`` (:func:`continuum.shell_model.inlet_leak`), ``mean_outflow`` and
+    ``mean_outflow_ci`` (measured), ``limit_outflow`` (the limit depth's mean outflow), ``leak_limited``
+    (the limit is jammed and inlet_leak < 0.8 limit_outflow: a packed inlet jam is then the bottleneck
+    and the law should be the outflow), ``crossover`` (0.8 limit_outflow <= inlet_leak < limit_outflow:
+    the inlet jam is not packed all the time, the outflow lies between the two), ``ratio``
+    (measured / inlet_leak).
+    """
+    lim = conv_summ[conv_summ.depth == limit].set_index("r0_over_dr").mean_outflow
+    d = conv_summ[["r0_over_dr", "depth", "n_shells", "mean_outflow", "mean_outflow_ci"]].copy()
+    d["R"] = d.r0_over_dr + d.n_shells - 1
+    d["inlet_leak"] = sm.inlet_leak(d.R.to_numpy())
+    d["limit_outflow"] = d.r0_over_dr.map(lim)
+    # clearly inlet-limited: the limit is a jam (below Q_in) and the leak well below its outflow
+    d["leak_limited"] = (d.inlet_leak < 0.8 * d.limit_outflow) & (d.limit_outflow < 0.95 * Q_IN)
+    d["crossover"] = (d.inlet_leak >= 0.8 * d.limit_outflow) & (d.inlet_leak < d.limit_outflow) & \
+        (d.limit_outflow < 0.95 * Q_IN)
+    d["ratio"] = d.mean_outflow / d.inlet_leak
+    return d.sort_values(["r0_over_dr", "n_shells"]).reset_index(drop=True)
 
 
 def _ranges(x: pd.Series, fmt: str) -> str:
@@ -448,6 +604,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     """Write Fig. 2 (a, b, c), the accuracy-versus-cost figure and their CSV tables; return the section."""
     from figures.accuracy_shell import draw_accuracy_shell
     from figures.fig2 import draw_fig2, format_p_value
+    from figures.fig2_convergence import draw_fig2_convergence
 
     if scale not in SCALES:
         raise ValueError(f"scale: {scale!r}; allowed: one of {', '.join(map(repr, SCALES))}")
@@ -458,16 +615,30 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     t_start = time.perf_counter()
     files: list[str] = []
 
+    # Fig. 2a in the open-system limit (default depth), and at 30 shells as the finite-size comparison
     sizes, fits = avalanche_data(seed=seed, members=cfg["aval_members"], steps=cfg["aval_steps"],
-                                 n_resamples=cfg["n_resamples"], progress=progress.sub(0.0, 0.15))
-    reg = regime_data(seed=seed, r0_grid=cfg["r0_grid"], members=cfg["members"], steps=cfg["steps"],
-                      progress=progress.sub(0.15, 0.55))
-    reg_alt = regime_data(seed=seed, r0_grid=cfg["r0_grid"], members=cfg["members"], steps=cfg["steps"],
-                          variants=("paper",), n_shells_list=(cfg["n_shells_alt"],), progress=progress.sub(0.55, 0.75))
-    reg = pd.concat([reg, reg_alt], ignore_index=True)
+                                 n_resamples=cfg["n_resamples"], progress=progress.sub(0.0, 0.12))
+    sizes30, fits30 = avalanche_data(seed=seed, members=cfg["aval_members"], steps=cfg["aval_steps"],
+                                     n_resamples=cfg["n_resamples"], variants=("paper",), n_shells=30,
+                                     progress=progress.sub(0.12, 0.15))
+    # depth convergence for every r0 of Fig. 2b/c; its runs at the default depth are Fig. 2b/c
+    depths = cfg["depths"]
+    labels = ["open" if d is None else str(int(d)) for d in depths]
+    order = sorted(labels, key=lambda x: sm.default_n_shells(R0_FIG2A) if x == "open" else int(x))
+    limit = order[-1]
+    batches, cost, runs_p = depth_convergence(seed=seed, r0_grid=cfg["r0_grid"], depths=depths, members=cfg["members"],
+                                              steps=cfg["steps"], progress=progress.sub(0.15, 0.65))
+    conv_summ = summarize_convergence(batches, cost, limit=limit)
+    conv_depth = converged_depths(conv_summ, order)
+    batches_q, cost_q, runs_q = depth_convergence(seed=seed, r0_grid=cfg["r0_grid"], depths=cfg["depths_particles"],
+                                                  members=cfg["members"], steps=cfg["steps"], variant="particles",
+                                                  progress=progress.sub(0.65, 0.8))
+    conv_summ_q = summarize_convergence(batches_q, cost_q, limit="open")
+    reg = pd.concat([runs_p[runs_p.depth.isin(["open", "30", "60"])], runs_q], ignore_index=True)
     summ = summarize_regimes(reg)
+    leak = leak_check(conv_summ, limit=limit)
     ci = ci_versus_steps(seed=seed, steps_list=cfg["ci_steps"], members=cfg["ci_members"],
-                         progress=progress.sub(0.75, 0.95))
+                         progress=progress.sub(0.8, 0.95))
     conv = continuum_limit(cfg["dr_list"])
     trans = godunov_transient(cfg["dr_list"][:4])
     progress(0.97, "figures")
@@ -488,9 +659,15 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     tails = {v: exponential_gof(sizes.loc[sizes.variant == v, "size"].to_numpy(), s_min=TAIL_S_MIN,
                                 n_resamples=cfg["n_resamples"], seed=np.random.SeedSequence(seed, spawn_key=(8, a)))
              for a, v in enumerate(fits)}
-    fit_tab = pd.DataFrame([dict(variant=v, s_min=f.s_min, n=f.n, mean=f.mean, ci_lo=f.ci[0], ci_hi=f.ci[1],
-                                 lam=f.lam, ks=f.statistic, p_value=f.p_value)
-                            for d in (fits, tails) for v, f in d.items()])
+    s30 = sizes30["size"].to_numpy()
+    fits30 = {"paper, 30 shells": fits30["paper"],
+              "paper, 30 shells (tail)": exponential_gof(s30, s_min=TAIL_S_MIN, n_resamples=cfg["n_resamples"],
+                                                          seed=np.random.SeedSequence(seed, spawn_key=(9, 0)))}
+    fit_tab = pd.DataFrame([dict(variant=v, depth="open" if d is not fits30 else "30", s_min=f.s_min, n=f.n,
+                                 mean=f.mean, ci_lo=f.ci[0], ci_hi=f.ci[1], lam=f.lam, ks=f.statistic,
+                                 p_value=f.p_value)
+                            for d in (fits, tails, fits30) for v, f in d.items()])
+    fit_tab["variant"] = fit_tab.variant.str.replace(", 30 shells (tail)", "").str.replace(", 30 shells", "")
     lrt = likelihood_ratio_table(sizes)
     fluct = free_flow_fluctuations()
     ci_summ = ci.groupby("steps").agg(wall_s=("wall_s", "mean"), ci_outflow=("ci_outflow", "mean"),
@@ -502,13 +679,24 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     for name, df in [("fig2a_sizes.csv", fig2a), ("fig2a_fit.csv", fit_tab), ("fig2a_lrt.csv", lrt),
                      ("shell_free_flow_fluctuations.csv", fluct), ("fig2bc_runs.csv", reg),
                      ("fig2bc.csv", summ), ("shell_ci_vs_steps_runs.csv", ci), ("shell_ci_vs_steps.csv", ci_summ),
-                     ("shell_continuum_limit.csv", conv), ("shell_godunov_transient.csv", trans)]:
+                     ("shell_continuum_limit.csv", conv), ("shell_godunov_transient.csv", trans),
+                     ("fig2_depth_convergence.csv", conv_summ), ("fig2_depth_convergence_particles.csv", conv_summ_q),
+                     ("fig2_converged_depth.csv", conv_depth), ("fig2_depth_cost.csv", cost),
+                     ("fig2_inlet_leak.csv", leak)]:
         df.to_csv(out / name, index=False)
         files.append(name)
     draw_fig2(fig2a, fits, summ, out / "fig2.png", r0_fig2a=R0_FIG2A, r_crit_qin=R_CRIT_QIN, tail_fits=tails,
               n_resamples=cfg["n_resamples"])
     draw_accuracy_shell(ci, conv, out / "accuracy_shell.png")
-    files += ["fig2.png", "accuracy_shell.png"]
+    n_open = int(conv_summ[(conv_summ.depth == "open") & (conv_summ.r0_over_dr == R0_FIG2A)].n_shells.iloc[0]) \
+        if R0_FIG2A in set(conv_summ.r0_over_dr) else sm.default_n_shells(R0_FIG2A)
+    nn = np.unique(np.geomspace(30, conv_summ.n_shells.max(), 60).astype(int))
+    draw_fig2_convergence(conv_summ, out / "fig2_convergence.png",
+                          leak=pd.DataFrame({"n_shells": nn, "inlet_leak": sm.inlet_leak(R0_FIG2A + nn - 1.0)}))
+    files += ["fig2.png", "accuracy_shell.png", "fig2_convergence.png"]
+    for name, df in [("fig2_depth_convergence_batches.csv", batches)]:
+        df.to_csv(out / name, index=False)
+        files.append(name)
 
     fp, fq = fits["paper"], fits["particles"]
     tp, tq = tails["paper"], tails["particles"]
@@ -522,9 +710,9 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     cost_all = -float(np.polyfit(np.log(conv.dr), np.log(conv.wall_s), 1)[0])
     cost_fine = -float(np.log(conv.wall_s.iloc[-1] / conv.wall_s.iloc[-2]) / np.log(conv.dr.iloc[-1] / conv.dr.iloc[-2]))
     work = -float(np.polyfit(np.log(conv.dr), np.log(conv.n_shells * conv.steps), 1)[0])
-    s30 = summ[(summ.variant == "paper") & summ.default_depth].set_index("r0_over_dr")
-    s60 = summ[(summ.variant == "paper") & ~summ.default_depth].set_index("r0_over_dr")
-    n_default = int(s30.n_shells.max())
+    s_open = summ[(summ.variant == "paper") & summ.default_depth].set_index("r0_over_dr")
+    s30 = summ[(summ.variant == "paper") & (summ.depth == "30")].set_index("r0_over_dr")
+    n_default = _ranges(s_open.n_shells.astype(float), ".0f")
     # the largest avalanche against the fitted law: expected number of avalanches at least that large
     big = {v: int(sizes.loc[sizes.variant == v, "size"].max()) for v in fits}
     big_expected = {v: float(f.n * f.sf(big[v])) for v, f in fits.items()}
@@ -551,19 +739,96 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     else:
         q_free_txt = ""
     wall = time.perf_counter() - t_start
+    # convergence: the intermittent range, where depth matters
+    inter_r0 = [r for r in sorted(conv_summ.r0_over_dr.unique()) if 1 / 0.4 < r < R_CRIT_QIN]
+    cs = conv_summ.assign(all_ok=conv_summ[[c + "_ok" for c in CONV_STATS]].all(axis=1))
+    show = cs[cs.r0_over_dr.isin(inter_r0)].sort_values(["r0_over_dr", "n_shells"])
+    conv_tab = show[["r0_over_dr", "depth", "n_shells", "mean_outflow", "mean_outflow_ci", "relative_std",
+                     "stopped_fraction", "mean_avalanche", "mean_avalanche_ci", "tau_int", "all_ok", "wall_s"]]
+    open_rows = cs[cs.depth == "open"]
+    open_ok = open_rows[[c + "_ok" for c in CONV_STATS]].all(axis=1)
+    not_ok = open_rows[~open_ok.to_numpy()]
+    need = conv_depth[conv_depth.r0_over_dr.isin(inter_r0)]
+    need_max = np.nanmax(need[list(CONV_STATS)].to_numpy()) if need[list(CONV_STATS)].notna().any().any() else math.nan
+    tau_open = open_rows[open_rows.r0_over_dr.isin(inter_r0)].tau_int
+    batch_len = cfg["steps"] // 20
+    lk = leak[leak.leak_limited]
+    lx = leak[leak.crossover]
+    q_open = conv_summ_q[conv_summ_q.depth == "open"].set_index("r0_over_dr")
+    q_30 = conv_summ_q[conv_summ_q.depth == "30"].set_index("r0_over_dr")
+    q_diff = [r for r in q_open.index if abs(q_open.mean_outflow[r] - q_30.mean_outflow[r]) >
+              2 * math.hypot(q_open.mean_outflow_ci[r], q_30.mean_outflow_ci[r])]
+    f30 = fits30["paper, 30 shells"]
+    t30 = fits30["paper, 30 shells (tail)"]
     md = f"""
 Stochastic shell model (eqs. `min`, `eleven`) with the paper's parameters beta = 3, gamma = 2/5,
 epsilon = 0.01, Q_in = 4/dt, shell units dr = dt = v0 = rho_max = 1; p from the sending shell, binomial
-N = max(1, round(N)), inflow min(Q_in dt, free space), start empty, {n_default} shells unless stated
-(choices and reasons: `docs/shell_model.md`). A step is *stopped* when its outflow is <= 0.5
-particles (exactly zero for the integer `particles` variant); an avalanche is the number of
-particles between two stopped steps (censored ends dropped). Scale `{scale}`, seed {seed},
-{wall:.0f} s.
+N = max(1, round(N)), inflow min(Q_in dt, free space), start empty. **Depth: the open-system limit**
+({n_default} shells, `continuum.shell_model.default_n_shells`: the smallest depth whose packed inlet
+jam leaks at least Q_in, so the inlet can never be the bottleneck), unless stated; 30 and 60 shells
+are kept as the finite-size comparison (choices and reasons: `docs/shell_model.md`). A step is
+*stopped* when its outflow is <= 0.5 particles (exactly zero for the integer `particles` variant); an
+avalanche is the number of particles between two stopped steps (censored ends dropped). Scale
+`{scale}`, seed {seed}, {wall:.0f} s.
+
+![Fig. 2 depth convergence](fig2_convergence.png)
+
+**Depth convergence (issue 7).** {cfg['members']} runs x {cfg['steps']} recorded steps per r0 and depth
+(default burn-in of each depth), paper variant, for every r0 of Fig. 2b/c; each statistic with a 95 %
+batch-means CI (20 batches per run, batch length {batch_len} steps against tau_int below); a depth is
+*within* when every statistic lies within {conv_summ.tolerance_factor.iloc[0]:.2f} x the combined CI of the
+deepest system ({limit} shells; the factor makes the {conv_summ.r0_over_dr.nunique() * len(CONV_STATS)} comparisons
+at one depth family-wise 95 %, Bonferroni).
+Cost per run (single core, shared machine; `fig2_depth_cost.csv`):
+{", ".join(f"{r.depth}: {r.wall_s:.2f} s ({r.shell_updates / r.runs:.2g} shell-updates)" for r in cost.itertuples())}.
+Intermittent range (full table for every r0: `fig2_depth_convergence.csv`):
+
+{markdown_table(conv_tab)}
+Depth from which each statistic stays within its CI of the limit (NaN: only the limit itself;
+`fig2_converged_depth.csv`):
+
+{markdown_table(conv_depth)}
+{"At the open-system default depth every statistic is within its CI of the limit for every r0." if not len(not_ok) else
+ "At the open-system default depth some statistic is outside its tolerance of the limit at r0/dr = " +
+ ", ".join(f"{r:g}" for r in not_ok.r0_over_dr) + " (see the table)."}
+The deepest depth any statistic needed in the intermittent range is {need_max:.0f} shells. Outside it
+(no outflow below 2.5, free flow above r_crit) nothing depends on depth. The integer variant (depths
+{", ".join(str(d) if d else "open" for d in cfg['depths_particles'])}): the mean outflow at 30 shells
+differs from the open system by more than 2 combined CIs at r0/dr = {", ".join(f"{r:g}" for r in q_diff) or "none"}
+(`fig2_depth_convergence_particles.csv`).
+
+*Why a shallow system is not the open one: the inlet-leak law.* With the free-space inflow a queue that
+reaches the inlet packs the outermost shell (inner radius R = r0 + n - 1) to exactly rho_max, which no
+interior shell reaches (an interior shell is filled by xi q min(N, A): only the fraction q of its free
+space per step). A packed shell passes at most p(rho_max, R) A(R - dr) particles per step into the shell
+below, p(rho_max, R) = X/(1+X), X = eps (gamma - dr/R): linear in R, ~ eps gamma pi R = 0.0126 R. Where
+that is below what the exit would pass with a queue behind it, the jam front recedes from the exit by
+gap propagation and ends up packed against the inlet, and the outflow of the whole system *is* the
+inlet leak. Measured (`fig2_inlet_leak.csv`, every (r0, depth) where the limit is jammed and the leak is
+below 0.8 of its outflow): measured / predicted = {_ranges(lk.ratio, '.3f') if len(lk) else 'n/a'} over
+{len(lk)} (r0, depth) pairs (r0/dr = {", ".join(f"{r:g}" for r in sorted(lk.r0_over_dr.unique()))}; depths
+{", ".join(str(int(n)) for n in sorted(lk.n_shells.unique()))}). Near the crossover (leak between 0.8 and 1 times the limit's
+outflow: {", ".join(f"r0 = {a:g}, {int(b)} shells: {c:.2f} measured, {d:.2f} leak, {e:.2f} limit" for a, b, c, d, e in
+zip(lx.r0_over_dr, lx.n_shells, lx.mean_outflow, lx.inlet_leak, lx.limit_outflow)) or "none"}) the packed inlet is
+intermittent and the outflow lies between the leak and the limit.
+Once the leak exceeds the exit-limited throughput (e.g. r0 = 5: {s_open.loc[R0_FIG2A, 'mean_outflow']:.2f} per step,
+reached near {(s_open.loc[R0_FIG2A, 'mean_outflow'] / 0.01257):.0f} dr) the inlet stops mattering: that is the
+convergence seen above. Since no throughput exceeds Q_in, the depth with leak >= Q_in (R >= 321 dr) is
+open for every r0, which is the default. (The literal eq. `min` inflow, `inflow_rule = "eq_min"`, is not
+an open boundary: it matched the limit at r0 = 5 with 30 shells by coincidence but not with 60
+shells, docs/shell_model.md.)
+
+*Autocorrelation in the limit.* tau_int of the outflow at the default depth, intermittent range:
+{_ranges(tau_open, '.0f')} steps (`fig2_depth_convergence.csv`, column tau_int), against batches of
+{batch_len} steps ({batch_len / max(tau_open.max(), 1):.0f} tau_int or more), so the batch-means intervals
+remain valid; the deep queue does not lengthen the correlation time of the exit flow beyond that
+(at 30 shells where the queue detached, r0 = 5: {cs[(cs.depth == '30') & (cs.r0_over_dr == R0_FIG2A)].tau_int.iloc[0]:.0f} steps).
 
 ![Fig. 2](fig2.png)
 
-**Fig. 2a** (r0 = 5 dr, {cfg['aval_members']} runs x {cfg['aval_steps']} steps per variant): geometric
-(discrete exponential) fits with exact 95 % bands.
+**Fig. 2a** (r0 = 5 dr, open-system depth, {cfg['aval_members']} runs x {cfg['aval_steps']} steps per variant):
+geometric (discrete exponential) fits with exact 95 % bands; the rows with depth 30 are the finite-size
+comparison (paper variant, 30 shells).
 
 {markdown_table(fit_tab)}
 Full range (s >= 1): the geometric law is {_verdict(fp.p_value)} for the paper variant
@@ -575,6 +840,10 @@ variant ({tp.n} avalanches, mean {tp.mean:.2f}, p {fmt_p(tp.p_value)}) and {_ver
 integer variant ({tq.n} avalanches, mean {tq.mean:.2f}, p {fmt_p(tq.p_value)}). The largest avalanche is
 {big['paper']} particles (paper variant; the full-range fit expects {big_expected['paper']:.2g} avalanches
 that large or larger) and {big['particles']} (integer variant; expected {big_expected['particles']:.2g}).
+Finite-size comparison, 30 shells (the jam packed at the inlet): mean {f30.mean:.2f}, KS p {fmt_p(f30.p_value)}
+(full range), tail s >= {TAIL_S_MIN} p {fmt_p(t30.p_value)} ({t30.n} avalanches): the shallow system's
+avalanches are {f30.mean / fp.mean:.2g} times the size of the open system's, so the verdicts below are
+those of the open system.
 
 Likelihood-ratio tests of the exponential against other laws (`comparison.stats.exponential_vs`;
 Vuong's test for the non-nested power law and lognormal, the nested LR test for the stretched
@@ -587,11 +856,10 @@ Paper variant, full range: {_lrt_sentence(lrt, 'paper', 1)}. Paper variant, s >=
 Integer variant, s >= {TAIL_S_MIN}: {_lrt_sentence(lrt, 'particles', TAIL_S_MIN)}.
 
 {_claim_text(fits, tails, lrt, fmt_p)}
-At r0 = 5 dr the queue has detached from the exit (below), so these avalanches are released by the
-jam at the inlet.
 
-**Fig. 2b/2c** ({cfg['members']} seeds x {cfg['steps']} steps per point; error bars: standard error over
-seeds; a run is *free flow* when its mean outflow is Q_in within 5 %, *jammed* when it flows but less).
+**Fig. 2b/2c** (the runs of the depth study: {cfg['members']} seeds x {cfg['steps']} steps per point; error
+bars: standard error over seeds; a run is *free flow* when its mean outflow is Q_in within 5 %, *jammed*
+when it flows but less; dashed: 30 and 60 shells, paper variant).
 {_regime_text(summ, 'paper', 'Paper variant')} {_regime_text(summ, 'particles', 'Integer variant')}
 The expected boundaries are 1/gamma = 2.5 (p(rho_max, r0) = 0 at the exit interface: the clogged
 state is absorbing, tested) and r_crit(Q_in) = 16/pi dr = {R_CRIT_QIN:.2f} dr, above which a stationary
@@ -608,29 +876,24 @@ small); in the integer variant every particle also draws whether it finds a free
 (Binomial(m, p q), Var ~ m p q (1 - p q)), on integer counts of a few particles, and the exit
 releases Binomial numbers. These fluctuations fill the first shell now and then, p drops to
 p(rho_max) and the bistable jam takes over; the further above r_crit(Q_in), the rarer (times to the
-first jam: docs/shell_model.md). The integer capacity floor(A) does not move the mean-field
-threshold (a first shell of capacity floor(pi r0) carries at most floor(pi r0)/4, and
-floor(pi r0) >= 16 is the same condition as pi r0 >= 16). {q_free_txt}
+first jam: docs/shell_model.md). {q_free_txt}
 
-*What does not match a naive reading:* inside the intermittent range the queue does not stay at the
-exit for r0/dr >~ 3.5. Gaps run upstream through the jam (speed eps(gamma - dr/r)), the jam front
-recedes, and the jam ends up at the inlet, where the full outermost shell leaks
-p(rho_max, R) A(R - dr) particles per step (tested: agrees within 6 %). The outflow statistics there
-depend on the depth of the system: at r0 = 5 dr the mean outflow is {s30.loc[5.0, 'mean_outflow']:.2f}
-with {int(s30.loc[5.0, 'n_shells'])} shells and {s60.loc[5.0, 'mean_outflow']:.2f} with {cfg['n_shells_alt']} shells, the stopped fraction
-{s30.loc[5.0, 'stopped_fraction']:.2f} vs {s60.loc[5.0, 'stopped_fraction']:.2f} (dashed curves). The paper
-does not give its system depth, so Fig. 2b/c are reproduced qualitatively (three regimes, boundaries
-at 2.5 and 16/pi), not as numbers.
+In the open system the intermittent range is exit-controlled throughout: at r0 = 5 dr the mean outflow
+is {s_open.loc[R0_FIG2A, 'mean_outflow']:.2f} (30 shells: {s30.loc[R0_FIG2A, 'mean_outflow']:.2f}), the stopped fraction
+{s_open.loc[R0_FIG2A, 'stopped_fraction']:.2f} (30 shells: {s30.loc[R0_FIG2A, 'stopped_fraction']:.2f}), std/mean
+{s_open.loc[R0_FIG2A, 'relative_std']:.2f} (30 shells: {s30.loc[R0_FIG2A, 'relative_std']:.2f}). The paper does not
+give its system depth; its three regimes and boundaries (2.5 and 16/pi) are reproduced, the numbers are
+those of the open system.
 
 ![accuracy versus cost](accuracy_shell.png)
 
-**What accuracy costs.** Left: 95 % CI half-width of the mean outflow at r0 = 5 dr by batch means
+**What accuracy costs (run length).** Left: 95 % CI half-width of the mean outflow at r0 = 5 dr, open-system depth, by batch means
 (20 batches, valid once a batch is much longer than the integrated autocorrelation time
 tau_int ~ {ci_summ.tau_int.iloc[-1]:.0f} steps), with the naive iid interval for comparison (too small by
 sqrt(tau_int)), and the CI of the mean avalanche size (batch means over consecutive avalanches, and
 the exact geometric interval, which assumes independent geometric sizes); all fall as steps^(-1/2)
 once batches are long, so one more digit costs 100 times the steps. Middle: the same against wall
-time per run (burn-in of ~8000 steps included, compiled kernel). Right: deterministic limit
+time per run (open-system depth, its burn-in of ~1.1e4 steps included, compiled kernel). Right: deterministic limit
 (xi = 1) against the continuum rho_-(r, Q_in) at fixed geometry r0 = 2, inlet 12, r_crit = 1: L1 error
 versus dr and wall time (best of 5 after a warm-up run), observed order {order:.2f} (first-order monotone
 flux (1 - rho_d) rho_u). The work (shells x steps) grows as dr^-{work:.2f}; the measured wall time as
@@ -672,7 +935,14 @@ fans into empty space (docs/shell_model.md).
         "godunov_transient_l1_front_finest": float(trans.l1_front.iloc[-1]),
         "godunov_transient_l1_behind_front_finest": float(trans.l1_behind_front.iloc[-1]),
         "mean_outflow_r0_5_30_shells": float(s30.loc[5.0, "mean_outflow"]),
-        "mean_outflow_r0_5_alt_shells": float(s60.loc[5.0, "mean_outflow"]),
+        "mean_outflow_r0_5_open": float(s_open.loc[5.0, "mean_outflow"]),
+        "stopped_fraction_r0_5_open": float(s_open.loc[5.0, "stopped_fraction"]),
+        "relative_std_r0_5_open": float(s_open.loc[5.0, "relative_std"]),
+        "open_depth_all_within_ci": bool(len(not_ok) == 0),
+        "converged_depth_max_intermittent": float(need_max),
+        "tau_int_open_max": float(tau_open.max()) if len(tau_open) else math.nan,
+        "inlet_leak_ratio_range": [float(lk.ratio.min()), float(lk.ratio.max())] if len(lk) else [],
+        "inlet_leak_pairs": int(len(lk)),
         "wall_time_s": wall,
     }
     return ReportSection(title="Stochastic shell model: Fig. 2 and its cost", markdown=md, key="shell",
