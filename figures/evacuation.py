@@ -14,6 +14,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import NullFormatter
 import pandas as pd
 
 __all__ = ["draw_faster_is_slower", "draw_intermittency", "draw_experiments", "draw_fit", "draw_accuracy"]
@@ -85,6 +86,7 @@ def draw_intermittency(lapses: Mapping[str, np.ndarray], tails: Mapping[str, obj
     a.axvline(t_clog, color="0.5", ls=":", lw=1, label=f"$t_{{clog}}$ = {t_clog:g} s")
     a.set_xscale("log")
     a.set_yscale("log")
+    a.xaxis.set_minor_formatter(NullFormatter())
     a.set_xlabel("time lapse between consecutive passages $t$ (s)")
     a.set_ylabel(r"$P(T \geq t)$")
     a.set_title(r"(a) time lapses ($\alpha \leq 2$: clogging)")
@@ -118,10 +120,10 @@ def draw_experiments(nt: pd.DataFrame, gaps: pd.DataFrame, path) -> Path:
     exps = list(dict.fromkeys(nt["experiment"]))
     fig, axes = plt.subplots(2, len(exps), figsize=(4.6 * len(exps), 7.2), constrained_layout=True, squeeze=False)
     styles = {"measured": dict(color="k", lw=2.0)}
-    palette = iter(["C3", "C0", "C2", "C1", "C4"])
+    palette = iter([dict(color="C3", lw=1.2), dict(color="C0", lw=1.2, ls="--"), dict(color="C2", lw=1.2, ls=":")])
     for src in dict.fromkeys(nt["source"]):
         if src not in styles:
-            styles[src] = dict(color=next(palette), lw=1.2)
+            styles[src] = next(palette)
     for j, e in enumerate(exps):
         a, b = axes[0, j], axes[1, j]
         for (src, mem), d in nt[nt["experiment"] == e].groupby(["source", "member"], sort=False):
@@ -187,6 +189,7 @@ def draw_accuracy(table: pd.DataFrame, path) -> Path:
                         xytext=(3, 3), textcoords="offset points")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("wall time per run (s)")
         ax.set_ylabel("|relative error| vs the finest setting")
         ax.set_title(f"control: {c}", fontsize=9)

@@ -147,3 +147,49 @@ def test_study_smoke_end_to_end(tmp_path):
     assert (exp["J_exp"] - 1.148).abs().max() < 0.01     # the data README's flow
     assert sec.summary["faster_is_slower"]["v0_star"] in (1.0, 2.0, 5.0)
     assert "Verdict" in sec.markdown
+
+
+def test_minimum_verdict_pairs_the_same_crowds():
+    """A crowd effect (+-20 s per member) larger than the rise (5 s): only the paired test over the
+    same members sees the minimum; with the members shuffled per speed it is not established."""
+    rng = np.random.default_rng(4)
+    offs = np.array([-20.0, -5.0, 10.0, 20.0])
+    res, keys = [], []
+    for v, m in {0.6: 55.0, 1.5: 50.0, 5.0: 55.0}.items():
+        for i, o in enumerate(offs):
+            T = 100 + m + o + 0.5 * rng.standard_normal()
+            res.append({"t": np.linspace(1.0, T, 50), "wall_s": 0.1})
+            keys.append({"v0": v, "member": i, "seed": i})
+    t = ev.evacuation_table(res, keys, n=50, duration=500.0)
+    mv = ev.minimum_verdict(t, seed=0)
+    assert mv.v0_star == 1.5 and mv.interior and "paired rises" in mv.text
+    t2 = t.copy()
+    t2.loc[t2["v0"] == 5.0, "member"] = t2.loc[t2["v0"] == 5.0, "member"].to_numpy()[::-1] + 10
+    assert not ev.minimum_verdict(t2, seed=0).interior
+
+
+def test_accuracy_table_and_recommendation():
+    """Known errors: dt_safety 1.0 is 10 % off the finest (0.25), 0.5 is 1 % off; the cheapest
+    setting within 5 % is the default 0.5; a failed (blown-up) run disqualifies a setting."""
+    res, meta = [], []
+    err = {1.0: 0.10, 0.5: 0.01, 0.25: 0.0}
+    wall = {1.0: 1.0, 0.5: 2.0, 0.25: 4.0}
+    for val in (1.0, 0.5, 0.25):
+        for i, base in enumerate((100.0, 120.0, 90.0)):
+            T = base * (1 + err[val])
+            res.append({"t": np.linspace(0.0, T, 20), "wall_s": wall[val],
+                        "diagnostics": {"steps": 10, "dt_mean_s": 0.01}})
+            meta.append({"control": "dt_safety", "value": val, "member": i, "seed": i})
+    acc = ev.accuracy_table(res, meta, n=20, duration=500.0)
+    assert list(acc.columns) == list(ev.ACC_COLUMNS)
+    row = acc.set_index("value")
+    assert row.loc[1.0, "evac_err"] == pytest.approx(0.10)
+    assert row.loc[1.0, "flow_err"] == pytest.approx(1 / 1.1 - 1)
+    assert row.loc[0.5, "wall_ratio"] == pytest.approx(1.0) and row.loc[0.25, "wall_ratio"] == pytest.approx(2.0)
+    rec = ev.recommend(acc).iloc[0]
+    assert rec["cheapest_ok"] == 0.5 and rec["default_ok"]
+    assert rec["resolution"] == pytest.approx(0.0, abs=1e-9)   # identical relative errors per seed
+    res[3]["failed"] = True                                       # one 0.5 run blew up
+    res[3]["t"] = np.zeros(0)
+    rec2 = ev.recommend(ev.accuracy_table(res, meta, n=20, duration=500.0)).iloc[0]
+    assert rec2["cheapest_ok"] == 0.25 and not rec2["default_ok"]

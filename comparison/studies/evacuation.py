@@ -189,9 +189,11 @@ class MinimumVerdict:
     """Where the mean evacuation time T(v0) is smallest, and whether that is an interior minimum.
 
     v0_star : grid speed with the smallest mean T; t_star, t_star_ci : its mean and t-interval.
-    interior : v0_star is neither end of the grid **and** its interval lies below the intervals
-        at both ends (the rise on each side is larger than the seed scatter).
-    rises_at_high : T at the largest v0 is above T(v0_star) beyond both intervals.
+    interior : v0_star is neither end of the grid **and** T rises significantly towards both
+        ends: when every speed has the same members (the same seeds, so the same crowds) the
+        paired t-intervals of T(end) - T(v0_star) lie above 0, otherwise the interval at v0_star
+        lies below the intervals at both ends.
+    rises_at_high : the same test towards the largest v0 alone.
     boot_interior : fraction of bootstrap resamples (seeds resampled within each v0) whose
         argmin is interior; boot_v0_range : 2.5 % and 97.5 % quantiles of the resampled argmin.
     ratio_high : T(v_max) / T(v0_star).
@@ -218,8 +220,13 @@ def minimum_verdict(table: pd.DataFrame, *, level: float = 0.95, n_boot: int = 2
     lo, hi = s["ci_lo"].to_numpy(float), s["ci_hi"].to_numpy(float)
     j = int(np.argmin(m))
     have_ci = np.all(np.isfinite(lo))
-    sep_low = bool(have_ci and j > 0 and hi[j] < lo[0])
-    sep_high = bool(have_ci and j < v.size - 1 and hi[j] < lo[-1])
+    paired = _paired_rise(table, v, j, level)
+    if paired is not None:  # same crowds at every speed: paired differences T(end) - T(v0*)
+        (dl, dl_lo, dl_hi), (dh, dh_lo, dh_hi) = paired
+        sep_low, sep_high = bool(j > 0 and dl_lo > 0), bool(j < v.size - 1 and dh_lo > 0)
+    else:
+        sep_low = bool(have_ci and j > 0 and hi[j] < lo[0])
+        sep_high = bool(have_ci and j < v.size - 1 and hi[j] < lo[-1])
     interior = 0 < j < v.size - 1 and sep_low and sep_high
     rng = np.random.default_rng(seed)
     groups = [g["evac_time_s"].to_numpy(float) for _, g in table.groupby("v0", sort=True)]
@@ -230,21 +237,40 @@ def minimum_verdict(table: pd.DataFrame, *, level: float = 0.95, n_boot: int = 2
     qv = (float(v[int(np.quantile(arg, 0.025, method="lower"))]),
           float(v[int(np.quantile(arg, 0.975, method="higher"))]))
     ratio = float(m[-1] / m[j])
+    rise = ""
+    if paired is not None:
+        rise = (f"; paired rises over the same crowds ({level:.0%} t-intervals): T({v[0]:g}) - T({v[j]:g}) = "
+                f"{dl:.1f} s [{dl_lo:.1f}, {dl_hi:.1f}], T({v[-1]:g}) - T({v[j]:g}) = {dh:.1f} s [{dh_lo:.1f}, {dh_hi:.1f}]")
     if interior:
         text = (f"interior minimum: T = {m[j]:.1f} s [{lo[j]:.1f}, {hi[j]:.1f}] at v0 = {v[j]:g} m/s, "
                 f"below T({v[0]:g}) = {m[0]:.1f} s [{lo[0]:.1f}, {hi[0]:.1f}] and T({v[-1]:g}) = "
-                f"{m[-1]:.1f} s [{lo[-1]:.1f}, {hi[-1]:.1f}] beyond the {level:.0%} intervals "
+                f"{m[-1]:.1f} s [{lo[-1]:.1f}, {hi[-1]:.1f}]{rise} "
                 f"(bootstrap argmin in [{qv[0]:g}, {qv[1]:g}] m/s, interior in {boot_int:.0%})")
     else:
         why = ("the smallest mean is at an end of the grid" if j in (0, v.size - 1)
-               else "the intervals at the minimum and at an end overlap" if have_ci
+               else "a rise towards an end is within the seed scatter" if (have_ci or paired is not None)
                else "one seed per speed gives no interval")
         text = (f"no established interior minimum ({why}): smallest mean T = {m[j]:.1f} s at v0 = {v[j]:g} m/s; "
-                f"T({v[0]:g}) = {m[0]:.1f} s, T({v[-1]:g}) = {m[-1]:.1f} s "
+                f"T({v[0]:g}) = {m[0]:.1f} s, T({v[-1]:g}) = {m[-1]:.1f} s{rise} "
                 f"(bootstrap argmin interior in {boot_int:.0%})")
     return MinimumVerdict(v0_star=float(v[j]), t_star=float(m[j]), t_star_ci=(float(lo[j]), float(hi[j])),
                           interior=bool(interior), rises_at_high=sep_high, boot_interior=boot_int,
                           boot_v0_range=qv, ratio_high=ratio, text=text)
+
+
+def _paired_rise(table: pd.DataFrame, v: np.ndarray, j: int, level: float):
+    """Paired t-intervals of T(v_first) - T(v_j) and T(v_last) - T(v_j) over the members, when
+    every speed has the same members (same seeds, so the same crowd) and at least 2; else None."""
+    piv = table.pivot_table(index="member", columns="v0", values="evac_time_s")
+    if piv.isna().any().any() or len(piv) < 2 or not (piv.index.size == table.groupby("v0").size()).all():
+        return None
+    out = []
+    for end in (v[0], v[-1]):
+        d = (piv[end] - piv[v[j]]).to_numpy(float)
+        k = d.size
+        h = float(sstats.t.ppf(0.5 + level / 2, k - 1) * d.std(ddof=1) / math.sqrt(k))
+        out.append((float(d.mean()), float(d.mean() - h), float(d.mean() + h)))
+    return tuple(out)
 
 
 def intermittency(events: pd.DataFrame, *, t_clog: float, n_bootstrap: int = 0, n_gof: int = 0,
@@ -565,7 +591,9 @@ def compare_with_experiment(sim_runs: Sequence[np.ndarray], exp_times, *, fps: f
     """Simulated passages (one array per run) against the measured ones.
 
     Returns scalars: ``J_exp``, ``J_sim`` (mean over runs), ``J_sim_sd``, ``Js_exp``, ``Js_sim``
-    (specific flows J / width, 1/(m s)), ``flow_rel_err`` = J_sim / J_exp - 1, ``n_exp``,
+    (specific flows J / width, 1/(m s)), ``flow_rel_err`` = J_sim / J_exp - 1, ``J_half_exp``,
+    ``J_half_sim`` (the flow over the first half of each record's passages: the bottleneck's
+    capacity while the crowd in front of it is dense, before the supply runs out), ``n_exp``,
     ``n_sim`` (mean passages), the time-gap comparison of :func:`comparison.stats.two_sample`
     on gaps in frames (runs pooled, zero gaps kept: ``s_min=0``): ``gap_ratio`` = mean gap sim /
     exp with ``gap_ratio_lo/hi``, ``gap_mean_p`` (geometric LRT), ``gap_shape_p`` (Cramer-von
@@ -582,7 +610,9 @@ def compare_with_experiment(sim_runs: Sequence[np.ndarray], exp_times, *, fps: f
            "J_exp": j_exp, "J_sim": float(np.nanmean(flows)),
            "J_sim_sd": float(np.nanstd(flows, ddof=1)) if flows.size > 1 else float("nan"),
            "Js_exp": j_exp / width, "Js_sim": float(np.nanmean(flows)) / width,
-           "flow_rel_err": float(np.nanmean(flows)) / j_exp - 1.0}
+           "flow_rel_err": float(np.nanmean(flows)) / j_exp - 1.0,
+           "J_half_exp": flow_of(exp_t[: exp_t.size // 2]),
+           "J_half_sim": float(np.nanmean([flow_of(np.sort(np.asarray(t, float))[: len(t) // 2]) for t in sim_runs]))}
     if gs.size >= 2 and ge.size >= 2:
         ts = two_sample(gs, ge, s_min=0, seed=seed, n_resamples=n_resamples, confidence_level=level)
         row.update(gap_ratio=ts.ratio, gap_ratio_lo=ts.ratio_ci[0], gap_ratio_hi=ts.ratio_ci[1],
@@ -615,15 +645,23 @@ PAPER = {"A": 2000.0, "B": 0.08, "tau": 0.5}
 #: clog-aware flow :func:`flow_censored` at the measurement line, summed over the experiments of
 #: :data:`FIT_EXPERIMENTS`, mean flow over ``members`` seeds) on the grid :data:`FIT_GRID`.
 #: Produced by ``python -m comparison.studies.evacuation fit`` (full scale; see :func:`main`).
-FITTED = {"A": 2000.0, "B": 0.08, "tau": 0.5, "desired_speed": EXP_DESIRED_SPEED}
-FITTED_COMMAND = "python -m comparison.studies.evacuation fit --members 4 --seed 2006"
+FITTED = {"A": 1000.0, "B": 0.02, "tau": 0.5, "desired_speed": 1.34}
+FITTED_COMMAND = ("python -m comparison.studies.evacuation fit --stage 1 --members 4 --seed 2006, "
+                  "then --stage 2")
 #: What that command printed: the objective at the optimum and the flows it found.
-FIT_RESULT = {"objective": float("nan"), "J_sim": {}}
+FIT_RESULT = {"objective": 0.0392, "rel_err": {"wuppertal2018_040_c_56_h-": -0.109, "ao_300": 0.166},
+              "stage2_best": {"A": 1000.0, "B": 0.02, "desired_speed": 1.15, "objective": 0.0611}}
 
 #: Experiments the fit uses (one per room) and the grid it searches.
 FIT_EXPERIMENTS = ("wuppertal2018_040_c_56_h-", "ao_300")
-FIT_GRID = {"A": (500.0, 1000.0, 2000.0), "B": (0.02, 0.04, 0.08),
-            "desired_speed": (1.34, 1.7, 2.0)}
+FIT_GRIDS = {
+    # stage 1: a coarse grid around the paper's values
+    1: {"A": (500.0, 1000.0, 2000.0), "B": (0.02, 0.04, 0.08), "desired_speed": (1.34, 1.7, 2.0)},
+    # stage 2: the wide bottleneck passed too many at every v0 >= 1.34 m/s in stage 1, so lower v0
+    # around the stage-1 optimum (the other values there are stage-1 points, the same runs)
+    2: {"A": (1000.0, 2000.0), "B": (0.02, 0.04), "desired_speed": (1.0, 1.15)},
+}
+FIT_GRID = FIT_GRIDS[1]
 
 #: Experiments compared in the report (the second Wuppertal run is out of sample for the fit).
 COMPARE_EXPERIMENTS = ("wuppertal2018_040_c_56_h-", "wuppertal2018_030_c_56_h0", "ao_300")
@@ -732,7 +770,7 @@ def accuracy_table(results: Sequence[dict], meta: Sequence[dict], *, n: int, dur
             eJ = (h["J"] / ref["J"] - 1.0).dropna()
             k = len(h)
             rows.append({"control": ctrl, "value": float(val), "default": bool(val == CONTROL_DEFAULTS.get(ctrl)),
-                         "members": k, "failed": int(h["failed"].sum() + h["T"].isna().sum() - h["failed"].sum()),
+                         "members": k, "failed": int(h["T"].isna().sum()),  # blew up or did not finish
                          "evac_time_s": float(h["T"].mean()), "flow_per_s": float(h["J"].mean()),
                          "evac_err": float(eT.mean()) if eT.size else float("nan"),
                          "evac_err_se": float(eT.std(ddof=1) / math.sqrt(eT.size)) if eT.size > 1 else float("nan"),
@@ -929,14 +967,18 @@ ACC_TOL = 0.05
 
 def recommend(acc: pd.DataFrame, *, tol: float = ACC_TOL) -> pd.DataFrame:
     """Per control: the cheapest setting within ``tol`` of the most accurate one (|evac_err| and
-    |flow_err| <= tol, no failed run), and whether the model's default is itself within ``tol``."""
+    |flow_err| <= tol, no failed run), whether the model's default is itself within ``tol``, and
+    the resolution of the comparison (twice the largest standard error over seeds: differences
+    below it are seed noise, and a ``tol`` below it cannot be certified)."""
     rows = []
     for ctrl, g in acc.groupby("control", sort=False):
         ok = g[(g["evac_err"].abs() <= tol) & (g["flow_err"].abs() <= tol) & (g["failed"] == 0)]
         best = ok.loc[ok["wall_s"].idxmin()] if len(ok) else None
         d = g[g["default"]]
+        se = np.nanmax(np.r_[g["evac_err_se"].to_numpy(float), g["flow_err_se"].to_numpy(float), np.nan])
         rows.append({"control": ctrl, "default": CONTROL_DEFAULTS.get(ctrl),
                      "default_ok": bool(len(d) and d.index[0] in ok.index),
+                     "resolution": float(2 * se) if np.isfinite(se) else float("nan"),
                      "cheapest_ok": float(best["value"]) if best is not None else float("nan"),
                      "cheapest_ok_wall_ratio": float(best["wall_ratio"]) if best is not None else float("nan")})
     return pd.DataFrame(rows)
@@ -950,7 +992,7 @@ def _markdown(*, cfg, summ, mv, inter, scan, exp_table, acc, runs, sim_wall, sca
     it_cols = ["v0", "n_lapses", "lapse_mean_s", "lapse_max_s", "alpha", "alpha_lo", "alpha_hi", "n_tail",
                "verdict", "n_bursts", "burst_mean", "burst_lo", "burst_hi", "burst_gof_p"]
     ex_cols = ["source", "experiment", "n_exp", "n_sim", "J_exp", "J_sim", "J_censored", "flow_censored_err",
-               "Js_exp", "Js_sim", "gap_ratio", "gap_ratio_lo", "gap_ratio_hi", "gap_shape_p", "nt_max_dev",
+               "Js_exp", "Js_sim", "J_half_exp", "J_half_sim", "gap_ratio", "gap_ratio_lo", "gap_ratio_hi", "gap_shape_p", "nt_max_dev",
                "wall_crossings"]
     acc_cols = ["control", "value", "default", "members", "failed", "evac_time_s", "flow_per_s", "evac_err",
                 "evac_err_se", "flow_err", "flow_err_se", "wall_s", "wall_ratio", "dt_mean_s"]
@@ -959,6 +1001,10 @@ def _markdown(*, cfg, summ, mv, inter, scan, exp_table, acc, runs, sim_wall, sca
     fitted = exp_table[exp_table["source"] == "fitted"]
     fit_in = fitted[fitted["experiment"].isin(FIT_EXPERIMENTS)]
     within = bool(len(fit_in) and (fit_in["flow_censored_err"].abs() <= 0.15).all())
+
+    ao = exp_table[(exp_table["experiment"] == "ao_300") & (exp_table["source"] == "fitted")]
+    half_ao = f"{ao['J_half_sim'].iloc[0]:.1f}/s" if len(ao) else "n/a"
+    half_ao_exp = f"{ao['J_half_exp'].iloc[0]:.1f}/s" if len(ao) else "n/a"
 
     def flows(df):
         return "; ".join(f"{r.experiment}: {r.J_censored:.2f}/s vs {r.J_exp:.2f}/s measured "
@@ -969,7 +1015,9 @@ def _markdown(*, cfg, summ, mv, inter, scan, exp_table, acc, runs, sim_wall, sca
     rec_txt = "; ".join(
         f"`{r.control}`: default {r.default:g} {'is' if r.default_ok else 'is NOT'} within {ACC_TOL:.0%} of the "
         f"finest setting; cheapest setting within it: {r.cheapest_ok:g} (wall-time ratio to the default "
-        f"{r.cheapest_ok_wall_ratio:.2f})" for r in rec.itertuples())
+        f"{r.cheapest_ok_wall_ratio:.2f}); resolution of the comparison +-{100 * r.resolution:.1f} % "
+        f"(2 SE over seeds){' - coarser than the tolerance, so this is indicative only' if r.resolution > ACC_TOL else ''}"
+        for r in rec.itertuples())
     md = f"""
 Social-force model of Helbing, Farkas & Vicsek (Nature 407, 487, 2000), `discrete/social_force.py`,
 paper parameters unless stated (m = 80 kg, tau = 0.5 s, A = 2000 N, B = 0.08 m, k = 1.2e5 kg/s²,
@@ -1035,11 +1083,24 @@ of equal distributions; `nt_max_dev` = max_t |N_sim(t) - N_exp(t)| of the first 
 **Paper parameters:** {flows(paper)}.
 
 **Fitted set** ({_label(FITTED)}; objective = sum over {', '.join(FIT_EXPERIMENTS)} of the squared
-relative error of `J_censored`, mean over seeds, minimised on the grid
-{', '.join(f'{k} in {list(v)}' for k, v in FIT_GRID.items())}; produced by `{FITTED_COMMAND}`,
-stored objective {FIT_RESULT['objective']:.3g}): {flows(fitted)}.
-**Within 15 % in both fitted experiments: {'yes' if within else 'no'}.** The second Wuppertal run
-(030) was not used in the fit.
+relative error of `J_censored` (runs counted as finished when >= {FINISHED_FRACTION:.0%} passed), mean
+over seeds, minimised on two grids,
+{'; then '.join(', '.join(f'{k} in {list(v)}' for k, v in g.items()) for g in FIT_GRIDS.values())};
+produced by `{FITTED_COMMAND}`,
+objective at the optimum {FIT_RESULT['objective']:.3g} with residuals
+{', '.join(f'{k} {100 * v:+.0f} %' for k, v in FIT_RESULT['rel_err'].items())} over 4 seeds; the best of the
+second grid, {_label({k: v for k, v in FIT_RESULT['stage2_best'].items() if k != 'objective'})}, reached only
+{FIT_RESULT['stage2_best']['objective']:.3g}). Re-checked here with {cfg['exp_members']} seeds: {flows(fitted)}.
+**Within 15 % in both fitted experiments: {'yes' if within else 'no'}.** No point of either grid
+brings both within 15 %: the whole-run AO_300 flow is 12-25 % too high at every grid point and
+hardly moves with A, B or v0 (nor, in single-seed checks, with tau = 0.3-1 s, kappa halved or
+diameters 0.36-0.44 m), while the Wuppertal flow needs small B (weak wall repulsion at the jambs)
+and falls by up to 50 % elsewhere. The N(t) curves show why: in AO_300 the simulated crowd first
+passes at {half_ao} (first half of the passages), against {half_ao_exp} measured, and then waits
+for the late entrants, whose entry schedule caps the whole-run flow; the model's capacity of the
+3 m bottleneck is far above the measured one, and a fit of the whole-run flow cannot see it. A fit
+of the capacity (first-half flow) over a wider range (B, v0, body size) is not done here.
+The second Wuppertal run (030) was not used in the fit.
 
 {markdown_table(exp_table[ex_cols])}
 ![experiments](evacuation_experiments.png)
@@ -1076,23 +1137,24 @@ error.
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m comparison.studies.evacuation fit [--members M] [--seed S] [--out CSV]``: run
-    the grid search :func:`fit_grid` (full scale) and print the best set and its flows, the
-    numbers stored in :data:`FITTED` / :data:`FIT_RESULT`."""
+    """``python -m comparison.studies.evacuation fit [--stage K] [--members M] [--seed S] [--out CSV]``:
+    run the grid search :func:`fit_grid` on ``FIT_GRIDS[K]`` (full scale) and print the best set
+    and its flows; the best over the stages is stored in :data:`FITTED` / :data:`FIT_RESULT`."""
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m comparison.studies.evacuation")
     ap.add_argument("what", choices=["fit"])
+    ap.add_argument("--stage", type=int, choices=sorted(FIT_GRIDS), default=1)
     ap.add_argument("--members", type=int, default=4)
     ap.add_argument("--seed", type=int, default=2006)
     ap.add_argument("--out", default=None, help="CSV of the whole grid")
     a = ap.parse_args(argv)
     from comparison.pipeline.progress import Progress
 
-    table, best = fit_grid(members=a.members, seed=a.seed, progress=Progress("fit"))
+    table, best = fit_grid(members=a.members, seed=a.seed, grid=FIT_GRIDS[a.stage], progress=Progress("fit"))
     if a.out:
         table.to_csv(a.out, index=False)
-    obj = table.groupby(list(FIT_GRID), as_index=False)["objective"].first().sort_values("objective")
+    obj = table.groupby(list(FIT_GRIDS[a.stage]), as_index=False)["objective"].first().sort_values("objective")
     print(obj.head(10).to_string(index=False))
     sel = np.ones(len(table), bool)
     for k, v in best.items():
