@@ -34,6 +34,7 @@ STUDIES: dict[str, str] = {
     "shell": "comparison.studies.shell",
     "experiments": "comparison.studies.experiments",
     "hopper": "comparison.studies.hopper",
+    "evacuation": "comparison.studies.evacuation",
 }
 
 
