@@ -119,6 +119,75 @@ def _segments_intersect(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
     return ((d1 > 0.0 and d2 < 0.0) or (d1 < 0.0 and d2 > 0.0)) and ((d3 > 0.0 and d4 < 0.0) or (d3 < 0.0 and d4 > 0.0))
 
 
+@njit(cache=True)
+def place_rsa(cand, radii, poly, walls, clearance, cx, cy, nx, ny, x0, y0, h, ncx, ncy, out):
+    """Random sequential adsorption: accept candidate points (in order) inside the polygon,
+    upstream of the door, r + clearance from every wall and not overlapping accepted bodies;
+    body k gets radius radii[k]. Returns the number placed."""
+    n = radii.shape[0]
+    head = np.full(ncx * ncy, -1, np.int64)
+    nxt = np.full(n, -1, np.int64)
+    placed = 0
+    nv = poly.shape[0]
+    M = walls.shape[0]
+    for c in range(cand.shape[0]):
+        if placed == n:
+            break
+        px = cand[c, 0]
+        py = cand[c, 1]
+        r = radii[placed]
+        if (px - cx) * nx + (py - cy) * ny > -r:
+            continue
+        inside = False
+        for a in range(nv):
+            ax = poly[a, 0]
+            ay = poly[a, 1]
+            bx = poly[(a + 1) % nv, 0]
+            by = poly[(a + 1) % nv, 1]
+            if (ay > py) != (by > py):
+                if px < ax + (py - ay) * (bx - ax) / (by - ay):
+                    inside = not inside
+        if not inside:
+            continue
+        ok = True
+        lim = r + clearance
+        for s in range(M):
+            t = _seg_param(px, py, walls[s, 0], walls[s, 1], walls[s, 2], walls[s, 3])
+            qx = walls[s, 0] + t * (walls[s, 2] - walls[s, 0]) - px
+            qy = walls[s, 1] + t * (walls[s, 3] - walls[s, 1]) - py
+            if qx * qx + qy * qy < lim * lim:
+                ok = False
+                break
+        if not ok:
+            continue
+        gx = min(max(int((px - x0) / h), 0), ncx - 1)
+        gy = min(max(int((py - y0) / h), 0), ncy - 1)
+        for ix in range(max(gx - 1, 0), min(gx + 2, ncx)):
+            for iy in range(max(gy - 1, 0), min(gy + 2, ncy)):
+                j = head[ix + ncx * iy]
+                while j >= 0:
+                    dx = out[j, 0] - px
+                    dy = out[j, 1] - py
+                    rr = r + radii[j]
+                    if dx * dx + dy * dy < rr * rr:
+                        ok = False
+                        break
+                    j = nxt[j]
+                if not ok:
+                    break
+            if not ok:
+                break
+        if not ok:
+            continue
+        out[placed, 0] = px
+        out[placed, 1] = py
+        cell = gx + ncx * gy
+        nxt[placed] = head[cell]
+        head[cell] = placed
+        placed += 1
+    return placed
+
+
 _CACHE: dict = {}
 
 

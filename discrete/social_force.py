@@ -183,11 +183,11 @@ def _points_in_polygon(px, py, poly) -> np.ndarray:
 def random_positions(geometry: geo.Geometry, radii: np.ndarray, rng: np.random.Generator, *,
                      wall_clearance: float = 0.05) -> np.ndarray:
     """Non-overlapping random starting positions in ``geometry.spawn`` (random sequential
-    adsorption on a grid), each body ``wall_clearance`` from every wall and upstream of the door."""
+    adsorption, compiled), each body ``wall_clearance`` from every wall and upstream of the door."""
     poly = geometry.spawn or geometry.domain
     if poly is None:
-        raise ValueError("starts: no spawn region; give spawn/domain polygon or explicit starts")
-    poly = np.asarray(poly, float)
+        raise ValueError("starts: no spawn region; give a spawn/domain polygon or explicit starts")
+    poly = np.ascontiguousarray(poly, dtype=float)
     n = len(radii)
     area = geo.polygon_area(poly)
     fill = float(np.sum(np.pi * radii ** 2)) / max(area, 1e-300)
@@ -198,48 +198,19 @@ def random_positions(geometry: geo.Geometry, radii: np.ndarray, rng: np.random.G
     h = 2 * float(radii.max())
     ncx = max(1, int((hi[0] - lo[0]) / h) + 1)
     ncy = max(1, int((hi[1] - lo[1]) / h) + 1)
-    grid: dict[tuple[int, int], list[int]] = {}
-    out = np.empty((n, 2))
+    out = np.zeros((n, 2))
     cx, cy = geometry.door_center
     nx, ny = geometry.outward
-    walls = geometry.walls
     placed = 0
-    batch = 256
-    tries = 0
-    max_tries = 2000 * n + 10_000
-    while placed < n:
-        cand = lo + rng.random((batch, 2)) * (hi - lo)
-        ok = _points_in_polygon(cand[:, 0], cand[:, 1], poly)
-        for p in cand[ok]:
-            tries += 1
-            if tries > max_tries:
-                raise ValueError(f"n_pedestrians: could place only {placed} of {n} bodies without overlap; "
-                                 "allowed: fewer people or a bigger room")
-            r = radii[placed]
-            if (p[0] - cx) * nx + (p[1] - cy) * ny > -r:
-                continue
-            if len(walls) and _dist_to_walls(p[None, :], walls)[0] < r + wall_clearance:
-                continue
-            gx, gy = int((p[0] - lo[0]) / h), int((p[1] - lo[1]) / h)
-            clash = False
-            for ix in (gx - 1, gx, gx + 1):
-                for iy in (gy - 1, gy, gy + 1):
-                    for j in grid.get((ix, iy), ()):
-                        if (out[j, 0] - p[0]) ** 2 + (out[j, 1] - p[1]) ** 2 < (r + radii[j]) ** 2:
-                            clash = True
-                            break
-                    if clash:
-                        break
-                if clash:
-                    break
-            if clash:
-                continue
-            out[placed] = p
-            grid.setdefault((gx, gy), []).append(placed)
-            placed += 1
-            if placed == n:
-                break
-    return out
+    for _attempt in range(50):
+        cand = lo + rng.random((max(20 * n, 1000), 2)) * (hi - lo)
+        # a further attempt replays the bodies placed so far, then tries fresh candidates
+        placed = _k.place_rsa(np.vstack([out[:placed], cand]) if placed else cand, radii, poly, geometry.walls,
+                              wall_clearance, cx, cy, nx, ny, lo[0], lo[1], h, ncx, ncy, out)
+        if placed == n:
+            return out
+    raise ValueError(f"n_pedestrians: could place only {placed} of {n} bodies without overlap; "
+                     "allowed: fewer people or a bigger room")
 
 
 def _build_geometry(kw: dict, door_width: float) -> geo.Geometry:
@@ -279,7 +250,7 @@ def _build_geometry(kw: dict, door_width: float) -> geo.Geometry:
                         spawn=spawn, name="walls" if xml is None else str(xml))
 
 
-def run(*, n_pedestrians: int | None = 200, door_width: float | None = 1.0, desired_speed: float = 1.0,
+def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, desired_speed: float = 1.0,
         duration: float = 300.0, seed: int = 0, effects: Sequence[str] = DEFAULT_EFFECTS,
         walls=None, door=None, outward=None, geometry_xml: str | Path | None = None,
         domain=None, spawn=None, starts=None, radii=None, shells: bool = True, n_shells: int | None = None,
@@ -290,8 +261,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = 1.0, desi
     Parameters
     ----------
     n_pedestrians : people (random non-overlapping starts in the room), or None with ``starts``.
-    door_width : door of the default room (m); with ``walls``/``geometry_xml`` the width of
-        ``door`` is used (pass None or the same value).
+    door_width : door of the default room (m; None = 1 m); with ``walls``/``geometry_xml`` the
+        length of ``door`` is the width (pass None or the same value).
     desired_speed : v0 (m/s) of everybody. duration : simulated time limit (s). seed : int.
     effects : subset of :data:`EFFECTS`.
     walls : wall segments ((x1, y1), (x2, y2)) / rows (x1, y1, x2, y2), or a
@@ -343,8 +314,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = 1.0, desi
         if n_pedestrians is not None and int(n_pedestrians) != len(st):
             raise ValueError(f"n_pedestrians: {n_pedestrians} but starts has {len(st)} rows; allowed: None or {len(st)}")
         n = len(st)
-        if st[:, 0].min() < 0 or st[:, 0].max() > duration:
-            raise ValueError(f"starts: entry times must lie in [0, duration={duration:g}] s")
+        if st[:, 0].min() < 0:
+            raise ValueError("starts: entry times must be >= 0 s (people entering after duration never enter)")
     else:
         if n_pedestrians is None:
             raise ValueError("n_pedestrians: required without starts; allowed: an integer in [1, %d]" % N_MAX)
@@ -366,11 +337,11 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = 1.0, desi
     if st is not None:
         gkw["_start_centroid"] = st[:, 1:].mean(axis=0)
     if walls is None and geometry_xml is None:
-        door_width = _num("door_width", door_width, 0.0, p["room_width"], lo_open=True)
+        door_width = _num("door_width", 1.0 if door_width is None else door_width, 0.0, p["room_width"],
+                          lo_open=True)
     G = _build_geometry(gkw, door_width if door_width is not None else 1.0)
     if walls is not None or geometry_xml is not None:
-        if door_width is not None and abs(float(door_width) - G.door_width) > 1e-6 and walls is not None \
-                and not isinstance(walls, geo.Geometry) and door is not None:
+        if door_width is not None and abs(float(door_width) - G.door_width) > 1e-6:
             raise ValueError(f"door_width: {door_width} differs from the door's length {G.door_width:.6g} m; "
                              "pass None or the same width")
     door_w = G.door_width
@@ -468,6 +439,12 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = 1.0, desi
 
     def record(t_now: float, t_prev: float) -> None:
         nonlocal k_sh, k_tr
+        # people due at t_now are in the room at this sample (the kernel would let them in next)
+        ptr = int(wait_ptr[0])
+        while ptr < n and t_enter[wait_order[ptr]] <= t_now:
+            status[wait_order[ptr]] = 1
+            ptr += 1
+        wait_ptr[0] = ptr
         if rec is not None and abs(t_now - k_sh * sdt) < 1e-9:
             inside = np.flatnonzero(status == 1)
             ex = np.flatnonzero((exit_t > t_prev) & (exit_t <= t_now)) if t_now > 0 else np.zeros(0, np.int64)
@@ -479,12 +456,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = 1.0, desi
                                pos[idx, 1].copy()))
             k_tr += 1
 
-    # start: people with t_enter <= 0 are in the room at t = 0
-    ptr = int(np.searchsorted(t_enter[wait_order], 0.0, side="right"))
-    status[wait_order[:ptr]] = 1
-    wait_ptr[0] = ptr
     t = 0.0
-    t_last_rec = -1.0
+    t_loop0 = time.perf_counter()
     record(0.0, -1.0)
     t_last_rec = 0.0
     max_steps = max(20, int(150_000 / n))  # ~0.1-0.2 s of wall time per chunk: Ctrl-C and progress
@@ -519,7 +492,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = 1.0, desi
         if stop_when_empty and wait_ptr[0] >= n and not np.any(status == 1):
             if (rec is None or t == t_last_rec) and (not trajectories or t == t_last_rec):
                 break
-    wall = time.perf_counter() - t_wall0
+    t_done = time.perf_counter()
+    wall, loop = t_done - t_wall0, t_done - t_loop0
 
     left = np.isfinite(exit_t)
     ids = np.flatnonzero(left)
@@ -550,8 +524,9 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = 1.0, desi
         "wall_crossings": int(diag[_k.D_CROSS]),
         "n_evacuated": int(left.sum()), "n_present": n_present, "n_waiting": n_wait,
         "n_removed": int(np.sum(status == 3)), "t_end_s": float(t),
-        "wall_time_s": wall, "kernel_time_s": kernel_s,
-        "outside_kernel_fraction": float(1.0 - kernel_s / wall) if wall > 0 else float("nan"),
+        "wall_time_s": wall, "setup_time_s": wall - loop, "kernel_time_s": kernel_s,
+        # share of the time loop (not the set-up) spent outside the compiled kernel
+        "outside_kernel_fraction": float(1.0 - kernel_s / loop) if loop > 0 else float("nan"),
         "agent_steps": int(diag[_k.D_AGENT_STEPS]), "person_seconds": float(diag[_k.D_PERSON_SECONDS]),
     }
     final = pd.DataFrame({PARTICLE: np.arange(n), "status": status.astype(np.int64), "x": pos[:, 0], "y": pos[:, 1],

@@ -1,0 +1,245 @@
+"""Social-force hard cases and invariants: corners, overlaps, high speed, narrow doors, big N,
+effects off, the stability limit of the step, fluctuations, bad input."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from discrete import social_force as sf
+
+A, B, K, KAPPA = 2000.0, 0.08, 1.2e5, 2.4e5
+
+
+def _single_wall_force(d: float, r: float = 0.3) -> float:
+    g = r - d
+    return A * math.exp(g / B) + K * max(g, 0.0)
+
+
+# -- wall corners: a vertex shared by two segments is one contact --------------------------------
+
+SQUARE = [((-1.0, -1.0), (0.0, -1.0)), ((0.0, -1.0), (0.0, 0.0)), ((0.0, 0.0), (-1.0, 0.0)),
+          ((-1.0, 0.0), (-1.0, -1.0))]  # a square pillar [-1, 0]^2 (convex corners)
+
+
+def test_convex_corner_force_is_counted_once():
+    # on the diagonal off the corner (0, 0): both adjacent segments have the vertex as nearest point
+    p = np.array([0.2, 0.2])
+    d = float(np.hypot(*p))
+    F = sf.interaction_forces([p], [[0.0, 0.0]], [0.3], walls=SQUARE, effects=["repulsion", "body_force", "walls"])
+    expected = _single_wall_force(d) * p / d
+    np.testing.assert_allclose(F[0], expected, rtol=1e-12)
+
+
+def test_beside_a_convex_corner_only_the_facing_wall_pushes():
+    # (0.2, -0.3): nearest point (0, -0.3) inside the right side; the vertices (0, 0) and (0, -1) of
+    # the top and bottom sides must not add. The far left side (x = -1, 1.2 m away, inside the
+    # cut-off) adds its own A exp((r - 1.2)/B) = 0.026 N: the test resolves it.
+    F = sf.interaction_forces([[0.2, -0.3]], [[0.0, 0.0]], [0.3], walls=SQUARE, effects=["repulsion", "body_force", "walls"])
+    expected_x = _single_wall_force(0.2) + _single_wall_force(1.2)
+    np.testing.assert_allclose(F[0], [expected_x, 0.0], rtol=1e-12, atol=1e-9)
+    # counting the top vertex too would add A exp((0.3 - 0.36)/B) = 945 N
+    assert abs(F[0, 0] - expected_x) < 1e-6
+
+
+def test_concave_room_corner_feels_both_walls():
+    room = [((0.0, 0.0), (5.0, 0.0)), ((0.0, 0.0), (0.0, 5.0))]
+    F = sf.interaction_forces([[0.25, 0.4]], [[0.0, 0.0]], [0.3], walls=room, effects=["repulsion", "body_force", "walls"])
+    np.testing.assert_allclose(F[0], [_single_wall_force(0.25), _single_wall_force(0.4)], rtol=1e-12)
+
+
+def test_free_segment_end_is_a_point_contact():
+    F = sf.interaction_forces([[0.0, 1.25]], [[0.0, 0.0]], [0.3], walls=[((0.0, 0.0), (0.0, 1.0))],
+                              effects=["repulsion", "walls"])
+    np.testing.assert_allclose(F[0], [0.0, A * math.exp(0.05 / B)], rtol=1e-12)
+
+
+# -- effects off -------------------------------------------------------------------------------
+
+def test_effect_off_removes_its_term():
+    pos = [[0.0, 0.0], [0.55, 0.0]]
+    vel = [[0.0, 0.0], [0.0, 1.0]]
+    r = [0.3, 0.3]
+    g = 0.05
+    F_rep = sf.interaction_forces(pos, vel, r, effects=["repulsion"])
+    np.testing.assert_allclose(F_rep[0], [-A * math.exp(g / B), 0.0], rtol=1e-12)
+    F_body = sf.interaction_forces(pos, vel, r, effects=["body_force"])
+    np.testing.assert_allclose(F_body[0], [-K * g, 0.0], rtol=1e-12)
+    F_fric = sf.interaction_forces(pos, vel, r, effects=["friction"])
+    np.testing.assert_allclose(F_fric[0], [0.0, KAPPA * g], rtol=1e-12)
+    F_none = sf.interaction_forces(pos, vel, r, effects=[])
+    assert np.all(F_none == 0.0)
+    # walls off: a wall in contact does nothing
+    Fw = sf.interaction_forces([[0.0, 0.2]], [[0.0, 0.0]], [0.3], walls=[((-1.0, 0.0), (1.0, 0.0))],
+                               effects=["repulsion", "body_force", "friction"])
+    assert np.all(Fw == 0.0)
+
+
+def test_far_apart_people_walk_freely_with_repulsion_off():
+    # two people 10 m apart with only the contact forces: each relaxes to v0 with time constant tau
+    walls = [((-50.0, -50.0), (-49.0, -50.0))]
+    res = sf.run(n_pedestrians=None, door_width=None, desired_speed=1.0, duration=1.5, seed=0,
+                 effects=["body_force", "friction", "walls"], walls=walls, door=((40.0, -20.0), (40.0, 20.0)),
+                 outward=(1.0, 0.0), starts=[[0.0, 0.0, 0.0], [0.0, 0.0, 10.0]], radii=[0.3, 0.3],
+                 shells=False, door_lookahead=0.0)
+    v = res.final[["vx", "vy"]].to_numpy()
+    speed = np.hypot(v[:, 0], v[:, 1])
+    np.testing.assert_allclose(speed, 1.0 - math.exp(-1.5 / 0.5), rtol=1e-9)
+
+
+# -- the step control ----------------------------------------------------------------------------
+
+def _pressed_pair(**kw):
+    """Two people starting with a 10 cm overlap, in open space."""
+    walls = [((-50.0, -50.0), (-49.0, -50.0))]
+    return sf.run(n_pedestrians=None, door_width=None, desired_speed=0.0, duration=0.5, seed=0,
+                  walls=walls, door=((40.0, -20.0), (40.0, 20.0)), outward=(1.0, 0.0),
+                  starts=[[0.0, -0.25, 0.0], [0.0, 0.25, 0.0]], radii=[0.3, 0.3], shells=False, **kw)
+
+
+def test_adaptive_step_stays_below_the_stiffness_limit():
+    res = _pressed_pair()
+    d = res.diagnostics
+    # one contact, rest of the pair: omega^2 = 2 k / m at least, so dt <= 0.5 * 2/omega
+    omega = math.sqrt(2 * K / 80.0)
+    assert d["dt_min_s"] <= 0.5 * 2 / omega + 1e-12
+    assert d["steps_limited_by_stiffness"] > 0
+    assert np.all(np.isfinite(res.final[["x", "y", "vx", "vy"]].to_numpy()))
+
+
+def test_fixed_step_above_the_limit_overshoots_and_the_control_does_not():
+    # a pair overlapping by 10 cm: K = k + (A/B) e^(g/B), omega = sqrt(2 K/m) = 72/s, limit 2/omega
+    # = 0.028 s. A fixed 0.05 s step throws them apart at > 10 m/s; the control separates them gently.
+    walls = [((-50.0, -50.0), (-49.0, -50.0))]
+    base = dict(n_pedestrians=None, door_width=None, desired_speed=0.0, duration=1.0, seed=0, walls=walls,
+                door=((40.0, -20.0), (40.0, 20.0)), outward=(1.0, 0.0), radii=[0.3, 0.3], shells=False,
+                starts=[[0.0, -0.25, 0.0], [0.0, 0.25, 0.0]])
+    good = sf.run(**base)
+    bad = sf.run(**base, dt_fixed=0.05)
+    # released from 10 cm overlap, the energy k g^2/2 + repulsion gives a few m/s at most
+    assert good.diagnostics["max_speed_mps"] < 4.0
+    assert bad.diagnostics["max_speed_mps"] > 10.0
+
+
+# -- invariants on crowded runs ------------------------------------------------------------------
+
+def _invariants(res, n):
+    d = res.diagnostics
+    assert d["n_evacuated"] + d["n_present"] + d["n_waiting"] == n
+    assert res.events["particle"].is_unique and len(res.events) == d["n_evacuated"]
+    assert d["wall_crossings"] == 0
+    assert math.isfinite(d["max_force_N"]) and math.isfinite(d["max_speed_mps"])
+    assert np.all(np.isfinite(res.final[["x", "y", "vx", "vy"]].to_numpy()))
+    # nobody inside a wall: every person in the room is within the room's box
+    room = res.final[res.final["status"] == 1]
+    L = res.params["room_depth"]
+    W = res.params["room_width"]
+    assert room["x"].between(0, L).all() and room["y"].between(0, W).all()
+
+
+def test_high_speed_narrow_door_no_blow_up():
+    # 200 people at v0 = 5 m/s through a 0.6 m door (bodies 0.5-0.7 m): jams, never leaks
+    res = sf.run(n_pedestrians=200, door_width=0.6, desired_speed=5.0, duration=6.0, seed=4, shells=False)
+    _invariants(res, 200)
+    assert res.diagnostics["max_overlap_pair_m"] < 0.15
+    assert res.diagnostics["max_speed_mps"] < 10.0
+
+
+def test_people_starting_overlapping():
+    # a dense block of 16 people with 10 cm overlaps between neighbours, v0 = 2
+    xs, ys = np.meshgrid(np.arange(4) * 0.5 + 5.0, np.arange(4) * 0.5 + 5.0)
+    starts = np.column_stack([np.zeros(16), xs.ravel(), ys.ravel()])
+    res = sf.run(n_pedestrians=16, starts=starts, radii=np.full(16, 0.3), desired_speed=2.0, duration=5.0,
+                 seed=0, shells=False)
+    _invariants(res, 16)
+    assert res.diagnostics["max_speed_mps"] < 8.0
+
+
+def test_people_entering_later_appear_on_time():
+    starts = [[0.0, 5.0, 7.5], [2.0, 5.0, 3.0], [2.5, 3.0, 10.0]]
+    res = sf.run(n_pedestrians=None, starts=starts, desired_speed=1.0, duration=1.0, seed=0, shells=False,
+                 trajectories=True, sample_dt=0.5)
+    first = res.trajectories.groupby("particle")["t"].min()
+    assert list(first.index) == [0]
+    assert res.diagnostics["n_waiting"] == 2
+    res = sf.run(n_pedestrians=None, starts=starts, desired_speed=1.0, duration=3.0, seed=0, shells=False,
+                 trajectories=True, sample_dt=0.5)
+    first = res.trajectories.groupby("particle")["t"].min()
+    np.testing.assert_allclose(first.to_numpy(), [0.0, 2.0, 2.5])
+
+
+def test_door_narrower_than_every_body_is_refused():
+    with pytest.raises(ValueError, match="door_width.*narrower than every body"):
+        sf.run(n_pedestrians=10, door_width=0.45, duration=1.0, seed=0)
+
+
+def test_door_narrower_than_one_body_clogs_without_leaking():
+    # a big person (0.7 m) in front of a 0.6 m door, a small one (0.5 m) pushing from behind, both
+    # at 5 m/s: the big one squeezes into the door but the driving forces (2 x 800 N) cannot push
+    # 5 cm of body overlap per side (k g = 6 kN) through: a permanent clog, nobody through a wall
+    res = sf.run(n_pedestrians=None, starts=[[0.0, 14.0, 7.5], [0.0, 13.0, 7.5]], radii=[0.35, 0.25],
+                 door_width=0.6, desired_speed=5.0, duration=10.0, seed=0, shells=False)
+    assert res.diagnostics["n_evacuated"] == 0
+    assert res.diagnostics["wall_crossings"] == 0
+    assert (res.final["x"] < 15.0).all()
+
+
+def test_5000_people_short_run():
+    res = sf.run(n_pedestrians=5000, room_width=100.0, room_depth=100.0, desired_speed=1.5, duration=1.0,
+                 seed=0, shells=False)
+    _invariants(res, 5000)
+
+
+def test_fluctuations_give_the_ornstein_uhlenbeck_variance():
+    # people standing (v0 = 0) far apart with the noise force: stationary velocity variance per axis
+    # = noise^2 tau / (2 m^2) (exact OU increments); 400 people x the last 2 s, a 10 % tolerance
+    xs, ys = np.meshgrid(np.arange(20) * 3.0 + 2.0, np.arange(20) * 3.0 + 2.0)
+    starts = np.column_stack([np.zeros(400), xs.ravel(), ys.ravel()])
+    noise = 40.0
+    res = sf.run(n_pedestrians=None, starts=starts, radii=np.full(400, 0.25), desired_speed=0.0, duration=4.0,
+                 seed=5, shells=False, effects=["fluctuations"], noise=noise, room_width=70.0, room_depth=70.0,
+                 door_width=1.0)
+    v = res.final[["vx", "vy"]].to_numpy()
+    expected = noise ** 2 * 0.5 / (2 * 80.0 ** 2)
+    assert abs(v.var() / expected - 1.0) < 0.1
+
+
+# -- bad input -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(n_pedestrians=0), "n_pedestrians"),
+    (dict(desired_speed=-1.0), "desired_speed"),
+    (dict(duration=0.0), "duration"),
+    (dict(tau=0.0), "tau"),
+    (dict(B=float("nan")), "B"),
+    (dict(cutoff=0.5), "cutoff"),
+    (dict(effects=["gravity"]), "effects"),
+    (dict(diameter_min=0.8), "diameter_min"),
+    (dict(n_pedestrians=2000), "n_pedestrians"),  # a 15 m room cannot hold 2000 bodies
+    (dict(bogus=1.0), "bogus"),
+    (dict(starts=[[0.0, 20.0, 7.5]], n_pedestrians=None), "starts"),  # past the exit line
+    (dict(starts=[[0.0, 5.0, 5.0]], n_pedestrians=3), "n_pedestrians"),
+])
+def test_bad_input_is_refused_with_the_field_name(kw, match):
+    args = dict(n_pedestrians=10, duration=1.0, seed=0)
+    args.update(kw)
+    with pytest.raises(ValueError, match=match):
+        sf.run(**args)
+
+
+def test_door_width_must_match_a_given_door():
+    with pytest.raises(ValueError, match="door_width"):
+        sf.run(n_pedestrians=None, door_width=1.0, walls=[((0.0, 0.0), (0.0, 1.0))], door=((1.0, 0.0), (1.0, 0.5)),
+               starts=[[0.0, 0.5, 0.5]], duration=1.0, seed=0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("v0", [1.0, 5.0])
+def test_full_evacuation_of_200_people_stays_bounded(v0):
+    # the paper's set-up to the end: everybody out, no leak, overlaps a fraction of a body
+    res = sf.run(n_pedestrians=200, door_width=1.0, desired_speed=v0, duration=900.0, seed=7, shells=False)
+    _invariants(res, 200)
+    assert res.diagnostics["n_evacuated"] == 200
+    assert res.diagnostics["max_overlap_pair_m"] < 0.2
+    assert res.diagnostics["max_speed_mps"] < 2 * v0 + 2
