@@ -93,23 +93,25 @@ def numpy_all_pairs_rate(n: int, steps: int) -> float:
     return n * steps / (time.perf_counter() - t0)
 
 
-def effects_off(n: int, sim_s: float) -> list[tuple[str, float]]:
-    out = []
-    base = None
-    for off in (None, "fluctuations_on", "repulsion", "body_force", "friction", "walls"):
-        eff = list(sf.DEFAULT_EFFECTS)
-        if off == "fluctuations_on":
-            eff = eff + ["fluctuations"]
-        elif off is not None:
-            eff.remove(off)
+def effects_off(n: int, sim_s: float, repeats: int = 3) -> list[tuple[str, float]]:
+    """Kernel time per agent-step of each effect mask relative to the 4 default effects, at a
+    fixed dt = 0.01 s (same steps for every mask); masks interleaved, best of ``repeats``."""
+    masks = {"all on (4 default effects)": list(sf.DEFAULT_EFFECTS),
+             "+ fluctuations": list(sf.DEFAULT_EFFECTS) + ["fluctuations"]}
+    for off in ("repulsion", "body_force", "friction", "walls"):
+        masks[f"- {off}"] = [e for e in sf.DEFAULT_EFFECTS if e != off]
+    masks["repulsion only"] = ["repulsion"]
+    for eff in masks.values():
         sf.run(n_pedestrians=10, duration=0.05, seed=0, shells=False, effects=eff)  # compile/load
-        res = sf.run(n_pedestrians=n, duration=sim_s, seed=1, shells=False, stop_when_empty=False, effects=eff,
-                     dt_fixed=0.01, **room(n))
-        d = res.diagnostics
-        per = d["kernel_time_s"] / d["agent_steps"]
-        base = per if base is None else base
-        out.append((off or "all on (4 default effects)", per / base))
-    return out
+    best = {k: np.inf for k in masks}
+    for _ in range(repeats):
+        for name, eff in masks.items():
+            res = sf.run(n_pedestrians=n, duration=sim_s, seed=1, shells=False, stop_when_empty=False,
+                         effects=eff, dt_fixed=0.01, **room(n))
+            d = res.diagnostics
+            best[name] = min(best[name], d["kernel_time_s"] / d["agent_steps"])
+    base = best["all on (4 default effects)"]
+    return [(k, v / base) for k, v in best.items()]
 
 
 def jupedsim_rate(n: int, sim_s: float) -> float | None:

@@ -437,8 +437,11 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     sdt, tdt = p["shell_dt"], p["sample_dt"]
     k_sh, k_tr = 0, 0
 
-    def record(t_now: float, t_prev: float) -> None:
-        nonlocal k_sh, k_tr
+    t_last_shell = -1.0
+
+    def record(t_now: float) -> None:
+        """Samples due at t_now (shells every shell_dt, trajectories every sample_dt)."""
+        nonlocal k_sh, k_tr, t_last_shell
         # people due at t_now are in the room at this sample (the kernel would let them in next)
         ptr = int(wait_ptr[0])
         while ptr < n and t_enter[wait_order[ptr]] <= t_now:
@@ -447,8 +450,9 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         wait_ptr[0] = ptr
         if rec is not None and abs(t_now - k_sh * sdt) < 1e-9:
             inside = np.flatnonzero(status == 1)
-            ex = np.flatnonzero((exit_t > t_prev) & (exit_t <= t_now)) if t_now > 0 else np.zeros(0, np.int64)
+            ex = np.flatnonzero((exit_t > t_last_shell) & (exit_t <= t_now))
             rec.add(t_now, inside, pos[inside], ex)
+            t_last_shell = t_now
             k_sh += 1
         if trajectories and abs(t_now - k_tr * tdt) < 1e-9:
             idx = np.flatnonzero((status == 1) | (status == 2))
@@ -458,18 +462,21 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
 
     t = 0.0
     t_loop0 = time.perf_counter()
-    record(0.0, -1.0)
-    t_last_rec = 0.0
+    record(0.0)
+    t_final = duration  # becomes the next sample time once the room is empty
     max_steps = max(20, int(150_000 / n))  # ~0.1-0.2 s of wall time per chunk: Ctrl-C and progress
     kernel_s = 0.0
     progress = progress or (lambda f, m="": None)
-    last_prog = time.perf_counter()
-    while t < duration:
+    while t < t_final:
         next_sh = k_sh * sdt if rec is not None else np.inf
         next_tr = k_tr * tdt if trajectories else np.inf
-        t_stop = min(duration, next_sh, next_tr)
+        # chunks of at most 1/200 of the run (and max_steps steps) for progress and Ctrl-C
+        t_stop = min(t_final, next_sh, next_tr)
+        t_chunk = t + max(duration / 200.0, 0.05)
+        if t_chunk < t_stop - 1e-6:  # never a chunk end a hair before a sample time
+            t_stop = t_chunk
         if t_stop <= t + 1e-12:  # clocks are integer multiples; guard against round-off
-            t_stop = min(duration, t + min(sdt, tdt))
+            t_stop = min(t_final, t + min(sdt, tdt))
         k0 = time.perf_counter()
         t = advance_k(pos, vel, rad, mass, v0a, status, t_enter, wait_order, wait_ptr, exit_t,
                       G.walls, vert_of, vstart, vseg, par, ig, cell_start, cell_items, cell_fill, active,
@@ -480,17 +487,14 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
                                      f"max overlap {max(diag[0], diag[1]):.3g} m); reduce dt_safety/dt_max")
         if t >= t_stop - 1e-12:
             t = t_stop
-            if t > t_last_rec:
-                record(t, t_last_rec)
-                t_last_rec = t
-            elif rec is None and not trajectories:
-                pass
-        now = time.perf_counter()
-        if now - last_prog > 0.5:
-            progress(t / duration, f"t = {t:.1f} s, {int(np.isfinite(exit_t).sum())}/{n} out")
-            last_prog = now
-        if stop_when_empty and wait_ptr[0] >= n and not np.any(status == 1):
-            if (rec is None or t == t_last_rec) and (not trajectories or t == t_last_rec):
+            record(t)
+        # between chunks (<= max_steps steps, ~0.1-0.2 s of wall time): Ctrl-C lands here
+        progress(t / duration, f"t = {t:.1f} s, {int(np.isfinite(exit_t).sum())}/{n} out")
+        if stop_when_empty and t_final == duration and wait_ptr[0] >= n and not np.any(status == 1):
+            # nobody left to simulate: run on to the next sample of each clock (so the last
+            # evacuee's sample past the line and the last exits are recorded), then stop
+            t_final = min(duration, max(k_sh * sdt if rec is not None else t, k_tr * tdt if trajectories else t))
+            if t_final <= t:
                 break
     t_done = time.perf_counter()
     wall, loop = t_done - t_wall0, t_done - t_loop0

@@ -71,3 +71,30 @@ def test_free_acceleration_is_exponential_relaxation():
     dt = res.diagnostics["dt_max_s"]
     assert np.max(np.abs(x - exact)) <= v0 * dt
     assert np.max(np.abs(x - exact)) > 0  # the check sees the step error, it is not vacuous
+
+
+def test_progress_is_called_between_chunks_and_can_interrupt():
+    seen = []
+    sf.run(n_pedestrians=20, duration=5.0, seed=0, shells=False, progress=lambda f, m="": seen.append(f))
+    assert len(seen) >= 5 and all(0.0 <= f <= 1.0 for f in seen) and seen == sorted(seen)
+
+    def stop(f, m=""):
+        if f > 0.1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sf.run(n_pedestrians=20, duration=5.0, seed=0, shells=False, progress=stop)
+
+
+def test_trajectories_sampled_on_a_frame_grid_and_include_people_past_the_line():
+    res = sf.run(n_pedestrians=30, duration=12.0, seed=2, shells=False, trajectories=True, sample_dt=0.04)
+    tr = res.trajectories
+    np.testing.assert_allclose(tr["t"], tr["frame"] * 0.04, atol=1e-9)
+    # every evacuee has a sample past the exit line x = 15 (PedPy's compute_n_t needs one)
+    out = tr[tr["x"] > 15.0]["particle"].unique()
+    assert set(res.events["particle"]) <= set(out)
+    # and the first such sample is within one frame of the exit event
+    first_out = tr[tr["x"] > 15.0].groupby("particle")["t"].min()
+    ev = res.events.set_index("particle")["t"]
+    lag = first_out.loc[ev.index] - ev
+    assert (lag >= 0).all() and (lag <= 0.04 + 1e-9).all()
