@@ -350,7 +350,7 @@ def lapse_table(lapses: dict, *, min_tail: int = 20, n_bootstrap: int = 0, seed=
     """Power-law tail of the exit time lapses per case (``comparison.stats.tail_exponent``).
 
     ``lapses``: name -> 1-D array. Columns: ``case``, ``n``, ``t_min``, ``n_tail``, ``alpha``,
-    ``ci_lo``, ``ci_hi``, ``p_flowing``, ``verdict``, ``mean_lapse``.
+    ``ci_lo``, ``ci_hi``, ``p_flowing``, ``verdict``, ``mean_lapse``, ``max_lapse``.
     """
     from comparison.stats import tail_exponent
 
@@ -362,11 +362,13 @@ def lapse_table(lapses: dict, *, min_tail: int = 20, n_bootstrap: int = 0, seed=
                                seed=np.random.SeedSequence(0 if seed is None else seed, spawn_key=(j,)))
             lo, hi = te.ci_bootstrap if te.ci_bootstrap is not None else te.ci
             rows.append(dict(case=name, n=te.n, t_min=te.t_min, n_tail=te.n_tail, alpha=te.alpha, ci_lo=lo,
-                             ci_hi=hi, p_flowing=te.p_flowing, verdict=te.verdict, mean_lapse=float(x.mean())))
+                             ci_hi=hi, p_flowing=te.p_flowing, verdict=te.verdict, mean_lapse=float(x.mean()),
+                             max_lapse=float(x.max())))
         except ValueError as e:
             rows.append(dict(case=name, n=int((x > 0).sum()), t_min=math.nan, n_tail=0, alpha=math.nan,
                              ci_lo=math.nan, ci_hi=math.nan, p_flowing=math.nan, verdict=f"no fit ({e})",
-                             mean_lapse=float(x.mean()) if x.size else math.nan))
+                             mean_lapse=float(x.mean()) if x.size else math.nan,
+                             max_lapse=float(x.max()) if x.size else math.nan))
     return pd.DataFrame(rows)
 
 
@@ -982,7 +984,7 @@ def _markdown(*, cfg, scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo,
               "so thresholds above it see lapses lengthened by the protocol; below it, slow flow splits into "
               "more, smaller avalanches).") if len(tcl) else ""
     lap_txt = "; ".join((f"{r.case}: alpha = {r.alpha:.2f} {_fmt_ci((r.ci_lo, r.ci_hi))}, t_min = {r.t_min:.3g}, "
-                         f"{r.n_tail} of {r.n} lapses in the tail, verdict **{r.verdict}**")
+                         f"{r.n_tail} of {r.n} lapses in the tail, longest {r.max_lapse:.3g}, verdict **{r.verdict}**")
                         if math.isfinite(r.alpha) else f"{r.case}: {r.n} lapses, {r.verdict}"
                         for r in lap.itertuples())
     summary.update(lapse_alpha={r.case: r.alpha for r in lap.itertuples()},
@@ -1081,9 +1083,11 @@ friction; `hopper_mean_size.csv`, `hopper_avalanches.csv`, `hopper_clog_runs.csv
 
 **Time lapses between exits** (`hopper_lapse_tail.csv`; power-law tail by `comparison.stats.tail_exponent`,
 t_min chosen by KS): {lap_txt}. Zuriguel et al. (2014) call a system clogging when alpha <= 2 (the mean lapse
-diverges). Here every clog is broken by the model's unclogging protocol after `t_clog`, so the longest lapses
-measure the protocol (kicks, arch removal), not a spontaneous unclogging: the alpha of a clogging D
-describes this protocol, while the flowing D shows the light tail of a continuous flow.
+diverges). Here every clog is broken by the model's unclogging protocol (kicks from `t_clog` on, arch
+removal after the failed kicks), which caps the lapses near t_clog + max_kicks x kick_interval plus the
+removal: the tail of a clogging D measures this protocol, not a spontaneous unclogging (frictionless
+pymunk arches do not break by themselves), so alpha near 2 there is no evidence either way; the flowing
+D shows the light tail (alpha well above 2) of a continuous flow.
 
 ![accuracy](hopper_accuracy.png)
 
