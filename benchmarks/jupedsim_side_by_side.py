@@ -19,15 +19,24 @@ step.
 
 Printed per case: passages through the door line, flow J = (N-1)/(t_last - t_first), mean speed
 of the people in the room (time average of the mean |v|), wall time, and simulated person-seconds
-per wall second (ratio ours / JuPedSim). Timings on a shared machine: read the ratios.
+per wall second (ratio ours / JuPedSim). JuPedSim's wall time counts ``iterate()`` only (the
+per-step Python polling of positions for the door-line events is left out; ours includes its
+own trajectory recording). Timings on a shared machine: read the ratios.
 """
 from __future__ import annotations
 
 import math
 import sys
 import time
+from pathlib import Path
 
-import numpy as np
+# Run as a script, this directory comes first on sys.path and benchmarks/continuum.py would shadow
+# the continuum package.
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
+
+import numpy as np  # noqa: E402
 
 R = 0.3
 PAR = dict(mass=80.0, tau=0.5, A=2000.0, B=0.08, k=1.2e5)
@@ -93,13 +102,16 @@ def jupedsim_run(pos, *, L, door, v0, kappa, duration):
     last_x: dict[int, float] = {}
     speeds, person_s = [], 0.0
     t0 = time.perf_counter()
+    it_s = 0.0
     crashed = None
     while sim.agent_count() > 0 and sim.elapsed_time() < duration:
+        t1 = time.perf_counter()
         try:
             sim.iterate()
         except RuntimeError as exc:  # "Point ... is outside of accessible area"
             crashed = f"{exc}"[:80] + f" at t = {sim.elapsed_time():.2f} s"
             break
+        it_s += time.perf_counter() - t1
         t = sim.elapsed_time()
         vs = []
         for a in sim.agents():
@@ -115,7 +127,7 @@ def jupedsim_run(pos, *, L, door, v0, kappa, duration):
         person_s += len(vs) * 0.01
     wall = time.perf_counter() - t0
     return dict(t=np.sort(np.array(list(passed.values()))), speed=float(np.mean(speeds)) if speeds else float("nan"),
-                wall=wall, person_s=person_s, crashed=crashed)
+                wall=it_s, wall_with_polling=wall, person_s=person_s, crashed=crashed)
 
 
 def flow(t) -> float:

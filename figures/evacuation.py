@@ -172,27 +172,27 @@ def draw_fit(grid: pd.DataFrame, path, *, best: Mapping[str, float] | None = Non
 
 
 def draw_accuracy(table: pd.DataFrame, path) -> Path:
-    """Relative error of the evacuation time and the flow against wall time, one panel per control.
+    """Relative difference of the evacuation time and the flow from the most accurate setting of
+    each control (seed mean, +-1 standard error), against the wall time per run; one panel per
+    control, each point labelled with its value (the reference point sits at 0).
 
-    table : columns ``control`` (e.g. ``dt``, ``cutoff``), ``value``, ``evac_err``, ``flow_err``,
-    ``wall_s`` (errors against the most accurate setting of that control).
+    table : columns ``control`` (e.g. ``dt_safety``, ``cutoff``), ``value``, ``default``,
+    ``evac_err``, ``evac_err_se``, ``flow_err``, ``flow_err_se``, ``wall_s``.
     """
     ctrls = list(dict.fromkeys(table["control"]))
     fig, axes = plt.subplots(1, len(ctrls), figsize=(4.8 * len(ctrls), 3.8), constrained_layout=True, squeeze=False)
     for ax, c in zip(axes[0], ctrls):
         d = table[table["control"] == c].sort_values("wall_s")
         for col, mk, lab in (("evac_err", "o-", "evacuation time"), ("flow_err", "s--", "flow")):
-            y = np.abs(d[col].to_numpy(float))
-            ax.plot(d["wall_s"], np.maximum(y, 1e-4), mk, label=lab)
+            se = d[f"{col}_se"].to_numpy(float)
+            ax.errorbar(d["wall_s"], 100 * d[col], yerr=100 * np.nan_to_num(se), fmt=mk, capsize=3, label=lab)
         for _, r in d.iterrows():
-            ax.annotate(f"{r['value']:g}", (r["wall_s"], max(abs(r["evac_err"]), 1e-4)), fontsize=7,
-                        xytext=(3, 3), textcoords="offset points")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.xaxis.set_minor_formatter(NullFormatter())
+            tag = f"{r['value']:g}" + (" (default)" if r.get("default", False) else "")
+            ax.annotate(tag, (r["wall_s"], 100 * r["evac_err"]), fontsize=7, xytext=(4, 6), textcoords="offset points")
+        ax.axhline(0, color="0.5", lw=0.8)
         ax.set_xlabel("wall time per run (s)")
-        ax.set_ylabel("|relative error| vs the finest setting")
+        ax.set_ylabel("relative difference from the finest setting (%)")
         ax.set_title(f"control: {c}", fontsize=9)
-        ax.grid(alpha=0.3, which="both")
+        ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     return _save(fig, path)
