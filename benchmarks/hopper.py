@@ -2,12 +2,12 @@
 
 The full loop (:class:`discrete.hopper._Loop`) is stepping plus the batch read-out every
 ``check_every`` steps, exit detection, re-injection, the invariant checks, clog detection, shell
-counting and transitions (ShellRecorder) and the contact read-out at every sample. The bare rate is
-``space.step(dt)`` in a Python loop on the same space, measured before and after the full loop in
-the same process (the mean of the two is the baseline), so the ratio is what counts on a loaded
-machine. Times are process CPU times (``time.process_time``): on a shared machine, wall time also
-counts the other processes' time slices. Also: spatial hash versus AABB tree, and the cost of effects (friction, restitution,
-unclogging/clog detection, shell recording) on and off.
+counting and transitions (ShellRecorder) and the contact overlaps at every sample. The bare rate is
+``space.step(dt)`` in a Python loop on the same space, in windows alternating with full-loop
+windows in the same process (:func:`compare`), so the ratio is what counts on a loaded machine.
+Times are process CPU times (``time.process_time``): on a shared machine, wall time also counts the
+other processes' time slices. Also: spatial hash versus AABB tree, the step rate with friction and
+restitution on and off, and loop options (unclogging off, no shell recording, check_every).
 
     python3 benchmarks/hopper.py            # N = 500, 2000, 5000
     python3 benchmarks/hopper.py --quick    # N = 500, 2000, fewer steps
@@ -35,17 +35,17 @@ def _setup(n: int, effects=None, **keys):
 
 
 def _bare(hop, steps: int, dt: float) -> float:
-    step = hop.space.step
-    t0 = time.process_time()
-    for _ in range(steps):
-        step(dt)
-    return steps / (time.process_time() - t0)
+    return steps / _bare_cpu(hop.space, steps, dt)
 
 
-def _full(p, hop, rng, steps: int) -> tuple[float, float]:
-    """Full-loop step rate and the fraction of its wall time spent inside space.step."""
-    q = dict(p, duration=steps * p["dt"], transient=0.0)
-    loop = hp._Loop(hop, q, rng, hp._no_progress, time.perf_counter())  # geometry set-up not timed
+def _full(p, hop, rng, steps: int, geo=None) -> tuple[float, float, object]:
+    """CPU time of ``steps`` steps of the full loop, the part of it inside space.step, the geometry."""
+    from discrete.extraction import ShellRecorder
+
+    q = dict(p, duration=steps * p["dt"], transient=0.0, record_shells=p["record_shells"] and geo is None)
+    loop = hp._Loop(hop, q, rng, hp._no_progress, time.perf_counter())  # set-up not timed
+    if geo is not None:
+        loop.rec = ShellRecorder(geo)  # reuse the shell areas (their quadrature is set-up)
     loop.time_steps = True
     # the tables are assembled once per run (DataFrames): timed apart, not part of the per-step loop
     t_tables = [0.0]
@@ -60,37 +60,45 @@ def _full(p, hop, rng, steps: int) -> tuple[float, float]:
     loop._result = timed_result
     t0 = time.process_time()
     res = loop.run()
-    wall = time.process_time() - t0 - t_tables[0]
+    cpu = time.process_time() - t0 - t_tables[0]
     assert res.diagnostics["balance"] == 0 and res.diagnostics["n_outside"] == 0
-    return steps / wall, loop.step_wall / wall
+    return cpu, loop.step_wall, (loop.rec.geometry if loop.rec is not None else geo)
 
 
-def compare(n: int, steps: int, warm: int, effects=None, **keys) -> dict:
-    """Bare stepping on a copy of the space and the full loop on the original, from the same state.
-
-    The warm-up runs the full loop, so both start from a flowing, stationary pile; the bare copy
-    then drains (its exits fall freely instead of re-entering the pile), which makes it slightly
-    cheaper than the loop's state: a conservative baseline. Bare, full, bare again on a second copy.
-    """
-    p, hop, rng = _setup(n, effects, **keys)
-    dt = p["dt"]
-    _full(p, hop, rng, warm)  # flowing, with re-injection
-    c1 = hop.space.copy()
-    b1 = _bare_space(c1, steps, dt)
-    full, in_step = _full(p, hop, rng, steps)
-    c2 = hop.space.copy()
-    b2 = _bare_space(c2, steps, dt)
-    bare = 0.5 * (b1 + b2)
-    return {"n": n, "bare": bare * n, "full": full * n, "ratio": full / bare, "spread": abs(b1 - b2) / bare,
-            "in_step": in_step}
-
-
-def _bare_space(space, steps: int, dt: float) -> float:
+def _bare_cpu(space, steps: int, dt: float) -> float:
     step = space.step
     t0 = time.process_time()
     for _ in range(steps):
         step(dt)
-    return steps / (time.process_time() - t0)
+    return time.process_time() - t0
+
+
+def compare(n: int, steps: int, warm: int, effects=None, window: int = 200, **keys) -> dict:
+    """Alternate windows of bare ``space.step`` and of the full loop on the same space.
+
+    The warm-up runs the full loop, so the pile flows and is stationary. A bare window lets the
+    window's exits fall freely below the orifice (cheaper than re-entering the pile: a conservative
+    baseline; short windows keep that small); the next full-loop window re-injects them at its first
+    read-out. Rates are sums over all windows; ``in_step`` is the full loop's CPU share inside
+    space.step (the same states exactly).
+    """
+    p, hop, rng = _setup(n, effects, **keys)
+    dt = p["dt"]
+    _, _, geo = _full(p, hop, rng, warm)
+    reps = max(3, steps // window)
+    bare = full = inside = 0.0
+    bare_w = []
+    for _ in range(reps):
+        b = _bare_cpu(hop.space, window, dt)
+        bare += b
+        bare_w.append(b)
+        c, s, _ = _full(p, hop, rng, window, geo)
+        full += c
+        inside += s
+    steps_done = reps * window
+    bare_rate, full_rate = steps_done / bare, steps_done / full
+    return {"n": n, "bare": bare_rate * n, "full": full_rate * n, "ratio": full_rate / bare_rate,
+            "spread": float(np.std(bare_w) / np.mean(bare_w)), "in_step": inside / full}
 
 
 def main(argv=None) -> None:
@@ -98,19 +106,20 @@ def main(argv=None) -> None:
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     sizes = (500, 2000) if args.quick else (500, 2000, 5000)
-    steps = {500: 1500, 2000: 600, 5000: 300}
+    steps = {500: 2000, 2000: 1000, 5000: 600}
     if args.quick:
         steps = {k: v // 2 for k, v in steps.items()}
     warm = 1000  # the initial lattice compacts and starts to flow: steady cost per step after ~10 time units
     print("machine shared and loaded: absolute rates are noisy, ratios are measured in one process\n")
     print("full loop vs bare space.step (D = 6, dt = 0.01, check_every = 5, dt_s = 0.25, default effects)")
-    print("  full/bare: bare = space.step on copies of the space (same state); in-step: fraction of the")
-    print("  full loop's own wall time spent inside space.step (the same states exactly)")
-    print(f"{'N':>6} {'bare M p-s/s':>13} {'full M p-s/s':>13} {'full/bare':>10} {'in-step':>8} {'bare drift':>11}")
+    print("  full/bare: alternating 200-step windows of bare space.step and of the full loop on the same")
+    print("  space; in-step: the full loop's CPU share inside space.step (the same states exactly);")
+    print("  spread: relative sd of the bare windows")
+    print(f"{'N':>6} {'bare M p-s/s':>13} {'full M p-s/s':>13} {'full/bare':>10} {'in-step':>8} {'spread':>8}")
     for n in sizes:
         r = compare(n, steps[n], warm)
         print(f"{n:>6} {r['bare'] / 1e6:>13.3f} {r['full'] / 1e6:>13.3f} {r['ratio']:>10.3f} "
-              f"{r['in_step']:>8.3f} {r['spread']:>10.1%}")
+              f"{r['in_step']:>8.3f} {r['spread']:>8.1%}")
 
     print("\nspatial index: bare stepping, hash / tree in the same process")
     print(f"{'N':>6} {'tree M p-s/s':>13} {'hash M p-s/s':>13} {'hash/tree':>10}")

@@ -104,6 +104,7 @@ class BodyReader:
     """
 
     FLAGS = F.POSITION | F.VELOCITY
+    _READ = F.POSITION | F.VELOCITY | F.BODY_ID  # built once: Flag arithmetic costs ~1 us a call
 
     def __init__(self, space: pymunk.Space, bodies: Sequence[pymunk.Body]):
         self.space = space
@@ -114,6 +115,7 @@ class BodyReader:
         ids = np.array([b.id for b in bodies], dtype=np.uintp)
         self._sorter = np.argsort(ids, kind="stable")
         self._sorted_ids = ids[self._sorter]
+        self.sorter, self.sorted_ids = self._sorter, self._sorted_ids  # for compiled id look-ups
         n = len(bodies)
         self.pos = np.zeros((n, 2))
         self.vel = np.zeros((n, 2))
@@ -151,7 +153,7 @@ class BodyReader:
     def read(self) -> np.ndarray:
         buf = self.buf
         buf.clear()
-        pb.get_space_bodies(self.space, self.FLAGS | F.BODY_ID, buf)
+        pb.get_space_bodies(self.space, self._READ, buf)
         raw = buf.int_buf()
         if raw != self._row_bytes:  # a memcmp: rows unchanged is the common case
             ids = np.frombuffer(raw, np.uintp)

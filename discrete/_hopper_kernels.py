@@ -53,13 +53,22 @@ def scan(pos, vel, prev, present, half_width, height, r0, tan_a, exit_y, tol, go
 
 
 @njit(cache=True)
-def overlaps(pos, present, radii, pair_slots, seg_a, seg_b, wall_radius):
-    """Largest disk-disk overlap over ``pair_slots`` (rows of two slots, -1 = not a disk) and the
-    largest disk-wall overlap over all present disks and segments, from positions."""
+def _slot(sorted_ids, sorter, key):
+    j = np.searchsorted(sorted_ids, key)
+    if j < sorted_ids.size and sorted_ids[j] == key:
+        return sorter[j]
+    return -1
+
+
+@njit(cache=True)
+def overlaps(pos, present, radii, pair_ids, sorted_ids, sorter, seg_a, seg_b, wall_radius):
+    """Largest disk-disk overlap over the arbiters' body-id pairs ``pair_ids`` (mapped to slots by
+    binary search in ``sorted_ids``; the static body maps to none) and the largest disk-wall overlap
+    over all present disks and segments, from positions."""
     dd = 0.0
-    for j in range(pair_slots.shape[0]):
-        a = pair_slots[j, 0]
-        b = pair_slots[j, 1]
+    for j in range(pair_ids.shape[0]):
+        a = _slot(sorted_ids, sorter, pair_ids[j, 0])
+        b = _slot(sorted_ids, sorter, pair_ids[j, 1])
         if a < 0 or b < 0 or not present[a] or not present[b]:
             continue
         d = math.hypot(pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1])
@@ -116,4 +125,6 @@ def warm_up() -> None:
     pres = np.ones(1, dtype=np.bool_)
     scan(z2, z2, z2, pres, 1.0, 1.0, 0.5, 0.0, -1.0, 0.05, np.zeros(1, dtype=np.intp), np.zeros(1), 0.05)
     free_slots(z2, pres, 0.0, 1.0, 1.15, 1, 1, 1.12, np.zeros(1, dtype=np.bool_))
-    overlaps(z2, pres, np.ones(1), np.zeros((0, 2), dtype=np.intp), np.zeros((1, 2)), np.ones((1, 2)), 0.05)
+    ids = np.zeros(1, dtype=np.uintp)
+    overlaps(z2, pres, np.ones(1), np.zeros((0, 2), dtype=np.uintp), ids, np.zeros(1, dtype=np.intp),
+             np.zeros((1, 2)), np.ones((1, 2)), 0.05)

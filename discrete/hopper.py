@@ -28,7 +28,7 @@ removals.
 Clogs: a stop is no exit for ``t_clog`` while a disk is near the orifice. Its start is the last exit,
 its end the next exit. With ``unclogging`` on the stop is broken like the experiments' air blow:
 every ``kick_interval`` the disks within r0 + ``kick_reach`` of the orifice centre get a random
-velocity kick (mostly upward) of amplitude ``kick_speed * kick_growth**k`` (k = 0, 1, ...); after
+velocity kick (isotropic direction) of amplitude ``kick_speed * kick_growth**k`` (k = 0, 1, ...); after
 ``max_kicks`` failed kicks the arch is removed: the disks within r0 + 1 of the centre (upstream)
 are taken out and re-injected, and the kicks start again. Each clog's start, duration, attempts and
 method ('kick', 'removal', 'spontaneous', or 'open' at the end of the run) go to ``clogs``.
@@ -346,8 +346,7 @@ class _Hopper:
         Disk pairs are the arbiters' (``pairs``: body ids); walls are checked against every present
         disk. Positions, not pymunk's stored contact distances, so teleported disks cannot fake one."""
         rd = self.reader
-        sl = rd.slots_of(pairs) if pairs.size else np.zeros((0, 2), dtype=np.intp)
-        return kern.overlaps(rd.pos, rd.present, self.radii, sl.astype(np.intp, copy=False),
+        return kern.overlaps(rd.pos, rd.present, self.radii, pairs, rd.sorted_ids, rd.sorter,
                              self._seg_a, self._seg_b, WALL_RADIUS)
 
     def domain(self) -> list[tuple[float, float]]:
@@ -612,7 +611,10 @@ class _Loop:
         if c["kicks"] < p["max_kicks"]:
             amp = p["kick_speed"] * p["kick_growth"] ** c["kicks"]
             idx = self._near(pos, p["kick_reach"])
-            ang = self.rng.uniform(-0.75 * math.pi, -0.25 * math.pi, idx.size) + math.pi  # mostly upward
+            # isotropic directions: an upward-only kick lifts the arch whole and it re-forms as it
+            # falls back (measured at D = 1.8: 7.0 attempts and 11.4 time units per clog upward-only,
+            # 3.8 and 8.2 isotropic, seeds 81/82, 150 time units)
+            ang = self.rng.uniform(-math.pi, math.pi, idx.size)
             mag = amp * self.rng.uniform(0.5, 1.0, idx.size)
             for j, s in enumerate(idx.tolist()):
                 b = self.hop.bodies[s]

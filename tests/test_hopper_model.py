@@ -92,3 +92,28 @@ def test_params_are_resolved():
     assert p["height"] > 0 and p["dt_s"] == pytest.approx(0.25)
     p = hp.validate_params(6.0, 10.0, 0, None, {"dt_s": 0.33})
     assert p["dt_s"] == pytest.approx(0.35)  # a whole number of read-outs (0.05)
+
+
+def test_progress_between_chunks_and_interrupt():
+    calls = []
+
+    def progress(frac, msg=""):
+        calls.append(frac)
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # what Ctrl-C does inside a chunk: the run stops, no result
+
+    with pytest.raises(KeyboardInterrupt):
+        hp.run(orifice_width=4.0, duration=10.0, seed=0, chunk_steps=100, progress=progress, **SMALL)
+    assert calls[0] == 0.0 and 0 < calls[1] < calls[2] < 1
+    assert calls[2] == pytest.approx(0.2)  # 2 chunks of 100 steps of 1000
+
+
+def test_avalanche_sizes_count_exits_between_clogs():
+    import pandas as pd
+    t = np.array([1.0, 2.0, 3.0, 10.0, 11.0, 20.0, 21.0])
+    clogs = pd.DataFrame({"start": [3.0, 11.0], "duration": [7.0, 9.0], "attempts": [1, 2],
+                          "method": ["kick", "kick"], "removed": [0, 0]})
+    # clog 1 starts at the exit t = 3 and ends at the exit t = 10; the exits after the last clog
+    # (20, 21) are an open avalanche
+    assert hp.avalanche_sizes(t, clogs).tolist() == [3, 2]
+    assert hp.avalanche_sizes(t, clogs.iloc[:0]).size == 0
