@@ -71,3 +71,35 @@ def test_bad_arguments(studies, tmp_path):
         rp.reproduce(tmp_path, scale="huge")
     with pytest.raises(ValueError, match="only"):
         rp.reproduce(tmp_path, only=["three"])
+
+
+def test_interrupt_exit_130_leaves_previous_output(studies, tmp_path, monkeypatch, capsys):
+    from comparison.pipeline import cli
+
+    out = tmp_path / "out"
+    rp.reproduce(out, seed=1)
+    before = (out / "summary.json").read_text()
+
+    def interrupted(out_dir, *, scale, seed, progress):
+        (out_dir / "two.csv").write_text("half\n")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(studies["two"], "reproduce", interrupted)
+    assert cli.main(["reproduce", "--out", str(out), "--quiet"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert (out / "summary.json").read_text() == before and (out / "two.csv").read_text() == "a\n1\n"
+    assert not list(tmp_path.glob(".out.staging-*"))
+
+
+def test_interrupted_move_leaves_no_summary(studies, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    rp.reproduce(out, seed=1)
+
+    def move_interrupted(src, dst):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rp, "_move_tree", move_interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        rp.reproduce(out, seed=2)
+    # a record that would describe a mix of old and new files is gone, not left looking whole
+    assert not (out / "summary.json").exists() and not (out / "report.md").exists()

@@ -45,10 +45,56 @@ def test_failed_write_leaves_no_partial_record(tmp_path, monkeypatch):
     # The old record is invalidated (its tables were about to be replaced) and no temp file is left.
     assert not (out / "run.json").exists()
     assert [p.name for p in out.iterdir()] == ["a.parquet"]
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(store.StoreError, match="run.json missing"):
         store.read_run(out)
 
 
 def test_bad_table_name(tmp_path):
     with pytest.raises(ValueError, match="table name"):
         store.write_run(tmp_path, config={}, seed=0, summary={}, tables={"a b": pd.DataFrame()})
+
+
+def _one_run(path, n=50):
+    df = pd.DataFrame({"i": np.arange(n), "x": np.linspace(0.0, 1.0, n)})
+    return store.write_run(path, config={"model": "m"}, seed=1, summary={"s": 1}, tables={"a": df, "b": df})
+
+
+def test_record_holds_size_and_checksum(tmp_path):
+    rec = _one_run(tmp_path / "r")
+    entry = rec["tables"]["a"]
+    path = tmp_path / "r" / "a.parquet"
+    assert entry["file"] == "a.parquet" and entry["bytes"] == path.stat().st_size
+    import hashlib
+
+    assert entry["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert store.verify_run(tmp_path / "r") == []
+
+
+@pytest.mark.parametrize("damage, needle", [
+    (lambda p: p.write_bytes(p.read_bytes()[:-7]), "truncated"),
+    (lambda p: p.write_bytes(bytes([p.read_bytes()[0] ^ 1]) + p.read_bytes()[1:]), "sha256 differs"),
+    (lambda p: p.unlink(), "missing"),
+])
+def test_damaged_table_is_named_and_refused(tmp_path, damage, needle):
+    _one_run(tmp_path / "r")
+    damage(tmp_path / "r" / "b.parquet")
+    problems = store.verify_run(tmp_path / "r")
+    assert len(problems) == 1 and "b.parquet" in problems[0] and needle in problems[0]
+    with pytest.raises(store.StoreError, match="b.parquet"):
+        store.read_run(tmp_path / "r")
+
+
+def test_record_cannot_point_outside_its_directory(tmp_path):
+    _one_run(tmp_path / "r")
+    rec = json.loads((tmp_path / "r" / "run.json").read_text())
+    rec["tables"]["a"]["file"] = "../../etc/passwd"
+    (tmp_path / "r" / "run.json").write_text(json.dumps(rec))
+    with pytest.raises(store.StoreError, match="no valid entry"):
+        store.read_run(tmp_path / "r", verify=False)
+
+
+def test_stale_temporaries_are_removed_by_the_next_write(tmp_path):
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / ".a.parquet.x1.tmp").write_bytes(b"half")
+    _one_run(tmp_path / "r")
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["a.parquet", "b.parquet", "run.json"]

@@ -52,3 +52,30 @@ def test_sweep_cli(dummy_model, tmp_path, capsys):
     assert '"runs": 4' in capsys.readouterr().out
     assert cli.main(["sweep", str(scene), "--out", str(tmp_path / "o"), "--vary", "grid.n=1,5000",
                      "--quiet"]) == 2
+
+
+def test_corrupted_cached_table_is_recomputed_alone(dummy_model, tmp_path):
+    tasks = plan({"model": "dummy"}, {"grid.n": ["2", "3", "4"]}, replicates=1, root_seed=1)
+    first = run_sweep(tasks, tmp_path)
+    n_calls = len(dummy_model.calls)
+    bad = tmp_path / "runs" / tasks[1]["key"] / "cells.parquet"
+    bad.write_bytes(bad.read_bytes()[:-10])
+    with pytest.warns(RuntimeWarning, match=rf"run {tasks[1]['key'][:12]}: .*cells.parquet.*truncated"):
+        again = run_sweep(tasks, tmp_path)
+    assert len(dummy_model.calls) == n_calls + 1 and dummy_model.calls[-1]["seed"] == tasks[1]["seed"]
+    assert list(again["cached"]) == [True, False, True]
+    cols = ["key", "summary.n"]
+    assert again[cols].equals(first[cols])
+    from comparison.pipeline.store import verify_run
+
+    assert verify_run(bad.parent) == []
+
+
+def test_output_size_limit_refused_before_work(dummy_model, tmp_path, monkeypatch):
+    monkeypatch.setattr(dummy_model, "estimate_output_bytes", lambda cfg: cfg["grid"]["n"] * 10**9, raising=False)
+    with pytest.raises(SceneError, match=r"max_output_gb: .* estimated at 5 GB, above the limit of 4 GB"):
+        plan({"model": "dummy"}, {"grid.n": ["3", "5"]}, replicates=1, root_seed=0)
+    tasks = plan({"model": "dummy", "max_output_gb": 6}, {"grid.n": ["3", "5"]}, replicates=1, root_seed=0)
+    assert dummy_model.calls == [] and len(tasks) == 2
+    # the limit does not change results, so it is not part of the run key
+    assert tasks[0]["key"] == plan({"model": "dummy"}, {"grid.n": ["3"]}, replicates=1, root_seed=0)[0]["key"]

@@ -39,7 +39,7 @@ import pandas as pd
 import continuum as C
 from comparison.pipeline.scene import Field, RunResult, Schema
 
-__all__ = ["SCHEMA", "run", "build", "shock_location", "shock_theory", "width_function"]
+__all__ = ["SCHEMA", "run", "estimate_output_bytes", "build", "shock_location", "shock_theory", "width_function"]
 
 EFFECTS = {
     "geometric_source": "the merging term of eq. cont, -rho V / r (geometry.kind = polar: hopper of opening "
@@ -416,6 +416,29 @@ def _free_cell_averages(cfg, fd, grid, Q_in) -> np.ndarray:
     rho = _branch(cfg, fd, r, Q_in, "free")
     wr = width_function(cfg)(r)
     return np.sum(w * wr * rho, axis=1) / np.sum(w * wr, axis=1)
+
+
+def _output_times(out: dict, step: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(profile times, all output times) of a validated ``[output]`` section (as :func:`run` builds them)."""
+    t_end = out["t_end"]
+    pt = out["profile_times"]
+    profile_times = np.unique(np.asarray(pt if pt is not None else np.linspace(0.0, t_end, out["n_profiles"])))
+    shock_times = np.linspace(0.0, t_end, out["n_shock_times"]) if step else np.array([])
+    return profile_times, np.unique(np.concatenate([profile_times, shock_times, [t_end]]))
+
+
+def estimate_output_bytes(config: dict) -> int:
+    """Upper estimate of the bytes of the tables :func:`run` returns (8 bytes a value, no
+    simulation): profile (t, r, rho) x n_cells x profile times, history (7 columns) and shock (4)
+    per output time, stationary 401 x 3."""
+    out = config["output"]
+    step = config["initial"]["profile"] == "step"
+    profile_times, times = _output_times(out, step)
+    n_cells = config["grid"]["n_cells"]
+    values = 3 * n_cells * profile_times.size + 7 * times.size + 3 * 401
+    if step:
+        values += 4 * out["n_shock_times"]
+    return 8 * int(values)
 
 
 def run(config: dict, *, seed: int, progress) -> RunResult:

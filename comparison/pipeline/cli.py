@@ -7,11 +7,13 @@
     egress describe [MODEL]                # every scene key with its default and allowed range
     egress scenes                          # the built-in scenes
     egress sweep SCENE --out DIR --vary section.key=v1,v2,... [--replicates R] [--workers W]
+                 [--scheduler local|tcp://host:port]
     egress reproduce [--out egress-out] [--scale quick|full] [--seed N] [--only STUDY ...]
 
 SCENE is a path to a TOML file or the name of a built-in scene (``fig1a``, ``fig1b``, ``fig2``).
 A bad scene or bad arguments give one line on stderr naming the key and the allowed range, exit
-status 2, no traceback and no output written.
+status 2, no traceback and no output written. Ctrl-C stops a command with exit status 130 and
+no record of the unfinished work (no ``run.json``, ``sweep.parquet`` or ``summary.json``).
 """
 from __future__ import annotations
 
@@ -19,65 +21,24 @@ import argparse
 import json
 import os
 import sys
-from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 from comparison import models
+from comparison.pipeline import options
+from comparison.pipeline.options import (EXIT_INTERRUPTED, EXIT_IO, EXIT_USAGE, REPLICATES_MAX, WORKERS_MAX,
+                                         check_out_dir)
 from comparison.pipeline.progress import Progress
-from comparison.pipeline.runner import DEFAULT_SEED, builtin_scenes, load_scene, resolve_scene, resolve_seed, run_scene
-from comparison.pipeline.scene import SEED_MAX, SceneError, describe, load_toml
+from comparison.pipeline.runner import (DEFAULT_SEED, builtin_scenes, check_output_size, load_scene, resolve_scene,
+                                        resolve_seed, run_scene)
+from comparison.pipeline.scene import SceneError, describe, describe_top_level, load_toml
 
-__all__ = ["main", "console"]
+__all__ = ["main", "console", "COMMANDS"]
 
-EXIT_USAGE = 2
-EXIT_IO = 1
-WORKERS_MAX = 1024
-REPLICATES_MAX = 1_000_000
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors, like the rest of the CLI."""
-
-    def error(self, message: str):  # type: ignore[override]
-        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
-        raise SystemExit(EXIT_USAGE)
-
-
-def check_out_dir(path: str) -> Path:
-    """Refuse an output directory that cannot be created, before any work starts."""
-    if not str(path).strip():
-        raise SceneError("--out: empty; expected a directory path")
-    out = Path(path)
-    if out.exists():
-        if not out.is_dir():
-            raise SceneError(f"--out {out}: exists and is not a directory")
-        if not os.access(out, os.W_OK | os.X_OK):
-            raise SceneError(f"--out {out}: directory is not writable")
-        return out
-    parent = out.absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise SceneError(f"--out {out}: cannot be created ({parent} is not a directory)")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise SceneError(f"--out {out}: cannot be created ({parent} is not writable)")
-    return out
-
-
-def _int_range(name: str, lo: int, hi: int):
-    def parse(text: str) -> int:
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text!r}") from None
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{v} is out of range; allowed: an integer in [{lo}, {hi}]")
-        return v
-    parse.__name__ = name
-    return parse
-
-
-_seed_arg = _int_range("seed", 0, SEED_MAX)
+# The argument helpers live one floor down (options.py) so that subcommands defined elsewhere
+# (e.g. comparison.calibrate) can use them without importing the CLI; these names stay for them.
+_Parser = options.Parser
+_int_range = options.int_range
+_seed_arg = options.seed_arg
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -114,8 +75,13 @@ def _parser() -> argparse.ArgumentParser:
                     help="seeds per grid point (default 1)")
     sw.add_argument("--seed", type=_seed_arg, default=0, help="root seed (default 0)")
     sw.add_argument("--workers", type=_int_range("workers", 1, WORKERS_MAX), default=1,
-                    help="processes (default 1, at most the CPU count is used); results do not depend on it")
-    sw.add_argument("--quiet", action="store_true")
+                    help="local processes, or LocalCluster workers with --scheduler local (default 1, at most "
+                         "the CPU count and the number of runs); results do not depend on it")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on Dask distributed: 'local' (a LocalCluster of --workers processes) or a "
+                         "scheduler address tcp://host:port whose workers see --out at the same path "
+                         "(needs the dask extra)")
+    sw.add_argument("--quiet", action="store_true", help="no progress output")
 
     rp = sub.add_parser("reproduce", help="reproduce the paper's figures, the accuracy-cost studies and the report")
     rp.add_argument("--out", default="egress-out", help="output directory (default: egress-out)")
@@ -125,12 +91,102 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--only", action="append", default=None, metavar="STUDY",
                     help="run only this study (repeatable)")
     rp.add_argument("--quiet", action="store_true", help="no progress output")
+
+    from comparison.calibrate.command import add_subparser as _add_calibrate
+
+    _add_calibrate(sub)
     return p
 
 
 def _fail(msg: str) -> int:
     print(f"egress: error: {msg}", file=sys.stderr)
     return EXIT_USAGE
+
+
+def _progress(args, label: str, **kw) -> Progress:
+    return Progress(label, enabled=not getattr(args, "quiet", False), **kw)
+
+
+def _cmd_run(args) -> int:
+    config = load_scene(args.scene, args.overrides)
+    out = check_out_dir(args.out)
+    seed = resolve_seed(args.seed, config)
+    with _progress(args, config.get("name") or config["model"]) as progress:
+        record = run_scene(config, out, seed=seed, progress=progress)
+    print(json.dumps({"out": str(out), "seed": seed, "key": record["key"],
+                      "summary": record["summary"]}, indent=2))
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    config = load_scene(args.scene, args.overrides)
+    check_output_size(config)
+    print(json.dumps(config, indent=2))
+    return 0
+
+
+def _cmd_describe(args) -> int:
+    schemas = models.schemas()
+    if args.model is not None and args.model not in schemas:
+        raise SceneError(f"model {args.model!r}: unknown; allowed: one of {', '.join(schemas)}")
+    print(describe_top_level())
+    for name, schema in schemas.items():
+        if args.model in (None, name):
+            print(describe(schema))
+    return 0
+
+
+def _cmd_scenes(args) -> int:
+    for name, path in sorted(builtin_scenes().items()):
+        print(f"{name:12s} {path}")
+    return 0
+
+
+def _cmd_sweep(args) -> int:
+    from comparison.pipeline.sweep import parse_vary, plan, run_sweep
+
+    if args.scheduler is not None:
+        from comparison.pipeline.executors import check_scheduler
+
+        check_scheduler(args.scheduler)
+    raw = load_toml(resolve_scene(args.scene))
+    out = check_out_dir(args.out)
+    tasks = plan(raw, parse_vary(args.vary), replicates=args.replicates, root_seed=args.seed,
+                 overrides=args.overrides)
+    # a remote cluster has its own workers; locally at most one process per run and per CPU
+    workers = min(args.workers, len(tasks), os.cpu_count() or 1)
+    with _progress(args, "sweep", total=len(tasks), unit="runs") as progress:
+        df = run_sweep(tasks, out, workers=workers, scheduler=args.scheduler, progress=progress)
+    print(json.dumps({"out": str(out), "runs": len(df), "cached": int(df["cached"].sum())}))
+    return 0
+
+
+def _cmd_reproduce(args) -> int:
+    from comparison.pipeline.reproduce import STUDIES, reproduce
+
+    only = args.only
+    if only:
+        for s in only:
+            if s not in STUDIES:
+                raise SceneError(f"--only {s!r}: unknown study; allowed: one of {', '.join(STUDIES)}")
+    out = check_out_dir(args.out)
+    with _progress(args, "reproduce") as progress:
+        summary = reproduce(out, scale=args.scale, seed=args.seed, only=only, progress=progress)
+    print(json.dumps({"out": str(out), "report": str(out / "report.md"),
+                      "wall_time_s": summary["wall_time_s"]}, indent=2))
+    return 0
+
+
+# subcommand -> handler(args) -> exit status. A new subcommand: a parser in _parser() and one line here.
+COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
+    "run": _cmd_run,
+    "validate": _cmd_validate,
+    "describe": _cmd_describe,
+    "scenes": _cmd_scenes,
+    "sweep": _cmd_sweep,
+    "reproduce": _cmd_reproduce,
+    "calibrate": lambda args: __import__("comparison.calibrate.command", fromlist=["run_command"]).run_command(args),
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -141,60 +197,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         print(package_version())
         return 0
-    try:
-        if args.command == "run":
-            config = load_scene(args.scene, args.overrides)
-            out = check_out_dir(args.out)
-            seed = resolve_seed(args.seed, config)
-            progress = Progress(config.get("name") or config["model"], enabled=not args.quiet)
-            record = run_scene(config, out, seed=seed, progress=progress)
-            print(json.dumps({"out": str(out), "seed": seed, "key": record["key"],
-                              "summary": record["summary"]}, indent=2))
-            return 0
-        if args.command == "validate":
-            config = load_scene(args.scene, args.overrides)
-            print(json.dumps(config, indent=2))
-            return 0
-        if args.command == "describe":
-            schemas = models.schemas()
-            if args.model is not None and args.model not in schemas:
-                raise SceneError(f"model {args.model!r}: unknown; allowed: one of {', '.join(schemas)}")
-            for name, schema in schemas.items():
-                if args.model in (None, name):
-                    print(describe(schema))
-            return 0
-        if args.command == "scenes":
-            for name, path in sorted(builtin_scenes().items()):
-                print(f"{name:12s} {path}")
-            return 0
-        if args.command == "sweep":
-            from comparison.pipeline.sweep import parse_vary, plan, run_sweep
-
-            raw = load_toml(resolve_scene(args.scene))
-            out = check_out_dir(args.out)
-            tasks = plan(raw, parse_vary(args.vary), replicates=args.replicates, root_seed=args.seed,
-                         overrides=args.overrides)
-            workers = min(args.workers, len(tasks), os.cpu_count() or 1)
-            df = run_sweep(tasks, out, workers=workers,
-                           progress=Progress("sweep", enabled=not args.quiet))
-            print(json.dumps({"out": str(out), "runs": len(df), "cached": int(df["cached"].sum())}))
-            return 0
-        if args.command == "reproduce":
-            from comparison.pipeline.reproduce import STUDIES, reproduce
-
-            only = args.only
-            if only:
-                for s in only:
-                    if s not in STUDIES:
-                        raise SceneError(f"--only {s!r}: unknown study; allowed: one of {', '.join(STUDIES)}")
-            out = check_out_dir(args.out)
-            summary = reproduce(out, scale=args.scale, seed=args.seed, only=only,
-                                progress=Progress("reproduce", enabled=not args.quiet))
-            print(json.dumps({"out": str(out), "report": str(out / "report.md"),
-                              "wall_time_s": summary["wall_time_s"]}, indent=2))
-            return 0
+    handler = COMMANDS.get(args.command)
+    if handler is None:
         _parser().print_help()
         return EXIT_USAGE
+    try:
+        return handler(args)
+    except KeyboardInterrupt:
+        # Ctrl-C: the run record is written only after a model returns, so nothing half-done
+        # looks complete; completed runs of a sweep stay cached for the next invocation.
+        print("\negress: interrupted; no result was written for the unfinished work", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except SceneError as exc:
         return _fail(str(exc))
     except ValueError as exc:

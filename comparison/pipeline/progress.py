@@ -1,8 +1,16 @@
 """Progress reporting for long work: a callable ``progress(fraction, message)``.
 
-Models and studies take ``progress: Progress | None``; they call it with the fraction done in
-[0, 1]. :meth:`Progress.sub` maps a part of the work onto a sub-range so nested studies report
-one overall fraction. Output goes to stderr, at most a few lines per second, so logs stay short.
+Models and studies take ``progress: Progress | None`` and call it with the fraction done in
+[0, 1] between chunks of work; :meth:`Progress.sub` maps a part of the work onto a sub-range, so
+nested studies report one overall fraction. The root decides how it is shown:
+
+- on a terminal (stderr is a TTY) a ``tqdm`` bar: done/total, rate, elapsed and ETA, and the last
+  message;
+- otherwise (a log file, CI) plain lines, at most one every ``min_interval`` seconds plus the
+  final one: ``[  12.3 s] sweep: 12/40 runs (30.0 %), 1.21 runs/s, ETA 23 s: message``;
+- ``enabled=False`` (``--quiet``) prints nothing.
+
+A root made with ``total`` (e.g. the number of runs of a sweep) counts units; without it, percent.
 """
 from __future__ import annotations
 
@@ -13,38 +21,146 @@ from typing import TextIO
 __all__ = ["Progress", "silent"]
 
 
-class Progress:
-    """Report fraction done of a task on a stream (stderr by default)."""
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.0f} s"
+    if seconds < 3600:
+        return f"{seconds // 60:.0f} min {seconds % 60:02.0f} s"
+    return f"{seconds // 3600:.0f} h {seconds % 3600 // 60:02.0f} min"
 
-    def __init__(self, label: str = "", *, stream: TextIO | None = None, min_interval: float = 2.0,
-                 enabled: bool = True, _root: "Progress | None" = None, _lo: float = 0.0, _hi: float = 1.0):
+
+class Progress:
+    """Report the fraction done of a task on a stream (stderr by default).
+
+    Parameters
+    ----------
+    label : shown in front of every line (``"sweep"``, a scene name).
+    total, unit : with ``total``, progress is shown as ``done/total unit`` with a rate in unit/s.
+    stream : where to write (default: ``sys.stderr`` at the time of the first report).
+    min_interval : seconds between two plain lines (non-TTY); the last line (fraction 1) always shows.
+    enabled : False prints nothing.
+    tty : force the bar (True) or plain lines (False); default: ``stream.isatty()``.
+    """
+
+    def __init__(self, label: str = "", *, total: int | None = None, unit: str = "", stream: TextIO | None = None,
+                 min_interval: float = 2.0, enabled: bool = True, tty: bool | None = None,
+                 _root: "Progress | None" = None, _lo: float = 0.0, _hi: float = 1.0):
         self.label = label
-        self.stream = stream if stream is not None else sys.stderr
+        self.total = total
+        self.unit = unit
+        self._stream = stream
         self.min_interval = min_interval
         self.enabled = enabled
+        self._tty = tty
         self._root = _root or self
         self._lo, self._hi = _lo, _hi
         self._last = -1e9
+        self._frac = 0.0
+        self._bar = None
+        self._closed = False
         self._t0 = time.perf_counter()
+
+    @property
+    def stream(self) -> TextIO:
+        return self._stream if self._stream is not None else sys.stderr
 
     def __call__(self, fraction: float, message: str = "") -> None:
         root = self._root
-        if not root.enabled:
+        if not root.enabled or root._closed:
             return
-        frac = self._lo + (self._hi - self._lo) * min(max(float(fraction), 0.0), 1.0)
-        now = time.perf_counter()
-        if frac < 1.0 and now - root._last < root.min_interval:
-            return
-        root._last = now
-        el = now - root._t0
-        label = f"{root.label}: " if root.label else ""
-        msg = f" {message}" if message else ""
-        print(f"[{el:7.1f} s] {label}{100 * frac:5.1f} %{msg}", file=root.stream, flush=True)
+        try:
+            f = min(max(float(fraction), 0.0), 1.0)
+        except (TypeError, ValueError):
+            f = 0.0
+        root._report(self._lo + (self._hi - self._lo) * f, message)
 
     def sub(self, lo: float, hi: float) -> "Progress":
         """A progress whose [0, 1] maps onto [lo, hi] of this one."""
         span = self._hi - self._lo
         return Progress(_root=self._root, _lo=self._lo + span * lo, _hi=self._lo + span * hi)
+
+    # -- the root's output ---------------------------------------------------------------------
+    def _is_tty(self) -> bool:
+        if self._tty is not None:
+            return self._tty
+        try:
+            return bool(self.stream.isatty())
+        except (AttributeError, ValueError):
+            return False
+
+    def _report(self, frac: float, message: str) -> None:
+        frac = max(frac, self._frac)  # never moves backwards
+        self._frac = frac
+        if self._is_tty():
+            self._report_bar(frac, message)
+        else:
+            self._report_line(frac, message)
+        if frac >= 1.0:
+            self.close()
+
+    def _report_bar(self, frac: float, message: str) -> None:
+        if self._bar is None:
+            from tqdm import tqdm
+
+            if self.total is not None:
+                self._bar = tqdm(total=self.total, desc=self.label or None, unit=f" {self.unit}" if self.unit else "it",
+                                 file=self.stream, mininterval=0.2, dynamic_ncols=True, leave=True)
+            else:
+                self._bar = tqdm(total=100.0, desc=self.label or None, file=self.stream, mininterval=0.2,
+                                 dynamic_ncols=True, leave=True,
+                                 bar_format="{desc}: {percentage:5.1f}%|{bar}| [{elapsed}<{remaining}]{postfix}")
+        bar = self._bar
+        target = frac * (self.total if self.total is not None else 100.0)
+        if self.total is not None:
+            target = int(round(target))
+        if message:
+            bar.set_postfix_str(message, refresh=False)
+        if target > bar.n:
+            bar.update(target - bar.n)
+        elif message:
+            bar.refresh()
+
+    def _report_line(self, frac: float, message: str) -> None:
+        now = time.perf_counter()
+        if frac < 1.0 and now - self._last < self.min_interval:
+            return
+        self._last = now
+        el = now - self._t0
+        label = f"{self.label}: " if self.label else ""
+        if self.total is not None:
+            done = int(round(frac * self.total))
+            unit = f" {self.unit}" if self.unit else ""
+            head = f"{done}/{self.total}{unit} ({100 * frac:.1f} %)"
+            if el > 0 and done:
+                head += f", {done / el:.3g}{unit}/s"
+        else:
+            head = f"{100 * frac:5.1f} %"
+        if 0 < frac < 1:
+            head += f", ETA {_duration(el * (1 - frac) / frac)}"
+        msg = f": {message}" if message else ""
+        print(f"[{el:7.1f} s] {label}{head}{msg}", file=self.stream, flush=True)
+
+    def close(self) -> None:
+        """End the output (closes the bar); later reports are ignored."""
+        root = self._root
+        if root._bar is not None:
+            root._bar.close()
+            root._bar = None
+        root._closed = True
+
+    def __enter__(self) -> "Progress":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __getstate__(self) -> dict:
+        # A progress sent to another process (a sweep worker) reports nothing there.
+        return {"label": self.label, "total": self.total, "unit": self.unit, "min_interval": self.min_interval}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["label"], total=state["total"], unit=state["unit"],
+                      min_interval=state["min_interval"], enabled=False)
 
 
 def silent() -> Progress:

@@ -3,7 +3,8 @@
 Each study is a module with ``reproduce(out_dir, *, scale, seed, progress) -> ReportSection``.
 Studies write into a staging directory next to the output directory; only when every study has
 succeeded are the files moved into place (``os.replace``, one by one) and ``report.md`` and
-``summary.json`` written last. A failed study leaves the previous output untouched.
+``summary.json`` written last. A failed or interrupted (Ctrl-C) study leaves the previous output
+untouched; an interrupt during the move leaves no ``summary.json``.
 
 Seeds: study ``i`` gets ``SeedSequence(seed, spawn_key=(i,))`` reduced to an integer, so a
 study's numbers do not depend on which other studies run (``--only``).
@@ -35,6 +36,7 @@ STUDIES: dict[str, str] = {
     "experiments": "comparison.studies.experiments",
     "hopper": "comparison.studies.hopper",
     "evacuation": "comparison.studies.evacuation",
+    "calibration": "comparison.studies.calibration",
 }
 
 
@@ -82,6 +84,10 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
             sub(1.0, f"study {name} done in {timings[name]:.1f} s")
             sections.append(section)
         out.mkdir(parents=True, exist_ok=True)
+        # The old record goes first: a move interrupted halfway leaves no summary.json/report.md
+        # that would describe a mix of old and new files.
+        for name in ("summary.json", "report.md"):
+            (out / name).unlink(missing_ok=True)
         _move_tree(staging, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)

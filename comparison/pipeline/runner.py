@@ -5,6 +5,7 @@ studies; it never imports the CLI.
 """
 from __future__ import annotations
 
+import math
 import time
 from importlib import resources
 from pathlib import Path
@@ -12,9 +13,10 @@ from typing import Sequence
 
 from comparison import models
 from comparison.pipeline.progress import Progress
-from comparison.pipeline.scene import SceneError, apply_overrides, load_toml, validate
+from comparison.pipeline.scene import MAX_OUTPUT_GB, SceneError, apply_overrides, load_toml, validate
 
-__all__ = ["DEFAULT_SEED", "builtin_scenes", "resolve_scene", "load_scene", "resolve_seed", "run_scene"]
+__all__ = ["DEFAULT_SEED", "builtin_scenes", "resolve_scene", "load_scene", "resolve_seed", "run_scene",
+           "estimate_output_bytes", "check_output_size"]
 
 # The seed of a run whose scene and command name none: fixed, so a repeated command repeats its numbers.
 DEFAULT_SEED = 0
@@ -55,11 +57,39 @@ def resolve_seed(cli_seed: int | None, config: dict) -> int:
     return DEFAULT_SEED
 
 
+def estimate_output_bytes(config: dict) -> int | None:
+    """The adapter's estimate of the bytes its tables take (None: the adapter gives none).
+
+    Protocol: an adapter module may define ``estimate_output_bytes(config) -> int``, taking the
+    validated configuration, doing no simulation (milliseconds), and returning an upper estimate
+    of the uncompressed size of all tables ``run`` would return (rows x columns x 8 bytes).
+    """
+    fn = getattr(models.adapter(config["model"]), "estimate_output_bytes", None)
+    return None if fn is None else int(fn(config))
+
+
+def check_output_size(config: dict) -> int | None:
+    """Refuse a run whose tables are estimated above ``max_output_gb``, before any work."""
+    est = estimate_output_bytes(config)
+    limit_gb = float(config.get("max_output_gb") or MAX_OUTPUT_GB)
+    if est is not None and est > limit_gb * 1e9:
+        name = config.get("name") or config["model"]
+        raise SceneError(f"max_output_gb: the tables of this run ({name}) are estimated at {est / 1e9:.3g} GB, "
+                         f"above the limit of {limit_gb:g} GB; make the run smaller or raise the limit "
+                         f"(--set max_output_gb={max(2 * limit_gb, math.ceil(est / 1e9) + 1):g})")
+    return est
+
+
 def run_scene(config: dict, out_dir: str | Path, *, seed: int, progress: Progress | None = None) -> dict:
-    """Run a validated configuration and write its results; returns the run record."""
+    """Run a validated configuration and write its results; returns the run record.
+
+    The output-size limit is checked before the model starts; the record (``run.json``) is
+    written only after the model has returned, so an interrupted run leaves none.
+    """
     from comparison.pipeline.store import write_run
 
     adapter = models.adapter(config["model"])
+    check_output_size(config)
     progress = progress or Progress(config.get("name") or config["model"])
     t0 = time.perf_counter()
     result = adapter.run(config, seed=seed, progress=progress)

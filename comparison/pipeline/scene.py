@@ -35,8 +35,35 @@ __all__ = [
     "validate",
 ]
 
-TOP_LEVEL_KEYS = ("model", "name", "description", "seed", "effects")
+TOP_LEVEL_KEYS = ("model", "name", "description", "seed", "effects", "max_output_gb")
 SEED_MAX = 2**63 - 1
+# Default limit on a run's tables (decimal GB) before the run is refused up front.
+MAX_OUTPUT_GB = 4.0
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """repr of a user value, cut so an error message stays one short line."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _name(key: Any, limit: int = 60) -> str:
+    """A key as written in the scene, cut to a short line."""
+    text = str(key)
+    if not text.isprintable() or not text:
+        text = repr(text)  # a quoted TOML key with control characters (or empty): show it escaped
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _kind(value: Any) -> str:
+    """TOML name of a value's type, for messages ("a table", "an array", ...)."""
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, (list, tuple)):
+        return "an array"
+    if isinstance(value, bool):
+        return "a boolean"
+    return {int: "an integer", float: "a float", str: "a string"}.get(type(value), f"a {type(value).__name__}")
 
 
 class SceneError(ValueError):
@@ -91,21 +118,26 @@ class Field:
             return None
         if self.kind is list:
             if not isinstance(value, (list, tuple)):
-                raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
+                raise SceneError(f"{where}: expected {self.allowed()}, got {_short(value)}")
             return [self._number(f"{where}[{i}]", v, float) for i, v in enumerate(value)]
         if self.kind is bool:
             if not isinstance(value, bool):
-                raise SceneError(f"{where}: expected true or false, got {value!r}")
+                raise SceneError(f"{where}: expected true or false, got {_short(value)}")
             return value
         if self.kind is str:
             if not isinstance(value, str):
-                raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
+                raise SceneError(f"{where}: expected {self.allowed()}, got {_short(value)}")
             if self.choices is not None and value not in self.choices:
-                raise SceneError(f"{where}: expected {self.allowed()}, got {value!r}")
+                raise SceneError(f"{where}: expected {self.allowed()}, got {_short(value)}")
             return value
         return self._number(where, value, self.kind)
 
     def _number(self, where: str, value: Any, kind: type) -> float | int:
+        if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**1023:
+            # float(value) would overflow inside the range check; no scene number is this large
+            raise SceneError(f"{where}: {_short(value)} is out of range; allowed: {self.allowed()}")
+        if isinstance(value, (dict, list, tuple, str)):
+            raise SceneError(f"{where}: expected {self.allowed()}, got {_kind(value)} ({_short(value)})")
         return check_number(where, value, lo=self.lo, hi=self.hi, lo_open=self.lo_open,
                             hi_open=self.hi_open, integer=kind is int, allowed=self.allowed(),
                             error=SceneError)
@@ -178,37 +210,49 @@ def apply_overrides(raw: dict, overrides: Sequence[str]) -> dict:
     return out
 
 
+def _top_level_fields() -> dict[str, Field]:
+    return {
+        "name": Field(str, "", doc="a label (not part of the run key)"),
+        "description": Field(str, "", doc="prose (not part of the run key)"),
+        "seed": Field(int, None, lo=0, hi=SEED_MAX, doc="root seed; `--seed` overrides; unset: 0"),
+        "max_output_gb": Field(float, MAX_OUTPUT_GB, lo=0.0, lo_open=True, hi=1e6,
+                               doc="a run whose tables are estimated above this many GB (1e9 bytes) is "
+                                   "refused before it starts"),
+    }
+
+
 def validate(raw: Mapping[str, Any], schemas: Mapping[str, Schema]) -> dict:
     """Validate a raw scene mapping and return the resolved configuration.
 
     The result has the top-level keys ``model``, ``name``, ``description``, ``seed`` (int or
-    None), ``effects`` (sorted list) and one dict per schema section with every key present.
+    None), ``effects`` (sorted list), ``max_output_gb`` and one dict per schema section with every
+    key present. Any wrong type anywhere raises :class:`SceneError` naming the key.
     """
+    allowed_models = f"one of {', '.join(map(repr, schemas))}"
+    if not isinstance(raw, Mapping):
+        raise SceneError(f"scene: expected a table of keys, got {_kind(raw)}")
     if "model" not in raw:
-        raise SceneError(f"model: missing; allowed: one of {', '.join(map(repr, schemas))}")
+        raise SceneError(f"model: missing; allowed: {allowed_models}")
     model = raw["model"]
+    if not isinstance(model, str):
+        raise SceneError(f"model: expected a string ({allowed_models}), got {_kind(model)} ({_short(model)})")
     if model not in schemas:
-        raise SceneError(f"model: {model!r} is unknown; allowed: one of {', '.join(map(repr, schemas))}")
+        raise SceneError(f"model: {_short(model)} is unknown; allowed: {allowed_models}")
     schema = schemas[model]
     cfg: dict[str, Any] = {"model": model}
-    for key in ("name", "description"):
-        v = raw.get(key, "")
-        if not isinstance(v, str):
-            raise SceneError(f"{key}: expected a string, got {v!r}")
-        cfg[key] = v
-    seed = raw.get("seed")
-    if seed is not None:
-        seed = Field(int, None, lo=0, hi=SEED_MAX).check("seed", seed)
-    cfg["seed"] = seed
+    for key, f in _top_level_fields().items():
+        cfg[key] = f.check(key, raw[key]) if key in raw else f.default
 
     effects = raw.get("effects", list(schema.default_effects))
     if not isinstance(effects, (list, tuple)) or not all(isinstance(e, str) for e in effects):
-        raise SceneError(f"effects: expected a list of effect names from {sorted(schema.effects)}, got {effects!r}")
+        raise SceneError(f"effects: expected a list of effect names from {sorted(schema.effects)}, "
+                         f"got {_kind(effects)} ({_short(effects)})")
     for e in effects:
         if e not in schema.effects:
-            raise SceneError(f"effects: {e!r} is unknown for model {model!r}; allowed: {', '.join(sorted(schema.effects))}")
+            raise SceneError(f"effects: {_short(e)} is unknown for model {model!r}; "
+                             f"allowed: {', '.join(sorted(schema.effects))}")
     if len(set(effects)) != len(effects):
-        raise SceneError(f"effects: {list(effects)!r} names an effect twice")
+        raise SceneError(f"effects: {_short(list(effects))} names an effect twice")
     cfg["effects"] = sorted(effects)
 
     for key, value in raw.items():
@@ -216,15 +260,15 @@ def validate(raw: Mapping[str, Any], schemas: Mapping[str, Schema]) -> dict:
             continue
         if key not in schema.sections:
             known = ", ".join(list(TOP_LEVEL_KEYS) + [f"[{s}]" for s in schema.sections])
-            raise SceneError(f"{key}: unknown key for model {model!r}; allowed: {known}")
-        if not isinstance(value, dict):
-            raise SceneError(f"{key}: expected a [{key}] section (a table), got {value!r}")
+            raise SceneError(f"{_name(key)}: unknown key for model {model!r}; allowed: {known}")
+        if not isinstance(value, Mapping):
+            raise SceneError(f"{key}: expected a [{key}] section (a table), got {_kind(value)} ({_short(value)})")
 
     for sec, fields in schema.sections.items():
         given = raw.get(sec, {})
         for key in given:
             if key not in fields:
-                raise SceneError(f"{sec}.{key}: unknown key; allowed in [{sec}]: {', '.join(fields)}")
+                raise SceneError(f"{sec}.{_name(key)}: unknown key; allowed in [{sec}]: {', '.join(fields)}")
         out = {}
         for key, f in fields.items():
             where = f"{sec}.{key}"
@@ -238,10 +282,45 @@ def validate(raw: Mapping[str, Any], schemas: Mapping[str, Schema]) -> dict:
 
     if schema.check is not None:
         given_keys = frozenset(f"{sec}.{key}" for sec in schema.sections for key in raw.get(sec, {}))
-        problems = schema.check(cfg, given_keys)
+        problems = _run_check(schema, cfg, given_keys)
         if problems:
             raise SceneError("; ".join(problems))
     return cfg
+
+
+def _run_check(schema: Schema, cfg: dict, given: frozenset[str]) -> list[str]:
+    """The model's cross-field check; a crash inside it (an extreme but in-range value such as a
+    denormal) becomes a :class:`SceneError` naming the key(s) whose default makes it pass."""
+    try:
+        return list(schema.check(cfg, given))
+    except SceneError:
+        raise
+    except Exception as exc:  # noqa: BLE001 -- any crash must end as one line naming a key
+        culprits = []
+        for name in sorted(given):
+            sec, key = name.split(".", 1)
+            trial = {k: (dict(v) if isinstance(v, dict) else v) for k, v in cfg.items()}
+            trial[sec][key] = schema.sections[sec][key].default
+            try:
+                schema.check(trial, given - {name})
+                culprits.append(name)
+            except Exception:  # noqa: BLE001
+                continue
+        keys = ", ".join(culprits) if culprits else ", ".join(sorted(given)) or "the defaults"
+        raise SceneError(f"{keys}: the model cannot use this value ({type(exc).__name__}: "
+                         f"{_short(str(exc), 80)}); choose a less extreme value") from None
+
+
+def describe_top_level() -> str:
+    """Markdown table of the keys every scene has (printed first by ``egress describe``)."""
+    lines = ["### top-level keys (every model)", "", "| key | default | allowed | meaning |", "|---|---|---|---|",
+             "| `model` | required | a registered model name | which model runs the scene |"]
+    for key, f in _top_level_fields().items():
+        d = "unset" if f.default is None else repr(f.default)
+        lines.append(f"| `{key}` | {d} | {f.allowed()} | {f.doc} |")
+    lines.append("| `effects` | the model's defaults | an array of the model's effect names | "
+                 "what is simulated; the rest is not computed |")
+    return "\n".join(lines) + "\n"
 
 
 def describe(schema: Schema) -> str:
@@ -270,4 +349,4 @@ class RunResult:
     tables: dict[str, Any] = field(default_factory=dict)
 
 
-__all__ += ["RunResult", "describe"]
+__all__ += ["RunResult", "describe", "describe_top_level", "MAX_OUTPUT_GB"]

@@ -3,14 +3,22 @@
 A run directory holds
 
 - ``run.json``: the resolved scene configuration, the seed, the package version, the run key
-  (sha256 of the canonical configuration + seed + version), wall time and the summary numbers;
+  (sha256 of the canonical configuration + seed + version), wall time, the summary numbers and,
+  per table, its file name, byte size and sha256 (``"tables": {name: {"file", "bytes",
+  "sha256"}}``);
 - ``<table>.parquet``: one file per result table, with the same JSON in the Parquet schema
   metadata under the key ``egress``, so a table copied elsewhere still says where it came from.
 
 Every file is first written under a temporary name in the same directory and then moved into
 place with :func:`os.replace` (atomic on POSIX). ``run.json`` is removed first and written last,
 so a directory with a ``run.json`` always describes complete tables; a failure midway leaves no
-temporary file behind.
+temporary file behind (a killed process may leave hidden ``.*.tmp`` files, removed by the next
+write).
+
+A record is trusted only if its tables are whole: :func:`verify_run` compares each file's size
+and sha256 with ``run.json`` (a truncated or bit-flipped file after a disk fault); :func:`read_run`
+refuses a run that fails it. Reading the store parses JSON and Parquet only: nothing from it is
+unpickled or executed, and table paths are confined to the run directory.
 """
 from __future__ import annotations
 
@@ -26,9 +34,16 @@ from typing import Any, Iterator, Mapping
 
 import pandas as pd
 
-__all__ = ["package_version", "run_key", "atomic_path", "write_json", "write_run", "read_run"]
+__all__ = ["package_version", "run_key", "atomic_path", "write_json", "write_run", "read_run",
+           "read_record", "verify_run", "StoreError", "RUN_FILE"]
 
 RUN_FILE = "run.json"
+# Keys of a configuration that do not change results, so not part of the run key.
+_PROSE_KEYS = ("name", "description", "max_output_gb")
+
+
+class StoreError(Exception):
+    """A run directory's record or tables are missing, unreadable or do not match their checksums."""
 
 
 def package_version() -> str:
@@ -44,8 +59,9 @@ def _canonical(obj: Any) -> str:
 
 
 def run_key(config: Mapping[str, Any], seed: int, version: str | None = None) -> str:
-    """Content key of a run: sha256 of canonical JSON of (config without prose, seed, version)."""
-    cfg = {k: v for k, v in config.items() if k not in ("name", "description")}
+    """Content key of a run: sha256 of canonical JSON of (config without prose and the output
+    limit, seed, version)."""
+    cfg = {k: v for k, v in config.items() if k not in _PROSE_KEYS}
     payload = {"config": cfg, "seed": int(seed), "version": version or package_version()}
     return hashlib.sha256(_canonical(payload).encode()).hexdigest()
 
@@ -105,7 +121,17 @@ def write_json(path: str | Path, obj: Any) -> None:
         tmp.write_text(json.dumps(_clean(obj), indent=2, sort_keys=False) + "\n")
 
 
-def _write_table(path: Path, df: pd.DataFrame, meta_json: str) -> None:
+def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+    """Hex sha256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _write_table(path: Path, df: pd.DataFrame, meta_json: str) -> dict:
+    """Write one table atomically; returns its entry of ``run.json`` (file, bytes, sha256)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -115,6 +141,15 @@ def _write_table(path: Path, df: pd.DataFrame, meta_json: str) -> None:
     table = table.replace_schema_metadata(meta)
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
+        entry = {"file": path.name, "bytes": tmp.stat().st_size, "sha256": sha256_file(tmp)}
+    return entry
+
+
+def _remove_stale_temporaries(out: Path) -> None:
+    # Left by a process killed inside atomic_path (SIGKILL skips its cleanup).
+    for tmp in out.glob(".*.tmp"):
+        with contextlib.suppress(OSError):
+            tmp.unlink()
 
 
 def write_run(out_dir: str | Path, *, config: Mapping[str, Any], seed: int,
@@ -131,25 +166,85 @@ def write_run(out_dir: str | Path, *, config: Mapping[str, Any], seed: int,
         "seed": int(seed),
         "config": _clean(dict(config)),
         "summary": _clean(dict(summary)),
-        "tables": {name: f"{name}.parquet" for name in tables},
+        "tables": {},
         "wall_time_s": wall_time_s,
     }
     out.mkdir(parents=True, exist_ok=True)
     # Invalidate any previous record before its tables are replaced.
     (out / RUN_FILE).unlink(missing_ok=True)
+    _remove_stale_temporaries(out)
     meta_json = _canonical({k: record[k] for k in ("egress_version", "key", "seed", "config")})
     for name, df in tables.items():
-        _write_table(out / f"{name}.parquet", df, meta_json)
+        record["tables"][name] = _write_table(out / f"{name}.parquet", df, meta_json)
     write_json(out / RUN_FILE, record)
     return record
 
 
-def read_run(out_dir: str | Path) -> tuple[dict, dict[str, pd.DataFrame]]:
-    """Read a run directory written by :func:`write_run`: (record, tables)."""
+def read_record(out_dir: str | Path) -> dict:
+    """The parsed ``run.json`` of a run directory (:class:`StoreError` if missing or not JSON)."""
+    run_file = Path(out_dir) / RUN_FILE
+    try:
+        record = json.loads(run_file.read_text())
+    except FileNotFoundError:
+        raise StoreError(f"{run_file}: no complete run here (run.json missing)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise StoreError(f"{run_file}: unreadable ({exc})") from None
+    if not isinstance(record, dict) or not isinstance(record.get("tables"), dict):
+        raise StoreError(f"{run_file}: not a run record (no 'tables')")
+    return record
+
+
+def _table_path(out: Path, name: Any, entry: Any) -> Path:
+    if not isinstance(name, str) or not name.isidentifier() or not isinstance(entry, dict) \
+            or entry.get("file") != f"{name}.parquet":
+        raise StoreError(f"{out / RUN_FILE}: table {name!r} has no valid entry (file, bytes, sha256)")
+    return out / entry["file"]
+
+
+def verify_run(out_dir: str | Path, record: Mapping[str, Any] | None = None) -> list[str]:
+    """Check every table of a run against the size and sha256 in ``run.json``.
+
+    Returns the problems, one line each naming the file (empty: the run is whole). A record
+    written before checksums existed counts as unverifiable.
+    """
     out = Path(out_dir)
-    run_file = out / RUN_FILE
-    if not run_file.exists():
-        raise FileNotFoundError(f"{run_file}: no complete run here (run.json missing)")
-    record = json.loads(run_file.read_text())
-    tables = {name: pd.read_parquet(out / fname) for name, fname in record["tables"].items()}
+    record = read_record(out) if record is None else record
+    problems = []
+    for name, entry in record["tables"].items():
+        try:
+            path = _table_path(out, name, entry)
+        except StoreError as exc:
+            problems.append(str(exc))
+            continue
+        if not {"bytes", "sha256"} <= set(entry):
+            problems.append(f"{path}: no checksum in run.json")
+            continue
+        try:
+            size = path.stat().st_size
+        except OSError as exc:
+            problems.append(f"{path}: missing ({exc.strerror})")
+            continue
+        if size != entry["bytes"]:
+            problems.append(f"{path}: {size} bytes, run.json says {entry['bytes']} (truncated or replaced)")
+        elif sha256_file(path) != entry["sha256"]:
+            problems.append(f"{path}: sha256 differs from run.json (corrupted)")
+    return problems
+
+
+def read_run(out_dir: str | Path, *, verify: bool = True) -> tuple[dict, dict[str, pd.DataFrame]]:
+    """Read a run directory written by :func:`write_run`: (record, tables).
+
+    With ``verify`` (default) a table that does not match its checksum raises :class:`StoreError`.
+    Only JSON and Parquet are parsed (pyarrow >= 15 does not unpickle extension types).
+    """
+    import pyarrow.parquet as pq
+
+    out = Path(out_dir)
+    record = read_record(out)
+    if verify:
+        problems = verify_run(out, record)
+        if problems:
+            raise StoreError("; ".join(problems))
+    tables = {name: pq.read_table(_table_path(out, name, entry)).to_pandas()
+              for name, entry in record["tables"].items()}
     return record, tables

@@ -1,0 +1,123 @@
+"""The layering of docs/architecture.md, checked on the imports (ast) of every module.
+
+Every ``import`` and ``from ... import`` anywhere in a module counts, including the ones inside
+functions: a lazy import is still a dependency.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("continuum", "discrete", "comparison", "figures", "scenes")
+
+STUDY_LEVEL = ("comparison.models", "comparison.stats", "comparison.avalanches", "comparison.columns",
+               "comparison.experiments", "comparison.pipeline.report", "comparison.pipeline.progress",
+               "comparison.pipeline.runner", "comparison.pipeline.scene", "comparison.pipeline.store",
+               "comparison.calibrate", "continuum", "discrete", "figures")
+
+# (module prefix, the egress modules it may import besides its own package); the longest prefix
+# that matches a module decides. "comparison.columns" is a leaf of column-name constants that every
+# layer shares (it imports nothing of egress).
+RULES: dict[str, tuple[str, ...]] = {
+    "figures": (),
+    "scenes": (),
+    "continuum": (),
+    "discrete": ("continuum", "comparison.columns"),
+    "comparison": ("comparison.columns",),
+    "comparison.columns": (),
+    "comparison.stats": ("comparison.columns",),
+    "comparison.avalanches": ("comparison.stats",),
+    "comparison.experiments": ("comparison.columns", "comparison.stats", "discrete.extraction"),
+    "comparison.models": ("comparison.pipeline.scene", "comparison.pipeline.progress", "comparison.columns",
+                          "comparison.stats", "comparison.avalanches", "continuum", "discrete"),
+    "comparison.studies": STUDY_LEVEL,
+    "comparison.calibrate": STUDY_LEVEL + ("comparison.studies", "comparison.pipeline.sweep",
+                                           "comparison.pipeline.executors", "comparison.pipeline.options"),
+    # the run machinery: below the CLI, above the models (studies are loaded by name in reproduce)
+    "comparison.pipeline": ("comparison.models", "comparison.columns", "continuum._validate"),
+    "comparison.pipeline.cli": ("comparison",),
+}
+TOP_FLOOR = "comparison.pipeline.cli"
+
+# Violations known when this test was written, each to be removed by the owner of the module.
+PENDING = {
+    # atomic writes: discrete/ must not reach up into comparison.pipeline.store
+    ("discrete.pedpy_export", "comparison.pipeline.store"),
+    # the calibrate subcommand takes its argument helpers from comparison.pipeline.options instead
+    ("comparison.calibrate.command", "comparison.pipeline.cli"),
+}
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+            out[name] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _imports(name: str, path: Path, source: str | None = None) -> set[str]:
+    """Egress modules imported by a module (``from pkg import mod`` counts as ``pkg.mod``)."""
+    tree = ast.parse(path.read_text() if source is None else source, filename=str(path))
+    is_pkg = path.name == "__init__.py"
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = name.split(".")
+                base = base[: len(base) - node.level + (1 if is_pkg else 0)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            for a in node.names:
+                found.add(f"{mod}.{a.name}" if f"{mod}.{a.name}" in MODULES else mod)
+    return {m for m in found if m.split(".")[0] in PACKAGES}
+
+
+def _rule(name: str) -> str:
+    return max((p for p in RULES if name == p or name.startswith(p + ".")), key=len)
+
+
+def _within(target: str, prefixes) -> bool:
+    return any(target == p or target.startswith(p + ".") for p in prefixes)
+
+
+def _own_package(name: str) -> str:
+    rule = _rule(name)
+    return rule if rule != "comparison" else name
+
+
+def test_every_module_is_covered():
+    assert {"comparison.pipeline.cli", "comparison.models.shell", "continuum.shell_model", "figures.fig2"} <= set(MODULES)
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_imports_follow_the_layers(name):
+    rule = _rule(name)
+    allowed = RULES[rule] + (_own_package(name),)
+    bad = sorted(t for t in _imports(name, MODULES[name])
+                 if not _within(t, allowed) and (name, t) not in PENDING)
+    assert not bad, f"{name} (layer {rule!r}) imports {bad}; allowed: {sorted(allowed)} (docs/architecture.md)"
+
+
+def test_nothing_imports_the_cli():
+    importers = sorted(n for n, p in MODULES.items() if n != TOP_FLOOR and (n, TOP_FLOOR) not in PENDING
+                       and any(_within(t, (TOP_FLOOR,)) for t in _imports(n, p)))
+    assert not importers, f"{importers} import {TOP_FLOOR}, the top floor (use comparison.pipeline.options)"
+
+
+def test_the_checker_sees_a_lazy_upward_import():
+    src = "import numpy\n\ndef f():\n    from ..pipeline.cli import main\n    from continuum import solver\n"
+    found = _imports("comparison.models.fake", ROOT / "comparison" / "models" / "fake.py", src)
+    assert found == {"comparison.pipeline.cli", "continuum.solver"}
+    assert not _within("comparison.pipeline.cli", RULES["comparison.models"])

@@ -1,0 +1,69 @@
+"""Progress: plain rate-limited lines off a terminal, a tqdm bar on one, silence with --quiet."""
+from __future__ import annotations
+
+import io
+import pickle
+
+from comparison.pipeline import cli
+from comparison.pipeline.progress import Progress, silent
+
+
+class _Tty(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_plain_lines_with_count_rate_and_eta():
+    out = io.StringIO()
+    p = Progress("sweep", total=40, unit="runs", stream=out, min_interval=0.0)
+    p(10 / 40, "10/40 runs")
+    p(1.0, "40/40 runs")
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 2
+    assert "sweep: 10/40 runs (25.0 %)" in lines[0] and "runs/s" in lines[0] and "ETA" in lines[0]
+    assert "40/40 runs (100.0 %)" in lines[1] and "ETA" not in lines[1]
+
+
+def test_plain_lines_are_rate_limited_but_the_last_shows():
+    out = io.StringIO()
+    p = Progress("x", stream=out, min_interval=3600.0)
+    for k in range(1, 101):
+        p(k / 100)
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 2 and "1.0 %" in lines[0] and "100.0 %" in lines[1]
+
+
+def test_sub_ranges_map_onto_the_root_and_never_go_back():
+    out = io.StringIO()
+    p = Progress("r", stream=out, min_interval=0.0)
+    p.sub(0.5, 1.0).sub(0.0, 0.5)(0.5, "inner")  # 0.5 + 0.5 * 0.25
+    p(0.1)  # backwards: shown as the furthest point reached
+    lines = out.getvalue().splitlines()
+    assert "62.5 %" in lines[0] and lines[0].endswith(": inner") and "62.5 %" in lines[1]
+
+
+def test_bar_on_a_terminal():
+    out = _Tty()
+    p = Progress("sweep", total=8, unit="runs", stream=out)
+    for k in range(1, 9):
+        p(k / 8, f"{k}/8 runs")
+    text = out.getvalue()
+    assert "8/8" in text and "runs/s" in text and "100%" in text
+
+
+def test_quiet_and_pickled_progress_print_nothing(capsys):
+    out = io.StringIO()
+    Progress("q", stream=out, enabled=False)(0.5)
+    silent()(1.0)
+    clone = pickle.loads(pickle.dumps(Progress("w", stream=None)))
+    clone(0.5)
+    assert out.getvalue() == "" and capsys.readouterr().err == ""
+
+
+def test_cli_run_prints_progress_unless_quiet(dummy_model, tmp_path, capsys):
+    scene = tmp_path / "s.toml"
+    scene.write_text('model = "dummy"\nname = "demo"\n')
+    assert cli.main(["run", str(scene), "--out", str(tmp_path / "a")]) == 0
+    assert "demo: 100.0 %: done" in capsys.readouterr().err
+    assert cli.main(["run", str(scene), "--out", str(tmp_path / "b"), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
