@@ -193,3 +193,12 @@ def test_accuracy_table_and_recommendation():
     res[3]["t"] = np.zeros(0)
     rec2 = ev.recommend(ev.accuracy_table(res, meta, n=20, duration=500.0)).iloc[0]
     assert rec2["cheapest_ok"] == 0.25 and not rec2["default_ok"]
+
+
+def test_dedupe_merges_identical_scalar_tasks_only():
+    a = ev.room_task(v0=2.0, seed=5, duration=100.0, dt_safety=0.5)
+    b = ev.room_task(v0=2.0, seed=5, duration=100.0, cutoff=2.0)
+    c = ev.room_task(v0=2.0, seed=5, duration=100, dt_safety=0.5)   # int duration: the same run
+    arr = {"starts": np.zeros((2, 3)), "seed": 1}
+    uniq, where = ev._dedupe([a, b, c, arr, dict(arr)])
+    assert len(uniq) == 4 and where == [0, 1, 0, 2, 3]

@@ -643,7 +643,7 @@ PAPER = {"A": 2000.0, "B": 0.08, "tau": 0.5}
 
 #: The fitted parameter set: minimiser of :func:`fit_objective` (squared relative errors of the
 #: clog-aware flow :func:`flow_censored` at the measurement line, summed over the experiments of
-#: :data:`FIT_EXPERIMENTS`, mean flow over ``members`` seeds) on the grid :data:`FIT_GRID`.
+#: :data:`FIT_EXPERIMENTS`, mean flow over ``members`` seeds) on the grids :data:`FIT_GRIDS`.
 #: Produced by ``python -m comparison.studies.evacuation fit`` (full scale; see :func:`main`).
 FITTED = {"A": 1000.0, "B": 0.02, "tau": 0.5, "desired_speed": 1.34}
 FITTED_COMMAND = ("python -m comparison.studies.evacuation fit --stage 1 --members 4 --seed 2006, "
@@ -689,7 +689,13 @@ SCALES = {
 }
 
 #: Model defaults of the controls in the accuracy study (the study says whether they hold).
-CONTROL_DEFAULTS = {"dt_safety": 0.5, "dt_max": 0.02, "cutoff": 2.0}
+def _model_defaults() -> dict:
+    from discrete.social_force import DEFAULTS
+
+    return {k: float(DEFAULTS[k][0]) for k in ("dt_safety", "dt_max", "cutoff")}
+
+
+CONTROL_DEFAULTS = _model_defaults()
 
 
 def room_task(*, v0: float, seed: int, duration: float, n: int = ROOM_N, **keys) -> dict:
@@ -710,6 +716,27 @@ def _safe_run(task: dict) -> dict:
     except FloatingPointError as exc:
         return dict(particle=np.zeros(0, np.int64), t=np.zeros(0), wall_s=float("nan"), diagnostics={},
                     params={}, failed=True, error=str(exc))
+
+
+def _dedupe(tasks: Sequence[dict]) -> tuple[list[dict], list[int]]:
+    """Unique tasks and, per task, the index of its unique copy (tasks with array values are
+    never merged)."""
+    uniq: list[dict] = []
+    seen: dict = {}
+    where = []
+    for t in tasks:
+        key = None
+        if all(isinstance(v, (int, float, str, bool, type(None))) for v in t.values()):
+            key = tuple(sorted((k, float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v)
+                               for k, v in t.items()))
+        if key is not None and key in seen:
+            where.append(seen[key])
+            continue
+        if key is not None:
+            seen[key] = len(uniq)
+        where.append(len(uniq))
+        uniq.append(t)
+    return uniq, where
 
 
 def fis_tasks(speeds: Sequence[float], members: int, *, seed: int, duration: float, group: int = 0,
@@ -740,7 +767,9 @@ def accuracy_tasks(controls, members: int, *, v0: float, seed: int, duration: fl
         for val in values:
             for i in range(members):
                 s = task_seed(seed, group, i)
-                tasks.append(room_task(v0=v0, seed=s, duration=duration, n=n, **{ctrl: float(val)}))
+                # the model's default is left implicit, so the defaults of all controls are one run
+                keys = {} if CONTROL_DEFAULTS.get(ctrl) == float(val) else {ctrl: float(val)}
+                tasks.append(room_task(v0=v0, seed=s, duration=duration, n=n, **keys))
                 meta.append({"control": ctrl, "value": float(val), "member": i, "seed": s})
     return tasks, meta
 
@@ -898,14 +927,16 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     sets = {"paper": dict(PAPER), "fitted": dict(FITTED)}
     exp_t, exp_m = experiment_tasks(setups, sets, cfg["exp_members"], seed=seed)
     tasks = fis_t + acc_t + exp_t
+    uniq, where = _dedupe(tasks)  # the accuracy study's default settings are one run per seed
     cost = [t.get("desired_speed", 1.0) ** 2 * (1.0 / t.get("dt_safety", 0.5)) if "starts" not in t else 1.0
-            for t in tasks]
+            for t in uniq]
     order = np.argsort(cost)[::-1]
-    res_sorted = run_tasks([tasks[i] for i in order], workers=workers, progress=progress.sub(0.0, 0.85),
+    res_sorted = run_tasks([uniq[i] for i in order], workers=workers, progress=progress.sub(0.0, 0.85),
                            label="evacuation runs", runner=_safe_run)
-    res: list[dict] = [None] * len(tasks)  # type: ignore[list-item]
+    res_u: list[dict] = [None] * len(uniq)  # type: ignore[list-item]
     for k, i in enumerate(order):
-        res[i] = res_sorted[k]
+        res_u[i] = res_sorted[k]
+    res = [res_u[w] for w in where]
     fis_r, acc_r, exp_r = res[:len(fis_t)], res[len(fis_t):len(fis_t) + len(acc_t)], res[len(fis_t) + len(acc_t):]
     sim_wall = time.perf_counter() - t0
     progress(0.86, "evacuation: analysis")
