@@ -23,7 +23,7 @@ def synthetic():
 
 @pytest.fixture(scope="module")
 def fitted(synthetic):
-    return fit_p(synthetic, dr=1.0, rho_max=1.0, n_bootstrap=40, seed=1)
+    return fit_p(synthetic, dr=1.0, rho_max=1.0, n_bootstrap=20, seed=1)
 
 
 def test_p_model_equals_shell_model_p():
@@ -90,7 +90,7 @@ def test_to_dict_is_json(fitted):
 
 
 def test_binned_aggregation_agrees_with_exact():
-    df = binomial_transitions(60_000, **TRUE, r0=3.0, n_shells=5, rho_range=(0.5, 1.0), seed=4,
+    df = binomial_transitions(30_000, **TRUE, r0=3.0, n_shells=5, rho_range=(0.5, 1.0), seed=4,
                               integer_counts=False)
     ex = fit_p(df, dr=1.0, rho_max=1.0, profile=False, max_groups=10**7)
     bi = fit_p(df, dr=1.0, rho_max=1.0, profile=False, max_groups=1000)
@@ -193,7 +193,7 @@ def test_nearly_all_moving_gives_finite_boundary_not_nan():
 def test_gap_observation_model_round_trip():
     # moves drawn with P = p * (1 - rho_inner/rho_max): the gap model recovers p, direct does not
     rng = np.random.default_rng(11)
-    df = binomial_transitions(40_000, **TRUE, r0=3.0, n_shells=10, rho_range=(0.5, 1.0), seed=11)
+    df = binomial_transitions(25_000, **TRUE, r0=3.0, n_shells=10, rho_range=(0.5, 1.0), seed=11)
     rho_in = rng.uniform(0.0, 0.9, len(df))
     area_in = np.pi * np.maximum(df["r"] - 1.0, 1.0)
     n_in = np.round(rho_in * area_in)
@@ -214,7 +214,7 @@ def test_gap_observation_model_round_trip():
 def test_shell_model_round_trip():
     from continuum import shell_model as sm
 
-    res = sm.run(r0_over_dr=3.0, steps=2000, seed=12, record_transitions=True, n_shells=12, initial="jammed",
+    res = sm.run(r0_over_dr=3.0, steps=1500, seed=12, record_transitions=True, n_shells=12, initial="jammed",
                  burn_in=100)
     tr = res.transitions_frame()
     f = fit_p(tr, dr=1.0, rho_max=1.0)

@@ -212,20 +212,22 @@ def compare_outflows(discrete: Sequence[np.ndarray], model: Sequence[np.ndarray]
     return Comparison(table=pd.DataFrame(rows), sizes_discrete=d_sizes, sizes_model=m_sizes)
 
 
-def shell_with_fit(fit: PFit, *, r0_over_dr: float, n_shells: int, steps: int, members: int, seed: int,
+def shell_with_fit(fit: PFit, *, r0_over_dr: float, n_shells: int | None, steps: int, members: int, seed: int,
                    f: float = 1.0, q_in: float = 0.0, initial_occupancy: np.ndarray | None = None,
-                   burn_in: int = 0, variant: str = "particles", record_occupancy: bool = False):
+                   burn_in: int | None = 0, variant: str = "particles", record_occupancy: bool = False):
     """Shell-model runs with the fitted p (MLE values; unidentified ones at their MLE too, flagged by
     the caller). ``q_in`` = 0 means no inflow (a draining crowd from ``initial_occupancy``).
     Returns the list of :class:`continuum.shell_model.ShellRun`. ``initial_occupancy`` is clipped to
-    the cells' capacities (the fraction clipped is in ``runs[0].params['clipped']``)."""
+    the cells' capacities (the fraction clipped is in ``runs[0].params['clipped']``). ``n_shells`` or
+    ``burn_in`` None: the shell model's defaults (the open-system depth, docs/shell_model.md: "the
+    same geometry" of a fed silo)."""
     from continuum import shell_model as sm
 
-    geo = sm.shell_geometry(r0_over_dr, n_shells, f)
-    cap = geo["capacity"].to_numpy().astype(float) if variant == "particles" else geo["area"].to_numpy()
     x0 = None
     clipped = 0.0
     if initial_occupancy is not None:
+        geo = sm.shell_geometry(r0_over_dr, n_shells, f)
+        cap = geo["capacity"].to_numpy().astype(float) if variant == "particles" else geo["area"].to_numpy()
         raw = np.asarray(initial_occupancy, float)
         x0 = np.minimum(np.round(raw) if variant == "particles" else raw, cap)
         clipped = float((raw.sum() - x0.sum()) / max(raw.sum(), 1.0))

@@ -201,6 +201,14 @@ def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, cen
         f"{units.rho_max * units.dr ** 2:.3g}",
         "the fit conditions on the measured units; the sensitivity table shows how they move the estimates",
     ]
+    from continuum.shell_model import shell_geometry
+
+    cap0 = int(shell_geometry(r0 / units.dr, 1)["capacity"].iloc[0])
+    if cap0 <= 2:
+        caveats.append(f"the shell model's exit half-disc (r0/dr = {r0 / units.dr:.3g}) holds {cap0} particle(s): at "
+                       "most that many exits per step, and a cell emptied by eq. eleven is refilled only the next "
+                       "step, so its avalanches are short by construction (a door narrower than ~2 dr is below "
+                       "the model's resolution)")
     if not all(fit.identified.values()):
         caveats.append("parameters not pinned down by these data: "
                        + ", ".join(k for k in PARAMS if not fit.identified[k])
@@ -223,13 +231,15 @@ def calibrate_record(source: str, *, events: pd.DataFrame, shells: pd.DataFrame,
                      units: Units, r0: float, n_shells: int, f: float, q_in_per_step: float, t_start: float,
                      t_end: float, seed: int = 0, members: int = 20, n_bootstrap: int = 100,
                      observation: str = "gap", steps: int | None = None, burn_in: int | None = None,
+                     shell_depth: int | None = None,
                      refit=None, caveats=()) -> Calibration:
     """Fit and cross-validate a discrete model's record sampled every ``units.dt``.
 
     ``events`` (run, particle, t) and ``transitions`` (with a ``run`` column for several runs)
     in the model's units; ``q_in_per_step`` the feeding in particles per dt (the shell model's q_in);
     ``t_start``/``t_end`` the window of the outflow comparison. ``refit(dr=, dt=, rho_max=)`` for the
-    sensitivity table (None: skipped).
+    sensitivity table (None: skipped). ``shell_depth``/``burn_in`` None: the shell model's
+    open-system depth and burn-in (a fed silo, docs/shell_model.md).
     """
     fit = fit_p(transitions, dr=units.dr, rho_max=units.rho_max, observation=observation,
                 n_bootstrap=n_bootstrap, seed=seed)
@@ -239,10 +249,11 @@ def calibrate_record(source: str, *, events: pd.DataFrame, shells: pd.DataFrame,
     for _, g in events.groupby(runs_col):
         obs.append(outflow_steps(g["t"].to_numpy(), dt=units.dt, t_start=t_start, t_end=t_end))
     n_steps = steps or max(x.size for x in obs)
-    runs = shell_with_fit(fit, r0_over_dr=r0 / units.dr, n_shells=n_shells, steps=n_steps, members=members,
-                          seed=seed, f=f, q_in=q_in_per_step, burn_in=burn_in if burn_in is not None else 2000)
+    runs = shell_with_fit(fit, r0_over_dr=r0 / units.dr, n_shells=shell_depth, steps=n_steps, members=members,
+                          seed=seed, f=f, q_in=q_in_per_step, burn_in=burn_in)
     comp = compare_outflows(obs, [r.outflow for r in runs], seed=seed)
-    shell = {"r0_over_dr": r0 / units.dr, "n_shells": n_shells, "f": f, "dt": units.dt, "q_in": q_in_per_step,
+    shell = {"r0_over_dr": r0 / units.dr, "n_shells": runs[0].params["n_shells"], "recorded_shells": n_shells,
+             "burn_in": runs[0].params["burn_in"], "f": f, "dt": units.dt, "q_in": q_in_per_step,
              "members": members, "steps": n_steps, "variant": "particles"}
     cav = list(caveats)
     if not all(fit.identified.values()):

@@ -235,9 +235,9 @@ def _hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
     rows = []
     for D, r in ((6.0, rec), (cfg["hop_small"], small)):
         t_obs = float(r["params"]["duration"] - r["params"]["transient"])
-        runs = shell_with_fit(cal.fit, r0_over_dr=D / 2, n_shells=int(r["params"]["n_shells"]), steps=2000,
+        runs = shell_with_fit(cal.fit, r0_over_dr=D / 2, n_shells=None, steps=2000,
                               members=cfg["shell_members"], seed=seed, f=1.0,
-                              q_in=cal.extra["flow_rate"] * cal.units.dt, burn_in=2000)
+                              q_in=r["flow_rate"] * cal.units.dt, burn_in=None)
         rows.append({"D_over_dr": D, "hopper_flow_rate": r["flow_rate"], "hopper_clogs": int(len(r["clogs"])),
                      "hopper_stopped_fraction": r["diagnostics"].get("stopped_fraction"),
                      "hopper_time": t_obs,
@@ -248,15 +248,21 @@ def _hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
     reg.to_csv(out / "calibration_hopper_regimes.csv", index=False)
     files.append("calibration_hopper_regimes.csv")
     g = cal.fit
-    thr = ("unidentified (gamma not pinned down: " + g.describe("gamma") + ")") if not g.identified["gamma"] \
-        else f"{2 / g.gamma:.3g}"
+    thr = (f"not determined ({g.describe('gamma')})") if not g.identified["gamma"] else f"{2 / g.gamma:.3g}"
+    # the direct observation model on the same transitions, for comparison
+    fd = fit_p(cal.transitions, dr=cal.units.dr, rho_max=cal.units.rho_max, observation="direct")
+    direct_md = markdown_table(pd.DataFrame([{"parameter": k, "direct model (P = p)": fd.describe(k)} for k in PARAMS]))
     md = (f"**Hopper (D = 6 d, {cfg['hop_n']} disks, {cfg['hop_duration']:g} time units).** Units: "
           f"dr = 1 d (mean diameter), rho_max = {cal.units.rho_max:.3g} /d^2 (pile packing), v0 = W/(D rho_0) = "
           f"{cal.units.v_free:.3g}, measured dr/v0 = {cal.extra['dt_measured']:.3g} against the sampling "
           f"interval {cal.units.dt:g} used as the shell step. Over-dispersion chi2/df = {g.dispersion:.2f} "
           "(particles move together; the profile intervals are too narrow by about its square root, the "
           "bootstrap over time blocks is the interval to quote).\n\n" + _fit_md(cal)
-          + "\nCross-validation (shell model with the fitted p, inflow W dt):\n\n" + _comp_md(cal)
+          + "\nA gap-model fit at p = 1 (beta at its lower bound, eps large) means the disks move into shells "
+          "faster than eq. min's free fraction 1 - rho_inner/rho_max allows: the pile dilates as it flows, so the "
+          "packing density is not a hard capacity. The direct model (P = p, the receiving shell's state absorbed "
+          f"into p; dispersion {fd.dispersion:.2f}) on the same rows:\n\n" + direct_md
+          + "\nCross-validation (shell model with the gap-model p, open-system depth, inflow W dt):\n\n" + _comp_md(cal)
           + "\nSensitivity (+-20 %):\n\n" + markdown_table(cal.sensitivity)
           + f"\nRegimes: the shell model with the fitted p predicts complete clogging for D/dr < 2/gamma-hat = {thr}. "
           "Hopper runs and the fitted shell model at two orifices:\n\n" + markdown_table(reg)
@@ -265,7 +271,8 @@ def _hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
     widths = widths_vs_time("hopper D=6", cal.transitions, dr=cal.units.dr, rho_max=cal.units.rho_max,
                             fractions=(0.125, 0.25, 0.5, 1.0), wall_per_time=rec["wall_s"] / rec["params"]["duration"],
                             observation="direct")
-    return md, {**_summ(cal), "regimes": reg.to_dict("records")}, widths
+    return md, {**_summ(cal), "regimes": reg.to_dict("records"),
+                "direct": {k: fd.describe(k) for k in PARAMS}}, widths
 
 
 def _crowd_part(out: Path, cfg: dict, seed: int, files: list[str]):
