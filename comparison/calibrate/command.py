@@ -34,7 +34,7 @@ MODELS = ("hopper", "social_force")
 
 def add_subparser(sub) -> None:
     """Register ``calibrate`` on the CLI's subparsers (called by comparison.pipeline.cli)."""
-    from comparison.pipeline.cli import REPLICATES_MAX, WORKERS_MAX, _int_range, _seed_arg
+    from comparison.pipeline.options import REPLICATES_MAX, WORKERS_MAX, int_range as _int_range, seed_arg as _seed_arg
 
     c = sub.add_parser("calibrate", help="fit p(rho, r) from a discrete scene or a shipped experiment and "
                                          "cross-validate the shell model")
@@ -58,7 +58,7 @@ def add_subparser(sub) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     """Dispatch of ``egress calibrate`` (errors as SceneError/ValueError, handled by the CLI)."""
-    from comparison.pipeline.cli import check_out_dir
+    from comparison.pipeline.options import check_out_dir
     from comparison.pipeline.progress import Progress
     from comparison.pipeline.scene import SceneError
 

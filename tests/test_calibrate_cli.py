@@ -1,0 +1,35 @@
+"""``egress calibrate``: argument errors before any work, and the --data path end to end."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from comparison.pipeline.cli import main
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["calibrate", "--out", "X"], "either SCENE or --data"),
+    (["calibrate", "fig2", "--data", "ao_300", "--out", "X"], "either SCENE or --data"),
+    (["calibrate", "fig2", "--out", "X"], "allowed: one of hopper, social_force"),
+    (["calibrate", "--data", "nope", "--out", "X"], "unknown; allowed"),
+])
+def test_calibrate_refuses_bad_arguments(argv, match, tmp_path, capsys):
+    argv = [a if a != "X" else str(tmp_path / "out") for a in argv]
+    assert main(argv) == 2
+    assert match in capsys.readouterr().err
+    assert not (tmp_path / "out" / "calibration.json").exists()
+
+
+def test_calibrate_data_writes_documented_outputs(tmp_path, capsys):
+    out = tmp_path / "cal"
+    assert main(["calibrate", "--data", "wuppertal2018_030_c_56_h0", "--out", str(out), "--members", "3",
+                 "--bootstrap", "0", "--no-sensitivity", "--quiet"]) == 0
+    j = json.loads((out / "calibration.json").read_text())
+    assert j["schema_version"] == 1 and j["source"] == "experiment:wuppertal2018_030_c_56_h0"
+    for k in ("units", "fit", "parameters", "shell_model", "comparison", "sensitivity", "caveats"):
+        assert k in j
+    for f in ("p_check.csv", "crossval.csv", "p_check.png", "avalanches.png", "report.md"):
+        assert (out / f).exists()
+    printed = json.loads(capsys.readouterr().out)
+    assert set(printed["parameters"]) == {"beta", "gamma", "epsilon"}
