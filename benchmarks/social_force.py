@@ -64,17 +64,22 @@ def numpy_all_pairs_rate(n: int, steps: int) -> float:
     dt = 0.01
     rr = r[:, None] + r[None, :]
     t0 = time.perf_counter()
+    blk = 500  # rows per block: bounded memory at N = 5000
     for _ in range(steps):
-        d = x[:, None, :] - x[None, :, :]
-        dist = np.sqrt((d ** 2).sum(-1))
-        np.fill_diagonal(dist, np.inf)
-        nvec = d / dist[..., None]
-        g = rr - dist
-        gp = np.maximum(g, 0.0)
-        fn = A * np.exp(g / B) + K * gp
-        tvec = np.stack([-nvec[..., 1], nvec[..., 0]], -1)
-        dvt = ((v[None, :, :] - v[:, None, :]) * tvec).sum(-1)
-        f = (fn[..., None] * nvec + (KAPPA * gp * dvt)[..., None] * tvec).sum(1)
+        f = np.zeros_like(x)
+        for b0 in range(0, n, blk):
+            sl = slice(b0, min(n, b0 + blk))
+            d = x[sl, None, :] - x[None, :, :]
+            dist = np.sqrt((d ** 2).sum(-1))
+            rows = np.arange(sl.start, sl.stop)
+            dist[rows - sl.start, rows] = np.inf
+            nvec = d / dist[..., None]
+            g = rr[sl] - dist
+            gp = np.maximum(g, 0.0)
+            fn = A * np.exp(g / B) + K * gp
+            tvec = np.stack([-nvec[..., 1], nvec[..., 0]], -1)
+            dvt = ((v[None, :, :] - v[sl, None, :]) * tvec).sum(-1)
+            f[sl] = (fn[..., None] * nvec + (KAPPA * gp * dvt)[..., None] * tvec).sum(1)
         for x1, y1, x2, y2 in walls:
             e = np.array([x2 - x1, y2 - y1])
             s = np.clip(((x - [x1, y1]) @ e) / (e @ e), 0, 1)
