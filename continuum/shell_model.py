@@ -175,7 +175,7 @@ def open_system_n_shells(r0_over_dr: float, *, q_in: float = 4.0, f: float = 1.0
     capacity in eq. ``eleven``; the smaller is used), so at this depth a jam packed against the
     inlet can never be the bottleneck: the queue behind the exit behaves as in an unbounded
     domain (the open system) and the exit alone sets the outflow statistics. Fig. 2's
-    parameters (Q_in = 4, eps = 0.01, gamma = 0.4): R = 321 dr, 317 shells at r0 = 5 dr. The
+    parameters (Q_in = 4, eps = 0.01, gamma = 0.4): R = 324 dr, 320 shells at r0 = 5 dr. The
     convergence study (``comparison.studies.shell.depth_convergence``) checks it against deeper
     systems for every r0 of Fig. 2b/c. At least max(30, 2 r0/dr); ``N_SHELLS_OPEN_MAX`` if the
     leak never reaches q_in below that (eps gamma ~ 0), where no depth makes the inlet open.

@@ -813,7 +813,7 @@ zip(lx.r0_over_dr, lx.n_shells, lx.mean_outflow, lx.inlet_leak, lx.limit_outflow
 intermittent and the outflow lies between the leak and the limit.
 Once the leak exceeds the exit-limited throughput (e.g. r0 = 5: {s_open.loc[R0_FIG2A, 'mean_outflow']:.2f} per step,
 reached near {(s_open.loc[R0_FIG2A, 'mean_outflow'] / 0.01257):.0f} dr) the inlet stops mattering: that is the
-convergence seen above. Since no throughput exceeds Q_in, the depth with leak >= Q_in (R >= 321 dr) is
+convergence seen above. Since no throughput exceeds Q_in, the depth with leak >= Q_in (R >= {R0_FIG2A + sm.default_n_shells(R0_FIG2A) - 1:g} dr) is
 open for every r0, which is the default. (The literal eq. `min` inflow, `inflow_rule = "eq_min"`, is not
 an open boundary: it matched the limit at r0 = 5 with 30 shells by coincidence but not with 60
 shells, docs/shell_model.md.)
@@ -884,6 +884,13 @@ is {s_open.loc[R0_FIG2A, 'mean_outflow']:.2f} (30 shells: {s30.loc[R0_FIG2A, 'me
 {s_open.loc[R0_FIG2A, 'relative_std']:.2f} (30 shells: {s30.loc[R0_FIG2A, 'relative_std']:.2f}). The paper does not
 give its system depth; its three regimes and boundaries (2.5 and 16/pi) are reproduced, the numbers are
 those of the open system.
+
+*The same geometry for the hopper and the crowd* (docs/shell_model.md): a silo with a free surface and
+re-injection corresponds to the open-system depth (its discharge does not depend on the fill height,
+and a shell model cut at the fill height H would be limited by its packed inlet wherever
+inlet_leak(H) is below the exit's throughput, H < ~{(s_open.loc[R0_FIG2A, 'mean_outflow'] / 0.01257):.0f} d at r0 = 5 d); a room
+emptied without inflow corresponds to its physical depth, n_shells = (R_room - r0)/dr, with the inflow
+effect off and the measured initial occupancy.
 
 ![accuracy versus cost](accuracy_shell.png)
 
