@@ -976,6 +976,15 @@ def _markdown(*, cfg, scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo,
             if f is not None and not (Dm.min() <= dstar[m][0] <= Dm.max()):
                 fr_txt += f" (mu = {m:g}: D* is extrapolated outside the measured D = {Dm.min():g}...{Dm.max():g}.)"
         summary.update(D_star_frictionless=d0[0], D_star_friction=dm[0], D_star_shift=shift, D_star_shift_95=half)
+        # the slopes differ, so the shift depends on the criterion: the same at 10x the threshold
+        e0, em = clogging_width(f0, 10 * S_STAR), clogging_width(fm, 10 * S_STAR)
+        if math.isfinite(e0[0]) and math.isfinite(em[0]):
+            fr_txt += (f" The slopes differ (friction: {fm.c / f0.c:.2f}x the frictionless slope), so the shift grows "
+                       f"with the criterion: at <s> = {10 * S_STAR:g}, D* = {e0[0]:.2f} {_fmt_ci(e0[1])} vs "
+                       f"{em[0]:.2f} {_fmt_ci(em[1])}, a shift of {em[0] - e0[0]:+.2f} d"
+                       + (" (extrapolated beyond the measured widths)" if em[0] > avt[avt.friction == mu].D.max()
+                          or e0[0] > avt[avt.friction == 0].D.max() else "") + ".")
+            summary.update(D_star10_frictionless=e0[0], D_star10_friction=em[0])
     else:
         fr_txt = f"Friction mu = {mu:g}: not enough avalanches on both sides for D* (table above)."
     tc_txt = ("Split at other thresholds (same runs, `hopper_t_clog_scan.csv`): "
