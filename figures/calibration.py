@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-__all__ = ["draw_p_check", "draw_crossval", "draw_accuracy_cost"]
+__all__ = ["draw_p_check", "draw_crossval", "draw_accuracy_cost", "draw_profiles"]
 
 
 def draw_p_check(binned: pd.DataFrame, path: str | Path, *, title: str) -> None:
@@ -69,6 +69,24 @@ def draw_accuracy_cost(df: pd.DataFrame, path: str | Path, *, title: str) -> Non
                   label=r"$\propto T^{-1/2}$")
     ax.set_xlabel("simulated time T (model units)")
     ax.set_ylabel("relative 95 % interval width")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def draw_profiles(df: pd.DataFrame, path: str | Path, *, title: str) -> None:
+    """Time-averaged density per shell: discrete record, shell model with the fitted p and the
+    continuum's rho_- / rho_+ (:func:`comparison.calibrate.crossval.density_profiles`)."""
+    fig, ax = plt.subplots(figsize=(5.2, 3.8))
+    ax.plot(df["r_over_dr"], df["discrete"], "o", ms=4, label="discrete (time mean)")
+    ax.plot(df["r_over_dr"], df["shell_model"], "s-", ms=3, lw=1, label="shell model, fitted p")
+    ax.plot(df["r_over_dr"], df["rho_minus"], "k--", lw=1, label=r"$\rho_-(r, Q)$")
+    ax.plot(df["r_over_dr"], df["rho_plus"], "k:", lw=1, label=r"$\rho_+(r, Q)$")
+    ax.set_xlabel(r"distance from the exit $r/\Delta r$")
+    ax.set_ylabel(r"density $\rho/\rho_{\max}$")
+    ax.set_ylim(0, 1.25)
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7)
     fig.tight_layout()

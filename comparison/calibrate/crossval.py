@@ -33,7 +33,7 @@ from scipy import stats
 
 from comparison.calibrate.fit import PFit, _gap_factor, p_model
 
-__all__ = ["predicted_P", "binned_p", "outflow_steps", "flowing_runs", "compare_outflows", "verdict_ratio",
+__all__ = ["predicted_P", "binned_p", "density_profiles", "outflow_steps", "flowing_runs", "compare_outflows", "verdict_ratio",
            "verdict_difference", "shell_with_fit", "RATIO_MARGIN", "DIFF_MARGIN", "Comparison"]
 
 RATIO_MARGIN = (0.8, 1.25)
@@ -244,3 +244,26 @@ def shell_with_fit(fit: PFit, *, r0_over_dr: float, n_shells: int | None, steps:
         res.params["clipped"] = clipped
         runs.append(res)
     return runs
+
+
+def density_profiles(shells: pd.DataFrame, run, *, rho_max: float, dr: float, q_per_step: float,
+                     f: float = 1.0) -> pd.DataFrame:
+    """Time-averaged density per shell: the discrete record, the shell model run with the fitted p
+    (``run`` recorded with ``record_occupancy=True``) and the continuum's rho_-(r, Q) and rho_+(r, Q)
+    (eq. ``dens``, :func:`continuum.analytic.rho_stationary`) at Q = the flow per step, in shell
+    units (v0 = dr/dt = 1, rho_max = 1). Columns ``shell, r_over_dr, discrete, shell_model, rho_minus,
+    rho_plus`` (densities / rho_max); shells present in both records only."""
+    from continuum.analytic import rho_stationary
+
+    s = shells[shells["shell"] >= 1]
+    g = s.groupby("shell").agg(n=("n", "sum"), area=("area", "sum"), r=("r", "first"))
+    disc = (g["n"] / g["area"]) / rho_max
+    occ = run.occupancy.mean(axis=0)
+    area = run.geometry["area"].to_numpy()
+    model = pd.Series(occ / area, index=run.geometry["shell"].to_numpy())
+    shells_both = [k for k in disc.index if k in model.index]
+    r = g.loc[shells_both, "r"].to_numpy() / dr
+    return pd.DataFrame({"shell": shells_both, "r_over_dr": r, "discrete": disc.loc[shells_both].to_numpy(),
+                         "shell_model": model.loc[shells_both].to_numpy(),
+                         "rho_minus": rho_stationary(r, q_per_step, "free", f=f),
+                         "rho_plus": rho_stationary(r, q_per_step, "jammed", f=f)})

@@ -247,6 +247,19 @@ def _hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
     reg = pd.DataFrame(rows)
     reg.to_csv(out / "calibration_hopper_regimes.csv", index=False)
     files.append("calibration_hopper_regimes.csv")
+    # time-averaged density profile: hopper, shell model with the fit, continuum rho_-/rho_+
+    from comparison.calibrate.crossval import density_profiles
+    from figures.calibration import draw_profiles
+
+    q_step = rec["flow_rate"] * cal.units.dt
+    prof_run = shell_with_fit(cal.fit, r0_over_dr=3.0, n_shells=None, steps=2000, members=1, seed=seed, f=1.0,
+                              q_in=q_step, burn_in=None, record_occupancy=True)[0]
+    prof = density_profiles(rec["shells"], prof_run, rho_max=cal.units.rho_max, dr=cal.units.dr, q_per_step=q_step)
+    prof.to_csv(out / "calibration_hopper_profile.csv", index=False)
+    draw_profiles(prof, out / "calibration_hopper_profile.png", title="hopper D = 6: time-averaged density")
+    files += ["calibration_hopper_profile.csv", "calibration_hopper_profile.png"]
+    mad_model = float(np.mean(np.abs(prof["shell_model"] - prof["discrete"])))
+    below = prof["r_over_dr"] <= 12
     g = cal.fit
     thr = (f"not determined ({g.describe('gamma')})") if not g.identified["gamma"] else f"{2 / g.gamma:.3g}"
     # the direct observation model on the same transitions, for comparison
@@ -266,12 +279,21 @@ def _hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
           + "\nSensitivity (+-20 %):\n\n" + markdown_table(cal.sensitivity)
           + f"\nRegimes: the shell model with the fitted p predicts complete clogging for D/dr < 2/gamma-hat = {thr}. "
           "Hopper runs and the fitted shell model at two orifices:\n\n" + markdown_table(reg)
+          + f"\nTime-averaged density (shells 1-{int(prof['shell'].max())}, rho/rho_max): mean |shell model - hopper| = "
+          f"{mad_model:.3f}; the hopper's pile sits at {prof.loc[below, 'discrete'].mean():.2f} for r <= 12 dr, the fitted "
+          f"shell model at {prof.loc[below, 'shell_model'].mean():.2f}, the continuum's jammed branch rho_+(r, Q = W dt = "
+          f"{q_step:.2f}) at {np.nanmean(prof.loc[below, 'rho_plus']):.2f} and its free branch at "
+          f"{np.nanmean(prof.loc[below, 'rho_minus']):.2f} (NaN inside r_crit): the jammed branch is the one that "
+          "applies (a queue behind the exit); the shell model with the fitted p lies "
+          f"{np.nanmean(prof.loc[below, 'shell_model'] - prof.loc[below, 'rho_plus']):+.2f} from it, the hopper "
+          f"{np.nanmean(prof.loc[below, 'discrete'] - prof.loc[below, 'rho_plus']):+.2f} (its gravity-packed pile is "
+          "denser than the linear fundamental diagram's jam).\n\n![profile](calibration_hopper_profile.png)\n"
           + "\nCaveats: " + "; ".join(cal.caveats) + ".\n\n"
           "![p check](calibration_hopper_p.png) ![avalanches](calibration_hopper_avalanches.png)\n")
     widths = widths_vs_time("hopper D=6", cal.transitions, dr=cal.units.dr, rho_max=cal.units.rho_max,
                             fractions=(0.125, 0.25, 0.5, 1.0), wall_per_time=rec["wall_s"] / rec["params"]["duration"],
                             observation="direct")
-    return md, {**_summ(cal), "regimes": reg.to_dict("records"),
+    return md, {**_summ(cal), "regimes": reg.to_dict("records"), "profile_mad": mad_model,
                 "direct": {k: fd.describe(k) for k in PARAMS}}, widths
 
 
