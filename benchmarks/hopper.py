@@ -5,8 +5,9 @@ The full loop (:class:`discrete.hopper._Loop`) is stepping plus the batch read-o
 counting and transitions (ShellRecorder) and the contact overlaps at every sample. The bare rate is
 ``space.step(dt)`` in a Python loop on the same space, in windows alternating with full-loop
 windows in the same process (:func:`compare`), so the ratio is what counts on a loaded machine.
-Times are process CPU times (``time.process_time``): on a shared machine, wall time also counts the
-other processes' time slices. Also: spatial hash versus AABB tree, the step rate with friction and
+On a shared machine other processes' time slices land in some windows: the fastest window of each
+kind estimates the undisturbed rate. (Process CPU time was tried and is not better here: on this VM
+the CPU-time clock itself costs ~20 us a call after a step and inflates the loop's share.) Also: spatial hash versus AABB tree, the step rate with friction and
 restitution on and off, and loop options (unclogging off, no shell recording, check_every).
 
     python3 benchmarks/hopper.py            # N = 500, 2000, 5000
@@ -35,70 +36,62 @@ def _setup(n: int, effects=None, **keys):
 
 
 def _bare(hop, steps: int, dt: float) -> float:
-    return steps / _bare_cpu(hop.space, steps, dt)
+    return steps / _bare_wall(hop.space, steps, dt)
 
 
-def _full(p, hop, rng, steps: int, geo=None) -> tuple[float, float, object]:
-    """CPU time of ``steps`` steps of the full loop, the part of it inside space.step, the geometry."""
+def _full(p, hop, rng, steps: int, geo=None) -> tuple[float, object]:
+    """Wall time of ``steps`` steps of the full loop (tables excluded) and the shell geometry."""
     from discrete.extraction import ShellRecorder
 
     q = dict(p, duration=steps * p["dt"], transient=0.0, record_shells=p["record_shells"] and geo is None)
     loop = hp._Loop(hop, q, rng, hp._no_progress, time.perf_counter())  # set-up not timed
-    if geo is not None:
+    if geo is not None and p["record_shells"]:
         loop.rec = ShellRecorder(geo)  # reuse the shell areas (their quadrature is set-up)
-    loop.time_steps = True
     # the tables are assembled once per run (DataFrames): timed apart, not part of the per-step loop
     t_tables = [0.0]
     assemble = loop._result
 
     def timed_result(t_end):
-        t1 = time.process_time()
+        t1 = time.perf_counter()
         out = assemble(t_end)
-        t_tables[0] = time.process_time() - t1
+        t_tables[0] = time.perf_counter() - t1
         return out
 
     loop._result = timed_result
-    t0 = time.process_time()
+    t0 = time.perf_counter()
     res = loop.run()
-    cpu = time.process_time() - t0 - t_tables[0]
+    wall = time.perf_counter() - t0 - t_tables[0]
     assert res.diagnostics["balance"] == 0 and res.diagnostics["n_outside"] == 0
-    return cpu, loop.step_wall, (loop.rec.geometry if loop.rec is not None else geo)
+    return wall, (loop.rec.geometry if loop.rec is not None else geo)
 
 
-def _bare_cpu(space, steps: int, dt: float) -> float:
+def _bare_wall(space, steps: int, dt: float) -> float:
     step = space.step
-    t0 = time.process_time()
+    t0 = time.perf_counter()
     for _ in range(steps):
         step(dt)
-    return time.process_time() - t0
+    return time.perf_counter() - t0
 
 
-def compare(n: int, steps: int, warm: int, effects=None, window: int = 200, **keys) -> dict:
-    """Alternate windows of bare ``space.step`` and of the full loop on the same space.
+def compare(n: int, reps: int, warm: int, effects=None, window: int = 100, **keys) -> dict:
+    """Alternate short windows of bare ``space.step`` and of the full loop on the same space.
 
-    The warm-up runs the full loop, so the pile flows and is stationary. A bare window lets the
-    window's exits fall freely below the orifice (cheaper than re-entering the pile: a conservative
-    baseline; short windows keep that small); the next full-loop window re-injects them at its first
-    read-out. Rates are sums over all windows; ``in_step`` is the full loop's CPU share inside
-    space.step (the same states exactly).
+    The warm-up runs the full loop, so the pile flows and is stationary. A bare window lets its
+    exits fall freely below the orifice (cheaper than re-entering the pile: a conservative baseline;
+    short windows keep that small); the next full-loop window re-injects them at its first read-out.
+    The machine is shared: other processes' time slices land in some windows, so the *fastest*
+    window of each kind is the estimate of the undisturbed rate (the median is printed too).
     """
     p, hop, rng = _setup(n, effects, **keys)
     dt = p["dt"]
-    _, _, geo = _full(p, hop, rng, warm)
-    reps = max(3, steps // window)
-    bare = full = inside = 0.0
-    bare_w = []
+    _, geo = _full(p, hop, rng, warm)
+    bare, full = [], []
     for _ in range(reps):
-        b = _bare_cpu(hop.space, window, dt)
-        bare += b
-        bare_w.append(b)
-        c, s, _ = _full(p, hop, rng, window, geo)
-        full += c
-        inside += s
-    steps_done = reps * window
-    bare_rate, full_rate = steps_done / bare, steps_done / full
-    return {"n": n, "bare": bare_rate * n, "full": full_rate * n, "ratio": full_rate / bare_rate,
-            "spread": float(np.std(bare_w) / np.mean(bare_w)), "in_step": inside / full}
+        bare.append(_bare_wall(hop.space, window, dt))
+        full.append(_full(p, hop, rng, window, geo)[0])
+    bare, full = np.array(bare), np.array(full)
+    return {"n": n, "bare": window * n / bare.min(), "full": window * n / full.min(),
+            "ratio": bare.min() / full.min(), "ratio_median": float(np.median(bare) / np.median(full))}
 
 
 def main(argv=None) -> None:
@@ -106,20 +99,20 @@ def main(argv=None) -> None:
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
     sizes = (500, 2000) if args.quick else (500, 2000, 5000)
-    steps = {500: 2000, 2000: 1000, 5000: 600}
+    steps = {500: 2000, 2000: 1000, 5000: 600}    # bare windows of the index/effect comparisons
+    reps = {500: 20, 2000: 12, 5000: 8}             # 100-step window pairs of the full-loop comparison
     if args.quick:
         steps = {k: v // 2 for k, v in steps.items()}
+        reps = {k: v // 2 for k, v in reps.items()}
     warm = 1000  # the initial lattice compacts and starts to flow: steady cost per step after ~10 time units
     print("machine shared and loaded: absolute rates are noisy, ratios are measured in one process\n")
     print("full loop vs bare space.step (D = 6, dt = 0.01, check_every = 5, dt_s = 0.25, default effects)")
-    print("  full/bare: alternating 200-step windows of bare space.step and of the full loop on the same")
-    print("  space; in-step: the full loop's CPU share inside space.step (the same states exactly);")
-    print("  spread: relative sd of the bare windows")
-    print(f"{'N':>6} {'bare M p-s/s':>13} {'full M p-s/s':>13} {'full/bare':>10} {'in-step':>8} {'spread':>8}")
+    print("  alternating 100-step windows of bare space.step and of the full loop on the same space;")
+    print("  rates from the fastest window of each kind (median ratio alongside)")
+    print(f"{'N':>6} {'bare M p-s/s':>13} {'full M p-s/s':>13} {'full/bare':>10} {'(median)':>9}")
     for n in sizes:
-        r = compare(n, steps[n], warm)
-        print(f"{n:>6} {r['bare'] / 1e6:>13.3f} {r['full'] / 1e6:>13.3f} {r['ratio']:>10.3f} "
-              f"{r['in_step']:>8.3f} {r['spread']:>8.1%}")
+        r = compare(n, reps[n], warm)
+        print(f"{n:>6} {r['bare'] / 1e6:>13.3f} {r['full'] / 1e6:>13.3f} {r['ratio']:>10.3f} {r['ratio_median']:>9.3f}")
 
     print("\nspatial index: bare stepping, hash / tree in the same process")
     print(f"{'N':>6} {'tree M p-s/s':>13} {'hash M p-s/s':>13} {'hash/tree':>10}")
@@ -147,8 +140,8 @@ def main(argv=None) -> None:
                                  ("unclogging off", ["polydispersity", "restitution", "reinjection"], {}),
                                  ("no shell recording", None, dict(record_shells=False)),
                                  ("check_every = 10", None, dict(check_every=10))):
-        r = compare(n, steps[n], warm, effects, **keys)
-        print(f"  {label:<20} full/bare = {r['ratio']:.3f}, in-step = {r['in_step']:.3f}")
+        r = compare(n, reps[n], warm, effects, **keys)
+        print(f"  {label:<20} full/bare = {r['ratio']:.3f} (median {r['ratio_median']:.3f})")
 
 
 if __name__ == "__main__":

@@ -418,9 +418,6 @@ def run(*, orifice_width: float, duration: float, seed: int, effects: Iterable[s
 class _Loop:
     """The stepping loop with read-out, exits, feeding, clogs and shell recording."""
 
-    time_steps = False  # benchmarks set it to measure the CPU time spent in space.step
-    step_wall = 0.0
-
     def __init__(self, hop: _Hopper, p: dict, rng: np.random.Generator, progress, t_wall0: float):
         self.hop, self.p, self.rng, self.progress, self.t_wall0 = hop, p, rng, progress, t_wall0
         on = set(p["effects"])
@@ -479,14 +476,8 @@ class _Loop:
         while k < n_checks:
             k_end = min(n_checks, k + checks_per_chunk)
             while k < k_end:
-                if self.time_steps:  # benchmarks only: CPU time inside space.step
-                    t_s = time.process_time()
-                    for _ in range(ce):
-                        step(dt)
-                    self.step_wall += time.process_time() - t_s
-                else:
-                    for _ in range(ce):
-                        step(dt)
+                for _ in range(ce):
+                    step(dt)
                 k += 1
                 t = k * ce * dt
                 present = reader.read()
