@@ -1,6 +1,6 @@
 """Compiled (numba) kernels of the social-force model (Helbing, Farkas & Vicsek, Nature 407, 487, 2000).
 
-One kernel pair (``forces``, ``advance``) is compiled per effect mask by :func:`kernels`: the
+One kernel (``advance``) is compiled per effect mask by :func:`kernels`: the
 flags are closure constants, so an effect that is off is removed from the machine code (not
 multiplied by zero). Each variant is cached on disk (numba keys the cache on the closure values).
 
@@ -192,7 +192,8 @@ _CACHE: dict = {}
 
 
 def kernels(repulsion: bool, body_force: bool, friction: bool, walls: bool, fluctuations: bool):
-    """(forces, advance) compiled for one effect mask (flags are compile-time constants)."""
+    """``advance`` compiled for one effect mask (flags are compile-time constants); with
+    ``max_steps = 0`` it only evaluates the forces at the current state."""
     key = (bool(repulsion), bool(body_force), bool(friction), bool(walls), bool(fluctuations))
     if key not in _CACHE:
         _CACHE[key] = _make(*key)
@@ -406,12 +407,6 @@ def _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstar
 
 def _make(REP, BODY, FRIC, WALLS, NOISE):
     @njit(cache=True)
-    def forces(pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
-               cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag):
-        return _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
-                       cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag)
-
-    @njit(cache=True)
     def advance(pos, vel, rad, mass, v0, status, t_enter, wait_order, wait_ptr, exit_t,
                 walls, vert_of, vstart, vseg, par, ig,
                 cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag,
@@ -442,7 +437,8 @@ def _make(REP, BODY, FRIC, WALLS, NOISE):
         M = walls.shape[0]
         n_wait = wait_order.shape[0]
         steps = 0
-        while t < t_stop and steps < max_steps:
+        forces_only = max_steps <= 0  # F, K, G, dmin at the current state, no step
+        while t < t_stop and (steps < max_steps or forces_only):
             ptr = wait_ptr[0]
             while ptr < n_wait and t_enter[wait_order[ptr]] <= t:
                 status[wait_order[ptr]] = 1
@@ -451,6 +447,8 @@ def _make(REP, BODY, FRIC, WALLS, NOISE):
             t_next_entry = t_enter[wait_order[ptr]] if ptr < n_wait else np.inf
             n_act = _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
                            cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag)
+            if forces_only:
+                return t
             if n_act == 0:
                 # empty room: jump to the next entry (or the stop)
                 t = t_next_entry if t_next_entry < t_stop else t_stop
@@ -585,4 +583,4 @@ def _make(REP, BODY, FRIC, WALLS, NOISE):
                 diag[D_DTMAX] = dt
         return t
 
-    return forces, advance
+    return advance

@@ -423,7 +423,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     dmin = np.full(n, np.inf)
     diag = np.zeros(_k.N_DIAG)
     diag[_k.D_DTMIN] = np.inf
-    forces_k, advance_k = _k.kernels(*mask)
+    advance_k = _k.kernels(*mask)
     if NOISE:
         _k.seed_numba_rng(int(np.random.SeedSequence(seed, spawn_key=(1,)).generate_state(1)[0]))
 
@@ -551,7 +551,7 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
     rad = np.ascontiguousarray(radii, dtype=float).reshape(n)
     w = _segments(walls) if walls is not None else np.zeros((0, 4))
     mask = _effects(effects)
-    forces_k, _ = _k.kernels(*mask)
+    advance_k = _k.kernels(*mask)
     vert_of, vstart, vseg = _vertex_table(w)
     pts = np.vstack([pos, w[:, :2], w[:, 2:]]) if len(w) else pos
     x_lo, y_lo = pts.min(axis=0) - 1.0
@@ -560,8 +560,11 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
     par = np.zeros(_k.N_PAR)
     par[[_k.P_A, _k.P_B, _k.P_K, _k.P_KAPPA, _k.P_CUTOFF, _k.P_GX0, _k.P_GY0, _k.P_GH]] = [A, B, k, kappa, cutoff,
                                                                                            x_lo, y_lo, cutoff]
+    par[_k.P_TAU] = 1.0
     F = np.zeros((n, 2))
-    forces_k(pos, vel, rad, np.ones(n, np.int8), w, vert_of, vstart, vseg, par, np.array([ncx, ncy], np.int64),
-             np.zeros(ncx * ncy + 1, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
-             F, np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(_k.N_DIAG))
+    one = np.ones(n)
+    advance_k(pos, vel, rad, one, one, np.ones(n, np.int8), np.zeros(n), np.zeros(0, np.int64), np.zeros(1, np.int64),
+              np.full(n, np.nan), w, vert_of, vstart, vseg, par, np.array([ncx, ncy], np.int64),
+              np.zeros(ncx * ncy + 1, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
+              F, np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(_k.N_DIAG), 0.0, 1.0, 0)
     return F

@@ -27,7 +27,7 @@ def test_convex_corner_force_is_counted_once():
     # on the diagonal off the corner (0, 0): both adjacent segments have the vertex as nearest point
     p = np.array([0.2, 0.2])
     d = float(np.hypot(*p))
-    F = sf.interaction_forces([p], [[0.0, 0.0]], [0.3], walls=SQUARE, effects=["repulsion", "body_force", "walls"])
+    F = sf.interaction_forces([p], [[0.0, 0.0]], [0.3], walls=SQUARE)
     expected = _single_wall_force(d) * p / d
     np.testing.assert_allclose(F[0], expected, rtol=1e-12)
 
@@ -36,7 +36,7 @@ def test_beside_a_convex_corner_only_the_facing_wall_pushes():
     # (0.2, -0.3): nearest point (0, -0.3) inside the right side; the vertices (0, 0) and (0, -1) of
     # the top and bottom sides must not add. The far left side (x = -1, 1.2 m away, inside the
     # cut-off) adds its own A exp((r - 1.2)/B) = 0.026 N: the test resolves it.
-    F = sf.interaction_forces([[0.2, -0.3]], [[0.0, 0.0]], [0.3], walls=SQUARE, effects=["repulsion", "body_force", "walls"])
+    F = sf.interaction_forces([[0.2, -0.3]], [[0.0, 0.0]], [0.3], walls=SQUARE)
     expected_x = _single_wall_force(0.2) + _single_wall_force(1.2)
     np.testing.assert_allclose(F[0], [expected_x, 0.0], rtol=1e-12, atol=1e-9)
     # counting the top vertex too would add A exp((0.3 - 0.36)/B) = 945 N
@@ -45,35 +45,34 @@ def test_beside_a_convex_corner_only_the_facing_wall_pushes():
 
 def test_concave_room_corner_feels_both_walls():
     room = [((0.0, 0.0), (5.0, 0.0)), ((0.0, 0.0), (0.0, 5.0))]
-    F = sf.interaction_forces([[0.25, 0.4]], [[0.0, 0.0]], [0.3], walls=room, effects=["repulsion", "body_force", "walls"])
+    F = sf.interaction_forces([[0.25, 0.4]], [[0.0, 0.0]], [0.3], walls=room)
     np.testing.assert_allclose(F[0], [_single_wall_force(0.25), _single_wall_force(0.4)], rtol=1e-12)
 
 
 def test_free_segment_end_is_a_point_contact():
-    F = sf.interaction_forces([[0.0, 1.25]], [[0.0, 0.0]], [0.3], walls=[((0.0, 0.0), (0.0, 1.0))],
-                              effects=["repulsion", "walls"])
-    np.testing.assert_allclose(F[0], [0.0, A * math.exp(0.05 / B)], rtol=1e-12)
+    F = sf.interaction_forces([[0.0, 1.25]], [[0.0, 0.0]], [0.3], walls=[((0.0, 0.0), (0.0, 1.0))])
+    np.testing.assert_allclose(F[0], [0.0, _single_wall_force(0.25)], rtol=1e-12)
 
 
 # -- effects off -------------------------------------------------------------------------------
 
 def test_effect_off_removes_its_term():
+    # a pair overlapping by 5 cm and sliding at 1 m/s; each mask = the 4 default effects minus one
     pos = [[0.0, 0.0], [0.55, 0.0]]
     vel = [[0.0, 0.0], [0.0, 1.0]]
     r = [0.3, 0.3]
     g = 0.05
-    F_rep = sf.interaction_forces(pos, vel, r, effects=["repulsion"])
-    np.testing.assert_allclose(F_rep[0], [-A * math.exp(g / B), 0.0], rtol=1e-12)
-    F_body = sf.interaction_forces(pos, vel, r, effects=["body_force"])
-    np.testing.assert_allclose(F_body[0], [-K * g, 0.0], rtol=1e-12)
-    F_fric = sf.interaction_forces(pos, vel, r, effects=["friction"])
-    np.testing.assert_allclose(F_fric[0], [0.0, KAPPA * g], rtol=1e-12)
-    F_none = sf.interaction_forces(pos, vel, r, effects=[])
-    assert np.all(F_none == 0.0)
-    # walls off: a wall in contact does nothing
-    Fw = sf.interaction_forces([[0.0, 0.2]], [[0.0, 0.0]], [0.3], walls=[((-1.0, 0.0), (1.0, 0.0))],
-                               effects=["repulsion", "body_force", "friction"])
-    assert np.all(Fw == 0.0)
+    rep, body, fric = A * math.exp(g / B), K * g, KAPPA * g
+    cases = {"repulsion": [-(body), fric], "body_force": [-(rep), fric], "friction": [-(rep + body), 0.0]}
+    for off, expected in cases.items():
+        eff = [e for e in sf.DEFAULT_EFFECTS if e != off]
+        F = sf.interaction_forces(pos, vel, r, effects=eff)
+        np.testing.assert_allclose(F[0], expected, rtol=1e-12, atol=1e-9, err_msg=off)
+    # walls off: a wall in contact does nothing; on, it pushes
+    args = ([[0.0, 0.2]], [[0.0, 0.0]], [0.3])
+    wall = [((-1.0, 0.0), (1.0, 0.0))]
+    assert np.all(sf.interaction_forces(*args, walls=wall, effects=["repulsion", "body_force", "friction"]) == 0.0)
+    np.testing.assert_allclose(sf.interaction_forces(*args, walls=wall)[0], [0.0, _single_wall_force(0.2)], rtol=1e-12)
 
 
 def test_far_apart_people_walk_freely_with_repulsion_off():
@@ -197,8 +196,9 @@ def test_fluctuations_give_the_ornstein_uhlenbeck_variance():
     xs, ys = np.meshgrid(np.arange(20) * 3.0 + 2.0, np.arange(20) * 3.0 + 2.0)
     starts = np.column_stack([np.zeros(400), xs.ravel(), ys.ravel()])
     noise = 40.0
+    # (3 m apart: the repulsion 2000 exp(-2.5/0.08) N is nil; walls >= 1.75 m away: 6e-7 N)
     res = sf.run(n_pedestrians=None, starts=starts, radii=np.full(400, 0.25), desired_speed=0.0, duration=4.0,
-                 seed=5, shells=False, effects=["fluctuations"], noise=noise, room_width=70.0, room_depth=70.0,
+                 seed=5, shells=False, effects=list(sf.EFFECTS), noise=noise, room_width=70.0, room_depth=70.0,
                  door_width=1.0)
     v = res.final[["vx", "vy"]].to_numpy()
     expected = noise ** 2 * 0.5 / (2 * 80.0 ** 2)

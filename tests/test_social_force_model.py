@@ -98,3 +98,12 @@ def test_trajectories_sampled_on_a_frame_grid_and_include_people_past_the_line()
     ev = res.events.set_index("particle")["t"]
     lag = first_out.loc[ev.index] - ev
     assert (lag >= 0).all() and (lag <= 0.04 + 1e-9).all()
+
+
+def test_fluctuations_are_seeded():
+    kw = dict(n_pedestrians=30, duration=8.0, seed=21, shells=False,
+              effects=["repulsion", "body_force", "friction", "walls", "fluctuations"], noise=200.0)
+    a, b = sf.run(**kw), sf.run(**kw)
+    np.testing.assert_array_equal(a.final[["x", "y"]].to_numpy(), b.final[["x", "y"]].to_numpy())
+    c = sf.run(**{**kw, "effects": ["repulsion", "body_force", "friction", "walls"]})
+    assert not np.array_equal(a.final[["x", "y"]].to_numpy(), c.final[["x", "y"]].to_numpy())
