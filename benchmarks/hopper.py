@@ -11,7 +11,8 @@ the CPU-time clock itself costs ~20 us a call after a step and inflates the loop
 restitution on and off, and loop options (unclogging off, no shell recording, check_every).
 
     python3 benchmarks/hopper.py            # N = 500, 2000, 5000
-    python3 benchmarks/hopper.py --quick    # N = 500, 2000, fewer steps
+    python3 benchmarks/hopper.py --quick    # N = 500, 2000, fewer windows
+    python3 benchmarks/hopper.py --only effects --only index
 """
 from __future__ import annotations
 
@@ -33,10 +34,6 @@ def _setup(n: int, effects=None, **keys):
     rng = np.random.default_rng(0)
     hop = hp._Hopper(p, rng)
     return p, hop, rng
-
-
-def _bare(hop, steps: int, dt: float) -> float:
-    return steps / _bare_wall(hop.space, steps, dt)
 
 
 def _full(p, hop, rng, steps: int, geo=None) -> tuple[float, object]:
@@ -94,18 +91,50 @@ def compare(n: int, reps: int, warm: int, effects=None, window: int = 100, **key
             "ratio": bare.min() / full.min(), "ratio_median": float(np.median(bare) / np.median(full))}
 
 
+def _bare_pair(n: int, setups: list[dict], reps: int, warm: int, window: int = 100) -> list[float]:
+    """Bare particle-steps/s of several set-ups: alternating windows, fastest window of each.
+
+    Each set-up is warmed up by the full loop (stationary pile); after each bare window a short
+    untimed full-loop window re-injects the disks that fell out."""
+    runs = []
+    for kw in setups:
+        kw = dict(kw)
+        effects = kw.pop("effects", None)
+        p, hop, rng = _setup(n, effects, record_shells=False, **kw)
+        _full(p, hop, rng, warm)
+        runs.append((p, hop, rng, []))
+    for _ in range(reps):
+        for p, hop, rng, walls in runs:
+            walls.append(_bare_wall(hop.space, window, p["dt"]))
+            _full(p, hop, rng, 20)
+    return [window * n / min(w) for *_, w in runs]
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--only", choices=("loop", "index", "effects", "options"), action="append",
+                    help="run only these parts (repeatable)")
     args = ap.parse_args(argv)
+    parts = set(args.only or ("loop", "index", "effects", "options"))
     sizes = (500, 2000) if args.quick else (500, 2000, 5000)
-    steps = {500: 2000, 2000: 1000, 5000: 600}    # bare windows of the index/effect comparisons
-    reps = {500: 20, 2000: 12, 5000: 8}             # 100-step window pairs of the full-loop comparison
+    reps = {500: 20, 2000: 12, 5000: 8}  # 100-step windows of each kind
     if args.quick:
-        steps = {k: v // 2 for k, v in steps.items()}
         reps = {k: v // 2 for k, v in reps.items()}
     warm = 1000  # the initial lattice compacts and starts to flow: steady cost per step after ~10 time units
     print("machine shared and loaded: absolute rates are noisy, ratios are measured in one process\n")
+    if "loop" in parts:
+        _loop_table(sizes, reps, warm)
+    if "index" in parts:
+        _index_table(sizes, reps, warm)
+    n = 2000 if not args.quick else 500
+    if "effects" in parts:
+        _effects_table(n, reps, warm)
+    if "options" in parts:
+        _options_table(n, reps, warm)
+
+
+def _loop_table(sizes, reps, warm) -> None:
     print("full loop vs bare space.step (D = 6, dt = 0.01, check_every = 5, dt_s = 0.25, default effects)")
     print("  alternating 100-step windows of bare space.step and of the full loop on the same space;")
     print("  rates from the fastest window of each kind (median ratio alongside)")
@@ -114,27 +143,25 @@ def main(argv=None) -> None:
         r = compare(n, reps[n], warm)
         print(f"{n:>6} {r['bare'] / 1e6:>13.3f} {r['full'] / 1e6:>13.3f} {r['ratio']:>10.3f} {r['ratio_median']:>9.3f}")
 
-    print("\nspatial index: bare stepping, hash / tree in the same process")
+
+def _index_table(sizes, reps, warm) -> None:
+    print("\nspatial index: bare stepping, hash / tree (alternating 100-step windows, fastest of each)")
     print(f"{'N':>6} {'tree M p-s/s':>13} {'hash M p-s/s':>13} {'hash/tree':>10}")
     for n in sizes:
-        rates = {}
-        for idx in ("tree", "hash", "tree", "hash"):
-            p, hop, _ = _setup(n, spatial_index=idx)
-            _bare(hop, warm, p["dt"])
-            rates.setdefault(idx, []).append(_bare(hop, steps[n], p["dt"]) * n)
-        t, h = np.mean(rates["tree"]), np.mean(rates["hash"])
+        t, h = _bare_pair(n, [dict(spatial_index="tree"), dict(spatial_index="hash")], reps[n], warm)
         print(f"{n:>6} {t / 1e6:>13.3f} {h / 1e6:>13.3f} {h / t:>10.3f}")
 
-    n = 2000 if not args.quick else 500
-    print(f"\neffects at N = {n}: bare stepping with the material effect on / off (same process)")
+
+def _effects_table(n, reps, warm) -> None:
+    print(f"\neffects at N = {n}: bare step rate with the material effect on / off (same windows; the")
+    print("  dynamics differ too: friction and bounces change the contacts, not only the solver's work)")
+    base = ["polydispersity", "reinjection"]
     for eff, key in (("friction", dict(friction=0.5)), ("restitution", dict(restitution=0.5))):
-        rates = {}
-        for on in (False, True, False, True):
-            effects = ["polydispersity", "reinjection"] + ([eff] if on else [])
-            p, hop, _ = _setup(n, effects, **(key if on else {}))
-            _bare(hop, warm, p["dt"])
-            rates.setdefault(on, []).append(_bare(hop, steps[n], p["dt"]))
-        print(f"  {eff:<12} on/off step rate = {np.mean(rates[True]) / np.mean(rates[False]):.3f}")
+        off, on = _bare_pair(n, [dict(effects=base), dict(effects=base + [eff], **key)], reps[n], warm)
+        print(f"  {eff:<12} on/off step rate = {on / off:.3f}")
+
+
+def _options_table(n, reps, warm) -> None:
     print(f"\nloop options at N = {n}: full-loop rate relative to the bare rate")
     for label, effects, keys in (("default effects", None, {}),
                                  ("unclogging off", ["polydispersity", "restitution", "reinjection"], {}),
