@@ -78,9 +78,10 @@ STOP_THRESHOLD = 0.5
 # Columns of ShellRun.transitions_frame(), the same as discrete.extraction's shell transitions.
 TRANSITION_COLUMNS = ("t", "dt", "shell", "r", "area", "n", "moved", "density", "n_inner", "density_inner")
 
-# Work per compiled call (cells x steps): ~0.1-0.5 s at the measured 2e7-1e8 shell-updates/s, so
+# Work per compiled call (cells x steps): ~0.04-0.2 s at the measured 2e7-1e8 shell-updates/s (~1 s on
+# the 2-core VM at load 15, measured: SIGINT to exit 130 in 2.8 s with 1e7), so
 # progress is shown and Ctrl-C honoured within about a second.
-CHUNK_WORK = 10_000_000
+CHUNK_WORK = 4_000_000
 # Transition rows buffered per chunk (memory of the record: 40 bytes per row).
 CHUNK_TRANSITION_ROWS = 2_000_000
 
@@ -243,7 +244,7 @@ def default_burn_in(n_shells: int, r0_over_dr: float, *, epsilon: float = 0.01, 
 
 def default_chunk_steps(n_cells: int, record_transitions: bool = False) -> int:
     """Steps per compiled call: CHUNK_WORK / cells (at least 1), and with ``record_transitions`` at
-    most CHUNK_TRANSITION_ROWS / cells, so one chunk takes ~0.1-0.5 s and its buffers stay small."""
+    most CHUNK_TRANSITION_ROWS / cells, so one chunk takes ~0.04-0.2 s and its buffers stay small."""
     steps = max(1, CHUNK_WORK // max(1, n_cells))
     if record_transitions:
         steps = min(steps, max(1, CHUNK_TRANSITION_ROWS // max(1, n_cells)))
@@ -450,7 +451,7 @@ def run(*, r0_over_dr: float, steps: int, seed: int | np.random.SeedSequence, va
         [0, capacity] (integer-valued for ``particles``).
     record_transitions : keep one binomial observation per drawn interface and recorded step
         (:meth:`ShellRun.transitions_frame`); off has no recording code in the compiled loop.
-    chunk_steps : steps per compiled call (default :func:`default_chunk_steps`, ~0.1-0.5 s); the
+    chunk_steps : steps per compiled call (default :func:`default_chunk_steps`, ~0.04-0.2 s); the
         result does not depend on it (bit-identical), only how often ``progress`` is called and
         how soon Ctrl-C (KeyboardInterrupt, raised between chunks) stops the run.
     progress : optional ``progress(fraction, message)`` called after every chunk.

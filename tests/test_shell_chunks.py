@@ -60,7 +60,7 @@ def test_progress_is_called_between_chunks_and_can_stop_the_run():
 
 
 def test_default_chunk_is_bounded_work():
-    # ~1e7 cell-updates per compiled call: 0.1-0.5 s at the benchmarked 2e7-1e8 updates/s, so
+    # CHUNK_WORK (4e6) cell-updates per compiled call: 0.04-0.2 s at the benchmarked 2e7-1e8 updates/s, so
     # Ctrl-C waits at most about that long (the rate itself is in benchmarks/, never asserted)
     for cells in (2, 31, 301, 3001, 10**6):
         c = sm.default_chunk_steps(cells)
