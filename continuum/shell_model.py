@@ -26,7 +26,13 @@ max(1, round(N_sending)) (``binomial_n="round"``; ``"stochastic"`` = floor + Ber
 the exit fraction 4 dr/(pi r0) is capped at 1 (it exceeds 1 for r0 < 4 dr/pi); inflow into the
 outermost shell is min(Q_in dt, free space) (``inflow_rule="free_space"``) or the literal eq.
 ``min`` form q(r_last) min(Q_in dt, A rho_max) (``"eq_min"``); runs start empty (``initial``), as the
-jam is bistable above r_crit(Q_in) (a full jam at r0 = 6 dr never clears).
+jam is bistable above r_crit(Q_in) (a full jam at r0 = 6 dr never clears). The default depth is the
+open system (:func:`open_system_n_shells`: the packed inlet jam's leak :func:`inlet_leak` reaches
+Q_in, 320 shells for Fig. 2), so the inlet never throttles the queue (issue 7).
+
+Runs advance in chunks (``chunk_steps``), call ``progress`` between them (Ctrl-C is honoured there)
+and give bit-identical results for any chunk size; ``record_transitions`` keeps the binomial
+observations (:meth:`ShellRun.transitions_frame`) for the calibration of p(rho, r).
 """
 from __future__ import annotations
 
