@@ -126,6 +126,10 @@ class PFit:
         ``message``, ``grad_norm``, ``at_bound`` (parameters at a bound).
     bootstrap : dict
         ``n_resamples``, ``n_clusters``, ``cluster`` (``"run"`` or ``"time_block"``), ``n_failed``.
+    notes : list of str
+        Warnings about the intervals, e.g. a parameter estimated on a bound: the other parameters'
+        profile intervals are then conditional on that bound and too narrow (measured:
+        docs/calibration.md, coverage of eps on the shell model's own draws).
     """
 
     beta: float | None
@@ -151,6 +155,7 @@ class PFit:
     n_dropped: dict = field(default_factory=dict)
     convergence: dict = field(default_factory=dict)
     bootstrap: dict = field(default_factory=dict)
+    notes: tuple = ()
 
     def p(self, rho, r) -> np.ndarray:
         """Fitted p(rho, r) in data units (MLE values)."""
@@ -169,7 +174,7 @@ class PFit:
             "n_moved": self.n_moved, "dispersion": self.dispersion, "n_groups": self.n_groups,
             "aggregation": self.aggregation, "observation": self.observation, "dr": self.dr,
             "rho_max": self.rho_max, "r_min": self.r_min, "n_dropped": dict(self.n_dropped),
-            "convergence": dict(self.convergence), "bootstrap": dict(self.bootstrap),
+            "convergence": dict(self.convergence), "bootstrap": dict(self.bootstrap), "notes": list(self.notes),
         }
 
     def describe(self, name: str) -> str:
@@ -676,6 +681,15 @@ def fit_p(transitions: pd.DataFrame, *, dr: float, rho_max: float, seed=None, ob
         # an estimate on a bound cannot have both interval sides inside the parameter range
         ident[name] = False
 
+    notes = []
+    # gamma within 10 % of its lower bound dr/r_min counts as next to it (the shell-model misses had
+    # gamma-hat = dr/r_min and 1.07 dr/r_min)
+    near = [n for n in at_bound] + (["gamma"] if "gamma" not in at_bound and theta[2] < math.log(0.1 / d.r_min_over_dr)
+                                    else [])
+    if near:
+        notes.append(f"{', '.join(near)} on or next to a bound: the other parameters' profile intervals are "
+                     "conditional on it and too narrow (on the shell model's own draws eps covered 0.85 instead of "
+                     "0.95, all misses with gamma at dr/r_min); quote the bootstrap interval")
     ci_b, boot = _bootstrap(d, theta, n_bootstrap, seed)
     return PFit(
         beta=beta if ident["beta"] else None, gamma=gamma if ident["gamma"] else None,
@@ -687,7 +701,7 @@ def fit_p(transitions: pd.DataFrame, *, dr: float, rho_max: float, seed=None, ob
         convergence={"n_starts": len(results), "n_converged": len(converged), "n_agree": agree,
                      "message": str(min(results, key=lambda r: r.fun).message),
                      "grad_norm": float(np.linalg.norm(grad) / scale), "at_bound": at_bound},
-        bootstrap=boot)
+        bootstrap=boot, notes=tuple(notes))
 
 
 def _group_p(d: _Data, theta) -> np.ndarray:

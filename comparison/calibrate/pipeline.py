@@ -209,6 +209,7 @@ def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, cen
                        "most that many exits per step, and a cell emptied by eq. eleven is refilled only the next "
                        "step, so its avalanches are short by construction (a door narrower than ~2 dr is below "
                        "the model's resolution)")
+    caveats += list(fit.notes)
     if not all(fit.identified.values()):
         caveats.append("parameters not pinned down by these data: "
                        + ", ".join(k for k in PARAMS if not fit.identified[k])
@@ -255,7 +256,7 @@ def calibrate_record(source: str, *, events: pd.DataFrame, shells: pd.DataFrame,
     shell = {"r0_over_dr": r0 / units.dr, "n_shells": runs[0].params["n_shells"], "recorded_shells": n_shells,
              "burn_in": runs[0].params["burn_in"], "f": f, "dt": units.dt, "q_in": q_in_per_step,
              "members": members, "steps": n_steps, "variant": "particles"}
-    cav = list(caveats)
+    cav = list(caveats) + list(fit.notes)
     if not all(fit.identified.values()):
         cav.append("parameters not pinned down: " + ", ".join(k for k in PARAMS if not fit.identified[k]))
     return Calibration(source=source, units=units, fit=fit, binned=binned_p(transitions, fit), comparison=comp,
