@@ -677,7 +677,7 @@ SCALES = {
                   exp_members=1, experiments=("wuppertal2018_040_c_56_h-",), acc_v0=2.0, acc_members=2,
                   acc=(("dt_safety", (0.5, 0.25)), ("cutoff", (1.0, 2.0))), n_boot=200, n_resamples=49,
                   tail_boot=0),
-    "quick": dict(fis_speeds=(0.6, 1.0, 2.0, 3.0, 5.0), fis_members=3, fis_duration=600.0,
+    "quick": dict(fis_speeds=(0.6, 1.0, 2.0, 3.0, 5.0), fis_members=4, fis_duration=600.0,
                   exp_members=2, acc_v0=2.0, acc_members=2,
                   acc=(("dt_safety", (1.0, 0.5, 0.25)), ("cutoff", (1.0, 2.0, 3.0))),
                   n_boot=2000, n_resamples=499, tail_boot=0),
