@@ -202,3 +202,17 @@ def test_dedupe_merges_identical_scalar_tasks_only():
     arr = {"starts": np.zeros((2, 3)), "seed": 1}
     uniq, where = ev._dedupe([a, b, c, arr, dict(arr)])
     assert len(uniq) == 4 and where == [0, 1, 0, 2, 3]
+
+
+@pytest.mark.slow
+def test_faster_is_slower_has_an_interior_minimum():
+    """Helbing et al. 2000: 200 people through a 1 m door leave fastest at a moderate desired
+    speed. Four crowds at 1, 2 and 5 m/s (about 40 CPU s): T(2 m/s) is below T(1) and T(5) by more
+    than the paired 95 % intervals."""
+    tasks, meta = ev.fis_tasks((1.0, 2.0, 5.0), 4, seed=2006, duration=600.0)
+    res = ev.run_tasks(tasks, workers=2)
+    runs = ev.evacuation_table(res, meta, n=200, duration=600.0)
+    assert not runs["censored"].any()
+    mv = ev.minimum_verdict(runs, seed=0)
+    assert mv.v0_star == 2.0 and mv.interior, mv.text
+    assert mv.ratio_high > 1.15
