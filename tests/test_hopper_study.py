@@ -241,3 +241,9 @@ def test_same_seed_same_numbers_on_one_or_two_workers():
     _, b, _, lb = st.flow_rate_data(workers=2, **kw)
     pd.testing.assert_frame_equal(a.drop(columns=["wall_s"]), b.drop(columns=["wall_s"]))
     assert all(np.array_equal(la[D], lb[D]) for D in la)
+
+
+def test_deep_overlaps_are_not_accurate():
+    acc = pd.DataFrame({"setting": ["reference", "coarse"], "W_rel_err": [0.0, 0.0],
+                        "W_rel_err_se": [0.005, 0.005], "diag_max_penetration": [0.01, 0.2]})
+    assert st.acceptable_settings(acc).tolist() == [True, False]

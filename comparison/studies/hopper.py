@@ -879,13 +879,17 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
 #: Accuracy targets of the recommendation, relative to the fine reference: a setting is *shown
 #: accurate* when |error| + 2 standard errors <= W_TOL for W (and <= S_TOL for <s> if measured),
 #: i.e. the data exclude errors larger than the target; noise alone never makes a setting pass.
+#: The largest contact penetration must also stay below P_TOL (a tenth of a diameter).
 W_TOL = 0.05
 S_TOL = 0.25
+P_TOL = 0.1
 
 
 def acceptable_settings(acc: pd.DataFrame) -> pd.Series:
-    """Which rows of :func:`accuracy_data` are shown accurate (:data:`W_TOL`, :data:`S_TOL`)."""
+    """Which rows of :func:`accuracy_data` are shown accurate (:data:`W_TOL`, :data:`S_TOL`, :data:`P_TOL`)."""
     ok = acc.W_rel_err.abs() + 2 * acc.W_rel_err_se <= W_TOL
+    if "diag_max_penetration" in acc.columns:
+        ok &= acc.diag_max_penetration.fillna(0.0) <= P_TOL
     if "s_rel_err" in acc.columns:
         ok &= (acc.s_rel_err.abs() + 2 * acc.s_rel_err_se <= S_TOL) | acc.s_rel_err.isna()
     return ok
@@ -1011,7 +1015,7 @@ def _markdown(*, cfg, scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo,
                f"{cfg['acc_reference']['collision_slop']:g}), which costs {acc.cost_ratio.iloc[0]:.1f}x the default.")
     if "s_rel_err" in acc.columns and math.isfinite(dflt.get("s_rel_err", math.nan)):
         acc_txt += f" <s> error at D = {cfg['acc_D_clog']:g}: {100 * dflt.s_rel_err:+.1f} +- {196 * dflt.s_rel_err_se:.1f} %."
-    target = (f"|W error| + 2 SE <= {100 * W_TOL:g} %"
+    target = (f"|W error| + 2 SE <= {100 * W_TOL:g} %, max penetration <= {P_TOL:g} d"
               + (f" and |<s> error| + 2 SE <= {100 * S_TOL:g} %" if "s_rel_err" in acc.columns else ""))
     resolution = float(2 * acc.W_rel_err_se.median())
     if rec is not None:
