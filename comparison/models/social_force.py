@@ -18,7 +18,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pandas as pd
 
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import Field, RunResult, Schema
