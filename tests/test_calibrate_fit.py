@@ -224,3 +224,15 @@ def test_shell_model_round_trip():
         assert (lo is None or lo < v) and (hi is None or v < hi), (name, f.ci[name])
     assert f.identified["beta"]
     assert 0.8 < f.dispersion < 1.25
+
+
+def test_note_when_gamma_sits_at_its_bound():
+    # replicate 5 of the slow coverage test: gamma-hat lands on dr/r_min = 1/3 and the eps interval
+    # misses the truth; the result must say that its intervals are conditional on the bound
+    from continuum import shell_model as sm
+
+    res = sm.run(r0_over_dr=3.0, steps=2000, seed=2005, record_transitions=True, n_shells=12, initial="jammed",
+                 burn_in=100)
+    f = fit_p(res.transitions_frame(), dr=1.0, rho_max=1.0, profile=False)
+    assert f.mle["gamma"] < 1 / 3 * 1.1
+    assert f.notes and "gamma" in f.notes[0] and "bootstrap" in f.notes[0]
