@@ -46,8 +46,6 @@ TOP_FLOOR = "comparison.pipeline.cli"
 PENDING = {
     # atomic writes: discrete/ must not reach up into comparison.pipeline.store
     ("discrete.pedpy_export", "comparison.pipeline.store"),
-    # the calibrate subcommand takes its argument helpers from comparison.pipeline.options instead
-    ("comparison.calibrate.command", "comparison.pipeline.cli"),
 }
 
 

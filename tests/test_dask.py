@@ -92,3 +92,14 @@ def test_killed_worker_loses_no_run(cluster, tmp_path):
     assert len(merged) == 4
     for c in (c for c in merged.columns if c.startswith("summary.") and not c.endswith("_local")):
         assert merged[c].equals(merged[f"{c}_local"]), c
+
+
+def test_unreachable_scheduler_one_line_exit_1_nothing_written(tmp_path, capsys, monkeypatch):
+    from comparison.pipeline import executors
+
+    monkeypatch.setattr(executors, "CONNECT_TIMEOUT_S", 1)
+    assert cli.main(["sweep", "fig2", "--out", str(tmp_path / "o"), "--vary", "shell.steps=10,20",
+                     "--scheduler", "tcp://127.0.0.1:9", "--quiet"]) == 1
+    err = capsys.readouterr().err
+    assert "cannot reach the Dask scheduler" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()

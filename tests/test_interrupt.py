@@ -144,3 +144,36 @@ def test_continuum_estimate_bounds_the_written_tables(scene, tmp_path):
     assert est == in_memory, (est, in_memory)
     # on disk: at most the values plus a fixed Parquet footer and provenance metadata per file
     assert sum(e["bytes"] for e in record["tables"].values()) < est + 16_000 * len(tables)
+
+
+def test_sigint_stops_a_parallel_sweep_and_its_workers(tmp_path):
+    out = tmp_path / "o"
+    proc = subprocess.Popen([*EGRESS, "sweep", "fig2", "--out", str(out), "--vary", "shell.r0_over_dr=4,5",
+                             "--replicates", "2", "--workers", "2", "--set", "shell.steps=50000000"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    def children():
+        return subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+
+    try:
+        assert _wait_for(lambda: len(children()) >= 2, proc), "the worker processes did not start"
+        workers = [int(pid) for pid in children()]
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert not (out / "sweep.parquet").exists() and _complete_runs(out) == []
+    # the pool's worker processes were stopped with the sweep, not left running their 50M-step runs
+    def alive(pid):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return Path(f"/proc/{pid}/stat").exists() and Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+
+    deadline = time.monotonic() + 10
+    while any(alive(pid) for pid in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(alive(pid) for pid in workers), f"workers {workers} still running"

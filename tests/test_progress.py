@@ -67,3 +67,38 @@ def test_cli_run_prints_progress_unless_quiet(dummy_model, tmp_path, capsys):
     assert "demo: 100.0 %: done" in capsys.readouterr().err
     assert cli.main(["run", str(scene), "--out", str(tmp_path / "b"), "--quiet"]) == 0
     assert capsys.readouterr().err == ""
+
+
+class _Recorder:
+    """A progress sink that records every call (what a bar would show)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, fraction, message=""):
+        self.calls.append((fraction, message))
+
+    def sub(self, lo, hi):
+        return self
+
+
+def test_numbers_do_not_depend_on_progress_reporting(tmp_path):
+    # The same run with progress off, as plain lines, as a bar, and recorded: identical summaries
+    # and tables (the progress calls between chunks must not touch the simulation).
+    from comparison.pipeline.runner import load_scene, run_scene
+    from comparison.pipeline.store import read_run
+
+    for scene, sets in (("fig2", ["shell.steps=20000"]), ("fig1b", ["grid.n_cells=100"])):
+        cfg = load_scene(scene, sets)
+        sinks = [silent(), Progress("p", stream=io.StringIO(), min_interval=0.0),
+                 Progress("b", stream=_Tty()), _Recorder()]
+        results = []
+        for n, sink in enumerate(sinks):
+            rec = run_scene(cfg, tmp_path / f"{scene}{n}", seed=11, progress=sink)
+            numbers = {k: v for k, v in rec["summary"].items() if "wall" not in k}  # timings differ
+            results.append((numbers, read_run(tmp_path / f"{scene}{n}")[1]))
+        assert sinks[-1].calls, f"{scene}: the model reported no progress"
+        for summary, tables in results[1:]:
+            assert summary == results[0][0]
+            for name, df in tables.items():
+                assert df.equals(results[0][1][name]), (scene, name)

@@ -9,6 +9,7 @@
     egress sweep SCENE --out DIR --vary section.key=v1,v2,... [--replicates R] [--workers W]
                  [--scheduler local|tcp://host:port]
     egress reproduce [--out egress-out] [--scale quick|full] [--seed N] [--only STUDY ...]
+    egress calibrate SCENE|--data NAME --out DIR ...   # comparison.calibrate.command
 
 SCENE is a path to a TOML file or the name of a built-in scene (``fig1a``, ``fig1b``, ``fig2``).
 A bad scene or bad arguments give one line on stderr naming the key and the allowed range, exit
@@ -92,9 +93,10 @@ def _parser() -> argparse.ArgumentParser:
                     help="run only this study (repeatable)")
     rp.add_argument("--quiet", action="store_true", help="no progress output")
 
-    from comparison.calibrate.command import add_subparser as _add_calibrate
+    # subcommands defined in their own packages register their parser themselves
+    from comparison.calibrate.command import add_subparser as add_calibrate
 
-    _add_calibrate(sub)
+    add_calibrate(sub)
     return p
 
 
@@ -175,6 +177,10 @@ def _cmd_reproduce(args) -> int:
     print(json.dumps({"out": str(out), "report": str(out / "report.md"),
                       "wall_time_s": summary["wall_time_s"]}, indent=2))
     return 0
+def _cmd_calibrate(args) -> int:
+    from comparison.calibrate.command import run_command
+
+    return run_command(args)
 
 
 # subcommand -> handler(args) -> exit status. A new subcommand: a parser in _parser() and one line here.
@@ -185,7 +191,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "scenes": _cmd_scenes,
     "sweep": _cmd_sweep,
     "reproduce": _cmd_reproduce,
-    "calibrate": lambda args: __import__("comparison.calibrate.command", fromlist=["run_command"]).run_command(args),
+    "calibrate": _cmd_calibrate,
 }
 
 

@@ -147,8 +147,7 @@ def run_sweep(tasks: Iterable[dict], out_dir: str | Path, *, workers: int = 1,
     from comparison.pipeline import executors
 
     tasks = list(tasks)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(out_dir)  # created by the first run written (nothing is written if none starts)
     progress = progress or silent()
     out_str = str(out.resolve())
     results: list[dict | None] = [None] * len(tasks)
@@ -159,6 +158,7 @@ def run_sweep(tasks: Iterable[dict], out_dir: str | Path, *, workers: int = 1,
             warnings.warn(result["warning"], RuntimeWarning, stacklevel=3)
         progress(count / len(tasks), f"{count}/{len(tasks)} runs")
 
+    progress(0.0, f"0/{len(tasks)} runs")
     if scheduler is not None:
         executors.run_on_dask(tasks, out_str, scheduler=scheduler, workers=workers, run_task=_run_task,
                               on_result=done)
