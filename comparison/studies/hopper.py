@@ -956,13 +956,17 @@ def _markdown(*, cfg, scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo,
     f0 = mean_fits.get(0.0)
     if f0 is not None:
         line_ok = not (f0.dof > 0 and f0.p_value < 0.05)
+        g0 = avt[(avt.friction == 0.0) & (avt.n_avalanches >= 5)].sort_values("D")
+        last_res = float(np.log(g0.mean_size.iloc[-1]) - (f0.b + f0.c * g0.D.iloc[-1] ** 2))
         ms_txt = (f"Frictionless: ln<s> = {f0.b:.2f} + c D^2 with c = {f0.c:.3f} +- {f0.se_c:.3f} "
                   f"(95 % CI {_fmt_ci(f0.ci_c)}) over D = {avt[avt.friction == 0].D.min():g}...{cfg['clog_D'][-1]:g}"
                   + (f", chi2/dof = {f0.chi2:.1f}/{f0.dof} (p = {f0.p_value:.2g}): " if f0.dof > 0 else ": ")
                   + ("a straight line in D^2 describes <s>(D), as Thomas & Durian's exp(c D^2) without a sharp critical "
                      "width." if line_ok else
-                     "**not** a straight line in D^2 within the errors (a steeper growth, as a divergence at a finite "
-                     "D_c would give, or protocol effects)."))
+                     "**not** a straight line in D^2 within these errors: at the largest D, <s> lies "
+                     + ("above the line (a growth steeper than exp(c D^2), as a divergence at a finite D_c would give)"
+                        if last_res > 0 else "below the line (a growth slower than exp(c D^2))")
+                     + f", with {int(g0.n_avalanches.iloc[-1])} avalanches there."))
         summary.update(ln_s_slope_c=f0.c, ln_s_slope_ci=list(f0.ci_c), ln_s_line_p=f0.p_value)
     else:
         ms_txt = "Too few clogging widths with avalanches for the ln<s> vs D^2 fit."
