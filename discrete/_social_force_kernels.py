@@ -8,6 +8,12 @@ Layout of the float parameter vector ``par`` (indices ``P_*``) and of ``diag`` (
 here and used by :mod:`discrete.social_force`. Agent status: 0 waiting to enter, 1 in the room,
 2 passed the exit line (still simulated until ``removal`` metres downstream), 3 removed.
 
+Entries (:func:`admit_entries`, at the start of every step): a person due at t > 0 whose disc
+would overlap anybody present (d < r_i + r_j + entry_gap) is held back and retried every step;
+the start configuration (t_enter = 0) is placed as given. Walls: a step that would carry a
+centre across a wall segment is undone (the person stays put, its velocity component normal to
+that wall is removed) and counted, so walls cannot be tunnelled.
+
 Integration (per step, dt from :func:`advance`'s stiffness control):
 
     v_{n+1} = v0 e + (v_n - v0 e) phi + (F_n / m) tau (1 - phi),   phi = exp(-dt / tau)
@@ -24,18 +30,20 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["kernels", "build_cells", "seed_numba_rng", "N_PAR", "N_DIAG"]
+__all__ = ["kernels", "build_cells", "admit_entries", "seed_numba_rng", "N_PAR", "N_DIAG"]
 
 WAITING, ACTIVE, EXITED, REMOVED = 0, 1, 2, 3
 
 # par indices
 P_TAU, P_A, P_B, P_K, P_KAPPA, P_CUTOFF, P_DTMAX, P_SAFETY, P_MAXDISP, P_NOISE, P_REMOVAL, P_LOOK = range(12)
 P_CX, P_CY, P_UX, P_UY, P_NX, P_NY, P_HALFW, P_GX0, P_GY0, P_GH, P_DTFIX = range(12, 23)
-N_PAR = 23
+P_ENTRY_GAP, P_RMAX = 23, 24
+N_PAR = 25
 # diag indices
 (D_OVL_PAIR, D_OVL_WALL, D_VMAX, D_FMAX, D_DTMIN, D_DTMAX, D_DTSUM, D_STEPS, D_CROSS, D_LIM_STIFF,
- D_LIM_DISP, D_LIM_MAX, D_NONFINITE, D_AGENT_STEPS, D_PERSON_SECONDS) = range(15)
-N_DIAG = 15
+ D_LIM_DISP, D_LIM_MAX, D_NONFINITE, D_AGENT_STEPS, D_PERSON_SECONDS,
+ D_DELAYED, D_DELAY_SUM, D_DELAY_MAX) = range(18)
+N_DIAG = 18
 
 
 @njit(cache=True)
@@ -109,14 +117,114 @@ def _cross(ax, ay, bx, by, cx, cy):
 
 
 @njit(cache=True)
-def _segments_intersect(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
-    """Whether the closed segments p1p2 and q1q2 have a point in common (proper or touching)."""
+def _step_crosses(p1x, p1y, p2x, p2y, q1x, q1y, q2x, q2y):
+    """Whether a step p1 -> p2 that starts strictly on one side of the wall segment q1q2 ends on
+    it or beyond, through the segment (its ends included): the steps that are undone."""
     d1 = _cross(q1x, q1y, q2x, q2y, p1x, p1y)
     d2 = _cross(q1x, q1y, q2x, q2y, p2x, p2y)
+    if not ((d1 > 0.0 and d2 <= 0.0) or (d1 < 0.0 and d2 >= 0.0)):
+        return False
     d3 = _cross(p1x, p1y, p2x, p2y, q1x, q1y)
     d4 = _cross(p1x, p1y, p2x, p2y, q2x, q2y)
-    # a step that ends exactly on a wall is not a crossing; the centre has to pass to the other side
-    return ((d1 > 0.0 and d2 < 0.0) or (d1 < 0.0 and d2 > 0.0)) and ((d3 > 0.0 and d4 < 0.0) or (d3 < 0.0 and d4 > 0.0))
+    return (d3 >= 0.0 and d4 <= 0.0) or (d3 <= 0.0 and d4 >= 0.0)
+
+
+@njit(cache=True)
+def admit_entries(pos, rad, status, t_enter, wait_order, wait_ptr, held, entered, t_in, par, ig,
+                  cell_start, cell_items, cell_fill, active, diag, t):
+    """Let in the people due at time t whose spot is free.
+
+    wait_order: everybody by entry time; wait_ptr[0]: the next one not yet due; held[:wait_ptr[1]]:
+    people due but held back (in order of entry time). A person due at t_enter > 0 enters only if
+    its disc is free of everybody present (status 1 or 2) and of those let in before it in this
+    call: d >= r_i + r_j + entry_gap; else it stays held (status 0) and is retried at the next
+    call. The start configuration (t_enter <= 0) is placed as given (overlaps included). t_in:
+    actual entry times. Returns the number still held."""
+    n_wait = wait_order.shape[0]
+    ptr = wait_ptr[0]
+    nh = wait_ptr[1]
+    while ptr < n_wait and t_enter[wait_order[ptr]] <= t:
+        i = wait_order[ptr]
+        if t_enter[i] <= 0.0:
+            status[i] = 1
+            t_in[i] = t
+        else:
+            held[nh] = i
+            nh += 1
+        ptr += 1
+    wait_ptr[0] = ptr
+    if nh == 0:
+        wait_ptr[1] = 0
+        return 0
+    gap = par[P_ENTRY_GAP]
+    h = par[P_GH]
+    x0 = par[P_GX0]
+    y0 = par[P_GY0]
+    ncx = ig[0]
+    ncy = ig[1]
+    # people present at their current positions; candidates use the same clamped cells
+    build_cells(pos, status, x0, y0, h, ncx, ncy, cell_start, cell_items, cell_fill, active)
+    keep = 0
+    n_in = 0
+    for q in range(nh):
+        i = held[q]
+        xi = pos[i, 0]
+        yi = pos[i, 1]
+        ri = rad[i]
+        free = True
+        for a in range(n_in):
+            j = entered[a]
+            dx = xi - pos[j, 0]
+            dy = yi - pos[j, 1]
+            rr = ri + rad[j] + gap
+            if dx * dx + dy * dy < rr * rr:
+                free = False
+                break
+        if free:
+            reach = int((ri + par[P_RMAX] + gap) / h) + 1
+            fx = (xi - x0) / h
+            fy = (yi - y0) / h
+            gx = 0
+            if fx >= ncx:
+                gx = ncx - 1
+            elif fx >= 0.0:
+                gx = int(fx)
+            gy = 0
+            if fy >= ncy:
+                gy = ncy - 1
+            elif fy >= 0.0:
+                gy = int(fy)
+            for cy in range(max(gy - reach, 0), min(gy + reach + 1, ncy)):
+                for cx in range(max(gx - reach, 0), min(gx + reach + 1, ncx)):
+                    c = cx + ncx * cy
+                    for p in range(cell_start[c], cell_start[c + 1]):
+                        j = cell_items[p]
+                        dx = xi - pos[j, 0]
+                        dy = yi - pos[j, 1]
+                        rr = ri + rad[j] + gap
+                        if dx * dx + dy * dy < rr * rr:
+                            free = False
+                            break
+                    if not free:
+                        break
+                if not free:
+                    break
+        if free:
+            status[i] = 1
+            t_in[i] = t
+            entered[n_in] = i
+            n_in += 1
+            delay = t - t_enter[i]
+            if delay > 1e-9:
+                diag[D_DELAYED] += 1.0
+                diag[D_DELAY_SUM] += delay
+                if delay > diag[D_DELAY_MAX]:
+                    diag[D_DELAY_MAX] = delay
+        else:
+            held[keep] = i
+            keep += 1
+    wait_ptr[1] = keep
+    return keep
 
 
 @njit(cache=True)
@@ -407,7 +515,7 @@ def _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstar
 
 def _make(REP, BODY, FRIC, WALLS, NOISE):
     @njit(cache=True)
-    def advance(pos, vel, rad, mass, v0, status, t_enter, wait_order, wait_ptr, exit_t,
+    def advance(pos, vel, rad, mass, v0, status, t_enter, wait_order, wait_ptr, held, entered, t_in, exit_t,
                 walls, vert_of, vstart, vseg, par, ig,
                 cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag,
                 t, t_stop, max_steps):
@@ -417,7 +525,9 @@ def _make(REP, BODY, FRIC, WALLS, NOISE):
         gamma_i = 2 kappa G_i / m_i + 1/tau; semi-implicit Euler on x'' + gamma x' + omega^2 x = 0
         is stable for dt < h = 4 / (gamma + sqrt(gamma^2 + 4 omega^2)); dt = min(dt_max,
         safety * h over the worst agent, max_disp / v_max, time to the next stop or entry).
-        A fixed step (par[P_DTFIX] > 0) replaces the control (for accuracy studies)."""
+        A fixed step (par[P_DTFIX] > 0) replaces the control (for accuracy studies).
+        Entries: :func:`admit_entries` at the start of every step. A step that would carry a
+        centre across a wall segment is undone (position kept, normal velocity removed)."""
         tau = par[P_TAU]
         kap = par[P_KAPPA]
         dt_max = par[P_DTMAX]
@@ -439,11 +549,9 @@ def _make(REP, BODY, FRIC, WALLS, NOISE):
         steps = 0
         forces_only = max_steps <= 0  # F, K, G, dmin at the current state, no step
         while t < t_stop and (steps < max_steps or forces_only):
+            admit_entries(pos, rad, status, t_enter, wait_order, wait_ptr, held, entered, t_in, par, ig,
+                          cell_start, cell_items, cell_fill, active, diag, t)
             ptr = wait_ptr[0]
-            while ptr < n_wait and t_enter[wait_order[ptr]] <= t:
-                status[wait_order[ptr]] = 1
-                ptr += 1
-            wait_ptr[0] = ptr
             t_next_entry = t_enter[wait_order[ptr]] if ptr < n_wait else np.inf
             n_act = _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
                            cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag)
@@ -550,10 +658,22 @@ def _make(REP, BODY, FRIC, WALLS, NOISE):
                     diag[D_NONFINITE] += 1.0
                 if WALLS:
                     mv = math.sqrt((xn - x) ** 2 + (yn - y) ** 2)
-                    if mv >= dmin[i] - 1e-12:
+                    if mv >= dmin[i] - 1e-12:  # only a step that reaches the nearest wall can cross one
+                        hit = False
                         for s in range(M):
-                            if _segments_intersect(x, y, xn, yn, walls[s, 0], walls[s, 1], walls[s, 2], walls[s, 3]):
+                            if _step_crosses(x, y, xn, yn, walls[s, 0], walls[s, 1], walls[s, 2], walls[s, 3]):
+                                # undo the step: stay on the side it came from, without the
+                                # velocity component normal to this wall
                                 diag[D_CROSS] += 1.0
+                                hit = True
+                                sx = walls[s, 2] - walls[s, 0]
+                                sy = walls[s, 3] - walls[s, 1]
+                                vn = (vx * sy - vy * sx) / (sx * sx + sy * sy)
+                                vx -= vn * sy
+                                vy += vn * sx
+                        if hit:
+                            xn = x
+                            yn = y
                 vel[i, 0] = vx
                 vel[i, 1] = vy
                 pos[i, 0] = xn

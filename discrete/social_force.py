@@ -27,6 +27,13 @@ Exit: a person whose centre crosses the door line between its ends has left (an 
 interpolated inside the step); they are simulated on (desired direction straight out) until
 ``removal_distance`` past the line, then removed.
 
+Entries (``starts``): a person due at t_enter > 0 whose disc would overlap anybody present
+(d < r_i + r_j + ``entry_gap``) waits, and is retried every step until the spot is free (actual
+entry times in ``final.t_entered``; delays in the diagnostics); the start configuration
+(t_enter = 0) is placed as given. Walls: a step that would carry a centre across a wall segment is
+undone (the person stays where it was, without its velocity component normal to that wall), so
+walls cannot be tunnelled; such steps are counted (``wall_crossings``).
+
 Tables (columns in :mod:`comparison.columns`, docs/tables.md): ``events`` (run, particle, t),
 ``shells`` (t, shell, r, n, area) and ``transitions`` through :mod:`discrete.extraction`
 (densities in 1/m^2), ``trajectories`` (particle, frame, t, x, y) on request.
@@ -78,6 +85,7 @@ DEFAULTS: dict[str, tuple[Any, float | None, float | None, bool, str]] = {
     "room_depth": (15.0, 1.0, 1000.0, False, "default room: distance from the back wall to the door wall (m)"),
     "corridor_length": (0.0, 0.0, 100.0, False, "default room: corridor behind the door (m); 0 = free space"),
     "wall_clearance": (0.05, 0.0, 10.0, False, "random starts: gap between a body and a wall (m)"),
+    "entry_gap": (0.0, 0.0, 1.0, False, "an entry (t_enter > 0) waits until this far from every body present (m)"),
     "shell_dr": (0.6, 0.0, 100.0, True, "shell thickness dr (m), about one body diameter"),
     "shell_dt": (None, 0.0, 1e4, True, "time between shell samples (s); default shell_dr / desired_speed"),
     "sample_dt": (0.1, 0.0, 1e4, True, "time between trajectory samples (s)"),
@@ -93,8 +101,10 @@ class SocialForceResult:
     trajectories : DataFrame[particle, frame, t, x, y] (``trajectories=True``) or None; frame =
     round(t / sample_dt). params : every parameter used. diagnostics : max overlaps (m), max
     speed (m/s), max interaction force (N), time-step statistics, counts (evacuated + present +
-    waiting = N), wall crossings (must be 0), wall and kernel times.
-    final : DataFrame[particle, status, x, y, vx, vy] at the end.
+    waiting = N; waiting includes entries held back for space), delayed entries and their
+    delays, wall crossings (steps undone at a wall; 0 in a well-resolved run), wall and kernel
+    times. final : DataFrame[particle, status, x, y, vx, vy, r, t_entered] at the end
+    (t_entered: actual entry time, NaN if still waiting).
     """
 
     exit_times: np.ndarray
@@ -272,7 +282,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         direction of passage (default: away from the crowd). domain / spawn : polygons of the
         accessible region (shell areas) / of random starts.
     starts : array (N, 3) of (t_enter, x, y): each person appears there at that time (velocity
-        0). radii : (N,) body radii (m), default uniform in [diameter_min, diameter_max]/2.
+        0); one due at t_enter > 0 waits until its disc is ``entry_gap`` clear of everybody
+        present. radii : (N,) body radii (m), default uniform in [diameter_min, diameter_max]/2.
     shells, n_shells : record shells/transitions (:mod:`discrete.extraction`) every ``shell_dt``.
     trajectories : record (particle, frame, t, x, y) every ``sample_dt`` (people in the room and
         those past the exit line not yet removed).
@@ -281,7 +292,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     scene_keys : the parameters of :data:`DEFAULTS` (mass, tau, A, B, k, kappa, diameter_min,
         diameter_max, noise, cutoff, dt_max, dt_safety, max_displacement, dt_fixed,
         removal_distance, door_lookahead, room_width, room_depth, corridor_length,
-        wall_clearance, shell_dr, shell_dt, sample_dt).
+        wall_clearance, entry_gap, shell_dr, shell_dt, sample_dt).
 
     Every argument is checked before any work; a bad one raises ValueError naming it and the
     allowed range.
@@ -402,7 +413,10 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     status = np.zeros(n, np.int8)
     exit_t = np.full(n, np.nan)
     wait_order = np.argsort(t_enter, kind="stable").astype(np.int64)
-    wait_ptr = np.zeros(1, np.int64)
+    wait_ptr = np.zeros(2, np.int64)  # next not yet due, number held back for space
+    held = np.zeros(n, np.int64)
+    entered = np.zeros(n, np.int64)
+    t_in = np.full(n, np.nan)
     vert_of, vstart, vseg = _vertex_table(G.walls)
     par = np.zeros(_k.N_PAR)
     par[[_k.P_TAU, _k.P_A, _k.P_B, _k.P_K, _k.P_KAPPA, _k.P_CUTOFF, _k.P_DTMAX, _k.P_SAFETY, _k.P_MAXDISP,
@@ -412,6 +426,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     par[[_k.P_CX, _k.P_CY, _k.P_UX, _k.P_UY, _k.P_NX, _k.P_NY, _k.P_HALFW, _k.P_GX0, _k.P_GY0, _k.P_GH]] = [
         cxd, cyd, uxd, uyd, nxd, nyd, door_w / 2, x_lo, y_lo, h]
     par[_k.P_DTFIX] = p["dt_fixed"] or 0.0
+    par[_k.P_ENTRY_GAP], par[_k.P_RMAX] = p["entry_gap"], float(rad.max())
     ig = np.array([ncx, ncy], np.int64)
     cell_start = np.zeros(ncx * ncy + 1, np.int64)
     cell_items = np.zeros(n, np.int64)
@@ -442,12 +457,10 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     def record(t_now: float) -> None:
         """Samples due at t_now (shells every shell_dt, trajectories every sample_dt)."""
         nonlocal k_sh, k_tr, t_last_shell
-        # people due at t_now are in the room at this sample (the kernel would let them in next)
-        ptr = int(wait_ptr[0])
-        while ptr < n and t_enter[wait_order[ptr]] <= t_now:
-            status[wait_order[ptr]] = 1
-            ptr += 1
-        wait_ptr[0] = ptr
+        # people due at t_now (with a free spot) are in the room at this sample (the kernel would
+        # let them in next)
+        _k.admit_entries(pos, rad, status, t_enter, wait_order, wait_ptr, held, entered, t_in, par, ig,
+                         cell_start, cell_items, cell_fill, active, diag, t_now)
         if rec is not None and abs(t_now - k_sh * sdt) < 1e-9:
             inside = np.flatnonzero(status == 1)
             ex = np.flatnonzero((exit_t > t_last_shell) & (exit_t <= t_now))
@@ -478,7 +491,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         if t_stop <= t + 1e-12:  # clocks are integer multiples; guard against round-off
             t_stop = min(t_final, t + min(sdt, tdt))
         k0 = time.perf_counter()
-        t = advance_k(pos, vel, rad, mass, v0a, status, t_enter, wait_order, wait_ptr, exit_t,
+        t = advance_k(pos, vel, rad, mass, v0a, status, t_enter, wait_order, wait_ptr, held, entered, t_in, exit_t,
                       G.walls, vert_of, vstart, vseg, par, ig, cell_start, cell_items, cell_fill, active,
                       F, K, Gs, dmin, diag, t, t_stop, max_steps)
         kernel_s += time.perf_counter() - k0
@@ -490,7 +503,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
             record(t)
         # between chunks (<= max_steps steps, ~0.1-0.2 s of wall time): Ctrl-C lands here
         progress(t / duration, f"t = {t:.1f} s, {int(np.isfinite(exit_t).sum())}/{n} out")
-        if stop_when_empty and t_final == duration and wait_ptr[0] >= n and not np.any(status == 1):
+        nobody_due = wait_ptr[0] >= n and wait_ptr[1] == 0  # none to enter, none held back
+        if stop_when_empty and t_final == duration and nobody_due and not np.any(status == 1):
             # nobody left to simulate: run on to the next sample of each clock (so the last
             # evacuee's sample past the line and the last exits are recorded), then stop
             t_final = min(duration, max(k_sh * sdt if rec is not None else t, k_tr * tdt if trajectories else t))
@@ -526,6 +540,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         "steps_limited_by_displacement": int(diag[_k.D_LIM_DISP]),
         "steps_at_dt_max": int(diag[_k.D_LIM_MAX]),
         "wall_crossings": int(diag[_k.D_CROSS]),
+        "entries_delayed": int(diag[_k.D_DELAYED]), "entry_delay_total_s": float(diag[_k.D_DELAY_SUM]),
+        "entry_delay_max_s": float(diag[_k.D_DELAY_MAX]), "entries_held_at_end": int(wait_ptr[1]),
         "n_evacuated": int(left.sum()), "n_present": n_present, "n_waiting": n_wait,
         "n_removed": int(np.sum(status == 3)), "t_end_s": float(t),
         "wall_time_s": wall, "setup_time_s": wall - loop, "kernel_time_s": kernel_s,
@@ -534,7 +550,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         "agent_steps": int(diag[_k.D_AGENT_STEPS]), "person_seconds": float(diag[_k.D_PERSON_SECONDS]),
     }
     final = pd.DataFrame({PARTICLE: np.arange(n), "status": status.astype(np.int64), "x": pos[:, 0], "y": pos[:, 1],
-                          "vx": vel[:, 0], "vy": vel[:, 1], "r": rad})
+                          "vx": vel[:, 0], "vy": vel[:, 1], "r": rad, "t_entered": t_in})
     return SocialForceResult(exit_times=exit_t[ids].copy(), events=events,
                              shells=rec.shells() if rec is not None else None,
                              transitions=rec.transitions() if rec is not None else None,
@@ -563,8 +579,9 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
     par[_k.P_TAU] = 1.0
     F = np.zeros((n, 2))
     one = np.ones(n)
-    advance_k(pos, vel, rad, one, one, np.ones(n, np.int8), np.zeros(n), np.zeros(0, np.int64), np.zeros(1, np.int64),
-              np.full(n, np.nan), w, vert_of, vstart, vseg, par, np.array([ncx, ncy], np.int64),
+    advance_k(pos, vel, rad, one, one, np.ones(n, np.int8), np.zeros(n), np.zeros(0, np.int64), np.zeros(2, np.int64),
+              np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n), np.full(n, np.nan), w, vert_of, vstart, vseg,
+              par, np.array([ncx, ncy], np.int64),
               np.zeros(ncx * ncy + 1, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
               F, np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(_k.N_DIAG), 0.0, 1.0, 0)
     return F

@@ -168,6 +168,78 @@ def test_people_entering_later_appear_on_time():
     np.testing.assert_allclose(first.to_numpy(), [0.0, 2.0, 2.5])
 
 
+def _free_walk_time(dist: float, v0: float = 1.0, tau: float = 0.5) -> float:
+    """Time a person starting at rest needs to walk ``dist`` freely: v0 (s - tau (1 - e^(-s/tau))) = dist."""
+    lo, hi = 0.0, 100.0
+    for _ in range(200):
+        s = 0.5 * (lo + hi)
+        lo, hi = (s, hi) if v0 * (s - tau * (1 - math.exp(-s / tau))) < dist else (lo, s)
+    return 0.5 * (lo + hi)
+
+
+def _queue_at_one_spot(n=5, duration=30.0, **kw):
+    """n people due at t = 1 s at the same spot (5, 7.5) of the default room, alone in it."""
+    starts = np.tile([1.0, 5.0, 7.5], (n, 1))
+    return sf.run(n_pedestrians=None, starts=starts, radii=np.full(n, 0.3), desired_speed=1.0, duration=duration,
+                  seed=0, shells=False, trajectories=True, sample_dt=0.01, **kw)
+
+
+@pytest.mark.parametrize("gap", [0.0, 0.2])
+def test_entries_at_one_spot_enter_one_after_the_other(gap):
+    res = _queue_at_one_spot(entry_gap=gap)
+    t_in = res.final["t_entered"].to_numpy()
+    assert t_in[0] == 1.0 and np.all(np.diff(t_in) > 0.1)  # in order of the starts, one at a time
+    # the second enters when the first, walking freely from rest, is r_1 + r_2 + gap away (the
+    # first-order position error v0 dt = 1 cm and the retry every 1 cm step: +-0.03 s); without
+    # the hold-back both would enter at t = 1 on top of each other
+    assert t_in[1] == pytest.approx(1.0 + _free_walk_time(0.6 + gap), abs=0.03)
+    # nobody overlaps anybody present when entering: entries land on the 0.01 s sample grid
+    tr = res.trajectories
+    frames = np.rint(t_in / 0.01).astype(int)
+    np.testing.assert_allclose(frames * 0.01, t_in, atol=1e-9)
+    for i, f in enumerate(frames):
+        snap = tr[tr["frame"] == f].set_index("particle")
+        others = snap.drop(index=i)[["x", "y"]].to_numpy()
+        d = np.hypot(*(others - snap.loc[i, ["x", "y"]].to_numpy(float)).T)
+        np.testing.assert_allclose(snap.loc[i, ["x", "y"]].to_numpy(float), [5.0, 7.5])
+        assert d.size == i and np.all(d >= 0.6 + gap - 1e-9)
+    d = res.diagnostics
+    assert d["entries_delayed"] == 4 and d["entries_held_at_end"] == 0
+    assert d["entry_delay_total_s"] == pytest.approx(np.sum(t_in - 1.0), abs=1e-9)
+    assert d["entry_delay_max_s"] == pytest.approx(t_in[-1] - 1.0, abs=1e-9)
+    _invariants(res, 5)
+    assert d["n_evacuated"] == 5
+
+
+def test_people_held_back_at_the_end_are_counted_as_waiting():
+    # stopped at t = 1.5 s: the first of the queue is in, the other four still wait for its spot
+    res = _queue_at_one_spot(duration=1.5)
+    d = res.diagnostics
+    assert (d["n_evacuated"], d["n_present"], d["n_waiting"], d["entries_held_at_end"]) == (0, 1, 4, 4)
+    assert d["n_evacuated"] + d["n_present"] + d["n_waiting"] == 5
+    assert d["entries_delayed"] == 0 and d["entry_delay_total_s"] == 0.0
+    assert np.isnan(res.final["t_entered"].to_numpy()[1:]).all()
+    assert set(res.trajectories["particle"]) == {0}
+
+
+# -- walls cannot be tunnelled -------------------------------------------------------------------
+
+@pytest.mark.parametrize("control", [dict(dt_fixed=0.2), dict(dt_max=0.2, max_displacement=10.0)])
+def test_a_thin_wall_cannot_be_tunnelled_with_long_steps(control):
+    # a lone person at v0 = 10 m/s towards a door behind a thin wall 1 m ahead, with 0.2 s steps
+    # (up to 2 m each: one step jumps the wall; before the fix they ended at x = 41-44 m, out)
+    res = sf.run(n_pedestrians=None, door_width=None, walls=[((1.0, -30.0), (1.0, 30.0))],
+                 door=((40.0, -20.0), (40.0, 20.0)), outward=(1.0, 0.0), starts=[[0.0, 0.0, 0.0]], radii=[0.3],
+                 desired_speed=10.0, duration=40.0, seed=0, shells=False, trajectories=True, sample_dt=0.2,
+                 **control)
+    d = res.diagnostics
+    assert d["dt_max_s"] == pytest.approx(0.2)  # the steps are long enough to jump the wall
+    assert d["wall_crossings"] > 0               # the jumps were tried, and undone
+    assert (res.trajectories["x"] < 1.0).all() and res.final["x"].iloc[0] < 1.0
+    assert d["n_evacuated"] == 0
+    assert np.all(np.isfinite(res.final[["x", "y", "vx", "vy"]].to_numpy()))
+
+
 def test_door_narrower_than_every_body_is_refused():
     with pytest.raises(ValueError, match="door_width.*narrower than every body"):
         sf.run(n_pedestrians=10, door_width=0.45, duration=1.0, seed=0)

@@ -59,9 +59,17 @@ def test_run_in_the_ao300_room_with_late_entries():
     # the shells use the room polygon as domain: no shell area exceeds its half-annulus
     sh = res.shells
     assert (sh["area"] <= np.pi * (sh["r"] + 0.6) ** 2).all()
-    # each person is first seen where and when they entered
+    # each person is first seen where and when they entered: at the entry time, or later if the
+    # spot was taken (the crowd walks over the late entrants' spots)
+    t_in = res.final["t_entered"].to_numpy()
+    assert np.all(t_in >= t_enter - 1e-12)
+    assert np.all(t_in[t_enter == 0.0] == 0.0)
+    delayed = t_in > t_enter + 1e-9
+    assert d["entries_delayed"] == delayed.sum() > 0
+    assert d["entry_delay_total_s"] == pytest.approx(np.sum(t_in - t_enter)[()], abs=1e-9)
     first = res.trajectories.sort_values("t").groupby("particle").first()
-    np.testing.assert_allclose(first["t"].to_numpy(), np.ceil(t_enter * 16 - 1e-9) / 16, atol=1e-9)
+    np.testing.assert_allclose(first["t"].to_numpy(), np.ceil(t_in * 16 - 1e-9) / 16, atol=1e-9)
+    np.testing.assert_allclose(first[["x", "y"]].to_numpy()[t_enter == 0.0], xy[t_enter == 0.0])
 
 
 def test_custom_walls_need_a_door():
