@@ -90,6 +90,26 @@ def _noop(x):
     return x
 
 
+def _spin(n: int = 4_000_000) -> float:
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(n):
+        s += i * i
+    return time.perf_counter() - t0
+
+
+def _machine_efficiency(w: int) -> float:
+    """What w processes of a pure-Python loop get here: t(one alone) / t(each of w at once).
+
+    1.0 on w free cores; less when the cores are shared (other jobs, oversubscribed vCPUs)."""
+    import multiprocessing as mp
+
+    one = min(_spin() for _ in range(2))
+    with mp.get_context("spawn").Pool(w) as pool:
+        each = max(pool.map(_spin, [4_000_000] * w))
+    return one / each
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=40)
@@ -104,8 +124,14 @@ def main() -> None:
     print(f"sweep: {n} shell runs, shell.steps = {steps} (~{args.target} s a run)")
     root = Path(tempfile.mkdtemp(prefix="egress-bench-sweep-"))
 
+    machine = _machine_efficiency(w)
+    c0 = time.process_time()
     t1 = _timed_sweep(tasks, root / "serial")
+    cpu1 = time.process_time() - c0
+    c0, k0 = time.process_time(), os.times()
     tw = _timed_sweep(tasks, root / "local", workers=w)
+    k1 = os.times()  # the pool's workers are reaped by now: their CPU time is in children_*
+    cpuw = time.process_time() - c0 + (k1.children_user - k0.children_user) + (k1.children_system - k0.children_system)
 
     import distributed
 
@@ -114,7 +140,12 @@ def main() -> None:
         # warm the workers (imports, compiled-kernel cache) outside the timing, as a long-lived cluster is
         warm = _tasks(2000, 2 * w)
         run_sweep(warm, root / "warm", scheduler=cluster.scheduler_address)
+        cpu_before = client.run(time.process_time)
+        c0 = time.process_time()
         td = _timed_sweep(tasks, root / "dask", scheduler=cluster.scheduler_address, workers=w)
+        cpu_client = time.process_time() - c0
+        cpu_after = client.run(time.process_time)
+        cpud = cpu_client + sum(cpu_after[a] - cpu_before[a] for a in cpu_after if a in cpu_before)
         m = 400
         t0 = time.perf_counter()
         client.gather(client.map(_noop, range(m), pure=False))
@@ -130,13 +161,19 @@ def main() -> None:
     print(f"| serial (baseline) | {t1:.2f} | {n / t1:.2f} | 1.00 | - |")
     print(f"| {w} local processes | {tw:.2f} | {n / tw:.2f} | {t1 / tw:.2f} | {t1 / (w * tw):.0%} |")
     print(f"| Dask LocalCluster, {w} workers | {td:.2f} | {n / td:.2f} | {t1 / td:.2f} | {t1 / (w * td):.0%} |")
+    print(f"machine check: {w} processes of a pure-Python loop each run at {machine:.0%} of one alone "
+          f"(100 % = {w} free cores); efficiencies relative to it: local {t1 / (w * tw) / machine:.0%}, "
+          f"Dask {t1 / (w * td) / machine:.0%}")
+    print(f"CPU seconds for the whole sweep (all processes): serial {cpu1:.1f}, local {cpuw:.1f} "
+          f"({cpu1 / cpuw:.0%} of it useful), Dask {cpud:.1f} ({cpu1 / cpud:.0%}) -- the efficiency "
+          f"the executors would reach on {w} free cores, up to waiting for the last run")
     print()
     print(f"model time per run (run.json wall_time_s): {model / n * 1e3:.0f} ms")
     print(f"store overhead: write {write / n * 1e3:.1f} ms + verify {verify / n * 1e3:.1f} ms a run "
           f"= {(write + verify) / model:.2%} of the model time (target < 5 %)")
-    print(f"Dask per-task overhead: {(w * td - t1) / n * 1e3:.0f} ms of worker time a task beyond the serial "
-          f"sweep (target < 50 ms); empty-task round trip {t_noop * 1e3:.1f} ms "
-          f"({m} tasks, {w} workers)")
+    print(f"Dask per-task overhead (target < 50 ms): empty-task round trip {t_noop * 1e3:.1f} ms ({m} tasks, "
+          f"{w} workers); CPU beyond the serial sweep {(cpud - cpu1) / n * 1e3:.0f} ms a task (scheduler, "
+          f"client, workers); wall, contention included, {(w * td - t1) / n * 1e3:.0f} ms of worker time a task")
     print(f"Dask workers outside the model: {(w * td - dask_model) / n * 1e3:.0f} ms a task (store writes, "
           f"scheduling, idle tail); model time on the workers {dask_model / n * 1e3:.0f} ms a run "
           f"vs {model / n * 1e3:.0f} ms serial (contention shows here)")
