@@ -307,6 +307,10 @@ def _check_times(times) -> np.ndarray:
     return t
 
 
+#: Cell-updates per compiled call: ~0.2 s for Godunov, ~1 s for MUSCL RK2 (benchmarks/continuum.py).
+CHUNK_CELL_UPDATES = 100_000_000
+
+
 def solve(grid: Grid, fd: FundamentalDiagram, rho0, times: Sequence[float], *, inlet=ClosedInlet(),
           exit=FreeExit(), scheme: Scheme = Scheme(), progress=None, max_steps: int = 2_000_000_000) -> Solution:
     """Advance eq. ``cont`` (or its width-varying / planar form, by ``grid.geometry``) from rho0.
@@ -340,6 +344,7 @@ def solve(grid: Grid, fd: FundamentalDiagram, rho0, times: Sequence[float], *, i
     if n_est > max_steps:
         raise ValueError(f"max_steps: the run needs about {n_est} steps (dt = {dt:.3g}), more than "
                          f"max_steps = {max_steps}; use a coarser grid or a shorter time")
+    chunk = max(1, CHUNK_CELL_UPDATES // grid.centres.size)
     t0 = time.perf_counter()
     m0 = grid.mass(rho)
     acc_in, acc_out = [0.0], [0.0]
@@ -362,9 +367,17 @@ def solve(grid: Grid, fd: FundamentalDiagram, rho0, times: Sequence[float], *, i
             n_full = int(math.floor(span / dt * (1 + 1e-15)))
             n_full = min(n_full, math.ceil(span / dt))
             rem = span - n_full * dt
-            a, b = st.advance(rho, dt, n_full)
-            acc_in.append(a)
-            acc_out.append(b)
+            # bounded compiled calls (~CHUNK_CELL_UPDATES each), so Ctrl-C and progress are
+            # honoured within about a second however long the span between output times is
+            done = 0
+            while done < n_full:
+                n = min(n_full - done, chunk)
+                a, b = st.advance(rho, dt, n)
+                acc_in.append(a)
+                acc_out.append(b)
+                done += n
+                if progress is not None and done < n_full:
+                    progress((k + done / n_full) / t_out.size, f"t = {t + done * dt:g}")
             steps += n_full
             if rem > 1e-13 * max(span, dt):
                 a, b = st.advance(rho, rem, 1)

@@ -31,6 +31,8 @@ RULES: dict[str, tuple[str, ...]] = {
     "comparison.stats": ("comparison.columns",),
     "comparison.avalanches": ("comparison.stats",),
     "comparison.experiments": ("comparison.columns", "comparison.stats", "discrete.extraction"),
+    # data exchange with PedPy/JuPedSim text files: written atomically through the store
+    "comparison.pedpy_export": ("comparison.columns", "comparison.pipeline.store"),
     "comparison.models": ("comparison.pipeline.scene", "comparison.pipeline.progress", "comparison.columns",
                           "comparison.stats", "comparison.avalanches", "continuum", "discrete"),
     "comparison.studies": STUDY_LEVEL,
@@ -43,10 +45,7 @@ RULES: dict[str, tuple[str, ...]] = {
 TOP_FLOOR = "comparison.pipeline.cli"
 
 # Violations known when this test was written, each to be removed by the owner of the module.
-PENDING = {
-    # atomic writes: discrete/ must not reach up into comparison.pipeline.store
-    ("discrete.pedpy_export", "comparison.pipeline.store"),
-}
+PENDING: set[tuple[str, str]] = set()
 
 
 def _modules() -> dict[str, Path]:

@@ -256,3 +256,21 @@ def test_kernel_fluxes_match_numpy_baseline():
     K.godunov_steps(a, g.widths, 1 / g.areas, dt, 1, FD.kind, FD.params, FD.table, 0, 0.3, 0, 0.0)
     K.numpy_godunov_step(b, g.widths, 1 / g.areas, dt, 0.3)
     assert np.allclose(a, b, atol=1e-15)
+
+
+@pytest.mark.parametrize("scheme", [C.Scheme("godunov"), C.Scheme("muscl", limiter="mc")])
+def test_chunked_calls_give_identical_profiles(monkeypatch, scheme):
+    """Long spans between output times run as bounded compiled calls (Ctrl-C, progress); the
+    state is only rho, so the profile is bit-identical whatever the chunk size."""
+    from continuum import solver as S
+
+    _, whole, _ = _fig1a(80, scheme, t_end=5.0)
+    calls = []
+    monkeypatch.setattr(S, "CHUNK_CELL_UPDATES", 80 * 3)  # 3 steps per call
+    g = C.Grid.polar(2.0, 12.0, 80)
+    rho_in = float(C.rho_stationary(12.0, Q_1A, "free"))
+    chunked = C.solve(g, FD, np.full(80, rho_in), [5.0], inlet=C.InflowRate(Q_1A), exit=C.FreeExit(),
+                      scheme=scheme, progress=lambda f, m: calls.append(f))
+    assert np.array_equal(whole.rho, chunked.rho)
+    assert whole.diagnostics.steps == chunked.diagnostics.steps
+    assert len(calls) > 10 and all(0 <= f <= 1 for f in calls) and calls == sorted(calls)

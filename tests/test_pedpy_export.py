@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from discrete import pedpy_export as pe
+from comparison import pedpy_export as pe
 
 pedpy = pytest.importorskip("pedpy")
 

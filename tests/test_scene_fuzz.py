@@ -177,7 +177,25 @@ def test_mutated_builtin_scenes_raise_only_scene_error(raw):
 
 
 def test_check_crash_names_the_key():
-    # Found by the property test: a denormal rho_max divides by zero inside the Weidmann tables.
+    # Found by the property test: a denormal rho_max divided by zero inside the Weidmann tables.
+    # The range now refuses it; the smallest allowed value runs the cross-field check cleanly.
     raw = {"model": "continuum", "fundamental": {"relation": "weidmann", "rho_max": 5e-324}}
-    with pytest.raises(SceneError, match=r"fundamental\.rho_max.*ZeroDivisionError"):
+    with pytest.raises(SceneError, match=r"fundamental\.rho_max: 5e-324 is out of range"):
         validate(raw, SCHEMAS)
+    raw["fundamental"]["rho_max"] = 1e-9
+    try:
+        validate(raw, SCHEMAS)
+    except SceneError as exc:
+        assert "fundamental" in str(exc) or "initial" in str(exc) or "flow" in str(exc)
+
+
+def test_a_crash_in_a_cross_field_check_names_the_culprit_key():
+    from comparison.pipeline.scene import Field, Schema
+
+    def check(cfg, given):
+        return [] if cfg["s"]["a"] > 0 else [str(1 / cfg["s"]["a"])]  # ZeroDivisionError at a = 0
+
+    schema = Schema(model="m", sections={"s": {"a": Field(float, 1.0, lo=0.0), "b": Field(float, 2.0)}},
+                    effects={}, check=check)
+    with pytest.raises(SceneError, match=r"^s\.a: the model cannot use this value \(ZeroDivisionError"):
+        validate({"model": "m", "s": {"a": 0.0, "b": 3.0}}, {"m": schema})

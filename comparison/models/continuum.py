@@ -70,11 +70,12 @@ SECTIONS = {
     "fundamental": {
         "relation": Field(str, "greenshields", choices=("greenshields", "weidmann"),
                           doc="velocity-density relation: eq. velocity, or Weidmann (1993)"),
-        "v0": Field(float, None, lo=0.0, lo_open=True, hi=1e6,
+        # lower bounds 1e-9, not 0: a denormal v0, rho_max or gamma overflows the Weidmann closed form
+        "v0": Field(float, None, lo=1e-9, hi=1e6,
                     doc="free speed; unset: 1 (greenshields) or 1.34 (weidmann)"),
-        "rho_max": Field(float, None, lo=0.0, lo_open=True, hi=1e6,
+        "rho_max": Field(float, None, lo=1e-9, hi=1e6,
                          doc="jam density; unset: 1 (greenshields) or 5.4 (weidmann)"),
-        "gamma": Field(float, 1.913, lo=0.0, lo_open=True, hi=1e6, doc="Weidmann gamma (density units); relation = weidmann only"),
+        "gamma": Field(float, 1.913, lo=1e-9, hi=1e6, doc="Weidmann gamma (density units); relation = weidmann only"),
     },
     "grid": {
         "n_cells": Field(int, 400, lo=3, hi=10_000_000, doc="number of cells on [r0, r_in]"),
