@@ -22,9 +22,7 @@ the numbers do not depend on the number of workers.
 from __future__ import annotations
 
 import math
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -34,6 +32,7 @@ import pandas as pd
 from scipy import stats as sstats
 
 from comparison.columns import PARTICLE, RUN, TIME
+from comparison.studies._tasks import cores, map_tasks
 from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 
@@ -101,36 +100,8 @@ def run_tasks(tasks: Sequence[dict], *, workers: int | None = None, progress: Pr
     ``diagnostics``; ``params``; ``trajectories`` when asked for). ``workers=1`` runs in this
     process; ``runner`` replaces the worker function (tests). Ctrl-C cancels pending runs.
     """
-    progress = progress or silent()
-    runner = runner or _one_run
-    n = len(tasks)
-    workers = min(workers or _cores(), max(n, 1))
-    out: list[dict | None] = [None] * n
-    if workers <= 1:
-        for i, kw in enumerate(tasks):
-            out[i] = runner(kw)
-            progress((i + 1) / n, f"{label} {i + 1}/{n}")
-        return out  # type: ignore[return-value]
-    import multiprocessing as mp
-
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"))
-    try:
-        futs = {ex.submit(runner, kw): i for i, kw in enumerate(tasks)}
-        for done, fut in enumerate(as_completed(futs), 1):
-            out[futs[fut]] = fut.result()
-            progress(done / n, f"{label} {done}/{n}")
-    except BaseException:
-        ex.shutdown(wait=False, cancel_futures=True)
-        raise
-    ex.shutdown(wait=True)
-    return out  # type: ignore[return-value]
-
-
-def _cores() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+    return map_tasks(runner or _one_run, tasks, workers=workers, progress=progress, label=label,
+                     start_method="spawn")
 
 
 # --------------------------------------------------------------------------------------------
@@ -1053,7 +1024,7 @@ def _markdown(*, cfg, summ, mv, inter, scan, exp_table, acc, runs, sim_wall, sca
 Social-force model of Helbing, Farkas & Vicsek (Nature 407, 487, 2000), `discrete/social_force.py`,
 paper parameters unless stated (m = 80 kg, tau = 0.5 s, A = 2000 N, B = 0.08 m, k = 1.2e5 kg/s²,
 kappa = 2.4e5 kg/(m s)). Scale `{scale}`; simulations took {sim_wall:.0f} s of wall time on
-{_cores()} worker processes (shared machine). Seeds: spawned `SeedSequence` streams per run; the
+{cores()} worker processes (shared machine). Seeds: spawned `SeedSequence` streams per run; the
 same crowd (positions, body sizes) at every desired speed and every numerical setting.
 
 ### Faster is slower

@@ -28,7 +28,6 @@ from __future__ import annotations
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -38,6 +37,7 @@ import pandas as pd
 from scipy import optimize
 from scipy import stats as sstats
 
+from comparison.studies._tasks import cores, map_tasks
 from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 
@@ -87,34 +87,11 @@ def run_tasks(tasks: Sequence[dict], *, workers: int | None = None, progress: Pr
     ``diagnostics``, ``wall_s``, ``cpu_s``: the run's CPU seconds, less sensitive to a shared machine's load). ``workers=1`` runs in this process; ``runner`` replaces the
     worker function (tests). Ctrl-C cancels the pending runs.
     """
-    progress = progress or silent()
     if runner is None:
         validate_tasks(tasks)
-    runner = runner or _one_run
-    n = len(tasks)
-    workers = min(workers or os.cpu_count() or 1, max(n, 1))
-    out: list[dict | None] = [None] * n
-    if workers <= 1:
-        for i, kw in enumerate(tasks):
-            out[i] = runner(kw)
-            progress((i + 1) / n, f"{label} {i + 1}/{n}")
-        return out  # type: ignore[return-value]
-    import multiprocessing as mp
-
-    # fork where the platform has it: cheap workers and no __main__ guard needed in scripts (the
-    # children run only pymunk/numpy); spawn elsewhere
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    try:
-        futs = {ex.submit(runner, kw): i for i, kw in enumerate(tasks)}
-        for done, fut in enumerate(as_completed(futs), 1):
-            out[futs[fut]] = fut.result()
-            progress(done / n, f"{label} {done}/{n}")
-    except BaseException:
-        ex.shutdown(wait=False, cancel_futures=True)
-        raise
-    ex.shutdown(wait=True)
-    return out  # type: ignore[return-value]
+    # fork: cheap workers and no __main__ guard needed in scripts (the children run only pymunk/numpy)
+    return map_tasks(runner or _one_run, tasks, workers=workers, progress=progress, label=label,
+                     start_method="fork")
 
 
 # --------------------------------------------------------------------------------------------
