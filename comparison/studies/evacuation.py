@@ -378,9 +378,10 @@ def experiment_setup(name: str, *, clearance: float = 0.25, tail_s: float = 20.0
     in through its sides after frame 0 (173 of 348, first seen within 0.4 m of a side edge)
     enter ``side_shift`` metres further out and ``side_shift / v0`` earlier, so that they reach
     the edge of the view about when the camera first saw them. Placed at the edge itself they
-    land on top of the simulated crowd (whose positions differ from the recorded ones); the
-    resulting body forces of several kN shoot people through walls (measured with the model of
-    this commit: 1-16 wall crossings per run, people lost; 0 with the shift).
+    would land on the simulated crowd (whose positions differ from the recorded ones); the model
+    now holds such an entry back until its spot is free (100-108 of them wait, up to ~40 s), so
+    the shift keeps the recorded arrival schedule instead. (Before entries waited and walls
+    stopped tunnelling, the overlap forces lost 1-16 people per run through walls.)
     """
     from comparison.experiments import DATASETS, crossing_times, data_path, load_trajectories
 
@@ -440,8 +441,9 @@ def _xml_walls(path: Path, *, open_sides: bool = True, extend: float = 4.0) -> t
     With ``open_sides`` the waiting area (below the bottleneck) is ``extend`` metres wider on each
     side than the file's polygon (x in [-2.25, 4.0]): those sides are the edges of the camera's
     view, not walls; 200 of the 348 people walk in through them (first seen at x < -2.0 or
-    x > 3.7). Kept as walls, the entrants appear pressed against the crowd at a wall and the model
-    pushes some of them through it (measured: 8-13 wall crossings per run, people lost).
+    x > 3.7). Kept as walls, the entrants would appear pressed against the crowd at a wall and wait
+    there for a free spot (the model no longer lets anybody through a wall; before that fix it lost
+    8-13 per run).
     """
     from discrete import geometry
 
@@ -1071,8 +1073,9 @@ starts overlapping a recorded neighbour: the paper's 0.5-0.7 m do not fit the re
 (median nearest-neighbour distance 0.42-0.44 m at frame 0) and cannot pass the 0.5 m bottleneck at
 all (the model refuses such a door). AO_300: the waiting area is 4 m wider on both sides than the
 geometry file (its sides are the camera's view, 200 people walk in through them), and side
-entrants start 3 m further out, 3 m / v0 earlier (placed at the view's edge they land on the
-simulated crowd, and the resulting forces push people through walls). Wuppertal: the geometry of
+entrants start 3 m further out, 3 m / v0 earlier (placed at the view's edge they would land on the
+simulated crowd and, as the model holds an entry back until its spot is free, wait there for up to
+~40 s, distorting the arrival schedule). Wuppertal: the geometry of
 the data README, a back wall at y = 7 m.
 
 Flow `J_censored` = (N-1)/(t_last - t_first), with t_last = the end of the run if someone never
