@@ -36,8 +36,9 @@ synthetic rows: estimates move by < 5 % of their standard errors, tests/test_cal
 log-likelihood and its gradient are evaluated in log space (never overflow, never NaN).
 
 Uncertainty: profile-likelihood intervals (brentq on 2 (l_hat - l_profile) = chi2_1(0.95)); an
-interval side that reaches a parameter bound without crossing is open (``None``), a parameter
-with neither side closed is unidentified. Pearson chi2/df measures over-dispersion (consecutive
+interval side that reaches a parameter bound without crossing is open (``None``); a parameter is
+identified only if both sides are closed and no more than a factor of 100 apart on its fitted scale
+(:data:`MAX_LOG_SPAN`), otherwise it is reported as unidentified (its interval is still given). Pearson chi2/df measures over-dispersion (consecutive
 samples share particles); ``ci_quasi`` scales the profile threshold by it; ``ci_bootstrap``
 resamples whole runs (column ``run``) or, for a single run, contiguous time blocks.
 """
@@ -574,6 +575,10 @@ def _to_natural(j, v, r_min_over_dr):
     return 1.0 / r_min_over_dr + math.exp(v)
 
 
+#: Widest 95 % interval, on the fitted scale (log beta, log eps, log(gamma - dr/r_min)), of a
+#: parameter reported as identified: ln 100, i.e. known to within a factor of 100.
+MAX_LOG_SPAN = math.log(100.0)
+
 # internal order (b, e, g) -> names
 _ORDER = ("beta", "epsilon", "gamma")
 
@@ -587,7 +592,9 @@ def _profile_intervals(d, theta_hat, ll_hat, scale, se_t, threshold):
         hi = _profile_side(lp, theta_hat[j], ll_hat, threshold, _LO[j], _HI[j], +1, step0)
         lo_n, hi_n = _to_natural(j, lo, d.r_min_over_dr), _to_natural(j, hi, d.r_min_over_dr)
         ci[name] = None if (lo_n is None and hi_n is None) else (lo_n, hi_n)
-        ident[name] = lo_n is not None and hi_n is not None
+        # pinned down = both sides closed and within MAX_LOG_SPAN (a factor of 100) of each other
+        # on the fitted (log) scale: a "closed" interval over seven decades determines nothing
+        ident[name] = lo_n is not None and hi_n is not None and (hi - lo) <= MAX_LOG_SPAN
     return ci, ident
 
 
