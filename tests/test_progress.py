@@ -4,6 +4,8 @@ from __future__ import annotations
 import io
 import pickle
 
+import pytest
+
 from comparison.pipeline import cli
 from comparison.pipeline.progress import Progress, silent
 
@@ -102,3 +104,11 @@ def test_numbers_do_not_depend_on_progress_reporting(tmp_path):
             assert summary == results[0][0]
             for name, df in tables.items():
                 assert df.equals(results[0][1][name]), (scene, name)
+
+
+@pytest.mark.parametrize("seconds, text", [(5, "5 s"), (59.6, "1 min 00 s"), (119.6, "2 min 00 s"),
+                                           (125, "2 min 05 s"), (3599.7, "1 h 00 min"), (7260, "2 h 01 min")])
+def test_durations_never_read_60(seconds, text):
+    from comparison.pipeline.progress import _duration
+
+    assert _duration(seconds) == text
