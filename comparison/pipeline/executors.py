@@ -18,7 +18,7 @@ import signal
 import uuid
 from typing import Callable, Sequence
 
-__all__ = ["run_on_processes", "run_on_dask", "check_scheduler", "DASK_MISSING", "SCHEDULER_SCHEMES"]
+__all__ = ["run_on_processes", "run_on_executor", "run_on_dask", "check_scheduler", "DASK_MISSING", "SCHEDULER_SCHEMES"]
 
 OnResult = Callable[[int, dict, int], None]
 RunTask = Callable[[dict, str], dict]
@@ -50,20 +50,30 @@ def run_on_processes(tasks: Sequence[dict], out_dir: str, *, workers: int, run_t
                      on_result: OnResult) -> None:
     """Run the tasks on a local process pool; on KeyboardInterrupt stop the workers at once."""
     pool = cf.ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
-    futures = {pool.submit(run_task, t, out_dir): n for n, t in enumerate(tasks)}
     try:
-        for count, fut in enumerate(cf.as_completed(futures), 1):
-            on_result(futures[fut], fut.result(), count)
+        run_on_executor(pool, tasks, out_dir, run_task=run_task, on_result=on_result)
     except BaseException:
-        # Interrupted (or a run failed): nothing more starts, and the running workers are stopped
-        # now rather than after their run. A killed run leaves no run.json (store: run.json last).
-        for fut in futures:
-            fut.cancel()
+        # Interrupted (or a run failed): the running workers are stopped now rather than after
+        # their run. A killed run leaves no run.json (store: run.json last).
         for proc in list(getattr(pool, "_processes", {}).values()):  # no public API for this
             proc.terminate()
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown()
+
+
+def run_on_executor(executor: cf.Executor, tasks: Sequence[dict], out_dir: str, *, run_task: RunTask,
+                    on_result: OnResult) -> None:
+    """Run the tasks on any ``concurrent.futures.Executor``; on an error or KeyboardInterrupt
+    nothing more starts (pending tasks are cancelled) and the exception propagates."""
+    futures = {executor.submit(run_task, t, out_dir): n for n, t in enumerate(tasks)}
+    try:
+        for count, fut in enumerate(cf.as_completed(futures), 1):
+            on_result(futures[fut], fut.result(), count)
+    except BaseException:
+        for fut in futures:
+            fut.cancel()
+        raise
 
 
 def run_on_dask(tasks: Sequence[dict], out_dir: str, *, scheduler: str, workers: int, run_task: RunTask,

@@ -163,14 +163,7 @@ def run_sweep(tasks: Iterable[dict], out_dir: str | Path, *, workers: int = 1,
         executors.run_on_dask(tasks, out_str, scheduler=scheduler, workers=workers, run_task=_run_task,
                               on_result=done)
     elif executor is not None:
-        futures = {executor.submit(_run_task, t, out_str): n for n, t in enumerate(tasks)}
-        try:
-            for count, fut in enumerate(cf.as_completed(futures), 1):
-                done(futures[fut], fut.result(), count)
-        except BaseException:
-            for fut in futures:
-                fut.cancel()
-            raise
+        executors.run_on_executor(executor, tasks, out_str, run_task=_run_task, on_result=done)
     elif workers > 1:
         executors.run_on_processes(tasks, out_str, workers=workers, run_task=_run_task, on_result=done)
     else:
