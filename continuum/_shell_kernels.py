@@ -143,6 +143,21 @@ def _binomial_n(n_sending: float, stochastic: bool) -> int:
 # Carried state of a chunked run (float64[8], read at the start of a chunk, written at its end):
 # the total particle number and the (value, Kahan compensator) pairs of the diagnostics.
 S_TOTAL, S_MAX_BAL, S_CUM_BAL, S_C_BAL, S_IN, S_C_IN, S_OUT, S_C_OUT = range(8)
+
+
+@njit(inline="always")
+def _save_state(state, total, max_bal, cum_bal, c_bal, tot_in, c_in, tot_out, c_out):
+    """Write the carried totals (and their Kahan compensators) back for the next chunk."""
+    state[S_TOTAL] = total
+    state[S_MAX_BAL] = max_bal
+    state[S_CUM_BAL] = cum_bal
+    state[S_C_BAL] = c_bal
+    state[S_IN] = tot_in
+    state[S_C_IN] = c_in
+    state[S_OUT] = tot_out
+    state[S_C_OUT] = c_out
+
+
 STATE_SIZE = 8
 
 
@@ -249,14 +264,7 @@ def _paper_body(count, area, radius, limit_term, beta, exit_frac, q_in, has_infl
         tot_out, c_out = _kahan(tot_out, c_out, out)
         if t >= burn_in:
             _record(t - burn_in, out, jin, count, outflow, inflow, occupancy, record_occupancy)
-    state[S_TOTAL] = total
-    state[S_MAX_BAL] = max_bal
-    state[S_CUM_BAL] = cum_bal
-    state[S_C_BAL] = c_bal
-    state[S_IN] = tot_in
-    state[S_C_IN] = c_in
-    state[S_OUT] = tot_out
-    state[S_C_OUT] = c_out
+    _save_state(state, total, max_bal, cum_bal, c_bal, tot_in, c_in, tot_out, c_out)
     return n_tr
 
 
@@ -381,14 +389,7 @@ def _particles_body(count, capacity, radius, limit_term, beta, exit_frac, q_in, 
         tot_out, c_out = _kahan(tot_out, c_out, out)
         if t >= burn_in:
             _record(t - burn_in, out, jin, count, outflow, inflow, occupancy, record_occupancy)
-    state[S_TOTAL] = total
-    state[S_MAX_BAL] = max_bal
-    state[S_CUM_BAL] = cum_bal
-    state[S_C_BAL] = c_bal
-    state[S_IN] = tot_in
-    state[S_C_IN] = c_in
-    state[S_OUT] = tot_out
-    state[S_C_OUT] = c_out
+    _save_state(state, total, max_bal, cum_bal, c_bal, tot_in, c_in, tot_out, c_out)
     return n_tr
 
 
