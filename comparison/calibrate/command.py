@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-__all__ = ["add_subparser", "run_command", "calibrate_scene", "write_outputs"]
+__all__ = ["add_subparser", "run_command", "calibrate_scene", "calibrate_crowd_replicates", "write_outputs"]
 
 MODELS = ("hopper", "social_force")
 
@@ -131,19 +131,17 @@ def calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, sch
     else:
         from comparison.calibrate.pipeline import calibrate_positions
 
-        # pool replicates as one record of independent rooms: particle ids made unique per run
-        pos, ev = [], []
-        for i, (cfg, record, tables) in enumerate(recs):
-            off = i * 1_000_000
-            pos.append(tables["trajectories"].assign(particle=tables["trajectories"]["particle"] + off, t=lambda d, i=i: d["t"]))
-            ev.append(tables["events"].assign(particle=tables["events"]["particle"] + off))
         cfg = recs[0][0]
         center, inward, r0 = _crowd_door(cfg)
-        if len(recs) > 1:
-            raise SceneError("calibrate: the crowd pipeline drains one room; use --replicates 1 "
-                             "(several rooms would need one shell-model comparison each)")
-        cal = calibrate_positions(f"scene:{cfg.get('name') or model}", pos[0], ev[0], center=center, inward=inward,
-                                  r0=r0, seed=seed, members=members, n_bootstrap=n_bootstrap, progress=progress)
+        source = f"scene:{cfg.get('name') or model}"
+        if len(recs) == 1:
+            tables = recs[0][2]
+            cal = calibrate_positions(source, tables["trajectories"], tables["events"], center=center, inward=inward,
+                                      r0=r0, seed=seed, members=members, n_bootstrap=n_bootstrap, progress=progress)
+        else:
+            cal = calibrate_crowd_replicates(source, [(t["trajectories"], t["events"]) for _, _, t in recs],
+                                             center=center, inward=inward, r0=r0, seed=seed, members=members,
+                                             n_bootstrap=n_bootstrap, progress=progress)
     cal.extra["sweep"] = {"runs": int(len(df)), "cached": int(df["cached"].sum()), "dir": str(sweep_dir)}
     return cal
 
@@ -160,8 +158,112 @@ def _crowd_door(cfg: dict):
             ox, oy = -(y2 - y1), x2 - x1
         n = math.hypot(ox, oy)
         return center, (ox / n, oy / n), 0.5 * math.hypot(x2 - x1, y2 - y1)
-    # the default room: door in the middle of the wall x = room_width, passage towards +x
-    return (float(c["room_width"]), 0.5 * float(c["room_depth"])), (1.0, 0.0), 0.5 * float(c["door_width"])
+    # the default room (discrete.geometry.default_room): door in the middle of the wall x = room_depth
+    # (y from 0 to room_width), passage towards +x
+    return (float(c["room_depth"]), 0.5 * float(c["room_width"])), (1.0, 0.0), 0.5 * float(c["door_width"])
+
+
+def _median_units(units: list):
+    """One set of units for several rooms of one scene: the medians of the per-room measurements
+    (dt = dr / v0 of the medians), the counts behind them summed."""
+    from comparison.calibrate.measure import Units
+
+    dr = float(np.median([u.dr for u in units]))
+    v = float(np.median([u.v_free for u in units]))
+    method = dict(units[0].method)
+    method["replicates"] = f"median over {len(units)} independent rooms of dr, v_free, rho_max; dt = dr / v_free"
+    return Units(dr=dr, v_free=v, dt=dr / v, rho_max=float(np.median([u.rho_max for u in units])),
+                 n_pairs=int(sum(u.n_pairs for u in units)), n_speeds=int(sum(u.n_speeds for u in units)),
+                 n_shell_rows=int(sum(u.n_shell_rows for u in units)), method=method)
+
+
+def calibrate_crowd_replicates(source: str, records: list, *, center, inward, r0: float, seed: int, members: int,
+                               n_bootstrap: int, observation: str = "gap", progress=None, r_near: float = 2.0,
+                               exit_window: float = 1.0):
+    """Calibrate from several independent rooms of one crowd scene (``records`` = [(positions,
+    events)], one per replicate seed): units measured per room and their medians used for all
+    (:func:`_median_units`); each room's transitions extracted with them (the room's own shells,
+    out to its crowd's extent, as in :func:`comparison.calibrate.pipeline.calibrate_positions`) and
+    pooled with a ``run`` column, so one fit sees every room and its cluster bootstrap resamples
+    whole rooms (the issue: consecutive intervals share particles, rooms are independent); the
+    shell model with the pooled fit drains each room's initial occupancies (``members`` runs per
+    room) and :func:`comparison.calibrate.crossval.compare_outflows` compares all rooms' outflow
+    series with all model runs. The +-20 % unit refits are skipped (``sensitivity`` empty)."""
+    from comparison.calibrate.crossval import binned_p, compare_outflows, outflow_steps, shell_with_fit
+    from comparison.calibrate.fit import PARAMS, fit_p
+    from comparison.calibrate.measure import body_size, measure_units
+    from comparison.calibrate.pipeline import Calibration
+    from discrete.extraction import ShellGeometry, sample_times, shell_occupancies, shell_transitions
+
+    progress = progress or (lambda f, m: None)
+    if len(records) < 2:
+        raise ValueError("records: need at least 2 rooms (one room: calibrate_positions)")
+    rooms, units = [], []
+    for pos, ev in records:
+        dx, dy = pos["x"].to_numpy() - center[0], pos["y"].to_numpy() - center[1]
+        up = dx * inward[0] + dy * inward[1] <= 0
+        r_extent = float(np.quantile(np.hypot(dx, dy)[up], 0.99))
+        dr, _ = body_size(pos, center=center, inward=inward, r_near=r_near)
+        probe = ShellGeometry(center=center, inward=inward, r0=r0, dr=dr,
+                              n_shells=max(1, int(math.ceil((r_extent - r0) / dr))))
+        units.append(measure_units(pos, shell_occupancies(pos, probe), center=center, inward=inward, r_near=r_near,
+                                   exit_window=exit_window))
+        rooms.append((pos, ev, r_extent))
+    u = _median_units(units)
+    progress(0.1, f"{source}: units measured in {len(rooms)} rooms")
+    trs, starts = [], []
+    for i, (pos, ev, r_extent) in enumerate(rooms):
+        geo = ShellGeometry(center=center, inward=inward, r0=r0, dr=u.dr,
+                            n_shells=max(1, int(math.ceil((r_extent - r0) / u.dr))))
+        times = sample_times(pos["t"].to_numpy(), u.dt)
+        dt_eff = float(np.median(np.diff(times))) if times.size > 1 else u.dt
+        trs.append(shell_transitions(pos, geo, events=ev, dt_sample=u.dt).assign(run=i))
+        x0 = shell_occupancies(pos[pos["t"] == times[0]], geo).sort_values("shell")["n"].to_numpy(float)
+        starts.append((geo, float(times[0]), dt_eff, x0))
+    tr = pd.concat(trs, ignore_index=True)
+    fit = fit_p(tr, dr=u.dr, rho_max=u.rho_max, observation=observation, n_bootstrap=n_bootstrap, seed=seed)
+    progress(0.5, f"{source}: fitted on {len(rooms)} rooms ({len(tr)} rows)")
+    obs_all, model_all, quant, t_obs, t_mod = [], [], [], [], []
+    for i, ((pos, ev, _), (geo, t0, dt_eff, x0)) in enumerate(zip(rooms, starts)):
+        obs = outflow_steps(ev["t"].to_numpy(), dt=dt_eff, t_start=t0, t_end=float(ev["t"].max()) + dt_eff)
+        runs = shell_with_fit(fit, r0_over_dr=r0 / u.dr, n_shells=geo.n_shells, steps=int(4 * obs.size + 50),
+                              members=members, seed=int(np.random.SeedSequence(seed, spawn_key=(i,)).generate_state(1)[0]),
+                              initial_occupancy=x0)
+        t_evac = []
+        for run in runs:
+            done = np.flatnonzero(run.outflow > 0.5)
+            last = int(done[-1]) + 1 if done.size else 0
+            model_all.append(run.outflow[:last])
+            t_evac.append(last)
+        obs_all.append(obs)
+        quant.append(float(np.mean(np.asarray(t_evac) <= obs.size)))
+        t_obs.append(obs.size)
+        t_mod.extend(t_evac)
+    comp = compare_outflows(obs_all, model_all, seed=seed)
+    ok = all(0.025 <= q <= 0.975 for q in quant)
+    comp.table = pd.concat([comp.table, pd.DataFrame([{
+        "quantity": "evacuation time (steps)", "discrete": float(np.mean(t_obs)), "model": float(np.median(t_mod)),
+        "effect": float(np.mean(quant)), "effect_lo": float(min(quant)), "effect_hi": float(max(quant)),
+        "effect_kind": "mean over rooms of the model quantile of the room's observed time; lo/hi = min/max over rooms",
+        "verdict": "consistent" if ok else "differs", "p_value": math.nan,
+        "n_discrete": len(rooms), "n_model": len(model_all)}])], ignore_index=True)
+    progress(0.9, f"{source}: shell model compared")
+    caveats = [f"{len(rooms)} independent rooms pooled: one fit, bootstrap over whole rooms; units = medians of "
+               "the per-room measurements",
+               "the +-20 % unit sensitivity is not computed for --replicates > 1 (run one replicate for it)"]
+    caveats += list(fit.notes)
+    if not all(fit.identified.values()):
+        caveats.append("parameters not pinned down by these data: " + ", ".join(k for k in PARAMS if not fit.identified[k]))
+    shell = {"r0_over_dr": r0 / u.dr, "n_shells": [s[0].n_shells for s in starts], "f": 1.0,
+             "dt": [s[2] for s in starts], "q_in": 0.0, "members": members, "rooms": len(rooms),
+             "initial_particles": [int(s[3].sum()) for s in starts], "variant": "particles"}
+    return Calibration(source=source, units=u, fit=fit, binned=binned_p(tr, fit), comparison=comp,
+                       sensitivity=pd.DataFrame(), shell=shell, caveats=caveats,
+                       extra={"replicates": len(rooms), "transitions": int(len(tr)),
+                              "transitions_per_room": [int(len(x)) for x in trs],
+                              "passages": int(sum(len(r[1]) for r in rooms)),
+                              "evacuation_quantiles": quant},
+                       transitions=tr)
 
 
 def write_outputs(cal, out: Path) -> list[str]:

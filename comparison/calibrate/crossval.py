@@ -34,7 +34,8 @@ from scipy import stats
 from comparison.calibrate.fit import PFit, _gap_factor, p_model
 
 __all__ = ["predicted_P", "binned_p", "density_profiles", "outflow_steps", "flowing_runs", "compare_outflows", "verdict_ratio",
-           "verdict_difference", "shell_with_fit", "RATIO_MARGIN", "DIFF_MARGIN", "Comparison"]
+           "verdict_difference", "shell_with_fit", "quasi_stationary_window",
+           "quasi_stationary_profiles", "RATIO_MARGIN", "DIFF_MARGIN", "Comparison"]
 
 RATIO_MARGIN = (0.8, 1.25)
 DIFF_MARGIN = 0.1
@@ -267,3 +268,94 @@ def density_profiles(shells: pd.DataFrame, run, *, rho_max: float, dr: float, q_
                          "shell_model": model.loc[shells_both].to_numpy(),
                          "rho_minus": rho_stationary(r, q_per_step, "free", f=f),
                          "rho_plus": rho_stationary(r, q_per_step, "jammed", f=f)})
+
+
+def quasi_stationary_window(exit_times: np.ndarray, *, lo: float = 0.2, hi: float = 0.8) -> tuple[float, float, float]:
+    """The quasi-stationary part of a draining record: from the exit of the ``lo`` quantile of the
+    people to that of the ``hi`` quantile (the first exits leave before the queue behind them has
+    formed, the last ones drain a dissolving queue). Returns (t_a, t_b, Q) with Q the exits per
+    unit time in between (the flow the stationary branches rho_+-(r, Q) are taken at)."""
+    t = np.sort(np.asarray(exit_times, float))
+    if t.size < 5:
+        raise ValueError(f"exit_times: {t.size} exits; need at least 5 for a quasi-stationary window")
+    ia, ib = int(math.floor(lo * (t.size - 1))), int(math.ceil(hi * (t.size - 1)))
+    ta, tb = float(t[ia]), float(t[ib])
+    if not tb > ta:
+        raise ValueError("exit_times: the quasi-stationary window is empty (all exits at one time)")
+    return ta, tb, float((ib - ia) / (tb - ta))
+
+
+def quasi_stationary_profiles(shells: pd.DataFrame, exit_times: np.ndarray, runs, *, dr: float, dt: float,
+                              rho_max: float, v0: float, t_shift: float = 0.0, f: float = 1.0,
+                              lo: float = 0.2, hi: float = 0.8) -> tuple[pd.DataFrame, dict]:
+    """Time-averaged density profiles of a draining record over its quasi-stationary window
+    (:func:`quasi_stationary_window`), next to the shell model's runs with the fitted p over
+    theirs and the continuum's rho_-(r, Q), rho_+(r, Q) (eq. ``dens``) in the measured units.
+
+    ``shells`` (t, shell, r, n, area) and ``exit_times`` of the discrete record, in data units
+    (r and dr in m, t in s, rho_max in 1/m^2, v0 the free speed); ``runs`` shell-model runs with
+    ``record_occupancy=True`` (shell units, one step = ``dt``), started at data time ``t_shift``.
+    Each record gets its own window and Q (discrete: exits per second; model: outflow per step / dt).
+    The continuum's branches are evaluated at the discrete Q with v0 and rho_max as measured,
+    r = the shell's mid radius. Columns ``shell, r_over_dr, discrete, shell_model, rho_minus,
+    rho_plus`` (densities / rho_max; the shell model's as occupancy / capacity-area, rho_max = 1
+    per dr^2 in its units) plus ``rho_minus_model``, ``rho_plus_model`` at the model's Q. The dict:
+    windows, flows, mean |differences| (``mad_*``, NaN shells below r_crit left out), the number
+    of shells closer to rho_+ than to rho_- (``jam_shells_*``) and the outermost of them."""
+    from continuum.analytic import rho_stationary
+
+    ta, tb, Q = quasi_stationary_window(exit_times, lo=lo, hi=hi)
+    s = shells[(shells["shell"] >= 1) & (shells["t"] >= ta) & (shells["t"] <= tb)]
+    g = s.groupby("shell").agg(n=("n", "sum"), area=("area", "sum"), r=("r", "first"))
+    disc = (g["n"] / g["area"]) / rho_max
+    occ_sum, cnt, q_model = None, 0, []
+    for run in runs:
+        out = np.asarray(run.outflow, float)
+        cum = np.cumsum(out)
+        if cum[-1] <= 0:
+            continue
+        a = int(np.searchsorted(cum, lo * cum[-1]))
+        b = int(np.searchsorted(cum, hi * cum[-1])) + 1
+        if b <= a + 1:
+            continue
+        block = run.occupancy[a:b]
+        occ_sum = block.sum(axis=0) if occ_sum is None else occ_sum + block.sum(axis=0)
+        cnt += block.shape[0]
+        q_model.append(out[a:b].mean())
+    if occ_sum is None:
+        raise ValueError("runs: no shell-model run drained anything; no quasi-stationary window")
+    area = runs[0].geometry["area"].to_numpy()
+    model = pd.Series((occ_sum / cnt) / area, index=runs[0].geometry["shell"].to_numpy())
+    both = [k for k in disc.index if k in model.index]
+    r_mid = g.loc[both, "r"].to_numpy() + 0.5 * dr
+    Qm = float(np.mean(q_model)) / dt
+    prof = pd.DataFrame({
+        "shell": both, "r_over_dr": r_mid / dr, "discrete": disc.loc[both].to_numpy(),
+        "shell_model": model.loc[both].to_numpy(),
+        "rho_minus": rho_stationary(r_mid, Q, "free", v0=v0, rho_max=rho_max, f=f) / rho_max,
+        "rho_plus": rho_stationary(r_mid, Q, "jammed", v0=v0, rho_max=rho_max, f=f) / rho_max,
+        "rho_minus_model": rho_stationary(r_mid, Qm, "free", v0=v0, rho_max=rho_max, f=f) / rho_max,
+        "rho_plus_model": rho_stationary(r_mid, Qm, "jammed", v0=v0, rho_max=rho_max, f=f) / rho_max,
+    })
+
+    def mad(a, b):
+        d = np.abs(prof[a].to_numpy() - prof[b].to_numpy())
+        d = d[np.isfinite(d)]
+        return float(d.mean()) if d.size else math.nan
+
+    info = {"window_discrete": [ta, tb], "Q_discrete": Q, "Q_model": Qm, "model_steps_averaged": int(cnt),
+            "mad_discrete_rho_plus": mad("discrete", "rho_plus"), "mad_discrete_rho_minus": mad("discrete", "rho_minus"),
+            "mad_model_rho_plus": mad("shell_model", "rho_plus_model"),
+            "mad_model_rho_minus": mad("shell_model", "rho_minus_model"),
+            "mad_discrete_model": mad("discrete", "shell_model"), "shells": int(len(prof))}
+    for who, col, sfx in (("discrete", "discrete", ""), ("model", "shell_model", "_model")):
+        x = prof[col].to_numpy()
+        dp, dm = np.abs(x - prof["rho_plus" + sfx].to_numpy()), np.abs(x - prof["rho_minus" + sfx].to_numpy())
+        ok = np.isfinite(dp) & np.isfinite(dm)
+        jam = ok & (dp < dm)
+        # the shells closer to the jammed branch than to the free one, and how far out they reach
+        info[f"jam_shells_{who}"] = int(jam.sum())
+        info[f"jam_extent_r_over_dr_{who}"] = float(prof["r_over_dr"].to_numpy()[jam].max()) if jam.any() else math.nan
+        info[f"mad_{who}_nearer_branch"] = float(np.minimum(dp, dm)[ok].mean()) if ok.any() else math.nan
+        info[f"mad_{who}_rho_plus_in_jam"] = float(dp[jam].mean()) if jam.any() else math.nan
+    return prof, info

@@ -175,6 +175,15 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
         + "\nSensitivity of the fit to the units (+-20 %):\n\n" + markdown_table(cal_e.sensitivity)
         + "\nCaveats: " + "; ".join(cal_e.caveats) + ".\n\n"
         "![p check](calibration_experiment_p.png) ![avalanches](calibration_experiment_avalanches.png)\n")
+    from comparison.calibrate.pipeline import experiment_record
+    from comparison.studies._calibration_crowd import draining_profiles, profile_md, write_profile
+
+    pos_e, ev_e, c_e, in_e, r0_e = experiment_record(name)
+    prof_e, info_e = draining_profiles(cal_e, pos_e, ev_e, center=c_e, inward=in_e, r0=r0_e,
+                                       members=cfg["shell_members"] * 2, seed=s_exp)
+    write_profile(out, "experiment", prof_e, info_e, f"{name}: time-averaged density (1/m^2 / rho_max)", files)
+    summary["experiment"]["profile"] = info_e
+    md.append(profile_md("experiment", prof_e, info_e, f"Real experiment ({name})"))
 
     # 3. hopper -------------------------------------------------------------------------------
     progress(0.35, "calibration: hopper")
