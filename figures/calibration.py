@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-__all__ = ["draw_p_check", "draw_crossval", "draw_accuracy_cost", "draw_profiles"]
+__all__ = ["draw_p_check", "draw_crossval", "draw_accuracy_cost", "draw_profiles", "draw_regimes"]
 
 
 def draw_p_check(binned: pd.DataFrame, path: str | Path, *, title: str) -> None:
@@ -89,6 +89,45 @@ def draw_profiles(df: pd.DataFrame, path: str | Path, *, title: str) -> None:
     ax.set_ylim(0, 1.25)
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def draw_regimes(df: pd.DataFrame, path: str | Path, *, thresholds: dict, title: str) -> None:
+    """Stopped fraction against D/dr (Fig. 2c): the hopper on the shell clock (steps without exit) and
+    its clog time fraction, the shell model with each fitted p, and each fit's threshold 2/gamma
+    with its 95 % band. ``df``: :data:`comparison.studies._calibration_hopper.REGIME_COLUMNS`;
+    ``thresholds``: label -> (D/dr, lo, hi) (hi None = open)."""
+    fig, ax = plt.subplots(figsize=(5.6, 4.0))
+    hop = df.drop_duplicates("D_over_dr").sort_values("D_over_dr")
+    ax.plot(hop["D_over_dr"], hop["hopper_stopped_fraction"], "ko", ms=6, label="hopper: steps without exit")
+    ax.plot(hop["D_over_dr"], hop["hopper_clog_stopped_fraction"], "ks", mfc="none", ms=6,
+            label="hopper: time in clogs (t_clog, kicks)")
+    for i, (name, g) in enumerate(df.groupby("fit", sort=False)):
+        g = g.sort_values("D_over_dr")
+        c = f"C{i}"
+        yerr = np.clip([g["shell_stopped_fraction"] - (g["hopper_stopped_fraction"] + g["stopped_lo"]),
+                        (g["hopper_stopped_fraction"] + g["stopped_hi"]) - g["shell_stopped_fraction"]], 0.0, None)
+        ax.errorbar(g["D_over_dr"], g["shell_stopped_fraction"], yerr=yerr, fmt="-^", color=c, ms=5, capsize=2,
+                    label=f"shell model, {name} fit")
+    xmax = float(df["D_over_dr"].max()) * 1.05
+    for i, (label, (d, lo, hi)) in enumerate(thresholds.items()):
+        c = f"C{i}"
+        hi_ = xmax if hi is None or not np.isfinite(hi) else min(hi, xmax)
+        lo_ = max(lo or 0.0, 0.0)
+        if hi_ > lo_:
+            ax.axvspan(lo_, hi_, color=c, alpha=0.12)
+        if np.isfinite(d) and d <= xmax:
+            ax.axvline(d, color=c, ls="--", lw=1, label=f"{label} = {d:.3g}")
+        else:
+            ax.plot([], [], color=c, ls="--", lw=1, label=f"{label} = {d:.3g} (off scale)")
+    ax.set_xlim(0, xmax)
+    ax.set_ylim(-0.02, 1.05)
+    ax.set_xlabel(r"orifice width $D/\Delta r$ ($\Delta r$ = 1 disk diameter)")
+    ax.set_ylabel(r"stopped fraction (steps of $\Delta t$ without outflow)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)

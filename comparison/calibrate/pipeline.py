@@ -18,7 +18,9 @@ from comparison.calibrate.fit import PARAMS, PFit, fit_p
 from comparison.calibrate.measure import Units, measure_units
 
 __all__ = ["Calibration", "experiment_record", "calibrate_experiment", "calibrate_positions", "calibrate_record",
-           "calibrate_hopper", "sensitivity_table",
+           "calibrate_hopper", "sensitivity_table", "hopper_units", "hopper_dt_measured", "hopper_record_run",
+           "hopper_runs", "hopper_sampling_interval", "hopper_records_at_measured_dt", "hopper_sensitivity",
+           "MEASURED_DT_CHECK_EVERY", "DT_MATCH_REL",
            "SCHEMA_VERSION"]
 
 SCHEMA_VERSION = 1
@@ -268,62 +270,192 @@ def calibrate_record(source: str, *, events: pd.DataFrame, shells: pd.DataFrame,
 # the hopper (no positions stored: units from its shells and flow rate)
 # ---------------------------------------------------------------------------------------------
 
+def hopper_dt_measured(shells: pd.DataFrame, *, flow_rate: float, orifice_width: float, dr: float) -> tuple[float, float]:
+    """Measured Delta t = dr / v0 of a hopper record and rho_0: v0 = W / (D rho_0) from eq. ``eleven``'s
+    exit flow Q = 2 r0 rho_0 v0, rho_0 the time-mean density of the exit half-disc (shell 0)."""
+    s0 = shells[shells["shell"] == 0]
+    rho0 = float(s0["n"].sum() / s0["area"].sum()) if len(s0) and s0["area"].sum() > 0 else 0.0
+    v0 = flow_rate / (orifice_width * rho0) if rho0 > 0 else math.nan
+    return (float(dr / v0) if v0 > 0 else math.nan), rho0
+
+
 def hopper_units(shells: pd.DataFrame, *, flow_rate: float, orifice_width: float, dr: float, dt_s: float) -> tuple[Units, dict]:
     """Units of a hopper record: dr = the shells' thickness (the disks' mean diameter, d = 1 by
     construction), rho_max = the pile's packing density (:func:`rho_max_static_pile`), the free
     exit speed from eq. ``eleven``'s outflow Q = 2 r0 rho_0 v0, v0 = W / (D rho_0) with rho_0 the
     time-mean density of the exit half-disc, and Delta t = the sampling interval ``dt_s`` of the
-    transitions (the shell model's step must be the interval the moves were counted over); the
-    measured dr / v0 is returned in the dict to compare with it."""
+    transitions (the shell model's step must be the interval the moves were counted over;
+    :func:`hopper_records_at_measured_dt` makes ``dt_s`` the measured dr / v0); the measured dr / v0
+    is returned in the dict to compare with it."""
     from comparison.calibrate.measure import rho_max_static_pile
 
     rho_max, shell_at = rho_max_static_pile(shells)
+    dt_meas, rho0 = hopper_dt_measured(shells, flow_rate=flow_rate, orifice_width=orifice_width, dr=dr)
+    v0 = dr / dt_meas if dt_meas > 0 else math.nan
     s0 = shells[shells["shell"] == 0]
-    rho0 = float(s0["n"].sum() / s0["area"].sum())
-    v0 = flow_rate / (orifice_width * rho0) if rho0 > 0 else math.nan
     u = Units(dr=float(dr), v_free=float(v0), dt=float(dt_s), rho_max=rho_max, n_pairs=0, n_speeds=int(len(s0)),
               n_shell_rows=int(len(shells)),
               method={"dr": "shell thickness = mean disk diameter (construction)",
                       "v_free": "W / (D rho_0), eq. eleven's exit flow", "rho_max": f"densest time-averaged shell ({shell_at})",
                       "dt": "sampling interval dt_s of the transitions"})
-    return u, {"dt_measured": float(dr / v0) if v0 > 0 else math.nan, "rho_0": rho0, "pile_shell": shell_at}
+    return u, {"dt_measured": dt_meas, "rho_0": rho0, "pile_shell": shell_at}
+
+
+def hopper_record_run(kwargs: dict) -> dict:
+    """One :func:`discrete.hopper.run` reduced to the record :func:`calibrate_hopper` takes (picklable,
+    a worker of :func:`hopper_runs`): ``params, events, shells, transitions, flow_rate, clogs,
+    diagnostics, wall_s``."""
+    import time
+
+    from discrete import hopper
+
+    t0 = time.perf_counter()
+    res = hopper.run(**kwargs)
+    return {"params": dict(res.params), "events": res.events, "shells": res.shells, "transitions": res.transitions,
+            "flow_rate": float(res.diagnostics["flow_rate"]), "clogs": res.clogs, "diagnostics": dict(res.diagnostics),
+            "wall_s": time.perf_counter() - t0}
+
+
+def hopper_runs(tasks: list[dict], *, workers: int | None = None, progress=None, label: str = "hopper runs") -> list[dict]:
+    """:func:`hopper_record_run` for every keyword dict in ``tasks`` (each with its own seed), on
+    ``workers`` processes, in task order (the arguments are checked before any run starts)."""
+    from comparison.studies._tasks import map_tasks
+    from discrete import hopper
+
+    for kw in tasks:
+        kw = dict(kw)
+        hopper.validate_params(kw.pop("orifice_width"), kw.pop("duration"), kw.pop("seed"), kw.pop("effects", None), kw)
+    # fork: the workers run only pymunk/numpy (as the hopper study)
+    return map_tasks(hopper_record_run, tasks, workers=workers, progress=progress, label=label, start_method="fork")
+
+
+def hopper_sampling_interval(dt_target: float, *, dt: float, check_every: int) -> float:
+    """The sampling interval the hopper can record closest to ``dt_target``: whole read-outs of
+    dt * check_every (``discrete.hopper`` rounds ``dt_s`` the same way), at least one."""
+    if not (math.isfinite(dt_target) and dt_target > 0):
+        raise ValueError(f"dt_target: {dt_target!r}; allowed: a finite number > 0 (the measured dr/v0)")
+    ro = dt * check_every
+    return max(1, int(round(dt_target / ro))) * ro
+
+
+#: read-out interval of the measured-Delta-t runs: 2 steps of 0.01, so +-20 % of Delta t ~ 0.4 is
+#: representable to +-0.01 (the default 5 steps would turn +-20 % into +-25 %)
+MEASURED_DT_CHECK_EVERY = 2
+
+
+#: dt_s counts as the measured dr/v0 within this relative difference (a 15-time-unit pilot measures
+#: W and rho_0 to a few per cent: 0.41 against 0.425 from the 50-unit run at D = 6)
+DT_MATCH_REL = 0.1
+
+
+def hopper_records_at_measured_dt(run_kwargs: dict, *, pilot_duration: float = 25.0, factors=(0.8, 1.2),
+                                  workers: int | None = None, progress=None) -> tuple[dict, dict, dict]:
+    """Hopper records whose transitions are sampled at the measured Delta t = dr / v0.
+
+    1. a pilot run (``run_kwargs`` with ``duration = pilot_duration``) gives W and rho_0, hence the
+       measured dr / v0 (:func:`hopper_dt_measured`);
+    2. the run proper with ``dt_s`` = that value (whole read-outs of ``dt * check_every``,
+       ``check_every`` = :data:`MEASURED_DT_CHECK_EVERY` unless given) and, with the same seed, runs
+       sampled at ``factor * dt_s`` for the sensitivity table. Sampling does not act on the
+       dynamics, so these are the same trajectory with the transitions re-extracted at another
+       interval (their exit times are identical, tested).
+
+    Returns (main record, {actual factor: record}, info with ``dt_pilot``, ``dt_s``, ``factors``).
+    """
+    kw = dict(run_kwargs)
+    kw.setdefault("check_every", MEASURED_DT_CHECK_EVERY)
+    dt, ce = float(kw.get("dt", 0.01)), int(kw["check_every"])
+    transient = float(kw.get("transient", 10.0))
+    if not pilot_duration > transient:
+        raise ValueError(f"pilot_duration: {pilot_duration!r}; allowed: > transient = {transient:g}")
+    pilot = hopper_record_run(dict(kw, duration=float(pilot_duration)))
+    p = pilot["params"]
+    dt_pilot, _ = hopper_dt_measured(pilot["shells"], flow_rate=pilot["flow_rate"],
+                                     orifice_width=float(p["orifice_width"]), dr=float(p["dr"]))
+    if not (math.isfinite(dt_pilot) and dt_pilot > 0):
+        raise ValueError(f"hopper pilot: no outflow (W = {pilot['flow_rate']:g}); cannot measure dr/v0")
+    dt_s = hopper_sampling_interval(dt_pilot, dt=dt, check_every=ce)
+    dts = [dt_s] + [hopper_sampling_interval(f * dt_s, dt=dt, check_every=ce) for f in factors]
+    recs = hopper_runs([dict(kw, dt_s=d) for d in dts], workers=workers, progress=progress, label="hopper dt runs")
+    main = recs[0]
+    others = {round(d / dt_s, 3): r for d, r in zip(dts[1:], recs[1:])}
+    info = {"dt_pilot": dt_pilot, "dt_s": float(main["params"]["dt_s"]), "factors": sorted(others),
+            "pilot_duration": float(pilot_duration), "check_every": ce, "pilot_wall_s": pilot["wall_s"]}
+    return main, others, info
+
+
+def hopper_sensitivity(transitions: pd.DataFrame, units: Units, *, dt_s: float, observation: str = "gap",
+                       dt_records: dict | None = None, base: PFit | None = None) -> pd.DataFrame:
+    """Fitted MLEs (no profiles) when dr or rho_max is scaled by 0.8 / 1.2 (refits of the same rows;
+    dr enters p only, the recorded shells keep their thickness) and, with ``dt_records`` {factor:
+    [records]} (the same runs sampled at another interval), dt rows fitted on those re-extracted
+    transitions. Columns ``change, beta, gamma, epsilon, log_likelihood, dt`` (the rows' sampling
+    interval; log-likelihoods of different dt are of different data)."""
+    def refit(tr, *, dr_fac=1.0, rho_fac=1.0):
+        return fit_p(tr, dr=units.dr * dr_fac, rho_max=units.rho_max * rho_fac, observation=observation, profile=False)
+
+    base = base or refit(transitions)
+    rows = [{"change": "measured", **{k: base.mle[k] for k in PARAMS}, "log_likelihood": base.log_likelihood,
+             "dt": dt_s}]
+    for key in ("dr", "dt", "rho_max"):
+        if key == "dt":
+            for fac, recs in sorted((dt_records or {}).items()):
+                recs = recs if isinstance(recs, list) else [recs]
+                f = refit(_pool(recs, "transitions"))
+                d2 = float(recs[0]["params"]["dt_s"])
+                rows.append({"change": f"dt x{d2 / dt_s:.3g}", **{k: f.mle[k] for k in PARAMS},
+                             "log_likelihood": f.log_likelihood, "dt": d2})
+            continue
+        for fac in (0.8, 1.2):
+            f = refit(transitions, **({"dr_fac": fac} if key == "dr" else {"rho_fac": fac}))
+            rows.append({"change": f"{key} x{fac:g}", **{k: f.mle[k] for k in PARAMS},
+                         "log_likelihood": f.log_likelihood, "dt": dt_s})
+    return pd.DataFrame(rows)
+
+
+def _pool(records: list[dict], key: str) -> pd.DataFrame:
+    return pd.concat([r[key].assign(run=i) for i, r in enumerate(records)], ignore_index=True)
 
 
 def calibrate_hopper(records: list[dict], *, seed: int = 0, members: int = 10, n_bootstrap: int = 100,
-                     observation: str = "gap", steps: int = 4000) -> Calibration:
+                     observation: str = "gap", steps: int = 4000, dt_records: dict | None = None) -> Calibration:
     """Calibrate from hopper runs: ``records`` = [{"params", "events", "shells", "transitions", "flow_rate"}]
     (one per replicate, same scene). The shell model gets r0/dr = D/(2 dr), the same f and number
-    of shells, and the inflow Q_in dt = W dt (re-injection keeps the silo at its outflow)."""
+    of shells, and the inflow Q_in dt = W dt (re-injection keeps the silo at its outflow); its step
+    is the records' sampling interval ``dt_s`` (:func:`hopper_records_at_measured_dt` makes it the
+    measured dr / v0).
+
+    ``dt_records`` {factor: [records]}: the same runs sampled every factor * dt_s (same seeds);
+    the sensitivity table's dt rows are fits of those re-extracted transitions. Without them the
+    dt rows are absent (another interval needs new runs)."""
     p = records[0]["params"]
     D, dr, dt_s = float(p["orifice_width"]), float(p["dr"]), float(p["dt_s"])
-    shells = pd.concat([r["shells"].assign(run=i) for i, r in enumerate(records)], ignore_index=True)
-    tr = pd.concat([r["transitions"].assign(run=i) for i, r in enumerate(records)], ignore_index=True)
-    ev = pd.concat([r["events"].assign(run=i) for i, r in enumerate(records)], ignore_index=True)
+    shells = _pool(records, "shells")
+    tr = _pool(records, "transitions")
+    ev = _pool(records, "events")
     W = float(np.mean([r["flow_rate"] for r in records]))
     units, info = hopper_units(shells, flow_rate=W, orifice_width=D, dr=dr, dt_s=dt_s)
-
-    def refit(dr=1.0, dt=1.0, rho_max=1.0):
-        if dt != 1.0:
-            # the stored transitions were counted over dt_s; another interval needs a new run
-            return None
-        return fit_p(tr, dr=units.dr * dr, rho_max=units.rho_max * rho_max,
-                     observation=observation, profile=False)
-
+    readout = float(p.get("dt", 0.01)) * int(p.get("check_every", 5))
+    dt_meas = info["dt_measured"]
+    matched = bool(math.isfinite(dt_meas) and abs(dt_meas - dt_s) <= max(readout, DT_MATCH_REL * dt_meas))
+    if matched:
+        dt_note = (f"shell step = sampling interval dt_s = {dt_s:g} = the measured dr/v0 = {dt_meas:.3g} of this "
+                   f"record within {DT_MATCH_REL:.0%} (the pilot's measurement error; read-out {readout:g}; v0 = "
+                   f"W/(D rho_0), rho_0 = {info['rho_0']:.3g})")
+    else:
+        dt_note = (f"shell step = sampling interval dt_s = {dt_s:g}, but the measured dr/v0 = {dt_meas:.3g} (v0 = "
+                   f"W/(D rho_0), rho_0 = {info['rho_0']:.3g}): record with sampling.dt_s = {dt_meas:.2g} "
+                   "(hopper_records_at_measured_dt) for a step equal to the measured one")
+    cav = [dt_note, "dr changes enter p only (the recorded shells keep their thickness)"]
+    if not dt_records:
+        cav.append("dt was not varied (needs the same runs sampled at another interval)")
     cal = calibrate_record(f"hopper:D={D:g}", events=ev, shells=shells, transitions=tr, units=units, r0=D / 2,
                            n_shells=int(p["n_shells"]), f=float(p["f"]), q_in_per_step=W * dt_s,
                            t_start=float(p["transient"]), t_end=float(p["duration"]), seed=seed, members=members,
-                           n_bootstrap=n_bootstrap, observation=observation, steps=steps, refit=None,
-                           caveats=[f"shell step = sampling interval dt_s = {dt_s:g}; measured dr/v0 = "
-                                    f"{info['dt_measured']:.3g} (v0 = W/(D rho_0), rho_0 = {info['rho_0']:.3g})",
-                                    "dr changes enter p only (the recorded shells keep their thickness); "
-                                    "dt cannot be varied without a new run"])
-    rows = [{"change": "measured", **{k: cal.fit.mle[k] for k in PARAMS}, "log_likelihood": cal.fit.log_likelihood}]
-    for key in ("dr", "rho_max"):
-        for fac in (0.8, 1.2):
-            f = refit(**{key: fac})
-            rows.append({"change": f"{key} x{fac:g}", **{k: f.mle[k] for k in PARAMS}, "log_likelihood": f.log_likelihood})
-    cal.sensitivity = pd.DataFrame(rows)
-    cal.transitions = tr
-    cal.extra.update(info, flow_rate=W, replicates=len(records))
-    return cal
+                           n_bootstrap=n_bootstrap, observation=observation, steps=steps, refit=None, caveats=cav)
 
+    cal.sensitivity = hopper_sensitivity(tr, units, dt_s=dt_s, observation=observation, dt_records=dt_records,
+                                         base=cal.fit)
+    cal.transitions = tr
+    cal.extra.update(info, flow_rate=W, replicates=len(records), dt_matches_measured=matched, readout=readout)
+    return cal

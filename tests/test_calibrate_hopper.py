@@ -1,0 +1,153 @@
+"""Hopper side of the calibration (issue 10): Delta t = measured dr/v0 with a real re-extraction for
+the sensitivity's dt rows, the regimes over D/dr next to the shell model, the threshold 2/gamma."""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from comparison.calibrate.pipeline import (calibrate_hopper, hopper_dt_measured, hopper_records_at_measured_dt,
+                                           hopper_sampling_interval)
+from comparison.studies._calibration_hopper import (REGIME_COLUMNS, clogging_threshold, hopper_outflow,
+                                                    hopper_regimes, jam_coverage, shell_regimes)
+
+PAPER = {"beta": 3.0, "gamma": 0.4, "epsilon": 0.01}
+
+
+def _fit(gamma, ci, *, identified=True, r_min=3.0):
+    return SimpleNamespace(mle={"beta": 3.0, "gamma": gamma, "epsilon": 0.01}, ci={"gamma": ci},
+                           identified={"gamma": identified}, r_min=r_min)
+
+
+def test_threshold_is_two_over_gamma_with_the_profile_interval():
+    t = clogging_threshold(_fit(0.4, (0.32, 0.5)), dr=1.0)
+    # D/dr = 2 r0/dr and r0/dr = 1/gamma (the paper: complete clogging for r0/dr < 1/gamma)
+    assert t["D_over_dr"] == pytest.approx(5.0)
+    assert t["r0_over_dr"] == pytest.approx(2.5)
+    assert (t["lo"], t["hi"]) == pytest.approx((4.0, 6.25))
+    assert t["identified"] and not t["at_bound"]
+    # gamma open above: the threshold's lower end is 0; open below: no upper end
+    assert clogging_threshold(_fit(50.0, (40.0, None), identified=False))["lo"] == 0.0
+    assert clogging_threshold(_fit(0.4, (None, 0.5), identified=False))["hi"] is None
+    # gamma on the family's bound dr/r_min: the threshold is the smallest r0 of the data, flagged
+    b = clogging_threshold(_fit(1.0 / 0.75, (1.0 / 0.75, 1.34), r_min=0.75))
+    assert b["at_bound"] and b["D_over_dr"] == pytest.approx(1.5)
+
+
+def test_shell_model_with_known_gamma_stops_below_one_over_gamma_only():
+    # paper parameters, Q_in = 4 per step: no outflow for r0/dr < 1/gamma = 2.5, flow above
+    reg, series = shell_regimes(PAPER, [1.5, 2.0, 4.0, 6.0], q_in=4.0, steps=400, members=2, seed=3)
+    sf = dict(zip(reg["r0_over_dr"], reg["stopped_fraction"]))
+    assert sf[1.5] == 1.0 and sf[2.0] == 1.0
+    assert sf[4.0] < 0.9 and sf[6.0] < 0.5
+    assert reg.loc[reg["r0_over_dr"] == 6.0, "mean_outflow"].iloc[0] > 1.0
+    assert len(series[2.0]) == 2 and series[2.0][0].size == 400
+
+
+def _fake_record(D, exit_times, *, transient=0.0, duration=10.0, clog_starts=()):
+    return {"params": {"orifice_width": D, "transient": transient, "duration": duration, "f": 1.0},
+            "events": pd.DataFrame({"run": 0, "particle": np.arange(len(exit_times)), "t": exit_times}),
+            "clogs": pd.DataFrame({"start": list(clog_starts), "duration": [1.0] * len(clog_starts)}),
+            "diagnostics": {"stopped_fraction": 0.25}}
+
+
+def test_hopper_regimes_measures_the_hopper_on_the_shell_clock():
+    # one exit per unit step except in [4, 7): 3 of 10 steps stopped; a clog before the transient is not counted
+    ex = np.array([0.5, 1.5, 2.5, 3.5, 7.5, 8.5, 9.5])
+    rec = _fake_record(5.0, ex, clog_starts=(-1.0, 3.6))
+    assert hopper_outflow(rec, dt=1.0).tolist() == [1, 1, 1, 1, 0, 0, 0, 1, 1, 1]
+    reg = hopper_regimes([rec], {"paper": (PAPER, "paper")}, dt=1.0, q_in=4.0, steps=300, members=2, seed=1)
+    assert list(reg.columns) == list(REGIME_COLUMNS)
+    row = reg.iloc[0]
+    assert row["hopper_stopped_fraction"] == pytest.approx(0.3)
+    assert row["hopper_mean_outflow"] == pytest.approx(0.7)
+    assert row["hopper_clogs"] == 1 and row["hopper_clog_stopped_fraction"] == 0.25
+    assert row["r0_over_dr"] == 2.5 and row["fit"] == "paper"
+    assert row["stopped_lo"] <= row["stopped_difference"] <= row["stopped_hi"]
+
+
+def test_jam_coverage_counts_dense_trials_near_the_exit():
+    tr = pd.DataFrame({"shell": [0, 1, 1, 2, 5], "r": [1.0, 1.0, 1.0, 2.0, 5.0], "n": [3, 4, 2, 6, 8],
+                       "moved": [3, 1, 2, 3, 8], "density": [1.0, 1.0, 0.5, 0.95, 1.0], "D_over_dr": 2.0})
+    c = jam_coverage(tr, rho_max=1.0, fill=0.9, r_max=2.0).iloc[0]
+    assert c["trials"] == 20 and c["dense_near_trials"] == 10          # shells 1 (n=4) and 2 (n=6)
+    assert c["dense_share"] == pytest.approx(18 / 20)
+    assert c["moved_fraction_dense_near"] == pytest.approx(4 / 10)
+
+
+def test_sampling_interval_rounds_to_whole_read_outs():
+    assert hopper_sampling_interval(0.413, dt=0.01, check_every=2) == pytest.approx(0.42)
+    assert hopper_sampling_interval(0.413, dt=0.01, check_every=5) == pytest.approx(0.40)
+    assert hopper_sampling_interval(0.001, dt=0.01, check_every=5) == pytest.approx(0.05)
+    with pytest.raises(ValueError, match="dt_target"):
+        hopper_sampling_interval(math.nan, dt=0.01, check_every=5)
+
+
+def test_dt_measured_is_dr_over_w_per_d_rho0():
+    sh = pd.DataFrame({"shell": [0, 0, 1], "n": [3, 5, 9], "area": [4.0, 4.0, 9.0]})
+    dt, rho0 = hopper_dt_measured(sh, flow_rate=2.0, orifice_width=4.0, dr=1.0)
+    assert rho0 == pytest.approx(1.0) and dt == pytest.approx(2.0)   # v0 = W/(D rho0) = 0.5
+
+
+@pytest.fixture(scope="module")
+def small_hopper():
+    kw = dict(orifice_width=4.0, duration=18.0, seed=7, n_particles=150, width=10.0, transient=4.0, n_shells=6)
+    return hopper_records_at_measured_dt(kw, pilot_duration=10.0, workers=1)
+
+
+def test_records_are_sampled_at_the_measured_dt_and_reextracted(small_hopper):
+    main, others, info = small_hopper
+    dt_s = info["dt_s"]
+    assert dt_s == pytest.approx(hopper_sampling_interval(info["dt_pilot"], dt=0.01, check_every=2))
+    assert main["transitions"]["dt"].median() == pytest.approx(dt_s, abs=1e-9)
+    assert sorted(others) == pytest.approx([0.8, 1.2], abs=0.03)   # +-20 % to whole read-outs of 0.02
+    for fac, rec in others.items():
+        # the same trajectory (identical exits), counted over another interval
+        np.testing.assert_array_equal(rec["events"]["t"].to_numpy(), main["events"]["t"].to_numpy())
+        assert rec["transitions"]["dt"].median() == pytest.approx(fac * dt_s, abs=1e-6)
+        assert abs(rec["transitions"]["dt"].median() - dt_s) > 0.05
+        assert len(rec["transitions"]) != len(main["transitions"])
+
+
+def test_calibrate_hopper_dt_rows_are_refits_of_reextracted_transitions(small_hopper):
+    main, others, info = small_hopper
+    cal = calibrate_hopper([main], seed=0, members=1, n_bootstrap=0, steps=200, observation="direct",
+                           dt_records={f: [r] for f, r in others.items()})
+    sens = cal.sensitivity.set_index("change")
+    dt_rows = sens[sens.index.str.startswith("dt x")]
+    assert len(dt_rows) == 2
+    assert sorted(dt_rows["dt"]) == pytest.approx(sorted(r["params"]["dt_s"] for r in others.values()))
+    # different data, so different likelihoods (a relabel would repeat the measured row)
+    assert not np.isclose(dt_rows["log_likelihood"], sens.loc["measured", "log_likelihood"]).any()
+    assert cal.units.dt == pytest.approx(info["dt_s"]) and cal.shell["dt"] == pytest.approx(info["dt_s"])
+    bare = calibrate_hopper([main], seed=0, members=1, n_bootstrap=0, steps=200, observation="direct")
+    assert not bare.sensitivity["change"].str.startswith("dt").any()
+    assert any("dt was not varied" in c for c in bare.caveats)
+
+
+def test_draw_regimes_writes_a_png(tmp_path):
+    from figures.calibration import draw_regimes
+
+    rec = _fake_record(3.0, np.arange(0.5, 10.0, 1.0))
+    reg = hopper_regimes([rec], {"paper": (PAPER, "paper")}, dt=1.0, q_in=4.0, steps=100, members=1, seed=0)
+    draw_regimes(reg, tmp_path / "r.png", thresholds={"2/gamma": (5.0, 4.0, None)}, title="t")
+    assert (tmp_path / "r.png").stat().st_size > 1000
+
+
+def test_threshold_from_pooled_shell_model_transitions_covers_the_truth():
+    """Pooled over r0 = 3 and 4 dr (jammed start), the shell model's own draws with gamma = 0.4 give a
+    threshold interval for D/dr that contains 2/gamma = 5."""
+    from comparison.calibrate import fit_p
+    from continuum import shell_model as sm
+
+    parts = []
+    for i, r0 in enumerate((3.0, 4.0)):
+        res = sm.run(r0_over_dr=r0, steps=3000, seed=np.random.SeedSequence(11, spawn_key=(i,)), n_shells=12,
+                     initial="jammed", burn_in=100, record_transitions=True, **PAPER)
+        parts.append(res.transitions_frame().assign(run=i))
+    f = fit_p(pd.concat(parts, ignore_index=True), dr=1.0, rho_max=1.0)
+    t = clogging_threshold(f)
+    assert t["lo"] <= 5.0 and (t["hi"] is None or 5.0 <= t["hi"])
