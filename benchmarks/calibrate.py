@@ -1,25 +1,42 @@
-"""Benchmark of fit_p: 1e5 and 1e6 transition rows, with and without profile intervals, and where
-the time goes (preparation = validation + sufficient statistics, multi-start optimisation,
-profiles, bootstrap). Prints seconds and ratios against the baseline measured in the same process:
-one evaluation of the binomial log-likelihood over the raw rows with numpy/scipy (the cost a fit
-without sufficient statistics would pay per evaluation).
+"""Benchmark of the calibration (issue 10).
 
-    python benchmarks/calibrate.py [--rows 100000 1000000] [--bootstrap 0]
+1. ``fit_p``: 1e5 and 1e6 transition rows, with and without profile intervals, and where the time
+   goes (preparation = validation + sufficient statistics, multi-start optimisation, profiles,
+   bootstrap). Prints seconds and ratios against the baseline measured in the same process: one
+   evaluation of the binomial log-likelihood over the raw rows with numpy/scipy (the cost a fit
+   without sufficient statistics would pay per evaluation).
+2. The whole ``egress calibrate scenes/hopper.toml --out DIR`` (the scene's default lengths, one
+   replicate, this process), with where the time goes: the discrete run (pymunk stepping), the
+   extraction (the streaming ShellRecorder inside the run), storing/reading the run, the fits
+   (fit_p with profiles and bootstrap, the sensitivity refits), the shell model with the fit, the
+   comparison (binned p, outflow comparison), writing (JSON, CSV, figures, report). Each part is
+   timed by wrapping the function that does it; the fractions are of the command's total.
+
+    python benchmarks/calibrate.py [--rows 100000 1000000] [--bootstrap 0] [--parts fit command]
 
 Target (issue 10): fit_p with profile intervals on 1e6 rows <= 20 s on one core.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 import time
+from pathlib import Path
 
-import numpy as np
+# Run as a script, this directory comes first on sys.path and benchmarks/continuum.py would shadow
+# the continuum package (the shell model of the command part).
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+sys.path.insert(0, str(_HERE.parent))
 
-from scipy import stats
+import numpy as np  # noqa: E402
 
-from comparison.calibrate import fit_p, p_model
-from comparison.calibrate.fit import _default_starts, _fit_theta, _profile_intervals, prepare
-from comparison.calibrate.synthetic import binomial_transitions
+from scipy import stats  # noqa: E402
+
+from comparison.calibrate import fit_p, p_model  # noqa: E402
+from comparison.calibrate.fit import _default_starts, _fit_theta, _profile_intervals, prepare  # noqa: E402
+from comparison.calibrate.synthetic import binomial_transitions  # noqa: E402
 
 
 def _t(fn):
@@ -28,11 +45,101 @@ def _t(fn):
     return time.perf_counter() - t0, out
 
 
+class _Timers:
+    """Accumulated wall time per part, filled by wrappers installed on module attributes."""
+
+    def __init__(self):
+        self.t: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        self._undo = []
+
+    def wrap(self, owner, name: str, part: str) -> None:
+        fn = getattr(owner, name)
+
+        def timed(*a, **k):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                self.t[part] = self.t.get(part, 0.0) + time.perf_counter() - t0
+                self.calls[part] = self.calls.get(part, 0) + 1
+
+        setattr(owner, name, timed)
+        self._undo.append((owner, name, fn))
+
+    def restore(self) -> None:
+        for owner, name, fn in reversed(self._undo):
+            setattr(owner, name, fn)
+        self._undo.clear()
+
+
+def bench_command(scene: str = "scenes/hopper.toml") -> None:
+    """The whole ``egress calibrate SCENE --out DIR`` in this process, with where the time goes."""
+    import contextlib
+    import io
+    import tempfile
+
+    import comparison.calibrate.command as command
+    import comparison.calibrate.pipeline as pipeline
+    import comparison.pipeline.store as store
+    import comparison.pipeline.sweep as sweep
+    import discrete.extraction as extraction
+    import discrete.hopper as hopper
+    from comparison.pipeline.cli import main as cli_main
+
+    tm = _Timers()
+    tm.wrap(sweep, "_run_task", "run + store")
+    tm.wrap(hopper, "run", "discrete run (incl. extraction)")
+    for meth in ("add", "shells", "transitions"):
+        tm.wrap(extraction.ShellRecorder, meth, "extraction")
+    tm.wrap(store, "read_run", "read run")
+    tm.wrap(pipeline, "fit_p", "fit")
+    tm.wrap(pipeline, "shell_with_fit", "shell model")
+    tm.wrap(pipeline, "compare_outflows", "comparison")
+    tm.wrap(pipeline, "binned_p", "comparison")
+    tm.wrap(command, "write_outputs", "writing")
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "cal"
+        t0 = time.perf_counter()
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # the command's JSON summary
+                rc = cli_main(["calibrate", scene, "--out", str(out), "--quiet"])
+        finally:
+            tm.restore()
+        total = time.perf_counter() - t0
+        cal = json.loads((out / "calibration.json").read_text()) if rc == 0 else {}
+    t = tm.t
+    ext = t.get("extraction", 0.0)
+    parts = [
+        ("discrete run (pymunk stepping, exits, feeding)", t.get("discrete run (incl. extraction)", 0.0) - ext),
+        ("extraction (ShellRecorder: shells, transitions)", ext),
+        ("storing + reading the run", t.get("run + store", 0.0) - t.get("discrete run (incl. extraction)", 0.0)
+         + t.get("read run", 0.0)),
+        (f"fit (fit_p x{tm.calls.get('fit', 0)}: profiles, bootstrap, sensitivity refits)", t.get("fit", 0.0)),
+        (f"shell model with the fit (x{tm.calls.get('shell model', 0)})", t.get("shell model", 0.0)),
+        ("comparison (binned p, outflow comparison)", t.get("comparison", 0.0)),
+        ("writing (json, csv, figures, report)", t.get("writing", 0.0)),
+    ]
+    parts.append(("other (scene, planning, units, json to stdout)", total - sum(v for _, v in parts)))
+    print(f"\negress calibrate {scene} --out DIR (exit {rc}): {total:.1f} s wall")
+    print(f"  {'part':<62s} {'s':>7s} {'fraction':>9s}")
+    for name, v in parts:
+        print(f"  {name:<62s} {v:7.2f} {v / total:9.1%}")
+    if cal:
+        print(f"  units dt = {cal['units']['dt']:.3g}, parameters: "
+              + ", ".join(f"{k} {v['text']}" for k, v in cal["parameters"].items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rows", type=int, nargs="+", default=[100_000, 1_000_000])
     ap.add_argument("--bootstrap", type=int, default=0)
+    ap.add_argument("--parts", nargs="+", choices=("fit", "command"), default=["fit", "command"])
     args = ap.parse_args()
+    if "command" in args.parts:
+        bench_command()
+    if "fit" not in args.parts:
+        return
     # warm up the compiled kernel
     fit_p(binomial_transitions(2000, seed=0), dr=1.0, rho_max=1.0, profile=False)
     for rows in args.rows:
