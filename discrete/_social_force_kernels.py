@@ -38,7 +38,8 @@ WAITING, ACTIVE, EXITED, REMOVED = 0, 1, 2, 3
 P_TAU, P_A, P_B, P_K, P_KAPPA, P_CUTOFF, P_DTMAX, P_SAFETY, P_MAXDISP, P_NOISE, P_REMOVAL, P_LOOK = range(12)
 P_CX, P_CY, P_UX, P_UY, P_NX, P_NY, P_HALFW, P_GX0, P_GY0, P_GH, P_DTFIX = range(12, 23)
 P_ENTRY_GAP, P_RMAX = 23, 24
-N_PAR = 25
+P_AW, P_BW = 25, 26  # wall repulsion strength and range (the paper: = A, B)
+N_PAR = 27
 # diag indices
 (D_OVL_PAIR, D_OVL_WALL, D_VMAX, D_FMAX, D_DTMIN, D_DTMAX, D_DTSUM, D_STEPS, D_CROSS, D_LIM_STIFF,
  D_LIM_DISP, D_LIM_MAX, D_NONFINITE, D_AGENT_STEPS, D_PERSON_SECONDS,
@@ -316,6 +317,8 @@ def _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstar
     nearest wall dmin. Returns the number of agents in the room."""
     A = par[P_A]
     B = par[P_B]
+    Aw = par[P_AW]
+    Bw = par[P_BW]
     kk = par[P_K]
     kap = par[P_KAPPA]
     cut = par[P_CUTOFF]
@@ -484,9 +487,9 @@ def _forces(REP, BODY, FRIC, WALLS, pos, vel, rad, status, walls, vert_of, vstar
                 fn = 0.0
                 st = 0.0
                 if REP:
-                    e = A * math.exp(gap / B)
+                    e = Aw * math.exp(gap / Bw)
                     fn += e
-                    st += e / B
+                    st += e / Bw
                 if gap > 0.0:
                     if gap > ovl_w:
                         ovl_w = gap

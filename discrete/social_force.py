@@ -5,11 +5,13 @@ Equation of motion of pedestrian i (mass m_i, radius r_i, desired speed v0_i, di
     m_i dv_i/dt = m_i (v0_i e_i - v_i)/tau + sum_j f_ij + sum_W f_iW [+ xi_i]
 
     f_ij = {A exp[(r_ij - d_ij)/B] + k g(r_ij - d_ij)} n_ij + kappa g(r_ij - d_ij) Dv^t_ji t_ij
-    f_iW = {A exp[(r_i - d_iW)/B] + k g(r_i - d_iW)} n_iW - kappa g(r_i - d_iW) (v_i . t_iW) t_iW
+    f_iW = {A_w exp[(r_i - d_iW)/B_w] + k g(r_i - d_iW)} n_iW - kappa g(r_i - d_iW) (v_i . t_iW) t_iW
 
 with r_ij = r_i + r_j, d_ij = |x_i - x_j|, n_ij = (x_i - x_j)/d_ij, t_ij = (-n2, n1),
 Dv^t_ji = (v_j - v_i) . t_ij, g(x) = max(x, 0); d_iW, n_iW from the nearest point of each wall
-segment (a vertex shared by segments is one contact). xi_i is an optional white-noise force of
+segment (a vertex shared by segments is one contact); A_w = A, B_w = B as in the paper unless
+``A_wall`` / ``B_wall`` are given (JuPedSim's ``obstacle_scale``; the fit of the experiments' flows
+uses them). xi_i is an optional white-noise force of
 strength ``noise`` (N s^1/2). Defaults are the paper's: m = 80 kg, tau = 0.5 s, A = 2000 N,
 B = 0.08 m, k = 1.2e5 kg/s^2, kappa = 2.4e5 kg/(m s), diameters uniform in [0.5, 0.7] m.
 
@@ -69,6 +71,8 @@ DEFAULTS: dict[str, tuple[Any, float | None, float | None, bool, str]] = {
     "tau": (0.5, 0.0, 100.0, True, "relaxation time tau of the driving term (s)"),
     "A": (2000.0, 0.0, 1e6, False, "repulsion strength A (N)"),
     "B": (0.08, 0.0, 10.0, True, "repulsion range B (m)"),
+    "A_wall": (None, 0.0, 1e6, False, "wall repulsion strength (N); default A (the paper uses one A for people and walls)"),
+    "B_wall": (None, 0.0, 10.0, True, "wall repulsion range (m); default B"),
     "k": (1.2e5, 0.0, 1e8, False, "body-force constant k (kg/s^2)"),
     "kappa": (2.4e5, 0.0, 1e8, False, "sliding-friction constant kappa (kg/(m s))"),
     "diameter_min": (0.5, 0.0, 2.0, True, "smallest body diameter 2 r (m); diameters uniform in [min, max]"),
@@ -289,7 +293,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         those past the exit line not yet removed).
     stop_when_empty : end when nobody is waiting or in the room (at the next sample time).
     progress : ``progress(fraction, message)`` between chunks.
-    scene_keys : the parameters of :data:`DEFAULTS` (mass, tau, A, B, k, kappa, diameter_min,
+    scene_keys : the parameters of :data:`DEFAULTS` (mass, tau, A, B, A_wall, B_wall, k, kappa, diameter_min,
         diameter_max, noise, cutoff, dt_max, dt_safety, max_displacement, dt_fixed,
         removal_distance, door_lookahead, room_width, room_depth, corridor_length,
         wall_clearance, entry_gap, shell_dr, shell_dt, sample_dt).
@@ -427,6 +431,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         cxd, cyd, uxd, uyd, nxd, nyd, door_w / 2, x_lo, y_lo, h]
     par[_k.P_DTFIX] = p["dt_fixed"] or 0.0
     par[_k.P_ENTRY_GAP], par[_k.P_RMAX] = p["entry_gap"], float(rad.max())
+    par[_k.P_AW] = p["A"] if p["A_wall"] is None else p["A_wall"]
+    par[_k.P_BW] = p["B"] if p["B_wall"] is None else p["B_wall"]
     ig = np.array([ncx, ncy], np.int64)
     cell_start = np.zeros(ncx * ncy + 1, np.int64)
     cell_items = np.zeros(n, np.int64)
@@ -558,7 +564,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
 
 
 def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = DEFAULT_EFFECTS, A: float = 2000.0,
-                       B: float = 0.08, k: float = 1.2e5, kappa: float = 2.4e5, cutoff: float = 2.0) -> np.ndarray:
+                       B: float = 0.08, k: float = 1.2e5, kappa: float = 2.4e5, cutoff: float = 2.0,
+                       A_wall: float | None = None, B_wall: float | None = None) -> np.ndarray:
     """Interaction forces (N, 2) in newtons (pairs and walls, not the driving term) on people at
     ``pos`` with velocities ``vel``, from the compiled kernel of the effect mask (for tests)."""
     pos = np.ascontiguousarray(pos, dtype=float).reshape(-1, 2)
@@ -577,6 +584,8 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
     par[[_k.P_A, _k.P_B, _k.P_K, _k.P_KAPPA, _k.P_CUTOFF, _k.P_GX0, _k.P_GY0, _k.P_GH]] = [A, B, k, kappa, cutoff,
                                                                                            x_lo, y_lo, cutoff]
     par[_k.P_TAU] = 1.0
+    par[_k.P_AW] = A if A_wall is None else A_wall
+    par[_k.P_BW] = B if B_wall is None else B_wall
     F = np.zeros((n, 2))
     one = np.ones(n)
     advance_k(pos, vel, rad, one, one, np.ones(n, np.int8), np.zeros(n), np.zeros(0, np.int64), np.zeros(2, np.int64),

@@ -2,6 +2,8 @@
 test of the study end to end."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -216,3 +218,20 @@ def test_faster_is_slower_has_an_interior_minimum():
     mv = ev.minimum_verdict(runs, seed=0)
     assert mv.v0_star == 2.0 and mv.interior, mv.text
     assert mv.ratio_high > 1.15
+
+
+def test_lone_stop_distance_balances_the_jambs_against_the_driving_force():
+    # on the axis of a door of half-width h the two jamb vertices push back with
+    # 2 A exp((r - d)/B) x/d, d = sqrt(x^2 + h^2); the person stops where that equals m v0/tau
+    r, h, A, B, drive = 0.35, 0.5, 2000.0, 0.08, 80.0 * 0.6 / 0.5
+    x = ev.lone_stop_distance(0.6, radius=r)
+    assert 0.0 < x < 1.5
+
+    def back(x):
+        d = math.hypot(x, h)
+        return 2 * A * math.exp((r - d) / B) * x / d
+
+    # the largest x with back(x) > drive, to the 5 mm grid of the scan
+    assert back(x) >= drive and back(x + 0.0051) < drive
+    assert math.isnan(ev.lone_stop_distance(2.0, radius=r))  # a faster person walks through
+    assert math.isnan(ev.lone_stop_distance(0.6, radius=0.25))  # so does a slimmer one

@@ -55,6 +55,19 @@ def test_wall_friction_has_the_papers_sign():
     np.testing.assert_allclose(F[0, 1], A * math.exp(g / B) + K * g, rtol=1e-12)
 
 
+def test_wall_repulsion_has_its_own_strength_and_range():
+    # A_wall, B_wall replace A, B in the wall term only (JuPedSim's obstacle_scale); pairs keep A, B
+    walls = [((-5.0, 0.0), (5.0, 0.0))]
+    Aw, Bw = 150.0, 0.011
+    F = sf.interaction_forces([[0.0, 0.35]], [[0.0, 0.0]], [0.3], walls=walls, A_wall=Aw, B_wall=Bw)
+    np.testing.assert_allclose(F[0, 1], Aw * math.exp(-0.05 / Bw), rtol=1e-12)
+    F0 = sf.interaction_forces([[0.0, 0.35]], [[0.0, 0.0]], [0.3], walls=walls)
+    np.testing.assert_allclose(F0[0, 1], A * math.exp(-0.05 / B), rtol=1e-12)
+    pos, r = np.array([[0.0, 3.0], [0.7, 3.0]]), np.array([0.3, 0.3])
+    Fp = sf.interaction_forces(pos, np.zeros((2, 2)), r, walls=walls, A_wall=Aw, B_wall=Bw)
+    np.testing.assert_allclose(-Fp[0, 0], A * math.exp(-0.1 / B), rtol=1e-9)
+
+
 def test_free_acceleration_is_exponential_relaxation():
     # a lone person far from walls with every effect on accelerates as v0 (1 - exp(-t/tau))
     walls = [((-100.0, -100.0), (-99.0, -100.0))]

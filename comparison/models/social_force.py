@@ -44,7 +44,7 @@ _CROWD = {
     "diameter_max": _f("diameter_max"),
     "wall_clearance": _f("wall_clearance"),
 }
-_FORCES = {name: _f(name) for name in ("mass", "tau", "A", "B", "k", "kappa", "noise", "cutoff")}
+_FORCES = {name: _f(name) for name in ("mass", "tau", "A", "B", "A_wall", "B_wall", "k", "kappa", "noise", "cutoff")}
 _NUMERICS = {name: _f(name) for name in ("dt_max", "dt_safety", "max_displacement", "dt_fixed",
                                         "removal_distance", "door_lookahead")}
 _GEOMETRY = {

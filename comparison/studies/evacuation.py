@@ -15,7 +15,8 @@ the numbers do not depend on the number of workers.
    :func:`compare_with_experiment`): the Wuppertal 2018 0.5 m bottleneck and the AO_300 3 m
    bottleneck, each person entering where and when the recording first sees them; N(t), flow,
    specific flow, time-gap distributions (:func:`comparison.stats.two_sample`); the paper's
-   parameters against one fitted set (:func:`fit_grid`, result stored in :data:`FITTED`).
+   parameters against one fitted set (:mod:`comparison.studies._evacuation_fit`, stored in
+   :data:`FITTED`).
 3. Accuracy versus cost (:func:`accuracy_vs_cost`): evacuation time and flow against the
    time-step control and the neighbour cut-off, with wall time.
 """
@@ -614,27 +615,26 @@ def fit_objective(flows_sim: dict[str, float], flows_exp: dict[str, float]) -> f
 #: experiments' rooms, see there).
 PAPER = {"A": 2000.0, "B": 0.08, "tau": 0.5}
 
-#: The fitted parameter set: minimiser of :func:`fit_objective` (squared relative errors of the
-#: clog-aware flow :func:`flow_censored` at the measurement line, summed over the experiments of
-#: :data:`FIT_EXPERIMENTS`, mean flow over ``members`` seeds) on the grids :data:`FIT_GRIDS`.
-#: Produced by ``python -m comparison.studies.evacuation fit`` (full scale; see :func:`main`).
-FITTED = {"A": 1000.0, "B": 0.02, "tau": 0.5, "desired_speed": 1.34}
-FITTED_COMMAND = ("python -m comparison.studies.evacuation fit --stage 1 --members 4 --seed 2006, "
-                  "then --stage 2")
-#: What that command printed: the objective at the optimum and the flows it found.
-FIT_RESULT = {"objective": 0.0392, "rel_err": {"wuppertal2018_040_c_56_h-": -0.109, "ao_300": 0.166},
-              "stage2_best": {"A": 1000.0, "B": 0.02, "desired_speed": 1.15, "objective": 0.0611}}
-
-#: Experiments the fit uses (one per room) and the grid it searches.
-FIT_EXPERIMENTS = ("wuppertal2018_040_c_56_h-", "ao_300")
-FIT_GRIDS = {
-    # stage 1: a coarse grid around the paper's values
-    1: {"A": (500.0, 1000.0, 2000.0), "B": (0.02, 0.04, 0.08), "desired_speed": (1.34, 1.7, 2.0)},
-    # stage 2: the wide bottleneck passed too many at every v0 >= 1.34 m/s in stage 1, so lower v0
-    # around the stage-1 optimum (the other values there are stage-1 points, the same runs)
-    2: {"A": (1000.0, 2000.0), "B": (0.02, 0.04), "desired_speed": (1.0, 1.15)},
+#: The fitted parameter set of :mod:`comparison.studies._evacuation_fit` (a Latin-hypercube design
+#: over A, B, A_wall, B_wall, desired_speed, tau, kappa with few seeds, the best points again with
+#: more seeds, the minimiser of :func:`fit_objective` rounded to two digits, validated on fresh
+#: seeds and on an out-of-sample run). Produced by :data:`FITTED_COMMAND`; :data:`FIT_RESULT` is
+#: what it printed.
+FITTED = {"A": 1000.0, "B": 0.055, "A_wall": 450.0, "B_wall": 0.018, "desired_speed": 1.0, "tau": 0.33, "kappa": 840.0}
+FITTED_COMMAND = "python -m comparison.studies.evacuation fit --out DIR"
+FIT_RESULT = {
+    "stages": {"n_design": 360, "design_members": 2, "top": 30, "refine_members": 8, "validate_members": 16},
+    "ranges": {"A": [300.0, 5000.0], "B": [0.02, 0.3], "A_wall": [30.0, 3000.0], "B_wall": [0.01, 0.1], "desired_speed": [0.6, 1.8], "tau": [0.3, 1.0], "kappa": [0.0, 240000.0]},
+    "validation": {
+        "wuppertal2018_040_c_56_h-": {"J": 1.1856, "J_se": 0.0259, "J_exp": 1.1476, "rel_err": 0.033, "rel_err_se": 0.0226, "n_out_min": 73, "n": 75, "J_half": 1.6985, "in_fit": True},
+        "ao_300": {"J": 7.2765, "J_se": 0.0017, "J_exp": 6.6892, "rel_err": 0.0878, "rel_err_se": 0.0003, "n_out_min": 348, "n": 348, "J_half": 14.4549, "in_fit": True},
+        "wuppertal2018_030_c_56_h0": {"J": 1.2363, "J_se": 0.0193, "J_exp": 1.1232, "rel_err": 0.1006, "rel_err_se": 0.0172, "n_out_min": 73, "n": 75, "J_half": 1.7944, "in_fit": False},
+    },
+    "capacity": {"points": 360, "narrow_within": 35, "wide_half_min_given_narrow": 13.5355, "wide_half_exp": 7.6889, "wide_capacity_within": 46, "narrow_best_err_given_wide": 0.4185, "desired_speed_max_given_wide": 1.315, "both": 0},
 }
-FIT_GRID = FIT_GRIDS[1]
+
+#: Experiments the fit uses (one per room).
+FIT_EXPERIMENTS = ("wuppertal2018_040_c_56_h-", "ao_300")
 
 #: Experiments compared in the report (the second Wuppertal run is out of sample for the fit).
 COMPARE_EXPERIMENTS = ("wuppertal2018_040_c_56_h-", "wuppertal2018_030_c_56_h0", "ao_300")
@@ -710,6 +710,25 @@ def _dedupe(tasks: Sequence[dict]) -> tuple[list[dict], list[int]]:
         where.append(len(uniq))
         uniq.append(t)
     return uniq, where
+
+
+def lone_stop_distance(v0: float, *, radius: float, door_width: float = ROOM_DOOR, A: float = 2000.0,
+                       B: float = 0.08, mass: float = 80.0, tau: float = 0.5) -> float:
+    """Where a lone person at rest on the door's axis cannot move on: the largest distance (m)
+    before the door line at which the jambs' repulsion (the wall term of
+    :func:`discrete.social_force.interaction_forces`) outweighs the driving force m v0 / tau, or
+    NaN if it never does (the person walks through). Only the repulsion acts at rest
+    (no friction, no overlap on the axis for a body narrower than the door)."""
+    from discrete import social_force as sf
+
+    h = door_width / 2
+    walls = [((0.0, -50.0), (0.0, -h)), ((0.0, h), (0.0, 50.0))]  # the door wall, x = 0
+    x = -np.linspace(0.0, 1.5, 301)[::-1]
+    pos = np.column_stack([x, np.zeros_like(x)])
+    F = np.array([sf.interaction_forces(p[None, :], np.zeros((1, 2)), [radius], walls=walls, A=A, B=B)[0, 0]
+                  for p in pos])
+    stuck = x[F + mass * v0 / tau < 0.0]
+    return float(-stuck.min()) if stuck.size else float("nan")
 
 
 def fis_tasks(speeds: Sequence[float], members: int, *, seed: int, duration: float, group: int = 0,
@@ -835,37 +854,6 @@ def experiment_comparison(results: Sequence[dict], meta: Sequence[dict], setups:
                                     "N": np.arange(1, x.size + 1)}))
             gaps.append(pd.DataFrame({"experiment": name, "source": src, "gap_s": np.diff(x)}))
     return pd.DataFrame(rows), pd.concat(nt, ignore_index=True), pd.concat(gaps, ignore_index=True)
-
-
-def fit_grid(*, members: int, seed: int, grid: dict = FIT_GRID, experiments=FIT_EXPERIMENTS,
-             workers: int | None = None, progress: Progress | None = None) -> tuple[pd.DataFrame, dict]:
-    """Grid search of :func:`fit_objective` over the product of ``grid`` (clog-aware flows, mean
-    over ``members`` seeds per experiment). Returns the per-(combination, experiment) table
-    (columns of ``grid``, ``experiment``, ``J_sim``, ``J_exp``, ``rel_err``, ``objective``) and
-    the best combination."""
-    import itertools
-
-    setups = {n: experiment_setup(n) for n in experiments}
-    names = list(grid)
-    combos = [dict(zip(names, vals)) for vals in itertools.product(*(grid[k] for k in names))]
-    sets = {_label(c): c for c in combos}
-    tasks, meta = experiment_tasks(setups, sets, members, seed=seed, group=4)
-    res = run_tasks(tasks, workers=workers, progress=progress, label="fit grid")
-    rows = []
-    for label, c in sets.items():
-        js, je = {}, {}
-        for name, setup in setups.items():
-            runs = [measured_passages(r, setup) for r, m in zip(res, meta)
-                    if m["source"] == label and m["experiment"] == name]
-            js[name] = float(np.mean([flow_censored(x, n=setup.ids.size, t_end=setup.duration) for x in runs]))
-            je[name] = flow_of(setup.exp_times)
-        obj = fit_objective(js, je)
-        for name in setups:
-            rows.append(dict(c, experiment=name, J_sim=js[name], J_exp=je[name], rel_err=js[name] / je[name] - 1.0,
-                             objective=obj))
-    table = pd.DataFrame(rows)
-    best = table.loc[table["objective"].idxmin(), names].to_dict()
-    return table, {k: float(v) for k, v in best.items()}
 
 
 # --------------------------------------------------------------------------------------------
@@ -1010,6 +998,43 @@ def _markdown(*, cfg, summ, mv, inter, scan, exp_table, acc, runs, sim_wall, sca
     half_ao = f"{ao['J_half_sim'].iloc[0]:.1f}/s" if len(ao) else "n/a"
     half_ao_exp = f"{ao['J_half_exp'].iloc[0]:.1f}/s" if len(ao) else "n/a"
 
+    st = FIT_RESULT["stages"]
+    fit_txt = (f"(1) a Latin-hypercube design of {st['n_design']} points over "
+               + ", ".join(f"{k} in [{lo:g}, {hi:g}]" for k, (lo, hi) in FIT_RESULT["ranges"].items())
+               + f" ({st['design_members']} seeds per point and room), (2) the best {st['top']} again with "
+               f"{st['refine_members']} fresh seeds, (3) the best of those rounded to two digits")
+    val_txt = "; ".join(f"{k}{'' if v['in_fit'] else ' (out of sample)'}: {v['J']:.2f}/s vs {v['J_exp']:.2f}/s "
+                        f"({100 * v['rel_err']:+.1f} % +- {100 * v['rel_err_se']:.2g} %)"
+                        for k, v in FIT_RESULT["validation"].items())
+    cap = FIT_RESULT["capacity"]
+    wu = exp_table[(exp_table["experiment"] == FIT_EXPERIMENTS[0]) & (exp_table["source"] == "fitted")]
+    js_narrow = float(wu["J_half_sim"].iloc[0] / wu["width_m"].iloc[0]) if len(wu) else float("nan")
+    js_wide = float(ao["J_half_sim"].iloc[0] / ao["width_m"].iloc[0]) if len(ao) else float("nan")
+    js_narrow_exp = float(wu["J_half_exp"].iloc[0] / wu["width_m"].iloc[0]) if len(wu) else float("nan")
+    js_wide_exp = float(ao["J_half_exp"].iloc[0] / ao["width_m"].iloc[0]) if len(ao) else float("nan")
+    wu_half_txt = ""
+    if len(wu) and wu["J_half_sim"].iloc[0] > 1.15 * wu["J_half_exp"].iloc[0]:
+        wu_half_txt = (f"In Wuppertal, too, the simulated first half passes faster than the measured one "
+                       f"({wu['J_half_sim'].iloc[0]:.2f}/s against {wu['J_half_exp'].iloc[0]:.2f}/s); the whole-run "
+                       "flow agrees because the simulated outflow slows down later (short clogs).")
+
+    cens = runs[runs["censored"]]
+    stuck_txt = ""
+    if len(cens):
+        v_c = float(cens["v0"].min())
+        left = cens[cens["v0"] == v_c]
+        rad = np.linspace(0.25, 0.35, 41)  # the default diameters 0.5-0.7 m
+        dist = np.array([lone_stop_distance(v_c, radius=r) for r in rad])
+        if np.isfinite(dist).any():
+            r_star = float(rad[np.isfinite(dist)].min())
+            stuck_txt = (
+                f" At v0 = {v_c:g} m/s, {len(left)} of {int((runs['v0'] == v_c).sum())} runs end with "
+                f"{int((left['n'] - left['n_exited']).max())} or fewer people still inside at {cfg['fis_duration']:g} s: "
+                f"a lone person of radius >= {r_star:.3f} m stops {np.nanmax(dist):.2f} m before the door "
+                f"line, where the jambs' repulsion (paper A, B) outweighs the driving force m v0/tau = "
+                f"{80 * v_c / 0.5:.0f} N (`lone_stop_distance`); in the crowd the people behind pushed the "
+                "others through. A property of the paper's parameters at low v0, not a numerical failure.")
+
     def flows(df):
         return "; ".join(f"{r.experiment}: {r.J_censored:.2f}/s vs {r.J_exp:.2f}/s measured "
                          f"({100 * r.flow_censored_err:+.0f} %)" for r in df.itertuples())
@@ -1035,7 +1060,7 @@ same crowd (positions, body sizes) at every desired speed and every numerical se
 time = last exit (runs that did not finish within {cfg['fis_duration']:g} s count as that time,
 a lower bound, column `censored`); {cfg['fis_members']} seeds per speed, Student-t 95 % intervals.
 
-**Verdict:** {mv.text}. T(v_max)/T(v0*) = {mv.ratio_high:.2f}.
+**Verdict:** {mv.text}. T(v_max)/T(v0*) = {mv.ratio_high:.2f}.{stuck_txt}
 
 {markdown_table(summ[fis_cols])}
 ![faster is slower](evacuation_faster_is_slower.png)
@@ -1087,25 +1112,29 @@ of equal distributions; `nt_max_dev` = max_t |N_sim(t) - N_exp(t)| of the first 
 
 **Paper parameters:** {flows(paper)}.
 
-**Fitted set** ({_label(FITTED)}; objective = sum over {', '.join(FIT_EXPERIMENTS)} of the squared
-relative error of `J_censored` (runs counted as finished when >= {FINISHED_FRACTION:.0%} passed), mean
-over seeds, minimised on two grids,
-{'; then '.join(', '.join(f'{k} in {list(v)}' for k, v in g.items()) for g in FIT_GRIDS.values())};
-produced by `{FITTED_COMMAND}`,
-objective at the optimum {FIT_RESULT['objective']:.3g} with residuals
-{', '.join(f'{k} {100 * v:+.0f} %' for k, v in FIT_RESULT['rel_err'].items())} over 4 seeds; the best of the
-second grid, {_label({k: v for k, v in FIT_RESULT['stage2_best'].items() if k != 'objective'})}, reached only
-{FIT_RESULT['stage2_best']['objective']:.3g}). Re-checked here with {cfg['exp_members']} seeds: {flows(fitted)}.
-**Within 15 % in both fitted experiments: {'yes' if within else 'no'}.** No point of either grid
-brings both within 15 %: the whole-run AO_300 flow is 12-25 % too high at every grid point and
-hardly moves with A, B or v0 (nor, in single-seed checks, with tau = 0.3-1 s, kappa halved or
-diameters 0.36-0.44 m), while the Wuppertal flow needs small B (weak wall repulsion at the jambs)
-and falls by up to 50 % elsewhere. The N(t) curves show why: in AO_300 the simulated crowd first
-passes at {half_ao} (first half of the passages), against {half_ao_exp} measured, and then waits
-for the late entrants, whose entry schedule caps the whole-run flow; the model's capacity of the
-3 m bottleneck is far above the measured one, and a fit of the whole-run flow cannot see it. A fit
-of the capacity (first-half flow) over a wider range (B, v0, body size) is not done here.
-The second Wuppertal run (030) was not used in the fit.
+**Fitted set** ({_label(FITTED)}). How: `{FITTED_COMMAND}`
+(`comparison/studies/_evacuation_fit.py`) minimises the sum over {', '.join(FIT_EXPERIMENTS)} of the
+squared relative error of `J_censored` (runs count as finished when >= {FINISHED_FRACTION:.0%} passed),
+mean over seeds, in three stages: {fit_txt}. A_wall and B_wall are the wall term's own strength and
+range (JuPedSim's `obstacle_scale`; the paper uses A and B for walls too). **Validation** with
+{FIT_RESULT['stages']['validate_members']} fresh seeds: {val_txt}. Re-checked here with {cfg['exp_members']} seeds:
+{flows(fitted)}. **Within 15 % in both fitted experiments: {'yes' if within else 'no'}** (at this
+scale's seeds; the validation above is the tighter check).
+
+**What the fit does not match: the capacity of the 3 m bottleneck.** With the fitted set the
+simulated AO_300 crowd first passes at {half_ao} (flow over the first half of the passages) against
+{half_ao_exp} measured and then waits for the late entrants, whose arrival schedule sets the
+whole-run flow; so the whole-run flow of AO_300 tests the arrival schedule more than the model.
+{wu_half_txt}
+Over the {cap['points']} design points, the {cap['narrow_within']} that pass the Wuppertal flow within
+15 % all have an AO_300 first-half flow of at least {cap['wide_half_min_given_narrow']:.1f}/s
+({cap['wide_half_min_given_narrow'] / cap['wide_half_exp']:.1f}x the measured
+{cap['wide_half_exp']:.1f}/s); the {cap['wide_capacity_within']} whose AO_300 first-half flow is within
+15 % of the measured one all have v0 <= {cap['desired_speed_max_given_wide']:.2f} m/s, and the
+best of them misses the Wuppertal flow by {100 * cap['narrow_best_err_given_wide']:.0f} %; {cap['both']} points do
+both{': no point of the design gives the capacities of both rooms' if cap['both'] == 0 else ''}. First-half specific
+flows (J_half / width): measured {js_narrow_exp:.1f} /(m s) at 0.5 m and {js_wide_exp:.1f} /(m s) at 3 m,
+simulated with the fitted set {js_narrow:.1f} and {js_wide:.1f} /(m s).
 
 {markdown_table(exp_table[ex_cols])}
 ![experiments](evacuation_experiments.png)
@@ -1135,6 +1164,7 @@ error.
                                                        "rel_err": float(r.flow_censored_err)}
                         for r in exp_table.itertuples()},
         "fitted": dict(FITTED), "fitted_within_15pct": within,
+        "fit_validation": FIT_RESULT["validation"], "fit_capacity": FIT_RESULT["capacity"],
         "accuracy": rec.to_dict("records"),
         "sim_wall_s": sim_wall,
     }
@@ -1142,31 +1172,17 @@ error.
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m comparison.studies.evacuation fit [--stage K] [--members M] [--seed S] [--out CSV]``:
-    run the grid search :func:`fit_grid` on ``FIT_GRIDS[K]`` (full scale) and print the best set
-    and its flows; the best over the stages is stored in :data:`FITTED` / :data:`FIT_RESULT`."""
-    import argparse
+    """``python -m comparison.studies.evacuation fit [options]``: the parameter fit of
+    :mod:`comparison.studies._evacuation_fit` (``fit --help`` lists the options)."""
+    import sys
 
-    ap = argparse.ArgumentParser(prog="python -m comparison.studies.evacuation")
-    ap.add_argument("what", choices=["fit"])
-    ap.add_argument("--stage", type=int, choices=sorted(FIT_GRIDS), default=1)
-    ap.add_argument("--members", type=int, default=4)
-    ap.add_argument("--seed", type=int, default=2006)
-    ap.add_argument("--out", default=None, help="CSV of the whole grid")
-    a = ap.parse_args(argv)
-    from comparison.pipeline.progress import Progress
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] != "fit":
+        print("usage: python -m comparison.studies.evacuation fit [--seed S] [--out DIR] [--n-design N] ...")
+        return 2
+    from comparison.studies._evacuation_fit import main as fit_main
 
-    table, best = fit_grid(members=a.members, seed=a.seed, grid=FIT_GRIDS[a.stage], progress=Progress("fit"))
-    if a.out:
-        table.to_csv(a.out, index=False)
-    obj = table.groupby(list(FIT_GRIDS[a.stage]), as_index=False)["objective"].first().sort_values("objective")
-    print(obj.head(10).to_string(index=False))
-    sel = np.ones(len(table), bool)
-    for k, v in best.items():
-        sel &= np.isclose(table[k], v)
-    print("best:", best)
-    print(table[sel][["experiment", "J_sim", "J_exp", "rel_err", "objective"]].to_string(index=False))
-    return 0
+    return fit_main(argv[1:])
 
 
 if __name__ == "__main__":
