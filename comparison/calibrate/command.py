@@ -251,6 +251,9 @@ def calibrate_crowd_replicates(source: str, records: list, *, center, inward, r0
     caveats = [f"{len(rooms)} independent rooms pooled: one fit, bootstrap over whole rooms; units = medians of "
                "the per-room measurements",
                "the +-20 % unit sensitivity is not computed for --replicates > 1 (run one replicate for it)"]
+    if len(rooms) < 10:
+        caveats.append(f"the cluster bootstrap resamples only {len(rooms)} rooms ({math.comb(2 * len(rooms) - 1, len(rooms))} "
+                       "distinct resamples): its interval is too narrow; use >= 10 replicates to quote it")
     caveats += list(fit.notes)
     if not all(fit.identified.values()):
         caveats.append("parameters not pinned down by these data: " + ", ".join(k for k in PARAMS if not fit.identified[k]))

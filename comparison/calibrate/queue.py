@@ -30,7 +30,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-__all__ = ["queue_front", "midway_threshold", "front_window", "front_slope", "law_front", "fit_start", "FrontRecord",
+__all__ = ["queue_front", "midway_threshold", "front_window", "front_slope", "law_front", "fit_start", "queue_density", "FrontRecord",
            "compare_front_speeds"]
 
 
@@ -249,3 +249,30 @@ def compare_front_speeds(records: Sequence[FrontRecord], *, window: tuple[float,
             "ratio_hi": float(hi), "verdict": verdict_ratio(float(lo), float(hi)), "t1": float(t1), "t2": float(t2),
             "runs": len(records), "method": method, "slopes": b.tolist(), "slopes_law": bl.tolist(),
             "Q_in": float(np.mean([r.Q_in for r in records])), "Q_out": float(np.mean([r.Q_out for r in records]))}
+
+
+def queue_density(shells: pd.DataFrame, front: pd.DataFrame, *, t1: float, t2: float, Q_out: float, v0: float,
+                  rho_max: float, f: float = 1.0, dr: float | None = None) -> dict:
+    """The queue's density against the jammed branch: over the samples in [t1, t2], the shells
+    1..k lying wholly inside the front less one shell (r_k + 2 dr <= R(t), away from the shock),
+    the area-weighted mean density sum n / sum area and the same mean of rho_+(r_mid, Q_out)
+    (eq. ``dens``) on the same shells. The shock law moves the front at (Q_in - Q_out) /
+    (f pi R (rho_+ - rho_-)), so a queue sparser than rho_+ by x % grows ~x % faster."""
+    from continuum.analytic import rho_stationary
+
+    s = shells[(shells["shell"] >= 1) & (shells["t"] >= t1) & (shells["t"] <= t2)]
+    if dr is None:
+        r_in = np.sort(s["r"].unique())
+        dr = float(np.median(np.diff(r_in)))
+    fr = front.set_index("t")["R"]
+    Rt = fr.reindex(s["t"].to_numpy()).to_numpy()
+    inside = (s["r"].to_numpy() + 2 * dr <= Rt)
+    s = s[inside]
+    if s.empty:
+        return {"rho_queue": math.nan, "rho_plus": math.nan, "ratio": math.nan, "rows": 0}
+    rp = rho_stationary(s["r"].to_numpy() + 0.5 * dr, Q_out, "jammed", v0=v0, rho_max=rho_max, f=f)
+    a = s["area"].to_numpy()
+    ok = np.isfinite(rp)
+    rq = float(s["n"].to_numpy()[ok].sum() / a[ok].sum())
+    rpm = float((rp[ok] * a[ok]).sum() / a[ok].sum())
+    return {"rho_queue": rq, "rho_plus": rpm, "ratio": rq / rpm, "rows": int(ok.sum())}

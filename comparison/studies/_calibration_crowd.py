@@ -37,6 +37,8 @@ QUEUE = {"quick": dict(depth=12.0, width=20.0, x_entry=0.6, rate=2.8, t_in=150.0
 #: Moving mean of the shell counts before the threshold (s): 1.5 s, ~5 crowd samples, ~6 model steps
 #: (a shell of ~2 people flickers below the threshold as single people step through).
 SMOOTH_S = 1.5
+#: Fixed thresholds (fractions of rho_max) of the robustness check of the front speed.
+THRESHOLD_FRACTIONS = (0.35, 0.65)
 
 
 def queue_starts(*, rate: float, t_in: float, width: float, x_entry: float, rng: np.random.Generator,
@@ -78,7 +80,7 @@ def queue_part(out: Path, cfg_scale: str, seed: int, cal, files: list[str]) -> t
     curves) and ``calibration_queue.png``."""
     from comparison.calibrate.crossval import shell_with_fit, verdict_ratio
     from comparison.calibrate.queue import (FrontRecord, compare_front_speeds, fit_start, front_window, law_front,
-                                            midway_threshold, queue_front)
+                                            midway_threshold, queue_density, queue_front)
     from figures.calibration_queue import draw_queue_front
 
     q = QUEUE[cfg_scale]
@@ -110,6 +112,25 @@ def queue_part(out: Path, cfg_scale: str, seed: int, cal, files: list[str]) -> t
         Qout = _rate_in(res.events["t"].to_numpy(), win[0], win[1])
         recs.append(FrontRecord(fr, Qin, Qout))
     cmp_crowd = compare_front_speeds(recs, window=win, v0=v0, rho_max=rho_max, seed=seed)
+    # why the speeds differ: the queue's density against rho_+(r, Q_out) (the law's jam density)
+    dens = [queue_density(c["res"].shells, r.front, t1=win[0], t2=win[1], Q_out=r.Q_out, v0=v0, rho_max=rho_max,
+                          dr=u.dr) for c, r in zip(crowd, recs)]
+    dens_crowd = float(np.mean([d["ratio"] for d in dens]))
+    # how much the threshold choice matters: fixed fractions of rho_max instead of the midway rule
+    thr_rows = []
+    for frac in THRESHOLD_FRACTIONS:
+        alt = []
+        for c, r in zip(crowd, recs):
+            sh = c["res"].shells
+            dt_sh = float(np.median(np.diff(np.unique(sh["t"]))))
+            alt.append(FrontRecord(queue_front(sh, rho_threshold=frac * rho_max, max_gap=1,
+                                               smooth=max(1, int(round(SMOOTH_S / dt_sh)))), r.Q_in, r.Q_out))
+        try:
+            ca = compare_front_speeds(alt, window=win, v0=v0, rho_max=rho_max, seed=seed)
+            thr_rows.append({"threshold": f"{frac:g} rho_max", "ratio": ca["ratio"], "lo": ca["ratio_lo"],
+                             "hi": ca["ratio_hi"]})
+        except ValueError:
+            thr_rows.append({"threshold": f"{frac:g} rho_max", "ratio": math.nan, "lo": math.nan, "hi": math.nan})
     # 2. the shell model with the crowd's fitted p, the same geometry (r0/dr, room depth) and inflow
     dt = u.dt
     q_in_step = float(np.mean([r.Q_in for r in recs])) * dt
@@ -119,7 +140,7 @@ def queue_part(out: Path, cfg_scale: str, seed: int, cal, files: list[str]) -> t
     runs = shell_with_fit(cal.fit, r0_over_dr=r0 / u.dr, n_shells=n_shells, steps=steps, members=q["members"],
                           seed=seed, q_in=q_in_step, burn_in=0, record_occupancy=True)
     wall_model = time.perf_counter() - t0
-    m_recs, model_ok = [], True
+    m_recs, m_dens, model_ok = [], [], True
     # the shell model in physical units: v0 = dr/dt (= the measured free speed), rho_max = 1/dr^2
     v0_m, rho_m = u.dr / dt, 1.0 / u.dr ** 2
     for run in runs:
@@ -131,9 +152,11 @@ def queue_part(out: Path, cfg_scale: str, seed: int, cal, files: list[str]) -> t
         fr = queue_front(occ, rho_threshold=midway_threshold(Qin_m, Qout_m, v0=v0_m, rho_max=rho_m), max_gap=1,
                          smooth=max(1, int(round(SMOOTH_S / dt))))
         m_recs.append(FrontRecord(fr, Qin_m, Qout_m))
+        m_dens.append(queue_density(occ, fr, t1=win[0], t2=win[1], Q_out=Qout_m, v0=v0_m, rho_max=rho_m,
+                                    dr=u.dr)["ratio"])
         sel = fr[(fr["t"] >= win[0]) & (fr["t"] <= win[1])]
-        if sel.empty or sel["R"].iloc[0] < R_lo - u.dr:
-            model_ok = False
+        if sel.empty or sel["R"].max() < R_lo:
+            model_ok = False  # no queue formed in this run
     rows = [{"quantity": "queue front speed dR/dt: crowd vs shock law", "discrete": cmp_crowd["slope"],
              "model": cmp_crowd["slope_law"], "effect": cmp_crowd["ratio"], "effect_lo": cmp_crowd["ratio_lo"],
              "effect_hi": cmp_crowd["ratio_hi"], "effect_kind": "ratio crowd/law", "verdict": cmp_crowd["verdict"],
@@ -142,6 +165,9 @@ def queue_part(out: Path, cfg_scale: str, seed: int, cal, files: list[str]) -> t
                "Q_out": cmp_crowd["Q_out"], "crowd_vs_law": {k: cmp_crowd[k] for k in
                                                              ("slope", "slope_law", "ratio", "ratio_lo", "ratio_hi",
                                                               "verdict", "method")},
+               "queue_density_over_rho_plus_crowd": dens_crowd,
+               "queue_density_over_rho_plus_model": float(np.nanmean(m_dens)) if m_dens else math.nan,
+               "threshold_sensitivity": thr_rows,
                "wall_crowd_s": wall_crowd, "wall_model_s": wall_model, "runs": len(recs), "members": len(runs),
                "shell_model": {"r0_over_dr": r0 / u.dr, "n_shells": n_shells, "q_in_per_step": q_in_step,
                                "dt": dt}}
@@ -198,8 +224,21 @@ def queue_part(out: Path, cfg_scale: str, seed: int, cal, files: list[str]) -> t
           + markdown_table(table[["quantity", "discrete", "model", "effect", "effect_lo", "effect_hi", "effect_kind",
                                   "verdict"]])
           + ("" if model_ok else "\nThe shell model's queue does not reach the window (no comparison).\n")
+          + f"\nThe queue's density inside the front (shells wholly behind it, less one) over rho_+(r, Q_out) of "
+          f"the law: crowd {dens_crowd:.3f}, shell model {summary['queue_density_over_rho_plus_model']:.3f} "
+          f"(the law's speed is inversely proportional to rho_+ - rho_-, so the crowd's queue density alone would "
+          f"put its front {100 * (1 / dens_crowd - 1):+.0f} % off the law; it is {100 * (cmp_crowd['ratio'] - 1):+.0f} %). "
+          "Threshold robustness, crowd/law ratio with fixed thresholds instead of the midway rule: "
+          + ", ".join(f"{r['threshold']}: {r['ratio']:.3f} [{r['lo']:.3f}, {r['hi']:.3f}]" for r in thr_rows)
+          + f"; the spread {_spread(thr_rows, cmp_crowd['ratio']):.3f} is the systematic error of the front's "
+          "definition, to be read next to the statistical interval.\n"
           + "\n![queue front](calibration_queue.png)\n")
     return md, summary
+
+
+def _spread(rows: list, ratio: float) -> float:
+    vals = [r["ratio"] for r in rows if math.isfinite(r["ratio"])]
+    return float(max(abs(v - ratio) for v in vals)) if vals else math.nan
 
 
 def draining_profiles(cal, pos: pd.DataFrame, ev: pd.DataFrame, *, center, inward, r0: float, members: int,
