@@ -1035,6 +1035,18 @@ def _markdown(*, cfg, summ, mv, inter, scan, exp_table, acc, runs, sim_wall, sca
                 f"{80 * v_c / 0.5:.0f} N (`lone_stop_distance`); in the crowd the people behind pushed the "
                 "others through. A property of the paper's parameters at low v0, not a numerical failure.")
 
+    cut_ok = rec[rec["control"] == "cutoff"]
+    cut_txt = ""
+    if len(cut_ok) and np.isfinite(cut_ok["cheapest_ok"].iloc[0]) and \
+            cut_ok["cheapest_ok"].iloc[0] < CONTROL_DEFAULTS["cutoff"]:
+        c = float(cut_ok["cheapest_ok"].iloc[0])
+        jump = PAPER["A"] * math.exp(-(c - 0.6) / PAPER["B"])  # r_ij = 0.6 m, the mean pair
+        cut_txt = (f"The cut-off default stays {CONTROL_DEFAULTS['cutoff']:g} m although {c:g} m passes: at "
+                   f"{c:g} m the pair force of two mean bodies jumps by {jump:.2g} N at the cut-off "
+                   f"({100 * jump / (80 * 1.0 / 0.5):.0f} % of the driving force m v0/tau at 1 m/s), an error "
+                   f"this table cannot resolve; at {CONTROL_DEFAULTS['cutoff']:g} m the jump is "
+                   f"{PAPER['A'] * math.exp(-(CONTROL_DEFAULTS['cutoff'] - 0.6) / PAPER['B']):.1g} N.")
+
     def flows(df):
         return "; ".join(f"{r.experiment}: {r.J_censored:.2f}/s vs {r.J_exp:.2f}/s measured "
                          f"({100 * r.flow_censored_err:+.0f} %)" for r in df.itertuples())
@@ -1148,7 +1160,7 @@ errors; wall time per run (loaded machine: compare ratios, `wall_ratio` = agains
 Single runs are chaotic, so a difference within about 2 standard errors is seed noise, not step
 error.
 
-**Recommendation:** {rec_txt}.
+**Recommendation:** {rec_txt}. {cut_txt}
 
 {markdown_table(acc[acc_cols])}
 ![accuracy versus cost](evacuation_accuracy.png)
