@@ -101,3 +101,14 @@ def test_crowd_replicates_cli_writes_outputs(tmp_path, capsys):
     j = json.loads((out / "calibration.json").read_text())
     assert j["extra"]["replicates"] == 2 and j["shell_model"]["rooms"] == 2
     assert (out / "report.md").exists()
+
+
+def test_crowd_door_of_the_default_room_matches_its_geometry():
+    from comparison.calibrate.command import _crowd_door
+    from discrete.geometry import default_room
+
+    c, inward, r0 = _crowd_door({"crowd": {"room_width": 20.0, "room_depth": 12.0, "door_width": 1.0}})
+    g = default_room(width=20.0, depth=12.0, door_width=1.0)
+    (x1, y1), (x2, y2) = g.door
+    assert c == pytest.approx((0.5 * (x1 + x2), 0.5 * (y1 + y2)))
+    assert inward == pytest.approx(g.outward) and r0 == pytest.approx(0.5)

@@ -103,3 +103,46 @@ def test_few_runs_use_a_t_interval_that_covers():
     c = compare_front_speeds(recs, window=(0.0, 99.0), v0=1.0, rho_max=1.0, seed=0)
     assert c["method"].startswith("Student t over 3")
     assert c["ratio_lo"] < c["ratio"] < c["ratio_hi"]
+
+
+def test_queue_density_on_the_jammed_branch_is_one():
+    from continuum.analytic import rho_stationary
+
+    from comparison.calibrate.queue import queue_density
+
+    r0, dr, Q, v0, rho_max = 0.5, 0.6, 1.4, 1.3, 2.6
+    rows, fronts = [], []
+    for i, k in enumerate([4, 6, 8, 10]):
+        for s in range(1, 16):
+            r = r0 + (s - 1) * dr
+            area = np.pi * (r + dr / 2) * dr
+            rho = rho_stationary(r + dr / 2, Q, "jammed", v0=v0, rho_max=rho_max) if s <= k else 0.05
+            rows.append({"t": float(i), "shell": s, "r": r, "n": rho * area, "area": area})
+        fronts.append({"t": float(i), "R": r0 + k * dr})
+    sh, fr = pd.DataFrame(rows), pd.DataFrame(fronts)
+    d = queue_density(sh, fr, t1=0.0, t2=3.0, Q_out=Q, v0=v0, rho_max=rho_max, dr=dr)
+    assert d["ratio"] == pytest.approx(1.0, abs=1e-12)
+    # a queue 10 % sparser is reported as such; the shell at the front is left out
+    sh2 = sh.assign(n=np.where(sh["n"] / sh["area"] > 1.0, 0.9 * sh["n"], sh["n"]))
+    assert queue_density(sh2, fr, t1=0.0, t2=3.0, Q_out=Q, v0=v0, rho_max=rho_max, dr=dr)["ratio"] == \
+        pytest.approx(0.9, abs=1e-12)
+
+
+@pytest.mark.slow
+def test_crowd_queue_front_follows_the_shock_law_within_25_percent(tmp_path):
+    """The study's crowd part at quick scale (the draining room's calibration, then the fed crowd,
+    3 seeds): measured 1.03-1.05 (docs/calibration.md §7); the claim tested is the cross-validation's
+    equivalence margin [0.8, 1.25] for the crowd against the law (whole interval), and for the shell
+    model with the crowd's fitted p against the law and against the crowd (point estimates)."""
+    from comparison.studies._calibration_crowd import crowd_part
+    from comparison.studies.calibration import SCALES
+
+    files = []
+    _, summ, _ = crowd_part(tmp_path, SCALES["quick"], 2024, files)
+    q = summ["queue"]
+    assert 0.8 <= q["crowd_vs_law"]["ratio_lo"] and q["crowd_vs_law"]["ratio_hi"] <= 1.25
+    assert 0.8 <= q["model_vs_law"]["ratio"] <= 1.25
+    assert 0.8 <= q["model_vs_crowd"]["ratio"] <= 1.25
+    assert 1.5 <= q["Q_in"] / q["Q_out"] <= 2.2  # fed 1.5-2x above the door's capacity, as designed
+    for f in ("calibration_queue.png", "calibration_queue.csv", "calibration_crowd_profile.png"):
+        assert f in files and (tmp_path / f).exists()

@@ -227,7 +227,8 @@ def calibrate_crowd_replicates(source: str, records: list, *, center, inward, r0
     for i, ((pos, ev, _), (geo, t0, dt_eff, x0)) in enumerate(zip(rooms, starts)):
         obs = outflow_steps(ev["t"].to_numpy(), dt=dt_eff, t_start=t0, t_end=float(ev["t"].max()) + dt_eff)
         runs = shell_with_fit(fit, r0_over_dr=r0 / u.dr, n_shells=geo.n_shells, steps=int(4 * obs.size + 50),
-                              members=members, seed=int(np.random.SeedSequence(seed, spawn_key=(i,)).generate_state(1)[0]),
+                              members=members,
+                              seed=int(np.random.SeedSequence(seed, spawn_key=(i,)).generate_state(1)[0]),
                               initial_occupancy=x0)
         t_evac = []
         for run in runs:
@@ -252,11 +253,13 @@ def calibrate_crowd_replicates(source: str, records: list, *, center, inward, r0
                "the per-room measurements",
                "the +-20 % unit sensitivity is not computed for --replicates > 1 (run one replicate for it)"]
     if len(rooms) < 10:
-        caveats.append(f"the cluster bootstrap resamples only {len(rooms)} rooms ({math.comb(2 * len(rooms) - 1, len(rooms))} "
+        n_distinct = math.comb(2 * len(rooms) - 1, len(rooms))
+        caveats.append(f"the cluster bootstrap resamples only {len(rooms)} rooms ({n_distinct} "
                        "distinct resamples): its interval is too narrow; use >= 10 replicates to quote it")
     caveats += list(fit.notes)
     if not all(fit.identified.values()):
-        caveats.append("parameters not pinned down by these data: " + ", ".join(k for k in PARAMS if not fit.identified[k]))
+        caveats.append("parameters not pinned down by these data: "
+                       + ", ".join(k for k in PARAMS if not fit.identified[k]))
     shell = {"r0_over_dr": r0 / u.dr, "n_shells": [s[0].n_shells for s in starts], "f": 1.0,
              "dt": [s[2] for s in starts], "q_in": 0.0, "members": members, "rooms": len(rooms),
              "initial_particles": [int(s[3].sum()) for s in starts], "variant": "particles"}

@@ -344,7 +344,8 @@ def quasi_stationary_profiles(shells: pd.DataFrame, exit_times: np.ndarray, runs
         return float(d.mean()) if d.size else math.nan
 
     info = {"window_discrete": [ta, tb], "Q_discrete": Q, "Q_model": Qm, "model_steps_averaged": int(cnt),
-            "mad_discrete_rho_plus": mad("discrete", "rho_plus"), "mad_discrete_rho_minus": mad("discrete", "rho_minus"),
+            "mad_discrete_rho_plus": mad("discrete", "rho_plus"),
+            "mad_discrete_rho_minus": mad("discrete", "rho_minus"),
             "mad_model_rho_plus": mad("shell_model", "rho_plus_model"),
             "mad_model_rho_minus": mad("shell_model", "rho_minus_model"),
             "mad_discrete_model": mad("discrete", "shell_model"), "shells": int(len(prof))}

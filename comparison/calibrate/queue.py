@@ -30,8 +30,8 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
-__all__ = ["queue_front", "midway_threshold", "front_window", "front_slope", "law_front", "fit_start", "queue_density", "FrontRecord",
-           "compare_front_speeds"]
+__all__ = ["queue_front", "midway_threshold", "front_window", "front_slope", "law_front", "fit_start",
+           "queue_density", "FrontRecord", "compare_front_speeds"]
 
 
 def midway_threshold(Q_in: float, Q_out: float, *, v0: float, rho_max: float, f: float = 1.0) -> Callable:

@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.report import markdown_table
-from comparison.studies.calibration import _comp_md, _fit_md, _summ, _write_cal, widths_vs_time
+from comparison.studies.calibration import SCALES, _comp_md, _fit_md, _summ, _write_cal, widths_vs_time
 
 __all__ = ["crowd_part", "QUEUE", "queue_starts", "queue_part", "draining_profiles", "avalanche_widths"]
 
@@ -220,14 +220,16 @@ def queue_part(out: Path, cfg_scale: str, seed: int, cal, files: list[str]) -> t
           f"fits the data best, with each run's Q_in, Q_out and the measured units (v0 = {v0:.3g} m/s, rho_max = "
           f"{rho_max:.3g} /m^2). The shell model runs with the crowd's fitted p, r0/dr = {r0 / u.dr:.3g}, "
           f"{n_shells} shells (the room depth), q_in = Q_in dt = {q_in_step:.3g} per step ({len(runs)} runs), "
-          "its law with its own outflow. Intervals: bootstrap over whole runs.\n\n"
+          f"its law with its own outflow. Intervals: crowd {cmp_crowd['method']}"
+          + (f", shell model {cmp_model['method']}" if model_ok else "") + ".\n\n"
           + markdown_table(table[["quantity", "discrete", "model", "effect", "effect_lo", "effect_hi", "effect_kind",
                                   "verdict"]])
           + ("" if model_ok else "\nThe shell model's queue does not reach the window (no comparison).\n")
           + f"\nThe queue's density inside the front (shells wholly behind it, less one) over rho_+(r, Q_out) of "
           f"the law: crowd {dens_crowd:.3f}, shell model {summary['queue_density_over_rho_plus_model']:.3f} "
           f"(the law's speed is inversely proportional to rho_+ - rho_-, so the crowd's queue density alone would "
-          f"put its front {100 * (1 / dens_crowd - 1):+.0f} % off the law; it is {100 * (cmp_crowd['ratio'] - 1):+.0f} %). "
+          f"put its front {100 * (1 / dens_crowd - 1):+.0f} % off the law; it is "
+          f"{100 * (cmp_crowd['ratio'] - 1):+.0f} %). "
           "Threshold robustness, crowd/law ratio with fixed thresholds instead of the midway rule: "
           + ", ".join(f"{r['threshold']}: {r['ratio']:.3f} [{r['lo']:.3f}, {r['hi']:.3f}]" for r in thr_rows)
           + f"; the spread {_spread(thr_rows, cmp_crowd['ratio']):.3f} is the systematic error of the front's "
@@ -338,7 +340,8 @@ def crowd_part(out: Path, cfg: dict, seed: int, files: list[str]):
         from discrete import social_force as sf
     except ImportError as exc:  # pragma: no cover
         return f"**Crowd.** not available ({exc}).\n", {"available": False}, None
-    scale = "full" if cfg.get("crowd_n", 0) >= 200 else "quick"
+    # the study passes its scale's settings; the queue scene's settings are keyed by the same name
+    scale = next((k for k, v in SCALES.items() if v == cfg), "quick")
     s_queue, s_prof = (int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(2))
     t0 = time.perf_counter()
     room = cfg["crowd_room"]
@@ -365,7 +368,8 @@ def crowd_part(out: Path, cfg: dict, seed: int, files: list[str]):
     # time-averaged density profile of the draining room (quasi-stationary window)
     prof, info = draining_profiles(cal, res.trajectories, res.events, center=center, inward=inward, r0=0.5,
                                    members=cfg["shell_members"] * 2, seed=s_prof)
-    write_profile(out, "crowd", prof, info, "crowd (draining room): time-averaged density", files)
+    write_profile(out, "crowd", prof, info,
+                  f"crowd (draining room): time-averaged density, rho_max = {cal.units.rho_max:.3g} /m^2", files)
     md += "\n" + profile_md("crowd", prof, info, "Crowd")
     summary["profile"] = info
     # the avalanche-mean ratio's interval width against simulated time (same prefixes as beta's)
@@ -377,7 +381,8 @@ def crowd_part(out: Path, cfg: dict, seed: int, files: list[str]):
     x_runs = shell_with_fit(cal.fit, r0_over_dr=0.5 / cal.units.dr, n_shells=cal.shell["n_shells"],
                             steps=int(4 * (t_end - st[0]) / dt_eff + 50), members=cfg["exp_members"], seed=seed,
                             initial_occupancy=_first_occupancy(res.trajectories, st[0], center, inward, cal))
-    aw = avalanche_widths("crowd", res.events["t"].to_numpy(), [r.outflow for r in x_runs], dt=dt_eff, t_start=float(st[0]),
+    aw = avalanche_widths("crowd", res.events["t"].to_numpy(), [r.outflow for r in x_runs], dt=dt_eff,
+                          t_start=float(st[0]),
                           wall_per_time=wall / max(t_end, 1e-9), seed=s_prof)
     widths = pd.concat([widths, aw], ignore_index=True)
     aw_ok = aw.dropna(subset=["rel_width"])

@@ -181,7 +181,8 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
     pos_e, ev_e, c_e, in_e, r0_e = experiment_record(name)
     prof_e, info_e = draining_profiles(cal_e, pos_e, ev_e, center=c_e, inward=in_e, r0=r0_e,
                                        members=cfg["shell_members"] * 2, seed=s_exp)
-    write_profile(out, "experiment", prof_e, info_e, f"{name}: time-averaged density (1/m^2 / rho_max)", files)
+    write_profile(out, "experiment", prof_e, info_e,
+                  f"{name}: time-averaged density, rho_max = {cal_e.units.rho_max:.3g} /m^2", files)
     summary["experiment"]["profile"] = info_e
     md.append(profile_md("experiment", prof_e, info_e, f"Real experiment ({name})"))
 
