@@ -104,6 +104,9 @@ def draw_regimes(df: pd.DataFrame, path: str | Path, *, thresholds: dict, title:
     ax.plot(hop["D_over_dr"], hop["hopper_stopped_fraction"], "ko", ms=6, label="hopper: steps without exit")
     ax.plot(hop["D_over_dr"], hop["hopper_clog_stopped_fraction"], "ks", mfc="none", ms=6,
             label="hopper: time in clogs (t_clog, kicks)")
+    if "nokick_stopped_fraction" in hop.columns:
+        ax.plot(hop["D_over_dr"], hop["nokick_stopped_fraction"], "kx", ms=7, mew=1.5,
+                label="hopper without kicks: steps without exit")
     for i, (name, g) in enumerate(df.groupby("fit", sort=False)):
         g = g.sort_values("D_over_dr")
         c = f"C{i}"

@@ -151,3 +151,25 @@ def test_threshold_from_pooled_shell_model_transitions_covers_the_truth():
     f = fit_p(pd.concat(parts, ignore_index=True), dr=1.0, rho_max=1.0)
     t = clogging_threshold(f)
     assert t["lo"] <= 5.0 and (t["hi"] is None or 5.0 <= t["hi"])
+
+
+def test_threshold_verdict_compares_the_widest_stopped_width_with_the_interval():
+    from comparison.studies._calibration_hopper import threshold_verdict
+
+    t = clogging_threshold(_fit(0.4, (0.32, 0.5)))                  # 2/gamma = 5 [4, 6.25]
+    assert threshold_verdict(t, 5.5)[0] == "consistent"
+    assert threshold_verdict(t, 7.0)[0] == "differs"                  # clogs above the interval
+    assert threshold_verdict(t, 2.0)[0] == "differs"                  # flows where it should clog
+    assert threshold_verdict(t, math.nan)[0] == "no clogging width"
+    assert threshold_verdict(clogging_threshold(_fit(50.0, (40.0, None), identified=False)), 2.0)[0] == "not identified"
+
+
+def test_hopper_side_pools_the_records_of_one_width():
+    from comparison.studies._calibration_hopper import hopper_side
+
+    a = _fake_record(2.0, np.array([0.5, 1.5]), duration=4.0)        # steps: 1, 1, 0, 0
+    b = _fake_record(2.0, np.array([0.5, 1.5, 2.5, 3.5]), duration=4.0)
+    c = _fake_record(3.0, np.array([0.5]), duration=2.0)
+    side = hopper_side([a, b, c], dt=1.0).set_index("D_over_dr")
+    assert side.loc[2.0, "hopper_stopped_fraction"] == pytest.approx(2 / 8)
+    assert side.loc[2.0, "hopper_time"] == 8.0 and side.loc[3.0, "hopper_mean_outflow"] == pytest.approx(0.5)

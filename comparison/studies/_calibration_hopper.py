@@ -29,19 +29,26 @@ from comparison.pipeline.report import markdown_table
 from comparison.studies.calibration import _comp_md, _fit_md, _summ, _write_cal, widths_vs_time
 
 __all__ = ["hopper_part", "hopper_record", "SCAN", "SCAN_KEYS", "clogging_threshold", "shell_regimes",
-           "hopper_outflow", "hopper_regimes", "scan_tasks", "jam_coverage", "ratio_widths_vs_time",
-           "REGIME_COLUMNS"]
+           "hopper_outflow", "hopper_regimes", "hopper_side", "NO_KICK_EFFECTS", "scan_tasks", "jam_coverage",
+           "ratio_widths_vs_time", "threshold_verdict", "REGIME_COLUMNS"]
 
-#: The orifice scan per scale: widths D (d), run length, replicates per D, shell-model runs per D.
+#: The orifice scan per scale: widths D (d) with kicks and without (``D_nokick``; the wide orifices
+#: carry the low-density rows that pin beta in the pooled fit), run length, replicates per D,
+#: shell-model runs per D.
+_D_QUICK = [1.5, 2.0, 2.5, 3.0, 4.0, 6.0]
+_D_FULL = [1.5, 1.75, 2.0, 2.25, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0]
 SCAN = {
-    "quick": dict(D=[1.5, 2.0, 2.5, 3.0, 4.0, 6.0], duration=120.0, replicates=1, members=4, steps=1500,
+    "quick": dict(D=_D_QUICK, D_nokick=_D_QUICK, duration=120.0, replicates=1, members=4, steps=1500,
                   fractions=(0.125, 0.25, 0.5, 1.0)),
-    "full": dict(D=[1.5, 1.75, 2.0, 2.25, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0], duration=600.0, replicates=2, members=10,
-                 steps=4000, fractions=(0.0625, 0.125, 0.25, 0.5, 1.0)),
+    "full": dict(D=_D_FULL, D_nokick=_D_FULL, duration=600.0, replicates=2, members=10, steps=4000,
+                 fractions=(0.0625, 0.125, 0.25, 0.5, 1.0)),
 }
 #: The scan's silo: the clogging study's small silo (width 10-15 d, filled ~16 d, t_clog = 2), kept
 #: full by re-injection; a clog is broken by the model's kicks (docs/hopper.md), 12 recorded shells.
 SCAN_KEYS = dict(width=15.0, n_particles=257, t_clog=2.0, n_shells=12)
+
+#: Effects of the scan without the unclogging kicks: a clog stays (the paper's "no outflow").
+NO_KICK_EFFECTS = ("polydispersity", "restitution", "reinjection")
 
 #: Columns of :func:`hopper_regimes` (one row per D and shell-model fit).
 REGIME_COLUMNS = ("D_over_dr", "r0_over_dr", "hopper_time", "hopper_clogs", "hopper_clog_stopped_fraction",
@@ -94,6 +101,28 @@ def clogging_threshold(fit, *, dr: float = 1.0) -> dict:
             "at_bound": at_bound, "gamma_bound": bound, "text": text}
 
 
+def threshold_verdict(threshold: dict, D_stopped: float) -> tuple[str, str]:
+    """Does the hopper clog where 1/gamma-hat says? ``threshold`` from :func:`clogging_threshold`,
+    ``D_stopped`` the widest scanned D/dr that stays stopped (NaN: none). Returns (word, text), word
+    ``"not identified"`` (gamma not pinned down or on its bound), ``"no clogging width"``,
+    ``"differs"`` (D_stopped outside the threshold's 95 % interval) or ``"consistent"`` (inside)."""
+    t = threshold
+    if not t["identified"] or t["at_bound"]:
+        return "not identified", f"does not pin gamma down ({t['text']})"
+    hi = math.inf if t["hi"] is None else t["hi"]
+    iv = f"2/gamma = {t['D_over_dr']:.3g} [{t['lo']:.3g}, {hi:.3g}]"
+    if not math.isfinite(D_stopped):
+        return "no clogging width", f"pins {iv}, but no scanned width stays stopped: nothing to compare"
+    if D_stopped > hi:
+        return "differs", (f"pins {iv}: the shell model would flow at every width above {hi:.3g}, but the hopper "
+                           f"stays stopped up to D/dr = {D_stopped:g}, so it clogs where 1/gamma-hat says it should "
+                           "not (**differs**)")
+    if D_stopped < t["lo"]:
+        return "differs", (f"pins {iv}, above the widest width that stays stopped ({D_stopped:g}): the hopper "
+                           "flows where 1/gamma-hat says it should clog (**differs**)")
+    return "consistent", f"pins {iv}, which contains the widest width that stays stopped ({D_stopped:g}): consistent"
+
+
 def _as_fit(params) -> object:
     """A PFit or a mapping {beta, gamma, epsilon} as the object shell_with_fit reads (``.mle``)."""
     if hasattr(params, "mle"):
@@ -132,6 +161,36 @@ def hopper_outflow(record: dict, *, dt: float) -> np.ndarray:
                          t_end=float(p["duration"]))
 
 
+def _hopper_side(records: Sequence[dict], *, dt: float, dr: float = 1.0):
+    """Per orifice width (records of one D pooled): the hopper's columns of :data:`REGIME_COLUMNS` and
+    its outflow series on the shell clock."""
+    from comparison.calibrate.crossval import flowing_runs
+
+    by_D: dict[float, list[dict]] = {}
+    for r in records:
+        by_D.setdefault(float(r["params"]["orifice_width"]), []).append(r)
+    for D in sorted(by_D):
+        recs = by_D[D]
+        obs = [hopper_outflow(r, dt=dt) for r in recs]
+        x = np.concatenate(obs)
+        spans = [float(r["params"]["duration"] - r["params"]["transient"]) for r in recs]
+        clog_stop = float(np.average([r["diagnostics"]["stopped_fraction"] for r in recs], weights=spans))
+        # clogs that start after the transient (the window of every other column)
+        n_clogs = sum(int(np.count_nonzero(r["clogs"]["start"].to_numpy(float) >= float(r["params"]["transient"])))
+                      for r in recs)
+        yield ({"D_over_dr": D / dr, "r0_over_dr": D / (2 * dr), "hopper_time": float(sum(spans)),
+                "hopper_clogs": int(n_clogs), "hopper_clog_stopped_fraction": clog_stop,
+                "hopper_stopped_fraction": float(np.mean(x <= 0.5)), "hopper_mean_outflow": float(x.mean()),
+                "hopper_relative_std": float(x.std() / x.mean()) if x.mean() > 0 else math.nan,
+                "hopper_avalanches": int(sum(flowing_runs(o).size for o in obs))}, obs)
+
+
+def hopper_side(records: Sequence[dict], *, dt: float, dr: float = 1.0) -> pd.DataFrame:
+    """The hopper's columns of :data:`REGIME_COLUMNS` (``D_over_dr`` ... ``hopper_avalanches``), one
+    row per orifice width (e.g. for runs without the unclogging kicks)."""
+    return pd.DataFrame([h for h, _ in _hopper_side(records, dt=dt, dr=dr)])
+
+
 def hopper_regimes(records: Sequence[dict], fits: Mapping[str, tuple], *, dt: float, q_in: float, steps: int,
                    members: int, seed: int, dr: float = 1.0) -> pd.DataFrame:
     """Hopper runs over orifice widths next to the shell model with fitted p (columns :data:`REGIME_COLUMNS`).
@@ -144,27 +203,11 @@ def hopper_regimes(records: Sequence[dict], fits: Mapping[str, tuple], *, dt: fl
     std/mean (Fig. 2b). Shell side: the same at r0/dr = D/(2 dr); differences with block-bootstrap
     intervals and verdicts from :func:`comparison.calibrate.crossval.compare_outflows`.
     """
-    from comparison.calibrate.crossval import compare_outflows, flowing_runs
+    from comparison.calibrate.crossval import compare_outflows
 
-    by_D: dict[float, list[dict]] = {}
-    for r in records:
-        by_D.setdefault(float(r["params"]["orifice_width"]), []).append(r)
     rows = []
-    for D in sorted(by_D):
-        recs = by_D[D]
-        obs = [hopper_outflow(r, dt=dt) for r in recs]
-        x = np.concatenate(obs)
-        span = sum(float(r["params"]["duration"] - r["params"]["transient"]) for r in recs)
-        clog_stop = float(np.average([r["diagnostics"]["stopped_fraction"] for r in recs],
-                                     weights=[float(r["params"]["duration"] - r["params"]["transient"]) for r in recs]))
-        # clogs that start after the transient (the window of every other column)
-        n_clogs = sum(int(np.count_nonzero(r["clogs"]["start"].to_numpy(float) >= float(r["params"]["transient"])))
-                      for r in recs)
-        hop = {"D_over_dr": D / dr, "r0_over_dr": D / (2 * dr), "hopper_time": span,
-               "hopper_clogs": int(n_clogs), "hopper_clog_stopped_fraction": clog_stop,
-               "hopper_stopped_fraction": float(np.mean(x <= 0.5)), "hopper_mean_outflow": float(x.mean()),
-               "hopper_relative_std": float(x.std() / x.mean()) if x.mean() > 0 else math.nan,
-               "hopper_avalanches": int(sum(flowing_runs(o).size for o in obs))}
+    for hop, obs in _hopper_side(records, dt=dt, dr=dr):
+        D = hop["D_over_dr"] * dr
         for name, (params, variant) in fits.items():
             reg, series = shell_regimes(params, [D / (2 * dr)], q_in=q_in, steps=steps, members=members, seed=seed,
                                         variant=variant)
@@ -203,14 +246,14 @@ def jam_coverage(transitions: pd.DataFrame, *, rho_max: float, dr: float = 1.0, 
 
 
 def scan_tasks(seed: int, D_list: Sequence[float], *, duration: float, replicates: int, dt_s: float,
-               check_every: int, keys: Mapping | None = None) -> list[dict]:
+               check_every: int, keys: Mapping | None = None, group: int = 1) -> list[dict]:
     """Hopper keyword dicts of the orifice scan: seeds spawned per (D index, replicate)
-    (:func:`comparison.studies.hopper.task_seed`, group 1), transitions sampled every ``dt_s``."""
+    (:func:`comparison.studies.hopper.task_seed` in ``group``), transitions sampled every ``dt_s``."""
     from comparison.studies.hopper import task_seed
 
     base = dict(SCAN_KEYS, **(keys or {}))
     return [dict(base, orifice_width=float(D), duration=float(duration), dt_s=float(dt_s), check_every=int(check_every),
-                 seed=task_seed(seed, 1, i * 1000 + r)) for i, D in enumerate(D_list) for r in range(replicates)]
+                 seed=task_seed(seed, group, i * 1000 + r)) for i, D in enumerate(D_list) for r in range(replicates)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -317,28 +360,46 @@ def hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
     progress(0.45, "calibration: hopper orifice scan")
     tasks = scan_tasks(seed, scan["D"], duration=scan["duration"], replicates=scan["replicates"], dt_s=dt,
                        check_every=int(rec["params"]["check_every"]))
+    # the same widths without the kicks (a clog stays): the hopper side of the paper's "no outflow"
+    tasks_nk = scan_tasks(seed, scan.get("D_nokick", scan["D"]), duration=scan["duration"], replicates=scan["replicates"], dt_s=dt,
+                          check_every=int(rec["params"]["check_every"]), group=2,
+                          keys={"effects": list(NO_KICK_EFFECTS)})
     t_scan0 = time.perf_counter()
-    recs = hopper_runs(tasks)
+    both = hopper_runs(tasks + tasks_nk)
+    recs, recs_nk = both[:len(tasks)], both[len(tasks):]
     scan_wall = time.perf_counter() - t_scan0
     progress(0.55, "calibration: hopper pooled fit")
-    pooled = pd.concat([r["transitions"].assign(run=i, D_over_dr=float(r["params"]["orifice_width"]))
-                        for i, r in enumerate(recs)], ignore_index=True)
+
+    def pool(rs):
+        return pd.concat([r["transitions"].assign(run=i, D_over_dr=float(r["params"]["orifice_width"]))
+                          for i, r in enumerate(rs)], ignore_index=True)
+
+    pooled, pooled_nk = pool(recs), pool(recs_nk)
     rho_max = cal.units.rho_max  # the pile's packing, measured in the D = 6 calibration silo
-    fits = {}
+    fits, fits_nk = {}, {}
     for obs in ("gap", "direct"):
         fits[obs] = fit_p(pooled, dr=cal.units.dr, rho_max=rho_max, observation=obs, n_bootstrap=cfg["n_boot"],
                           seed=seed)
+        fits_nk[obs] = fit_p(pooled_nk, dr=cal.units.dr, rho_max=rho_max, observation=obs)
     thr = {k: clogging_threshold(f, dr=cal.units.dr) for k, f in fits.items()}
+    thr_nk = {k: clogging_threshold(f, dr=cal.units.dr) for k, f in fits_nk.items()}
     cover = jam_coverage(pooled, rho_max=rho_max, dr=cal.units.dr)
+    cover_nk = jam_coverage(pooled_nk, rho_max=rho_max, dr=cal.units.dr)
+    side_nk = hopper_side(recs_nk, dt=dt, dr=cal.units.dr)
     # feeding of the shell model: a full silo, inflow = the largest orifice's outflow per step
     W_max = max(r["flow_rate"] for r in recs)
     q_full = W_max * dt
     reg = hopper_regimes(recs, {"gap": (fits["gap"], "particles"), "direct": (fits["direct"], "paper")}, dt=dt,
                          q_in=q_full, steps=scan["steps"], members=scan["members"], seed=seed, dr=cal.units.dr)
+    reg = reg.merge(side_nk[["D_over_dr", "hopper_clogs", "hopper_stopped_fraction", "hopper_mean_outflow"]]
+                    .rename(columns=lambda c: c if c == "D_over_dr" else "nokick_" + c.removeprefix("hopper_")),
+                    on="D_over_dr", how="left")
     reg.to_csv(out / "calibration_hopper_regimes.csv", index=False)
-    pd.DataFrame([{"fit": k, **{kk: v for kk, v in t.items() if kk != "text"}, "text": t["text"]}
-                  for k, t in thr.items()]).to_csv(out / "calibration_hopper_threshold.csv", index=False)
-    cover.to_csv(out / "calibration_hopper_jam_coverage.csv", index=False)
+    thr_rows = [{"scan": scan_name, "fit": k, **{kk: v for kk, v in t.items() if kk != "text"}, "text": t["text"]}
+                for scan_name, tt in (("kicks", thr), ("no kicks", thr_nk)) for k, t in tt.items()]
+    pd.DataFrame(thr_rows).to_csv(out / "calibration_hopper_threshold.csv", index=False)
+    pd.concat([cover.assign(scan="kicks"), cover_nk.assign(scan="no kicks")], ignore_index=True).to_csv(
+        out / "calibration_hopper_jam_coverage.csv", index=False)
     draw_regimes(reg, out / "calibration_hopper_regimes.png",
                  thresholds={f"2/gamma ({k} fit)": (t["D_over_dr"], t["lo"], t["hi"]) for k, t in thr.items()},
                  title=f"hopper orifice scan vs shell model with pooled fitted p (dt = {dt:g})")
@@ -357,8 +418,10 @@ def hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
     src = f"hopper D={D_best:g}"
     w_par = widths_vs_time(src, r_best["transitions"], dr=cal.units.dr, rho_max=rho_max, fractions=scan["fractions"],
                            wall_per_time=wpt, observation="direct")
+    # half the members, twice the steps: the same model sample for half the open-system burn-ins
     w_ratio = ratio_widths_vs_time(src, r_best, dt=dt, rho_max=rho_max, fractions=scan["fractions"],
-                                   members=scan["members"], steps=scan["steps"], seed=seed, wall_per_time=wpt)
+                                   members=max(1, scan["members"] // 2), steps=2 * scan["steps"], seed=seed,
+                                   wall_per_time=wpt)
     widths = widths_vs_time("hopper D=6", cal.transitions, dr=cal.units.dr, rho_max=cal.units.rho_max,
                             fractions=(0.125, 0.25, 0.5, 1.0), wall_per_time=rec["wall_s"] / rec["params"]["duration"],
                             observation="direct")
@@ -393,7 +456,7 @@ def hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
           f"{np.nanmean(prof.loc[below, 'rho_minus']):.2f} (NaN inside r_crit).\n\n![profile](calibration_hopper_profile.png)\n"
           + "\nCaveats: " + "; ".join(cal.caveats) + ".\n\n"
           "![p check](calibration_hopper_p.png) ![avalanches](calibration_hopper_avalanches.png)\n")
-    md += _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, len(recs))
+    md += _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, len(recs), fits_nk, thr_nk, cover_nk)
     md += (f"\n**Avalanche-mean ratio against run length** ({src}, the scan record with the most steps-of-dt "
            "avalanches; per prefix: gap fit, shell model with it, ratio model/discrete and its 95 % interval):\n\n"
            + markdown_table(w_ratio[["T", "wall_s", "mle", "lo", "hi", "rel_width", "n_discrete"]])
@@ -407,52 +470,91 @@ def hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
                "pooled_fit": {k: {p_: f.describe(p_) for p_ in PARAMS} | {"dispersion": f.dispersion}
                               for k, f in fits.items()},
                "threshold": {k: {kk: v for kk, v in t.items()} for k, t in thr.items()},
+               "threshold_no_kicks": {k: {kk: v for kk, v in t.items()} for k, t in thr_nk.items()},
+               "pooled_fit_no_kicks": {k: {p_: f.describe(p_) for p_ in PARAMS} for k, f in fits_nk.items()},
                "ratio_width_slope": ratio_slope, "ratio_width_source": src, "wall_s": time.perf_counter() - t_wall0}
     return md, summary, widths
 
 
-def _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, n_runs) -> str:
+def _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, n_runs, fits_nk, thr_nk, cover_nk) -> str:
     hop = reg.drop_duplicates("D_over_dr")
     clogging = hop[hop["hopper_clogs"] > 0]["D_over_dr"]
     D_clog = float(clogging.max()) if len(clogging) else math.nan
+    stuck = hop[hop["nokick_stopped_fraction"] >= 0.5]["D_over_dr"]
     show = reg[["D_over_dr", "fit", "hopper_clogs", "hopper_clog_stopped_fraction", "hopper_stopped_fraction",
-                "shell_stopped_fraction", "stopped_difference", "stopped_lo", "stopped_hi", "stopped_verdict",
-                "hopper_mean_outflow", "shell_mean_outflow", "outflow_rel_difference", "outflow_verdict",
-                "hopper_relative_std", "shell_relative_std"]]
-    fit_tab = markdown_table(pd.DataFrame([{"observation": k, **{p: f.describe(p) for p in PARAMS},
-                                            "chi2/df": f.dispersion, "2/gamma (D/dr)": thr[k]["text"]}
-                                           for k, f in fits.items()]))
-    # verdict: where the hopper clogs against where the fitted shell model stops completely
+                "nokick_stopped_fraction", "shell_stopped_fraction", "stopped_difference", "stopped_lo", "stopped_hi",
+                "stopped_verdict", "hopper_mean_outflow", "shell_mean_outflow", "outflow_rel_difference",
+                "outflow_verdict", "hopper_relative_std", "shell_relative_std"]]
+    fit_tab = markdown_table(pd.DataFrame(
+        [{"scan": name, "observation": k, **{p: f.describe(p) for p in PARAMS}, "chi2/df": f.dispersion,
+          "2/gamma (D/dr)": tt[k]["text"]}
+         for name, ff, tt in (("kicks", fits, thr), ("no kicks", fits_nk, thr_nk)) for k, f in ff.items()]))
     words = []
     for k, t in thr.items():
         sh = reg[reg["fit"] == k]
         full = sh[sh["shell_stopped_fraction"] >= 0.99]["D_over_dr"]
-        words.append(f"{k} fit: the shell model stops completely (stopped fraction >= 0.99) at D/dr = "
-                     f"{', '.join(f'{d:g}' for d in full) or 'none of the scanned widths'}; threshold {t['text']}")
-    identified = any(t["identified"] and not t["at_bound"] for t in thr.values())
-    near = cover["dense_near_share"]
-    verdict = ("gamma is identified by the pooled scan" if identified else
-               "gamma is **not** identified by the pooled scan, so 'does the hopper clog where 1/gamma-hat says' has "
-               "no quantitative answer")
+        d = sh["stopped_difference"].abs()
+        words.append(f"with the {k} fit the shell model stops completely (stopped fraction >= 0.99) at "
+                     f"{'D/dr = ' + ', '.join(f'{x:g}' for x in full) if len(full) else 'none of the scanned widths'}, "
+                     f"its stopped fraction differs from the hopper's by {d.min():.2f}-{d.max():.2f} "
+                     f"({int((sh['stopped_verdict'] == 'differs').sum())} of {len(sh)} widths 'differs')")
+    D_stuck = float(stuck.max()) if len(stuck) else math.nan
+    judged = []
+    for name, tt in (("kicks", thr), ("no kicks", thr_nk)):
+        for k, t in tt.items():
+            word, text = threshold_verdict(t, D_stuck)
+            if word != "not identified":
+                judged.append(f"the {name} {k} fit {text}")
+    if judged:
+        verdict = "; ".join(judged)
+    else:
+        verdict = ("**gamma is not identified** by either pooled scan, so 'does the hopper clog where 1/gamma-hat "
+                   "says?' has no quantitative answer from these data")
+    near_max = float(pd.concat([cover["dense_near_share"], cover_nk["dense_near_share"]]).max())
+    n_bound = sum(t["at_bound"] for t in list(thr.values()) + list(thr_nk.values()))
+
+    def falls(y) -> bool:  # non-increasing in D within 0.02
+        return bool(np.all(np.diff(np.asarray(y, float)) <= 0.02))
+
+    shell_falls = all(falls(reg[reg["fit"] == k].sort_values("D_over_dr")["shell_stopped_fraction"]) for k in thr)
+    trend = ("Both fall with D (intermittent at small D, free at large D): the fitted shell model has the hopper's "
+             "trend but not its numbers." if falls(hop["hopper_stopped_fraction"]) and shell_falls else
+             "The stopped fractions do not both fall monotonically with D.")
     return ("\n**Regimes over D/dr (Fig. 2b/c) from the hopper.** "
             f"{n_runs} runs of {scan['duration']:g} time units ({scan['replicates']} per D) in a {SCAN_KEYS['width']:g} d "
-            f"silo with {SCAN_KEYS['n_particles']} disks (re-injection, t_clog = {SCAN_KEYS['t_clog']:g}, kicks break "
-            f"clogs), transitions sampled every dt = {dt:g} ({scan_wall:.0f} s wall on the pool). p(rho, r) fitted on "
-            "the transitions pooled over the scan (rho_max of the D = 6 pile):\n\n" + fit_tab
-            + "\nThe shell model with each pooled fit (gap fit: `particles` variant; direct fit: `paper` variant, "
-            f"whose p is the moving fraction itself) at r0/dr = D/(2 dr), open-system depth, inflow {q_full:.2f} per "
-            "step (the largest orifice's outflow: a full silo, as the paper's Fig. 2 feeds Q_in above capacity), "
-            f"{scan['members']} x {scan['steps']} steps. Hopper stopped fraction on the shell clock = steps of dt "
-            "without an exit (Fig. 2c); the clog column counts the model's clogs (no exit for t_clog) and the time "
-            "they stopped the flow (set by t_clog and the kicks):\n\n" + markdown_table(show)
-            + f"\nWhere the jam limit is seen (share of particle-trials in shells with rho >= 0.9 rho_max, at r <= 2 dr: "
-            f"{', '.join(f'D={d:g}: {s:.3f}' for d, s in zip(cover.iloc[:, 0], near))}):\n\n"
-            + markdown_table(cover) + "\n"
-            + f"Verdict: the hopper clogs (at least one clog) up to D/dr = {D_clog:g}; " + "; ".join(words) + ". "
-            + verdict + ". Complete clogging in the paper's sense is p(rho_max, r0) = 0; the hopper's orifice shells "
-            "are dilated (rho_0 < rho_max) even when an arch holds, so its clogs are fitted by beta (small p at "
-            "moderate density and small r), not by gamma. The family also bounds gamma below by dr/r_min (p >= 0 on "
-            "every row), so a threshold above the smallest scanned D cannot be expressed: identifying gamma needs "
-            "transitions of jammed shells (rho ~ rho_max) at several r around dr/gamma, i.e. orifices on both sides "
-            "of the threshold whose innermost shells reach the pile's packing, and long runs without the kicks "
-            "(a clog that is never broken is the paper's 'no outflow').\n\n![regimes](calibration_hopper_regimes.png)\n")
+            f"silo with {SCAN_KEYS['n_particles']} disks (re-injection, t_clog = {SCAN_KEYS['t_clog']:g}, the model's "
+            f"kicks break clogs), and the same widths without the kicks (a clog stays: the paper's 'no outflow'); "
+            f"transitions sampled every dt = {dt:g} ({scan_wall:.0f} s wall for both scans on the pool). p(rho, r) "
+            "fitted on the transitions pooled over each scan (rho_max of the D = 6 pile; intervals 95 % profile):\n\n"
+            + fit_tab
+            + "\nThe shell model with each pooled fit of the scan with kicks (gap fit: `particles` variant; direct "
+            "fit: `paper` variant, whose p is the moving fraction itself) at r0/dr = D/(2 dr), open-system depth, "
+            f"inflow {q_full:.2f} per step (the largest orifice's outflow: a full silo, as the paper's Fig. 2 feeds "
+            f"Q_in above capacity), {scan['members']} x {scan['steps']} steps. Stopped fraction = steps of dt without "
+            "an exit (Fig. 2c), for the hopper with kicks, without kicks (`nokick_`) and the shell model; the clog "
+            "columns count the hopper's clogs after the transient (no exit for t_clog) and the time they stopped the "
+            "flow (set by t_clog and the kicks); differences shell - hopper (with kicks) with block-bootstrap 95 % "
+            "intervals:\n\n" + markdown_table(show)
+            + "\nWhere the data see the jam limit (gamma acts only at rho ~ rho_max): particle-trials in shells with "
+            "rho >= 0.9 rho_max within 2 dr of the orifice, per D (kicks; no kicks):\n\n"
+            + markdown_table(pd.concat([cover.assign(scan="kicks"), cover_nk.assign(scan="no kicks")],
+                                       ignore_index=True))
+            + f"\n**Verdict.** The hopper with kicks clogs up to D/dr = {D_clog:g} (clogs after the transient); "
+            f"without kicks it stays stopped for at least half the run at D/dr = "
+            f"{', '.join(f'{x:g}' for x in stuck) or 'none'}. Its stopped fraction falls from "
+            f"{hop['hopper_stopped_fraction'].iloc[0]:.2f} at D/dr = {hop['D_over_dr'].iloc[0]:g} to "
+            f"{hop['hopper_stopped_fraction'].iloc[-1]:.2f} at {hop['D_over_dr'].iloc[-1]:g}; "
+            + "; ".join(words) + ". " + trend + " Thresholds D/dr = 2/gamma-hat: "
+            + "; ".join(f"{name} {k} fit {t['text']}" for name, tt in (("kicks", thr), ("no kicks", thr_nk))
+                        for k, t in tt.items())
+            + ". Does the hopper clog where 1/gamma-hat says? " + verdict + ". Why gamma is hard to see: complete "
+            "clogging in the paper's sense is p(rho_max, r0) = 0, and the hopper's innermost shells rarely reach the "
+            f"jam density (at most {near_max:.3f} of the trials at rho >= 0.9 rho_max within 2 dr: an arch is a line "
+            "of disks over the orifice, not a packed shell), so its clogs are fitted by beta (small p at moderate "
+            "density and small r), not by gamma; and fit_p's family bounds gamma below by dr/r_min (p > 0 on every "
+            f"row; {n_bound} of the 4 pooled fits put gamma-hat on that bound), so a threshold above the smallest "
+            "scanned D cannot be expressed. Identifying gamma needs (i) a fit that admits rows with p = 0 "
+            "(gamma < dr/r_min with p := 0 where X <= 0, as the paper writes it), (ii) orifices on both sides of the "
+            "threshold whose innermost shells reach rho_max (a denser, e.g. frictional, pile or shells thinner than "
+            "a diameter at the orifice) and (iii) runs without the kicks long enough that the no-outflow widths "
+            "are stopped for good.\n\n![regimes](calibration_hopper_regimes.png)\n")
