@@ -173,3 +173,32 @@ def test_hopper_side_pools_the_records_of_one_width():
     side = hopper_side([a, b, c], dt=1.0).set_index("D_over_dr")
     assert side.loc[2.0, "hopper_stopped_fraction"] == pytest.approx(2 / 8)
     assert side.loc[2.0, "hopper_time"] == 8.0 and side.loc[3.0, "hopper_mean_outflow"] == pytest.approx(0.5)
+
+
+@pytest.mark.slow
+def test_hopper_part_quick_scale_end_to_end(tmp_path):
+    """The study's hopper part at quick scale (~1 min): sampled at the measured dt, dt rows
+    re-extracted, the regime scan. Clogging known from the hopper study (granular notes, Zuriguel):
+    the narrowest orifice stops most of the time, D = 6 d never; the fitted shell model has that trend."""
+    from comparison.studies import calibration as c
+    from comparison.studies._calibration_hopper import hopper_part
+
+    files: list[str] = []
+    md, summ, widths = hopper_part(tmp_path, c.SCALES["quick"], 2006, files, lambda f, m: None)
+    for f in ("calibration_hopper_regimes.csv", "calibration_hopper_regimes.png", "calibration_hopper_threshold.csv",
+              "calibration_hopper_ratio_widths.csv", "calibration_hopper_sensitivity_direct.csv"):
+        assert f in files and (tmp_path / f).exists()
+    assert abs(summ["dt"]["dt_s"] - summ["dt"]["pilot"]) <= 0.01 + 1e-9      # whole read-outs of 0.02
+    sens = pd.DataFrame(summ["sensitivity_direct"]).set_index("change")
+    assert sorted(sens.loc[sens.index.str.startswith("dt x"), "dt"] / summ["dt"]["dt_s"]) == pytest.approx([0.8, 1.2],
+                                                                                                       abs=0.03)
+    reg = pd.DataFrame(summ["regimes"])
+    hop = reg.drop_duplicates("D_over_dr").set_index("D_over_dr")
+    assert hop.loc[1.5, "hopper_stopped_fraction"] > 0.5 and hop.loc[6.0, "hopper_stopped_fraction"] < 0.05
+    assert hop.loc[1.5, "nokick_stopped_fraction"] >= hop.loc[1.5, "hopper_stopped_fraction"] - 0.05
+    for fit in ("gap", "direct"):
+        sh = reg[reg["fit"] == fit].set_index("D_over_dr")["shell_stopped_fraction"]
+        assert sh.loc[1.5] > sh.loc[6.0] + 0.5
+    assert set(summ["threshold"]) == {"gap", "direct"}
+    ratio = widths[widths["parameter"] == "avalanche_ratio"]
+    assert len(ratio) == 4 and ratio["rel_width"].iloc[-1] < ratio["rel_width"].iloc[0]
