@@ -73,8 +73,9 @@ class _Timers:
         self._undo.clear()
 
 
-def bench_command(scene: str = "scenes/hopper.toml") -> None:
-    """The whole ``egress calibrate SCENE --out DIR`` in this process, with where the time goes."""
+def bench_command(scene: str = "scenes/hopper.toml", sampling_dt: str = "measured") -> None:
+    """The whole ``egress calibrate SCENE --out DIR --sampling-dt MODE`` in this process, with where
+    the time goes (``measured``, the default, adds the pilot and the two re-sampled runs)."""
     import contextlib
     import io
     import tempfile
@@ -103,7 +104,7 @@ def bench_command(scene: str = "scenes/hopper.toml") -> None:
         t0 = time.perf_counter()
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # the command's JSON summary
-                rc = cli_main(["calibrate", scene, "--out", str(out), "--quiet"])
+                rc = cli_main(["calibrate", scene, "--out", str(out), "--quiet", "--sampling-dt", sampling_dt])
         finally:
             tm.restore()
         total = time.perf_counter() - t0
@@ -121,7 +122,7 @@ def bench_command(scene: str = "scenes/hopper.toml") -> None:
         ("writing (json, csv, figures, report)", t.get("writing", 0.0)),
     ]
     parts.append(("other (scene, planning, units, json to stdout)", total - sum(v for _, v in parts)))
-    print(f"\negress calibrate {scene} --out DIR (exit {rc}): {total:.1f} s wall")
+    print(f"\negress calibrate {scene} --out DIR --sampling-dt {sampling_dt} (exit {rc}): {total:.1f} s wall")
     print(f"  {'part':<62s} {'s':>7s} {'fraction':>9s}")
     for name, v in parts:
         print(f"  {name:<62s} {v:7.2f} {v / total:9.1%}")
@@ -137,7 +138,8 @@ def main() -> None:
     ap.add_argument("--parts", nargs="+", choices=("fit", "command"), default=["fit", "command"])
     args = ap.parse_args()
     if "command" in args.parts:
-        bench_command()
+        for mode in ("scene", "measured"):
+            bench_command(sampling_dt=mode)
     if "fit" not in args.parts:
         return
     # warm up the compiled kernel

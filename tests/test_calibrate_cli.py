@@ -33,3 +33,24 @@ def test_calibrate_data_writes_documented_outputs(tmp_path, capsys):
         assert (out / f).exists()
     printed = json.loads(capsys.readouterr().out)
     assert set(printed["parameters"]) == {"beta", "gamma", "epsilon"}
+
+
+def test_calibrate_hopper_scene_samples_at_the_measured_dt_and_resumes(tmp_path, capsys):
+    out = tmp_path / "cal"
+    argv = ["calibrate", "hopper", "--out", str(out), "--members", "2", "--bootstrap", "0", "--quiet",
+            "--set", "hopper.n_particles=400", "--set", "hopper.width=20", "--set", "hopper.duration=30"]
+    assert main(argv) == 0
+    j = json.loads((out / "calibration.json").read_text())
+    pilot = j["extra"]["dt_pilot"]
+    readout = 0.01 * 2  # solver.dt x check_every of the measured-dt runs
+    # the shell step is the pilot's dr/v0 rounded to whole read-outs, and it is the records' interval
+    assert abs(pilot["dt_s"] - pilot["dt_pilot"]) <= readout / 2 + 1e-12
+    assert j["units"]["dt"] == pytest.approx(pilot["dt_s"])
+    dts = {r["change"]: r["dt"] for r in j["sensitivity"]}
+    lo, hi = [v for k, v in dts.items() if k.startswith("dt x")]
+    assert lo < pilot["dt_s"] < hi  # the dt rows are re-sampled records, not relabelled ones
+    capsys.readouterr()
+    assert main(argv) == 0  # a rerun resumes from the sweep store
+    j2 = json.loads((out / "calibration.json").read_text())
+    assert j2["extra"]["sweep"]["cached"] == j2["extra"]["sweep"]["runs"] == 1
+    assert j2["fit"] == j["fit"]

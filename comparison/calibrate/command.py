@@ -53,6 +53,9 @@ def add_subparser(sub) -> None:
                    help="cluster-bootstrap resamples of the fit (default 200)")
     c.add_argument("--no-sensitivity", dest="sensitivity", action="store_false",
                    help="skip the +-20 %% unit-sensitivity refits (--data)")
+    c.add_argument("--sampling-dt", choices=("measured", "scene"), default="measured",
+                   help="hopper scenes: sample the transitions at the measured dr/v0 from a pilot run, with "
+                        "+-20 %% re-extractions for the sensitivity table (default), or at the scene's dt_s")
     c.add_argument("--quiet", action="store_true")
 
 
@@ -77,7 +80,8 @@ def run_command(args: argparse.Namespace) -> int:
     else:
         cal = calibrate_scene(args.scene, out, replicates=args.replicates, workers=args.workers,
                               scheduler=args.scheduler, seed=args.seed, overrides=args.overrides,
-                              members=args.members or 10, n_bootstrap=args.bootstrap, progress=progress)
+                              members=args.members or 10, n_bootstrap=args.bootstrap, progress=progress,
+                              sampling_dt=args.sampling_dt)
     files = write_outputs(cal, out)
     print(json.dumps({"out": str(out), "calibration": str(out / "calibration.json"), "files": files,
                       "parameters": {k: cal.fit.describe(k) for k in ("beta", "gamma", "epsilon")},
@@ -87,8 +91,14 @@ def run_command(args: argparse.Namespace) -> int:
 
 
 def calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, scheduler, seed: int, overrides,
-                    members: int, n_bootstrap: int, progress=None):
-    """Run a hopper / social_force scene's replicates via the sweep machinery and calibrate."""
+                    members: int, n_bootstrap: int, progress=None, sampling_dt: str = "measured"):
+    """Run a hopper / social_force scene's replicates via the sweep machinery and calibrate.
+
+    Hopper, ``sampling_dt="measured"``: a pilot run (:data:`PILOT_DURATION`, same seed) measures
+    dr / v0 (:func:`comparison.calibrate.pipeline.hopper_dt_measured`); the replicates are then
+    sampled at that interval (whole read-outs, ``solver.check_every`` = 2) and, for the
+    sensitivity table's dt rows, again at 0.8 and 1.2 of it (the same seeds: the same trajectories,
+    the transitions re-extracted). Every run goes through the sweep store, so all of it resumes."""
     from comparison.pipeline.runner import resolve_scene
     from comparison.pipeline.scene import SceneError, load_toml
     from comparison.pipeline.store import read_run
@@ -105,29 +115,51 @@ def calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, sch
         from comparison.pipeline.executors import check_scheduler
 
         check_scheduler(scheduler)
-    tasks = plan(raw, {}, replicates=replicates, root_seed=seed, overrides=overrides)
+    if sampling_dt not in ("measured", "scene"):
+        raise SceneError(f"sampling_dt: {sampling_dt!r}; allowed: 'measured' or 'scene'")
     sweep_dir = out / "sweep"
-    w = min(workers, len(tasks), os.cpu_count() or 1)
     kw = {"scheduler": scheduler} if scheduler is not None else {}
-    df = run_sweep(tasks, sweep_dir, workers=w, progress=progress, **kw)
-    recs = []
-    for t in tasks:
-        record, tables = read_run(sweep_dir / "runs" / t["key"])
-        recs.append((t["config"], record, tables))
+
+    def sweep(ovr, reps, sub, prog=None):
+        ts = plan(raw, {}, replicates=reps, root_seed=seed, overrides=list(ovr))
+        w = min(workers, len(ts), os.cpu_count() or 1)
+        d = run_sweep(ts, sweep_dir if sub is None else sweep_dir / sub, workers=w, progress=prog, **kw)
+        base = sweep_dir if sub is None else sweep_dir / sub
+        return d, [(t["config"], *read_run(base / "runs" / t["key"])) for t in ts]
+
+    dt_info, dt_recs = None, {}
+    if model == "hopper" and sampling_dt == "measured":
+        from comparison.calibrate.pipeline import (MEASURED_DT_CHECK_EVERY, hopper_dt_measured,
+                                                   hopper_sampling_interval)
+
+        ce = f"solver.check_every={MEASURED_DT_CHECK_EVERY}"
+        _, pil = sweep(overrides + [ce, f"hopper.duration={PILOT_DURATION}"], 1, "pilot",
+                       progress.sub(0.0, 0.1) if progress else None)
+        pc, prec, ptab = pil[0]
+        dt_pilot, _ = hopper_dt_measured(ptab["shells"], flow_rate=float(prec["summary"]["flow_rate"]),
+                                         orifice_width=float(pc["hopper"]["orifice_width"]),
+                                         dr=float(pc["sampling"]["dr"]))
+        if not (math.isfinite(dt_pilot) and dt_pilot > 0):
+            raise SceneError("calibrate: the pilot run had no outflow, so dr/v0 cannot be measured; "
+                             "use --sampling-dt scene")
+        step = float(pc["solver"]["dt"])
+        dt_s = hopper_sampling_interval(dt_pilot, dt=step, check_every=MEASURED_DT_CHECK_EVERY)
+        overrides = overrides + [ce, f"sampling.dt_s={dt_s!r}"]
+        dt_info = {"dt_pilot": dt_pilot, "dt_s": dt_s, "pilot_duration": PILOT_DURATION}
+        for f in DT_FACTORS:
+            dtf = hopper_sampling_interval(f * dt_s, dt=step, check_every=MEASURED_DT_CHECK_EVERY)
+            _, rr = sweep([o for o in overrides if not o.startswith("sampling.dt_s=")] + [f"sampling.dt_s={dtf!r}"],
+                          replicates, f"dt_{f:g}")
+            dt_recs[round(dtf / dt_s, 3)] = [_hopper_record(c, r, t) for c, r, t in rr]
+    df, recs = sweep(overrides, replicates, None, progress.sub(0.1, 0.8) if (progress and dt_info) else progress)
     if model == "hopper":
         from comparison.calibrate.pipeline import calibrate_hopper
 
-        records = []
-        for cfg, record, tables in recs:
-            if "transitions" not in tables:
-                raise SceneError("sampling.record_shells: the calibration needs the shells and transitions tables; "
-                                 "set sampling.record_shells = true")
-            h, s = cfg["hopper"], cfg["sampling"]
-            params = {"orifice_width": h["orifice_width"], "dr": s["dr"], "dt_s": record["summary"]["dt_s"],
-                      "n_shells": s["n_shells"], "f": h["f"], "transient": s["transient"], "duration": h["duration"]}
-            records.append({"params": params, "events": tables["events"], "shells": tables["shells"],
-                            "transitions": tables["transitions"], "flow_rate": record["summary"]["flow_rate"]})
-        cal = calibrate_hopper(records, seed=seed, members=members, n_bootstrap=n_bootstrap)
+        records = [_hopper_record(c, r, t) for c, r, t in recs]
+        cal = calibrate_hopper(records, seed=seed, members=members, n_bootstrap=n_bootstrap,
+                               dt_records=dt_recs or None)
+        if dt_info:
+            cal.extra["dt_pilot"] = dt_info
     else:
         from comparison.calibrate.pipeline import calibrate_positions
 
@@ -144,6 +176,27 @@ def calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, sch
                                              n_bootstrap=n_bootstrap, progress=progress)
     cal.extra["sweep"] = {"runs": int(len(df)), "cached": int(df["cached"].sum()), "dir": str(sweep_dir)}
     return cal
+
+
+#: Length of the hopper pilot run that measures dr / v0 (time units; includes the transient).
+PILOT_DURATION = 25.0
+#: Sampling intervals of the dt sensitivity rows, relative to the measured one.
+DT_FACTORS = (0.8, 1.2)
+
+
+def _hopper_record(cfg: dict, record: dict, tables: dict) -> dict:
+    """A stored hopper run as the record :func:`comparison.calibrate.pipeline.calibrate_hopper` takes."""
+    from comparison.pipeline.scene import SceneError
+
+    if "transitions" not in tables:
+        raise SceneError("sampling.record_shells: the calibration needs the shells and transitions tables; "
+                         "set sampling.record_shells = true")
+    h, s, so = cfg["hopper"], cfg["sampling"], cfg.get("solver", {})
+    params = {"orifice_width": h["orifice_width"], "dr": s["dr"], "dt_s": record["summary"]["dt_s"],
+              "n_shells": s["n_shells"], "f": h["f"], "transient": s["transient"], "duration": h["duration"],
+              "dt": so.get("dt", 0.01), "check_every": so.get("check_every", 5)}
+    return {"params": params, "events": tables["events"], "shells": tables["shells"],
+            "transitions": tables["transitions"], "flow_rate": record["summary"]["flow_rate"]}
 
 
 def _crowd_door(cfg: dict):
