@@ -7,7 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.calibrate.crossval import (compare_outflows, outflow_steps, verdict_difference, verdict_ratio)
+from comparison.calibrate.crossval import (compare_outflows, outflow_steps, stopped_runs, verdict_difference,
+                                           verdict_ratio)
 from comparison.calibrate.measure import body_size, free_speed, rho_max_from_shells, rho_max_static_pile
 
 
@@ -42,6 +43,15 @@ def test_compare_outflows_same_process_is_not_different():
     td = d.table.set_index("quantity")
     assert td.loc["avalanche mean size", "verdict"] == "differs" and td.loc["avalanche mean size", "effect"] > 1
     assert td.loc["stopped fraction", "verdict"] == "differs" and td.loc["stopped fraction", "effect"] < 0
+    # lapses: P(stop) = 0.36 vs 0.04 per step, mean lapse 1/(1 - q) = 1.5625 vs 1.0417 steps
+    lap = td.loc["lapse length (steps)"]
+    assert lap["verdict"] == "differs" and lap["effect"] == pytest.approx(1.0417 / 1.5625, rel=0.1)
+
+
+def test_stopped_runs_are_the_lapses_with_censored_ends_dropped():
+    x = np.array([1, 0, 0, 1, 0, 1, 1, 0, 0, 0], float)
+    np.testing.assert_array_equal(stopped_runs(x), [2, 1])
+    np.testing.assert_array_equal(stopped_runs(np.array([0, 0, 2, 0, 1], float)), [1])
 
 
 def _lattice(d=0.5, n=12, t=0.0):

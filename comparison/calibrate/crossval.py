@@ -10,6 +10,8 @@ Compared (each with an effect size and an interval, never a bare p-value):
 
 - avalanche sizes (maximal runs of steps with outflow > 0, censored first/last dropped) with
   :func:`comparison.stats.two_sample`: ratio of means model/discrete and its bootstrap interval;
+- the time lapses between exits: lengths of the maximal runs of steps without an exit
+  (:func:`stopped_runs`), ratio of means model/discrete with two_sample's interval;
 - the outflow's std/mean and the stopped fraction (Fig. 2b/c): model minus discrete with a
   bootstrap interval over the discrete record's time blocks (model runs are long, their error
   is included by resampling the model replicates);
@@ -33,7 +35,8 @@ from scipy import stats
 
 from comparison.calibrate.fit import PFit, _gap_factor, p_model
 
-__all__ = ["predicted_P", "binned_p", "density_profiles", "outflow_steps", "flowing_runs", "compare_outflows", "verdict_ratio",
+__all__ = ["predicted_P", "binned_p", "density_profiles", "outflow_steps", "flowing_runs", "stopped_runs",
+           "compare_outflows", "verdict_ratio",
            "verdict_difference", "shell_with_fit", "quasi_stationary_window",
            "quasi_stationary_profiles", "RATIO_MARGIN", "DIFF_MARGIN", "Comparison"]
 
@@ -97,6 +100,14 @@ def flowing_runs(outflow: np.ndarray, threshold: float = 0.5) -> np.ndarray:
     from continuum.shell_model import flowing_runs as fr
 
     return fr(np.asarray(outflow, float), threshold)
+
+
+def stopped_runs(outflow: np.ndarray, threshold: float = 0.5) -> np.ndarray:
+    """Lengths (in steps) of the maximal runs of steps with outflow <= threshold, censored ends
+    dropped: the time lapses between exits on the shell model's clock (a lapse shorter than one
+    step is not resolved)."""
+    x = np.asarray(outflow, float)
+    return flowing_runs((x <= threshold).astype(float), 0.5)
 
 
 def verdict_ratio(lo: float, hi: float) -> str:
@@ -176,6 +187,22 @@ def compare_outflows(discrete: Sequence[np.ndarray], model: Sequence[np.ndarray]
                      "effect_lo": math.nan, "effect_hi": math.nan, "effect_kind": "ratio model/discrete",
                      "verdict": "inconclusive", "p_value": math.nan,
                      "n_discrete": int(d_sizes.size), "n_model": int(m_sizes.size)})
+    # time lapses between exits: stopped runs (steps), ratio of means with its interval
+    d_lap = np.concatenate([stopped_runs(x) for x in discrete]) if discrete else np.zeros(0)
+    m_lap = np.concatenate([stopped_runs(x) for x in model]) if model else np.zeros(0)
+    row = {"quantity": "lapse length (steps)", "effect_kind": "ratio model/discrete",
+           "n_discrete": int(d_lap.size), "n_model": int(m_lap.size)}
+    if d_lap.size >= 2 and m_lap.size >= 2:
+        ts = two_sample(np.round(m_lap).astype(int), np.round(d_lap).astype(int), seed=rng.integers(2**32),
+                        n_resamples=n_resamples, s_min=1)
+        lo, hi = ts.ratio_ci
+        row.update(discrete=ts.mean_b, model=ts.mean_a, effect=ts.ratio, effect_lo=lo, effect_hi=hi,
+                   verdict=verdict_ratio(lo, hi), p_value=ts.p_value)
+    else:
+        row.update(discrete=float(d_lap.mean()) if d_lap.size else math.nan,
+                   model=float(m_lap.mean()) if m_lap.size else math.nan, effect=math.nan, effect_lo=math.nan,
+                   effect_hi=math.nan, verdict="inconclusive", p_value=math.nan)
+    rows.append(row)
     # std/mean, stopped fraction, mean outflow: pooled over runs; block bootstrap
     d_blocks = [b for x in discrete for b in _blocks(np.asarray(x, float), n_blocks)]
     m_runs = [np.asarray(x, float) for x in model]

@@ -332,7 +332,7 @@ def avalanche_widths(source: str, exit_times: np.ndarray, runs_outflow, *, dt: f
     return pd.DataFrame(rows)
 
 
-def crowd_part(out: Path, cfg: dict, seed: int, files: list[str]):
+def crowd_part(out: Path, cfg: dict, seed: int, files: list[str], scale: str | None = None):
     from comparison.calibrate.crossval import shell_with_fit
     from comparison.calibrate.pipeline import calibrate_positions
 
@@ -340,8 +340,9 @@ def crowd_part(out: Path, cfg: dict, seed: int, files: list[str]):
         from discrete import social_force as sf
     except ImportError as exc:  # pragma: no cover
         return f"**Crowd.** not available ({exc}).\n", {"available": False}, None
-    # the study passes its scale's settings; the queue scene's settings are keyed by the same name
-    scale = next((k for k, v in SCALES.items() if v == cfg), "quick")
+    # the queue scene's settings are keyed by the study's scale name
+    if scale is None:
+        scale = next((k for k, v in SCALES.items() if v == cfg), "quick")
     s_queue, s_prof = (int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(2))
     t0 = time.perf_counter()
     room = cfg["crowd_room"]

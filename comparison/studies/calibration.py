@@ -6,9 +6,11 @@ Parts (each a table + figure next to it, CSV for every number; parts 3 and 4 liv
 1. Round trip on the shell model's own binomial draws (known beta, gamma, epsilon).
 2. A real experiment (Wuppertal 2018, 0.5 m bottleneck): units measured from the trajectories,
    p fitted through ``discrete.extraction``, the shell model with the fit against the exits.
-3. The hopper (pymunk silo) at D = 6 d and a smaller orifice; regimes next to the shell model with
-   the fitted p: does the hopper clog where 1/gamma-hat says?
-4. The social-force crowd (a draining room), positions through the same extraction.
+3. The hopper (pymunk silo) at D = 6 d, sampled at the measured dr/v0, and a scan of orifice widths
+   D/dr = 1.5-6 (with and without unclogging kicks) with p fitted on the pooled scan; regimes next
+   to the shell model with the fitted p: does the hopper clog where 1/gamma-hat says?
+4. The social-force crowd: a draining room (fit, cross-validation, density profiles against
+   rho_+-) and a room fed above its door's capacity (queue front R(t) against the shock law).
 5. Accuracy versus cost: 95 % interval widths against simulated time (prefixes of the records).
 """
 from __future__ import annotations
@@ -28,9 +30,9 @@ __all__ = ["reproduce", "SCALES", "round_trip", "widths_vs_time"]
 
 SCALES = {
     "quick": dict(rt_steps=2000, rt_members=2, exp_members=50, n_boot=50, hop_duration=60.0, hop_n=600,
-                  hop_width=30.0, hop_small=3.0, crowd_n=100, crowd_room=10.0, shell_members=5),
+                  hop_width=30.0, crowd_n=100, crowd_room=10.0, shell_members=5),
     "full": dict(rt_steps=8000, rt_members=10, exp_members=400, n_boot=400, hop_duration=300.0, hop_n=1200,
-                 hop_width=40.0, hop_small=3.0, crowd_n=200, crowd_room=15.0, shell_members=20),
+                 hop_width=40.0, crowd_n=200, crowd_room=15.0, shell_members=20),
 }
 TRUE = {"beta": 3.0, "gamma": 0.4, "epsilon": 0.01}
 
@@ -198,7 +200,7 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
     progress(0.7, "calibration: crowd")
     from comparison.studies._calibration_crowd import crowd_part
 
-    crowd_md, crowd_summary, w_crowd = crowd_part(out, cfg, s_crowd, files)
+    crowd_md, crowd_summary, w_crowd = crowd_part(out, cfg, s_crowd, files, scale=scale)
     md.append(crowd_md)
     summary["crowd"] = crowd_summary
 
