@@ -53,7 +53,6 @@ def kernel_rate(n: int, sim_s: float, **kw) -> dict:
 def numpy_all_pairs_rate(n: int, steps: int) -> float:
     """Plain numpy O(N^2) implementation of the same forces (pairs and the four walls) and the
     same semi-implicit step, dt = 0.01 s: agent-steps per second."""
-    rng = np.random.default_rng(1)
     side = max(5.0, math.sqrt(n))
     res = sf.run(n_pedestrians=n, duration=1e-3, seed=1, shells=False, **room(n))  # same start positions
     x = res.final[["x", "y"]].to_numpy().copy()

@@ -40,7 +40,7 @@ def draw_faster_is_slower(summary: pd.DataFrame, runs: pd.DataFrame, path, *, v0
     m = summary["mean"].to_numpy(float)
     err = np.vstack([m - summary["ci_lo"].to_numpy(float), summary["ci_hi"].to_numpy(float) - m])
     a.errorbar(v, m, yerr=np.where(np.isfinite(err), err, 0), fmt="o-", color="C0", capsize=3,
-               label=f"mean over seeds, 95 % t-interval")
+               label="mean over seeds, 95 % t-interval")
     done = ~runs["censored"].to_numpy(bool)
     a.plot(runs["v0"][done], runs["evac_time_s"][done], ".", color="0.4", ms=4, label="single runs")
     if (~done).any():

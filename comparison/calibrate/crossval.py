@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from comparison.calibrate.fit import PFit, _gap_factor, p_model
+from comparison.calibrate.fit import PFit, _gap_factor
 
 __all__ = ["predicted_P", "binned_p", "density_profiles", "outflow_steps", "flowing_runs", "stopped_runs",
            "compare_outflows", "verdict_ratio",

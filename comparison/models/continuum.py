@@ -478,7 +478,6 @@ def run(config: dict, *, seed: int, progress) -> RunResult:
             summary["L1_error_free"] = float(np.sum(err * grid.dr) / (grid.r_in - grid.r0))
             summary["Linf_error_free"] = float(np.max(err))
     if step:
-        g = config["geometry"]
         r = grid.centres
         free = _branch(config, fd, r, Q_in, "free")
         jam = _branch(config, fd, r, b["Q_out"], "jammed")

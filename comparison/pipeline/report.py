@@ -6,7 +6,6 @@ A study returns a :class:`ReportSection`; :func:`write_report` joins them into
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 __all__ = ["ReportSection", "markdown_table"]

@@ -688,8 +688,6 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     draw_fig2(fig2a, fits, summ, out / "fig2.png", r0_fig2a=R0_FIG2A, r_crit_qin=R_CRIT_QIN, tail_fits=tails,
               n_resamples=cfg["n_resamples"])
     draw_accuracy_shell(ci, conv, out / "accuracy_shell.png")
-    n_open = int(conv_summ[(conv_summ.depth == "open") & (conv_summ.r0_over_dr == R0_FIG2A)].n_shells.iloc[0]) \
-        if R0_FIG2A in set(conv_summ.r0_over_dr) else sm.default_n_shells(R0_FIG2A)
     nn = np.unique(np.geomspace(30, conv_summ.n_shells.max(), 60).astype(int))
     draw_fig2_convergence(conv_summ, out / "fig2_convergence.png",
                           leak=pd.DataFrame({"n_shells": nn, "inlet_leak": sm.inlet_leak(R0_FIG2A + nn - 1.0)}))
