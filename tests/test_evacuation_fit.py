@@ -68,3 +68,14 @@ def test_stored_fit_is_inside_the_searched_ranges():
     for k, (lo, hi, _) in fit.FIT_RANGES.items():
         assert lo <= ev.FITTED[k] <= hi, k
     assert ev.FIT_RESULT["ranges"] == {k: [lo, hi] for k, (lo, hi, _) in fit.FIT_RANGES.items()}
+
+
+def test_fit_command_writes_its_tables(tmp_path, capsys):
+    out = tmp_path / "fit"
+    assert ev.main(["fit", "--seed", "3", "--n-design", "2", "--design-members", "1", "--top", "1",
+                    "--refine-members", "1", "--validate-members", "2", "--out", str(out)]) == 0
+    for name in ("fit_design", "fit_refine", "fit_validate", "fit_design_points", "fit_refine_points"):
+        df = pd.read_csv(out / f"{name}.csv")
+        assert len(df) > 0, name
+    assert "best (rounded):" in capsys.readouterr().out
+    assert ev.main([]) == 2  # no sub-command: usage
