@@ -383,6 +383,14 @@ def hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
         fits_nk[obs] = fit_p(pooled_nk, dr=cal.units.dr, rho_max=rho_max, observation=obs)
     thr = {k: clogging_threshold(f, dr=cal.units.dr) for k, f in fits.items()}
     thr_nk = {k: clogging_threshold(f, dr=cal.units.dr) for k, f in fits_nk.items()}
+    # the paper's whole gamma range (p := 0 where X <= 0), which fit_p's bound gamma >= dr/r_min excludes
+    from comparison.calibrate.threshold import gamma_profile
+
+    gprof = {name: gamma_profile(tr, dr=cal.units.dr, rho_max=rho_max, observation="direct")
+             for name, tr in (("kicks", pooled), ("no kicks", pooled_nk))}
+    pd.concat([gp.profile.assign(scan=name) for name, gp in gprof.items()], ignore_index=True).to_csv(
+        out / "calibration_hopper_gamma_profile.csv", index=False)
+    files.append("calibration_hopper_gamma_profile.csv")
     cover = jam_coverage(pooled, rho_max=rho_max, dr=cal.units.dr)
     cover_nk = jam_coverage(pooled_nk, rho_max=rho_max, dr=cal.units.dr)
     side_nk = hopper_side(recs_nk, dt=dt, dr=cal.units.dr)
@@ -457,6 +465,7 @@ def hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
           + "\nCaveats: " + "; ".join(cal.caveats) + ".\n\n"
           "![p check](calibration_hopper_p.png) ![avalanches](calibration_hopper_avalanches.png)\n")
     md += _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, len(recs), fits_nk, thr_nk, cover_nk)
+    md += _extended_md(reg, gprof)
     md += (f"\n**Avalanche-mean ratio against run length** ({src}, the scan record with the most steps-of-dt "
            "avalanches; per prefix: gap fit, shell model with it, ratio model/discrete and its 95 % interval):\n\n"
            + markdown_table(w_ratio[["T", "wall_s", "mle", "lo", "hi", "rel_width", "n_discrete"]])
@@ -472,8 +481,52 @@ def hopper_part(out: Path, cfg: dict, seed: int, files: list[str], progress):
                "threshold": {k: {kk: v for kk, v in t.items()} for k, t in thr.items()},
                "threshold_no_kicks": {k: {kk: v for kk, v in t.items()} for k, t in thr_nk.items()},
                "pooled_fit_no_kicks": {k: {p_: f.describe(p_) for p_ in PARAMS} for k, f in fits_nk.items()},
+               "threshold_extended": {name: {"gamma_hat": gp.gamma_hat, "gamma_ci": list(gp.ci),
+                                             "D_threshold": list(gp.D_threshold), "identified": gp.identified,
+                                             "text": gp.text(), "verdict": _extended_verdict(reg, gp)[0]}
+                                      for name, gp in gprof.items()},
                "ratio_width_slope": ratio_slope, "ratio_width_source": src, "wall_s": time.perf_counter() - t_wall0}
     return md, summary, widths
+
+
+def _as_threshold(gp) -> dict:
+    """A :class:`comparison.calibrate.threshold.GammaProfile` as :func:`threshold_verdict`'s input."""
+    D, lo, hi = gp.D_threshold
+    return {"D_over_dr": D, "lo": 0.0 if lo is None else lo, "hi": hi, "identified": gp.identified,
+            "at_bound": False, "text": gp.text()}
+
+
+def _extended_verdict(reg: pd.DataFrame, gp) -> tuple[str, str]:
+    """:func:`threshold_verdict` for the whole-range profile; when gamma is not identified, the
+    data can still exclude every threshold above ``gp.D_excluded_above`` (jammed shells next to the
+    orifice that pass particles), which "differs" from a hopper that stays stopped wider than that."""
+    hop = reg.drop_duplicates("D_over_dr")
+    stuck = hop[hop["nokick_stopped_fraction"] >= 0.5]["D_over_dr"]
+    D_stuck = float(stuck.max()) if len(stuck) else math.nan
+    word, text = threshold_verdict(_as_threshold(gp), D_stuck)
+    if word == "not identified" and gp.D_excluded_above is not None and D_stuck > gp.D_excluded_above:
+        return "differs", (f"every threshold above D/dr = {gp.D_excluded_above:.3g} is impossible (a jammed shell "
+                           "inside it passes particles), but the hopper stays stopped up to D/dr = "
+                           f"{D_stuck:g}: its clogs are not the paper's jam limit p(rho_max, r0) = 0 (**differs**)")
+    return word, text
+
+
+def _extended_md(reg: pd.DataFrame, gprof: Mapping) -> str:
+    parts = []
+    for name, gp in gprof.items():
+        word, text = _extended_verdict(reg, gp)
+        below = gp.gamma_hat < gp.bounded_gamma_min
+        bound = f" (below fit_p's bound {gp.bounded_gamma_min:.3g})" if below else ""
+        excl = ("" if gp.D_excluded_above is None else
+                f", thresholds above D/dr = {gp.D_excluded_above:.3g} impossible")
+        parts.append(f"{name}: {gp.text()}{bound}{excl}; {text if word != 'not identified' else 'not identified'}")
+    return ("\n**The paper's whole gamma range.** fit_p keeps gamma >= dr/r_min (p > 0 on every row), so it cannot "
+            "put the threshold above the smallest scanned width. `comparison.calibrate.threshold.gamma_profile` "
+            "fixes gamma on a grid over [0.01, 100] with the paper's p := 0 where X <= 0 (a jammed group with a "
+            "move makes that gamma impossible), maximises over beta and eps (direct observation) and takes the "
+            "95 % profile interval (`calibration_hopper_gamma_profile.csv`; jammed = density >= rho_max, the D = 6 "
+            "pile's packing, so a larger rho_max would jam fewer shells). Against the widest width that stays "
+            "stopped without kicks: " + "; ".join(parts) + ".\n")
 
 
 def _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, n_runs, fits_nk, thr_nk, cover_nk) -> str:
