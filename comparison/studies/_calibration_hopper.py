@@ -607,7 +607,8 @@ def _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, n_runs, fits_
             "density and small r), not by gamma; and fit_p's family bounds gamma below by dr/r_min (p > 0 on every "
             f"row; {n_bound} of the 4 pooled fits put gamma-hat on that bound), so a threshold above the smallest "
             "scanned D cannot be expressed. Identifying gamma needs (i) a fit that admits rows with p = 0 "
-            "(gamma < dr/r_min with p := 0 where X <= 0, as the paper writes it), (ii) orifices on both sides of the "
+            "(gamma < dr/r_min with p := 0 where X <= 0, as the paper writes it: the whole-range profile below), "
+            "(ii) orifices on both sides of the "
             "threshold whose innermost shells reach rho_max (a denser, e.g. frictional, pile or shells thinner than "
             "a diameter at the orifice) and (iii) runs without the kicks long enough that the no-outflow widths "
             "are stopped for good.\n\n![regimes](calibration_hopper_regimes.png)\n")
