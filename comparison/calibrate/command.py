@@ -122,9 +122,8 @@ def calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, sch
 
     def sweep(ovr, reps, sub, prog=None):
         ts = plan(raw, {}, replicates=reps, root_seed=seed, overrides=list(ovr))
-        w = min(workers, len(ts), os.cpu_count() or 1)
-        d = run_sweep(ts, sweep_dir if sub is None else sweep_dir / sub, workers=w, progress=prog, **kw)
         base = sweep_dir if sub is None else sweep_dir / sub
+        d = run_sweep(ts, base, workers=min(workers, len(ts), os.cpu_count() or 1), progress=prog, **kw)
         return d, [(t["config"], *read_run(base / "runs" / t["key"])) for t in ts]
 
     dt_info, dt_recs = None, {}
@@ -244,32 +243,25 @@ def calibrate_crowd_replicates(source: str, records: list, *, center, inward, r0
     series with all model runs. The +-20 % unit refits are skipped (``sensitivity`` empty)."""
     from comparison.calibrate.crossval import binned_p, compare_outflows, outflow_steps, shell_with_fit
     from comparison.calibrate.fit import PARAMS, fit_p
-    from comparison.calibrate.measure import body_size, measure_units
-    from comparison.calibrate.pipeline import Calibration
-    from discrete.extraction import ShellGeometry, sample_times, shell_occupancies, shell_transitions
+    from comparison.calibrate.pipeline import (Calibration, crowd_extent, draining_geometry, measure_crowd_units,
+                                               sampling)
+    from discrete.extraction import shell_occupancies, shell_transitions
 
     progress = progress or (lambda f, m: None)
     if len(records) < 2:
         raise ValueError("records: need at least 2 rooms (one room: calibrate_positions)")
     rooms, units = [], []
     for pos, ev in records:
-        dx, dy = pos["x"].to_numpy() - center[0], pos["y"].to_numpy() - center[1]
-        up = dx * inward[0] + dy * inward[1] <= 0
-        r_extent = float(np.quantile(np.hypot(dx, dy)[up], 0.99))
-        dr, _ = body_size(pos, center=center, inward=inward, r_near=r_near)
-        probe = ShellGeometry(center=center, inward=inward, r0=r0, dr=dr,
-                              n_shells=max(1, int(math.ceil((r_extent - r0) / dr))))
-        units.append(measure_units(pos, shell_occupancies(pos, probe), center=center, inward=inward, r_near=r_near,
-                                   exit_window=exit_window))
+        r_extent = crowd_extent(pos, center=center, inward=inward)
+        units.append(measure_crowd_units(pos, center=center, inward=inward, r0=r0, r_extent=r_extent,
+                                         r_near=r_near, exit_window=exit_window))
         rooms.append((pos, ev, r_extent))
     u = _median_units(units)
     progress(0.1, f"{source}: units measured in {len(rooms)} rooms")
     trs, starts = [], []
     for i, (pos, ev, r_extent) in enumerate(rooms):
-        geo = ShellGeometry(center=center, inward=inward, r0=r0, dr=u.dr,
-                            n_shells=max(1, int(math.ceil((r_extent - r0) / u.dr))))
-        times = sample_times(pos["t"].to_numpy(), u.dt)
-        dt_eff = float(np.median(np.diff(times))) if times.size > 1 else u.dt
+        geo = draining_geometry(center=center, inward=inward, r0=r0, dr=u.dr, r_extent=r_extent)
+        times, dt_eff = sampling(pos, u.dt)
         trs.append(shell_transitions(pos, geo, events=ev, dt_sample=u.dt).assign(run=i))
         x0 = shell_occupancies(pos[pos["t"] == times[0]], geo).sort_values("shell")["n"].to_numpy(float)
         starts.append((geo, float(times[0]), dt_eff, x0))

@@ -20,7 +20,8 @@ from comparison.calibrate.measure import Units, measure_units
 __all__ = ["Calibration", "experiment_record", "calibrate_experiment", "calibrate_positions", "calibrate_record",
            "calibrate_hopper", "sensitivity_table", "hopper_units", "hopper_dt_measured", "hopper_record_run",
            "hopper_runs", "hopper_sampling_interval", "hopper_records_at_measured_dt", "hopper_sensitivity",
-           "MEASURED_DT_CHECK_EVERY", "DT_MATCH_REL",
+           "MEASURED_DT_CHECK_EVERY", "DT_MATCH_REL", "crowd_extent", "draining_geometry", "measure_crowd_units",
+           "sampling",
            "SCHEMA_VERSION"]
 
 SCHEMA_VERSION = 1
@@ -117,6 +118,45 @@ def calibrate_experiment(name: str, *, seed: int = 0, members: int = 200, n_boot
                                observation=observation, progress=progress, r_near=2.0, exit_window=1.0)
 
 
+def crowd_extent(pos: pd.DataFrame, *, center, inward) -> float:
+    """How far the crowd reaches upstream of the exit: the 99th percentile of the distances from
+    ``center`` of the positions with (p - center) . inward <= 0 (the shells' extent)."""
+    dx = pos["x"].to_numpy() - center[0]
+    dy = pos["y"].to_numpy() - center[1]
+    up = dx * inward[0] + dy * inward[1] <= 0
+    return float(np.quantile(np.hypot(dx, dy)[up], 0.99))
+
+
+def draining_geometry(*, center, inward, r0: float, dr: float, r_extent: float):
+    """The shells of a draining record: thickness ``dr`` out to ``r_extent`` (full half-annuli)."""
+    from discrete.extraction import ShellGeometry
+
+    return ShellGeometry(center=center, inward=inward, r0=r0, dr=dr,
+                         n_shells=max(1, int(math.ceil((r_extent - r0) / dr))))
+
+
+def measure_crowd_units(pos: pd.DataFrame, *, center, inward, r0: float, r_extent: float, r_near: float = 2.0,
+                        exit_window: float = 1.0) -> Units:
+    """Units of a crowd record: Delta r first (body size), then rho_max on shells of that thickness
+    (the shells the fit uses), v0 and Delta t (:func:`comparison.calibrate.measure.measure_units`)."""
+    from comparison.calibrate.measure import body_size
+    from discrete.extraction import shell_occupancies
+
+    dr, _ = body_size(pos, center=center, inward=inward, r_near=r_near)
+    probe = draining_geometry(center=center, inward=inward, r0=r0, dr=dr, r_extent=r_extent)
+    return measure_units(pos, shell_occupancies(pos, probe), center=center, inward=inward, r_near=r_near,
+                         exit_window=exit_window)
+
+
+def sampling(pos: pd.DataFrame, dt: float) -> tuple[np.ndarray, float]:
+    """Sample times of a positions table with spacing >= ``dt`` (:func:`discrete.extraction.sample_times`)
+    and the effective step, their median spacing (``dt`` with a single sample)."""
+    from discrete.extraction import sample_times
+
+    times = sample_times(pos["t"].to_numpy(), dt)
+    return times, (float(np.median(np.diff(times))) if times.size > 1 else dt)
+
+
 def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, center, inward, r0: float,
                         seed: int = 0, members: int = 200, n_bootstrap: int = 200, sensitivity: bool = True,
                         observation: str = "gap", progress=None, r_near: float = 2.0, exit_window: float = 1.0,
@@ -128,29 +168,18 @@ def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, cen
     crowd's extent (99th percentile of upstream distances); the shell model drains the measured
     initial occupancies without inflow.
     """
-    from discrete.extraction import ShellGeometry, sample_times, shell_occupancies, shell_transitions
+    from discrete.extraction import shell_occupancies, shell_transitions
 
     progress = progress or (lambda f, m: None)
-    dx = pos["x"].to_numpy() - center[0]
-    dy = pos["y"].to_numpy() - center[1]
-    up = dx * inward[0] + dy * inward[1] <= 0
-    r_extent = float(np.quantile(np.hypot(dx, dy)[up], 0.99))
+    r_extent = crowd_extent(pos, center=center, inward=inward)
     if units is None:
-        # Delta r first, then rho_max on shells of that thickness (the shells the fit uses)
-        from comparison.calibrate.measure import body_size
-
-        dr, _ = body_size(pos, center=center, inward=inward, r_near=r_near)
-        probe = ShellGeometry(center=center, inward=inward, r0=r0, dr=dr,
-                              n_shells=max(1, int(math.ceil((r_extent - r0) / dr))))
-        units = measure_units(pos, shell_occupancies(pos, probe), center=center, inward=inward, r_near=r_near,
-                              exit_window=exit_window)
+        units = measure_crowd_units(pos, center=center, inward=inward, r0=r0, r_extent=r_extent, r_near=r_near,
+                                    exit_window=exit_window)
     progress(0.1, f"{source}: units measured")
 
     def extract(u: Units):
-        n_sh = max(1, int(math.ceil((r_extent - r0) / u.dr)))
-        geo = ShellGeometry(center=center, inward=inward, r0=r0, dr=u.dr, n_shells=n_sh)
-        times = sample_times(pos["t"].to_numpy(), u.dt)
-        dt_eff = float(np.median(np.diff(times))) if times.size > 1 else u.dt
+        geo = draining_geometry(center=center, inward=inward, r0=r0, dr=u.dr, r_extent=r_extent)
+        times, dt_eff = sampling(pos, u.dt)
         return geo, times, dt_eff, shell_transitions(pos, geo, events=ev, dt_sample=u.dt)
 
     geo, times, dt_eff, tr = extract(units)

@@ -251,18 +251,16 @@ def draining_profiles(cal, pos: pd.DataFrame, ev: pd.DataFrame, *, center, inwar
     the same initial occupancies (``record_occupancy``), and rho_+-(r, Q)
     (:func:`comparison.calibrate.crossval.quasi_stationary_profiles`). Returns (profile, info)."""
     from comparison.calibrate.crossval import quasi_stationary_profiles, shell_with_fit
-    from discrete.extraction import ShellGeometry, sample_times, shell_occupancies
+    from comparison.calibrate.pipeline import crowd_extent, draining_geometry, sampling
+    from discrete.extraction import shell_occupancies
 
     u = cal.units
-    dx, dy = pos["x"].to_numpy() - center[0], pos["y"].to_numpy() - center[1]
-    up = dx * inward[0] + dy * inward[1] <= 0
-    r_extent = float(np.quantile(np.hypot(dx, dy)[up], 0.99))
-    n_sh = max(1, int(math.ceil((r_extent - r0) / u.dr)))
-    geo = ShellGeometry(center=center, inward=inward, r0=r0, dr=u.dr, n_shells=n_sh)
-    times = sample_times(pos["t"].to_numpy(), u.dt)
+    geo = draining_geometry(center=center, inward=inward, r0=r0, dr=u.dr,
+                            r_extent=crowd_extent(pos, center=center, inward=inward))
+    n_sh = geo.n_shells
+    times, dt_eff = sampling(pos, u.dt)
     sh = shell_occupancies(pos[pos["t"].isin(times)], geo)
     x0 = sh[sh["t"] == times[0]].sort_values("shell")["n"].to_numpy(float)
-    dt_eff = float(np.median(np.diff(times))) if times.size > 1 else u.dt
     steps = int(4 * (ev["t"].max() - times[0]) / dt_eff + 50)
     runs = shell_with_fit(cal.fit, r0_over_dr=r0 / u.dr, n_shells=n_sh, steps=steps, members=members, seed=seed,
                           initial_occupancy=x0, record_occupancy=True)
