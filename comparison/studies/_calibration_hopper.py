@@ -496,13 +496,23 @@ def _as_threshold(gp) -> dict:
             "at_bound": False, "text": gp.text()}
 
 
+def _stopped_widths(reg: pd.DataFrame) -> pd.Series:
+    """The scanned D/dr at which the hopper without kicks is stopped for at least half the run."""
+    hop = reg.drop_duplicates("D_over_dr")
+    return hop[hop["nokick_stopped_fraction"] >= 0.5]["D_over_dr"]
+
+
+def _widest_stopped(reg: pd.DataFrame) -> float:
+    """The widest of :func:`_stopped_widths` (NaN: none), the width a threshold is judged against."""
+    stuck = _stopped_widths(reg)
+    return float(stuck.max()) if len(stuck) else math.nan
+
+
 def _extended_verdict(reg: pd.DataFrame, gp) -> tuple[str, str]:
     """:func:`threshold_verdict` for the whole-range profile; when gamma is not identified, the
     data can still exclude every threshold above ``gp.D_excluded_above`` (jammed shells next to the
     orifice that pass particles), which "differs" from a hopper that stays stopped wider than that."""
-    hop = reg.drop_duplicates("D_over_dr")
-    stuck = hop[hop["nokick_stopped_fraction"] >= 0.5]["D_over_dr"]
-    D_stuck = float(stuck.max()) if len(stuck) else math.nan
+    D_stuck = _widest_stopped(reg)
     word, text = threshold_verdict(_as_threshold(gp), D_stuck)
     if word == "not identified" and gp.D_excluded_above is not None and D_stuck > gp.D_excluded_above:
         return "differs", (f"every threshold above D/dr = {gp.D_excluded_above:.3g} is impossible (a jammed shell "
@@ -533,7 +543,7 @@ def _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, n_runs, fits_
     hop = reg.drop_duplicates("D_over_dr")
     clogging = hop[hop["hopper_clogs"] > 0]["D_over_dr"]
     D_clog = float(clogging.max()) if len(clogging) else math.nan
-    stuck = hop[hop["nokick_stopped_fraction"] >= 0.5]["D_over_dr"]
+    stuck = _stopped_widths(reg)
     show = reg[["D_over_dr", "fit", "hopper_clogs", "hopper_clog_stopped_fraction", "hopper_stopped_fraction",
                 "nokick_stopped_fraction", "shell_stopped_fraction", "stopped_difference", "stopped_lo", "stopped_hi",
                 "stopped_verdict", "hopper_mean_outflow", "shell_mean_outflow", "outflow_rel_difference",
@@ -551,7 +561,7 @@ def _regime_md(reg, fits, thr, cover, scan, dt, q_full, scan_wall, n_runs, fits_
                      f"{'D/dr = ' + ', '.join(f'{x:g}' for x in full) if len(full) else 'none of the scanned widths'}, "
                      f"its stopped fraction differs from the hopper's by {d.min():.2f}-{d.max():.2f} "
                      f"({int((sh['stopped_verdict'] == 'differs').sum())} of {len(sh)} widths 'differs')")
-    D_stuck = float(stuck.max()) if len(stuck) else math.nan
+    D_stuck = _widest_stopped(reg)
     judged = []
     for name, tt in (("kicks", thr), ("no kicks", thr_nk)):
         for k, t in tt.items():
