@@ -101,7 +101,10 @@ def effects_off(n: int, sim_s: float, repeats: int = 3) -> list[tuple[str, float
     """Kernel time per agent-step of each effect mask relative to the 4 default effects, at a
     fixed dt = 0.01 s (same steps for every mask); masks interleaved, best of ``repeats``."""
     masks = {"all on (4 default effects)": list(sf.DEFAULT_EFFECTS),
-             "+ fluctuations": list(sf.DEFAULT_EFFECTS) + ["fluctuations"]}
+             "+ fluctuations": list(sf.DEFAULT_EFFECTS) + ["fluctuations"],
+             "+ anisotropy": list(sf.DEFAULT_EFFECTS) + ["anisotropy"],
+             "+ elliptical": list(sf.DEFAULT_EFFECTS) + ["elliptical"],
+             "+ anisotropy + elliptical": list(sf.DEFAULT_EFFECTS) + ["anisotropy", "elliptical"]}
     for off in ("repulsion", "body_force", "friction", "walls"):
         masks[f"- {off}"] = [e for e in sf.DEFAULT_EFFECTS if e != off]
     masks["repulsion only"] = ["repulsion"]

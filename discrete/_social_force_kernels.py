@@ -40,7 +40,8 @@ P_CX, P_CY, P_UX, P_UY, P_NX, P_NY, P_HALFW, P_GX0, P_GY0, P_GH, P_DTFIX = range
 P_ENTRY_GAP, P_RMAX = 23, 24
 P_AW, P_BW = 25, 26  # wall repulsion strength and range (the paper: = A, B)
 P_LAMBDA = 27  # anisotropy lambda of the psychological force (Helbing & Molnar 1995); 1 = isotropic
-N_PAR = 28
+P_DT_ELLIPSE = 28  # look-ahead time Delta t of the elliptical specification II (Johansson et al. 2007)
+N_PAR = 29
 # diag indices
 (D_OVL_PAIR, D_OVL_WALL, D_VMAX, D_FMAX, D_DTMIN, D_DTMAX, D_DTSUM, D_STEPS, D_CROSS, D_LIM_STIFF,
  D_LIM_DISP, D_LIM_MAX, D_NONFINITE, D_AGENT_STEPS, D_PERSON_SECONDS,
@@ -302,18 +303,19 @@ _CACHE: dict = {}
 
 
 def kernels(repulsion: bool, body_force: bool, friction: bool, walls: bool, fluctuations: bool,
-            anisotropy: bool = False):
+            anisotropy: bool = False, elliptical: bool = False):
     """``advance`` compiled for one effect mask (flags are compile-time constants); with
-    ``max_steps = 0`` it only evaluates the forces at the current state. ``anisotropy`` off is
-    today's isotropic kernel, code path for code path."""
-    key = (bool(repulsion), bool(body_force), bool(friction), bool(walls), bool(fluctuations), bool(anisotropy))
+    ``max_steps = 0`` it only evaluates the forces at the current state. ``anisotropy`` and
+    ``elliptical`` off are today's isotropic circular kernel, code path for code path."""
+    key = (bool(repulsion), bool(body_force), bool(friction), bool(walls), bool(fluctuations), bool(anisotropy),
+           bool(elliptical))
     if key not in _CACHE:
         _CACHE[key] = _make(*key)
     return _CACHE[key]
 
 
 @njit(cache=True, inline="always")
-def _forces(REP, BODY, FRIC, WALLS, ANISO, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
+def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
            cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag, E):
     """Interaction forces F (pairs + walls) on the agents in the room, their stiffness sums
     K = sum of d|f_n|/dd (N/m) and overlap sums G = sum of g (m), and the distance to the
@@ -322,7 +324,16 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, pos, vel, rad, status, walls, vert_of
     ANISO: the psychological force of j on i is weighted by w(phi_ij) = lambda + (1 - lambda)
     (1 + cos phi_ij)/2, phi_ij the angle between i's desired direction E[i] and the direction
     from i to j (Helbing & Molnar, PRE 51, 4282, 1995): people react less to those behind them.
-    Body force and friction (contact) stay symmetric; walls stay isotropic."""
+    Body force and friction (contact) stay symmetric; walls stay isotropic.
+
+    ELLIPT: the psychological force is the elliptical specification II of Johansson, Helbing &
+    Shukla (Adv. Complex Syst. 10, 271, 2007): with d = x_i - x_j and y = (v_j - v_i) Delta t,
+    2 b = sqrt((|d| + |d - y|)^2 - |y|^2) (the semi-minor axis of the ellipse through x_i with foci
+    x_j and x_j + y), and f_ij = A exp((r_ij - b)/B) grad_d b, grad_d b = (|d| + |d - y|)/(4 b)
+    (d/|d| + (d - y)/|d - y|). b = |d| at y = 0 (the circular force); f_ji = -f_ij before the
+    anisotropy weight. The body force and friction stay on the centre distance. E[:, 2] gets the
+    velocity coupling |df/dv| ~ (e/B) |grad b| Delta t of each person (a damping, for the step control). The cut-off is on
+    |d|: b < |d| for people closing in, so a long look-ahead needs a longer ``cutoff``."""
     A = par[P_A]
     B = par[P_B]
     Aw = par[P_AW]
@@ -330,6 +341,7 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, pos, vel, rad, status, walls, vert_of
     kk = par[P_K]
     kap = par[P_KAPPA]
     lam = par[P_LAMBDA]
+    dte = par[P_DT_ELLIPSE]
     cut = par[P_CUTOFF]
     cut2 = cut * cut
     ncx = ig[0]
@@ -343,6 +355,8 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, pos, vel, rad, status, walls, vert_of
         K[i] = 0.0
         G[i] = 0.0
         dmin[i] = np.inf
+        if ELLIPT:
+            E[i, 2] = 0.0
     ovl_p = diag[D_OVL_PAIR]
     if REP or BODY or FRIC:
         for cy in range(ncy):
@@ -406,12 +420,36 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, pos, vel, rad, status, walls, vert_of
                             st = 0.0
                             rep_i = 0.0
                             rep_j = 0.0
+                            gbx = nxx
+                            gby = nyy
+                            gmag = 1.0
                             if REP:
-                                e = A * math.exp(gap / B)
+                                if ELLIPT:
+                                    yx = (vel[j, 0] - vxi) * dte
+                                    yy = (vel[j, 1] - vyi) * dte
+                                    ex_ = dx - yx
+                                    ey_ = dy - yy
+                                    de = math.sqrt(ex_ * ex_ + ey_ * ey_)
+                                    sd = d + de
+                                    b2 = 0.25 * (sd * sd - (yx * yx + yy * yy))
+                                    bb = math.sqrt(b2) if b2 > 0.0 else 0.0
+                                    if bb > 1e-9 * (sd + 1e-12) and de > 1e-12 and d > 1e-12:
+                                        c4 = sd / (4.0 * bb)
+                                        gbx = c4 * (nxx + ex_ / de)
+                                        gby = c4 * (nyy + ey_ / de)
+                                        gmag = math.sqrt(gbx * gbx + gby * gby)
+                                    # else (x_i on the segment from x_j to x_j + y, or coincident):
+                                    # grad b has no direction; the centre line keeps it finite
+                                    e = A * math.exp((ri + rad[j] - bb) / B)
+                                else:
+                                    e = A * math.exp(gap / B)
                                 if ANISO:
                                     # cos phi: i looks towards j along -n, j looks towards i along +n
                                     rep_i = e * (lam + (1.0 - lam) * 0.5 * (1.0 - (nxx * E[i, 0] + nyy * E[i, 1])))
                                     rep_j = e * (lam + (1.0 - lam) * 0.5 * (1.0 + (nxx * E[j, 0] + nyy * E[j, 1])))
+                                elif ELLIPT:
+                                    rep_i = e
+                                    rep_j = e
                                 else:
                                     fn += e
                                     st += e / B
@@ -432,7 +470,18 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, pos, vel, rad, status, walls, vert_of
                                     F[j, 1] -= ft * ty
                                     gi += gap
                                     G[j] += gap
-                            if ANISO:
+                            if ELLIPT:
+                                fxi += fn * nxx + rep_i * gbx
+                                fyi += fn * nyy + rep_i * gby
+                                F[j, 0] -= fn * nxx + rep_j * gbx
+                                F[j, 1] -= fn * nyy + rep_j * gby
+                                ki += st + rep_i * gmag / B
+                                K[j] += st + rep_j * gmag / B
+                                # the force depends on the velocities through y: a damping of about
+                                # |df/dv| <= (e/B) |grad b| dt for the step control
+                                E[i, 2] += rep_i * gmag * dte / B
+                                E[j, 2] += rep_j * gmag * dte / B
+                            elif ANISO:
                                 fxi += (fn + rep_i) * nxx
                                 fyi += (fn + rep_i) * nyy
                                 F[j, 0] -= (fn + rep_j) * nxx
@@ -573,7 +622,7 @@ def _desired(i, pos, rad, status, par):
     return nx, ny
 
 
-def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO):
+def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
     @njit(cache=True)
     def advance(pos, vel, rad, mass, v0, status, t_enter, wait_order, wait_ptr, held, entered, t_in, exit_t,
                 walls, vert_of, vstart, vseg, par, ig,
@@ -582,7 +631,8 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO):
         """Advance from t towards t_stop by at most max_steps steps; returns the new time.
 
         Step size (stiffness control, docs/social_force.md): per agent omega_i^2 = 2 K_i / m_i and
-        gamma_i = 2 kappa G_i / m_i + 1/tau; semi-implicit Euler on x'' + gamma x' + omega^2 x = 0
+        gamma_i = 2 kappa G_i / m_i + 1/tau (+ the elliptical force's velocity coupling
+        E_i2 / m_i); semi-implicit Euler on x'' + gamma x' + omega^2 x = 0
         is stable for dt < h = 4 / (gamma + sqrt(gamma^2 + 4 omega^2)); dt = min(dt_max,
         safety * h over the worst agent, max_disp / v_max, time to the next stop or entry).
         A fixed step (par[P_DTFIX] > 0) replaces the control (for accuracy studies).
@@ -618,7 +668,7 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO):
                 for i in range(pos.shape[0]):
                     if status[i] == 1 or status[i] == 2:
                         E[i, 0], E[i, 1] = _desired(i, pos, rad, status, par)
-            n_act = _forces(REP, BODY, FRIC, WALLS, ANISO, pos, vel, rad, status, walls, vert_of, vstart, vseg, par,
+            n_act = _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls, vert_of, vstart, vseg, par,
                             ig, cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag, E)
             if forces_only:
                 return t
@@ -636,8 +686,12 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO):
                 w2 = 2.0 * K[i] * im
                 if w2 > w2max:
                     w2max = w2
-                if FRIC:
-                    gm = 2.0 * kap * G[i] * im
+                if FRIC or ELLIPT:
+                    gm = 0.0
+                    if FRIC:
+                        gm += 2.0 * kap * G[i] * im
+                    if ELLIPT:
+                        gm += E[i, 2] * im
                     if gm > gmax:
                         gmax = gm
                 sp = vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1]

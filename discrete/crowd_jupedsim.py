@@ -50,7 +50,8 @@ MISSING_JUPEDSIM = ("crowd.engine = '{engine}' needs JuPedSim, which is not inst
                     "(or pip install 'jupedsim==1.4.*')")
 DT_DEFAULT = 0.01
 _SFM_ONLY = ("mass", "tau", "A", "B", "A_wall", "B_wall", "k", "kappa")
-_NOT_HONOURED = ("dt_max", "dt_safety", "max_displacement", "cutoff", "door_lookahead", "noise", "lambda_aniso")
+_NOT_HONOURED = ("dt_max", "dt_safety", "max_displacement", "cutoff", "door_lookahead", "noise", "lambda_aniso",
+                 "dt_ellipse")
 _HONOURED_EFFECTS = ("repulsion", "body_force", "friction", "walls")
 
 

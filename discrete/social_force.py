@@ -19,13 +19,18 @@ Effects (``effects=``): ``repulsion`` (the A exp term), ``body_force`` (k g), ``
 (kappa g, pairs and walls), ``walls`` (every wall force), ``fluctuations`` (xi), ``anisotropy``
 (the A exp term of j on i times w(phi_ij) = lambda + (1 - lambda)(1 + cos phi_ij)/2, phi_ij the
 angle between i's desired direction and the direction to j: Helbing & Molnar, PRE 51, 4282, 1995;
-``lambda_aniso`` = 1 is the isotropic force). Each mask runs its own compiled kernel
+``lambda_aniso`` = 1 is the isotropic force), ``elliptical`` (the A exp term on the semi-minor
+axis b of an ellipse stretched along the relative velocity, A exp[(r_ij - b_ij)/B] grad b_ij,
+2 b_ij = sqrt((d_ij + |d_ij - y_ij|)^2 - |y_ij|^2), y_ij = (v_j - v_i) ``dt_ellipse``: the
+elliptical specification II of Johansson, Helbing & Shukla, Adv. Complex Syst. 10, 271, 2007;
+b = d at dt_ellipse = 0). Each mask runs its own compiled kernel
 (:mod:`discrete._social_force_kernels`); an effect that is off is not computed.
 
 Time step: adaptive, from the stiffness of the current contacts (docs/social_force.md): dt =
 min(dt_max, dt_safety * 4/(gamma + sqrt(gamma^2 + 4 omega^2)), max_displacement / v_max), with
 omega^2 = max_i 2 K_i/m_i (K_i = sum of the normal-force stiffnesses on i) and gamma = max_i
-2 kappa G_i/m_i + 1/tau (G_i = sum of overlaps on i): the stability limit of semi-implicit Euler
+2 kappa G_i/m_i + 1/tau (G_i = sum of overlaps on i; with ``elliptical`` plus its velocity coupling):
+the stability limit of semi-implicit Euler
 for a damped oscillator, with the Gershgorin bound for a crowd of contacts.
 
 Exit: a person whose centre crosses the door line between its ends has left (an event, time
@@ -62,7 +67,7 @@ from discrete import geometry as geo
 __all__ = ["EFFECTS", "DEFAULT_EFFECTS", "DEFAULTS", "SocialForceResult", "run", "interaction_forces",
            "TRAJECTORY_COLUMNS", "N_MAX"]
 
-EFFECTS = ("repulsion", "body_force", "friction", "walls", "fluctuations", "anisotropy")
+EFFECTS = ("repulsion", "body_force", "friction", "walls", "fluctuations", "anisotropy", "elliptical")
 DEFAULT_EFFECTS = ("repulsion", "body_force", "friction", "walls")
 TRAJECTORY_COLUMNS = (PARTICLE, "frame", TIME, "x", "y")
 N_MAX = 200_000
@@ -83,6 +88,8 @@ DEFAULTS: dict[str, tuple[Any, float | None, float | None, bool, str]] = {
     "noise": (20.0, 0.0, 1e5, False, "fluctuation strength (N s^1/2): velocity variance per axis noise^2 tau/(2 m^2)"),
     "lambda_aniso": (1.0, 0.0, 1.0, False, "anisotropy lambda of the psychological force: weight of a person straight "
                      "behind (1 = isotropic; Helbing & Molnar 1995)"),
+    "dt_ellipse": (0.5, 0.0, 10.0, False, "look-ahead time Delta t of the elliptical specification II (s): the ellipse "
+                   "of j's repulsion stretches along (v_j - v_i) Delta t (Johansson, Helbing & Shukla 2007)"),
     "cutoff": (2.0, 0.0, 20.0, True, "neighbour and wall cut-off distance (m)"),
     "dt_max": (0.02, 0.0, 1.0, True, "largest time step (s)"),
     "dt_safety": (0.5, 0.0, 2.0, True, "fraction of the stability limit of the step (< 1 stable)"),
@@ -315,7 +322,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         v = scene_keys.get(name, default)
         p[name] = None if v is None else _num(name, v, lo, hi, lo_open)
     mask = _effects(effects)
-    REP, BODY, FRIC, WALLS, NOISE, ANISO = mask
+    REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT = mask
     v0 = _num("desired_speed", desired_speed, 0.0, 20.0)
     duration = _num("duration", duration, 0.0, DURATION_MAX, lo_open=True)
     seed = _num("seed", seed, 0, 2**63 - 1, integer=True)
@@ -441,7 +448,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     par[_k.P_AW] = p["A"] if p["A_wall"] is None else p["A_wall"]
     par[_k.P_BW] = p["B"] if p["B_wall"] is None else p["B_wall"]
     par[_k.P_LAMBDA] = p["lambda_aniso"]
-    E = np.zeros((n, 2))  # desired directions (anisotropy only)
+    par[_k.P_DT_ELLIPSE] = p["dt_ellipse"]
+    E = np.zeros((n, 3))  # desired directions (anisotropy), velocity coupling (elliptical)
     ig = np.array([ncx, ncy], np.int64)
     cell_start = np.zeros(ncx * ncy + 1, np.int64)
     cell_items = np.zeros(n, np.int64)
@@ -575,7 +583,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
 def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = DEFAULT_EFFECTS, A: float = 2000.0,
                        B: float = 0.08, k: float = 1.2e5, kappa: float = 2.4e5, cutoff: float = 2.0,
                        A_wall: float | None = None, B_wall: float | None = None, lambda_aniso: float = 1.0,
-                       door=None) -> np.ndarray:
+                       dt_ellipse: float = 0.5, door=None) -> np.ndarray:
     """Interaction forces (N, 2) in newtons (pairs and walls, not the driving term) on people at
     ``pos`` with velocities ``vel``, from the compiled kernel of the effect mask (for tests).
     With ``anisotropy`` the desired directions point at ``door`` ((x1, y1), (x2, y2); default a
@@ -599,6 +607,7 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
     par[_k.P_AW] = A if A_wall is None else A_wall
     par[_k.P_BW] = B if B_wall is None else B_wall
     par[_k.P_LAMBDA] = lambda_aniso
+    par[_k.P_DT_ELLIPSE] = dt_ellipse
     (d1x, d1y), (d2x, d2y) = door if door is not None else ((1e6, -1.0), (1e6, 1.0))
     dl = math.hypot(d2x - d1x, d2y - d1y)
     ux, uy = (d2x - d1x) / dl, (d2y - d1y) / dl
@@ -614,5 +623,5 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
               np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n), np.full(n, np.nan), w, vert_of, vstart, vseg,
               par, np.array([ncx, ncy], np.int64),
               np.zeros(ncx * ncy + 1, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
-              F, np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(_k.N_DIAG), 0.0, 1.0, 0, np.zeros((n, 2)))
+              F, np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(_k.N_DIAG), 0.0, 1.0, 0, np.zeros((n, 3)))
     return F

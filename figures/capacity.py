@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-__all__ = ["draw_capacity", "draw_specific_flow"]
+__all__ = ["draw_capacity", "draw_specific_flow", "draw_frontier"]
 
 _SHORT = {"wuppertal2018_040_c_56_h-": "Wuppertal 040\n(0.5 m)", "wuppertal2018_030_c_56_h0": "Wuppertal 030\n(0.5 m)",
           "ao_300": "AO_300\n(3 m)"}
@@ -28,7 +28,7 @@ def draw_capacity(summary: pd.DataFrame, path) -> Path:
     held = summary["set"] == "loo:" + summary["room"]
     summary.loc[held, "set"] = "held out"
     summary = summary[~summary["set"].str.startswith("loo:")]
-    order = {"joint": 0, "held out": 1, "paper": 2, "issue9": 3}
+    order = {"joint": 0, "held out": 1, "paper": 2, "johansson2007": 3, "issue9": 4}
     sets = sorted(dict.fromkeys(summary["set"]), key=lambda s: (order.get(s, 4), s))
     rooms = list(dict.fromkeys(summary["room"]))
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.8), constrained_layout=True)
@@ -72,21 +72,24 @@ def draw_specific_flow(widths: pd.DataFrame, measured: pd.DataFrame, path, *, ba
     flow drawn as capacity = J_s b; (b) specific flow capacity / width, the band and the measured
     rooms.
 
-    widths : rows ``width_m``, ``capacity``, ``specific_flow``; measured : ``room``, ``width_m``, ``capacity``.
+    widths : rows ``width_m``, ``capacity``, ``specific_flow`` (and ``form``: one line per form);
+    measured : ``room``, ``width_m``, ``capacity``.
     """
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.0), constrained_layout=True)
-    m = widths.groupby("width_m").mean(numeric_only=True).reset_index()
+    widths = widths if "form" in widths else widths.assign(form="simulated")
     bb = np.linspace(0.0, max(3.2, float(widths.width_m.max()) * 1.05), 50)
     a.fill_between(bb, band[0] * bb, band[1] * bb, color="0.85", label=f"published {band[0]:g}-{band[1]:g} /(m s)")
     a.plot(widths.width_m, widths.capacity, ".", color="0.5", ms=4, label="single runs")
-    a.plot(m.width_m, m.capacity, "o-", color="C0", label="simulated (mean)")
+    b.axhspan(*band, color="0.85", label="published range")
+    b.plot(widths.width_m, widths.specific_flow, ".", color="0.5", ms=4)
+    for k, (form, g) in enumerate(widths.groupby("form", sort=False)):
+        m = g.groupby("width_m").mean(numeric_only=True).reset_index()
+        a.plot(m.width_m, m.capacity, "o-", color=f"C{k}", label=f"{form} (mean)")
+        b.plot(m.width_m, m.specific_flow, "o-", color=f"C{k}", label=f"{form} (mean)")
     a.plot(measured.width_m, measured.capacity, "s", color="C3", ms=7, mfc="none", mew=1.5, label="measured rooms")
     a.set_xlabel("bottleneck width b (m)")
     a.set_ylabel("capacity (persons/s)")
     a.set_title("(a) flow against width")
-    b.axhspan(*band, color="0.85", label="published range")
-    b.plot(widths.width_m, widths.specific_flow, ".", color="0.5", ms=4)
-    b.plot(m.width_m, m.specific_flow, "o-", color="C0", label="simulated (mean)")
     b.plot(measured.width_m, measured.capacity / measured.width_m, "s", color="C3", ms=7, mfc="none", mew=1.5,
            label="measured rooms")
     b.set_xlabel("bottleneck width b (m)")
@@ -97,5 +100,58 @@ def draw_specific_flow(widths: pd.DataFrame, measured: pd.DataFrame, path, *, ba
         ax.legend(fontsize=7)
     path = Path(path)
     fig.savefig(path, dpi=150)
+    plt.close(fig)
+    return path
+
+
+def pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Indices of the points not dominated in (x, y), both minimised, sorted by x."""
+    order = np.lexsort((y, x))
+    keep, best = [], np.inf
+    for i in order:
+        if y[i] < best:
+            keep.append(i)
+            best = y[i]
+    return np.array(keep, dtype=int)
+
+
+def draw_frontier(design: pd.DataFrame, marks: pd.DataFrame, path, *, goal=(0.10, 0.05)) -> Path:
+    """Per room: every design point's |capacity error| against its N(t) error (mean |dN| /
+    people), the Pareto front of each model form, the goal box, and the marked sets.
+
+    design : rows ``form``, ``room``, ``cap_err``, ``nt_rel`` (seed means of one design point).
+    marks : rows ``label``, ``room``, ``cap_err``, ``nt_rel`` (e.g. the held-out predictions).
+    """
+    rooms = list(dict.fromkeys(design["room"]))
+    fig, axes = plt.subplots(1, len(rooms), figsize=(4.2 * len(rooms), 4.2), constrained_layout=True, squeeze=False)
+    styles = {"circular": ("tab:blue", "o"), "elliptical": ("tab:orange", "^")}
+    mk = ["*", "D", "s", "P", "X", "v"]
+    labels = list(dict.fromkeys(marks["label"])) if len(marks) else []
+    for ax, room in zip(axes[0], rooms):
+        d = design[design["room"] == room]
+        for form, g in d.groupby("form"):
+            c, m = styles.get(form, ("tab:gray", "."))
+            x, y = np.abs(g["cap_err"].to_numpy(float)), g["nt_rel"].to_numpy(float)
+            ax.scatter(x, y, s=10, color=c, marker=m, alpha=0.35, label=f"{form} design ({len(g)})")
+            f = pareto_front(x, y)
+            ax.step(x[f], y[f], where="post", color=c, lw=1.5, label=f"{form} front")
+        ax.add_patch(plt.Rectangle((0, 0), goal[0], goal[1], fill=True, alpha=0.15, color="tab:green", lw=0,
+                                   label="goal"))
+        for k, lab in enumerate(labels):
+            r = marks[(marks["label"] == lab) & (marks["room"] == room)]
+            if len(r):
+                ax.scatter(np.abs(r["cap_err"]), r["nt_rel"], marker=mk[k % len(mk)], s=70, color="black",
+                           facecolor="white" if k % 2 else "black", zorder=5, label=lab)
+        ax.set_xscale("symlog", linthresh=0.05)
+        ax.set_yscale("log")
+        ax.set_xlim(0, max(1.0, float(np.abs(d["cap_err"]).max()) * 1.1))
+        ax.set_xlabel("|capacity error| (simulated / measured − 1)")
+        ax.set_ylabel("N(t) error: mean |ΔN| / people")
+        ax.set_title(_SHORT.get(room, room).replace("\n", " "))
+        ax.grid(alpha=0.3, which="both")
+    axes[0][-1].legend(fontsize=7, loc="lower right")
+    fig.suptitle("What the social force can reach in each room: capacity error against N(t) error")
+    path = Path(path)
+    fig.savefig(path, dpi=130)
     plt.close(fig)
     return path

@@ -51,7 +51,7 @@ _CROWD = {
                     doc="'egress' (our kernel) or a JuPedSim model (optional extra egress[peers]; issue 16)"),
 }
 _FORCES = {name: _f(name) for name in ("mass", "tau", "A", "B", "A_wall", "B_wall", "k", "kappa", "noise", "cutoff",
-                                        "lambda_aniso")}
+                                        "lambda_aniso", "dt_ellipse")}
 _NUMERICS = {name: _f(name) for name in ("dt_max", "dt_safety", "max_displacement", "dt_fixed",
                                         "removal_distance", "door_lookahead")}
 _GEOMETRY = {
@@ -120,12 +120,15 @@ SCHEMA = Schema(
         "fluctuations": "white-noise force of strength forces.noise (N s^1/2)",
         "anisotropy": "the repulsion of j on i weighted by lambda + (1 - lambda)(1 + cos phi)/2, phi between i's "
                       "desired direction and j (Helbing & Molnar 1995; forces.lambda_aniso)",
+        "elliptical": "the repulsion on the semi-minor axis of an ellipse stretched along the relative velocity "
+                      "times forces.dt_ellipse (elliptical specification II, Johansson, Helbing & Shukla 2007)",
     },
     default_effects=("repulsion", "body_force", "friction", "walls"),
     # A and B also set the walls' repulsion when A_wall/B_wall are not given, so they are not tied to one effect
     effect_keys={"forces.k": "body_force",
                  "forces.kappa": "friction", "forces.A_wall": "walls", "forces.B_wall": "walls",
-                 "forces.noise": "fluctuations", "forces.lambda_aniso": "anisotropy"},
+                 "forces.noise": "fluctuations", "forces.lambda_aniso": "anisotropy",
+                 "forces.dt_ellipse": "elliptical"},
     check=_check,
     doc="Social-force evacuation (Helbing, Farkas & Vicsek, Nature 407, 487, 2000), SI units (m, s, kg).",
 )

@@ -13,20 +13,24 @@ replayed with their measured entry times and positions (:mod:`comparison.replay`
 
 Objective of a room: cap_err^2 + nt_rel^2 (seed means); of a fit: the sum over its rooms.
 
-Model forms: Helbing-Farkas-Vicsek 2000 with the wall term's own A_wall, B_wall (as in issue 9),
-plus the anisotropy of Helbing & Molnar (1995), w(phi) = lambda + (1 - lambda)(1 + cos phi)/2
-(effect ``anisotropy``, ``lambda_aniso``). Body diameters come from the data, not the fit: in each
-room uniform between the 5 % and 25 % quantiles of the nearest-neighbour distance of the people
-within 2 m of the measurement line (:func:`body_diameters`), the contact distance of the densest
-pairs; the 0.5 m Wuppertal door admits them.
+Model forms (:data:`FORMS`): "circular", Helbing-Farkas-Vicsek 2000 with the wall term's own
+A_wall, B_wall (as in issue 9), plus the anisotropy of Helbing & Molnar (1995), w(phi) = lambda +
+(1 - lambda)(1 + cos phi)/2 (effect ``anisotropy``, ``lambda_aniso``); "elliptical", the same with
+the elliptical specification II of Johansson, Helbing & Shukla (2007) (effect ``elliptical``,
+``dt_ellipse``). Body diameters come from the data, not the fit: uniform between the 5 % and 25 %
+quantiles of the nearest-neighbour distance of the people within 2 m of the measurement line
+(:func:`body_diameters`), the contact distance of the densest pairs, pooled over the runs of one
+participant series (:func:`series_bodies`: per run, that distance also measures how hard the
+crowd pressed); the 0.5 m Wuppertal door admits them.
 
-The fit (:func:`fit_search`; ``python -m comparison.studies.capacity fit --out DIR``):
-a Latin hypercube over :data:`FIT_RANGES` (global), a second hypercube in a box of +-25 % (log
+The fit (:func:`fit_search`; ``python -m comparison.studies.capacity fit --out DIR [--form F]``):
+a Latin hypercube over the form's ranges (global), a second hypercube in a box of +-25 % (log
 scale for strengths and ranges) around the best global points (local), then the best points of
-each objective again with more seeds (refine: the objective's seed noise is reported next to the
-differences it ranks), for the joint fit (all three rooms) and for each leave-one-room-out fit
-(two rooms, predicting the third). :data:`FITTED` holds the stored result; the quick report
-replays it, the paper's parameters and the issue-9 set on fresh seeds.
+each objective again with more seeds (refine; :func:`ranking_noise` reports the paired seed noise
+of each gap it ranks), for the joint fit (all three rooms) and for each leave-one-room-out fit
+(two rooms, predicting the third). :data:`FITTED` and :data:`FITTED_ELLIPTICAL` hold the stored
+results, ``comparison/data/capacity/design.csv`` their designs (:func:`load_design`, the frontier);
+the quick report replays the fits and the reference sets (:data:`REFERENCES`) on fresh seeds.
 
 Specific flow against width (:func:`specific_flow_scan`): the fitted crowd in straight
 bottlenecks of 0.8-3.0 m (a 2 m corridor behind a door in a 10 m x 8 m room), capacity / width,
@@ -52,8 +56,9 @@ from comparison.studies._evacuation_fit import design as _design
 from comparison.replay import (REPLAYS, capacity, experiment_setup, experiment_task, measured_passages,
                               nt_distance, record_metrics)
 
-__all__ = ["ROOMS", "FIT_RANGES", "FITTED", "PAPER", "ISSUE9", "REFERENCE_DT", "capacity", "nt_distance",
-           "record_metrics", "body_diameters", "evaluate", "point_table", "fit_search", "specific_flow_scan",
+__all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
+           "peer_evaluate", "PAPER", "ISSUE9", "JOHANSSON2007", "REFERENCES", "REFERENCE_DT", "capacity", "nt_distance",
+           "record_metrics", "body_diameters", "series_bodies", "SERIES", "evaluate", "point_table", "ranking_noise", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
            "step_accuracy", "reproduce", "main"]
 
 #: The three shipped rooms (replay names -> datasets).
@@ -68,12 +73,39 @@ FIT_RANGES: dict[str, tuple[float, float, str]] = {
     "desired_speed": (0.6, 1.8, "lin"), "tau": (0.3, 1.0, "lin"), "kappa": (0.0, 2.4e5, "lin"),
     "lambda_aniso": (0.0, 1.0, "lin"),
 }
+#: The elliptical form's search (effect ``elliptical``, Johansson et al. 2007): its soft, long-ranged
+#: repulsion (A in N at contact), the look-ahead Delta t, and the circular fit's other keys.
+ELLIPTICAL_RANGES: dict[str, tuple[float, float, str]] = {
+    "A": (2.0, 500.0, "log"), "B": (0.1, 1.2, "log"),
+    "A_wall": (2.0, 1000.0, "log"), "B_wall": (0.01, 0.5, "log"),
+    "desired_speed": (0.6, 1.8, "lin"), "tau": (0.3, 1.0, "lin"), "kappa": (0.0, 2.4e5, "lin"),
+    "lambda_aniso": (0.0, 1.0, "lin"), "dt_ellipse": (0.0, 2.0, "lin"),
+}
+#: The forms a fit can search: name -> (ranges, effects, fixed keys).
+FORMS: dict[str, tuple[dict, tuple[str, ...], dict]] = {
+    "circular": (FIT_RANGES, EFFECTS, {}),
+    "elliptical": (ELLIPTICAL_RANGES, EFFECTS + ("elliptical",), {"cutoff": 3.0}),
+}
+_ALL_KEYS = tuple(dict.fromkeys([*FIT_RANGES, *ELLIPTICAL_RANGES]))
 #: Helbing, Farkas & Vicsek (2000), with the bodies of the data and Weidmann's v0 (their 0.5-0.7 m
 #: bodies cannot pass the 0.5 m door) and isotropic (lambda = 1).
 PAPER = {"A": 2000.0, "B": 0.08, "k": 1.2e5, "kappa": 2.4e5, "tau": 0.5, "desired_speed": 1.34, "lambda_aniso": 1.0}
 #: The whole-run-flow fit of issue 9 (comparison.studies.evacuation.FITTED), isotropic.
 ISSUE9 = {"A": 1000.0, "B": 0.055, "A_wall": 450.0, "B_wall": 0.018, "desired_speed": 1.0, "tau": 0.33,
           "kappa": 840.0, "lambda_aniso": 1.0}
+#: Stored result of ``python -m comparison.studies.capacity fit --form elliptical --out DIR`` (filled below).
+FITTED_ELLIPTICAL: dict[str, dict] = {}
+#: Johansson, Helbing & Shukla (Adv. Complex Syst. 10, 271, 2007), elliptical specification II fitted
+#: to video tracks: A = 0.11 m/s^2, B = 0.84 m, lambda = 0.16 [unverified: recalled, and two of the
+#: three agree with the one public implementation found; the paper could not be read here], with
+#: the look-ahead Delta t = 0.5 s and tau = 0.5 s [assumed]. Their force per mass is
+#: A exp(-b/B); ours is A exp((r_ij - b)/B) in newtons, so A = m A_J exp(-r_ij/B) at r_ij = 0.35 m
+#: (the data's bodies). They fitted no contact forces: the paper's k, kappa keep bodies apart.
+JOHANSSON2007 = {"A": round(80.0 * 0.11 * math.exp(-0.35 / 0.84), 3), "B": 0.84, "tau": 0.5, "desired_speed": 1.34,
+                 "lambda_aniso": 0.16, "dt_ellipse": 0.5, "k": 1.2e5, "kappa": 2.4e5, "cutoff": 3.0,
+                 "effects": EFFECTS + ("elliptical",)}
+#: Reference sets replayed next to the fits: name -> parameters.
+REFERENCES: dict[str, dict] = {"paper": PAPER, "johansson2007": JOHANSSON2007, "issue9": ISSUE9}
 #: Stored result of ``python -m comparison.studies.capacity fit --out DIR`` (seed 2018, 72 global +
 #: 24 local points, 4 refine and 6 validation seeds; docs/social_force.md, section "capacity"):
 #: "joint" fitted on all three rooms, "loo:<room>" fitted on the other two. loo:ao_300 selected the
@@ -88,9 +120,9 @@ FITTED: dict[str, dict[str, float]] = {
 
 SCALES = {
     "quick": dict(members=2, widths=(0.8, 1.6, 3.0), width_members=1, width_n=120, acc_members=1,
-                  acc_rooms=("wuppertal2018_040_c_56_h-",)),
+                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=2),
     "full": dict(members=8, widths=(0.8, 1.0, 1.2, 1.6, 2.0, 2.5, 3.0), width_members=4, width_n=200,
-                 acc_members=3, acc_rooms=ROOMS),
+                 acc_members=3, acc_rooms=ROOMS, body_members=6),
 }
 
 
@@ -98,10 +130,14 @@ SCALES = {
 # The record's measures
 # --------------------------------------------------------------------------------------------
 
-def body_diameters(name: str, *, q: tuple[float, float] = (0.05, 0.25), reach: float = 2.0) -> tuple[float, float]:
-    """Body diameter range (m) from the recording: the ``q`` quantiles of the nearest-neighbour
-    distance of the people within ``reach`` metres of the measurement line's centre (every frame
-    with at least 5 people): the contact distance of the densest pairs."""
+#: Participant series of the rooms: the runs of one series share their people, so they share one
+#: body range (pooled over the series' runs). Per run, the nearest-neighbour distance also measures
+#: how hard that run's crowd pressed (Wuppertal 030 h0 packs 10 % closer than 040 h-).
+SERIES: dict[str, str] = {"wuppertal2018_040_c_56_h-": "wuppertal2018", "wuppertal2018_030_c_56_h0": "wuppertal2018",
+                          "ao_300": "ao_2009"}
+
+
+def _nn_distances(name: str, reach: float) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     from comparison.experiments import DATASETS, data_path, load_trajectories
@@ -116,9 +152,24 @@ def body_diameters(name: str, *, q: tuple[float, float] = (0.05, 0.25), reach: f
         xy = g[["x", "y"]].to_numpy(float)
         d, _ = cKDTree(xy).query(xy, k=2)
         parts.append(d[np.hypot(xy[:, 0] - cx, xy[:, 1] - cy) < reach, 1])
-    d = np.concatenate(parts)
+    return np.concatenate(parts)
+
+
+def body_diameters(name: str | Sequence[str], *, q: tuple[float, float] = (0.05, 0.25),
+                   reach: float = 2.0) -> tuple[float, float]:
+    """Body diameter range (m) from the recording(s) ``name``: the ``q`` quantiles of the
+    nearest-neighbour distance of the people within ``reach`` metres of the measurement line's
+    centre (every frame with at least 5 people; several runs pooled): the contact distance of the
+    densest pairs."""
+    names = [name] if isinstance(name, str) else list(name)
+    d = np.concatenate([_nn_distances(n, reach) for n in names])
     lo, hi = np.quantile(d, q)
     return float(round(lo, 3)), float(round(hi, 3))
+
+
+def series_bodies(name: str) -> tuple[float, float]:
+    """The body range of room ``name``: :func:`body_diameters` pooled over its series' runs."""
+    return body_diameters([r for r in ROOMS if SERIES.get(r, r) == SERIES.get(name, name)])
 
 
 # --------------------------------------------------------------------------------------------
@@ -151,13 +202,14 @@ _BODIES: dict = {}
 
 def _bodies(name: str) -> tuple[float, float]:
     if name not in _BODIES:
-        _BODIES[name] = body_diameters(name)
+        _BODIES[name] = series_bodies(name)
     return _BODIES[name]
 
 
-def room_task(name: str, params: dict, *, seed: int) -> dict:
-    """Keywords of one replay of room ``name`` with model ``params`` (bodies from the data)."""
-    lo, hi = _bodies(name)
+def room_task(name: str, params: dict, *, seed: int, body_scale: float = 1.0) -> dict:
+    """Keywords of one replay of room ``name`` with model ``params`` (bodies from the data, their
+    diameters times ``body_scale``)."""
+    lo, hi = (body_scale * x for x in _bodies(name))
     p = {k: v for k, v in params.items() if k != "effects"}
     kw = experiment_task(_setup(name), seed=seed, params=dict(p, diameter_min=lo, diameter_max=hi))
     kw["effects"] = list(params.get("effects", EFFECTS))
@@ -192,7 +244,7 @@ def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
     """Per point: the parameters; per room ``cap_err:<room>``, ``nt_rel:<room>`` (seed means) and
     ``obj:<room>`` = cap_err^2 + nt_rel^2 (of the seed means); ``objective`` = the sum over ``rooms``
     and its seed standard error ``objective_se`` (from the per-seed objectives); sorted by it."""
-    keys = [k for k in FIT_RANGES if k in runs]
+    keys = [k for k in _ALL_KEYS if k in runs]
     g = runs.groupby(["point", "room"]).agg(cap_err=("cap_err", "mean"), nt_rel=("nt_rel", "mean"),
                                             capacity_sim=("capacity_sim", "mean")).reset_index()
     g["obj"] = g["cap_err"] ** 2 + g["nt_rel"] ** 2
@@ -207,6 +259,29 @@ def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
     return t.sort_values("objective").reset_index()
 
 
+def ranking_noise(runs: pd.DataFrame, rooms: Sequence[str], *, z: float = 2.0) -> dict:
+    """Is the ranking of :func:`point_table` resolved by the seeds? Per candidate, the paired
+    (same seeds: common random numbers) difference of its per-seed objective from the best's, its
+    mean and standard error. Returns the best objective and its SE, the runner-up's gap and its
+    paired SE, and ``n_tied``: candidates whose gap is within ``z`` paired SEs of 0 (not
+    separated from the best by these seeds), ``members`` the seeds per candidate."""
+    tab = point_table(runs, rooms)
+    r = runs[runs.room.isin(rooms)]
+    per = r.assign(o=r.cap_err ** 2 + r.nt_rel ** 2).groupby(["point", "member"]).o.sum().unstack()
+    b = tab.point.iloc[0]
+    gaps, ses = [], []
+    for pi in tab.point.iloc[1:]:
+        d = (per.loc[pi] - per.loc[b]).dropna()
+        gaps.append(float(d.mean()))
+        ses.append(float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan"))
+    gaps, ses = np.array(gaps), np.array(ses)
+    return dict(best_objective=float(tab.objective.iloc[0]), best_se=float(tab.objective_se.iloc[0]),
+                gap_to_runner_up=float(gaps[0]) if len(gaps) else float("nan"),
+                gap_se=float(ses[0]) if len(ses) else float("nan"),
+                n_candidates=int(len(tab)), n_tied=int(np.sum(gaps <= z * ses)),
+                members=int(per.shape[1]))
+
+
 def _remeasure(runs: pd.DataFrame) -> pd.DataFrame:
     """A stored run table with the current rule of :func:`comparison.replay.record_metrics` for
     clogged records (fewer than five passages: capacity 0, cap_err -1)."""
@@ -217,9 +292,9 @@ def _remeasure(runs: pd.DataFrame) -> pd.DataFrame:
     return t
 
 
-def _local_box(p: dict, frac: float = 0.25) -> dict[str, tuple[float, float, str]]:
+def _local_box(p: dict, frac: float = 0.25, ranges: dict | None = None) -> dict[str, tuple[float, float, str]]:
     box = {}
-    for k, (lo, hi, sc) in FIT_RANGES.items():
+    for k, (lo, hi, sc) in (FIT_RANGES if ranges is None else ranges).items():
         if sc == "log":
             a, b = p[k] / (1 + frac), p[k] * (1 + frac)
         else:
@@ -235,16 +310,25 @@ def _round(p: dict, digits: int = 2) -> dict:
 
 def fit_search(*, seed: int = 2018, n_global: int = 72, n_local: int = 24, top_local: int = 2,
                global_members: int = 1, top: int = 4, refine_members: int = 4, validate_members: int = 6,
-               workers: int | None = None, progress: Progress | None = None, resume: Path | None = None) -> dict:
-    """Global + local design, refine, validate, for the joint and each leave-one-room-out fit.
+               workers: int | None = None, progress: Progress | None = None, resume: Path | None = None,
+               form: str = "circular") -> dict:
+    """Global + local design, refine, validate, for the joint and each leave-one-room-out fit, of
+    the model ``form`` (:data:`FORMS`: "circular", today's force, or "elliptical").
 
     Returns ``{"tables": {name: DataFrame}, "fits": {"joint": params, "loo:<room>": params},
     "validation": DataFrame (every fit and the reference sets on every room, fresh seeds),
     "noise": DataFrame (per fit: the best objective, its seed SE, the gap to the runner-up)}``.
     """
     progress = progress or silent()
+    if form not in FORMS:
+        raise ValueError(f"form: {form!r}; allowed: {', '.join(FORMS)}")
+    ranges, effects, fixed = FORMS[form]
     fits_rooms = {"joint": ROOMS, **{f"loo:{r}": tuple(x for x in ROOMS if x != r) for r in ROOMS}}
-    pts = _design(n_global, seed, FIT_RANGES)
+
+    def with_form(points):
+        return [dict(p, **fixed, effects=list(effects)) for p in points]
+
+    pts = with_form(_design(n_global, seed, ranges))
 
     def stage(name, points, members, group, prog):
         # resume: a stage's runs are a pure function of (points, members, seed, group), so a stored
@@ -252,7 +336,7 @@ def fit_search(*, seed: int = 2018, n_global: int = 72, n_local: int = 24, top_l
         f = None if resume is None else Path(resume) / f"capacity_fit_{name}.csv"
         if f is not None and f.exists():
             t = pd.read_csv(f)
-            keys = list(FIT_RANGES)
+            keys = list(ranges)
             stored = t.groupby("point")[keys].first().to_numpy(float) if len(t) else np.zeros((0, len(keys)))
             wanted = np.array([[p[k] for k in keys] for p in points], float)
             if len(t) == len(points) * int(members) * len(ROOMS) and stored.shape == wanted.shape \
@@ -270,7 +354,7 @@ def fit_search(*, seed: int = 2018, n_global: int = 72, n_local: int = 24, top_l
                 centres.append(int(pi))
     loc_pts = []
     for c, pi in enumerate(centres):
-        loc_pts += _design(max(1, n_local // len(centres)), seed + 1000 + c, _local_box(pts[pi]))
+        loc_pts += with_form(_design(max(1, n_local // len(centres)), seed + 1000 + c, _local_box(pts[pi], ranges=ranges)))
     loc = stage("local", loc_pts, global_members, 2, progress.sub(0.45, 0.7))
     allp = pts + loc_pts
     both = pd.concat([glob, loc.assign(point=loc.point + len(pts))], ignore_index=True)
@@ -287,16 +371,68 @@ def fit_search(*, seed: int = 2018, n_global: int = 72, n_local: int = 24, top_l
     for name, rooms in fits_rooms.items():
         tab = point_table(ref, rooms)
         best = tab.iloc[0]
-        fits[name] = _round({k: float(best[k]) for k in FIT_RANGES})
-        noise.append(dict(fit=name, best_objective=float(best.objective), best_se=float(best.objective_se),
-                          runner_up=float(tab.objective.iloc[1]) if len(tab) > 1 else float("nan"),
-                          gap_to_runner_up=float(tab.objective.iloc[1] - best.objective) if len(tab) > 1 else float("nan")))
-    sets = {**fits, "paper": PAPER, "issue9": ISSUE9}
+        fits[name] = _round({k: float(best[k]) for k in ranges})
+        if form != "circular":
+            fits[name].update(fixed, effects=list(effects))
+        noise.append(dict(fit=name, **ranking_noise(ref, rooms)))
+    sets = {**fits, **REFERENCES}
     val = evaluate(list(sets.values()), validate_members, seed=seed, group=4, workers=workers,
                    progress=progress.sub(0.9, 1.0))
     val["set"] = [list(sets)[i] for i in val.point]
     return {"tables": {"global": glob, "local": loc, "refine": ref}, "fits": fits, "validation": val,
             "noise": pd.DataFrame(noise), "centres": centres}
+
+
+# --------------------------------------------------------------------------------------------
+# What the forms can reach: the design's frontier
+# --------------------------------------------------------------------------------------------
+
+#: Shipped design summaries of the stored fits (``comparison/data/capacity/design.csv``).
+DESIGN_FILE = "design.csv"
+
+
+def design_summary(tables: dict[str, pd.DataFrame], *, form: str) -> pd.DataFrame:
+    """One row per design point and room of a fit's run tables (``{"global": ..., "local": ...,
+    "refine": ...}``): ``form``, ``stage``, ``point``, ``room``, ``members``, seed means of
+    ``cap_err``, ``nt_rel``, ``capacity_sim`` and the point's parameters. Refined points keep
+    their refine row (more seeds) in place of the design row."""
+    parts = []
+    n_glob = int(tables["global"].point.max()) + 1 if len(tables.get("global", [])) else 0
+    for stage, t in tables.items():
+        if stage not in ("global", "local", "refine") or t is None or not len(t):
+            continue
+        t = t.copy()
+        if stage == "local":
+            t["point"] = t["point"] + n_glob
+        keys = [k for k in _ALL_KEYS if k in t]
+        g = t.groupby(["point", "room"]).agg(members=("member", "count"), cap_err=("cap_err", "mean"),
+                                             nt_rel=("nt_rel", "mean"), capacity_sim=("capacity_sim", "mean"))
+        g = g.join(t.groupby("point")[keys].first(), on="point").reset_index()
+        parts.append(g.assign(stage=stage, form=form))
+    d = pd.concat(parts, ignore_index=True)
+    rank = d["stage"].map({"refine": 0, "local": 1, "global": 1})
+    d = d.assign(_r=rank).sort_values(["point", "room", "_r"]).drop_duplicates(["point", "room"]).drop(columns="_r")
+    return d.reset_index(drop=True)
+
+
+def load_design() -> pd.DataFrame | None:
+    """The shipped design summaries (None if the file is absent)."""
+    from importlib import resources
+
+    f = resources.files("comparison") / "data" / "capacity" / DESIGN_FILE
+    return pd.read_csv(str(f)) if f.is_file() else None
+
+
+def frontier_table(design: pd.DataFrame, *, cap_goal: float = 0.10) -> pd.DataFrame:
+    """Per form and room: the design points with |cap_err| <= ``cap_goal``, and the smallest N(t)
+    error among them (``best_nt_rel``); ``best_cap_err`` the smallest |capacity error| of all."""
+    rows = []
+    for (form, room), g in design.groupby(["form", "room"]):
+        ok = g[g.cap_err.abs() <= cap_goal]
+        rows.append(dict(form=form, room=room, points=len(g), within_cap_goal=len(ok),
+                         best_nt_rel=float(ok.nt_rel.min()) if len(ok) else float("nan"),
+                         best_cap_err=float(g.cap_err.abs().min())))
+    return pd.DataFrame(rows)
 
 
 # --------------------------------------------------------------------------------------------
@@ -336,6 +472,42 @@ def step_accuracy(params: dict, *, members: int, seed: int, rooms: Sequence[str]
                              wall_default=a["diagnostics"].get("wall_time_s"),
                              wall_reference=b["diagnostics"].get("wall_time_s")))
     return pd.DataFrame(rows)
+
+
+def body_sensitivity(params: dict, *, room: str, scales: Sequence[float] = (0.9, 1.0, 1.1), members: int,
+                     seed: int, workers: int | None = None, progress: Progress | None = None) -> pd.DataFrame:
+    """Capacity of ``room`` replayed with the data's body diameters times each of ``scales`` (same
+    seeds under every scale): rows ``scale``, ``member``, ``capacity_sim``, ``cap_err``. The
+    slope of ln capacity against ln scale is the model's body-size elasticity at that door."""
+    from comparison.studies._tasks import map_tasks
+
+    tasks, keys = [], []
+    for i in range(int(members)):
+        sd = task_seed(seed, 9, 0, i)
+        for sc in scales:
+            tasks.append(room_task(room, params, seed=sd, body_scale=float(sc)))
+            keys.append((float(sc), i))
+    res = map_tasks(_run, tasks, workers=workers, progress=progress, label="body sizes")
+    s = _setup(room)
+    rows = []
+    for (sc, i), r in zip(keys, res):
+        m = record_metrics(r["times"], s.exp_times, n_people=int(s.ids.size))
+        rows.append(dict(scale=sc, member=i, capacity_sim=m["capacity_sim"], cap_err=m["cap_err"], nt_rel=m["nt_rel"]))
+    return pd.DataFrame(rows)
+
+
+def elasticity(table: pd.DataFrame) -> tuple[float, float]:
+    """Slope of ln(capacity) against ln(scale) of :func:`body_sensitivity` (seed means), and its
+    standard error from the per-seed slopes."""
+    t = table[table.capacity_sim > 0]
+    per = []
+    for _, g in t.groupby("member"):
+        if g.scale.nunique() >= 2:
+            per.append(np.polyfit(np.log(g.scale), np.log(g.capacity_sim), 1)[0])
+    m = t.groupby("scale").capacity_sim.mean()
+    slope = float(np.polyfit(np.log(m.index.to_numpy(float)), np.log(m.to_numpy(float)), 1)[0])
+    se = float(np.std(per, ddof=1) / math.sqrt(len(per))) if len(per) > 1 else float("nan")
+    return slope, se
 
 
 # --------------------------------------------------------------------------------------------
@@ -380,6 +552,51 @@ def specific_flow_scan(params: dict, widths: Sequence[float], *, members: int, n
 # Report
 # --------------------------------------------------------------------------------------------
 
+#: The reference simulator a user would pick instead (issue 16's engines): label -> (engine, effects).
+PEER_REFERENCES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "jupedsim-cfsm": ("jupedsim-cfsm", ("repulsion", "body_force", "walls")),
+}
+
+
+def _peer_run(task: dict) -> dict:
+    from comparison.studies.peers import _crowd_run
+
+    kw = dict(task)
+    name = kw.pop("_room")
+    r = _crowd_run(kw)
+    return dict(times=np.sort(measured_passages(r, _setup(name))), diagnostics=r["diagnostics"])
+
+
+def peer_evaluate(members: int, *, seed: int, rooms: Sequence[str] = ROOMS, workers: int | None = None,
+                  progress: Progress | None = None) -> pd.DataFrame:
+    """The peer engines of :data:`PEER_REFERENCES` at their own defaults in every room (the data's
+    bodies and entries, v0 = 1.34 m/s as the paper set): rows as :func:`evaluate` with ``set`` =
+    the engine label. Empty if the optional engines are not installed."""
+    from comparison.studies._tasks import map_tasks
+    from comparison.studies.peers import engine_available
+
+    labels = [lab for lab, (eng, _) in PEER_REFERENCES.items() if not engine_available(eng)]
+    tasks, keys = [], []
+    for lab in labels:
+        eng, eff = PEER_REFERENCES[lab]
+        for j, name in enumerate(rooms):
+            for i in range(int(members)):
+                kw = room_task(name, {"desired_speed": 1.34, "effects": list(eff)}, seed=task_seed(seed, 7, j, i))
+                kw["engine"] = eng
+                tasks.append(kw)
+                keys.append((lab, name, i))
+    if not tasks:
+        return pd.DataFrame()
+    res = map_tasks(_peer_run, tasks, workers=workers, progress=progress, label="peer capacity runs")
+    rows = []
+    for (lab, name, i), r in zip(keys, res):
+        s = _setup(name)
+        m = record_metrics(r["times"], s.exp_times, n_people=int(s.ids.size))
+        rows.append(dict(set=lab, point=-1, room=name, member=i, **m, wall_crossings=0,
+                         engine_error=str(r["diagnostics"].get("engine_error", ""))[:120]))
+    return pd.DataFrame(rows)
+
+
 def _summarise(val: pd.DataFrame) -> pd.DataFrame:
     g = val.groupby(["set", "room"]).agg(capacity_sim=("capacity_sim", "mean"), capacity_sd=("capacity_sim", "std"),
                                          capacity_exp=("capacity_exp", "first"), cap_err=("cap_err", "mean"),
@@ -396,7 +613,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     """Report section "The crowd's capacity": the stored fits, the paper's and issue 9's sets
     replayed in the three rooms on fresh seeds, leave-one-room-out predictions, specific flow
     against width."""
-    from figures.capacity import draw_capacity, draw_specific_flow
+    from figures.capacity import draw_capacity, draw_frontier, draw_specific_flow
 
     if scale not in SCALES:
         raise ValueError(f"scale: {scale!r}; allowed: {', '.join(SCALES)}")
@@ -404,16 +621,32 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     progress = progress or silent()
     out = Path(out_dir)
     t0 = time.perf_counter()
-    sets = {**{k: v for k, v in FITTED.items()}, "paper": PAPER, "issue9": ISSUE9}
+    sets = {**FITTED, **{f"elliptical:{k}": v for k, v in FITTED_ELLIPTICAL.items()}, **REFERENCES}
     val = evaluate(list(sets.values()), cfg["members"], seed=seed, group=7, workers=workers,
                    progress=progress.sub(0.0, 0.7))
     val["set"] = [list(sets)[i] for i in val.point]
+    peers = peer_evaluate(1, seed=seed, workers=workers, progress=progress.sub(0.7, 0.75))
+    if len(peers):
+        val = pd.concat([val, peers], ignore_index=True)
     summ = _summarise(val)
     best = FITTED.get("joint", ISSUE9)
-    widths = specific_flow_scan(best, cfg["widths"], members=cfg["width_members"], n=cfg["width_n"], seed=seed,
-                                workers=workers, progress=progress.sub(0.7, 0.9))
+    joints = {"circular": best, **({"elliptical": FITTED_ELLIPTICAL["joint"]} if "joint" in FITTED_ELLIPTICAL else {})}
+    widths = pd.concat([specific_flow_scan(p, cfg["widths"], members=cfg["width_members"], n=cfg["width_n"],
+                                           seed=seed, workers=workers,
+                                           progress=progress.sub(0.75 + 0.15 * k / len(joints),
+                                                                 0.75 + 0.15 * (k + 1) / len(joints))).assign(form=f)
+                        for k, (f, p) in enumerate(joints.items())], ignore_index=True)
     acc = step_accuracy(best, members=cfg["acc_members"], seed=seed, rooms=cfg["acc_rooms"], workers=workers,
                         progress=progress.sub(0.9, 0.99))
+    body = body_sensitivity(best, room=ROOMS[0], members=cfg["body_members"], seed=seed, workers=workers)
+    body.to_csv(out / "capacity_body_sizes.csv", index=False)
+    el, el_se = elasticity(body)
+    # the two Wuppertal runs (one participant series): their own nearest-neighbour bodies and capacities
+    w = [r for r in ROOMS if SERIES.get(r) == "wuppertal2018"]
+    own = {r: body_diameters(r) for r in w}
+    cap_m = {r: capacity(_setup(r).exp_times) for r in w}
+    implied = (math.log(cap_m[w[1]] / cap_m[w[0]]) / math.log(sum(own[w[1]]) / sum(own[w[0]]))
+               if len(w) == 2 else float("nan"))
     acc.to_csv(out / "capacity_step_accuracy.csv", index=False)
     val.to_csv(out / "capacity_runs.csv", index=False)
     summ.to_csv(out / "capacity.csv", index=False)
@@ -423,48 +656,80 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
                              for r in ROOMS])
     draw_capacity(summ, out / "capacity.png")
     draw_specific_flow(widths, measured, out / "capacity_specific_flow.png", band=PUBLISHED_SPECIFIC_FLOW)
+    # the frontier of the stored designs, with this run's held-out predictions and references
+    design = load_design()
+    marks = []
+    for r in ROOMS:
+        for s_, lab in ((f"loo:{r}", "held-out fit"), ("joint", "joint fit"),
+                        (f"elliptical:loo:{r}", "held-out fit, elliptical"), ("elliptical:joint", "joint fit, elliptical"), ("paper", "Helbing 2000"),
+                        ("johansson2007", "Johansson 2007"), ("jupedsim-cfsm", "JuPedSim CFSM")):
+            row = summ[(summ.set == s_) & (summ.room == r)]
+            if len(row):
+                marks.append(dict(label=lab, room=r, cap_err=float(row.cap_err.iloc[0]), nt_rel=float(row.nt_rel.iloc[0])))
+    front = None
+    if design is not None:
+        draw_frontier(design, pd.DataFrame(marks), out / "capacity_frontier.png")
+        front = frontier_table(design)
+        front.to_csv(out / "capacity_frontier.csv", index=False)
     progress(1.0, "capacity done")
     wall = time.perf_counter() - t0
 
     # predictions: each loo fit on its held-out room, next to the joint fit there
     pred = []
     for r in ROOMS:
-        for s in (f"loo:{r}", "joint", "paper", "issue9"):
+        for s in (f"loo:{r}", "joint", f"elliptical:loo:{r}", "elliptical:joint", *REFERENCES, *PEER_REFERENCES):
             row = summ[(summ.set == s) & (summ.room == r)]
             if len(row):
                 pred.append(dict(room=r, set=s, capacity_sim=float(row.capacity_sim.iloc[0]),
                                  capacity_exp=float(row.capacity_exp.iloc[0]), cap_err=float(row.cap_err.iloc[0]),
                                  nt_rel=float(row.nt_rel.iloc[0]), goal=bool(row.within_goal.iloc[0])))
     pred = pd.DataFrame(pred)
-    wsum = widths.groupby("width_m").agg(specific_flow=("specific_flow", "mean"), capacity=("capacity", "mean"),
-                                         members=("member", "count")).reset_index()
+    wsum = widths.groupby(["form", "width_m"], sort=False).agg(
+        specific_flow=("specific_flow", "mean"), capacity=("capacity", "mean"), members=("member", "count")).reset_index()
     lo, hi = PUBLISHED_SPECIFIC_FLOW
-    in_band = int(((wsum.specific_flow >= lo) & (wsum.specific_flow <= hi)).sum())
-    slope = float(np.polyfit(wsum.width_m, wsum.capacity, 1)[0]) if len(wsum) >= 2 else float("nan")
+    band_txt = []
+    for f, g in wsum.groupby("form", sort=False):
+        inb = int(((g.specific_flow >= lo) & (g.specific_flow <= hi)).sum())
+        sl = float(np.polyfit(g.width_m, g.capacity, 1)[0]) if len(g) >= 2 else float("nan")
+        band_txt.append(f"{f}: {inb} of {len(g)} widths inside the band, capacity slope {sl:.2f} /(m s)")
     md = "\n".join([
         f"Objective: the whole measured N(t) (mean |ΔN(t)| / people) and the capacity (flow between the "
         f"20 % and 80 % passages), in the three rooms replayed with their entry times and positions; "
         f"bodies from the data (diameters between the 5 % and 25 % nearest-neighbour distance near the "
-        f"line: " + ", ".join(f"{r}: {a:.2f}-{b:.2f} m" for r, (a, b) in bodies.items()) + "). "
+        f"line, pooled over the runs of one participant series: " + ", ".join(f"{r}: {a:.2f}-{b:.2f} m" for r, (a, b) in bodies.items()) + "). "
         f"Goal: capacity within 10 % and mean |ΔN| below 5 % of the people, from a set not fitted to that "
         f"room. {cfg['members']} fresh seeds per set and room ({scale} scale, {wall:.0f} s).", "",
         markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "nt_rel", "goal"]], ".3g"), "",
-        f"Specific flow of the joint fit in straight bottlenecks: {in_band} of {len(wsum)} widths inside the "
-        f"published {lo:g}-{hi:g} /(m s); capacity slope {slope:.2f} /(m s) against width.", "",
+        f"Specific flow of the joint fits in straight bottlenecks against the published {lo:g}-{hi:g} /(m s): "
+        + "; ".join(band_txt) + ".", "",
         markdown_table(wsum, ".3g"), "",
         f"The step's accuracy (same seeds, default control against the fixed {REFERENCE_DT:g} s step): capacity "
         + ", ".join(f"{r.room}: {r.capacity_default:.3g} vs {r.capacity_reference:.3g} /s" for r in acc.itertuples())
         + f"; mean |N_default(t) - N_reference(t)| = {acc.nt_mad_between.mean():.2f} persons "
         f"(the measured-vs-simulated distance is {summ[summ.set == 'joint'].nt_mad.mean():.2f}).", "",
+        f"**Body size at the 0.5 m door.** The joint set's capacity at {ROOMS[0]} against the bodies' "
+        f"scale (0.9-1.1, same seeds): elasticity d ln C / d ln d = {el:.2f} ± {el_se:.2f}. The two Wuppertal "
+        f"runs' own nearest-neighbour bodies differ by "
+        f"{100 * (sum(own[w[1]]) / sum(own[w[0]]) - 1):+.0f} % while their capacities differ by "
+        f"{100 * (cap_m[w[1]] / cap_m[w[0]] - 1):+.1f} % (ratio of logs {implied:.2f}): per run, the "
+        f"nearest-neighbour distance measures how hard a crowd presses, not its people, so the runs of one "
+        f"series share one body range (pooled quantiles).", "",
         "![capacity](capacity.png)", "", "![specific flow](capacity_specific_flow.png)",
-    ])
-    summary = {"fitted": FITTED, "predictions": pred.to_dict("records"), "specific_flow": wsum.to_dict("records"),
+    ] + ([] if front is None else [
+        "", "What each form reaches on the stored designs (docs/social_force.md, \"capacity\"): per room the "
+        "smallest N(t) error among the design points whose capacity is within 10 %:", "",
+        markdown_table(front, ".3g"), "", "![frontier](capacity_frontier.png)"]))
+    summary = {"fitted": FITTED, "predictions": pred.to_dict("records"),
+               "frontier": None if front is None else front.to_dict("records"), "specific_flow": wsum.to_dict("records"),
                "step_accuracy": acc.to_dict("records"),
+               "body_elasticity": {"slope": el, "se": el_se, "measured_ratio_of_logs": implied},
                "bodies": {r: list(b) for r, b in bodies.items()}, "wall_s": wall}
     return ReportSection(title="The crowd's capacity (social force, three rooms)", markdown=md, key="capacity",
                          summary=summary, files=["capacity.png", "capacity_specific_flow.png", "capacity.csv",
+                                                 *([] if front is None else ["capacity_frontier.png",
+                                                                             "capacity_frontier.csv"]),
                                                  "capacity_runs.csv", "capacity_widths.csv",
-                                                 "capacity_step_accuracy.csv"])
+                                                 "capacity_step_accuracy.csv", "capacity_body_sizes.csv"])
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -476,6 +741,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument("--seed", type=int, default=2018, help="root seed (default 2018)")
     f.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     f.add_argument("--small", action="store_true", help="a tiny design (a smoke test, not a fit)")
+    f.add_argument("--form", choices=tuple(FORMS), default="circular",
+                   help="the force searched: circular (today's) or elliptical (Johansson et al. 2007)")
     f.add_argument("--resume", action="store_true",
                    help="reuse the global/local run tables already in --out (same design and seed)")
     a = ap.parse_args(argv)
@@ -484,7 +751,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     kw = dict(n_global=12, n_local=6, top_local=1, global_members=1, top=2, refine_members=2,
               validate_members=2) if a.small else {}
     with Progress("capacity fit") as prog:
-        res = fit_search(seed=a.seed, workers=a.workers, progress=prog, resume=out if a.resume else None, **kw)
+        res = fit_search(seed=a.seed, workers=a.workers, progress=prog, resume=out if a.resume else None,
+                         form=a.form, **kw)
     for name, t in res["tables"].items():
         t.to_csv(out / f"capacity_fit_{name}.csv", index=False)
     res["validation"].to_csv(out / "capacity_fit_validate.csv", index=False)
