@@ -99,3 +99,100 @@ def test_johansson_reference_converts_their_acceleration_to_our_newtons():
 def test_fit_search_refuses_an_unknown_form():
     with pytest.raises(ValueError, match="form"):
         C.fit_search(form="square", n_global=1)
+
+
+def test_tied_predictions_list_the_chosen_and_the_inseparable_candidates():
+    rows = []
+    for pi, shift in ((0, 0.0), (1, 0.0005), (2, 0.05)):
+        for m in range(12):
+            for room in C.ROOMS:
+                ce = 0.1 + shift + (0.004 * (-1) ** m if pi == 1 else 0.0)
+                rows.append(dict(point=pi, room=room, member=m, cap_err=ce if room != C.ROOMS[0] else 0.2 * pi,
+                                 nt_rel=0.01, capacity_sim=1.0, A=float(pi), B=0.1))
+    t = C.tied_predictions(pd.DataFrame(rows))
+    first = t[t.held_out == C.ROOMS[0]]
+    # point 2 is separated on the fitted rooms; points 0 (chosen) and 1 (tied) predict the held-out room
+    assert list(first.point) == [0, 1] and list(first.chosen) == [True, False]
+    assert first.cap_err.tolist() == pytest.approx([0.0, 0.2])
+
+
+def _fake_evaluate(calls, best=None):
+    """A stand-in for the replays: cap_err and nt_rel are smooth functions of A and B per room,
+    a different optimum per room, plus a small seeded noise."""
+    best = best or {C.ROOMS[0]: (500.0, 0.05), C.ROOMS[1]: (900.0, 0.08), C.ROOMS[2]: (2000.0, 0.2)}
+
+    def evaluate(points, members, *, seed, group, rooms=C.ROOMS, workers=None, progress=None, first_member=0):
+        calls.append(len(points))
+        rows = []
+        for pi, p in enumerate(points):
+            for j, room in enumerate(rooms):
+                a0, b0 = best[room]
+                for i in range(int(first_member), int(members)):
+                    # the one-seed design stages are noisy, the refine stage is not
+                    e = np.random.default_rng([seed, group, j, i, pi]).normal(0, 0.002 if group >= 3 else 0.1)
+                    ce = math.log(p["A"] / a0) * 0.3 + e
+                    nt = abs(math.log(p["B"] / b0)) * 0.05 + 0.01
+                    rows.append(dict({k: v for k, v in p.items() if k != "effects"}, point=pi, room=room, member=i,
+                                     n_sim=50, n_exp=50, capacity_sim=1 + ce, capacity_exp=1.0, cap_err=ce,
+                                     nt_mad=nt * 50, nt_rel=nt, wall_crossings=0))
+        return pd.DataFrame(rows)
+    return evaluate
+
+
+KW = dict(seed=3, n_global=24, n_local=8, top_local=1, top=2, refine_members=3, validate_members=2, workers=1)
+
+
+def test_a_held_out_room_cannot_move_its_leave_one_out_fit(monkeypatch):
+    held = C.ROOMS[2]
+    fits = []
+    for optimum in ((2000.0, 0.2), (300.0, 0.03)):
+        best = {C.ROOMS[0]: (500.0, 0.05), C.ROOMS[1]: (900.0, 0.08), held: optimum}
+        monkeypatch.setattr(C, "evaluate", _fake_evaluate([], best))
+        fits.append(C.fit_search(**KW)["fits"])
+    assert fits[0][f"loo:{held}"] == fits[1][f"loo:{held}"]
+    assert fits[0]["joint"] != fits[1]["joint"]
+
+
+def test_fit_search_resumes_every_stage_point_by_point(monkeypatch, tmp_path):
+    calls: list[int] = []
+    monkeypatch.setattr(C, "evaluate", _fake_evaluate(calls))
+    res = C.fit_search(**KW)
+    assert len(res["tables"]["global"]) == 24 * 3
+    assert all(len(v) == 2 for k, v in res["candidates"].items())
+    for name, t in res["tables"].items():
+        t.to_csv(tmp_path / f"capacity_fit_{name}.csv", index=False)
+    n_before = len(calls)
+    again = C.fit_search(**KW, resume=tmp_path)
+    # every stage was reused: only the validation ran again
+    assert len(calls) == n_before + 1
+    assert again["fits"] == res["fits"]
+
+
+def test_resuming_with_more_refine_seeds_runs_only_the_new_members(monkeypatch, tmp_path):
+    calls: list[int] = []
+    monkeypatch.setattr(C, "evaluate", _fake_evaluate(calls))
+    res = C.fit_search(**KW)
+    for name, t in res["tables"].items():
+        t.to_csv(tmp_path / f"capacity_fit_{name}.csv", index=False)
+    more = C.fit_search(**dict(KW, refine_members=5), resume=tmp_path)
+    ref = more["tables"]["refine"]
+    assert sorted(ref.member.unique()) == [0, 1, 2, 3, 4]
+    old = res["tables"]["refine"]
+    # the stored members are reused as they were
+    pd.testing.assert_frame_equal(ref[ref.member < 3].reset_index(drop=True)[old.columns], old.reset_index(drop=True),
+                                  check_dtype=False)
+
+
+@pytest.mark.parametrize("scene,room", [("wuppertal_040", "wuppertal2018_040_c_56_h-"),
+                                        ("wuppertal_030", "wuppertal2018_030_c_56_h0"), ("ao_300", "ao_300")])
+def test_replay_scenes_carry_the_stored_joint_fit_and_the_series_bodies(scene, room):
+    import tomllib
+    from importlib import resources
+
+    cfg = tomllib.loads((resources.files("scenes") / f"{scene}.toml").read_text())
+    j = C.FITTED["joint"]
+    assert cfg["crowd"]["desired_speed"] == j["desired_speed"]
+    assert {k: cfg["forces"][k] for k in ("tau", "A", "B", "A_wall", "B_wall", "kappa", "lambda_aniso")} == \
+        {k: j[k] for k in ("tau", "A", "B", "A_wall", "B_wall", "kappa", "lambda_aniso")}
+    assert (cfg["crowd"]["diameter_min"], cfg["crowd"]["diameter_max"]) == C.series_bodies(room)
+    assert sorted(cfg["effects"]) == sorted(C.EFFECTS)

@@ -58,7 +58,7 @@ from comparison.replay import (REPLAYS, capacity, experiment_setup, experiment_t
 
 __all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
            "peer_evaluate", "PAPER", "ISSUE9", "JOHANSSON2007", "REFERENCES", "REFERENCE_DT", "capacity", "nt_distance",
-           "record_metrics", "body_diameters", "series_bodies", "SERIES", "evaluate", "point_table", "ranking_noise", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
+           "record_metrics", "body_diameters", "series_bodies", "SERIES", "evaluate", "point_table", "ranking_noise", "tied_predictions", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
            "step_accuracy", "reproduce", "main"]
 
 #: The three shipped rooms (replay names -> datasets).
@@ -93,8 +93,16 @@ PAPER = {"A": 2000.0, "B": 0.08, "k": 1.2e5, "kappa": 2.4e5, "tau": 0.5, "desire
 #: The whole-run-flow fit of issue 9 (comparison.studies.evacuation.FITTED), isotropic.
 ISSUE9 = {"A": 1000.0, "B": 0.055, "A_wall": 450.0, "B_wall": 0.018, "desired_speed": 1.0, "tau": 0.33,
           "kappa": 840.0, "lambda_aniso": 1.0}
-#: Stored result of ``python -m comparison.studies.capacity fit --form elliptical --out DIR`` (filled below).
-FITTED_ELLIPTICAL: dict[str, dict] = {}
+_ELL_EFFECTS = list(EFFECTS + ("elliptical",))
+#: Stored result of ``python -m comparison.studies.capacity fit --form elliptical --out DIR`` (seed
+#: 2018, 64 global + 16 local points, 3 candidates per fit with 12 refine seeds, 8 validation seeds;
+#: bodies per participant series): each leave-one-out fit chose among its own candidates only.
+FITTED_ELLIPTICAL: dict[str, dict] = {
+    "joint": {"A": 117.5, "B": 0.5956, "A_wall": 18.66, "B_wall": 0.05343, "desired_speed": 1.705, "tau": 0.7826, "kappa": 218800.0, "lambda_aniso": 0.489, "dt_ellipse": 1.1, "cutoff": 3.0, "effects": _ELL_EFFECTS},
+    "loo:wuppertal2018_040_c_56_h-": {"A": 117.5, "B": 0.5956, "A_wall": 18.66, "B_wall": 0.05343, "desired_speed": 1.705, "tau": 0.7826, "kappa": 218800.0, "lambda_aniso": 0.489, "dt_ellipse": 1.1, "cutoff": 3.0, "effects": _ELL_EFFECTS},
+    "loo:wuppertal2018_030_c_56_h0": {"A": 83.78, "B": 0.316, "A_wall": 73.17, "B_wall": 0.05448, "desired_speed": 1.345, "tau": 0.9154, "kappa": 94840.0, "lambda_aniso": 0.07568, "dt_ellipse": 1.553, "cutoff": 3.0, "effects": _ELL_EFFECTS},
+    "loo:ao_300": {"A": 314.4, "B": 0.1941, "A_wall": 138.3, "B_wall": 0.4533, "desired_speed": 1.551, "tau": 0.4495, "kappa": 142600.0, "lambda_aniso": 0.2278, "dt_ellipse": 0.6898, "cutoff": 3.0, "effects": _ELL_EFFECTS},
+}
 #: Johansson, Helbing & Shukla (Adv. Complex Syst. 10, 271, 2007), elliptical specification II fitted
 #: to video tracks: A = 0.11 m/s^2, B = 0.84 m, lambda = 0.16 [unverified: recalled, and two of the
 #: three agree with the one public implementation found; the paper could not be read here], with
@@ -106,23 +114,27 @@ JOHANSSON2007 = {"A": round(80.0 * 0.11 * math.exp(-0.35 / 0.84), 3), "B": 0.84,
                  "effects": EFFECTS + ("elliptical",)}
 #: Reference sets replayed next to the fits: name -> parameters.
 REFERENCES: dict[str, dict] = {"paper": PAPER, "johansson2007": JOHANSSON2007, "issue9": ISSUE9}
-#: Stored result of ``python -m comparison.studies.capacity fit --out DIR`` (seed 2018, 72 global +
-#: 24 local points, 4 refine and 6 validation seeds; docs/social_force.md, section "capacity"):
-#: "joint" fitted on all three rooms, "loo:<room>" fitted on the other two. loo:ao_300 selected the
-#: joint set itself.
+#: Stored result of ``python -m comparison.studies.capacity fit --out DIR --refine-members 32``
+#: (seed 2018, 72 global + 24 local points, 4 candidates per fit with 32 refine seeds, 8 validation
+#: seeds; bodies per participant series; docs/social_force.md, section "capacity"): "joint" fitted
+#: on all three rooms, "loo:<room>" on the other two, each choosing among its own candidates
+#: only. Every leave-one-out fit chose the joint set (design point 11).
 FITTED: dict[str, dict[str, float]] = {
-    "joint": {"A": 830.0, "B": 0.18, "A_wall": 260.0, "B_wall": 0.014, "desired_speed": 1.5, "tau": 0.39, "kappa": 100000.0, "lambda_aniso": 0.32},
-    "loo:wuppertal2018_040_c_56_h-": {"A": 970.0, "B": 0.19, "A_wall": 300.0, "B_wall": 0.016, "desired_speed": 1.6, "tau": 0.41, "kappa": 130000.0, "lambda_aniso": 0.33},
-    "loo:wuppertal2018_030_c_56_h0": {"A": 300.0, "B": 0.084, "A_wall": 45.0, "B_wall": 0.093, "desired_speed": 1.3, "tau": 0.67, "kappa": 200000.0, "lambda_aniso": 0.16},
-    "loo:ao_300": {"A": 830.0, "B": 0.18, "A_wall": 260.0, "B_wall": 0.014, "desired_speed": 1.5, "tau": 0.39, "kappa": 100000.0, "lambda_aniso": 0.32},
+    "joint": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
+    "loo:wuppertal2018_040_c_56_h-": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
+    "loo:wuppertal2018_030_c_56_h0": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
+    "loo:ao_300": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
 }
 
 
 SCALES = {
-    "quick": dict(members=2, widths=(0.8, 1.6, 3.0), width_members=1, width_n=120, acc_members=1,
-                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=2),
+    # quick: the fits' own validation is the shipped one (comparison/data/capacity); fresh seeds
+    # here replay the joint sets and two references once
+    "quick": dict(members=1, widths=(0.8, 1.6, 3.0), width_members=1, width_n=120, acc_members=1,
+                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=1, width_forms=("circular",),
+                  sets=("joint", "elliptical:joint", "paper", "johansson2007")),
     "full": dict(members=8, widths=(0.8, 1.0, 1.2, 1.6, 2.0, 2.5, 3.0), width_members=4, width_n=200,
-                 acc_members=3, acc_rooms=ROOMS, body_members=6),
+                 acc_members=3, acc_rooms=ROOMS, body_members=6, width_forms=("circular", "elliptical"), sets=None),
 }
 
 
@@ -218,16 +230,17 @@ def room_task(name: str, params: dict, *, seed: int, body_scale: float = 1.0) ->
 
 
 def evaluate(points: Sequence[dict], members: int, *, seed: int, group: int, rooms: Sequence[str] = ROOMS,
-             workers: int | None = None, progress: Progress | None = None) -> pd.DataFrame:
-    """Every point in every room with ``members`` seeds (common random numbers: member i of room j
-    has the same seed under every point); one row per run with the parameters, ``point``,
-    ``room``, ``member`` and the measures of :func:`record_metrics`, ``wall_crossings``."""
+             workers: int | None = None, progress: Progress | None = None, first_member: int = 0) -> pd.DataFrame:
+    """Every point in every room with members ``first_member`` .. ``members - 1`` (common random
+    numbers: member i of room j has the same seed under every point); one row per run with the
+    parameters, ``point``, ``room``, ``member`` and the measures of :func:`record_metrics`,
+    ``wall_crossings``."""
     from comparison.studies._tasks import map_tasks
 
     tasks, keys = [], []
     for pi, p in enumerate(points):
         for j, name in enumerate(rooms):
-            for i in range(int(members)):
+            for i in range(int(first_member), int(members)):
                 tasks.append(room_task(name, p, seed=task_seed(seed, group, j, i)))
                 keys.append((pi, name, i))
     res = map_tasks(_run, tasks, workers=workers, progress=progress, label="capacity runs")
@@ -282,6 +295,34 @@ def ranking_noise(runs: pd.DataFrame, rooms: Sequence[str], *, z: float = 2.0) -
                 members=int(per.shape[1]))
 
 
+def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0,
+                     candidates: dict[str, Sequence[int]] | None = None) -> pd.DataFrame:
+    """For each leave-one-room-out fit of a refine table: every candidate the seeds cannot separate
+    from the chosen one on the fitted rooms (paired gap <= ``z`` SE, as :func:`ranking_noise`),
+    and its prediction of the held-out room (seed mean and SE of ``cap_err``, mean ``nt_rel``).
+    ``candidates``: ``{"loo:<room>": points}`` the fit chose among (default every point).
+    Rows ``held_out``, ``point``, ``chosen``, ``cap_err``, ``cap_err_se``, ``nt_rel``, ``members``."""
+    rows = []
+    for r in ROOMS:
+        rooms = tuple(x for x in ROOMS if x != r)
+        if not set(rooms) <= set(runs.room):
+            continue
+        sub = runs if candidates is None else runs[runs.point.isin(candidates[f"loo:{r}"])]
+        tab = point_table(sub, rooms)
+        fit = sub[sub.room.isin(rooms)]
+        per = fit.assign(o=fit.cap_err ** 2 + fit.nt_rel ** 2).groupby(["point", "member"]).o.sum().unstack()
+        b = tab.point.iloc[0]
+        for pi in tab.point:
+            d = (per.loc[pi] - per.loc[b]).dropna()
+            if pi != b and not d.mean() <= z * d.std(ddof=1) / math.sqrt(len(d)):
+                continue
+            h = runs[(runs.point == pi) & (runs.room == r)]
+            rows.append(dict(held_out=r, point=int(pi), chosen=bool(pi == b), cap_err=float(h.cap_err.mean()),
+                             cap_err_se=float(h.cap_err.std(ddof=1) / math.sqrt(len(h))),
+                             nt_rel=float(h.nt_rel.mean()), members=int(len(h))))
+    return pd.DataFrame(rows)
+
+
 def _remeasure(runs: pd.DataFrame) -> pd.DataFrame:
     """A stored run table with the current rule of :func:`comparison.replay.record_metrics` for
     clogged records (fewer than five passages: capacity 0, cap_err -1)."""
@@ -304,7 +345,8 @@ def _local_box(p: dict, frac: float = 0.25, ranges: dict | None = None) -> dict[
     return box
 
 
-def _round(p: dict, digits: int = 2) -> dict:
+def _round(p: dict, digits: int = 4) -> dict:
+    # 4 digits: the capacity moves by several per cent between a design point and its 2-digit rounding
     return {k: (0.0 if v == 0 else float(f"{v:.{digits}g}")) for k, v in p.items()}
 
 
@@ -331,56 +373,75 @@ def fit_search(*, seed: int = 2018, n_global: int = 72, n_local: int = 24, top_l
     pts = with_form(_design(n_global, seed, ranges))
 
     def stage(name, points, members, group, prog):
-        # resume: a stage's runs are a pure function of (points, members, seed, group), so a stored
-        # table of the same design is reused (its measures re-derived from the stored passages' counts)
+        # resume: a run is a pure function of (point, member, room, seed, group) (common random
+        # numbers: the seeds do not depend on the point), so the stored runs of the points asked for
+        # again are reused, point by point (measures re-derived from the stored passages' counts)
+        # (a point stored with fewer seeds gets only its missing members)
+        keys = list(ranges)
+        have: dict = {}
         f = None if resume is None else Path(resume) / f"capacity_fit_{name}.csv"
         if f is not None and f.exists():
-            t = pd.read_csv(f)
-            keys = list(ranges)
-            stored = t.groupby("point")[keys].first().to_numpy(float) if len(t) else np.zeros((0, len(keys)))
-            wanted = np.array([[p[k] for k in keys] for p in points], float)
-            if len(t) == len(points) * int(members) * len(ROOMS) and stored.shape == wanted.shape \
-                    and np.allclose(stored, wanted, rtol=1e-12, atol=0):
-                return _remeasure(t)
-        return evaluate(points, members, seed=seed, group=group, workers=workers, progress=prog)
+            t = _remeasure(pd.read_csv(f))
+            for _, g in t.groupby("point"):
+                g = g[g.member < int(members)]
+                m = int(g.member.max()) + 1 if len(g) else 0
+                if m and len(g) == m * len(ROOMS) and set(g.member) == set(range(m)):
+                    have[tuple(np.round(g[keys].iloc[0].to_numpy(float), 12))] = (g, m)
+        parts, todo = [], {}
+        for i, p in enumerate(points):
+            g, m = have.get(tuple(np.round(np.array([p[k] for k in keys], float), 12)), (None, 0))
+            if g is not None:
+                parts.append(g.assign(point=i))
+            if m < int(members):
+                todo.setdefault(m, []).append(i)
+        for m, idx in todo.items():
+            new = evaluate([points[i] for i in idx], members, seed=seed, group=group, workers=workers, progress=prog,
+                           first_member=m)
+            parts.append(new.assign(point=[idx[q] for q in new.point]))
+        return pd.concat(parts, ignore_index=True).sort_values(["point", "room", "member"]).reset_index(drop=True)
 
     glob = stage("global", pts, global_members, 1, progress.sub(0.0, 0.45))
-    # local: around the best global points of every objective
-    centres = []
-    for rooms in fits_rooms.values():
-        tab = point_table(glob, rooms)
-        for pi in tab.point.iloc[:top_local]:
-            if pi not in centres:
-                centres.append(int(pi))
-    loc_pts = []
+    # local: around the best global points of every objective; a fit may only choose among the
+    # global points and the local points around its own centres (a leave-one-out fit never sees
+    # a point that the held-out room put forward)
+    own_centres: dict[str, list[int]] = {}
+    centres: list[int] = []
+    for fname, rooms in fits_rooms.items():
+        own_centres[fname] = [int(pi) for pi in point_table(glob, rooms).point.iloc[:top_local]]
+        centres += [pi for pi in own_centres[fname] if pi not in centres]
+    loc_pts, origin = [], []
     for c, pi in enumerate(centres):
-        loc_pts += with_form(_design(max(1, n_local // len(centres)), seed + 1000 + c, _local_box(pts[pi], ranges=ranges)))
+        block = with_form(_design(max(1, n_local // len(centres)), seed + 1000 + c, _local_box(pts[pi], ranges=ranges)))
+        loc_pts += block
+        origin += [pi] * len(block)
     loc = stage("local", loc_pts, global_members, 2, progress.sub(0.45, 0.7))
     allp = pts + loc_pts
     both = pd.concat([glob, loc.assign(point=loc.point + len(pts))], ignore_index=True)
-    # refine: each objective's best points again with more (fresh) seeds
-    cand = []
-    for rooms in fits_rooms.values():
-        for pi in point_table(both, rooms).point.iloc[:top]:
-            if pi not in cand:
-                cand.append(int(pi))
-    ref = evaluate([allp[i] for i in cand], refine_members, seed=seed, group=3, workers=workers,
-                   progress=progress.sub(0.7, 0.9))
+    eligible = {fname: set(range(len(pts))) | {len(pts) + q for q, c in enumerate(origin) if c in own}
+                for fname, own in own_centres.items()}
+    # refine: each objective's best eligible points again with more (fresh) seeds
+    own_cand: dict[str, list[int]] = {}
+    cand: list[int] = []
+    for fname, rooms in fits_rooms.items():
+        tab = point_table(both[both.point.isin(eligible[fname])], rooms)
+        own_cand[fname] = [int(pi) for pi in tab.point.iloc[:top]]
+        cand += [pi for pi in own_cand[fname] if pi not in cand]
+    ref = stage("refine", [allp[i] for i in cand], refine_members, 3, progress.sub(0.7, 0.9))
     ref["point"] = [cand[i] for i in ref.point]
     fits, noise = {}, []
     for name, rooms in fits_rooms.items():
-        tab = point_table(ref, rooms)
+        tab = point_table(ref[ref.point.isin(own_cand[name])], rooms)
         best = tab.iloc[0]
         fits[name] = _round({k: float(best[k]) for k in ranges})
         if form != "circular":
             fits[name].update(fixed, effects=list(effects))
-        noise.append(dict(fit=name, **ranking_noise(ref, rooms)))
+        noise.append(dict(fit=name, **ranking_noise(ref[ref.point.isin(own_cand[name])], rooms)))
     sets = {**fits, **REFERENCES}
     val = evaluate(list(sets.values()), validate_members, seed=seed, group=4, workers=workers,
                    progress=progress.sub(0.9, 1.0))
     val["set"] = [list(sets)[i] for i in val.point]
     return {"tables": {"global": glob, "local": loc, "refine": ref}, "fits": fits, "validation": val,
-            "noise": pd.DataFrame(noise), "centres": centres}
+            "noise": pd.DataFrame(noise), "centres": centres, "candidates": own_cand}
 
 
 # --------------------------------------------------------------------------------------------
@@ -415,11 +476,12 @@ def design_summary(tables: dict[str, pd.DataFrame], *, form: str) -> pd.DataFram
     return d.reset_index(drop=True)
 
 
-def load_design() -> pd.DataFrame | None:
-    """The shipped design summaries (None if the file is absent)."""
+def load_design(file: str = DESIGN_FILE) -> pd.DataFrame | None:
+    """A shipped table of the stored fits (``comparison/data/capacity/``: ``design.csv`` by default,
+    ``validation.csv``, ``noise.csv``, ``ties.csv``); None if the file is absent."""
     from importlib import resources
 
-    f = resources.files("comparison") / "data" / "capacity" / DESIGN_FILE
+    f = resources.files("comparison") / "data" / "capacity" / file
     return pd.read_csv(str(f)) if f.is_file() else None
 
 
@@ -608,6 +670,37 @@ def _summarise(val: pd.DataFrame) -> pd.DataFrame:
     return g
 
 
+def _stored_fit_markdown() -> list[str]:
+    """The stored fits' own validation (fresh seeds), ranking noise and the held-out predictions
+    of the candidates the seeds cannot separate (``comparison/data/capacity/``)."""
+    val, noise, ties = load_design("validation.csv"), load_design("noise.csv"), load_design("ties.csv")
+    if val is None:
+        return []
+    v = val[val.set.isin(["joint", *[f"loo:{r}" for r in ROOMS], *REFERENCES])].copy()
+    held = v.set.str.startswith("loo:") & (v.set == "loo:" + v.room)
+    keep = ~v.set.str.startswith("loo:") | held
+    v = v[keep].assign(set=np.where(held[keep], "held out", v.set[keep]))
+    v = v.drop_duplicates(["form", "set", "room"])
+    v = v[~((v.form == "elliptical") & v.set.isin(list(REFERENCES)))]  # the references do not depend on the form
+    out = ["", f"**The stored fits' validation** ({int(v.members.max())} fresh seeds per set and room; "
+           "`held out` = the fit that did not see that room):", "",
+           markdown_table(v[["form", "set", "room", "capacity_sim", "capacity_exp", "cap_err", "cap_err_se", "nt_rel",
+                             "within_goal"]], ".3g")]
+    if noise is not None:
+        out += ["", "Ranking noise of the refine stage (paired seeds; `n_tied` = candidates within 2 SE of the "
+                    "chosen one):", "",
+                markdown_table(noise[["form", "fit", "best_objective", "best_se", "gap_to_runner_up", "gap_se",
+                                      "n_candidates", "n_tied", "members"]], ".3g")]
+    if ties is not None:
+        rng = ties.groupby(["form", "held_out"]).agg(candidates=("point", "count"),
+                                                     cap_err_lo=("cap_err", "min"), cap_err_hi=("cap_err", "max"),
+                                                     nt_rel_hi=("nt_rel", "max")).reset_index()
+        out += ["", "Held-out predictions of every candidate the seeds cannot separate from the chosen one on "
+                    "the fitted rooms (the prediction's spread that the design leaves):", "",
+                markdown_table(rng, ".3g")]
+    return out
+
+
 def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress: Progress | None = None,
               workers: int | None = None) -> ReportSection:
     """Report section "The crowd's capacity": the stored fits, the paper's and issue 9's sets
@@ -622,15 +715,23 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     out = Path(out_dir)
     t0 = time.perf_counter()
     sets = {**FITTED, **{f"elliptical:{k}": v for k, v in FITTED_ELLIPTICAL.items()}, **REFERENCES}
-    val = evaluate(list(sets.values()), cfg["members"], seed=seed, group=7, workers=workers,
-                   progress=progress.sub(0.0, 0.7))
-    val["set"] = [list(sets)[i] for i in val.point]
+    if cfg["sets"] is not None:
+        sets = {k: v for k, v in sets.items() if k in cfg["sets"]}
+    # a set shared by several fits (a leave-one-out fit that chose the joint set) runs once
+    uniq: dict[str, int] = {}
+    for p in sets.values():
+        uniq.setdefault(json.dumps(p, sort_keys=True), len(uniq))
+    pts = [json.loads(k) for k in uniq]
+    runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.0, 0.7))
+    val = pd.concat([runs[runs.point == uniq[json.dumps(p, sort_keys=True)]].assign(set=name)
+                     for name, p in sets.items()], ignore_index=True)
     peers = peer_evaluate(1, seed=seed, workers=workers, progress=progress.sub(0.7, 0.75))
     if len(peers):
         val = pd.concat([val, peers], ignore_index=True)
     summ = _summarise(val)
     best = FITTED.get("joint", ISSUE9)
     joints = {"circular": best, **({"elliptical": FITTED_ELLIPTICAL["joint"]} if "joint" in FITTED_ELLIPTICAL else {})}
+    joints = {f: p for f, p in joints.items() if f in cfg["width_forms"]}
     widths = pd.concat([specific_flow_scan(p, cfg["widths"], members=cfg["width_members"], n=cfg["width_n"],
                                            seed=seed, workers=workers,
                                            progress=progress.sub(0.75 + 0.15 * k / len(joints),
@@ -698,7 +799,9 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         f"bodies from the data (diameters between the 5 % and 25 % nearest-neighbour distance near the "
         f"line, pooled over the runs of one participant series: " + ", ".join(f"{r}: {a:.2f}-{b:.2f} m" for r, (a, b) in bodies.items()) + "). "
         f"Goal: capacity within 10 % and mean |ΔN| below 5 % of the people, from a set not fitted to that "
-        f"room. {cfg['members']} fresh seeds per set and room ({scale} scale, {wall:.0f} s).", "",
+        f"room. {cfg['members']} fresh seeds per set and room ({scale} scale, {wall:.0f} s)"
+        + ("; the leave-one-out predictions, with 8 seeds, are in the stored fits' validation below." if scale == "quick"
+           else "."), "",
         markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "nt_rel", "goal"]], ".3g"), "",
         f"Specific flow of the joint fits in straight bottlenecks against the published {lo:g}-{hi:g} /(m s): "
         + "; ".join(band_txt) + ".", "",
@@ -715,7 +818,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         f"nearest-neighbour distance measures how hard a crowd presses, not its people, so the runs of one "
         f"series share one body range (pooled quantiles).", "",
         "![capacity](capacity.png)", "", "![specific flow](capacity_specific_flow.png)",
-    ] + ([] if front is None else [
+    ] + _stored_fit_markdown() + ([] if front is None else [
         "", "What each form reaches on the stored designs (docs/social_force.md, \"capacity\"): per room the "
         "smallest N(t) error among the design points whose capacity is within 10 %:", "",
         markdown_table(front, ".3g"), "", "![frontier](capacity_frontier.png)"]))
@@ -733,7 +836,10 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m comparison.studies.capacity fit --out DIR [--seed N] [--workers W] [--small]``."""
+    """``python -m comparison.studies.capacity fit --out DIR [--form F] [--seed N] [--workers W]
+    [--small] [--n-global N] [--n-local N] [--top N] [--refine-members N] [--validate-members N]
+    [--resume]``: writes the stages' run tables, the validation, ranking noise, the design summary
+    (``design.csv``) and the held-out predictions of tied candidates (``ties.csv``)."""
     ap = argparse.ArgumentParser(prog="python -m comparison.studies.capacity")
     sub = ap.add_subparsers(dest="cmd", required=True)
     f = sub.add_parser("fit", help="global + local design, refine, validate; joint and leave-one-room-out")
@@ -741,15 +847,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument("--seed", type=int, default=2018, help="root seed (default 2018)")
     f.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     f.add_argument("--small", action="store_true", help="a tiny design (a smoke test, not a fit)")
+    f.add_argument("--n-global", type=int, default=None, help="global design points (default 72)")
+    f.add_argument("--n-local", type=int, default=None, help="local design points (default 24)")
+    f.add_argument("--top", type=int, default=None, help="refine candidates per fit (default 4)")
+    f.add_argument("--refine-members", type=int, default=None, help="refine seeds (default 4)")
+    f.add_argument("--validate-members", type=int, default=None, help="validation seeds (default 6)")
     f.add_argument("--form", choices=tuple(FORMS), default="circular",
                    help="the force searched: circular (today's) or elliptical (Johansson et al. 2007)")
     f.add_argument("--resume", action="store_true",
-                   help="reuse the global/local run tables already in --out (same design and seed)")
+                   help="reuse the runs already in --out (same seed; point by point, a point stored with "
+                        "fewer seeds gets only the missing ones)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     kw = dict(n_global=12, n_local=6, top_local=1, global_members=1, top=2, refine_members=2,
               validate_members=2) if a.small else {}
+    for k in ("n_global", "n_local", "top", "refine_members", "validate_members"):
+        if getattr(a, k) is not None:
+            if getattr(a, k) < 1:
+                ap.error(f"--{k.replace('_', '-')}: {getattr(a, k)}; allowed: >= 1")
+            kw[k] = getattr(a, k)
     with Progress("capacity fit") as prog:
         res = fit_search(seed=a.seed, workers=a.workers, progress=prog, resume=out if a.resume else None,
                          form=a.form, **kw)
@@ -759,10 +876,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     res["noise"].to_csv(out / "capacity_fit_noise.csv", index=False)
     summ = _summarise(res["validation"])
     summ.to_csv(out / "capacity_fit_summary.csv", index=False)
+    design_summary(res["tables"], form=a.form).to_csv(out / "design.csv", index=False)
+    tied_predictions(res["tables"]["refine"], candidates=res["candidates"]).to_csv(out / "ties.csv", index=False)
     from comparison.pipeline.store import write_json
 
-    write_json(out / "fit.json", {"fits": res["fits"], "noise": res["noise"].to_dict("records"),
-                                  "summary": summ.to_dict("records")})
+    write_json(out / "fit.json", {"fits": res["fits"], "candidates": res["candidates"],
+                                  "noise": res["noise"].to_dict("records"), "summary": summ.to_dict("records")})
     print(json.dumps(res["fits"], indent=2))
     print(summ.to_string())
     return 0
