@@ -53,20 +53,23 @@ def numpy_rate(n: int) -> float:
 
 
 def kernel_rate(n: int, fd, scheme: C.Scheme, geometry: str = "polar", *, reference: bool = False,
-                clock=time.perf_counter) -> float:
+                clock=time.perf_counter, rho0: np.ndarray | None = None) -> float:
     if geometry == "polar":
         g = C.Grid.polar(1.0, 10.0, n)
     elif geometry == "planar":
         g = C.Grid.planar(1.0, 10.0, n)
     else:  # converging channel, exponential taper
         g = C.Grid.channel(np.linspace(1.0, 10.0, n + 1), lambda x: 0.5 * np.exp(0.2 * x))
-    rho = np.full(n, 0.2 * fd.rho_max)
-    st = _Stepper(g, fd, C.InflowDensity(0.2 * fd.rho_max), C.FreeExit(), scheme, reference=reference)
+    rho = np.full(n, 0.2 * fd.rho_max) if rho0 is None else rho0.copy()
+    rho_in = 0.2 * fd.rho_max if rho0 is None else float(rho0[-1])
+    st = _Stepper(g, fd, C.InflowDensity(rho_in), C.FreeExit(), scheme, reference=reference)
     dt = C.time_step(g, fd, scheme)
     steps = _steps_for(n) // (4 if scheme.name != "godunov" else 1)
     st.advance(rho, dt, 2)
     best = np.inf
     for _ in range(3):
+        if rho0 is not None:
+            rho[:] = rho0  # the branch structure stays that of rho0
         t0 = clock()
         st.advance(rho, dt, steps)
         best = min(best, clock() - t0)
@@ -138,6 +141,25 @@ def second_order(quick: bool = False) -> None:
                 row += f"{f / 1e6:>19.1f} {r / 1e6:>17.1f} {g_rate / f:>6.2f} {f / r:>7.2f}x "
             print(row, flush=True)
     print("ratio = godunov / fused (>= 2: two stages); speed-up = fused / reference")
+    wb2_branches(gs, god)
+
+
+def wb2_branches(gs, god, n: int = 10_000) -> None:
+    """wb2's fused kernel takes a shorter path in blocks whose cells are all on one branch (the
+    table above: all free). Here the other cases at N = 1e4, against Godunov on the same profile."""
+    x = np.arange(n)
+    profiles = {"free (0.2)": np.full(n, 0.2), "jammed (0.8)": np.full(n, 0.8),
+                "queue (one switch)": np.where(x < n // 2 + 100, 0.3, 0.8),
+                "switch at every cell": np.where(x % 2 == 0, 0.3, 0.8)}
+    sc = C.Scheme("wb2", limiter="mc", rk=2)
+    print(f"\nwb2-mc-rk2 fused by branch structure, N = {n}, polar, Greenshields (M/s, thread CPU time; "
+          "ratio = godunov / wb2, same profile)")
+    for name, rho0 in profiles.items():
+        g_rate = kernel_rate(n, gs, god, clock=time.thread_time, rho0=rho0)
+        f = kernel_rate(n, gs, sc, clock=time.thread_time, rho0=rho0)
+        r = kernel_rate(n, gs, sc, reference=True, clock=time.thread_time, rho0=rho0)
+        print(f"{name:>22}: godunov {g_rate / 1e6:7.1f}  wb2 fused {f / 1e6:7.1f}  ratio {g_rate / f:5.2f}  "
+              f"wb2 ref {r / 1e6:6.1f}  speed-up {f / r:5.2f}x", flush=True)
 
 
 def accuracy(out: Path, scale: str) -> None:

@@ -501,8 +501,8 @@ def numpy_godunov_step(rho: np.ndarray, w: np.ndarray, inv_A: np.ndarray, dt: fl
 # The stage kernels above are the reference (one sequential pass per stage, scalars carried from
 # face to face, diagram parameters re-read from ``fp`` in every cell: LLVM can neither vectorise
 # nor keep them in registers). Here a stage is cut into blocks of ``FUSED_BLOCK`` cells; per block
-# three branch-free loops (limited slopes, face fluxes, update) over small L1-resident buffers,
-# each SIMD-vectorised by LLVM, with the slope and flux of the block's first face carried from the
+# three branch-free loops (limited slopes, face fluxes, update; wb2: :func:`_wb2_block`) over small
+# buffers, each SIMD-vectorised by LLVM, with the slope and flux of the block's first face carried from the
 # previous block (nothing recomputed). The RK stages are pipelined block by block (stage s runs one
 # block behind stage s - 1), so one sweep of the grid per time step reads rho and the coefficient
 # arrays once while they are in cache, instead of once per stage. Arithmetic is that of the
@@ -522,26 +522,17 @@ FUSED_BLOCK = 2048
 
 
 @njit(cache=True, inline="always")
-def _fused_slopes(geo, lim, src, kbuf, dbuf, b0, kd, cm, cp, cs, rc):
-    """dbuf[k] = limited half-cell increment of cell b0 + k, k in [1, kd): branch-free form of
-    :func:`_limited` (sign(a) min(|limited slope|, |a|, |b|), 0 unless a b > 0) with ``geo`` and
-    ``lim`` compile-time constants; wb2 (geo 2) limits K = kbuf, also clips to K_i and uses slope
-    0 unless cells i - 1, i, i + 1 are on one branch (as :func:`wb2_stage`)."""
+def _fused_slopes(lim, src, dbuf, b0, kd, cm, cp, cs):
+    """dbuf[k] = limited half-cell increment of cell b0 + k, k in [1, kd) (MUSCL): branch-free form
+    of :func:`_limited` (sign(a) min(|limited slope|, |a|, |b|), 0 unless a b > 0) with ``lim`` a
+    compile-time constant. (wb2 has its own loops, :func:`_wb2_slopes`.)"""
     for k in range(1, kd):
         i = _u(b0 + k)
         im = _u(b0 + k - 1)
         ip = _u(b0 + k + 1)
-        kj = 0.0
-        if geo == 2:
-            kj = kbuf[_u(k)]
-            a = kj - kbuf[_u(k - 1)]
-            b = kbuf[_u(k + 1)] - kj
-            fj = src[i] <= rc
-            ok = (a * b > 0.0) & ((src[im] <= rc) == fj) & (fj == (src[ip] <= rc))
-        else:
-            a = src[i] - src[im]
-            b = src[ip] - src[i]
-            ok = a * b > 0.0
+        a = src[i] - src[im]
+        b = src[ip] - src[i]
+        ok = a * b > 0.0
         x = a * cm[i]
         y = b * cp[i]
         if lim == 1:
@@ -552,9 +543,182 @@ def _fused_slopes(geo, lim, src, kbuf, dbuf, b0, kd, cm, cp, cs, rc):
             den = x + y if ok else 1.0  # van Leer; no division by 0 where the slope is unused
             mag = abs(2.0 * x * y / den)
         mag = min(mag, min(abs(a), abs(b)))
-        if geo == 2:
-            mag = min(mag, kj)
         dbuf[_u(k)] = math.copysign(mag, a) if ok else 0.0
+
+
+@njit(cache=True, inline="always")
+def _wb2_delta(lim, a, b, cmi, cpi, csi, kj):
+    """Limited increment of K (as :func:`_fused_slopes`, clipped to K_i): on magnitudes, which
+    is the same arithmetic where a b > 0 (the only case where it is used). The clip to K_i only
+    acts where a neighbour's K < 0 (min(|a|, |b|) <= K_i otherwise); kept as in the reference."""
+    ok = a * b > 0.0
+    aa = abs(a)
+    ab = abs(b)
+    x = aa * cmi
+    y = ab * cpi
+    if lim == 1:
+        mag = min(min(2.0 * x, (aa + ab) * csi), 2.0 * y)
+    elif lim == 0:
+        mag = min(x, y)
+    else:
+        den = x + y if ok else 1.0  # van Leer; no division by 0 where the slope is unused
+        mag = 2.0 * x * y / den
+    mag = min(min(mag, min(aa, ab)), kj)
+    return math.copysign(mag, a) if ok else 0.0
+
+
+@njit(cache=True, inline="always")
+def _wb2_slopes(lim, path, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm):
+    """wb2 slopes of cells i = b0 + k, k in [1, kd), stored as what the faces need.
+
+    path 0 (block on the free branch): fbuf[k] = F_{i-1/2} = w min(q_max, (K_i - delta_i)/w)
+    directly (the supply is q_max). path 1 (jammed): dbuf[k] = K_i + delta_i. path 2 (mixed):
+    dbuf[k] = K_i - delta_i on the free branch (+inf on the jammed one), kbuf[k] = K_i + delta_i
+    on the jammed branch (+inf on the free one) in place of K_i, and the differences come from
+    fbuf[k] = K_i - K_{i-1}, set to 0 across a branch switch: then a b > 0 fails exactly where
+    :func:`wb2_stage` finds cells i - 1, i, i + 1 on different branches."""
+    inf = math.inf
+    for k in range(1, kd):
+        i = _u(b0 + k)
+        kj = kbuf[_u(k)]
+        if path == 2:
+            a = fbuf[_u(k)]
+            b = fbuf[_u(k + 1)]
+        else:
+            a = kj - kbuf[_u(k - 1)]
+            b = kbuf[_u(k + 1)] - kj
+        d = _wb2_delta(lim, a, b, cm[i], cp[i], cs[i], kj)
+        if path == 0:
+            fbuf[_u(k)] = w[i] * min(qm, (kj - d) * inv_w[i])
+        elif path == 1:
+            dbuf[_u(k)] = kj + d
+        else:
+            free = src[i] <= rc
+            dbuf[_u(k)] = kj - d if free else inf
+            kbuf[_u(k)] = inf if free else kj + d
+
+
+@njit(cache=True)
+def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, dt_A,
+               cm, cp, cs, limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
+               kbuf, dbuf, fbuf):
+    """wb2 block of :func:`_fused_block_impl` (same arguments and returns, but dt_A = dt inv_A, the
+    reference's product precomputed once per call; the arithmetic of :func:`wb2_stage` operation
+    for operation). Carry d_c = downstream face value K + delta of cell b0 on the jammed branch
+    (+inf on the free one). A face's demand (supply) is min(q_max, value / w_face); value = +inf
+    gives exactly q_max (also for 1/w = 0 or inf: Python's min(q_max, nan) is q_max), so no face
+    loop has a branch or a masked load (the old loop's conditional loads were masked AVX loads). Blocks
+    whose cells [b0, b0 + m + 1] are all on one branch (all but the few blocks holding a branch
+    switch) take a path without branch masks; on the free branch the supply is q_max, so the
+    slope loop writes the face flux itself (no face loop). Measured (1e4 cells, MC, RK2): ~1.45x
+    the old single masked path on the free branch, ~1.3x jammed, ~1.1x with a switch at every cell.
+
+    A compiled function of its own, not inlined at numba level: inlined through the three inline
+    levels, its five slope-loop specialisations tripled the compile time (numba deep-copies the
+    inlined IR at every level); as a call (no measurable cost per block) the wb2 driver compiles
+    in 22 s instead of the former 33 s, the MUSCL driver in 19 s instead of 35 s (CPU, loaded
+    machine: the MUSCL drivers no longer carry wb2's inlined loops)."""
+    n = src.size
+    c6 = fp[6]
+    rm = fp[1]
+    rc = fp[2]
+    qm = fp[3]
+    inf = math.inf
+    # K_i = wc_i q(rho_i): kbuf[k] = K_{b0+k}, k < kk; nfree = free cells among them
+    kk = min(m + 2, n - b0)
+    nfree = 0
+    if kind == 0:
+        for k in range(kk):
+            i = _u(b0 + k)
+            r = src[i]
+            kbuf[_u(k)] = wc[i] * (c6 * r * (rm - r))
+            nfree += r <= rc
+    else:
+        for k in range(kk):
+            i = _u(b0 + k)
+            r = src[i]
+            kbuf[_u(k)] = wc[i] * flux_q(r, kind, fp, tab)
+            nfree += r <= rc
+    path = 0 if nfree == kk else (1 if nfree == 0 else 2)
+    if b0 == 0:
+        r0 = src[0]
+        k0 = kbuf[0]
+        qf0 = min(qm, k0 * inv_w[0])
+        if exit_kind == 1:
+            f_c = w[0] * qf0
+        else:
+            f_c = _exit_flux(r0, qf0 if r0 <= rc else qm, w[0], exit_kind, q_cap, kind, fp, tab)
+        d_c = inf if r0 <= rc else k0 + 0.0
+    f_first = f_c
+    kd = min(m + 1, n - 1 - b0)  # slopes of interior cells 1 <= i <= n - 2
+    kf = min(m + 1, n - b0)      # faces F_{b0+k-1/2}, interior faces 1 <= j <= n - 1
+    # MC (the default) has branch-specialised loops; minmod and van Leer always take the general
+    # path (same results: the paths differ only in what they skip; fewer loops to compile)
+    if path == 0 and limiter == 1:
+        _wb2_slopes(1, 0, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+    elif path == 1 and limiter == 1:
+        _wb2_slopes(1, 1, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+    else:
+        path = 2
+        for k in range(1, kd + 1):
+            i = _u(b0 + k)
+            dk = kbuf[_u(k)] - kbuf[_u(k - 1)]  # loads outside the select: no masked loads
+            fbuf[_u(k)] = dk if (src[i] <= rc) == (src[_u(b0 + k - 1)] <= rc) else 0.0
+        if limiter == 1:
+            _wb2_slopes(1, 2, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+        elif limiter == 0:
+            _wb2_slopes(0, 2, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+        else:
+            _wb2_slopes(2, 2, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+    # first-order cells (slope 0) up to b0 + m (the next block's carry)
+    for k in range(max(kd, 1), kf):
+        i = _u(b0 + k)
+        kj = kbuf[_u(k)]
+        if path == 0:
+            fbuf[_u(k)] = w[i] * min(qm, (kj - 0.0) * inv_w[i])
+        elif path == 1:
+            dbuf[_u(k)] = kj + 0.0
+        else:
+            free = src[i] <= rc
+            dbuf[_u(k)] = kj - 0.0 if free else inf
+            kbuf[_u(k)] = inf if free else kj + 0.0
+    if path == 1:
+        dbuf[0] = d_c
+        for k in range(1, kf):
+            j = _u(b0 + k)
+            fbuf[_u(k)] = w[j] * min(qm, dbuf[_u(k - 1)] * inv_w[j])
+        d_next = dbuf[m] if m < kf else 0.0
+    elif path == 2:
+        kbuf[0] = d_c
+        for k in range(1, kf):
+            j = _u(b0 + k)
+            iw = inv_w[j]
+            fbuf[_u(k)] = w[j] * min(min(qm, dbuf[_u(k)] * iw), min(qm, kbuf[_u(k - 1)] * iw))
+        d_next = kbuf[m] if m < kf else 0.0
+    else:
+        d_next = inf
+    fbuf[0] = f_c
+    if b0 + m == n:
+        f_in = 0.0
+        if inlet_kind == 0:
+            rl = src[n - 1]
+            s_dn = qm if rl <= rc else min(qm, wc[n - 1] * flux_q(rl, kind, fp, tab) * inv_w[n])
+            f_in = w[n] * min(demand(rho_in, kind, fp, tab), s_dn)
+        fbuf[m] = f_in
+    # update; mode 0 is stage 1 (a0 = 0, a1 = 1): dst = X, which is 0 u0 + 1 X up to the sign of a zero
+    if mode == 0:
+        for k in range(m):
+            i = _u(b0 + k)
+            dst[i] = src[i] + dt_A[i] * (fbuf[_u(k + 1)] - fbuf[_u(k)])
+    elif mode == 1:
+        for k in range(m):
+            i = _u(b0 + k)
+            dst[i] = a0 * dst[i] + a1 * (src[i] + dt_A[i] * (fbuf[_u(k + 1)] - fbuf[_u(k)]))
+    else:
+        for k in range(m):
+            i = _u(b0 + k)
+            dst[i] = a0 * u0[i] + a1 * (src[i] + dt_A[i] * (fbuf[_u(k + 1)] - fbuf[_u(k)]))
+    return d_next, f_first, fbuf[m]
 
 
 @njit(cache=True, inline="always")
@@ -570,62 +734,39 @@ def _fused_block_impl(geo, src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, i
     :func:`_muscl_stage_impl` and :func:`wb2_stage`; reads src[b0 .. b0 + m + 1] only.
     Indices in the cell loops are cast to unsigned (``_u``): a signed index gets numba's
     negative-index wraparound, which LLVM cannot always prove away, and then does not vectorise
-    (~6x slower loops).
+    (~6x slower loops). wb2 (geo 2) is :func:`_wb2_block` (its carry d_c is a face value, not a
+    slope).
     """
+    if geo == 2:
+        return _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, inv_A,
+                          cm, cp, cs, limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
+                          kbuf, dbuf, fbuf)
     n = src.size
     c6 = fp[6]
     rm = fp[1]
     rc = fp[2]
-    qm = fp[3]
     planar = geo == 1
     if b0 == 0:
         r0 = src[0]
         w0 = 1.0 if planar else w[0]
-        if geo == 2:
-            qf0 = min(qm, wc[0] * flux_q(r0, kind, fp, tab) * inv_w[0])
-            if exit_kind == 1:
-                f_c = w[0] * qf0
-            else:
-                f_c = _exit_flux(r0, qf0 if r0 <= rc else qm, w[0], exit_kind, q_cap, kind, fp, tab)
-        else:
-            f_c = _exit_flux(r0, demand(r0, kind, fp, tab), w0, exit_kind, q_cap, kind, fp, tab)
+        f_c = _exit_flux(r0, demand(r0, kind, fp, tab), w0, exit_kind, q_cap, kind, fp, tab)
         d_c = 0.0
     f_first = f_c
     dbuf[0] = d_c
     fbuf[0] = f_c
-    # wb2 reconstructs K_i = wc_i q(rho_i): kbuf[k] = K_{b0+k}, k < min(m + 2, n - b0)
-    if geo == 2:
-        kk = min(m + 2, n - b0)
-        if kind == 0:
-            for k in range(kk):
-                i = _u(b0 + k)
-                r = src[i]
-                kbuf[_u(k)] = wc[i] * (c6 * r * (rm - r))
-        else:
-            for k in range(kk):
-                i = _u(b0 + k)
-                kbuf[_u(k)] = wc[i] * flux_q(src[i], kind, fp, tab)
     # slopes dbuf[k] = delta_{b0+k}, k = 1 .. m; interior cells 1 <= i <= n - 2 only
     kd = min(m + 1, n - 1 - b0)
     if limiter == 1:
-        _fused_slopes(geo, 1, src, kbuf, dbuf, b0, kd, cm, cp, cs, rc)
+        _fused_slopes(1, src, dbuf, b0, kd, cm, cp, cs)
     elif limiter == 0:
-        _fused_slopes(geo, 0, src, kbuf, dbuf, b0, kd, cm, cp, cs, rc)
+        _fused_slopes(0, src, dbuf, b0, kd, cm, cp, cs)
     else:
-        _fused_slopes(geo, 2, src, kbuf, dbuf, b0, kd, cm, cp, cs, rc)
+        _fused_slopes(2, src, dbuf, b0, kd, cm, cp, cs)
     for k in range(max(kd, 1), m + 1):
         dbuf[_u(k)] = 0.0
     # face fluxes fbuf[k] = F_{b0+k-1/2}, interior faces 1 <= j <= n - 1
     kf = min(m + 1, n - b0)
-    if geo == 2:
-        for k in range(1, kf):
-            j = _u(b0 + k)
-            jm = _u(b0 + k - 1)
-            iw = inv_w[j]
-            d_up = min(qm, (kbuf[_u(k)] - dbuf[_u(k)]) * iw) if src[j] <= rc else qm
-            s_dn = qm if src[jm] <= rc else min(qm, (kbuf[_u(k - 1)] + dbuf[_u(k - 1)]) * iw)
-            fbuf[_u(k)] = w[j] * min(d_up, s_dn)
-    elif kind == 0:
+    if kind == 0:
         for k in range(1, kf):
             j = _u(b0 + k)
             jm = _u(b0 + k - 1)
@@ -643,12 +784,8 @@ def _fused_block_impl(geo, src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, i
         f_in = 0.0
         if inlet_kind == 0:
             rl = src[n - 1]
-            if geo == 2:
-                s_dn = qm if rl <= rc else min(qm, wc[n - 1] * flux_q(rl, kind, fp, tab) * inv_w[n])
-                f_in = w[n] * min(demand(rho_in, kind, fp, tab), s_dn)
-            else:
-                g = min(demand(rho_in, kind, fp, tab), supply(rl, kind, fp, tab))
-                f_in = g if planar else w[n] * g
+            g = min(demand(rho_in, kind, fp, tab), supply(rl, kind, fp, tab))
+            f_in = g if planar else w[n] * g
         fbuf[m] = f_in
     # update
     if mode == 0:
@@ -697,6 +834,9 @@ def _rk_fused_impl(geo, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, r
         a1s = (1.0, 0.25, 2.0 / 3.0)
     d_c = np.zeros(3)
     f_c = np.zeros(3)
+    # wb2 updates with dt / A_i precomputed (the same product as the reference's dt * inv_A[i]):
+    # one multiplication less per cell and stage, measured ~5 % (MUSCL: unchanged)
+    dt_A = dt * inv_A if geo == 2 else inv_A
     f_out = np.zeros(3)
     f_in = np.zeros(3)
     for _ in range(n_steps):
@@ -714,7 +854,7 @@ def _rk_fused_impl(geo, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, r
                 else:
                     src, dst, u0, mode = u1, u2, rho, 2
                 d_new, f_lo, f_hi = _fused_block_impl(geo, src, dst, u0, mode, a0s[s], a1s[s], dt, b0, m,
-                                                 d_c[s], f_c[s], w, inv_w, wc, inv_A, cm, cp, cs, limiter,
+                                                 d_c[s], f_c[s], w, inv_w, wc, dt_A, cm, cp, cs, limiter,
                                                  kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
                                                  kbuf[s], dbuf[s], fbuf[s])
                 if blk == 0:
