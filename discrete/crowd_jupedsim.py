@@ -219,8 +219,11 @@ def run(*, engine: str = "jupedsim-sfm", n_pedestrians: int | None = 200, door_w
                                                              (bx[2], bx[3])]
             reach = max(math.hypot(x - cxd, y - cyd) for x, y in corners)
             n_shells = int(min(1000, max(1, math.ceil((reach - door_w / 2) / p["shell_dr"]))))
+        # the same accessible-area shells as discrete.social_force (walls thickened by the mean radius)
         rec = ShellRecorder(ShellGeometry(center=(cxd, cyd), inward=(nxd, nyd), r0=door_w / 2, dr=p["shell_dr"],
-                                          n_shells=int(n_shells), domain=G.domain))
+                                          n_shells=int(n_shells), domain=G.domain,
+                                          walls=G.walls if len(G.walls) else None,
+                                          particle_radius=float(np.mean(rad)) if len(G.walls) else 0.0))
 
     # the model and its agents
     on = dict(zip(sf.EFFECTS, mask))

@@ -292,7 +292,8 @@ def test_jupedsim_run_calibrates_end_to_end(tmp_path, capsys):
 def test_grain_units_on_a_sliding_hexagonal_packing():
     """A hexagonal packing of unit disks sliding down through y = 0 at speed v: in diameters the
     units are dr = 1, v0 = v exactly (median speed past the exit line) and rho_max = the packing
-    2/sqrt(3) per d^2 (the densest time-averaged shell, to the shells' edge effects)."""
+    2/sqrt(3) per d^2 (the bulk Voronoi cells of a perfect lattice: exact; the densest shell read
+    +0.6 %)."""
     from comparison.calibrate.own_data import grain_units
     from comparison.calibrate.pipeline import crowd_extent
 
@@ -309,4 +310,23 @@ def test_grain_units_on_a_sliding_hexagonal_packing():
     assert u.dr == 1.0
     assert u.v_free == pytest.approx(v, rel=1e-9)
     assert u.dt == pytest.approx(1.0 / v, rel=1e-9)
-    assert u.rho_max == pytest.approx(2 / math.sqrt(3), rel=0.02)  # measured +0.6 %
+    assert u.rho_max == pytest.approx(2 / math.sqrt(3), rel=1e-6)
+    assert "Voronoi" in u.method["rho_max"]
+
+
+def test_grain_units_fall_back_to_the_densest_shell_on_a_thin_layer():
+    """Two rows of grains: no cell is 3 diameters from a free edge, so rho_max comes from the
+    shells and the method says why."""
+    from comparison.calibrate.own_data import grain_units
+    from comparison.calibrate.pipeline import crowd_extent
+
+    ii = np.arange(-10, 11)
+    rows = [pd.DataFrame({"particle": np.arange(2 * ii.size), "frame": f, "t": f / 10.0,
+                          "x": np.r_[ii, ii + 0.5], "y": np.r_[np.full(ii.size, 0.5 - 0.1 * f),
+                                                             np.full(ii.size, 0.5 + math.sqrt(3) / 2 - 0.1 * f)]})
+            for f in range(20)]
+    pos = pd.concat(rows, ignore_index=True)
+    center, inward = (0.0, 0.0), (0.0, -1.0)
+    u = grain_units(pos, center=center, inward=inward, r0=2.0, r_extent=crowd_extent(pos, center=center, inward=inward))
+    assert "densest time-averaged shell" in u.method["rho_max"] and "no Voronoi bulk" in u.method["rho_max"]
+    assert 0.0 < u.rho_max < 2 / math.sqrt(3) * 1.2

@@ -7,6 +7,7 @@ D = 6 against pymunk's.
 from __future__ import annotations
 
 import importlib
+import math
 import sys
 
 import numpy as np
@@ -198,6 +199,20 @@ def test_jupedsim_same_starts_and_radii_as_egress():
     ta = a.trajectories[a.trajectories.frame == 0].sort_values("particle")
     tb = b.trajectories[b.trajectories.frame == 0].sort_values("particle")
     assert np.allclose(ta[["x", "y"]].to_numpy(), tb[["x", "y"]].to_numpy())
+
+
+@needs_jps
+def test_jupedsim_shells_count_on_the_same_accessible_area_as_egress():
+    from discrete import crowd_jupedsim as cj
+    from discrete import social_force as sf
+
+    kw = dict(n_pedestrians=20, door_width=1.0, desired_speed=1.0, duration=1.0, seed=3, room_width=6.0,
+              room_depth=6.0, effects=CROWD_EFFECTS, n_shells=5)
+    a = sf.run(**kw).shells.groupby("shell").area.first()
+    b = cj.run(engine="jupedsim-cfsm", **kw).shells.groupby("shell").area.first()
+    np.testing.assert_allclose(b.to_numpy(), a.to_numpy(), rtol=1e-12)
+    # the walls thickened by the mean radius: less than the geometric half-annuli
+    assert a.iloc[1] < math.pi * ((0.5 + 0.6) ** 2 - 0.5 ** 2) / 2
 
 
 @needs_jps

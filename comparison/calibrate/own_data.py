@@ -489,20 +489,27 @@ def passage_direction(pos: pd.DataFrame, ev: pd.DataFrame, line) -> tuple[float,
 
 
 def grain_units(pos: pd.DataFrame, *, center, inward, r0: float, r_extent: float, domain=None):
-    """Units of a grain record in diameters: dr = 1 (the diameter), rho_max = the pile's packing
-    (:func:`comparison.calibrate.measure.rho_max_static_pile`, as for the hopper), v0 = the median
-    speed within one diameter past the exit line, dt = 1 / v0."""
-    from comparison.calibrate.measure import measure_units, rho_max_static_pile
+    """Units of a grain record in diameters: dr = 1 (the diameter), rho_max = the pile's bulk
+    packing from Voronoi cells 3 diameters from the walls (the edges of ``domain``) and from free
+    edges (:func:`comparison.calibrate.measure.rho_max_bulk_voronoi`, as for the hopper; if no
+    frame has enough such cells, the densest time-averaged shell,
+    :func:`comparison.calibrate.measure.rho_max_static_pile`, and the method says so), v0 = the
+    median speed within one diameter past the exit line, dt = 1 / v0."""
+    from comparison.calibrate.measure import measure_units, rho_max_bulk_voronoi, rho_max_static_pile
     from comparison.calibrate.pipeline import draining_geometry
     from discrete.extraction import shell_occupancies
 
     probe = draining_geometry(center=center, inward=inward, r0=r0, dr=1.0, r_extent=r_extent, domain=domain)
     shells = shell_occupancies(pos, probe)
-    rho_max, shell_at = rho_max_static_pile(shells)
+    try:
+        bulk = rho_max_bulk_voronoi(pos, domain=domain)
+        rho_max, how = bulk.value, f"bulk packing of the pile: {bulk.method}"
+    except ValueError as exc:
+        rho_max, shell_at = rho_max_static_pile(shells)
+        how = f"packing of the pile: densest time-averaged shell ({shell_at}); no Voronoi bulk ({exc})"
     u = measure_units(pos, shells, center=center, inward=inward, r_near=R_NEAR, exit_window=EXIT_WINDOW, dr=1.0,
                       rho_max=rho_max)
-    method = dict(u.method, dr="1 grain diameter (lengths in diameters)",
-                  rho_max=f"packing of the pile: densest time-averaged shell ({shell_at})")
+    method = dict(u.method, dr="1 grain diameter (lengths in diameters)", rho_max=how)
     return dataclasses.replace(u, method=method)
 
 
