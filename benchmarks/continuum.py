@@ -144,22 +144,35 @@ def second_order(quick: bool = False) -> None:
     wb2_branches(gs, god)
 
 
-def wb2_branches(gs, god, n: int = 10_000) -> None:
+def wb2_branches(gs, god, n: int = 10_000, reps: int = 25, steps: int = 100) -> None:
     """wb2's fused kernel takes a shorter path in blocks whose cells are all on one branch (the
-    table above: all free). Here the other cases at N = 1e4, against Godunov on the same profile."""
+    table above: all free). Here every branch structure at N = 1e4, with Godunov and MUSCL on the
+    same profile, as interleaved short timings (best of ``reps``; on a busy host the rows above
+    mix quiet and busy moments, the best of many interleaved timings compares like with like)."""
     x = np.arange(n)
     profiles = {"free (0.2)": np.full(n, 0.2), "jammed (0.8)": np.full(n, 0.8),
                 "queue (one switch)": np.where(x < n // 2 + 100, 0.3, 0.8),
                 "switch at every cell": np.where(x % 2 == 0, 0.3, 0.8)}
-    sc = C.Scheme("wb2", limiter="mc", rk=2)
-    print(f"\nwb2-mc-rk2 fused by branch structure, N = {n}, polar, Greenshields (M/s, thread CPU time; "
-          "ratio = godunov / wb2, same profile)")
+    g = C.Grid.polar(1.0, 10.0, n)
+    schemes = {"godunov": god, "muscl": C.Scheme("muscl", limiter="mc", rk=2),
+               "wb2 fused": C.Scheme("wb2", limiter="mc", rk=2), "wb2 ref": C.Scheme("wb2", limiter="mc", rk=2)}
+    print(f"\nby branch structure, N = {n}, polar, Greenshields, MC RK2: M/s by thread CPU time, best of {reps} "
+          f"interleaved timings of {steps} steps; ratio = godunov / wb2 fused")
     for name, rho0 in profiles.items():
-        g_rate = kernel_rate(n, gs, god, clock=time.thread_time, rho0=rho0)
-        f = kernel_rate(n, gs, sc, clock=time.thread_time, rho0=rho0)
-        r = kernel_rate(n, gs, sc, reference=True, clock=time.thread_time, rho0=rho0)
-        print(f"{name:>22}: godunov {g_rate / 1e6:7.1f}  wb2 fused {f / 1e6:7.1f}  ratio {g_rate / f:5.2f}  "
-              f"wb2 ref {r / 1e6:6.1f}  speed-up {f / r:5.2f}x", flush=True)
+        inl = C.InflowDensity(float(rho0[-1]))
+        sts = {k: _Stepper(g, gs, inl, C.FreeExit(), sc, reference=(k == "wb2 ref")) for k, sc in schemes.items()}
+        dts = {k: C.time_step(g, gs, sc) for k, sc in schemes.items()}
+        best = dict.fromkeys(schemes, np.inf)
+        for _ in range(reps):
+            for k, st in sts.items():
+                rho = rho0.copy()
+                t0 = time.thread_time()
+                st.advance(rho, dts[k], steps)
+                best[k] = min(best[k], time.thread_time() - t0)
+        r = {k: n * steps / b / 1e6 for k, b in best.items()}
+        print(f"{name:>22}: " + "  ".join(f"{k} {v:6.1f}" for k, v in r.items())
+              + f"  ratio {r['godunov'] / r['wb2 fused']:4.2f}  wb2/muscl {r['wb2 fused'] / r['muscl']:4.2f}"
+              f"  fused/ref {r['wb2 fused'] / r['wb2 ref']:4.2f}x", flush=True)
 
 
 def accuracy(out: Path, scale: str) -> None:
