@@ -568,11 +568,13 @@ def _wb2_delta(lim, a, b, cmi, cpi, csi, kj):
 
 
 @njit(cache=True, inline="always")
-def _wb2_slopes(lim, path, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm):
+def _wb2_slopes(lim, path, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc):
     """wb2 slopes of cells i = b0 + k, k in [1, kd), stored as what the faces need.
 
-    path 0 (block on the free branch): fbuf[k] = F_{i-1/2} = w min(q_max, (K_i - delta_i)/w)
-    directly (the supply is q_max). path 1 (jammed): dbuf[k] = K_i + delta_i. path 2 (mixed):
+    path 0 (block on the free branch): fbuf[k] = F_{i-1/2} = min(w q_max, K_i - delta_i)
+    directly (the supply is q_max; wqm = w q_max). path 1 (jammed): dbuf[k] = K_i + delta_i and
+    the flux of the face downstream of it, fbuf[k + 1] = F_{i+1/2} = min(w q_max, K_i + delta_i)
+    (the demand is q_max; no face loop: ~5 % on jammed blocks). path 2 (mixed):
     dbuf[k] = K_i - delta_i on the free branch (+inf on the jammed one), kbuf[k] = K_i + delta_i
     on the jammed branch (+inf on the free one) in place of K_i, and the differences come from
     fbuf[k] = K_i - K_{i-1}, set to 0 across a branch switch: then a b > 0 fails exactly where
@@ -589,25 +591,46 @@ def _wb2_slopes(lim, path, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, 
             b = kbuf[_u(k + 1)] - kj
         d = _wb2_delta(lim, a, b, cm[i], cp[i], cs[i], kj)
         if path == 0:
-            fbuf[_u(k)] = w[i] * min(qm, (kj - d) * inv_w[i])
+            fbuf[_u(k)] = min(wqm[i], kj - d)
         elif path == 1:
-            dbuf[_u(k)] = kj + d
+            v = kj + d
+            dbuf[_u(k)] = v
+            fbuf[_u(k + 1)] = min(wqm[_u(b0 + k + 1)], v)
         else:
             free = src[i] <= rc
             dbuf[_u(k)] = kj - d if free else inf
             kbuf[_u(k)] = inf if free else kj + d
 
 
+@njit(cache=True, inline="always")
+def _wb2_slopes_free_otf(src, fbuf, b0, kd, wqm, wc, cm, cp, cs, c6, rm):
+    """Path 0 of :func:`_wb2_slopes` (MC, Greenshields) with K_{i-1}, K_i, K_{i+1} computed from
+    src in the loop (the K pass's products, so the same values): one store and load stream less."""
+    for k in range(1, kd):
+        i = _u(b0 + k)
+        im = _u(b0 + k - 1)
+        ip = _u(b0 + k + 1)
+        r = src[i]
+        rl = src[im]
+        rr = src[ip]
+        kj = wc[i] * (c6 * r * (rm - r))
+        a = kj - wc[im] * (c6 * rl * (rm - rl))
+        b = wc[ip] * (c6 * rr * (rm - rr)) - kj
+        d = _wb2_delta(1, a, b, cm[i], cp[i], cs[i], kj)
+        fbuf[_u(k)] = min(wqm[i], kj - d)
+
+
 @njit(cache=True)
-def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, dt_A,
+def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, dt_A,
                cm, cp, cs, limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
                kbuf, dbuf, fbuf):
-    """wb2 block of :func:`_fused_block_impl` (same arguments and returns, but dt_A = dt inv_A, the
-    reference's product precomputed once per call; the arithmetic of :func:`wb2_stage` operation
-    for operation). Carry d_c = downstream face value K + delta of cell b0 on the jammed branch
-    (+inf on the free one). A face's demand (supply) is min(q_max, value / w_face); value = +inf
-    gives exactly q_max (also for 1/w = 0 or inf: Python's min(q_max, nan) is q_max), so no face
-    loop has a branch or a masked load (the old loop's conditional loads were masked AVX loads). Blocks
+    """wb2 block of :func:`_fused_block_impl` (same arguments and returns, plus wqm = w q_max, and
+    dt_A = dt inv_A, the reference's product precomputed once per call; the scheme of
+    :func:`wb2_stage`, equal to round-off). Carry d_c = downstream face value K + delta of cell b0 on
+    the jammed branch (+inf on the free one). A face flux w min(q_max, value_up / w, value_dn / w) is
+    computed as min(w q_max, value_up, value_dn) (w / w = 1 to round-off: results differ from the
+    reference by ~1e-16 relative, with no division or 1/w stream per face); value = +inf gives
+    exactly w q_max, so no face loop has a branch or a masked load (the old loop's conditional loads were masked AVX loads). Blocks
     whose cells [b0, b0 + m + 1] are all on one branch (all but the few blocks holding a branch
     switch) take a path without branch masks; on the free branch the supply is q_max, so the
     slope loop writes the face flux itself (no face loop). Measured (1e4 cells, MC, RK2): ~1.45x
@@ -627,7 +650,18 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, dt
     # K_i = wc_i q(rho_i): kbuf[k] = K_{b0+k}, k < kk; nfree = free cells among them
     kk = min(m + 2, n - b0)
     nfree = 0
-    if kind == 0:
+    otf = False
+    if kind == 0 and limiter == 1:
+        # free MC blocks compute K on the fly in the slope loop (same products): no K pass
+        for k in range(kk):
+            nfree += src[_u(b0 + k)] <= rc
+        otf = nfree == kk
+        if not otf:
+            for k in range(kk):
+                i = _u(b0 + k)
+                r = src[i]
+                kbuf[_u(k)] = wc[i] * (c6 * r * (rm - r))
+    elif kind == 0:
         for k in range(kk):
             i = _u(b0 + k)
             r = src[i]
@@ -642,22 +676,27 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, dt
     path = 0 if nfree == kk else (1 if nfree == 0 else 2)
     if b0 == 0:
         r0 = src[0]
-        k0 = kbuf[0]
-        qf0 = min(qm, k0 * inv_w[0])
-        if exit_kind == 1:
-            f_c = w[0] * qf0
-        else:
-            f_c = _exit_flux(r0, qf0 if r0 <= rc else qm, w[0], exit_kind, q_cap, kind, fp, tab)
+        k0 = wc[0] * (c6 * r0 * (rm - r0)) if otf else kbuf[0]
+        # the reference's exit flux w_0 min(q_max, K_0 / w_0) (zero gradient; free and capacity on the
+        # free branch, w_0 q_max on the jammed one) with w_0 distributed as at the faces
+        f0 = min(wqm[0], k0) if (exit_kind == 1 or r0 <= rc) else wqm[0]
+        if exit_kind == 2:
+            f0 = min(f0, q_cap)
+        elif exit_kind == 3:
+            f0 = 0.0
+        f_c = f0
         d_c = inf if r0 <= rc else k0 + 0.0
     f_first = f_c
     kd = min(m + 1, n - 1 - b0)  # slopes of interior cells 1 <= i <= n - 2
     kf = min(m + 1, n - b0)      # faces F_{b0+k-1/2}, interior faces 1 <= j <= n - 1
     # MC (the default) has branch-specialised loops; minmod and van Leer always take the general
     # path (same results: the paths differ only in what they skip; fewer loops to compile)
-    if path == 0 and limiter == 1:
-        _wb2_slopes(1, 0, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+    if otf:
+        _wb2_slopes_free_otf(src, fbuf, b0, kd, wqm, wc, cm, cp, cs, c6, rm)
+    elif path == 0 and limiter == 1:
+        _wb2_slopes(1, 0, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc)
     elif path == 1 and limiter == 1:
-        _wb2_slopes(1, 1, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+        _wb2_slopes(1, 1, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc)
     else:
         path = 2
         for k in range(1, kd + 1):
@@ -665,35 +704,33 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, dt
             dk = kbuf[_u(k)] - kbuf[_u(k - 1)]  # loads outside the select: no masked loads
             fbuf[_u(k)] = dk if (src[i] <= rc) == (src[_u(b0 + k - 1)] <= rc) else 0.0
         if limiter == 1:
-            _wb2_slopes(1, 2, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+            _wb2_slopes(1, 2, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc)
         elif limiter == 0:
-            _wb2_slopes(0, 2, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+            _wb2_slopes(0, 2, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc)
         else:
-            _wb2_slopes(2, 2, src, kbuf, dbuf, fbuf, b0, kd, w, inv_w, cm, cp, cs, rc, qm)
+            _wb2_slopes(2, 2, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc)
     # first-order cells (slope 0) up to b0 + m (the next block's carry)
     for k in range(max(kd, 1), kf):
         i = _u(b0 + k)
-        kj = kbuf[_u(k)]
+        kj = wc[i] * (c6 * src[i] * (rm - src[i])) if otf else kbuf[_u(k)]
         if path == 0:
-            fbuf[_u(k)] = w[i] * min(qm, (kj - 0.0) * inv_w[i])
+            fbuf[_u(k)] = min(wqm[i], kj - 0.0)
         elif path == 1:
             dbuf[_u(k)] = kj + 0.0
+            fbuf[_u(k + 1)] = min(wqm[_u(b0 + k + 1)], kj + 0.0)  # fbuf[kf]: unused or the inlet's
         else:
             free = src[i] <= rc
             dbuf[_u(k)] = kj - 0.0 if free else inf
             kbuf[_u(k)] = inf if free else kj + 0.0
     if path == 1:
-        dbuf[0] = d_c
-        for k in range(1, kf):
-            j = _u(b0 + k)
-            fbuf[_u(k)] = w[j] * min(qm, dbuf[_u(k - 1)] * inv_w[j])
+        if kf > 1:
+            fbuf[1] = min(wqm[_u(b0 + 1)], d_c)
         d_next = dbuf[m] if m < kf else 0.0
     elif path == 2:
         kbuf[0] = d_c
         for k in range(1, kf):
             j = _u(b0 + k)
-            iw = inv_w[j]
-            fbuf[_u(k)] = w[j] * min(min(qm, dbuf[_u(k)] * iw), min(qm, kbuf[_u(k - 1)] * iw))
+            fbuf[_u(k)] = min(wqm[j], min(dbuf[_u(k)], kbuf[_u(k - 1)]))
         d_next = kbuf[m] if m < kf else 0.0
     else:
         d_next = inf
@@ -702,8 +739,8 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, dt
         f_in = 0.0
         if inlet_kind == 0:
             rl = src[n - 1]
-            s_dn = qm if rl <= rc else min(qm, wc[n - 1] * flux_q(rl, kind, fp, tab) * inv_w[n])
-            f_in = w[n] * min(demand(rho_in, kind, fp, tab), s_dn)
+            s_dn = wqm[n] if rl <= rc else min(wqm[n], wc[n - 1] * flux_q(rl, kind, fp, tab))
+            f_in = min(w[n] * demand(rho_in, kind, fp, tab), s_dn)
         fbuf[m] = f_in
     # update; mode 0 is stage 1 (a0 = 0, a1 = 1): dst = X, which is 0 u0 + 1 X up to the sign of a zero
     if mode == 0:
@@ -722,7 +759,7 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, dt
 
 
 @njit(cache=True, inline="always")
-def _fused_block_impl(geo, src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, inv_A,
+def _fused_block_impl(geo, src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, inv_A,
                       cm, cp, cs, limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
                       kbuf, dbuf, fbuf):
     """Cells [b0, b0 + m) of one SSP-RK stage; geo 0 = area-weighted MUSCL, 1 = planar MUSCL,
@@ -731,14 +768,14 @@ def _fused_block_impl(geo, src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, i
     Carries: d_c = slope increment of cell b0, f_c = F_{b0-1/2} (both ignored for b0 = 0, where
     the exit flux is computed). Returns (slope increment of cell b0 + m, F_{b0-1/2},
     F_{b0+m-1/2}); the last block's F is the inlet flux. Same arithmetic as
-    :func:`_muscl_stage_impl` and :func:`wb2_stage`; reads src[b0 .. b0 + m + 1] only.
+    :func:`_muscl_stage_impl` (wb2: :func:`wb2_stage` to round-off, wqm = w q_max); reads src[b0 .. b0 + m + 1] only.
     Indices in the cell loops are cast to unsigned (``_u``): a signed index gets numba's
     negative-index wraparound, which LLVM cannot always prove away, and then does not vectorise
     (~6x slower loops). wb2 (geo 2) is :func:`_wb2_block` (its carry d_c is a face value, not a
     slope).
     """
     if geo == 2:
-        return _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, inv_w, wc, inv_A,
+        return _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, inv_A,
                           cm, cp, cs, limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
                           kbuf, dbuf, fbuf)
     n = src.size
@@ -808,7 +845,8 @@ def _rk_fused_impl(geo, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, r
                    kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap, kbuf, dbuf, fbuf):
     """n_steps of SSP-RK2/RK3 (Shu-Osher form), stages pipelined block by block.
 
-    geo: 0 area-weighted MUSCL (polar, channel), 1 planar MUSCL (w, inv_w, wc unused), 2 wb2.
+    geo: 0 area-weighted MUSCL (polar, channel), 1 planar MUSCL (w, inv_w, wc unused), 2 wb2 (inv_w
+    unused: the faces use w q_max, computed here once per call).
     Sweep t runs stage 1 on block t, stage 2 on block t - 1 (and stage 3 on block t - 2): a block
     of stage s reads its source over [b0, b0 + B + 1], which stage s - 1 (one block ahead) has
     finished earlier in the same sweep if B >= 2, and overwrites only old values that no stage
@@ -837,6 +875,10 @@ def _rk_fused_impl(geo, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, r
     # wb2 updates with dt / A_i precomputed (the same product as the reference's dt * inv_A[i]):
     # one multiplication less per cell and stage, measured ~5 % (MUSCL: unchanged)
     dt_A = dt * inv_A if geo == 2 else inv_A
+    # wb2 face fluxes as min(w q_max, K-values): w (min(q_max, K / w)) with w distributed (w / w = 1
+    # to round-off only: results change at the 1e-16 level), one array stream and two products
+    # less per face
+    wqm = w * fp[3] if geo == 2 else inv_A
     f_out = np.zeros(3)
     f_in = np.zeros(3)
     for _ in range(n_steps):
@@ -854,7 +896,7 @@ def _rk_fused_impl(geo, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, r
                 else:
                     src, dst, u0, mode = u1, u2, rho, 2
                 d_new, f_lo, f_hi = _fused_block_impl(geo, src, dst, u0, mode, a0s[s], a1s[s], dt, b0, m,
-                                                 d_c[s], f_c[s], w, inv_w, wc, dt_A, cm, cp, cs, limiter,
+                                                 d_c[s], f_c[s], w, wqm, wc, dt_A, cm, cp, cs, limiter,
                                                  kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
                                                  kbuf[s], dbuf[s], fbuf[s])
                 if blk == 0:

@@ -1,8 +1,11 @@
 """The fused wb2 kernel's three block paths (all cells free, all jammed, mixed branches: see
 ``K._wb2_block``) against the single-pass reference ``K.rk_steps_wb2``: profiles and boundary
-transfers equal to <= 1e-13 relative (in fact bit for bit) on random states built so that every
-path, every kind of block boundary and a branch switch at every cell occur, for every exit and
-inlet kind, limiter, RK order and diagram (closed form and tabulated)."""
+transfers equal to <= 1e-13 relative on random states built so that every path, every kind of
+block boundary and a branch switch at every cell occur, for every exit and inlet kind, limiter,
+RK order and diagram (closed form and tabulated). Not bit for bit: the fused faces compute
+w min(q_max, K / w) as min(w q_max, K) (w / w = 1 only to round-off); the differences are
+~1e-15 rho_max after 100 steps at 1e4 cells, so 1e-13 leaves a factor ~100 while an indexing or
+branch error (O(1e-3) and more) fails."""
 from __future__ import annotations
 
 import zlib
@@ -60,7 +63,6 @@ def _compare(st, rho0, steps, block, rk):
     assert np.max(np.abs(a - b)) <= 1e-13 * st.fd.rho_max
     for x, y in zip(io_a, io_b):
         assert abs(x - y) <= 1e-13 * max(abs(y), 1e-300), (x, y)
-    assert np.array_equal(a, b)  # the stronger statement: same arithmetic, bit for bit
     return a, b
 
 

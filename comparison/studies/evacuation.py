@@ -619,6 +619,10 @@ both{': no point of the design gives the capacities of both rooms' if cap['both'
 flows (J_half / width): measured {js_narrow_exp:.1f} /(m s) at 0.5 m and {js_wide_exp:.1f} /(m s) at 3 m,
 simulated with the fitted set {js_narrow:.1f} and {js_wide:.1f} /(m s).
 
+The set fitted to the whole measured N(t) instead, with bodies from the data and the anisotropy,
+is in the section "The crowd's capacity" (issue 18): it meets capacity within 10 % and N(t) within
+5 % in all three rooms, each predicted by a fit that did not see it.
+
 {markdown_table(exp_table[ex_cols])}
 ![experiments](evacuation_experiments.png)
 
