@@ -362,8 +362,10 @@ def wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter
     other branch, and |delta K| <= K_i so face values stay >= 0). A face state has
     q = K_face / w_face on its cell's branch (clipped to q_max), whose demand and supply need
     only q: free branch D = min(q_max, q), S = q_max; jammed D = q_max, S = min(q_max, q).
-    Stationary states rho_+- at cell centres are exact (all slopes vanish). Exit and inlet
-    cells are first order (the wb scheme there). Returns (F_in, F_exit).
+    A face flux w min(D, S) is computed with w distributed, from w q_max and the K face values
+    (w (K / w) = K only to round-off; no division per face). Stationary states rho_+- at cell
+    centres are exact (all slopes vanish). Exit and inlet cells are first order (the wb scheme
+    there). ``inv_w`` is unused (kept in the signature). Returns (F_in, F_exit).
     """
     n = src.size
     rc = fp[2]
@@ -371,11 +373,14 @@ def wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter
     r_prev = src[0]
     k_prev = wc[0] * flux_q(r_prev, kind, fp, tab)
     free_prev = r_prev <= rc
-    qf0 = min(qm, k_prev * inv_w[0])
-    if exit_kind == 1:
-        f_prev = w[0] * qf0
-    else:
-        f_prev = _exit_flux(r_prev, qf0 if free_prev else qm, w[0], exit_kind, q_cap, kind, fp, tab)
+    wqm0 = w[0] * qm
+    # exit: zero gradient w_0 min(q_max, K_0 / w_0); free and capacity the same on the free
+    # branch and w_0 q_max on the jammed one (capacity: at most Q_out); closed 0
+    f_prev = min(wqm0, k_prev) if (exit_kind == 1 or free_prev) else wqm0
+    if exit_kind == 2:
+        f_prev = min(f_prev, q_cap)
+    elif exit_kind == 3:
+        f_prev = 0.0
     f_exit = f_prev
     d_prev = 0.0
     k_next = wc[1] * flux_q(src[1], kind, fp, tab) if n > 1 else 0.0
@@ -391,9 +396,10 @@ def wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter
                 dj = _limited(kj - k_prev, k_next - kj, cm[j], cp[j], cs[j], limiter)
                 if abs(dj) > kj:
                     dj = kj if dj > 0 else -kj
-        d_up = min(qm, (kj - dj) * inv_w[j]) if free_j else qm
-        s_dn = qm if free_prev else min(qm, (k_prev + d_prev) * inv_w[j])
-        f = w[j] * min(d_up, s_dn)
+        wqm = w[j] * qm
+        d_up = min(wqm, kj - dj) if free_j else wqm
+        s_dn = wqm if free_prev else min(wqm, k_prev + d_prev)
+        f = min(d_up, s_dn)
         dst[j - 1] = a0 * u0[j - 1] + a1 * (r_prev + dt * inv_A[j - 1] * (f - f_prev))
         f_prev = f
         d_prev = dj
@@ -401,8 +407,9 @@ def wb2_stage(src, dst, u0, a0, a1, dt, w, inv_w, wc, inv_A, cm, cp, cs, limiter
         k_prev = kj
         free_prev = free_j
     if inlet_kind == 0:
-        s_dn = qm if free_prev else min(qm, k_prev * inv_w[n])
-        f_in = w[n] * min(demand(rho_in, kind, fp, tab), s_dn)
+        wqm = w[n] * qm
+        s_dn = wqm if free_prev else min(wqm, k_prev)
+        f_in = min(w[n] * demand(rho_in, kind, fp, tab), s_dn)
     else:
         f_in = 0.0
     dst[n - 1] = a0 * u0[n - 1] + a1 * (r_prev + dt * inv_A[n - 1] * (f_in - f_prev))
@@ -602,35 +609,17 @@ def _wb2_slopes(lim, path, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc):
             kbuf[_u(k)] = inf if free else kj + d
 
 
-@njit(cache=True, inline="always")
-def _wb2_slopes_free_otf(src, fbuf, b0, kd, wqm, wc, cm, cp, cs, c6, rm):
-    """Path 0 of :func:`_wb2_slopes` (MC, Greenshields) with K_{i-1}, K_i, K_{i+1} computed from
-    src in the loop (the K pass's products, so the same values): one store and load stream less."""
-    for k in range(1, kd):
-        i = _u(b0 + k)
-        im = _u(b0 + k - 1)
-        ip = _u(b0 + k + 1)
-        r = src[i]
-        rl = src[im]
-        rr = src[ip]
-        kj = wc[i] * (c6 * r * (rm - r))
-        a = kj - wc[im] * (c6 * rl * (rm - rl))
-        b = wc[ip] * (c6 * rr * (rm - rr)) - kj
-        d = _wb2_delta(1, a, b, cm[i], cp[i], cs[i], kj)
-        fbuf[_u(k)] = min(wqm[i], kj - d)
-
-
 @njit(cache=True)
 def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, dt_A,
                cm, cp, cs, limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
                kbuf, dbuf, fbuf):
-    """wb2 block of :func:`_fused_block_impl` (same arguments and returns, plus wqm = w q_max, and
-    dt_A = dt inv_A, the reference's product precomputed once per call; the scheme of
-    :func:`wb2_stage`, equal to round-off). Carry d_c = downstream face value K + delta of cell b0 on
-    the jammed branch (+inf on the free one). A face flux w min(q_max, value_up / w, value_dn / w) is
-    computed as min(w q_max, value_up, value_dn) (w / w = 1 to round-off: results differ from the
-    reference by ~1e-16 relative, with no division or 1/w stream per face); value = +inf gives
-    exactly w q_max, so no face loop has a branch or a masked load (the old loop's conditional loads were masked AVX loads). Blocks
+    """wb2 block of :func:`_fused_block_impl` (same arguments and returns, but wqm = w q_max in
+    place of inv_w and dt_A = dt inv_A: the reference's products precomputed once per call; the
+    arithmetic of :func:`wb2_stage` operation for operation). Carry d_c = downstream face value
+    K + delta of cell b0 on the jammed branch (+inf on the free one). A face flux is
+    min(w q_max, value_up, value_dn) (as in the reference, w distributed over
+    w min(q_max, value / w): no 1/w stream and two products less per face, ~6 %); value = +inf
+    gives exactly w q_max, so no face loop has a branch or a masked load (the old loop's conditional loads were masked AVX loads). Blocks
     whose cells [b0, b0 + m + 1] are all on one branch (all but the few blocks holding a branch
     switch) take a path without branch masks; on the free branch the supply is q_max, so the
     slope loop writes the face flux itself (no face loop). Measured (1e4 cells, MC, RK2): ~1.45x
@@ -650,18 +639,7 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, dt_A
     # K_i = wc_i q(rho_i): kbuf[k] = K_{b0+k}, k < kk; nfree = free cells among them
     kk = min(m + 2, n - b0)
     nfree = 0
-    otf = False
-    if kind == 0 and limiter == 1:
-        # free MC blocks compute K on the fly in the slope loop (same products): no K pass
-        for k in range(kk):
-            nfree += src[_u(b0 + k)] <= rc
-        otf = nfree == kk
-        if not otf:
-            for k in range(kk):
-                i = _u(b0 + k)
-                r = src[i]
-                kbuf[_u(k)] = wc[i] * (c6 * r * (rm - r))
-    elif kind == 0:
+    if kind == 0:
         for k in range(kk):
             i = _u(b0 + k)
             r = src[i]
@@ -676,7 +654,7 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, dt_A
     path = 0 if nfree == kk else (1 if nfree == 0 else 2)
     if b0 == 0:
         r0 = src[0]
-        k0 = wc[0] * (c6 * r0 * (rm - r0)) if otf else kbuf[0]
+        k0 = kbuf[0]
         # the reference's exit flux w_0 min(q_max, K_0 / w_0) (zero gradient; free and capacity on the
         # free branch, w_0 q_max on the jammed one) with w_0 distributed as at the faces
         f0 = min(wqm[0], k0) if (exit_kind == 1 or r0 <= rc) else wqm[0]
@@ -691,9 +669,7 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, dt_A
     kf = min(m + 1, n - b0)      # faces F_{b0+k-1/2}, interior faces 1 <= j <= n - 1
     # MC (the default) has branch-specialised loops; minmod and van Leer always take the general
     # path (same results: the paths differ only in what they skip; fewer loops to compile)
-    if otf:
-        _wb2_slopes_free_otf(src, fbuf, b0, kd, wqm, wc, cm, cp, cs, c6, rm)
-    elif path == 0 and limiter == 1:
+    if path == 0 and limiter == 1:
         _wb2_slopes(1, 0, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc)
     elif path == 1 and limiter == 1:
         _wb2_slopes(1, 1, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc)
@@ -712,7 +688,7 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, dt_A
     # first-order cells (slope 0) up to b0 + m (the next block's carry)
     for k in range(max(kd, 1), kf):
         i = _u(b0 + k)
-        kj = wc[i] * (c6 * src[i] * (rm - src[i])) if otf else kbuf[_u(k)]
+        kj = kbuf[_u(k)]
         if path == 0:
             fbuf[_u(k)] = min(wqm[i], kj - 0.0)
         elif path == 1:
@@ -768,7 +744,8 @@ def _fused_block_impl(geo, src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, w
     Carries: d_c = slope increment of cell b0, f_c = F_{b0-1/2} (both ignored for b0 = 0, where
     the exit flux is computed). Returns (slope increment of cell b0 + m, F_{b0-1/2},
     F_{b0+m-1/2}); the last block's F is the inlet flux. Same arithmetic as
-    :func:`_muscl_stage_impl` (wb2: :func:`wb2_stage` to round-off, wqm = w q_max); reads src[b0 .. b0 + m + 1] only.
+    :func:`_muscl_stage_impl` and :func:`wb2_stage` (wb2: wqm = w q_max); reads
+    src[b0 .. b0 + m + 1] only.
     Indices in the cell loops are cast to unsigned (``_u``): a signed index gets numba's
     negative-index wraparound, which LLVM cannot always prove away, and then does not vectorise
     (~6x slower loops). wb2 (geo 2) is :func:`_wb2_block` (its carry d_c is a face value, not a
@@ -875,9 +852,7 @@ def _rk_fused_impl(geo, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, r
     # wb2 updates with dt / A_i precomputed (the same product as the reference's dt * inv_A[i]):
     # one multiplication less per cell and stage, measured ~5 % (MUSCL: unchanged)
     dt_A = dt * inv_A if geo == 2 else inv_A
-    # wb2 face fluxes as min(w q_max, K-values): w (min(q_max, K / w)) with w distributed (w / w = 1
-    # to round-off only: results change at the 1e-16 level), one array stream and two products
-    # less per face
+    # wb2 face fluxes min(w q_max, K face values) (w distributed, as in wb2_stage): w q_max once per call
     wqm = w * fp[3] if geo == 2 else inv_A
     f_out = np.zeros(3)
     f_in = np.zeros(3)

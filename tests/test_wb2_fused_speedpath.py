@@ -1,11 +1,8 @@
 """The fused wb2 kernel's three block paths (all cells free, all jammed, mixed branches: see
 ``K._wb2_block``) against the single-pass reference ``K.rk_steps_wb2``: profiles and boundary
-transfers equal to <= 1e-13 relative on random states built so that every path, every kind of
-block boundary and a branch switch at every cell occur, for every exit and inlet kind, limiter,
-RK order and diagram (closed form and tabulated). Not bit for bit: the fused faces compute
-w min(q_max, K / w) as min(w q_max, K) (w / w = 1 only to round-off); the differences are
-~1e-15 rho_max after 100 steps at 1e4 cells, so 1e-13 leaves a factor ~100 while an indexing or
-branch error (O(1e-3) and more) fails."""
+transfers equal to <= 1e-13 relative (in fact bit for bit) on random states built so that every
+path, every kind of block boundary and a branch switch at every cell occur, for every exit and
+inlet kind, limiter, RK order and diagram (closed form and tabulated)."""
 from __future__ import annotations
 
 import zlib
@@ -63,6 +60,7 @@ def _compare(st, rho0, steps, block, rk):
     assert np.max(np.abs(a - b)) <= 1e-13 * st.fd.rho_max
     for x, y in zip(io_a, io_b):
         assert abs(x - y) <= 1e-13 * max(abs(y), 1e-300), (x, y)
+    assert np.array_equal(a, b)  # the stronger statement: same arithmetic, bit for bit
     return a, b
 
 
@@ -134,3 +132,61 @@ def test_fused_wb2_benchmark_case_is_the_free_path_and_equal():
     assert np.all(rho0 <= fd.rho_c)
     a, _ = _compare(st, rho0, 20, K.FUSED_BLOCK, 2)
     assert np.max(np.abs(a - rho0)) > 1e-4
+
+
+def _stage_w_undistributed(st, src, dt):
+    """One wb2 stage (a0 = 0, a1 = 1) in the former form F = w min(q_max, K / w) with 1/w from
+    ``inv_w`` (Python transliteration, kernel helpers called one value at a time)."""
+    fd = st.fd
+    kind, fp, tab = fd.kind, fd.params, fd.table
+    w, inv_w, wc = st.w, st.inv_w, st.wc
+    n = src.size
+    rc, qm = fp[2], fp[3]
+    K_ = [wc[i] * K.flux_q(src[i], kind, fp, tab) for i in range(n)]
+    free = [src[i] <= rc for i in range(n)]
+    F = np.zeros(n + 1)
+    qf0 = min(qm, K_[0] * inv_w[0])
+    F[0] = (w[0] * qf0 if st.exit_kind == 1 else
+            K._exit_flux(src[0], qf0 if free[0] else qm, w[0], st.exit_kind, st.q_cap, kind, fp, tab))
+    d = np.zeros(n)
+    for j in range(1, n - 1):
+        if free[j - 1] == free[j] == free[j + 1]:
+            dj = K._limited(K_[j] - K_[j - 1], K_[j + 1] - K_[j], st.cm[j], st.cp[j], st.cs[j], st.limiter)
+            d[j] = max(-K_[j], min(K_[j], dj))
+    for j in range(1, n):
+        d_up = min(qm, (K_[j] - d[j]) * inv_w[j]) if free[j] else qm
+        s_dn = qm if free[j - 1] else min(qm, (K_[j - 1] + d[j - 1]) * inv_w[j])
+        F[j] = w[j] * min(d_up, s_dn)
+    if st.inlet_kind == 0:
+        s_dn = qm if free[n - 1] else min(qm, K_[n - 1] * inv_w[n])
+        F[n] = w[n] * min(K.demand(st.rho_in, kind, fp, tab), s_dn)
+    return src + dt * st.inv_A * (F[1:] - F[:-1]), F[n], F[0]
+
+
+@pytest.mark.parametrize("fd", [C.greenshields(), C.weidmann()], ids=["greenshields", "weidmann"])
+def test_wb2_w_distributed_equals_former_form_to_round_off(fd):
+    """The kernels compute a face flux w min(q_max, K / w) as min(w q_max, K) (w / w = 1 only to
+    round-off): one stage equals the former form to <= 1e-13 relative (observed ~1e-16) on every
+    branch structure, exit and inlet kind, limiter, polar and channel grid."""
+    rng = np.random.default_rng(11)
+    grids = [C.Grid.polar(0.5, 4.0, 30, stretch=1.01),
+             C.Grid.channel(np.linspace(0.0, 5.0, 31), lambda x: 0.7 * np.exp(0.3 * x))]
+    k = 0
+    for g in grids:
+        for state in ("free", "jammed", "alternating", "queue", "mixed"):
+            for lim in ("mc", "minmod", "vanleer"):
+                ex = EXITS[k % 4][0]
+                inl = C.InflowDensity((0.3, 0.9)[(k // 4) % 2] * fd.rho_max) if k % 3 else C.ClosedInlet()
+                k += 1
+                st = _Stepper(g, fd, inl, ex, C.Scheme("wb2", limiter=lim, rk=2), reference=True)
+                rho0 = _state(state, g.n_cells, rng, fd.rho_max, fd.rho_c)
+                dt = C.time_step(st.grid, st.fd, st.scheme)
+                want, f_in, f_out = _stage_w_undistributed(st, rho0, dt)
+                got = np.zeros_like(rho0)
+                g_in, g_out = K.wb2_stage(rho0, got, rho0, 0.0, 1.0, dt, st.w, st.inv_w, st.wc, st.inv_A, st.cm,
+                                          st.cp, st.cs, st.limiter, fd.kind, fd.params, fd.table, st.inlet_kind,
+                                          st.rho_in, st.exit_kind, st.q_cap)
+                assert np.max(np.abs(got - want)) <= 1e-13 * fd.rho_max
+                assert np.max(np.abs(got - rho0)) > 1e-6  # the stage moves particles
+                for x, y in ((g_in, f_in), (g_out, f_out)):
+                    assert abs(x - y) <= 1e-13 * max(abs(y), 1e-300), (x, y)
