@@ -48,9 +48,10 @@ STUDIES: dict[str, str] = {
 #: used only to share the progress bar between the studies, so its ETA is honest when the studies
 #: differ tenfold in cost (an equal share each said "4 min 40 s left" at 67 %). Unlisted: 30 s.
 STUDY_COST_S: dict[str, dict[str, float]] = {
-    # measured 2026-12-17, egress reproduce on an idle 2-core machine (397 s in all)
-    "quick": {"continuum": 10, "shell": 52, "experiments": 1, "hopper": 55, "evacuation": 40, "calibration": 183,
-              "peers": 24, "vibrated": 4, "capacity": 18, "gap": 9},
+    # measured 2026-12-17, egress reproduce on a quiet 2-core machine right after the kernels
+    # changed (numba compiling afresh, as on a new install): 522 s in all (capacity since trimmed to 26 s)
+    "quick": {"continuum": 10, "shell": 61, "experiments": 1, "hopper": 80, "evacuation": 62, "calibration": 212,
+              "peers": 29, "vibrated": 5, "capacity": 26, "gap": 10},
     # full: rough (the hopper's 1778 s measured, the others scaled from their quick share)
     "full": {"continuum": 60, "shell": 2400, "experiments": 5, "hopper": 1800, "evacuation": 900,
              "calibration": 900},

@@ -132,9 +132,10 @@ SCALES = {
     # here replay the joint sets and two references once
     "quick": dict(members=1, widths=(0.8, 1.6, 3.0), width_members=1, width_n=120, acc_members=1,
                   acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=1, width_forms=("circular",),
-                  sets=("joint", "elliptical:joint", "paper", "johansson2007")),
+                  sets=("joint", "paper", "johansson2007"), peer_rooms=()),
     "full": dict(members=8, widths=(0.8, 1.0, 1.2, 1.6, 2.0, 2.5, 3.0), width_members=4, width_n=200,
-                 acc_members=3, acc_rooms=ROOMS, body_members=6, width_forms=("circular", "elliptical"), sets=None),
+                 acc_members=3, acc_rooms=ROOMS, body_members=6, width_forms=("circular", "elliptical"), sets=None,
+                 peer_rooms=ROOMS),
 }
 
 
@@ -725,7 +726,9 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.0, 0.7))
     val = pd.concat([runs[runs.point == uniq[json.dumps(p, sort_keys=True)]].assign(set=name)
                      for name, p in sets.items()], ignore_index=True)
-    peers = peer_evaluate(1, seed=seed, workers=workers, progress=progress.sub(0.7, 0.75))
+    # JuPedSim (23 s for the three rooms): full scale; the quick peers section runs it at Wuppertal 040
+    peers = peer_evaluate(1, seed=seed, rooms=cfg["peer_rooms"], workers=workers, progress=progress.sub(0.7, 0.75)) \
+        if cfg["peer_rooms"] else pd.DataFrame()
     if len(peers):
         val = pd.concat([val, peers], ignore_index=True)
     summ = _summarise(val)
