@@ -11,7 +11,9 @@ from discrete import social_force as sf
 
 A, B = 2000.0, 0.3
 R = 0.25
-REP = ("repulsion", "elliptical")
+# one compiled mask for every force test (a mask compiles a kernel: ~15 s on a fresh install);
+# the pairs below do not touch (d > 2R), so only the repulsion acts
+REP = sf.DEFAULT_EFFECTS + ("elliptical",)
 
 
 def _forces(pos, vel, dt, effects=REP, radii=None, **kw):
@@ -43,7 +45,7 @@ def test_zero_look_ahead_is_the_circular_force():
     pos = rng.uniform(0, 4, (15, 2))
     vel = rng.normal(0, 1, (15, 2))
     r = rng.uniform(0.2, 0.3, 15)
-    circ = _forces(pos, vel, 0.5, effects=("repulsion",), radii=r)
+    circ = _forces(pos, vel, 0.5, effects=sf.DEFAULT_EFFECTS, radii=r)
     ell = _forces(pos, vel, 0.0, radii=r)
     np.testing.assert_allclose(ell, circ, rtol=1e-12, atol=1e-9 * np.abs(circ).max())
 
@@ -53,6 +55,8 @@ def test_force_is_minus_the_gradient_of_the_potential():
     rng = np.random.default_rng(7)
     for _ in range(10):
         xj = rng.uniform(-1.5, 1.5, 2)
+        while np.hypot(*xj) < 2 * R + 0.05:  # no contact: the body force would add to the gradient
+            xj = rng.uniform(-1.5, 1.5, 2)
         vi, vj = rng.normal(0, 1, 2), rng.normal(0, 1, 2)
         dt = rng.uniform(0.2, 2.0)
         y = (vj - vi) * dt
@@ -68,8 +72,7 @@ def test_pair_forces_cancel_in_a_crowd():
     rng = np.random.default_rng(11)
     pos = rng.uniform(0, 5, (40, 2))
     vel = rng.normal(0, 1, (40, 2))
-    F = _forces(pos, vel, 1.0, effects=("repulsion", "body_force", "friction", "elliptical"),
-                radii=rng.uniform(0.2, 0.3, 40))
+    F = _forces(pos, vel, 1.0, radii=rng.uniform(0.2, 0.3, 40))
     assert np.abs(F.sum(axis=0)).max() <= 1e-9 * np.abs(F).max()
 
 
@@ -78,7 +81,9 @@ def test_degenerate_ellipses_stay_finite(xi):
     # x_i on the segment from x_j to x_j + y (b = 0: grad b has no direction), at its end, and coincident
     F = _forces([xi, (0.0, 0.0)], [(0.0, 0.0), (-1.0, 0.0)], 1.0)
     assert np.all(np.isfinite(F))
-    assert np.abs(F).max() <= A * math.exp(2 * R / B) * 2.0
+    # bounded by the repulsion at b = 0 (times |grad b| <= 2 here) plus the body force at this overlap
+    d = math.hypot(*xi)
+    assert np.abs(F).max() <= A * math.exp(2 * R / B) * 2.0 + 1.2e5 * max(0.0, 2 * R - d)
 
 
 def test_elliptical_off_ignores_dt_ellipse():
