@@ -196,3 +196,15 @@ def test_replay_scenes_carry_the_stored_joint_fit_and_the_series_bodies(scene, r
         {k: j[k] for k in ("tau", "A", "B", "A_wall", "B_wall", "kappa", "lambda_aniso")}
     assert (cfg["crowd"]["diameter_min"], cfg["crowd"]["diameter_max"]) == C.series_bodies(room)
     assert sorted(cfg["effects"]) == sorted(C.EFFECTS)
+
+
+def test_a_point_with_an_unresolved_run_is_not_ranked():
+    # point 1 has the better objective but one of its runs crossed a wall: it is not a result
+    runs = _runs({0: np.full(4, 0.02), 1: np.full(4, 0.001)}).assign(wall_crossings=0)
+    runs.loc[(runs.point == 1) & (runs.member == 2) & (runs.room == "r2"), "wall_crossings"] = 3
+    assert list(C.point_table(runs, ROOMS).point) == [0]
+    with pytest.raises(ValueError, match="unresolved"):
+        C.point_table(runs.assign(wall_crossings=1), ROOMS)
+    s = C._summarise(runs[runs.point == 1].assign(set="x", capacity_exp=1.0, n_sim=50, n_exp=50, nt_mad=0.0))
+    # room r2 has cap_err 0 and nt_rel 0 but a wall crossing: not within the goal; r1 is
+    assert s.set_index("room").within_goal.to_dict() == {"r1": True, "r2": False}

@@ -245,19 +245,29 @@ def evaluate(points: Sequence[dict], members: int, *, seed: int, group: int, roo
                 tasks.append(room_task(name, p, seed=task_seed(seed, group, j, i)))
                 keys.append((pi, name, i))
     res = map_tasks(_run, tasks, workers=workers, progress=progress, label="capacity runs")
-    rows = []
-    for (pi, name, i), r in zip(keys, res):
-        s = _setup(name)
-        m = record_metrics(r["times"], s.exp_times, n_people=int(s.ids.size))
-        rows.append(dict({k: v for k, v in points[pi].items() if k != "effects"}, point=pi, room=name, member=i,
-                         **m, wall_crossings=int(r["diagnostics"].get("wall_crossings", 0))))
+    rows = [dict({k: v for k, v in points[pi].items() if k != "effects"}, point=pi, room=name, member=i,
+                 **_record(name, r)) for (pi, name, i), r in zip(keys, res)]
     return pd.DataFrame(rows)
+
+
+def _record(name: str, result: dict) -> dict:
+    """The measures of one replay of room ``name`` (:func:`record_metrics`) and its wall crossings."""
+    s = _setup(name)
+    return dict(record_metrics(result["times"], s.exp_times, n_people=int(s.ids.size)),
+                wall_crossings=int(result["diagnostics"].get("wall_crossings", 0)))
 
 
 def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
     """Per point: the parameters; per room ``cap_err:<room>``, ``nt_rel:<room>`` (seed means) and
     ``obj:<room>`` = cap_err^2 + nt_rel^2 (of the seed means); ``objective`` = the sum over ``rooms``
-    and its seed standard error ``objective_se`` (from the per-seed objectives); sorted by it."""
+    and its seed standard error ``objective_se`` (from the per-seed objectives); sorted by it.
+    A point with a run that crossed a wall (``wall_crossings`` > 0: unresolved) is not a result
+    and is left out."""
+    if "wall_crossings" in runs:
+        bad = runs.groupby("point").wall_crossings.sum()
+        runs = runs[runs.point.isin(bad.index[bad == 0])]
+        if runs.empty:
+            raise ValueError("runs: every point has a run that crossed a wall (unresolved); nothing to rank")
     keys = [k for k in _ALL_KEYS if k in runs]
     g = runs.groupby(["point", "room"]).agg(cap_err=("cap_err", "mean"), nt_rel=("nt_rel", "mean"),
                                             capacity_sim=("capacity_sim", "mean")).reset_index()
@@ -266,11 +276,28 @@ def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
     for col in ("cap_err", "nt_rel", "obj", "capacity_sim"):
         t = t.join(g.pivot(index="point", columns="room", values=col).add_prefix(f"{col}:"))
     t["objective"] = t[[f"obj:{r}" for r in rooms]].sum(axis=1)
-    per_seed = runs[runs.room.isin(rooms)].assign(o=runs.cap_err ** 2 + runs.nt_rel ** 2)
-    se = per_seed.groupby(["point", "member"]).o.sum().groupby(level=0).agg(
-        lambda x: float(np.std(x, ddof=1) / math.sqrt(len(x))) if len(x) > 1 else float("nan"))
-    t["objective_se"] = se
+    t["objective_se"] = _per_seed_objective(runs, rooms).apply(
+        lambda x: float(np.std(x.dropna(), ddof=1) / math.sqrt(x.count())) if x.count() > 1 else float("nan"), axis=1)
     return t.sort_values("objective").reset_index()
+
+
+def _per_seed_objective(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
+    """point x member table of the per-seed objective sum over ``rooms`` of cap_err^2 + nt_rel^2."""
+    r = runs[runs.room.isin(rooms)]
+    return r.assign(o=r.cap_err ** 2 + r.nt_rel ** 2).groupby(["point", "member"]).o.sum().unstack()
+
+
+def _paired_gaps(runs: pd.DataFrame, rooms: Sequence[str]) -> tuple[pd.DataFrame, list[tuple[int, float, float]]]:
+    """:func:`point_table` and, per candidate after the best, its paired per-seed gap to the best
+    (point, mean, SE): the same seeds under every point, so the difference cancels their noise."""
+    tab = point_table(runs, rooms)
+    per = _per_seed_objective(runs, rooms)
+    b = tab.point.iloc[0]
+    out = []
+    for pi in tab.point.iloc[1:]:
+        d = (per.loc[pi] - per.loc[b]).dropna()
+        out.append((int(pi), float(d.mean()), float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan")))
+    return tab, out
 
 
 def ranking_noise(runs: pd.DataFrame, rooms: Sequence[str], *, z: float = 2.0) -> dict:
@@ -279,21 +306,13 @@ def ranking_noise(runs: pd.DataFrame, rooms: Sequence[str], *, z: float = 2.0) -
     mean and standard error. Returns the best objective and its SE, the runner-up's gap and its
     paired SE, and ``n_tied``: candidates whose gap is within ``z`` paired SEs of 0 (not
     separated from the best by these seeds), ``members`` the seeds per candidate."""
-    tab = point_table(runs, rooms)
-    r = runs[runs.room.isin(rooms)]
-    per = r.assign(o=r.cap_err ** 2 + r.nt_rel ** 2).groupby(["point", "member"]).o.sum().unstack()
-    b = tab.point.iloc[0]
-    gaps, ses = [], []
-    for pi in tab.point.iloc[1:]:
-        d = (per.loc[pi] - per.loc[b]).dropna()
-        gaps.append(float(d.mean()))
-        ses.append(float(d.std(ddof=1) / math.sqrt(len(d))) if len(d) > 1 else float("nan"))
-    gaps, ses = np.array(gaps), np.array(ses)
+    tab, pg = _paired_gaps(runs, rooms)
+    gaps, ses = np.array([g for _, g, _ in pg]), np.array([e for _, _, e in pg])
     return dict(best_objective=float(tab.objective.iloc[0]), best_se=float(tab.objective_se.iloc[0]),
                 gap_to_runner_up=float(gaps[0]) if len(gaps) else float("nan"),
                 gap_se=float(ses[0]) if len(ses) else float("nan"),
                 n_candidates=int(len(tab)), n_tied=int(np.sum(gaps <= z * ses)),
-                members=int(per.shape[1]))
+                members=int(runs[runs.room.isin(rooms)].member.nunique()))
 
 
 def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0,
@@ -309,14 +328,9 @@ def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0,
         if not set(rooms) <= set(runs.room):
             continue
         sub = runs if candidates is None else runs[runs.point.isin(candidates[f"loo:{r}"])]
-        tab = point_table(sub, rooms)
-        fit = sub[sub.room.isin(rooms)]
-        per = fit.assign(o=fit.cap_err ** 2 + fit.nt_rel ** 2).groupby(["point", "member"]).o.sum().unstack()
-        b = tab.point.iloc[0]
-        for pi in tab.point:
-            d = (per.loc[pi] - per.loc[b]).dropna()
-            if pi != b and not d.mean() <= z * d.std(ddof=1) / math.sqrt(len(d)):
-                continue
+        tab, pg = _paired_gaps(sub, rooms)
+        b = int(tab.point.iloc[0])
+        for pi in [b] + [q for q, g, e in pg if g <= z * e]:
             h = runs[(runs.point == pi) & (runs.room == r)]
             rows.append(dict(held_out=r, point=int(pi), chosen=bool(pi == b), cap_err=float(h.cap_err.mean()),
                              cap_err_se=float(h.cap_err.std(ddof=1) / math.sqrt(len(h))),
@@ -467,14 +481,25 @@ def design_summary(tables: dict[str, pd.DataFrame], *, form: str) -> pd.DataFram
         if stage == "local":
             t["point"] = t["point"] + n_glob
         keys = [k for k in _ALL_KEYS if k in t]
-        g = t.groupby(["point", "room"]).agg(members=("member", "count"), cap_err=("cap_err", "mean"),
-                                             nt_rel=("nt_rel", "mean"), capacity_sim=("capacity_sim", "mean"))
+        agg = dict(members=("member", "count"), cap_err=("cap_err", "mean"), nt_rel=("nt_rel", "mean"),
+                   capacity_sim=("capacity_sim", "mean"))
+        if "wall_crossings" in t:
+            agg["wall_crossings"] = ("wall_crossings", "sum")
+        g = t.groupby(["point", "room"]).agg(**agg)
         g = g.join(t.groupby("point")[keys].first(), on="point").reset_index()
         parts.append(g.assign(stage=stage, form=form))
     d = pd.concat(parts, ignore_index=True)
     rank = d["stage"].map({"refine": 0, "local": 1, "global": 1})
     d = d.assign(_r=rank).sort_values(["point", "room", "_r"]).drop_duplicates(["point", "room"]).drop(columns="_r")
     return d.reset_index(drop=True)
+
+
+def _resolved(design: pd.DataFrame) -> pd.DataFrame:
+    """The design points none of whose runs crossed a wall (all of them if the column is absent)."""
+    if "wall_crossings" not in design:
+        return design
+    bad = design.groupby(["form", "point"]).wall_crossings.transform("sum") > 0
+    return design[~bad]
 
 
 def load_design(file: str = DESIGN_FILE) -> pd.DataFrame | None:
@@ -490,6 +515,7 @@ def frontier_table(design: pd.DataFrame, *, cap_goal: float = 0.10) -> pd.DataFr
     """Per form and room: the design points with |cap_err| <= ``cap_goal``, and the smallest N(t)
     error among them (``best_nt_rel``); ``best_cap_err`` the smallest |capacity error| of all."""
     rows = []
+    design = _resolved(design)
     for (form, room), g in design.groupby(["form", "room"]):
         ok = g[g.cap_err.abs() <= cap_goal]
         rows.append(dict(form=form, room=room, points=len(g), within_cap_goal=len(ok),
@@ -551,18 +577,19 @@ def body_sensitivity(params: dict, *, room: str, scales: Sequence[float] = (0.9,
             tasks.append(room_task(room, params, seed=sd, body_scale=float(sc)))
             keys.append((float(sc), i))
     res = map_tasks(_run, tasks, workers=workers, progress=progress, label="body sizes")
-    s = _setup(room)
     rows = []
     for (sc, i), r in zip(keys, res):
-        m = record_metrics(r["times"], s.exp_times, n_people=int(s.ids.size))
-        rows.append(dict(scale=sc, member=i, capacity_sim=m["capacity_sim"], cap_err=m["cap_err"], nt_rel=m["nt_rel"]))
+        m = _record(room, r)
+        rows.append(dict(scale=sc, member=i, capacity_sim=m["capacity_sim"], cap_err=m["cap_err"], nt_rel=m["nt_rel"],
+                         wall_crossings=m["wall_crossings"]))
     return pd.DataFrame(rows)
 
 
 def elasticity(table: pd.DataFrame) -> tuple[float, float]:
     """Slope of ln(capacity) against ln(scale) of :func:`body_sensitivity` (seed means), and its
-    standard error from the per-seed slopes."""
-    t = table[table.capacity_sim > 0]
+    standard error from the per-seed slopes; clogged (capacity 0) and unresolved runs (a wall
+    crossing) are left out."""
+    t = table[(table.capacity_sim > 0) & (table.get("wall_crossings", 0) == 0)]
     per = []
     for _, g in t.groupby("member"):
         if g.scale.nunique() >= 2:
@@ -651,12 +678,8 @@ def peer_evaluate(members: int, *, seed: int, rooms: Sequence[str] = ROOMS, work
     if not tasks:
         return pd.DataFrame()
     res = map_tasks(_peer_run, tasks, workers=workers, progress=progress, label="peer capacity runs")
-    rows = []
-    for (lab, name, i), r in zip(keys, res):
-        s = _setup(name)
-        m = record_metrics(r["times"], s.exp_times, n_people=int(s.ids.size))
-        rows.append(dict(set=lab, point=-1, room=name, member=i, **m, wall_crossings=0,
-                         engine_error=str(r["diagnostics"].get("engine_error", ""))[:120]))
+    rows = [dict(set=lab, point=-1, room=name, member=i, **_record(name, r),
+                 engine_error=str(r["diagnostics"].get("engine_error", ""))[:120]) for (lab, name, i), r in zip(keys, res)]
     return pd.DataFrame(rows)
 
 
@@ -667,7 +690,8 @@ def _summarise(val: pd.DataFrame) -> pd.DataFrame:
                                          n_sim=("n_sim", "mean"), n_exp=("n_exp", "first"),
                                          members=("member", "count"), wall_crossings=("wall_crossings", "sum"))
     g = g.reset_index()
-    g["within_goal"] = (g.cap_err.abs() <= 0.10) & (g.nt_rel <= 0.05)
+    # an unresolved run (a wall crossing) is not a result: such a set cannot meet the goal
+    g["within_goal"] = (g.cap_err.abs() <= 0.10) & (g.nt_rel <= 0.05) & (g.wall_crossings == 0)
     return g
 
 
@@ -772,7 +796,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
                 marks.append(dict(label=lab, room=r, cap_err=float(row.cap_err.iloc[0]), nt_rel=float(row.nt_rel.iloc[0])))
     front = None
     if design is not None:
-        draw_frontier(design, pd.DataFrame(marks), out / "capacity_frontier.png")
+        draw_frontier(_resolved(design), pd.DataFrame(marks), out / "capacity_frontier.png")
         front = frontier_table(design)
         front.to_csv(out / "capacity_frontier.csv", index=False)
     progress(1.0, "capacity done")
