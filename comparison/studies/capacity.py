@@ -39,6 +39,7 @@ against the published range (Seyfried et al. 2009; Liao et al. 2014) and the thr
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -150,7 +151,9 @@ SERIES: dict[str, str] = {"wuppertal2018_040_c_56_h-": "wuppertal2018", "wuppert
                           "ao_300": "ao_2009"}
 
 
+@functools.lru_cache(maxsize=None)
 def _nn_distances(name: str, reach: float) -> np.ndarray:
+    # cached: the series bodies and each run's own bodies read the same recordings
     from scipy.spatial import cKDTree
 
     from comparison.experiments import DATASETS, data_path, load_trajectories
@@ -165,7 +168,9 @@ def _nn_distances(name: str, reach: float) -> np.ndarray:
         xy = g[["x", "y"]].to_numpy(float)
         d, _ = cKDTree(xy).query(xy, k=2)
         parts.append(d[np.hypot(xy[:, 0] - cx, xy[:, 1] - cy) < reach, 1])
-    return np.concatenate(parts)
+    d = np.concatenate(parts)
+    d.setflags(write=False)
+    return d
 
 
 def body_diameters(name: str | Sequence[str], *, q: tuple[float, float] = (0.05, 0.25),
