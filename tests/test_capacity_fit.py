@@ -208,3 +208,14 @@ def test_a_point_with_an_unresolved_run_is_not_ranked():
     s = C._summarise(runs[runs.point == 1].assign(set="x", capacity_exp=1.0, n_sim=50, n_exp=50, nt_mad=0.0))
     # room r2 has cap_err 0 and nt_rel 0 but a wall crossing: not within the goal; r1 is
     assert s.set_index("room").within_goal.to_dict() == {"r1": True, "r2": False}
+
+
+@pytest.mark.parametrize("args, pattern", [(["--form", "square"], "invalid choice"),
+                                           (["--n-global", "0"], "--n-global: 0; allowed: an integer >= 1"),
+                                           (["--refine-members", "-2"], "--refine-members: -2")])
+def test_fit_command_refuses_bad_input_before_writing(tmp_path, capsys, args, pattern):
+    out = tmp_path / "fit"
+    with pytest.raises(SystemExit) as e:
+        C.main(["fit", "--out", str(out), *args])
+    assert e.value.code == 2 and pattern in capsys.readouterr().err
+    assert not out.exists()

@@ -890,15 +890,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="reuse the runs already in --out (same seed; point by point, a point stored with "
                         "fewer seeds gets only the missing ones)")
     a = ap.parse_args(argv)
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
     kw = dict(n_global=12, n_local=6, top_local=1, global_members=1, top=2, refine_members=2,
               validate_members=2) if a.small else {}
     for k in ("n_global", "n_local", "top", "refine_members", "validate_members"):
         if getattr(a, k) is not None:
-            if getattr(a, k) < 1:
-                ap.error(f"--{k.replace('_', '-')}: {getattr(a, k)}; allowed: >= 1")
+            if getattr(a, k) < 1:  # before anything is written
+                f.error(f"--{k.replace('_', '-')}: {getattr(a, k)}; allowed: an integer >= 1")
             kw[k] = getattr(a, k)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
     with Progress("capacity fit") as prog:
         res = fit_search(seed=a.seed, workers=a.workers, progress=prog, resume=out if a.resume else None,
                          form=a.form, **kw)
