@@ -94,7 +94,14 @@ def test_record_cannot_point_outside_its_directory(tmp_path):
 
 
 def test_stale_temporaries_are_removed_by_the_next_write(tmp_path):
+    import socket
+    import subprocess
+    import sys
+
     (tmp_path / "r").mkdir()
-    (tmp_path / "r" / ".a.parquet.x1.tmp").write_bytes(b"half")
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()  # a writer killed mid-write: its pid no longer exists
+    host = "".join(c if c.isalnum() or c == "_" else "_" for c in socket.gethostname())[:40]
+    (tmp_path / "r" / f".a.parquet.egress-{host}-{child.pid}-x1.tmp").write_bytes(b"half")
     _one_run(tmp_path / "r")
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["a.parquet", "b.parquet", "run.json"]

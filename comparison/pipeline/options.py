@@ -33,10 +33,17 @@ class Parser(argparse.ArgumentParser):
 
 
 def check_out_dir(path: str) -> Path:
-    """Refuse an output directory that cannot be created, before any work starts."""
+    """Refuse an output directory that cannot be created, before any work starts.
+
+    A path with ``..`` comes back resolved (``a/x/../../b`` -> ``$PWD/b``): created as written,
+    ``mkdir(parents=True)`` would first make the stray directories ``a/x``.
+    """
     if not str(path).strip():
         raise SceneError("--out: empty; expected a directory path")
     out = Path(path)
+    if ".." in out.parts:
+        # symlinks in the existing part are followed as the kernel would; the rest is lexical
+        out = out.resolve()
     if out.exists():
         if not out.is_dir():
             raise SceneError(f"--out {out}: exists and is not a directory")

@@ -197,6 +197,14 @@ def load_toml(path: str | Path) -> dict:
         raise SceneError(f"{p}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
     except OSError as exc:
         raise SceneError(f"{p}: cannot read: {exc}") from None
+    except (RecursionError, MemoryError):
+        # tomllib parses nested arrays and inline tables recursively (~500 levels exhaust the stack)
+        raise SceneError(f"{p}: {NESTING_ERROR}") from None
+
+
+# No scene value nests deeper than a section holding a list of numbers.
+NESTING_ERROR = "arrays or inline tables nested too deeply; allowed: a [section] of keys whose values are numbers, " \
+                "strings, booleans or a flat array of numbers"
 
 
 def _parse_value(text: str) -> Any:
@@ -205,6 +213,8 @@ def _parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except (RecursionError, MemoryError):
+        raise SceneError(f"--set value {_short(text)}: {NESTING_ERROR}") from None
 
 
 def apply_overrides(raw: dict, overrides: Sequence[str]) -> dict:

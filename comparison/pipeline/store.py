@@ -12,8 +12,10 @@ A run directory holds
 Every file is first written under a temporary name in the same directory and then moved into
 place with :func:`os.replace` (atomic on POSIX). ``run.json`` is removed first and written last,
 so a directory with a ``run.json`` always describes complete tables; a failure midway leaves no
-temporary file behind (a killed process may leave hidden ``.*.tmp`` files, removed by the next
-write).
+temporary file behind. A killed process (SIGKILL skips the clean-up) may leave its temporaries,
+named ``.<file>.egress-<host>-<pid>-<token>.tmp``; the next write into that directory removes those
+whose writer is dead (same host, no such process) and nothing else: not a user's hidden ``*.tmp``,
+not the temporaries of a writer that is still running (two runs writing one directory at once).
 
 A record is trusted only if its tables are whole: :func:`verify_run` compares each file's size
 and sha256 with ``run.json`` (a truncated or bit-flipped file after a disk fault); :func:`read_run`
@@ -27,6 +29,9 @@ import hashlib
 import json
 import math
 import os
+import re
+import socket
+import stat
 import tempfile
 from importlib import metadata
 from pathlib import Path
@@ -35,7 +40,8 @@ from typing import Any, Iterator, Mapping
 import pandas as pd
 
 __all__ = ["package_version", "run_key", "atomic_path", "write_json", "write_run", "read_run",
-           "read_record", "verify_run", "StoreError", "RUN_FILE"]
+           "read_record", "verify_run", "StoreError", "RUN_FILE", "remove_stale_temporaries",
+           "temporary_prefix"]
 
 RUN_FILE = "run.json"
 # Keys of a configuration that do not change results, so not part of the run key.
@@ -103,15 +109,43 @@ def _umask() -> int:
     return mask
 
 
+def _host_tag() -> str:
+    """This host's name as it appears in a temporary's name (letters, digits, '_' only)."""
+    return re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname())[:40] or "host"
+
+
+# .<file>.egress-<host>-<pid>-<token>.tmp, where <token> is mkstemp's random part
+_TEMPORARY = re.compile(r"^\..+\.egress-(?P<host>[A-Za-z0-9_]+)-(?P<pid>[0-9]{1,10})-[A-Za-z0-9_]+\.tmp$")
+
+
+def temporary_prefix(path: Path) -> str:
+    """Name prefix of this process's temporaries for ``path`` (the writer's host and pid in it,
+    so a later write can tell a dead writer's leftovers from a running writer's files)."""
+    return f".{path.name}.egress-{_host_tag()}-{os.getpid()}-"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid <= 0:
+        return True  # not a process of ours: never treat as dead
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True  # exists (another user's) or cannot tell: keep its files
+    return True
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success move it onto ``path``.
 
-    On an exception the temporary file is removed and ``path`` is left as it was.
+    On an exception the temporary file is removed and ``path`` is left as it was. The
+    temporary's name carries this host and process id (:func:`temporary_prefix`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temporary_prefix(path), suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -154,11 +188,34 @@ def _write_table(path: Path, df: pd.DataFrame, meta_json: str) -> dict:
     return entry
 
 
-def _remove_stale_temporaries(out: Path) -> None:
-    # Left by a process killed inside atomic_path (SIGKILL skips its cleanup).
-    for tmp in out.glob(".*.tmp"):
+def remove_stale_temporaries(out: str | Path) -> list[Path]:
+    """Remove the temporaries of dead writers in ``out`` (not recursive); returns what was removed.
+
+    Only regular files of this user named like :func:`atomic_path`'s temporaries, written on this
+    host by a process that no longer exists, are removed (a killed process's leftovers). A
+    user's own ``.notes.tmp``, a symlink, another host's file (the writer may be alive there) and
+    the temporaries of a running writer are left alone.
+    """
+    out = Path(out)
+    host, uid, removed = _host_tag(), os.getuid(), []
+    try:
+        entries = list(os.scandir(out))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = _TEMPORARY.match(entry.name)
+        if m is None or m["host"] != host:
+            continue
+        try:
+            st = entry.stat(follow_symlinks=False)
+        except OSError:
+            continue
+        if not stat.S_ISREG(st.st_mode) or st.st_uid != uid or _pid_alive(int(m["pid"])):
+            continue
         with contextlib.suppress(OSError):
-            tmp.unlink()
+            os.unlink(entry.path)
+            removed.append(Path(entry.path))
+    return removed
 
 
 def write_run(out_dir: str | Path, *, config: Mapping[str, Any], seed: int,
@@ -181,7 +238,7 @@ def write_run(out_dir: str | Path, *, config: Mapping[str, Any], seed: int,
     out.mkdir(parents=True, exist_ok=True)
     # Invalidate any previous record before its tables are replaced.
     (out / RUN_FILE).unlink(missing_ok=True)
-    _remove_stale_temporaries(out)
+    remove_stale_temporaries(out)
     meta_json = _canonical({k: record[k] for k in ("egress_version", "key", "seed", "config")})
     for name, df in tables.items():
         record["tables"][name] = _write_table(out / f"{name}.parquet", df, meta_json)
@@ -198,6 +255,8 @@ def read_record(out_dir: str | Path) -> dict:
         raise StoreError(f"{run_file}: no complete run here (run.json missing)") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise StoreError(f"{run_file}: unreadable ({exc})") from None
+    except RecursionError:
+        raise StoreError(f"{run_file}: not a run record (nested too deeply to be one)") from None
     if not isinstance(record, dict) or not isinstance(record.get("tables"), dict):
         raise StoreError(f"{run_file}: not a run record (no 'tables')")
     return record
