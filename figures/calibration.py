@@ -54,6 +54,13 @@ def draw_crossval(sizes: dict[str, np.ndarray], path: str | Path, *, title: str)
         ax.text(0.03, 0.04, "no avalanche: " + ", ".join(empty) + "\n(it never stopped for a whole step)",
                 transform=ax.transAxes, fontsize=7, color="0.3")
     ax.set_yscale("log")
+    # sources whose sizes differ by decades (a shell model's few-particle avalanches beside a record's
+    # hundreds) need a log size axis, or the smaller CCDF is a vertical line on the y axis
+    drawn = [np.asarray(v, float) for v in sizes.values() if np.size(v)]
+    if drawn and all(v.min() > 0 for v in drawn):
+        lo, hi = min(v.min() for v in drawn), max(v.max() for v in drawn)
+        if hi > 10 * lo:
+            ax.set_xscale("log")
     ax.set_xlabel("avalanche size s (particles)")
     ax.set_ylabel(r"$P(S \geq s)$")
     ax.set_title(textwrap.fill(title, 58), fontsize=10)

@@ -88,6 +88,8 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
         order = regimes.sort_values(["variant", "default_depth", "n_shells"], ascending=[True, False, True],
                                     kind="stable")
         for (v, default, _), d in order.groupby(["variant", "default_depth", "depth"], sort=False):
+            # the open depth differs per r0 (243-323 shells): connect the points in r0 order
+            d = d.sort_values("r0_over_dr", kind="stable")
             c = _COLORS.get(v, "C2")
             ls = "-" if default else (":" if d["n_shells"].max() <= 30 else "--")
             lo, hi = int(d["n_shells"].min()), int(d["n_shells"].max())
@@ -101,17 +103,22 @@ def draw_fig2(sizes: pd.DataFrame, fits: Mapping[str, object], regimes: pd.DataF
                     ax.plot(d["r0_over_dr"][none], np.zeros(int(none.sum())), "x" if v == "paper" else "s",
                             color=c, ms=6 if v == "paper" else 8, mfc="none", ls="none",
                             label=f"{_VARIANT_LABEL.get(v, v)}: no outflow" if default else None)
+        # the two reference widths are labelled on a top axis, where no curve or legend can cover them
+        marks = {1.0 / gamma: rf"$1/\gamma = {1.0 / gamma:g}$"}
         ax.axvline(1.0 / gamma, color="k", ls=":", lw=1)
-        ax.text(1.0 / gamma, 0.98, " $1/\\gamma = 2.5$", transform=ax.get_xaxis_transform(), fontsize=8, va="top")
         if r_crit_qin is not None:
             ax.axvline(r_crit_qin, color="0.4", ls="-.", lw=1)
-            ax.text(r_crit_qin, 0.45 if col == "relative_std" else 0.12, " $r_{crit}(Q_{in})$",
-                    transform=ax.get_xaxis_transform(), fontsize=8, va="top")
-        ax.set_xlabel("exit half-width $r_0 / \\Delta r$")
+            marks[r_crit_qin] = r"$r_{\rm crit}(Q_{\rm in})$"
+        top = ax.secondary_xaxis("top")
+        top.set_xticks(list(marks), list(marks.values()), fontsize=8)
+        top.tick_params(length=3, pad=1)
+        ax.set_xlabel(r"exit half-width $r_0 / \Delta r$")
         ax.set_ylabel(ylabel)
         ax.set_title(title, fontsize=10)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right" if col == "relative_std" else "center right")
+    # (b) and (c) draw the same series: one legend below the panels (inside, it covered the curves)
+    handles, labels = axes[1].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=7, frameon=False)
     path = Path(path)
     fig.savefig(path, dpi=150)
     plt.close(fig)

@@ -36,21 +36,30 @@ def draw_fig2_convergence(summ: pd.DataFrame, path: str | Path, *, leak: pd.Data
         spread = summ.groupby("r0_over_dr").mean_outflow.agg(lambda x: x.max() - x.min())
         r0_values = sorted(spread[spread > 0.02].index) or sorted(summ.r0_over_dr.unique())
     fig, axes = plt.subplots(1, 4, figsize=(17.0, 4.8), constrained_layout=True)
-    cmap = plt.get_cmap("viridis")
+    # dark, distinct colours and a marker each (readable in print and in grey; viridis' yellow end was not)
+    colors = ["#1b1b1b", "#1f4e9c", "#2a9d8f", "#7b3294", "#d95f02", "#c51b7d", "#66a61e", "#a6761d", "#e6ab02"]
+    markers = "osv^<>ph*"
     for k, (ax, (col, ylabel)) in enumerate(zip(axes, _PANELS)):
         ax.set_title(f"({'abcd'[k]}) {ylabel.split(' (')[0]}", fontsize=10)
         for c, r0 in enumerate(r0_values):
             d = summ[summ.r0_over_dr == r0].sort_values("n_shells")
-            color = cmap(c / max(1, len(r0_values) - 1))
-            ax.errorbar(d.n_shells, d[col], yerr=d[col + "_ci"], fmt="o-", ms=3.5, lw=1.0, capsize=2, color=color,
-                        label=f"$r_0 = {r0:g}\\,\\Delta r$")
+            color, marker = colors[c % len(colors)], markers[c % len(markers)]
+            ax.errorbar(d.n_shells, d[col], yerr=d[col + "_ci"], fmt=marker + "-", ms=4, lw=1.1, capsize=2,
+                        color=color, label=f"$r_0 = {r0:g}\\,\\Delta r$")
             o = d[d.depth == "open"]
             ax.plot(o.n_shells, o[col], "D", ms=7, mfc=color, mec="k", ls="none")
         if col == "mean_outflow" and leak is not None:
             top = 1.3 * float(np.nanmax(summ[summ.r0_over_dr.isin(r0_values)].mean_outflow))
-            lk = leak[leak.inlet_leak <= top]
-            ax.plot(lk.n_shells, lk.inlet_leak, "k--", lw=1.0,
+            # the leak grows in proportion to the depth; draw it up to the panel's top and say where it goes
+            lk = leak.sort_values("n_shells")
+            inside = lk[lk.inlet_leak <= top]
+            ax.plot(inside.n_shells, inside.inlet_leak, "k--", lw=1.0,
                     label="inlet jam leak $p(\\rho_{max},R)\\,A(R-\\Delta r)$, $r_0 = 5\\,\\Delta r$")
+            if len(inside) < len(lk) and len(inside):
+                last = lk.iloc[-1]
+                ax.annotate(f"leak grows with depth:\n{last.inlet_leak:.1f} at {int(last.n_shells)} shells",
+                            (inside.n_shells.iloc[-1], inside.inlet_leak.iloc[-1]), xytext=(6, -4),
+                            textcoords="offset points", fontsize=7, ha="left", va="top")
             ax.set_ylim(0, top)
         ax.set_xscale("log")
         ticks = sorted(summ.n_shells[summ.depth != "open"].unique().tolist() +
