@@ -41,12 +41,16 @@ P_ENTRY_GAP, P_RMAX = 23, 24
 P_AW, P_BW = 25, 26  # wall repulsion strength and range (the paper: = A, B)
 P_LAMBDA = 27  # anisotropy lambda of the psychological force (Helbing & Molnar 1995); 1 = isotropic
 P_DT_ELLIPSE = 28  # look-ahead time Delta t of the elliptical specification II (Johansson et al. 2007)
-N_PAR = 29
+P_RX0, P_RY0, P_RH = 29, 30, 31  # route grid (geodesic): centre of node (0, 0) and spacing
+N_PAR = 32
 # diag indices
 (D_OVL_PAIR, D_OVL_WALL, D_VMAX, D_FMAX, D_DTMIN, D_DTMAX, D_DTSUM, D_STEPS, D_CROSS, D_LIM_STIFF,
  D_LIM_DISP, D_LIM_MAX, D_NONFINITE, D_AGENT_STEPS, D_PERSON_SECONDS,
- D_DELAYED, D_DELAY_SUM, D_DELAY_MAX) = range(18)
-N_DIAG = 18
+ D_DELAYED, D_DELAY_SUM, D_DELAY_MAX, D_T_1KN, D_PT_1KN, D_LOADMAX) = range(21)
+N_DIAG = 21
+#: Force (N) whose exceedance time the diagnostics report (D_T_1KN: time with anybody above it,
+#: D_PT_1KN: person-seconds above it).
+F_REPORT = 1000.0
 
 
 @njit(cache=True)
@@ -303,12 +307,13 @@ _CACHE: dict = {}
 
 
 def kernels(repulsion: bool, body_force: bool, friction: bool, walls: bool, fluctuations: bool,
-            anisotropy: bool = False, elliptical: bool = False):
+            anisotropy: bool = False, elliptical: bool = False, geodesic: bool = False):
     """``advance`` compiled for one effect mask (flags are compile-time constants); with
-    ``max_steps = 0`` it only evaluates the forces at the current state. ``anisotropy`` and
-    ``elliptical`` off are today's isotropic circular kernel, code path for code path."""
+    ``max_steps = 0`` it only evaluates the forces at the current state. ``anisotropy``,
+    ``elliptical`` and ``geodesic`` off are the isotropic circular kernel aiming at the exit line,
+    code path for code path."""
     key = (bool(repulsion), bool(body_force), bool(friction), bool(walls), bool(fluctuations), bool(anisotropy),
-           bool(elliptical))
+           bool(elliptical), bool(geodesic))
     if key not in _CACHE:
         _CACHE[key] = _make(*key)
     return _CACHE[key]
@@ -456,6 +461,9 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                             if gap > 0.0:
                                 if gap > ovl_p:
                                     ovl_p = gap
+                                # overlap sums: the friction's step limit and the contact load k sum g
+                                gi += gap
+                                G[j] += gap
                                 if BODY:
                                     fn += kk * gap
                                     st += kk
@@ -468,8 +476,6 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                                     fyi += ft * ty
                                     F[j, 0] -= ft * tx
                                     F[j, 1] -= ft * ty
-                                    gi += gap
-                                    G[j] += gap
                             if ELLIPT:
                                 fxi += fn * nxx + rep_i * gbx
                                 fyi += fn * nyy + rep_i * gby
@@ -566,6 +572,7 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                 if gap > 0.0:
                     if gap > ovl_w:
                         ovl_w = gap
+                    gi += gap
                     if BODY:
                         fn += kk * gap
                         st += kk
@@ -576,7 +583,6 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                         vt = vel[i, 0] * tx + vel[i, 1] * ty
                         fxi -= kap * gap * vt * tx
                         fyi -= kap * gap * vt * ty
-                        gi += gap
                 fxi += fn * nxx
                 fyi += fn * nyy
                 ki += st
@@ -590,9 +596,43 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
 
 
 @njit(cache=True, inline="always")
-def _desired(i, pos, rad, status, par):
-    """Desired direction e_i: towards the door (nearest point of the door shrunk by the body
-    radius, ``door_lookahead`` metres beyond the line), straight on once past the line."""
+def route_direction(x, y, route, x0, y0, h):
+    """Bilinear interpolation of the route grid's unit directions ``route`` (ny, nx, 2) at (x, y)
+    (clamped to the grid), renormalised; (0, 0) where the field has no direction (|e| < 1e-3)."""
+    ny = route.shape[0]
+    nx = route.shape[1]
+    fx = (x - x0) / h
+    fy = (y - y0) / h
+    if fx < 0.0:
+        fx = 0.0
+    elif fx > nx - 1.000001:
+        fx = nx - 1.000001
+    if fy < 0.0:
+        fy = 0.0
+    elif fy > ny - 1.000001:
+        fy = ny - 1.000001
+    i = int(fx)
+    j = int(fy)
+    a = fx - i
+    b = fy - j
+    w00 = (1.0 - a) * (1.0 - b)
+    w10 = a * (1.0 - b)
+    w01 = (1.0 - a) * b
+    w11 = a * b
+    ex = w00 * route[j, i, 0] + w10 * route[j, i + 1, 0] + w01 * route[j + 1, i, 0] + w11 * route[j + 1, i + 1, 0]
+    ey = w00 * route[j, i, 1] + w10 * route[j, i + 1, 1] + w01 * route[j + 1, i, 1] + w11 * route[j + 1, i + 1, 1]
+    nn = math.sqrt(ex * ex + ey * ey)
+    if nn > 1e-3:
+        return ex / nn, ey / nn
+    return 0.0, 0.0
+
+
+@njit(cache=True, inline="always")
+def _desired(GEO, i, pos, rad, status, par, route):
+    """Desired direction e_i: straight on once past the line; before it, with GEO the route field's
+    direction (:mod:`discrete.routing`: -grad of the geodesic distance to the exit line; where the
+    field has none, the rule below), else towards the door (nearest point of the door shrunk by the
+    body radius, ``door_lookahead`` metres beyond the line)."""
     cx = par[P_CX]
     cy = par[P_CY]
     ux = par[P_UX]
@@ -605,6 +645,10 @@ def _desired(i, pos, rad, status, par):
     ry = y - cy
     if status[i] == 2 or rx * nx + ry * ny >= 0.0:
         return nx, ny
+    if GEO:
+        gx, gy = route_direction(x, y, route, par[P_RX0], par[P_RY0], par[P_RH])
+        if gx != 0.0 or gy != 0.0:
+            return gx, gy
     l = rx * ux + ry * uy
     lim = par[P_HALFW] - rad[i]
     if lim < 0.0:
@@ -622,12 +666,12 @@ def _desired(i, pos, rad, status, par):
     return nx, ny
 
 
-def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
+def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
     @njit(cache=True)
     def advance(pos, vel, rad, mass, v0, status, t_enter, wait_order, wait_ptr, held, entered, t_in, exit_t,
                 walls, vert_of, vstart, vseg, par, ig,
                 cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag,
-                t, t_stop, max_steps, E):
+                t, t_stop, max_steps, E, route):
         """Advance from t towards t_stop by at most max_steps steps; returns the new time.
 
         Step size (stiffness control, docs/social_force.md): per agent omega_i^2 = 2 K_i / m_i and
@@ -635,7 +679,8 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
         E_i2 / m_i); semi-implicit Euler on x'' + gamma x' + omega^2 x = 0
         is stable for dt < h = 4 / (gamma + sqrt(gamma^2 + 4 omega^2)); dt = min(dt_max,
         safety * h over the worst agent, max_disp / v_max, time to the next stop or entry).
-        A fixed step (par[P_DTFIX] > 0) replaces the control (for accuracy studies).
+        A fixed step (par[P_DTFIX] > 0) replaces the control (for accuracy studies). ``route``:
+        the desired directions of the route grid (GEO; :func:`_desired`).
         Entries: :func:`admit_entries` at the start of every step. A step that would carry a
         centre across a wall segment is undone (position kept, normal velocity removed)."""
         tau = par[P_TAU]
@@ -646,7 +691,6 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
         dtfix = par[P_DTFIX]
         noise = par[P_NOISE]
         removal = par[P_REMOVAL]
-        look = par[P_LOOK]
         cx = par[P_CX]
         cy = par[P_CY]
         ux = par[P_UX]
@@ -667,7 +711,7 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
                 # desired directions of everybody in the room (or just past the line) before the forces
                 for i in range(pos.shape[0]):
                     if status[i] == 1 or status[i] == 2:
-                        E[i, 0], E[i, 1] = _desired(i, pos, rad, status, par)
+                        E[i, 0], E[i, 1] = _desired(GEO, i, pos, rad, status, par, route)
             n_act = _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls, vert_of, vstart, vseg, par,
                             ig, cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag, E)
             if forces_only:
@@ -680,6 +724,8 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
             gmax = 0.0
             vmax = 0.0
             fmax = diag[D_FMAX]
+            gsum_max = 0.0
+            n_1kn = 0
             for a in range(n_act):
                 i = active[a]
                 im = 1.0 / mass[i]
@@ -700,7 +746,13 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
                 f2 = F[i, 0] * F[i, 0] + F[i, 1] * F[i, 1]
                 if f2 > fmax:
                     fmax = f2
+                if f2 > F_REPORT * F_REPORT:
+                    n_1kn += 1
+                if G[i] > gsum_max:
+                    gsum_max = G[i]
             diag[D_FMAX] = fmax
+            if BODY and par[P_K] * gsum_max > diag[D_LOADMAX]:
+                diag[D_LOADMAX] = par[P_K] * gsum_max
             vmax = math.sqrt(vmax)
             if vmax > diag[D_VMAX]:
                 diag[D_VMAX] = vmax
@@ -740,29 +792,7 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
                 ry = y - cy
                 s_old = rx * nx + ry * ny
                 st = status[i]
-                # desired direction: towards the door (nearest point of the door shrunk by the
-                # body radius, `look` metres beyond the line), straight on once past the line
-                if st == 2 or s_old >= 0.0:
-                    ex = nx
-                    ey = ny
-                else:
-                    l = rx * ux + ry * uy
-                    lim = halfw - rad[i]
-                    if lim < 0.0:
-                        lim = 0.0
-                    if l > lim:
-                        l = lim
-                    elif l < -lim:
-                        l = -lim
-                    dx = cx + l * ux + look * nx - x
-                    dy = cy + l * uy + look * ny - y
-                    dd = math.sqrt(dx * dx + dy * dy)
-                    if dd > 1e-9:
-                        ex = dx / dd
-                        ey = dy / dd
-                    else:
-                        ex = nx
-                        ey = ny
+                ex, ey = _desired(GEO, i, pos, rad, status, par, route)
                 im = 1.0 / mass[i]
                 wx = v0[i] * ex
                 wy = v0[i] * ey
@@ -816,6 +846,9 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT):
             diag[D_AGENT_STEPS] += n_act
             diag[D_PERSON_SECONDS] += n_act * dt
             diag[D_DTSUM] += dt
+            if n_1kn > 0:
+                diag[D_T_1KN] += dt
+                diag[D_PT_1KN] += n_1kn * dt
             if dt < diag[D_DTMIN]:
                 diag[D_DTMIN] = dt
             if dt > diag[D_DTMAX]:

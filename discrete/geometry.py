@@ -30,8 +30,7 @@ from typing import Sequence
 import numpy as np
 
 __all__ = ["Geometry", "XmlGeometry", "default_room", "from_segments", "read_geometry_xml", "segments_from_xml",
-           "polygon_segments",
-           "polygon_area"]
+           "polygon_segments", "polygon_area", "separate_bodies"]
 
 # Limits on geometry size, so a bad file is refused before any allocation.
 MAX_SEGMENTS = 100_000
@@ -246,3 +245,75 @@ def read_geometry_xml(path: str | Path) -> XmlGeometry:
 def segments_from_xml(path: str | Path) -> np.ndarray:
     """Wall segments (M, 2, 2) = ((x1, y1), (x2, y2)) of a JuPedSim/JPSreport geometry XML, metres."""
     return read_geometry_xml(path).walls.reshape(-1, 2, 2).copy()
+
+
+def _nearest_on_segments(p: np.ndarray, walls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of points p (N, 2) to the nearest wall segment and the unit vector from that
+    nearest point to p."""
+    best = np.full(len(p), np.inf)
+    nrm = np.zeros((len(p), 2))
+    for x1, y1, x2, y2 in walls:
+        a = np.array([x1, y1])
+        ab = np.array([x2 - x1, y2 - y1])
+        t = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+        d = p - (a + t[:, None] * ab)
+        n = np.hypot(d[:, 0], d[:, 1])
+        closer = n < best
+        best[closer] = n[closer]
+        nrm[closer] = d[closer] / np.maximum(n[closer], 1e-12)[:, None]
+    return best, nrm
+
+
+def separate_bodies(xy, radii, walls, *, gap: float = 0.0, tol: float = 1e-4, max_sweeps: int = 2000) -> np.ndarray:
+    """Positions (N, 2) moved apart until no two discs (``radii``) overlap and none overlaps a wall
+    segment (``walls`` (M, 4)), each within ``tol`` (m), with ``gap`` (m) of room to spare.
+
+    Why: recorded head positions of a dense crowd stand closer than two bodies of published width
+    (the frame-0 nearest neighbours of the Wuppertal runs are 0.11-0.44 m apart); placed as
+    recorded, overlaps of up to 0.15 m start with body forces of ~20 kN. Each sweep moves every
+    overlapping pair apart along its centre line by half the overlap each (Jacobi, halved again
+    for stability), then pushes discs off walls along the normal from the nearest wall point (a
+    centre never changes its side of a wall). The displacements are the smallest that resolve
+    the contacts locally. Raises ValueError if ``max_sweeps`` do not resolve them (too many
+    bodies for the room)."""
+    from scipy.spatial import cKDTree
+
+    p = np.array(xy, float, copy=True).reshape(-1, 2)
+    r = np.asarray(radii, float).reshape(-1)
+    w = np.asarray(walls, float).reshape(-1, 4)
+    if len(p) != len(r):
+        raise ValueError(f"radii: {len(r)} values for {len(p)} positions")
+    if len(p) == 0:
+        return p
+    reach = 2 * float(r.max()) + gap
+    for _ in range(int(max_sweeps)):
+        worst = 0.0
+        if len(p) > 1:
+            pairs = cKDTree(p).query_pairs(reach, output_type="ndarray")
+            if len(pairs):
+                i, j = pairs[:, 0], pairs[:, 1]
+                d = p[i] - p[j]
+                dist = np.hypot(d[:, 0], d[:, 1])
+                ov = r[i] + r[j] + gap - dist
+                hit = ov > tol
+                if hit.any():
+                    i, j, d, dist, ov = i[hit], j[hit], d[hit], dist[hit], ov[hit]
+                    # coincident centres: a fixed direction
+                    n = np.where(dist[:, None] > 1e-12, d / np.maximum(dist, 1e-12)[:, None], np.array([1.0, 0.0]))
+                    mv = 0.25 * (ov + tol)[:, None] * n
+                    dp = np.zeros_like(p)
+                    np.add.at(dp, i, mv)
+                    np.add.at(dp, j, -mv)
+                    p += dp
+                    worst = max(worst, float(ov.max()))
+        if len(w):
+            dw, nw = _nearest_on_segments(p, w)
+            ovw = r + gap - dw
+            hit = ovw > tol
+            if hit.any():
+                p[hit] += (ovw[hit] + tol)[:, None] * nw[hit]
+                worst = max(worst, float(ovw.max()))
+        if worst <= tol:
+            return p
+    raise ValueError(f"starts: {len(p)} bodies could not be separated in {max_sweeps} sweeps (largest overlap "
+                     f"{worst:.3g} m); allowed: fewer or smaller bodies for the room")

@@ -65,9 +65,9 @@ from discrete import _social_force_kernels as _k
 from discrete import geometry as geo
 
 __all__ = ["EFFECTS", "DEFAULT_EFFECTS", "DEFAULTS", "SocialForceResult", "run", "interaction_forces",
-           "TRAJECTORY_COLUMNS", "N_MAX"]
+           "TRAJECTORY_COLUMNS", "N_MAX", "BODIES", "SHOULDER_BREADTH", "shoulder_diameters", "route_field"]
 
-EFFECTS = ("repulsion", "body_force", "friction", "walls", "fluctuations", "anisotropy", "elliptical")
+EFFECTS = ("repulsion", "body_force", "friction", "walls", "fluctuations", "anisotropy", "elliptical", "geodesic")
 DEFAULT_EFFECTS = ("repulsion", "body_force", "friction", "walls")
 TRAJECTORY_COLUMNS = (PARTICLE, "frame", TIME, "x", "y")
 N_MAX = 200_000
@@ -105,7 +105,63 @@ DEFAULTS: dict[str, tuple[Any, float | None, float | None, bool, str]] = {
     "shell_dr": (0.6, 0.0, 100.0, True, "shell thickness dr (m), about one body diameter"),
     "shell_dt": (None, 0.0, 1e4, True, "time between shell samples (s); default shell_dr / desired_speed"),
     "sample_dt": (0.1, 0.0, 1e4, True, "time between trajectory samples (s)"),
+    "route_spacing": (0.05, 0.0, 10.0, True, "geodesic: grid spacing of the route field (m)"),
+    "route_clearance": (None, 0.0, 5.0, False, "geodesic: the route field's distance from the walls (m); default the "
+                        "median body radius rounded down to the grid, at most half the door width minus 1.5 cells"),
 }
+
+#: Body-size rules (``bodies=``): "uniform" diameters uniform in [diameter_min, diameter_max] (the
+#: paper's 0.5-0.7 m); "shoulders" the published shoulder breadths (:data:`SHOULDER_BREADTH`).
+BODIES = ("uniform", "shoulders")
+#: Bideltoid shoulder breadth (m) of British adults aged 19-65: (mean, SD) of men and of women, the
+#: 5th percentile of women and 95th of men (Pheasant & Haslegrave, Bodyspace, 3rd ed., 2006)
+#: [unverified: recalled; the same source's biacromial row, men 400 / women 355 mm median, is
+#: confirmed on its public copy, and ANSUR II 2012 gives US Army men a 509 mm median bideltoid
+#: breadth]. A body disc of that diameter is the person's width, the dimension a bottleneck admits.
+SHOULDER_BREADTH = {"men": (0.465, 0.028), "women": (0.395, 0.024), "p05_women": 0.355, "p95_men": 0.510}
+
+
+def shoulder_diameters(n: int, rng: np.random.Generator, *, max_diameter: float | None = None) -> np.ndarray:
+    """Body diameters (m) of ``n`` people from the published shoulder breadths
+    (:data:`SHOULDER_BREADTH`): men and women half each (drawn per person), normal within each,
+    truncated to [5th percentile of women, 95th of men] and to ``max_diameter`` (the exit width: a
+    disc cannot turn its shoulders to pass, a person can) by redrawing. Reads no recording."""
+    sb = SHOULDER_BREADTH
+    hi = sb["p95_men"] if max_diameter is None else min(sb["p95_men"], float(max_diameter))
+    lo = sb["p05_women"]
+    if hi <= lo:
+        raise ValueError(f"door_width: {hi:.3g} m admits no published shoulder breadth (>= {lo} m); "
+                         "allowed: a wider exit or bodies = 'uniform'")
+    out = np.empty(int(n))
+    todo = np.arange(int(n))
+    while todo.size:
+        men = rng.random(todo.size) < 0.5
+        mu = np.where(men, sb["men"][0], sb["women"][0])
+        sd = np.where(men, sb["men"][1], sb["women"][1])
+        d = mu + sd * rng.standard_normal(todo.size)
+        ok = (d >= lo) & (d <= hi)
+        out[todo[ok]] = d[ok]
+        todo = todo[~ok]
+    return out
+
+
+_ROUTES: dict = {}
+
+
+def route_field(walls: np.ndarray, door, outward, *, clearance: float, spacing: float, bounds):
+    """:func:`discrete.routing.geodesic_field`, cached per process on its inputs (a study replays one
+    room many times)."""
+    from discrete import routing
+
+    w = np.ascontiguousarray(walls, float)
+    key = (w.tobytes(), tuple(map(tuple, np.asarray(door, float))), tuple(map(float, outward)), round(float(clearance), 9),
+           round(float(spacing), 9), tuple(round(float(b), 9) for b in bounds))
+    if key not in _ROUTES:
+        if len(_ROUTES) > 32:
+            _ROUTES.clear()
+        _ROUTES[key] = routing.geodesic_field(w, door, outward, clearance=clearance, spacing=spacing, bounds=bounds,
+                                              margin=0.0)
+    return _ROUTES[key]
 
 
 @dataclass
@@ -279,7 +335,8 @@ def _build_geometry(kw: dict, door_width: float) -> geo.Geometry:
 def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, desired_speed: float = 1.0,
         duration: float = 300.0, seed: int = 0, effects: Sequence[str] = DEFAULT_EFFECTS,
         walls=None, door=None, outward=None, geometry_xml: str | Path | None = None,
-        domain=None, spawn=None, starts=None, radii=None, shells: bool = True, n_shells: int | None = None,
+        domain=None, spawn=None, starts=None, radii=None, bodies: str = "uniform", shells: bool = True,
+        n_shells: int | None = None,
         trajectories: bool = False, stop_when_empty: bool = True,
         progress: Callable[[float, str], None] | None = None, **scene_keys) -> SocialForceResult:
     """Simulate an evacuation with the social-force model (module docstring: equations, step).
@@ -299,7 +356,9 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         accessible region (shell areas) / of random starts.
     starts : array (N, 3) of (t_enter, x, y): each person appears there at that time (velocity
         0); one due at t_enter > 0 waits until its disc is ``entry_gap`` clear of everybody
-        present. radii : (N,) body radii (m), default uniform in [diameter_min, diameter_max]/2.
+        present. radii : (N,) body radii (m); without them ``bodies`` (:data:`BODIES`) draws them:
+        "uniform" in [diameter_min, diameter_max]/2, "shoulders" the published shoulder breadths
+        (:func:`shoulder_diameters`, at most the door width).
     shells, n_shells : record shells/transitions (:mod:`discrete.extraction`) every ``shell_dt``.
     trajectories : record (particle, frame, t, x, y) every ``sample_dt`` (people in the room and
         those past the exit line not yet removed).
@@ -322,7 +381,9 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         v = scene_keys.get(name, default)
         p[name] = None if v is None else _num(name, v, lo, hi, lo_open)
     mask = _effects(effects)
-    REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT = mask
+    REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO = mask
+    if bodies not in BODIES:
+        raise ValueError(f"bodies: {bodies!r}; allowed: {', '.join(BODIES)}")
     v0 = _num("desired_speed", desired_speed, 0.0, 20.0)
     duration = _num("duration", duration, 0.0, DURATION_MAX, lo_open=True)
     seed = _num("seed", seed, 0, 2**63 - 1, integer=True)
@@ -355,8 +416,10 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         rad = np.asarray(radii, dtype=float).reshape(-1)
         if rad.shape != (n,) or not np.all(np.isfinite(rad)) or rad.min() <= 0.05 or rad.max() > 1.0:
             raise ValueError(f"radii: expected {n} finite radii in (0.05, 1] m, got shape {rad.shape}")
-    else:
+    elif bodies == "uniform":
         rad = 0.5 * rng.uniform(p["diameter_min"], p["diameter_max"], n)
+    else:
+        rad = None  # after the geometry (the door width bounds them)
 
     # geometry
     gkw = dict(walls=walls, door=door, geometry_xml=geometry_xml, outward=outward, domain=domain, spawn=spawn,
@@ -372,6 +435,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
             raise ValueError(f"door_width: {door_width} differs from the door's length {G.door_width:.6g} m; "
                              "pass None or the same width")
     door_w = G.door_width
+    if rad is None:
+        rad = 0.5 * shoulder_diameters(n, rng, max_diameter=door_w)
     if door_w < 2 * rad.min():
         raise ValueError(f"door_width: {door_w:.3g} m is narrower than every body (smallest diameter "
                          f"{2 * rad.min():.3g} m); allowed: at least the smallest diameter")
@@ -450,6 +515,19 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     par[_k.P_LAMBDA] = p["lambda_aniso"]
     par[_k.P_DT_ELLIPSE] = p["dt_ellipse"]
     E = np.zeros((n, 3))  # desired directions (anisotropy), velocity coupling (elliptical)
+    route = np.zeros((1, 1, 2))
+    if GEO:
+        rh = p["route_spacing"]
+        clear = p["route_clearance"]
+        if clear is None:  # a body radius, on the grid (stable across seeds), the door kept open
+            clear = min(math.floor(float(np.median(rad)) / rh) * rh, door_w / 2 - 1.5 * rh)
+        if clear < 0:
+            raise ValueError(f"route_spacing: {rh} m is too coarse for the {door_w:.3g} m door; allowed: "
+                             f"below {door_w / 3:.3g} m")
+        rf = route_field(G.walls, G.door, G.outward, clearance=clear, spacing=rh, bounds=(x_lo, y_lo, x_hi, y_hi))
+        route = rf.direction
+        par[[_k.P_RX0, _k.P_RY0, _k.P_RH]] = [rf.x0, rf.y0, rf.h]
+        p["route_clearance"] = float(clear)
     ig = np.array([ncx, ncy], np.int64)
     cell_start = np.zeros(ncx * ncy + 1, np.int64)
     cell_items = np.zeros(n, np.int64)
@@ -516,7 +594,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         k0 = time.perf_counter()
         t = advance_k(pos, vel, rad, mass, v0a, status, t_enter, wait_order, wait_ptr, held, entered, t_in, exit_t,
                       G.walls, vert_of, vstart, vseg, par, ig, cell_start, cell_items, cell_fill, active,
-                      F, K, Gs, dmin, diag, t, t_stop, max_steps, E)
+                      F, K, Gs, dmin, diag, t, t_stop, max_steps, E, route)
         kernel_s += time.perf_counter() - k0
         if diag[_k.D_NONFINITE] > 0:
             raise FloatingPointError(f"social force: non-finite positions at t = {t:.4g} s (a blow-up; "
@@ -556,6 +634,10 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     diagnostics = {
         "max_overlap_pair_m": float(diag[_k.D_OVL_PAIR]), "max_overlap_wall_m": float(diag[_k.D_OVL_WALL]),
         "max_speed_mps": float(diag[_k.D_VMAX]), "max_force_N": float(math.sqrt(diag[_k.D_FMAX])),
+        # the contact load k sum(g) on one person (the compression of its body; body_force on)
+        "max_contact_load_N": float(diag[_k.D_LOADMAX]),
+        # time with anybody's interaction force above 1 kN, and person-seconds above it
+        "time_above_1kN_s": float(diag[_k.D_T_1KN]), "person_time_above_1kN_s": float(diag[_k.D_PT_1KN]),
         "steps": steps, "dt_min_s": float(diag[_k.D_DTMIN]) if steps else float("nan"),
         "dt_max_s": float(diag[_k.D_DTMAX]) if steps else float("nan"),
         "dt_mean_s": float(diag[_k.D_DTSUM] / steps) if steps else float("nan"),
@@ -623,5 +705,6 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
               np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n), np.full(n, np.nan), w, vert_of, vstart, vseg,
               par, np.array([ncx, ncy], np.int64),
               np.zeros(ncx * ncy + 1, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
-              F, np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(_k.N_DIAG), 0.0, 1.0, 0, np.zeros((n, 3)))
+              F, np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(_k.N_DIAG), 0.0, 1.0, 0, np.zeros((n, 3)),
+              np.zeros((1, 1, 2)))
     return F
