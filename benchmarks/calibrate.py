@@ -82,13 +82,13 @@ def bench_command(scene: str = "scenes/hopper.toml", sampling_dt: str = "measure
     import io
     import tempfile
 
-    import comparison.calibrate.command as command
+    import comparison.commands.calibrate as command
     import comparison.calibrate.pipeline as pipeline
     import comparison.pipeline.store as store
-    import comparison.pipeline.sweep as sweep
+    import comparison.runs.sweep as sweep
     import discrete.extraction as extraction
     import discrete.hopper as hopper
-    from comparison.pipeline.cli import main as cli_main
+    from comparison.commands.main import main as cli_main
 
     tm = _Timers()
     tm.wrap(sweep, "_run_task", "run + store")

@@ -29,10 +29,10 @@ from pathlib import Path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
 from comparison.pipeline.progress import silent  # noqa: E402
-from comparison.pipeline.runner import load_scene, resolve_scene, run_scene
+from comparison.runs.runner import load_scene, resolve_scene, run_scene
 from comparison.pipeline.scene import load_toml
 from comparison.pipeline.store import read_run, verify_run, write_run
-from comparison.pipeline.sweep import plan, run_sweep
+from comparison.runs.sweep import plan, run_sweep
 
 
 def _one_run_seconds(steps: int) -> float:

@@ -77,7 +77,7 @@ INFLOW_RULES = ("free_space", "eq_min")
 INITIAL = ("jammed", "empty")
 
 # A step with stopped outflow: at most half a particle left (outflow <= 0.5, the convention of
-# comparison.avalanches: "<= threshold" is a stop). For integer outflows (``particles``) this is
+# comparison.stats.avalanches: "<= threshold" is a stop). For integer outflows (``particles``) this is
 # exactly "zero outflow"; for continuous outflows (``paper``) it is an outflow that rounds to
 # zero particles.
 STOP_THRESHOLD = 0.5
@@ -377,7 +377,7 @@ def numba_seed(seed: int | np.random.SeedSequence) -> int:
 def flowing_runs(outflow: np.ndarray, threshold: float = STOP_THRESHOLD) -> np.ndarray:
     """Sizes (total outflow) of the maximal runs of steps with outflow > ``threshold``.
 
-    A quick summary helper (the avalanche analysis proper is :mod:`comparison.avalanches`). Runs
+    A quick summary helper (the avalanche analysis proper is :mod:`comparison.stats.avalanches`). Runs
     touching the first or last recorded step are censored and dropped.
     """
     x = np.asarray(outflow, dtype=float)

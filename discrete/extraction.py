@@ -2,7 +2,7 @@
 
 One implementation, shared by every source of trajectories: the pymunk hopper
 (:mod:`discrete.hopper`), the social-force crowd (:mod:`discrete.social_force`) and the real
-experiments (:mod:`comparison.experiments`). It takes positions by particle id at sample times
+experiments (:mod:`comparison.records.datasets`). It takes positions by particle id at sample times
 and returns the tables the comparison layer consumes (columns in :mod:`comparison.columns`,
 documented in ``docs/tables.md``).
 

@@ -13,10 +13,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("continuum", "discrete", "comparison", "figures", "scenes")
 
-STUDY_LEVEL = ("comparison.models", "comparison.stats", "comparison.avalanches", "comparison.columns",
-               "comparison.experiments", "comparison.replay", "comparison.pipeline.report", "comparison.pipeline.progress",
-               "comparison.pipeline.runner", "comparison.pipeline.scene", "comparison.pipeline.store",
-               "comparison.calibrate", "continuum", "discrete", "figures")
+STUDY_LEVEL = ("comparison.models", "comparison.stats", "comparison.columns", "comparison.records",
+               "comparison.pipeline", "comparison.runs", "comparison.calibrate", "continuum", "discrete", "figures")
 
 # (module prefix, the egress modules it may import besides its own package); the longest prefix
 # that matches a module decides. "comparison.columns" is a leaf of column-name constants that every
@@ -29,28 +27,27 @@ RULES: dict[str, tuple[str, ...]] = {
     "comparison": ("comparison.columns",),
     "comparison.columns": (),
     "comparison.stats": ("comparison.columns",),
-    "comparison.avalanches": ("comparison.stats",),
-    "comparison.experiments": ("comparison.columns", "comparison.stats", "discrete.extraction"),
-    # the shipped experiments' rooms as simulation scenes (replays); used by studies and the crowd adapter
-    "comparison.replay": ("comparison.columns", "comparison.experiments", "discrete"),
-    # data exchange with PedPy/JuPedSim text files: written atomically through the store
-    "comparison.pedpy_export": ("comparison.columns", "comparison.pipeline.store", "discrete.geometry"),
-    # `egress avalanches`: the statistics on a user's record, its figures, the store's atomic writes
-    "comparison.avalanche_command": ("comparison.columns", "comparison.stats", "comparison.pipeline.store",
-                                     "comparison.pipeline.options", "figures"),
+    # the base of the run machinery: scene schema, progress protocol, store, report sections
+    "comparison.pipeline": ("continuum._validate",),
+    # records: shipped datasets, loaders, exporters (atomic writes through the store), replays
+    "comparison.records": ("comparison.columns", "comparison.stats", "comparison.pipeline.store", "discrete"),
     "comparison.models": ("comparison.pipeline.scene", "comparison.pipeline.progress", "comparison.columns",
-                          "comparison.stats", "comparison.avalanches", "comparison.replay", "continuum", "discrete"),
+                          "comparison.stats", "comparison.records", "continuum", "discrete"),
+    # running scenes: one run, sweeps, executors, a study's task pool (above the models)
+    "comparison.runs": ("comparison.models", "comparison.pipeline", "comparison.columns"),
+    "comparison.calibrate": ("comparison.stats", "comparison.columns", "comparison.records", "comparison.pipeline",
+                             "comparison.runs", "continuum", "discrete", "figures"),
     "comparison.studies": STUDY_LEVEL,
-    "comparison.calibrate": STUDY_LEVEL + ("comparison.studies", "comparison.pipeline.sweep",
-                                           "comparison.pipeline.executors", "comparison.pipeline.options"),
-    # the run machinery: below the CLI, above the models (studies are loaded by name in reproduce)
-    "comparison.pipeline": ("comparison.models", "comparison.columns", "continuum._validate"),
-    "comparison.pipeline.cli": ("comparison",),
+    # the command line: anything; nothing imports it
+    "comparison.commands": ("comparison", "continuum", "discrete", "figures"),
 }
-TOP_FLOOR = "comparison.pipeline.cli"
+TOP_FLOOR = "comparison.commands"
 
 # Violations known when this test was written, each to be removed by the owner of the module.
-PENDING: set[tuple[str, str]] = set()
+PENDING: set[tuple[str, str]] = {
+    # the console-script target of installs made before the commands moved (issue 24); removed with them
+    ("comparison.pipeline.cli", "comparison.commands.main"),
+}
 
 
 def _modules() -> dict[str, Path]:
@@ -100,7 +97,7 @@ def _own_package(name: str) -> str:
 
 
 def test_every_module_is_covered():
-    assert {"comparison.pipeline.cli", "comparison.models.shell", "continuum.shell_model", "figures.fig2"} <= set(MODULES)
+    assert {"comparison.commands.main", "comparison.models.shell", "continuum.shell_model", "figures.fig2"} <= set(MODULES)
 
 
 @pytest.mark.parametrize("name", sorted(MODULES))
@@ -113,16 +110,16 @@ def test_imports_follow_the_layers(name):
 
 
 def test_nothing_imports_the_cli():
-    importers = sorted(n for n, p in MODULES.items() if n != TOP_FLOOR and (n, TOP_FLOOR) not in PENDING
-                       and any(_within(t, (TOP_FLOOR,)) for t in _imports(n, p)))
-    assert not importers, f"{importers} import {TOP_FLOOR}, the top floor (use comparison.pipeline.options)"
+    importers = sorted(f"{n} -> {t}" for n, p in MODULES.items() if not _within(n, (TOP_FLOOR,))
+                       for t in _imports(n, p) if _within(t, (TOP_FLOOR,)) and (n, t) not in PENDING)
+    assert not importers, f"{importers}: {TOP_FLOOR} is the top floor, nothing below imports it"
 
 
 def test_the_checker_sees_a_lazy_upward_import():
-    src = "import numpy\n\ndef f():\n    from ..pipeline.cli import main\n    from continuum import solver\n"
+    src = "import numpy\n\ndef f():\n    from ..commands.main import main\n    from continuum import solver\n"
     found = _imports("comparison.models.fake", ROOT / "comparison" / "models" / "fake.py", src)
-    assert found == {"comparison.pipeline.cli", "continuum.solver"}
-    assert not _within("comparison.pipeline.cli", RULES["comparison.models"])
+    assert found == {"comparison.commands.main", "continuum.solver"}
+    assert not _within("comparison.commands.main", RULES["comparison.models"])
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:

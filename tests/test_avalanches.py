@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from comparison.avalanches import (EVENT_COLUMNS, OUTFLOW_COLUMNS, avalanche_sizes, stopped_fraction,
+from comparison.stats.avalanches import (EVENT_COLUMNS, OUTFLOW_COLUMNS, avalanche_sizes, stopped_fraction,
                                    time_lapses)
 
 
@@ -151,7 +151,7 @@ def test_poisson_exits_give_geometric_bursts():
     """Exits as a Poisson process of rate 1: each lapse is a clog with probability
     c = exp(-t_clog), independently, so burst sizes are geometric with mean exp(t_clog)
     (Nicolas & Touloupas 2018: exponential bursts are what a Poisson process predicts)."""
-    from comparison.avalanches import t_clog_scan
+    from comparison.stats.avalanches import t_clog_scan
     rng = np.random.default_rng(np.random.SeedSequence(12))
     t = np.cumsum(rng.exponential(1.0, size=200_000))
     scan = t_clog_scan(t, t_clog_values=[0.5, 1.0, 2.0])
@@ -167,13 +167,13 @@ def test_poisson_exits_give_geometric_bursts():
 
 
 def test_t_clog_scan_bad_values():
-    from comparison.avalanches import t_clog_scan
+    from comparison.stats.avalanches import t_clog_scan
     with pytest.raises(ValueError, match="t_clog_values"):
         t_clog_scan([0.0, 1.0, 2.0], t_clog_values=[1.0, 0.0])
 
 
 def test_outflow_variation_closed_form():
-    from comparison.avalanches import outflow_variation
+    from comparison.stats.avalanches import outflow_variation
     # outflow 0 or 2 with equal frequency: mean 1, SD 1
     assert outflow_variation([0, 2, 0, 2]) == pytest.approx(1.0)
     assert outflow_variation([3, 3, 3]) == 0.0
@@ -186,7 +186,7 @@ def test_outflow_variation_closed_form():
 
 
 def test_avalanches_by_run_splits_each_run_alone():
-    from comparison.avalanches import avalanches_by_run
+    from comparison.stats.avalanches import avalanches_by_run
     events = pd.DataFrame({"run": [1, 1, 1, 1, 0, 0, 0, 0, 0],
                            "particle": range(9),
                            "t": [0.0, 0.1, 5.0, 9.0, 0.0, 3.0, 3.2, 3.3, 8.0]})
@@ -211,7 +211,7 @@ def _mixture(seed, n_flow=5000, flow_mean=0.2, arrests=None):
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_choose_t_clog_finds_the_gap_of_a_known_mixture(seed):
-    from comparison.avalanches import choose_t_clog
+    from comparison.stats.avalanches import choose_t_clog
     # flowing lapses exponential, mean 0.2 (largest of 5000 ~ 0.2 ln 5000 = 1.7); 100 arrests
     # log-uniform in [3, 100]: every threshold in (max flow, min arrest) is right, and the chosen one
     # must lie in that empty interval and give exactly the 100 arrests as clogs
@@ -225,7 +225,7 @@ def test_choose_t_clog_finds_the_gap_of_a_known_mixture(seed):
 
 
 def test_choose_t_clog_caps_at_the_protocols_detector():
-    from comparison.avalanches import choose_t_clog
+    from comparison.stats.avalanches import choose_t_clog
     flow, arr = _mixture(4, arrests=lambda r: 5.0 + r.exponential(3.0, 300))
     ch = choose_t_clog(np.r_[flow, arr])
     assert flow.max() < ch.t_clog < 5.0 and ch.n_above == 300 and not ch.capped
@@ -234,7 +234,7 @@ def test_choose_t_clog_caps_at_the_protocols_detector():
 
 
 def test_choose_t_clog_flags_a_record_without_gap():
-    from comparison.avalanches import choose_t_clog
+    from comparison.stats.avalanches import choose_t_clog
     # a pure exponential (Poisson) flow has no second mode: the fallback is the largest lapse n
     # exponential lapses of the flowing mean give, mean * ln n (from the median, mean = median/ln 2)
     x = np.random.default_rng(5).exponential(0.2, 5000)
@@ -246,7 +246,7 @@ def test_choose_t_clog_flags_a_record_without_gap():
 
 
 def test_choose_t_clog_splits_a_power_law_arrest_tail_from_the_flow():
-    from comparison.avalanches import avalanche_sizes, choose_t_clog
+    from comparison.stats.avalanches import avalanche_sizes, choose_t_clog
     # arrests with a Pareto tail (alpha = 1.8, from 3) after flowing bursts of geometric size (mean
     # 20): the chosen threshold recovers the bursts exactly (the flowing lapses stay below 2.2)
     rng = np.random.default_rng(6)
@@ -265,7 +265,7 @@ def test_choose_t_clog_splits_a_power_law_arrest_tail_from_the_flow():
 
 
 def test_choose_t_clog_bad_input():
-    from comparison.avalanches import choose_t_clog
+    from comparison.stats.avalanches import choose_t_clog
     with pytest.raises(ValueError, match="at least 10"):
         choose_t_clog([0.0, 1.0, 2.0])
     with pytest.raises(ValueError, match="lapses must be >= 0"):

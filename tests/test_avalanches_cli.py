@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.pipeline.cli import main
+from comparison.commands.main import main
 
 FAST = ["--resamples", "99", "--bootstrap", "10"]
 N_BURSTS = 60

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from comparison.pipeline.cli import main
+from comparison.commands.main import main
 
 
 @pytest.mark.parametrize("argv, match", [
@@ -83,7 +83,7 @@ def test_calibrate_hopper_scene_samples_at_the_measured_dt_and_resumes(tmp_path,
 def test_a_fit_on_its_bounds_is_not_called_a_calibration():
     from types import SimpleNamespace
 
-    from comparison.calibrate.command import calibration_status
+    from comparison.commands.calibrate import calibration_status
 
     loose = SimpleNamespace(law="paper", identified={"beta": False, "gamma": False, "epsilon": True},
                             corner="beta at its lower bound", parameters={"beta": 0.01, "gamma": 1e4, "epsilon": 1e-3},

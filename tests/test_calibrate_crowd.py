@@ -62,7 +62,7 @@ def test_profiles_on_a_branch_match_it(branch):
 
 @pytest.fixture(scope="module")
 def three_rooms(tmp_path_factory):
-    from comparison.calibrate.command import calibrate_scene
+    from comparison.commands.calibrate import calibrate_scene
 
     out = tmp_path_factory.mktemp("cal3")
     cal = calibrate_scene("evacuation", out, replicates=3, workers=1, scheduler=None, seed=5,
@@ -91,7 +91,7 @@ def test_crowd_replicates_pool_rows_and_bootstrap_rooms(three_rooms):
 
 
 def test_crowd_replicates_cli_writes_outputs(tmp_path, capsys):
-    from comparison.pipeline.cli import main
+    from comparison.commands.main import main
 
     out = tmp_path / "cal"
     rc = main(["calibrate", "evacuation", "--out", str(out), "--replicates", "2", "--members", "2", "--bootstrap",
@@ -104,7 +104,7 @@ def test_crowd_replicates_cli_writes_outputs(tmp_path, capsys):
 
 
 def test_crowd_door_of_the_default_room_matches_its_geometry():
-    from comparison.calibrate.command import _crowd_door
+    from comparison.commands.calibrate import _crowd_door
     from discrete.geometry import default_room
 
     c, inward, r0 = _crowd_door({"crowd": {"room_width": 20.0, "room_depth": 12.0, "door_width": 1.0}})

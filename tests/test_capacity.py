@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from comparison import replay as rp
-from comparison.pipeline import cli
-from comparison.pipeline.runner import load_scene
+from comparison.records import replay as rp
+from comparison.commands import main as cli
+from comparison.runs.runner import load_scene
 from comparison.pipeline.scene import SceneError
 from comparison.pipeline.store import read_run
 

@@ -8,7 +8,8 @@ import sys
 import pytest
 
 from comparison import models
-from comparison.pipeline import cli
+from comparison.commands import main as cli
+from comparison.runs import runner
 from comparison.pipeline.store import read_run
 
 
@@ -38,7 +39,7 @@ def test_missing_seed_defaults_to_zero_and_is_recorded(dummy_model, tmp_path):
     assert cli.main(["run", str(scene), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     assert cli.main(["run", str(scene), "--out", str(tmp_path / "p"), "--quiet"]) == 0
     (a, _), (b, _) = read_run(tmp_path / "o"), read_run(tmp_path / "p")
-    assert a["seed"] == b["seed"] == dummy_model.calls[-1]["seed"] == cli.DEFAULT_SEED
+    assert a["seed"] == b["seed"] == dummy_model.calls[-1]["seed"] == runner.DEFAULT_SEED
     assert a["key"] == b["key"]  # same command, same run key
 
 
@@ -85,16 +86,16 @@ def test_describe_lists_keys(dummy_model, capsys):
 
 @pytest.mark.parametrize("name", ["fig1a", "fig1b", "fig2"])
 def test_builtin_scenes_validate(name):
-    assert name in cli.builtin_scenes()
-    cfg = cli.load_scene(name)
+    assert name in runner.builtin_scenes()
+    cfg = runner.load_scene(name)
     assert cfg["model"] in models.schemas()
 
 
 def test_every_builtin_scene_validates():
-    scenes = cli.builtin_scenes()
+    scenes = runner.builtin_scenes()
     assert {"fig1a", "fig1b", "fig2", "channel"} <= set(scenes)
     for name in scenes:
-        assert cli.load_scene(name)["model"] in models.schemas()
+        assert runner.load_scene(name)["model"] in models.schemas()
 
 
 def test_scene_keys_doc_is_current(capsys):
@@ -109,7 +110,7 @@ def test_scene_keys_doc_is_current(capsys):
 
 def test_console_script_bad_key_exit_status(tmp_path):
     scene = _toml(tmp_path, 'model = "continuum"\n[no_such_section]\nx = 1\n')
-    proc = subprocess.run([sys.executable, "-m", "comparison.pipeline.cli", "run", str(scene), "--out",
+    proc = subprocess.run([sys.executable, "-m", "comparison.commands.main", "run", str(scene), "--out",
                            str(tmp_path / "o")], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "no_such_section: unknown key" in proc.stderr and "Traceback" not in proc.stderr
@@ -169,6 +170,6 @@ def test_undecodable_scene_names_the_file(tmp_path, capsys):
 
 
 def test_broken_pipe_is_quiet(tmp_path):
-    proc = subprocess.run(f"{sys.executable} -m comparison.pipeline.cli describe | head -1", shell=True,
+    proc = subprocess.run(f"{sys.executable} -m comparison.commands.main describe | head -1", shell=True,
                           capture_output=True, text=True)
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 import comparison.models.continuum as SC
-from comparison.pipeline import cli
+from comparison.commands import main as cli
+from comparison.runs import runner
 from comparison.pipeline.progress import silent
 from comparison.pipeline.scene import apply_overrides, load_toml, validate
 
@@ -106,10 +107,10 @@ def test_free_error_keys_always_present():
 def test_default_valued_key_of_another_mode_is_refused_when_written(tmp_path, capsys):
     """The check sees which keys the scene wrote, so a key written with its default value in the
     wrong mode is refused too, and the same key left out is not."""
-    from comparison.pipeline import cli
+    from comparison.commands import main as cli
 
     out = tmp_path / "o"
     code = cli.main(["run", "channel", "--out", str(out), "--quiet", "--set", "geometry.f=1.0"])
     assert code == 2 and "geometry.f applies only when geometry.kind" in capsys.readouterr().err
     assert not out.exists()
-    cli.load_scene("channel")  # f not written: accepted
+    runner.load_scene("channel")  # f not written: accepted

@@ -10,11 +10,11 @@ import pytest
 
 distributed = pytest.importorskip("distributed")
 
-from comparison.pipeline import cli  # noqa: E402
-from comparison.pipeline.runner import resolve_scene  # noqa: E402
+from comparison.commands import main as cli  # noqa: E402
+from comparison.runs.runner import resolve_scene  # noqa: E402
 from comparison.pipeline.scene import load_toml  # noqa: E402
 from comparison.pipeline.store import verify_run  # noqa: E402
-from comparison.pipeline.sweep import plan, run_sweep  # noqa: E402
+from comparison.runs.sweep import plan, run_sweep  # noqa: E402
 
 SUMMARY = ["point", "replicate", "seed", "key"]
 
@@ -95,7 +95,7 @@ def test_killed_worker_loses_no_run(cluster, tmp_path):
 
 
 def test_unreachable_scheduler_one_line_exit_1_nothing_written(tmp_path, capsys, monkeypatch):
-    from comparison.pipeline import executors
+    from comparison.runs import executors
 
     monkeypatch.setattr(executors, "CONNECT_TIMEOUT_S", 1)
     assert cli.main(["sweep", "fig2", "--out", str(tmp_path / "o"), "--vary", "shell.steps=10,20",

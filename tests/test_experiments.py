@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.experiments import DATASETS, crossing_times, escape_events, flow_summary
+from comparison.records.datasets import DATASETS, crossing_times, escape_events, flow_summary
 
 # name: (crossings, J [1/s], gap median [s], gap max [s]) from the data README (PedPy compute_n_t).
 PEDPY_REFERENCE = {
@@ -57,7 +57,7 @@ def test_bad_input():
 
 
 def test_registry_files_exist():
-    from comparison.experiments import data_path
+    from comparison.records.datasets import data_path
 
     for name in DATASETS:
         assert data_path(name).exists()

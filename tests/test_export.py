@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.pipeline.cli import main
+from comparison.commands.main import main
 from comparison.pipeline.store import read_run, write_run
 
 pedpy = pytest.importorskip("pedpy")

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison import experiments as E
+from comparison.records import datasets as E
 from comparison.columns import SHELL_OCCUPANCY_COLUMNS, TRANSITION_COLUMNS
 from discrete.extraction import (DOWNSTREAM, ShellGeometry, ShellRecorder, exit_crossings, sample_times,
                                  shell_occupancies, shell_transitions)

@@ -7,7 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.pipeline.reproduce import STUDIES
+from comparison.commands.reproduce import STUDIES
 
 
 def test_registered():

@@ -8,7 +8,7 @@ import pytest
 
 from comparison import models
 from comparison.models import hopper as adapter
-from comparison.pipeline.runner import load_scene, run_scene
+from comparison.runs.runner import load_scene, run_scene
 from comparison.pipeline.scene import SceneError
 
 

@@ -39,7 +39,7 @@ def test_beverloo_three_halves():
 
 
 def test_clogging_scene_has_avalanches():
-    from comparison.pipeline.runner import load_scene
+    from comparison.runs.runner import load_scene
     from comparison.models import hopper as adapter
     cfg = load_scene("hopper_clog")
     res = adapter.run(cfg, seed=81, progress=lambda f, m="": None)

@@ -13,10 +13,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from comparison.pipeline import cli
+from comparison.commands import main as cli
 from comparison.pipeline.store import verify_run
 
-EGRESS = [sys.executable, "-m", "comparison.pipeline.cli"]
+EGRESS = [sys.executable, "-m", "comparison.commands.main"]
 
 
 def _wait_for(predicate, proc, timeout=60.0):
@@ -131,7 +131,7 @@ def test_too_large_output_refused_before_work(tmp_path, capsys):
 @pytest.mark.parametrize("scene", ["fig1a", "fig1b", "channel"])
 def test_continuum_estimate_bounds_the_written_tables(scene, tmp_path):
     from comparison.models.continuum import estimate_output_bytes
-    from comparison.pipeline.runner import load_scene, run_scene
+    from comparison.runs.runner import load_scene, run_scene
 
     cfg = load_scene(scene, ["grid.n_cells=200"])
     record = run_scene(cfg, tmp_path, seed=0)

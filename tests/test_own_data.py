@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from comparison.calibrate.own_data import load_record, read_walkable_area
-from comparison.pipeline.cli import main
+from comparison.commands.main import main
 
 pedpy = pytest.importorskip("pedpy")
 
@@ -26,7 +26,7 @@ def _calibration(out: Path) -> dict:
 
 
 def _waiting_area_wkt(tmp_path, name: str):
-    from comparison.experiments import DATASETS
+    from comparison.records.datasets import DATASETS
 
     ring = list(DATASETS[name].domain) + [DATASETS[name].domain[0]]
     path = tmp_path / "waiting.wkt"
@@ -46,7 +46,7 @@ def test_shipped_file_gives_the_data_paths_inputs(name, line, width, tmp_path, m
     settings (so the deterministic calibration gives the same numbers; the slow test below
     compares the calibration.json files themselves)."""
     from comparison.calibrate import pipeline
-    from comparison.experiments import DATASETS
+    from comparison.records.datasets import DATASETS
 
     seen = []
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from comparison.pipeline.cli import main
+from comparison.commands.main import main
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 # the documented commands with shorter statistics, so the examples run in minutes

@@ -5,7 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison import pedpy_export as pe
+from comparison.records import export as pe
 
 pedpy = pytest.importorskip("pedpy")
 
@@ -76,7 +76,7 @@ def test_pedpy_round_trip_gives_our_exit_events_within_one_frame(tmp_path, via_f
 
 
 def test_text_file_reads_back_with_the_project_loader(tmp_path):
-    from comparison.experiments import crossing_times, load_trajectories
+    from comparison.records.datasets import crossing_times, load_trajectories
 
     tr, cross = walkers(fps=25.0)
     path = pe.write_txt(tr, tmp_path / "run.txt", frame_rate=25.0)

@@ -6,7 +6,7 @@ import pickle
 
 import pytest
 
-from comparison.pipeline import cli
+from comparison.commands import main as cli
 from comparison.pipeline.progress import Progress, silent
 
 
@@ -87,7 +87,7 @@ class _Recorder:
 def test_numbers_do_not_depend_on_progress_reporting(tmp_path):
     # The same run with progress off, as plain lines, as a bar, and recorded: identical summaries
     # and tables (the progress calls between chunks must not touch the simulation).
-    from comparison.pipeline.runner import load_scene, run_scene
+    from comparison.runs.runner import load_scene, run_scene
     from comparison.pipeline.store import read_run
 
     for scene, sets in (("fig2", ["shell.steps=20000"]), ("fig1b", ["grid.n_cells=100"])):

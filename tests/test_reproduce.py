@@ -7,7 +7,7 @@ import types
 
 import pytest
 
-from comparison.pipeline import reproduce as rp
+from comparison.commands import reproduce as rp
 from comparison.pipeline.report import ReportSection
 
 
@@ -74,7 +74,7 @@ def test_bad_arguments(studies, tmp_path):
 
 
 def test_interrupt_exit_130_leaves_previous_output(studies, tmp_path, monkeypatch, capsys):
-    from comparison.pipeline import cli
+    from comparison.commands import main as cli
 
     out = tmp_path / "out"
     rp.reproduce(out, seed=1)

@@ -10,8 +10,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.pipeline import cli, reproduce
-from comparison.pipeline.runner import builtin_scenes, check_resolved, load_scene
+from comparison.commands import main as cli, reproduce
+from comparison.runs.runner import builtin_scenes, check_resolved, load_scene
 from comparison.pipeline.scene import NAME_MAX, SceneError, UnresolvedRunError
 from comparison.pipeline.store import write_json
 

@@ -17,8 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from comparison import models
-from comparison.pipeline import cli
-from comparison.pipeline.runner import builtin_scenes
+from comparison.commands import main as cli
+from comparison.runs.runner import builtin_scenes
 from comparison.pipeline.scene import SceneError, apply_overrides, load_toml, validate
 
 SCHEMAS = models.schemas()
@@ -145,7 +145,7 @@ def test_wrong_toml_types_exit_2_one_line_nothing_written(tmp_path, capsys, text
 def test_console_script_list_model_exit_2(tmp_path):
     scene = tmp_path / "s.toml"
     scene.write_text('model = ["shell"]\n')
-    proc = subprocess.run([sys.executable, "-m", "comparison.pipeline.cli", "sweep", str(scene), "--out",
+    proc = subprocess.run([sys.executable, "-m", "comparison.commands.main", "sweep", str(scene), "--out",
                            str(tmp_path / "o"), "--vary", "shell.steps=10,20"], capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.count("\n") == 1 and "model: expected a string" in proc.stderr

@@ -142,7 +142,7 @@ def test_transitions_recover_p_unobstructed(variant):
 def test_scene_writes_transitions_and_estimates_bytes():
     from comparison.models import shell as adapter
     from comparison.pipeline.progress import silent
-    from comparison.pipeline.runner import load_scene
+    from comparison.runs.runner import load_scene
 
     cfg = load_scene("scenes/fig2.toml", ["shell.steps=2000", "shell.n_shells=30", "shell.record_transitions=true"])
     out = adapter.run(cfg, seed=1, progress=silent())
@@ -155,7 +155,7 @@ def test_scene_writes_transitions_and_estimates_bytes():
 
 
 def test_transitions_without_noise_refused():
-    from comparison.pipeline.runner import load_scene
+    from comparison.runs.runner import load_scene
     from comparison.pipeline.scene import SceneError
 
     with pytest.raises(SceneError, match="record_transitions"):

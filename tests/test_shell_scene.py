@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.pipeline.runner import load_scene, run_scene
+from comparison.runs.runner import load_scene, run_scene
 from comparison.pipeline.progress import silent
 from comparison.pipeline.scene import SceneError
 from comparison.models.shell import SCHEMA, run

@@ -10,7 +10,7 @@ import pytest
 
 from comparison import models
 from comparison.columns import ESCAPE_EVENT_COLUMNS, SHELL_OCCUPANCY_COLUMNS, TRANSITION_COLUMNS
-from comparison.pipeline.runner import load_scene, run_scene
+from comparison.runs.runner import load_scene, run_scene
 from comparison.pipeline.scene import SceneError
 from discrete import geometry as geo
 from discrete import social_force as sf

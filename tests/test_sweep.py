@@ -5,9 +5,9 @@ import concurrent.futures as cf
 
 import pytest
 
-from comparison.pipeline import cli
+from comparison.commands import main as cli
 from comparison.pipeline.scene import SceneError
-from comparison.pipeline.sweep import parse_vary, plan, run_sweep, task_seed
+from comparison.runs.sweep import parse_vary, plan, run_sweep, task_seed
 
 import numpy as np
 

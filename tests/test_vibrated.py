@@ -103,7 +103,7 @@ def test_vibrated_scene_runs_and_reports_gamma(tmp_path):
 
     import pandas as pd
 
-    from comparison.pipeline.runner import load_scene, run_scene
+    from comparison.runs.runner import load_scene, run_scene
     from comparison.pipeline.scene import SceneError
 
     cfg = load_scene("hopper_vibrated", ["hopper.duration=12", "hopper.n_particles=120", "hopper.width=10",

@@ -200,7 +200,7 @@ def _frame_table(p: Path, df: pd.DataFrame, *, time_col: str = "frame") -> pd.Da
 
 
 def _from_frames(p: Path, df: pd.DataFrame, fps: float) -> pd.DataFrame:
-    """``particle, frame, t, x, y`` sorted like :func:`comparison.experiments.load_trajectories`."""
+    """``particle, frame, t, x, y`` sorted like :func:`comparison.records.datasets.load_trajectories`."""
     out = pd.DataFrame({"particle": df["id"].to_numpy(np.int64), "frame": df["frame"].to_numpy(np.int64),
                         "x": df["x"].to_numpy(float), "y": df["y"].to_numpy(float)})
     out = out.sort_values(["particle", "frame"], kind="stable").reset_index(drop=True)
@@ -534,7 +534,7 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
     import shapely
 
     from comparison.calibrate.pipeline import calibrate_positions, crowd_extent
-    from comparison.experiments import crossing_times
+    from comparison.records.datasets import crossing_times
 
     x1, y1, x2, y2 = (float(v) for v in exit_line)
     if (x1, y1) == (x2, y2):
@@ -605,7 +605,7 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
 
 
 # ---------------------------------------------------------------------------------------------
-# the command-line hook (comparison.calibrate.command)
+# the command-line hook (comparison.commands.calibrate)
 # ---------------------------------------------------------------------------------------------
 
 def add_arguments(c) -> None:

@@ -183,7 +183,7 @@ def sensitivity_table(refit, base: PFit) -> pd.DataFrame:
 # ---------------------------------------------------------------------------------------------
 
 def _experiment_geometry(name: str):
-    from comparison.experiments import DATASETS
+    from comparison.records.datasets import DATASETS
 
     ds = DATASETS[name]
     (x1, y1), (x2, y2) = ds.line
@@ -194,7 +194,7 @@ def _experiment_geometry(name: str):
 def experiment_record(name: str):
     """Trajectories, exit events, flow direction of a shipped experiment: (positions, events, center,
     inward, r0). The flow direction is the mean displacement of the people who cross the line."""
-    from comparison.experiments import crossing_times, data_path, load_trajectories
+    from comparison.records.datasets import crossing_times, data_path, load_trajectories
 
     ds, center = _experiment_geometry(name)
     pos = load_trajectories(data_path(name))
@@ -220,7 +220,7 @@ def calibrate_experiment(name: str, *, seed: int = 0, members: int = 200, n_boot
                          sensitivity: bool = True, observation: str = "gap", progress=None,
                          law: str = "auto") -> Calibration:
     """Fit p from a shipped experiment's trajectories and compare its exits with the shell model."""
-    from comparison.experiments import DATASETS
+    from comparison.records.datasets import DATASETS
 
     pos, ev, center, inward, r0 = experiment_record(name)
     # the waiting area bounds the shells and the Voronoi cells (issue 14)
@@ -532,7 +532,7 @@ def hopper_record_run(kwargs: dict) -> dict:
 def hopper_runs(tasks: list[dict], *, workers: int | None = None, progress=None, label: str = "hopper runs") -> list[dict]:
     """:func:`hopper_record_run` for every keyword dict in ``tasks`` (each with its own seed), on
     ``workers`` processes, in task order (the arguments are checked before any run starts)."""
-    from comparison.studies._tasks import map_tasks
+    from comparison.runs.tasks import map_tasks
     from discrete import hopper
 
     for kw in tasks:

@@ -201,7 +201,7 @@ MAX_PENETRATION = 0.1
 
 
 def unresolved(config: dict, summary: dict) -> list[str]:
-    """Diagnostics of a run that the solver did not resolve (see :func:`comparison.pipeline.runner.check_resolved`)."""
+    """Diagnostics of a run that the solver did not resolve (see :func:`comparison.runs.runner.check_resolved`)."""
     # what to change depends on the engine: pymunk resolves contacts by iteration, LAMMPS by stiffness
     fix = ("lower solver.overlap_target" if config.get("hopper", {}).get("engine") == "lammps"
            else "lower solver.dt or raise solver.iterations")

@@ -133,7 +133,7 @@ def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
     """Run a validated ``shell`` scene; summary numbers and the ``outflow`` (and ``occupancy``,
     ``transitions``) tables. The model advances in chunks and reports ``progress`` between them, so
     Ctrl-C stops it within about a second."""
-    from comparison.avalanches import avalanche_sizes
+    from comparison.stats.avalanches import avalanche_sizes
 
     s = dict(config["shell"])
     thr = s.pop("stop_threshold")

@@ -21,7 +21,7 @@ import numpy as np
 
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import Field, RunResult, Schema
-from comparison.replay import REPLAYS
+from comparison.records.replay import REPLAYS
 
 __all__ = ["SCHEMA", "run", "estimate_output_bytes"]
 
@@ -204,7 +204,7 @@ def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
     summary.update({k: v for k, v in res.diagnostics.items() if isinstance(v, (int, float))})
     summary["engine"] = engine
     if setup is not None:
-        from comparison.replay import record_metrics
+        from comparison.records.replay import record_metrics
 
         summary["replay"] = replay
         summary.update({f"replay_{k}": v for k, v in record_metrics(t, setup.exp_times,
@@ -229,9 +229,9 @@ def unresolved(config: dict, summary: dict) -> list[str]:
 def _replay(kw: dict, name: str, seed: int):
     """Turn the keywords of a replay scene into a replay of experiment ``name``: its walls, exit
     line, entry times and positions, bodies uniform in [diameter_min, diameter_max] but never larger
-    than half the recorded entry distance (:func:`comparison.replay.experiment_radii`), trajectories
+    than half the recorded entry distance (:func:`comparison.records.replay.experiment_radii`), trajectories
     at the data's frame rate (the passages are measured on the data's line). Returns the setup."""
-    from comparison import replay as rp
+    from comparison.records import replay as rp
 
     setup = rp.experiment_setup(REPLAYS[name])
     task = rp.experiment_task(setup, seed=seed, params={"diameter_min": kw["diameter_min"],
@@ -246,13 +246,13 @@ def _replay(kw: dict, name: str, seed: int):
 
 
 def _replay_passages(res, setup, *, keep_trajectories: bool):
-    """The events of a replay: passages of the data's measurement line (:func:`comparison.replay.passages`)."""
+    """The events of a replay: passages of the data's measurement line (:func:`comparison.records.replay.passages`)."""
     import dataclasses
 
     import pandas as pd
 
     from comparison.columns import ESCAPE_EVENT_COLUMNS, PARTICLE, RUN, TIME
-    from comparison.replay import passages
+    from comparison.records.replay import passages
 
     cr = passages(res.trajectories, setup)
     ev = pd.DataFrame({RUN: np.zeros(len(cr), np.int64), PARTICLE: cr[PARTICLE].to_numpy(np.int64),

@@ -1,7 +1,7 @@
 """Statistics of escape records: pure functions over arrays and DataFrames.
 
 - :mod:`comparison.stats.avalanches`: avalanches, stops and time lapses in an outflow record or
-  a list of exit times (also importable as :mod:`comparison.avalanches`).
+  a list of exit times (also importable as :mod:`comparison.stats.avalanches`).
 - :mod:`comparison.stats.inference`: the tests, each returning a documented result object
   (geometric fit and goodness of fit, likelihood ratios against heavy tails, two-sample
   comparison, power-law tail of time lapses, serial correlation). Its public names are

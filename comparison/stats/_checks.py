@@ -1,4 +1,4 @@
-"""Input checks shared by :mod:`comparison.avalanches` and :mod:`comparison.stats`.
+"""Input checks shared by :mod:`comparison.stats.avalanches` and :mod:`comparison.stats`.
 
 Every check raises :class:`ValueError` naming the argument and the allowed range, before any work.
 """

@@ -528,7 +528,7 @@ def tail_exponent(lapses, *, t_min: float | None = None, min_tail: int = 10, n_b
 
     Parameters
     ----------
-    lapses : 1-D finite lapses >= 0 (e.g. :func:`comparison.avalanches.time_lapses`); zeros
+    lapses : 1-D finite lapses >= 0 (e.g. :func:`comparison.stats.avalanches.time_lapses`); zeros
         (simultaneous exits) never enter the tail since t_min > 0.
     t_min : lower end of the power-law tail (> 0). ``None``: chosen among the observed lapses by
         minimising the KS distance (Clauset, Shalizi & Newman 2009, Sec. 3.3).

@@ -1,4 +1,4 @@
 """Studies: each module has ``reproduce(out_dir, *, scale, seed, progress) -> ReportSection``.
 
-They are listed, in report order, in :data:`comparison.pipeline.reproduce.STUDIES`.
+They are listed, in report order, in :data:`comparison.commands.reproduce.STUDIES`.
 """

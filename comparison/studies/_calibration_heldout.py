@@ -35,7 +35,7 @@ from comparison.pipeline.report import markdown_table
 __all__ = ["HELDOUT", "REAL_ROOMS", "hopper_crossrecords", "positions_crossrecord", "experiment_crossrecord",
            "heldout_part", "summary_table", "goal_table", "diagnostics_table"]
 
-#: The three real rooms (comparison/experiments.py): two Wuppertal 2018 runs and AO_300.
+#: The three real rooms (comparison/records/datasets.py): two Wuppertal 2018 runs and AO_300.
 REAL_ROOMS = ("wuppertal2018_040_c_56_h-", "wuppertal2018_030_c_56_h0", "ao_300")
 
 #: Record sets per scale: hopper widths ``D`` (d), ``seeds`` runs per D of ``duration`` time units

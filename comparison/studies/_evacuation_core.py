@@ -18,7 +18,7 @@ import pandas as pd
 from scipy import stats as sstats
 
 from comparison.columns import PARTICLE, RUN, TIME
-from comparison.studies._tasks import map_tasks
+from comparison.runs.tasks import map_tasks
 from comparison.pipeline.progress import Progress
 
 
@@ -236,7 +236,7 @@ def intermittency(events: pd.DataFrame, *, t_clog: float, n_bootstrap: int = 0, 
 
     Lapses are taken within each run and pooled; :func:`comparison.stats.tail_exponent` fits the
     power-law tail (t_min by KS); bursts are passages between lapses > ``t_clog`` per run
-    (censored first/last bursts dropped, :func:`comparison.avalanches.avalanches_by_run`) with
+    (censored first/last bursts dropped, :func:`comparison.stats.avalanches.avalanches_by_run`) with
     the geometric fit :func:`comparison.stats.exponential_gof` (needs >= 2 bursts).
 
     Returns a dict: ``lapses`` (array), ``tail`` (TailExponent or None if too few lapses),
@@ -244,7 +244,7 @@ def intermittency(events: pd.DataFrame, *, t_clog: float, n_bootstrap: int = 0, 
     table: n_lapses, mean/median/max lapse, alpha and interval, verdict, n_bursts, mean size and
     interval, gof p).
     """
-    from comparison.avalanches import avalanches_by_run, time_lapses
+    from comparison.stats.avalanches import avalanches_by_run, time_lapses
     from comparison.stats import exponential_gof, tail_exponent
 
     ss = np.random.SeedSequence(int(seed)) if not isinstance(seed, np.random.SeedSequence) else seed
@@ -280,9 +280,9 @@ def intermittency(events: pd.DataFrame, *, t_clog: float, n_bootstrap: int = 0, 
 # 2. The experiments' own rooms
 # --------------------------------------------------------------------------------------------
 
-# The rooms as replay scenes live one layer down (comparison.replay), where the crowd adapter's
+# The rooms as replay scenes live one layer down (comparison.records.replay), where the crowd adapter's
 # replay scenes use them too; re-exported here under their old names.
-from comparison.replay import (EXP_DESIRED_SPEED, EXP_DIAMETERS, ExperimentSetup, Segment,  # noqa: E402,F401
+from comparison.records.replay import (EXP_DESIRED_SPEED, EXP_DIAMETERS, ExperimentSetup, Segment,  # noqa: E402,F401
                                _entry_gaps, _outward, _seg_dist, _wuppertal_walls, _xml_walls, experiment_radii,
                                experiment_setup, experiment_task, measured_passages, push_from_walls)
 

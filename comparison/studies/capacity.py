@@ -3,7 +3,7 @@
 The earlier fit (issue 9, :mod:`comparison.studies._evacuation_fit`) matched the whole-run flow,
 which the late entrants' arrival schedule sets at AO_300: its crowd passed the 3 m bottleneck at
 1.9x the measured capacity. Here the objective is the record itself, in all three shipped rooms
-replayed with their measured entry times and positions (:mod:`comparison.replay`):
+replayed with their measured entry times and positions (:mod:`comparison.records.replay`):
 
 - ``nt_mad``: the mean over time of |N_sim(t) - N_exp(t)| (persons) on a 0.1 s grid from 0 to the
   later of the two last passages; ``nt_rel`` = nt_mad / people in the room;
@@ -54,7 +54,7 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.studies._evacuation_core import task_seed
 from comparison.studies._evacuation_fit import design as _design
-from comparison.replay import (REPLAYS, capacity, experiment_setup, experiment_task, measured_passages,
+from comparison.records.replay import (REPLAYS, capacity, experiment_setup, experiment_task, measured_passages,
                               nt_distance, record_metrics)
 
 __all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
@@ -156,7 +156,7 @@ def _nn_distances(name: str, reach: float) -> np.ndarray:
     # cached: the series bodies and each run's own bodies read the same recordings
     from scipy.spatial import cKDTree
 
-    from comparison.experiments import DATASETS, data_path, load_trajectories
+    from comparison.records.datasets import DATASETS, data_path, load_trajectories
 
     tr = load_trajectories(data_path(name))
     (x1, y1), (x2, y2) = DATASETS[name].line
@@ -241,7 +241,7 @@ def evaluate(points: Sequence[dict], members: int, *, seed: int, group: int, roo
     numbers: member i of room j has the same seed under every point); one row per run with the
     parameters, ``point``, ``room``, ``member`` and the measures of :func:`record_metrics`,
     ``wall_crossings``."""
-    from comparison.studies._tasks import map_tasks
+    from comparison.runs.tasks import map_tasks
 
     tasks, keys = [], []
     for pi, p in enumerate(points):
@@ -344,7 +344,7 @@ def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0,
 
 
 def _remeasure(runs: pd.DataFrame) -> pd.DataFrame:
-    """A stored run table with the current rule of :func:`comparison.replay.record_metrics` for
+    """A stored run table with the current rule of :func:`comparison.records.replay.record_metrics` for
     clogged records (fewer than five passages: capacity 0, cap_err -1)."""
     t = runs.copy()
     clog = t["n_sim"] < 5
@@ -543,7 +543,7 @@ def step_accuracy(params: dict, *, members: int, seed: int, rooms: Sequence[str]
     """The same replays (same seeds) under the default step control and at the fixed reference
     step :data:`REFERENCE_DT`: per room and member the capacity under each, and the mean
     |N_default(t) - N_reference(t)| (persons) between the two simulated records."""
-    from comparison.studies._tasks import map_tasks
+    from comparison.runs.tasks import map_tasks
 
     tasks, keys = [], []
     for j, name in enumerate(rooms):
@@ -573,7 +573,7 @@ def body_sensitivity(params: dict, *, room: str, scales: Sequence[float] = (0.9,
     """Capacity of ``room`` replayed with the data's body diameters times each of ``scales`` (same
     seeds under every scale): rows ``scale``, ``member``, ``capacity_sim``, ``cap_err``. The
     slope of ln capacity against ln scale is the model's body-size elasticity at that door."""
-    from comparison.studies._tasks import map_tasks
+    from comparison.runs.tasks import map_tasks
 
     tasks, keys = [], []
     for i in range(int(members)):
@@ -628,7 +628,7 @@ def straight_task(width: float, params: dict, *, n: int, seed: int) -> dict:
 def specific_flow_scan(params: dict, widths: Sequence[float], *, members: int, n: int, seed: int,
                        workers: int | None = None, progress: Progress | None = None) -> pd.DataFrame:
     """Capacity and specific flow (capacity / width) per width and member."""
-    from comparison.studies._tasks import map_tasks
+    from comparison.runs.tasks import map_tasks
 
     tasks, keys = [], []
     for j, w in enumerate(widths):
@@ -667,7 +667,7 @@ def peer_evaluate(members: int, *, seed: int, rooms: Sequence[str] = ROOMS, work
     """The peer engines of :data:`PEER_REFERENCES` at their own defaults in every room (the data's
     bodies and entries, v0 = 1.34 m/s as the paper set): rows as :func:`evaluate` with ``set`` =
     the engine label. Empty if the optional engines are not installed."""
-    from comparison.studies._tasks import map_tasks
+    from comparison.runs.tasks import map_tasks
     from comparison.studies.peers import engine_available
 
     labels = [lab for lab, (eng, _) in PEER_REFERENCES.items() if not engine_available(eng)]

@@ -27,7 +27,7 @@ import continuum as C
 import comparison.models.continuum as SC
 from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
-from comparison.pipeline.runner import builtin_scenes
+from comparison.runs.runner import builtin_scenes
 from comparison.pipeline.scene import apply_overrides, load_toml, validate
 
 __all__ = ["SCHEME_SET", "accuracy_table", "observed_orders", "cheapest", "run_scene", "reproduce"]

@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.columns import PARTICLE, RUN, TIME
-from comparison.studies._tasks import cores
+from comparison.runs.tasks import cores
 from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 
@@ -338,7 +338,7 @@ def _fmt_ci(m, lo, hi, f=".2f") -> str:
 def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress: Progress | None = None,
               workers: int | None = None) -> ReportSection:
     """Report section "Evacuation (social force)": figures, CSV tables and Markdown."""
-    from comparison.avalanches import t_clog_scan
+    from comparison.stats.avalanches import t_clog_scan
     from figures.evacuation import (draw_accuracy, draw_experiments, draw_faster_is_slower,
                                     draw_intermittency)
 
@@ -575,7 +575,7 @@ Each recorded person enters the simulation where and when the recording first se
 frame 0 in Wuppertal 2018; 148 of 348 at frame 0 in AO_300, the others later), desired speed
 {EXP_DESIRED_SPEED} m/s (Weidmann's mean free walking speed) towards the nearest point of the exit
 line (the end of the bottleneck); passages are counted at the data's measurement line with the
-data's rule (`comparison.experiments.crossing_times` on trajectories sampled at the recording's
+data's rule (`comparison.records.datasets.crossing_times` on trajectories sampled at the recording's
 frame rate). Body diameters uniform in [{EXP_DIAMETERS[0]}, {EXP_DIAMETERS[1]}] m, clipped so that nobody
 starts overlapping a recorded neighbour: the paper's 0.5-0.7 m do not fit the recorded crowds
 (median nearest-neighbour distance 0.42-0.44 m at frame 0) and cannot pass the 0.5 m bottleneck at

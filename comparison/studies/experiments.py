@@ -1,6 +1,6 @@
 """Study: the avalanche and time-lapse statistics applied to real pedestrian bottleneck data.
 
-The shipped experiments (:mod:`comparison.experiments`) are non-competitive runs that never clog;
+The shipped experiments (:mod:`comparison.records.datasets`) are non-competitive runs that never clog;
 they anchor *continuous* flow: the escape-event extraction must reproduce PedPy's reference
 numbers, and the clogging criterion (Zuriguel et al. 2014: the mean lapse diverges for a tail
 exponent alpha <= 2) must come out "flowing".
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from comparison.avalanches import avalanche_sizes, time_lapses
-from comparison.experiments import DATASETS, escape_events, flow_summary
+from comparison.stats.avalanches import avalanche_sizes, time_lapses
+from comparison.records.datasets import DATASETS, escape_events, flow_summary
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.stats import tail_exponent

@@ -283,7 +283,7 @@ def channel_check(step: float | None = None) -> dict:
     """
     import continuum as C
     import comparison.models.continuum as SC
-    from comparison.pipeline.runner import builtin_scenes
+    from comparison.runs.runner import builtin_scenes
     from comparison.pipeline.scene import load_toml, validate
 
     cfg = validate(load_toml(builtin_scenes()["channel"]), {"continuum": SC.SCHEMA})
@@ -502,7 +502,7 @@ WUPPERTAL = ("wuppertal2018_040_c_56_h-", "wuppertal2018_030_c_56_h0")
 
 def wuppertal_fronts(*, dr: float = 0.5, v0: float = 1.3) -> tuple[list, dict]:
     """R(t) of the Wuppertal 2018 entrance records (a crowd waiting at a 0.5 m bottleneck), t in s, R in m."""
-    from comparison import experiments as E
+    from comparison.records import datasets as E
 
     out = []
     for name in WUPPERTAL:

@@ -37,7 +37,7 @@ import pandas as pd
 from scipy import optimize
 from scipy import stats as sstats
 
-from comparison.studies._tasks import map_tasks
+from comparison.runs.tasks import map_tasks
 from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 

@@ -71,7 +71,7 @@ def _sizes(outflow: np.ndarray, threshold: float) -> np.ndarray:
     For the ``paper`` variant the outflow is continuous; every flowing step carries > 0.5
     particles, so a rounded avalanche has >= 1 particle.
     """
-    from comparison.avalanches import avalanche_sizes
+    from comparison.stats.avalanches import avalanche_sizes
 
     av = avalanche_sizes(outflow, threshold=threshold)
     return np.rint(av["particles"].to_numpy(dtype=float)).astype(np.int64)

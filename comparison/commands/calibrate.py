@@ -6,7 +6,7 @@ figures and a report section.
 
     egress calibrate SCENE --out DIR [--replicates N] [--workers W] [--scheduler ADDRESS] [--seed N]
                          [--set section.key=value ...] [--members M] [--bootstrap B]
-    egress calibrate --data NAME --out DIR          # a shipped experiment (comparison.experiments)
+    egress calibrate --data NAME --out DIR          # a shipped experiment (comparison.records.datasets)
     egress calibrate --trajectories FILE --exit-line X1,Y1,X2,Y2 --out DIR   # your own (docs/own-data.md)
 
 SCENE must be a ``hopper`` or ``social_force`` scene (the discrete models); the crowd records its
@@ -34,14 +34,14 @@ MODELS = ("hopper", "social_force")
 
 
 def _dataset_names() -> list[str]:
-    from comparison.experiments import DATASETS
+    from comparison.records.datasets import DATASETS
 
     return list(DATASETS)
 
 
 def add_subparser(sub) -> None:
-    """Register ``calibrate`` on the CLI's subparsers (called by comparison.pipeline.cli)."""
-    from comparison.pipeline.options import REPLICATES_MAX, WORKERS_MAX, int_range as _int_range, seed_arg as _seed_arg
+    """Register ``calibrate`` on the CLI's subparsers (called by comparison.commands.main)."""
+    from comparison.commands.options import REPLICATES_MAX, WORKERS_MAX, int_range as _int_range, seed_arg as _seed_arg
 
     c = sub.add_parser("calibrate", help="fit p(rho, r) from a discrete scene, a shipped experiment or your own "
                                          "trajectories and cross-validate the shell model")
@@ -79,7 +79,7 @@ def add_subparser(sub) -> None:
 
 def run_command(args: argparse.Namespace) -> int:
     """Dispatch of ``egress calibrate`` (errors as SceneError/ValueError, handled by the CLI)."""
-    from comparison.pipeline.options import check_out_dir
+    from comparison.commands.options import check_out_dir
     from comparison.pipeline.progress import Progress
     from comparison.pipeline.scene import SceneError
 
@@ -99,7 +99,7 @@ def run_command(args: argparse.Namespace) -> int:
         cal = calibrate_from_args(args, progress)
     elif args.data is not None:
         from comparison.calibrate.pipeline import calibrate_experiment
-        from comparison.experiments import DATASETS
+        from comparison.records.datasets import DATASETS
 
         if args.data not in DATASETS:
             raise SceneError(f"--data {args.data!r}: unknown; allowed: one of {', '.join(DATASETS)}")
@@ -133,10 +133,10 @@ def calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, sch
     sampled at that interval (whole read-outs, ``solver.check_every`` = 2) and, for the
     sensitivity table's dt rows, again at 0.8 and 1.2 of it (the same seeds: the same trajectories,
     the transitions re-extracted). Every run goes through the sweep store, so all of it resumes."""
-    from comparison.pipeline.runner import resolve_scene
+    from comparison.runs.runner import resolve_scene
     from comparison.pipeline.scene import SceneError, load_toml
     from comparison.pipeline.store import read_run
-    from comparison.pipeline.sweep import plan, run_sweep
+    from comparison.runs.sweep import plan, run_sweep
 
     raw = load_toml(resolve_scene(scene))
     model = raw.get("model")
@@ -146,7 +146,7 @@ def calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, sch
     if model == "social_force":
         overrides += ["output.trajectories=true", "output.shells=true"]
     if scheduler is not None:
-        from comparison.pipeline.executors import check_scheduler
+        from comparison.runs.executors import check_scheduler
 
         check_scheduler(scheduler)
     if sampling_dt not in ("measured", "scene"):

@@ -345,8 +345,8 @@ def write_outputs(res: dict, out: Path, *, source: str, unit: str = "s") -> list
 
 
 def add_subparser(sub) -> None:
-    """Register ``egress avalanches`` (called by comparison.pipeline.cli)."""
-    from comparison.pipeline.options import int_range, seed_arg
+    """Register ``egress avalanches`` (called by comparison.commands.main)."""
+    from comparison.commands.options import int_range, seed_arg
 
     a = sub.add_parser("avalanches", help="avalanche and lapse statistics of your own record (exit times or sizes)")
     a.add_argument("file", help="CSV / whitespace table with a header, a one-column file, Parquet (events.parquet) "
@@ -370,7 +370,7 @@ def run_command(args) -> int:
     """``egress avalanches``: everything computed before the first file is written."""
     import json
 
-    from comparison.pipeline.options import check_out_dir
+    from comparison.commands.options import check_out_dir
 
     if args.sizes and args.t_clog != "auto":
         raise ValueError("--t-clog: applies to exit times only (not with --sizes)")

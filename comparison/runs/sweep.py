@@ -10,7 +10,7 @@ a complete ``run.json`` with that key is not run again (a cache), so an interrup
 A cached run is used only if its tables match the sizes and sha256 in its ``run.json``; otherwise
 it is recomputed, with a warning naming the run and the file. ``out_dir/sweep.parquet`` collects
 one row per task: the varied values, the replicate, the seed, the key and the summary numbers.
-Where runs execute (this process, local processes, a Dask cluster) is :mod:`comparison.pipeline.executors`.
+Where runs execute (this process, local processes, a Dask cluster) is :mod:`comparison.runs.executors`.
 """
 from __future__ import annotations
 
@@ -62,7 +62,7 @@ def plan(raw_scene: Mapping[str, Any], vary: Mapping[str, Sequence[str]], *, rep
          root_seed: int, overrides: Sequence[str] = ()) -> list[dict]:
     """Validate every point of the sweep (keys, ranges, output size) before any work starts;
     return the task list."""
-    from comparison.pipeline.runner import check_output_size
+    from comparison.runs.runner import check_output_size
 
     if replicates < 1:
         raise SceneError(f"--replicates: {replicates} is out of range; allowed: an integer >= 1")
@@ -106,7 +106,7 @@ def cached_summary(run_dir: str | Path, key: str) -> tuple[dict | None, str | No
 
 def _run_task(task: dict, out_dir: str) -> dict:
     """Run one task unless its verified result is in the store; returns what the client needs."""
-    from comparison.pipeline.runner import run_scene
+    from comparison.runs.runner import run_scene
 
     run_dir = Path(out_dir) / "runs" / task["key"]
     summary, why = cached_summary(run_dir, task["key"])
@@ -144,7 +144,7 @@ def run_sweep(tasks: Iterable[dict], out_dir: str | Path, *, workers: int = 1,
     file, and is recomputed. On KeyboardInterrupt the pending runs are cancelled, the local workers
     stopped, and no ``sweep.parquet`` is written; completed runs stay cached.
     """
-    from comparison.pipeline import executors
+    from comparison.runs import executors
 
     tasks = list(tasks)
     out = Path(out_dir)  # created by the first run written (nothing is written if none starts)

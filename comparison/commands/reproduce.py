@@ -27,7 +27,7 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection
 from comparison.pipeline.store import package_version, write_json
 
-__all__ = ["STUDIES", "reproduce", "study_seed"]
+__all__ = ["STUDIES", "reproduce", "study_seed", "add_subparser", "run_command"]
 
 # study name -> module; the order is the report's order and fixes each study's seed index.
 STUDIES: dict[str, str] = {
@@ -164,3 +164,35 @@ def _write_report(out: Path, sections: list[ReportSection], summary: dict) -> No
         lines += [f"## {s.title}", "", s.markdown.strip(), ""]
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
+
+
+def add_subparser(sub) -> None:
+    from comparison.commands.options import seed_arg
+
+    rp = sub.add_parser("reproduce", help="reproduce the paper's figures, the accuracy-cost studies and the report")
+    rp.add_argument("--out", default="egress-out", help="output directory (default: egress-out)")
+    rp.add_argument("--scale", choices=("quick", "full"), default="quick",
+                    help="quick (default, a few minutes) or full (publication statistics, long)")
+    rp.add_argument("--seed", type=seed_arg, default=2006, help="root seed (default 2006)")
+    rp.add_argument("--only", action="append", default=None, metavar="STUDY",
+                    help="run only this study (repeatable); one of: " + ", ".join(STUDIES))
+    rp.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def run_command(args) -> int:
+    import json
+
+    from comparison.commands.options import check_out_dir, progress_for
+    from comparison.pipeline.scene import SceneError
+
+    only = args.only
+    if only:
+        for s in only:
+            if s not in STUDIES:
+                raise SceneError(f"--only {s!r}: unknown study; allowed: one of {', '.join(STUDIES)}")
+    out = check_out_dir(args.out)
+    with progress_for(args, "reproduce") as progress:
+        summary = reproduce(out, scale=args.scale, seed=args.seed, only=only, progress=progress)
+    print(json.dumps({"out": str(out), "report": str(out / "report.md"),
+                      "wall_time_s": summary["wall_time_s"]}, indent=2))
+    return 0

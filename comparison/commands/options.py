@@ -1,8 +1,7 @@
 """Argument helpers of the command line, one floor below it: exit statuses, bounded integer
 options, the output-directory check and the parser with one-line errors.
 
-Used by :mod:`comparison.pipeline.cli` and by subcommands registered from other packages
-(``comparison.calibrate``), which must not import the CLI itself.
+Shared by the subcommand modules of :mod:`comparison.commands`.
 """
 from __future__ import annotations
 
@@ -11,10 +10,11 @@ import os
 import sys
 from pathlib import Path
 
+from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import SEED_MAX, SceneError
 
 __all__ = ["EXIT_USAGE", "EXIT_IO", "EXIT_UNRESOLVED", "EXIT_INTERRUPTED", "WORKERS_MAX", "REPLICATES_MAX", "Parser",
-           "check_out_dir", "int_range", "seed_arg"]
+           "check_out_dir", "int_range", "seed_arg", "progress_for"]
 
 EXIT_USAGE = 2
 EXIT_IO = 1
@@ -67,3 +67,8 @@ def int_range(name: str, lo: int, hi: int):
 
 
 seed_arg = int_range("seed", 0, SEED_MAX)
+
+
+def progress_for(args, label: str, **kw) -> Progress:
+    """The progress display of a command: off with ``--quiet``."""
+    return Progress(label, enabled=not getattr(args, "quiet", False), **kw)

@@ -1,6 +1,6 @@
 """Where the runs of a sweep execute: local processes or a Dask distributed cluster.
 
-Both take the task list of :func:`comparison.pipeline.sweep.plan`, a store path, and call
+Both take the task list of :func:`comparison.runs.sweep.plan`, a store path, and call
 ``on_result(index, result, completed)`` in this (the client) process as runs finish, in whatever
 order they finish; the caller assembles ``sweep.parquet``. Results never depend on where a run
 executed: each task carries its configuration and its seed.

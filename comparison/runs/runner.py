@@ -1,6 +1,6 @@
 """Running one scene: resolve a scene name, load and validate it, run its model, store the result.
 
-This sits below the CLI and is used by it, by sweeps (:mod:`comparison.pipeline.sweep`) and by
+This sits below the CLI and is used by it, by sweeps (:mod:`comparison.runs.sweep`) and by
 studies; it never imports the CLI.
 """
 from __future__ import annotations

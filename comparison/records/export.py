@@ -39,7 +39,7 @@ from comparison.columns import PARTICLE, TIME, require_columns
 
 __all__ = ["TRAJECTORY_COLUMNS", "PEDPY_COLUMNS", "to_frames", "to_trajectory_data", "write_txt",
            "frame_rate_of", "exact_rate", "run_frames", "run_walkable_area", "write_wkt", "write_geometry_xml",
-           "export_run", "add_subparser", "run_command"]
+           "export_run"]
 
 #: Columns of a simulated trajectory table.
 TRAJECTORY_COLUMNS = (PARTICLE, TIME, "x", "y")
@@ -164,7 +164,7 @@ def write_txt(trajectories: pd.DataFrame, path: str | Path, *, frame_rate: float
     """Write the PeTrack / JuPedSim text format ``id frame x y z`` (metres), atomically.
 
     The header holds ``# framerate: <fps>`` and the unit line ``# id frame x/m y/m z/m``, which
-    ``pedpy.load_trajectory_from_txt`` and :func:`comparison.experiments.load_trajectories` parse.
+    ``pedpy.load_trajectory_from_txt`` and :func:`comparison.records.datasets.load_trajectories` parse.
     ``z`` is the constant height column of PeTrack files. Returns ``path``.
     """
     frames = to_frames(trajectories, frame_rate=frame_rate, resample=resample)
@@ -349,23 +349,3 @@ def export_run(run_dir, out, *, fmt: str = "pedpy") -> dict[str, Path]:
     write_wkt(area, paths["wkt"])
     write_geometry_xml(area, paths["xml"], caption=f"egress run {name}")
     return paths
-
-
-def add_subparser(sub) -> None:
-    """Register ``egress export`` (called by comparison.pipeline.cli)."""
-    e = sub.add_parser("export", help="write a run's trajectories and walkable area for PedPy / JuPedSim")
-    e.add_argument("run_dir", help="a run directory of 'egress run' (a crowd run with output.trajectories = true)")
-    e.add_argument("--format", choices=FORMATS, default="pedpy", dest="export_format",
-                   help="pedpy: PeTrack text (id frame x y z, exact frame rate) + walkable area as WKT and "
-                        "JuPedSim geometry XML (default)")
-    e.add_argument("--out", required=True, metavar="FILE",
-                   help="trajectory file to write (e.g. run.txt); FILE.wkt and FILE_geo.xml go beside it")
-
-
-def run_command(args) -> int:
-    """``egress export``: print the written files as JSON."""
-    import json
-
-    paths = export_run(args.run_dir, args.out, fmt=args.export_format)
-    print(json.dumps({k: str(v) for k, v in paths.items()}, indent=2))
-    return 0

@@ -36,10 +36,10 @@ Segment = tuple[tuple[float, float], tuple[float, float]]
 class ExperimentSetup:
     """A recorded bottleneck experiment as a simulation scene.
 
-    name : key of :data:`comparison.experiments.DATASETS`; width_m : bottleneck width.
+    name : key of :data:`comparison.records.datasets.DATASETS`; width_m : bottleneck width.
     walls : wall segments (m); geometry_xml : the JuPedSim geometry file when there is one.
     measure_line : the measurement line of the data (PedPy's user guide); the same line and the
-        same crossing rule (:func:`comparison.experiments.crossing_times`) are applied to the
+        same crossing rule (:func:`comparison.records.datasets.crossing_times`) are applied to the
         simulated trajectories. exit_line : where the model removes people (the end of the
         bottleneck, downstream of the measurement line).
     ids, start_xy (N, 2), entry_t (N,) : each person where and when the recording first sees
@@ -118,7 +118,7 @@ def experiment_setup(name: str, *, clearance: float = 0.25, tail_s: float = 20.0
     the shift keeps the recorded arrival schedule instead. (Before entries waited and walls
     stopped tunnelling, the overlap forces lost 1-16 people per run through walls.)
     """
-    from comparison.experiments import DATASETS, crossing_times, data_path, load_trajectories
+    from comparison.records.datasets import DATASETS, crossing_times, data_path, load_trajectories
 
     if name not in DATASETS:
         raise ValueError(f"name: {name!r} unknown; allowed: {', '.join(DATASETS)}")
@@ -249,9 +249,9 @@ def _outward(setup: ExperimentSetup) -> tuple[float, float]:
 
 def passages(trajectories: pd.DataFrame, setup: ExperimentSetup) -> pd.DataFrame:
     """Crossings of the data's measurement line by simulated ``trajectories`` (particle, t, x, y,
-    sampled at the data's fps), by the data's rule (:func:`comparison.experiments.crossing_times`):
+    sampled at the data's fps), by the data's rule (:func:`comparison.records.datasets.crossing_times`):
     columns ``particle``, ``frame``, ``t``, sorted by time."""
-    from comparison.experiments import crossing_times
+    from comparison.records.datasets import crossing_times
 
     tr = trajectories.sort_values([PARTICLE, TIME], kind="stable").reset_index(drop=True)
     tr["frame"] = np.rint(tr[TIME].to_numpy() * setup.fps).astype(np.int64)
