@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 
 from comparison.pipeline import cli, store
-from comparison.pipeline.options import check_out_dir
+from comparison.commands.options import check_out_dir
 from comparison.pipeline.scene import SceneError, apply_overrides, load_toml
 
 
