@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.calibrate.own_data import load_record, read_walkable_area
+from comparison.records.loaders import load_record, read_walkable_area
 from comparison.commands.main import main
 
 pedpy = pytest.importorskip("pedpy")

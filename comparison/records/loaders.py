@@ -1,0 +1,451 @@
+"""Trajectory files into checked position tables: the loaders of ``egress calibrate --trajectories``
+(and of any command that reads a user's record; ``docs/own-data.md``).
+
+Formats (``--format``, default ``auto``: by content):
+
+- ``petrack``: PeTrack / PedPy / JPSreport text, ``id frame x y [z ...]`` per line, ``#`` comments,
+  ``# framerate: 25`` and the unit (``x/m``, ``x/cm``) in the header; read by
+  ``pedpy.load_trajectory_from_txt``;
+- ``csv``: a header line ``id,frame,x,y`` (needs ``--fps``) or ``id,t,x,y`` (times in s); ``z`` and
+  other columns are ignored (``particle`` is accepted for ``id``, ``time`` for ``t``);
+- ``jupedsim``: JuPedSim's SQLite trajectory output (``pedpy.load_trajectory_from_jupedsim_sqlite``;
+  its walkable area, ``pedpy.load_walkable_area_from_jupedsim_sqlite``, bounds the shells unless
+  ``--walkable-area`` is given);
+- ``hdf5``: the pedestrian-dynamics data archive's HDF5 (``pedpy.load_trajectory_from_ped_data_archive_hdf5``,
+  and its ``wkt_geometry`` walkable area when present).
+
+Every check runs before any analysis and fails with one line naming the file or option (a
+``ValueError``; the CLI prints it and exits with status 2, nothing written). Lengths are
+converted to metres (``--unit``; ``--kind grains``: to grain diameters, ``--diameter`` in the
+file's unit), times are ``frame / fps`` seconds.
+"""
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["FORMATS", "UNITS", "KINDS", "OwnRecord", "detect_format", "load_record", "read_walkable_area"]
+
+FORMATS = ("auto", "petrack", "csv", "jupedsim", "hdf5")
+#: metres per file unit
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+KINDS = ("pedestrians", "grains")
+
+_SQLITE_MAGIC = b"SQLite format 3\x00"
+_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+_FPS = re.compile(r"framerate:?\s*([0-9.eE+-]+)", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class OwnRecord:
+    """A loaded and checked trajectory record.
+
+    ``positions``: columns ``particle, frame, t, x, y`` sorted by particle then frame (t in s; x, y
+    in metres, or in grain diameters for ``kind = "grains"``); ``fps`` (None for a CSV with times);
+    ``format``; ``unit`` (the file's length unit); ``scale`` (analysis lengths per file unit);
+    ``walkable_area`` (a shapely Polygon in analysis lengths, or None) and where it came from.
+    """
+
+    positions: pd.DataFrame
+    fps: float | None
+    format: str
+    unit: str
+    scale: float
+    length: str
+    walkable_area: object | None
+    walkable_source: str | None
+    path: Path
+
+
+def _err(path, msg: str) -> ValueError:
+    return ValueError(f"{path}: {msg}")
+
+
+# ---------------------------------------------------------------------------------------------
+# reading
+# ---------------------------------------------------------------------------------------------
+
+def detect_format(path: str | Path) -> str:
+    """``petrack``, ``csv``, ``jupedsim`` or ``hdf5`` from a file's content (magic bytes, then the
+    first data line: a comma or a non-numeric first field means a CSV with a header)."""
+    p = Path(path)
+    if not p.is_file():
+        raise _err(p, "no such file")
+    if p.stat().st_size == 0:
+        raise _err(p, "empty file")
+    with p.open("rb") as fh:
+        head = fh.read(16)
+    if head.startswith(_SQLITE_MAGIC):
+        return "jupedsim"
+    if head.startswith(_HDF5_MAGIC):
+        return "hdf5"
+    first = _first_data_line(p)
+    if first is None:
+        raise _err(p, "empty file (no data line, only comments or blank lines)")
+    tok = first.replace(",", " ").split()
+    if "," in first or (tok and not _is_number(tok[0])):
+        return "csv"
+    return "petrack"
+
+
+def _first_data_line(p: Path) -> str | None:
+    try:
+        with p.open(encoding="utf-8-sig", errors="replace") as fh:
+            for line in fh:
+                s = line.strip()
+                if s and not s.startswith("#"):
+                    return s
+    except OSError as exc:
+        raise _err(p, f"cannot read ({exc})") from None
+    return None
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def _header(p: Path) -> tuple[float | None, str | None]:
+    """Frame rate and unit from the ``#`` header of a PeTrack text file."""
+    fps, unit = None, None
+    with p.open(encoding="utf-8-sig", errors="replace") as fh:
+        for line in fh:
+            if not line.startswith("#"):
+                if line.strip():
+                    break
+                continue
+            low = line.lower()
+            m = _FPS.search(line)
+            if m and fps is None:
+                try:
+                    fps = float(m.group(1))
+                except ValueError:
+                    raise _err(p, f"framerate header {line.strip()!r} is not a number") from None
+            if "x/mm" in low:
+                unit = "mm"
+            elif "x/cm" in low or "in cm" in low:
+                unit = "cm"
+            elif "x/m" in low or "in m" in low:
+                unit = "m"
+    return fps, unit
+
+
+def _diagnose_text(p: Path) -> str | None:
+    """The first malformed line of a whitespace text file (called when PedPy could not read it)."""
+    names = ("id", "frame", "x", "y")
+    with p.open(encoding="utf-8-sig", errors="replace") as fh:
+        for k, line in enumerate(fh, 1):
+            s = line.strip()
+            if not s or s.startswith("#"):
+                continue
+            f = s.split()
+            if len(f) < 4:
+                return f"line {k}: {len(f)} column(s); expected at least 4: id frame x y [z]"
+            for j, name in enumerate(names):
+                if not _is_number(f[j]):
+                    return f"line {k}: column {name!r} = {f[j]!r} is not a number"
+                if j < 2 and float(f[j]) != math.floor(float(f[j])):
+                    return f"line {k}: column {name!r} = {f[j]!r} is not a whole number"
+    return None
+
+
+def _frame_table(p: Path, df: pd.DataFrame, *, time_col: str = "frame") -> pd.DataFrame:
+    """Check an ``id, frame|t, x, y`` table (file order) before any work."""
+    if df.empty:
+        raise _err(p, "no data rows")
+    for c in ("x", "y", time_col):
+        v = df[c].to_numpy(dtype=float)
+        bad = ~np.isfinite(v)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise _err(p, f"column {c!r}: {int(bad.sum())} value(s) are NaN or infinite (first: id "
+                          f"{df['id'].iloc[i]}, row {i + 1} of the data); remove or fill them")
+    dup = df.duplicated(["id", time_col])
+    if dup.any():
+        r = df.loc[dup].iloc[0]
+        raise _err(p, f"duplicate (id, {time_col}) = ({r['id']}, {r[time_col]}): a person has two positions at "
+                      "one time")
+    step = df.groupby("id", sort=False)[time_col].diff()
+    back = step < 0
+    if back.any():
+        i = int(np.flatnonzero(back.to_numpy())[0])
+        pid = df["id"].iloc[i]
+        prev = df[time_col].iloc[:i][df["id"].iloc[:i] == pid].iloc[-1]
+        what = "frames" if time_col == "frame" else "times"
+        raise _err(p, f"{what} out of order: person {pid} goes from {time_col} {prev} to {df[time_col].iloc[i]} "
+                      "(each person's rows must be in time order)")
+    if df[time_col].nunique() < 2:
+        what = "frame" if time_col == "frame" else "time"
+        raise _err(p, f"only one {what} ({df[time_col].iloc[0]}); need at least two to see anybody move")
+    return df
+
+
+def _from_frames(p: Path, df: pd.DataFrame, fps: float) -> pd.DataFrame:
+    """``particle, frame, t, x, y`` sorted like :func:`comparison.records.datasets.load_trajectories`."""
+    out = pd.DataFrame({"particle": df["id"].to_numpy(np.int64), "frame": df["frame"].to_numpy(np.int64),
+                        "x": df["x"].to_numpy(float), "y": df["y"].to_numpy(float)})
+    out = out.sort_values(["particle", "frame"], kind="stable").reset_index(drop=True)
+    out.insert(2, "t", out["frame"] / fps)
+    return out
+
+
+def _check_fps(fps) -> float | None:
+    if fps is None:
+        return None
+    f = float(fps)
+    if not (math.isfinite(f) and 0 < f <= 1e4):
+        raise ValueError(f"--fps: {fps!r}; allowed: a frame rate in (0, 10000] frames per second")
+    return f
+
+
+def _load_petrack(p: Path, fps: float | None, unit: str | None) -> tuple[pd.DataFrame, float, str]:
+    import pedpy
+
+    h_fps, h_unit = _header(p)
+    if fps is not None and h_fps is not None and fps != h_fps:
+        raise ValueError(f"--fps {fps:g}: differs from the file's framerate header ({h_fps:g}); leave --fps out")
+    if fps is None and h_fps is None:
+        raise _err(p, "no frame rate: the header has no '# framerate: F' line; give --fps F")
+    if h_fps is not None and not (math.isfinite(h_fps) and h_fps > 0):
+        raise _err(p, f"framerate header {h_fps!r}; allowed: > 0")
+    if unit is not None and h_unit is not None and unit != h_unit:
+        raise ValueError(f"--unit {unit}: differs from the file's header unit ({h_unit}); leave --unit out")
+    unit = unit or h_unit
+    if unit is None:
+        raise _err(p, "the unit of x, y is not in the header (e.g. '# id frame x/m y/m'); give --unit m|cm|mm")
+    # PedPy converts cm to m itself and knows no mm: read mm as m and scale below
+    pedpy_unit = None if h_unit in ("m", "cm") else (pedpy.TrajectoryUnit.CENTIMETER if unit == "cm"
+                                                       else pedpy.TrajectoryUnit.METER)
+    try:
+        traj = pedpy.load_trajectory_from_txt(trajectory_file=p, default_frame_rate=None if h_fps else fps,
+                                              default_unit=pedpy_unit)
+    except Exception as exc:  # PedPy's own errors (PedPyValueError, parser errors): find the bad line
+        bad = _diagnose_text(p)
+        raise _err(p, bad or f"PedPy could not read it as PeTrack text: {' '.join(str(exc).split())}") from None
+    df = traj.data[["id", "frame", "x", "y"]]
+    factor = 0.001 if unit == "mm" else 1.0  # PedPy gives metres for m and cm
+    if factor != 1.0:
+        df = df.assign(x=df["x"] * factor, y=df["y"] * factor)
+    return df, float(traj.frame_rate), unit
+
+
+_ID_NAMES = ("id", "particle")
+_T_NAMES = ("t", "time")
+
+
+def _load_csv(p: Path, fps: float | None, unit: str | None) -> tuple[pd.DataFrame, float | None, str, str]:
+    try:
+        raw = pd.read_csv(p, comment="#", skipinitialspace=True, dtype=str, keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise _err(p, "empty file") from None
+    except (pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise _err(p, f"not a readable CSV file: {' '.join(str(exc).split())}") from None
+    cols = {c.strip().lower(): c for c in raw.columns}
+    idc = next((cols[n] for n in _ID_NAMES if n in cols), None)
+    frc = cols.get("frame")
+    tc = next((cols[n] for n in _T_NAMES if n in cols), None)
+    missing = [n for n, c in (("id", idc), ("x", cols.get("x")), ("y", cols.get("y"))) if c is None]
+    if frc is None and tc is None:
+        missing.append("frame or t")
+    if missing:
+        raise _err(p, f"missing column(s) {', '.join(missing)}; the header must name id, frame (or t), x, y "
+                      f"(found: {', '.join(map(str, raw.columns))})")
+    time_col = "frame" if frc is not None else "t"
+    if time_col == "t" and fps is not None:
+        raise ValueError(f"--fps: {p} gives times (column {tc!r}); --fps applies to frame numbers only")
+    if time_col == "frame" and fps is None:
+        raise _err(p, "no frame rate: the file gives frame numbers; give --fps F")
+    if unit is None:
+        raise _err(p, "a CSV file does not state its length unit; give --unit m|cm|mm")
+    src = {"id": idc, "x": cols["x"], "y": cols["y"], time_col: frc if time_col == "frame" else tc}
+    df = pd.DataFrame(index=raw.index)
+    for name, c in src.items():
+        text = raw[c].astype(str).str.strip()
+        num = pd.to_numeric(text, errors="coerce")
+        bad = num.isna() & ~text.str.lower().isin(("nan", "", "inf", "-inf"))
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            raise _err(p, f"column {name!r}: {text.iloc[i]!r} in data row {i + 1} is not a number")
+        if name in ("id", "frame"):
+            if num.isna().any():
+                i = int(np.flatnonzero(num.isna().to_numpy())[0])
+                raise _err(p, f"column {name!r}: missing or NaN in data row {i + 1}")
+            v = num.to_numpy(float)
+            frac = v != np.floor(v)
+            if frac.any():
+                i = int(np.flatnonzero(frac)[0])
+                raise _err(p, f"column {name!r}: {text.iloc[i]!r} in data row {i + 1} is not a whole number")
+            num = num.astype(np.int64)
+        df[name] = num
+    return df, fps, unit, time_col
+
+
+def _load_pedpy_binary(p: Path, fmt: str, fps: float | None, unit: str | None):
+    import pedpy
+
+    if unit not in (None, "m"):
+        raise ValueError(f"--unit {unit}: {fmt} files are in metres; leave --unit out")
+    load = (pedpy.load_trajectory_from_jupedsim_sqlite if fmt == "jupedsim"
+            else pedpy.load_trajectory_from_ped_data_archive_hdf5)
+    try:
+        traj = load(trajectory_file=p)
+    except Exception as exc:
+        raise _err(p, f"PedPy could not read it as {fmt}: {' '.join(str(exc).split())}") from None
+    if fps is not None and fps != float(traj.frame_rate):
+        raise ValueError(f"--fps {fps:g}: differs from the file's frame rate ({float(traj.frame_rate):g}); "
+                         "leave --fps out")
+    wa = None
+    try:
+        wl = (pedpy.load_walkable_area_from_jupedsim_sqlite if fmt == "jupedsim"
+              else pedpy.load_walkable_area_from_ped_data_archive_hdf5)
+        wa = wl(trajectory_file=p).polygon
+    except Exception:  # no geometry stored: the shells are not bounded
+        wa = None
+    return traj.data[["id", "frame", "x", "y"]].reset_index(drop=True), float(traj.frame_rate), wa
+
+
+def _check_unit(unit) -> str | None:
+    if unit is None:
+        return None
+    if unit not in UNITS:
+        raise ValueError(f"--unit: {unit!r}; allowed: one of {', '.join(UNITS)}")
+    return unit
+
+
+def _check_diameter(kind: str, diameter) -> float | None:
+    if kind not in KINDS:
+        raise ValueError(f"--kind: {kind!r}; allowed: one of {', '.join(KINDS)}")
+    if kind == "pedestrians":
+        if diameter is not None:
+            raise ValueError("--diameter: applies only with --kind grains")
+        return None
+    if diameter is None:
+        raise ValueError("--diameter: required with --kind grains (the grain diameter, in the file's length unit)")
+    d = float(diameter)
+    if not (math.isfinite(d) and d > 0):
+        raise ValueError(f"--diameter: {diameter!r}; allowed: a number > 0 (the file's length unit)")
+    return d
+
+
+def load_record(path: str | Path, *, fmt: str = "auto", fps: float | None = None, unit: str | None = None,
+                kind: str = "pedestrians", diameter: float | None = None) -> OwnRecord:
+    """Read and check a trajectory file (module docstring): one ``ValueError`` line on bad data.
+
+    Pedestrians: lengths in metres. Grains: lengths in diameters (``diameter`` in the file's unit;
+    the unit need not be known)."""
+    p = Path(path)
+    if fmt not in FORMATS:
+        raise ValueError(f"--format: {fmt!r}; allowed: one of {', '.join(FORMATS)}")
+    fps = _check_fps(fps)
+    unit = _check_unit(unit)
+    diameter = _check_diameter(kind, diameter)
+    detected = detect_format(p)
+    if fmt == "auto":
+        fmt = detected
+    elif fmt != detected and {fmt, detected} & {"jupedsim", "hdf5"}:
+        raise _err(p, f"--format {fmt}: the file's content is {detected}")
+    # grains: lengths are divided by the diameter, so an unstated unit does not matter (read as "m")
+    unknown_unit = kind == "grains" and unit is None and fmt in ("petrack", "csv") and (
+        fmt == "csv" or _header(p)[1] is None)
+    if unknown_unit:
+        unit = "m"
+    wa = None
+    time_col = "frame"
+    if fmt == "petrack":
+        df, fps, unit = _load_petrack(p, fps, unit)
+    elif fmt == "csv":
+        df, fps, unit, time_col = _load_csv(p, fps, unit)
+    else:
+        df, fps, wa = _load_pedpy_binary(p, fmt, fps, unit)
+        unit = "m"
+    df = _frame_table(p, df, time_col=time_col)
+    if time_col == "frame":
+        pos = _from_frames(p, df, fps)
+    else:
+        # times given: frame = rank of the time among all times (the crossing rule needs the order)
+        t = df["t"].to_numpy(float)
+        frame = np.unique(t, return_inverse=True)[1].astype(np.int64)
+        pos = pd.DataFrame({"particle": df["id"].to_numpy(np.int64), "frame": frame, "t": t,
+                            "x": df["x"].to_numpy(float), "y": df["y"].to_numpy(float)})
+        pos = pos.sort_values(["particle", "frame"], kind="stable").reset_index(drop=True)
+    if fmt == "csv" and UNITS[unit] != 1.0:
+        pos["x"] = pos["x"] * UNITS[unit]
+        pos["y"] = pos["y"] * UNITS[unit]
+    # now in metres (PedPy converts cm; PeTrack mm is scaled in _load_petrack, CSV here)
+    if kind == "grains":
+        d_m = diameter * UNITS[unit]
+        pos["x"] = pos["x"] / d_m
+        pos["y"] = pos["y"] / d_m
+        scale = 1.0 / diameter  # file unit -> diameters
+        if wa is not None:
+            import shapely.affinity
+
+            wa = shapely.affinity.scale(wa, xfact=1 / d_m, yfact=1 / d_m, origin=(0.0, 0.0))
+    else:
+        scale = UNITS[unit]
+    pos.attrs["fps"] = fps
+    return OwnRecord(positions=pos, fps=fps, format=fmt, unit="file unit" if unknown_unit else unit, scale=scale,
+                     length="d" if kind == "grains" else "m", walkable_area=wa,
+                     walkable_source=f"{fmt} file" if wa is not None else None, path=p)
+
+
+def read_walkable_area(path: str | Path, *, scale: float = 1.0):
+    """The walkable area of a WKT file (``POLYGON (...)``), a JuPedSim/JPSreport geometry XML (the
+    union of its closed subrooms) or a JuPedSim SQLite file, as a shapely Polygon scaled by
+    ``scale`` (file unit -> analysis length). Anything but one valid polygon of positive area is
+    refused."""
+    import shapely
+    import shapely.affinity
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"--walkable-area {p}: no such file")
+    if p.stat().st_size == 0:
+        raise ValueError(f"--walkable-area {p}: empty file")
+    with p.open("rb") as fh:
+        head = fh.read(16)
+    xml_scale = 1.0
+    if head.startswith(_SQLITE_MAGIC):
+        import pedpy
+
+        try:
+            geom = pedpy.load_walkable_area_from_jupedsim_sqlite(trajectory_file=p).polygon
+        except Exception as exc:
+            raise ValueError(f"--walkable-area {p}: no walkable area in this SQLite file ({exc})") from None
+    else:
+        text = p.read_text(encoding="utf-8-sig", errors="replace").strip()
+        if text.startswith("<"):
+            from discrete.geometry import read_geometry_xml
+
+            try:
+                g = read_geometry_xml(p)
+            except ValueError as exc:
+                raise ValueError(f"--walkable-area {exc}") from None
+            if not g.subrooms:
+                raise ValueError(f"--walkable-area {p}: no closed subroom polygon in this geometry XML")
+            geom = shapely.union_all([shapely.Polygon(s) for s in g.subrooms])
+            # read_geometry_xml already converted to metres; the caller's scale is per file unit
+            xml_scale = 1.0 / UNITS.get(g.unit, 1.0)
+        else:
+            try:
+                geom = shapely.from_wkt(text)
+            except Exception as exc:
+                msg = " ".join(str(exc).split())[:120]
+                raise ValueError(f"--walkable-area {p}: not a WKT geometry ({msg})") from None
+    if geom is None or geom.geom_type != "Polygon":
+        kind = "nothing" if geom is None else geom.geom_type
+        raise ValueError(f"--walkable-area {p}: is a {kind}; allowed: one polygon (WKT POLYGON or the closed "
+                         "subrooms of a geometry XML)")
+    if not geom.is_valid or geom.area <= 0:
+        raise ValueError(f"--walkable-area {p}: the polygon is invalid or has no area "
+                         f"({shapely.is_valid_reason(geom)})")
+    f = scale * xml_scale
+    return shapely.affinity.scale(geom, xfact=f, yfact=f, origin=(0.0, 0.0)) if f != 1.0 else geom
