@@ -77,7 +77,7 @@ def test_door_in_a_wall_is_the_distance_to_the_door():
 
 
 def _wuppertal():
-    from comparison.replay import _wuppertal_walls
+    from comparison.records.replay import _wuppertal_walls
 
     return np.array([[*a, *b] for a, b in _wuppertal_walls()], float), ((-0.25, -1.1), (0.25, -1.1)), (0.0, -1.0)
 
