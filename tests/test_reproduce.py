@@ -39,7 +39,7 @@ def studies(monkeypatch):
 def test_writes_report_summary_and_files(studies, tmp_path):
     out = tmp_path / "out"
     summary = rp.reproduce(out, seed=1)
-    assert sorted(p.name for p in out.iterdir()) == ["one.csv", "report.md", "summary.json", "two.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["claims.json", "one.csv", "report.md", "summary.json", "two.csv"]
     on_disk = json.loads((out / "summary.json").read_text())
     assert on_disk["studies"] == {"one": {"v": 1}, "two": {"v": 1}} == summary["studies"]
     assert "## one" in (out / "report.md").read_text()

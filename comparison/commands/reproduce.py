@@ -23,6 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
+from comparison.pipeline.claims import Claim, claims_to_json, render_markdown
 from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection
 from comparison.pipeline.store import package_version, write_json
@@ -116,7 +117,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
         out.mkdir(parents=True, exist_ok=True)
         # The old record goes first: a move interrupted halfway leaves no summary.json/report.md
         # that would describe a mix of old and new files.
-        for name in ("summary.json", "report.md"):
+        for name in ("summary.json", "report.md", "claims.json"):
             (out / name).unlink(missing_ok=True)
         _move_tree(staging, out)
     finally:
@@ -136,12 +137,29 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
         "studies": {s.key: s.summary for s in sections},
         "files": sorted({f for s in sections for f in s.files}),
     }
-    _write_report(out, sections, summary)
+    claims = _section_claims(sections, scale)
+    write_json(out / "claims.json", claims_to_json(claims))
+    _write_report(out, sections, summary, claims)
     write_json(out / "summary.json", summary)
     return summary
 
 
-def _write_report(out: Path, sections: list[ReportSection], summary: dict) -> None:
+def _section_claims(sections: list[ReportSection], scale: str) -> list[Claim]:
+    """Every section's claims, checked: ids under the section's key, the scale that made them."""
+    out = []
+    for s in sections:
+        for c in s.claims:
+            if not isinstance(c, Claim):
+                raise TypeError(f"section {s.key}: claims must be Claim objects, got {type(c).__name__}")
+            if c.id.split(".")[0] != s.key:
+                raise ValueError(f"section {s.key}: claim id {c.id!r} must start with '{s.key}.'")
+            if c.scale != scale:
+                raise ValueError(f"section {s.key}: claim {c.id} says scale {c.scale!r}, run at {scale!r}")
+            out.append(c)
+    return out
+
+
+def _write_report(out: Path, sections: list[ReportSection], summary: dict, claims: list[Claim] = ()) -> None:
     from comparison.pipeline.store import atomic_path
 
     lines = [
@@ -157,9 +175,13 @@ def _write_report(out: Path, sections: list[ReportSection], summary: dict) -> No
         f"- wall time: {summary['wall_time_s']:.1f} s "
         + "(" + ", ".join(f"{k} {v:.1f} s" for k, v in summary["study_wall_time_s"].items()) + ")",
         "- numbers behind every figure are in the CSV files next to it; `summary.json` holds the "
-        "headline numbers.",
+        "headline numbers; `claims.json` the headline claims below, each with its interval and the "
+        "command that re-derives it.",
         "",
     ]
+    if claims:
+        lines += ["## Headline claims", "", render_markdown(claims, sections=[s.key for s in sections],
+                                                            titles={s.key: s.title for s in sections}), ""]
     for s in sections:
         lines += [f"## {s.title}", "", s.markdown.strip(), ""]
     with atomic_path(out / "report.md") as tmp:

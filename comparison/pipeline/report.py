@@ -20,6 +20,9 @@ class ReportSection:
     summary : JSON-serialisable numbers for ``summary.json`` (under the key ``key``).
     files : files written (relative to the output directory), e.g. figures and CSV tables.
     key : short identifier used in ``summary.json``.
+    claims : the section's headline numbers (:class:`comparison.pipeline.claims.Claim`), each with
+        its interval, seeds, verdict and the command that re-derives it; ``egress reproduce`` writes
+        them to ``claims.json`` and renders them at the top of ``report.md``.
     """
 
     title: str
@@ -27,6 +30,7 @@ class ReportSection:
     key: str
     summary: dict[str, Any] = field(default_factory=dict)
     files: list[str] = field(default_factory=list)
+    claims: list = field(default_factory=list)
 
 
 def markdown_table(df, floatfmt: str = ".3g") -> str:

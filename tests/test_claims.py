@@ -1,0 +1,129 @@
+"""Headline claims: validation, rendering, merging, the reproduce writer and README's generated block."""
+from __future__ import annotations
+
+import json
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+from comparison.commands import reproduce as rp
+from comparison.pipeline import claims as cl
+from comparison.pipeline.claims import Claim
+from comparison.pipeline.report import ReportSection
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _c(**kw):
+    base = dict(id="hopper.beverloo_exponent", text="Beverloo exponent a = {value} {interval}", value=1.5071,
+                interval=(1.4651, 1.5491), method="bootstrap over seeds", command="egress reproduce --only hopper")
+    base.update(kw)
+    return Claim(**base)
+
+
+def test_render_value_interval_command():
+    line = cl.render_claim(_c())
+    assert line == ("- Beverloo exponent a = 1.51 [1.47, 1.55] (95 %). `egress reproduce --only hopper`")
+
+
+def test_render_open_side_spread_verdict_and_full_scale():
+    c = _c(interval=(1.9, float("inf")), spread={"sd": 0.0512, "min": 1.41, "max": 1.58, "n": 4},
+           verdict="reproduced", scale="full", command="egress reproduce --scale full --only hopper")
+    line = cl.render_claim(c)
+    assert "[1.90, open] (95 %)" in line
+    assert "(per seed: SD 0.051, range 1.41 to 1.58; 4 seeds)" in line
+    assert line.endswith("**reproduced**. `egress reproduce --scale full --only hopper`, full scale")
+
+
+def test_render_reason_instead_of_a_number():
+    c = _c(id="hopper.mean_avalanche", text="mean avalanche size {value}", value=None, interval=None,
+           reason="no avalanche: the hopper never stopped")
+    line = cl.render_claim(c)
+    assert "nan" not in line and "None" not in line
+    assert "(no avalanche: the hopper never stopped)" in line
+
+
+@pytest.mark.parametrize("kw, match", [
+    (dict(id="Hopper"), "claim id"),
+    (dict(text="a = {val}"), "unknown placeholders"),
+    (dict(command=" "), "command"),
+    (dict(scale="medium"), "scale"),
+    (dict(interval=(2.0, 1.0)), "lower 2.0 > upper 1.0"),
+    (dict(value=float("nan"), reason=None), "no value and no reason"),
+    (dict(spread={"sd": 1.0}), "needs 'n'"),
+    (dict(digits=0), "digits"),
+])
+def test_bad_claims_are_refused_with_the_field_named(kw, match):
+    with pytest.raises(ValueError, match=match):
+        _c(**kw)
+
+
+def test_numpy_values_and_json_round_trip(tmp_path):
+    import numpy as np
+
+    c = _c(value=np.float64(2.5), seeds=[np.int64(3), 4])
+    assert type(c.value) is float and c.seeds == (3, 4)
+    path = tmp_path / "claims.json"
+    cl.write_claims(path, [c])
+    doc = json.loads(path.read_text())
+    assert doc["schema"] == 1 and list(doc["claims"]) == [c.id]
+    assert cl.read_claims(path) == [c]
+
+
+def test_duplicate_ids_and_bad_files_are_refused():
+    with pytest.raises(ValueError, match="given twice"):
+        cl.claims_to_json([_c(), _c()])
+    with pytest.raises(ValueError, match="schema"):
+        cl.claims_from_json({"claims": {}})
+    with pytest.raises(ValueError, match="unknown fields"):
+        cl.claims_from_json({"schema": 1, "claims": {"a.b": {**_c(id="a.b").to_json(), "extra": 1}}})
+
+
+def test_merge_replaces_a_rerun_sections_scale_only():
+    old = [_c(id="hopper.a"), _c(id="hopper.b"), _c(id="hopper.c", scale="full"), _c(id="shell.x")]
+    new = [_c(id="hopper.a", value=9.0)]
+    merged = {c.id: c for c in cl.merge_claims(old, new)}
+    assert sorted(merged) == ["hopper.a", "hopper.c", "shell.x"]  # hopper.b (quick) dropped: not made again
+    assert merged["hopper.a"].value == 9.0
+
+
+def test_update_readme_replaces_exactly_the_block():
+    text = f"intro\n{cl.BEGIN}\nold\n{cl.END}\noutro\n"
+    new = cl.update_readme(text, [_c()])
+    assert new.startswith("intro\n") and new.endswith("\noutro\n") and "old" not in new
+    assert "Beverloo exponent a = 1.51" in new
+    with pytest.raises(ValueError, match="exactly one claims block"):
+        cl.update_readme("no block", [_c()])
+
+
+def _study_with_claims(name, claim_id):
+    mod = types.ModuleType(f"egress_test_claims_study_{name}")
+
+    def reproduce(out_dir, *, scale, seed, progress):
+        c = Claim(id=claim_id, text="x = {value}", value=1.0, command=f"egress reproduce --only {name}", scale=scale)
+        return ReportSection(title=name.title(), markdown="body", key=name, claims=[c])
+
+    mod.reproduce = reproduce
+    return mod
+
+
+def test_reproduce_writes_claims_and_renders_them_in_the_report(monkeypatch, tmp_path):
+    mods = {"one": _study_with_claims("one", "one.x"), "two": _study_with_claims("two", "two.x")}
+    for m in mods.values():
+        monkeypatch.setitem(sys.modules, m.__name__, m)
+    monkeypatch.setattr(rp, "STUDIES", {k: m.__name__ for k, m in mods.items()})
+    rp.reproduce(tmp_path / "out", seed=1)
+    assert [c.id for c in cl.read_claims(tmp_path / "out" / "claims.json")] == ["one.x", "two.x"]
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "## Headline claims" in report and "**One**" in report and "`egress reproduce --only two`" in report
+
+
+def test_reproduce_refuses_a_claim_outside_its_section(monkeypatch, tmp_path):
+    mod = _study_with_claims("one", "two.x")
+    monkeypatch.setitem(sys.modules, mod.__name__, mod)
+    monkeypatch.setattr(rp, "STUDIES", {"one": mod.__name__})
+    with pytest.raises(ValueError, match="must start with 'one.'"):
+        rp.reproduce(tmp_path / "out", seed=1)
+    assert not (tmp_path / "out" / "claims.json").exists()
