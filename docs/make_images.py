@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))  # this tree's packages, not an installed copy
 
 from comparison.pipeline.progress import Progress  # noqa: E402
-from comparison.pipeline.reproduce import reproduce  # noqa: E402
+from comparison.commands.reproduce import reproduce  # noqa: E402
 from comparison.pipeline.store import atomic_path, package_version  # noqa: E402
 
 COMMAND = "egress reproduce --scale quick --seed 2006 --only continuum --only shell"

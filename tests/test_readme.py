@@ -95,7 +95,7 @@ def _readme_commands():
 
 @pytest.mark.parametrize("argv", list(_readme_commands()))
 def test_every_command_in_the_readme_parses(argv):
-    from comparison.pipeline import cli
+    from comparison.commands import main as cli
 
     try:
         cli._parser().parse_args(argv)

@@ -14,7 +14,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.pipeline import cli, store
+from comparison.commands import main as cli
+from comparison.pipeline import store
 from comparison.commands.options import check_out_dir
 from comparison.pipeline.scene import SceneError, apply_overrides, load_toml
 
