@@ -4,6 +4,7 @@ Each test fails on the code the issue was filed against.
 """
 from __future__ import annotations
 
+import json
 import os
 import re
 import socket
@@ -156,3 +157,149 @@ def test_reproduces_staging_directory_is_ignored_by_git():
         pytest.skip("not a git checkout")
     probe = subprocess.run(["git", "-C", root, "check-ignore", "-q", ".egress-out.staging-k2j3/summary.json"])
     assert probe.returncode == 0
+
+
+# --- outputs written as one set ------------------------------------------------------------------------
+
+def _set(out, files, command="avalanches"):
+    def writer(text):
+        return lambda p: p.write_text(text)
+    return store.write_set(out, {n: writer(t) for n, t in files.items()}, command=command)
+
+
+def test_an_interrupted_write_phase_leaves_the_previous_set_whole(tmp_path):
+    out = tmp_path / "o"
+    _set(out, {"a.json": "old a", "report.md": "old report", "fig.png": "old fig"})
+
+    def boom(path):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        store.write_set(out, {"a.json": lambda p: p.write_text("new a"), "report.md": boom}, command="avalanches")
+    assert {p.name: p.read_text() for p in out.iterdir() if p.name != store.MANIFEST} == \
+        {"a.json": "old a", "report.md": "old report", "fig.png": "old fig"}
+    assert sorted(store.read_manifest(out)["files"]) == ["a.json", "fig.png", "report.md"]
+    assert not [p for p in out.iterdir() if p.name.startswith(".egress-set-")]
+
+
+def test_a_rerun_with_other_options_leaves_no_file_of_the_previous_set(tmp_path):
+    out = tmp_path / "o"
+    _set(out, {"a.json": "times", "lapse_ccdf.png": "times only", "report.md": "r1"})
+    (out / "notes.txt").write_text("mine")
+    _set(out, {"a.json": "sizes", "report.md": "r2"})
+    assert sorted(p.name for p in out.iterdir()) == sorted([store.MANIFEST, "a.json", "notes.txt", "report.md"])
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_ctrl_c_during_the_commit_is_held_until_the_set_is_in_place(tmp_path):
+    import signal
+
+    out = tmp_path / "o"
+    _set(out, {"a.txt": "old", "b.txt": "old"})
+
+    def interrupt_then_write(path):
+        path.write_text("new")
+
+    with pytest.raises(KeyboardInterrupt):
+        with store.deferred_interrupt():
+            os.kill(os.getpid(), signal.SIGINT)  # arrives inside the commit
+            store.write_set(out, {"a.txt": interrupt_then_write, "b.txt": interrupt_then_write}, command="x")
+    assert (out / "a.txt").read_text() == "new" and (out / "b.txt").read_text() == "new"
+
+
+def test_calibrate_writes_its_outputs_as_one_set(tmp_path, monkeypatch):
+    from comparison.commands import calibrate as cmd
+
+    out = tmp_path / "cal"
+    _set(out, {"calibration.json": "{}", "report.md": "old", "crossval.csv": "old"}, command="calibrate")
+
+    def half(cal, stage):
+        (stage / "calibration.json").write_text('{"new": 1}')
+        raise KeyboardInterrupt  # Ctrl-C while the figures are drawn
+
+    monkeypatch.setattr(cmd, "_write_files", half)
+    with pytest.raises(KeyboardInterrupt):
+        cmd.write_outputs(object(), out)
+    assert (out / "calibration.json").read_text() == "{}" and (out / "report.md").read_text() == "old"
+
+
+# --- --out into a directory that is not the command's own ------------------------------------------------
+
+def test_out_into_an_unrelated_non_empty_directory_is_refused(tmp_path, capsys):
+    (tmp_path / "sizes.txt").write_text("\n".join(str(k) for k in [1, 2, 3, 1, 4, 2, 5, 1, 1, 2] * 3) + "\n")
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "report.md").write_text("my own report")
+    assert cli.main(["avalanches", str(tmp_path / "sizes.txt"), "--sizes", "--out", str(mine), "--resamples", "0",
+                     "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "not empty and not an earlier output of 'egress avalanches'" in err and "report.md" in err
+    assert (mine / "report.md").read_text() == "my own report"
+    # a new directory, then the same one again: the command's own output is replaced
+    fresh = tmp_path / "fresh"
+    for _ in range(2):
+        assert cli.main(["avalanches", str(tmp_path / "sizes.txt"), "--sizes", "--out", str(fresh),
+                         "--resamples", "0", "--quiet"]) == 0
+    assert store.read_manifest(fresh)["command"] == "avalanches"
+    # another command's output is not this one's
+    assert cli.main(["run", "fig1a", "--out", str(fresh), "--quiet"]) == 2
+    assert "it is the output of 'egress avalanches'" in capsys.readouterr().err
+
+
+# --- egress avalanches: numbers from files, units, wording ------------------------------------------------
+
+def _bursty(seed=5, n_bursts=60):
+    rng = np.random.default_rng(seed)
+    t, cur = [], 0.0
+    for _ in range(n_bursts):
+        for _ in range(rng.geometric(1 / 8)):
+            cur += rng.exponential(0.3)
+            t.append(cur)
+        cur += 3.0 * (1.0 + rng.pareto(1.0))
+    return np.asarray(t)
+
+
+FAST = ["--resamples", "49", "--bootstrap", "10", "--quiet"]
+
+
+def test_an_avalanche_size_of_1e30_is_refused_with_a_line(tmp_path, capsys):
+    (tmp_path / "s.txt").write_text("\n".join(["3", "1", "2", "1e30"] * 10) + "\n")
+    with __import__("warnings").catch_warnings():
+        __import__("warnings").simplefilter("error")  # not a RuntimeWarning and a dropped value
+        assert cli.main(["avalanches", str(tmp_path / "s.txt"), "--sizes", "--out", str(tmp_path / "o"), *FAST]) == 2
+    err = capsys.readouterr().err
+    assert "avalanche size 1e+30 in row 4 is out of range" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_run_id_of_1e20_is_refused_not_wrapped(tmp_path, capsys):
+    t = _bursty()
+    runs = np.where(np.arange(t.size) < t.size // 2, 1e20, 1.0)
+    (tmp_path / "ev.csv").write_text("run,t\n" + "\n".join(f"{r:.17g},{x:.17g}" for r, x in zip(runs, t)) + "\n")
+    assert cli.main(["avalanches", str(tmp_path / "ev.csv"), "--column", "t", "--out", str(tmp_path / "o"), *FAST]) == 2
+    assert "column 'run': 1e+20 in row 1" in capsys.readouterr().err
+
+
+def test_a_hopper_runs_events_are_in_sqrt_d_over_g_by_default(tmp_path, capsys):
+    t = _bursty()
+    store.write_run(tmp_path / "run", config={"model": "hopper"}, seed=0, summary={},
+                    tables={"events": pd.DataFrame({"run": 0, "particle": np.arange(t.size), "t": t})})
+    assert cli.main(["avalanches", str(tmp_path / "run"), "--out", str(tmp_path / "o"), *FAST]) == 0
+    report = (tmp_path / "o" / "report.md").read_text()
+    assert "sqrt(d/g)" in report and " s)" not in report and " s," not in report
+    assert cli.main(["avalanches", str(tmp_path / "run" / "events.parquet"), "--column", "t", "--out",
+                     str(tmp_path / "o2"), *FAST]) == 0
+    assert "sqrt(d/g)" in (tmp_path / "o2" / "report.md").read_text()
+
+
+def test_the_report_gives_the_verdicts_reason_and_no_none(tmp_path):
+    t = _bursty()
+    (tmp_path / "ev.csv").write_text("t\n" + "\n".join(f"{x:.17g}" for x in t) + "\n")
+    assert cli.main(["avalanches", str(tmp_path / "ev.csv"), "--column", "t", "--t-clog", "20", "--out",
+                     str(tmp_path / "o"), *FAST]) == 0
+    report = (tmp_path / "o" / "report.md").read_text()
+    assert "p of 'flowing'" not in report  # a p-value of another test beside the interval's verdict
+    assert "None" not in report and "nan" not in report
+    verdict = json.loads((tmp_path / "o" / "avalanches.json").read_text())["tail"]["verdict"]
+    reason = {"undecided": "contains 2", "flowing": "lies above 2", "clogged": "at or below 2"}[verdict]
+    assert reason in report

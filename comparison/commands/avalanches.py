@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-__all__ = ["MIN_LAPSES", "MIN_TAIL", "SCAN_FACTORS", "read_column", "analyse_times", "analyse_sizes",
+__all__ = ["MIN_LAPSES", "MIN_TAIL", "SCAN_FACTORS", "SIZE_MAX", "MODEL_TIME_UNIT", "record_time_unit", "read_column", "analyse_times", "analyse_sizes",
            "write_outputs", "add_subparser", "run_command"]
 
 #: fewest lapses in the power-law tail (as the evacuation study's intermittency)
@@ -39,6 +39,12 @@ MIN_TAIL = 10
 MIN_LAPSES = 2 * MIN_TAIL
 #: thresholds of the sensitivity scan, relative to the chosen t_clog
 SCAN_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
+#: largest avalanche size taken (the size histogram has one row per size up to the largest)
+SIZE_MAX = 10_000_000
+#: largest run id (ids are whole numbers stored as 64-bit integers; 2**53 is the last exact float)
+RUN_ID_MAX = 2.0 ** 53
+#: the time unit of a run's events by the model that made them (the hopper's is sqrt(d/g))
+MODEL_TIME_UNIT = {"hopper": "sqrt(d/g)", "social_force": "s", "shell": "dt"}
 SCHEMA_VERSION = 1
 
 
@@ -101,6 +107,29 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
     return _numeric(p, df, column)
 
 
+def record_time_unit(path: str | Path) -> str:
+    """The time unit of a record's exit times: by the model of an egress run (its directory or a table
+    with the store's metadata, :data:`MODEL_TIME_UNIT`), else seconds."""
+    import json
+
+    p = Path(path)
+    model = None
+    try:
+        if p.is_dir():
+            from comparison.pipeline.store import read_record
+
+            model = (read_record(p).get("config") or {}).get("model")
+        elif p.suffix.lower() == ".parquet":
+            import pyarrow.parquet as pq
+
+            meta = pq.read_schema(p).metadata or {}
+            if b"egress" in meta:
+                model = (json.loads(meta[b"egress"]).get("config") or {}).get("model")
+    except Exception:  # noqa: BLE001 -- an unreadable record is reported by read_column, with its name
+        return "s"
+    return MODEL_TIME_UNIT.get(model, "s") if isinstance(model, str) else "s"
+
+
 def _numeric(p: Path, df: pd.DataFrame, column: str | None) -> pd.DataFrame:
     if column is None:
         if df.shape[1] != 1:
@@ -123,7 +152,13 @@ def _numeric(p: Path, df: pd.DataFrame, column: str | None) -> pd.DataFrame:
         r = pd.to_numeric(df["run"].astype(str).str.strip(), errors="coerce")
         if r.isna().any():
             raise _err(p, "column 'run': not a number in every row")
-        out["run"] = r.to_numpy(np.int64)
+        rv = r.to_numpy(float)
+        bad = (rv != np.floor(rv)) | (np.abs(rv) > RUN_ID_MAX)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise _err(p, f"column 'run': {rv[i]:g} in row {i + 1}; allowed: whole numbers of at most "
+                          f"{RUN_ID_MAX:.0e} (a larger one would wrap and merge or split runs)")
+        out["run"] = rv.astype(np.int64)
     out.attrs["column"] = column
     return out
 
@@ -183,7 +218,7 @@ def _summary(sizes: np.ndarray) -> dict:
 
 
 def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples: int = 999,
-                  n_bootstrap: int = 200, source: str = "") -> dict:
+                  n_bootstrap: int = 200, source: str = "", progress=None) -> dict:
     """Statistics of exit times (``rec``: ``value`` = exit time, optional ``run``); see the module
     docstring. Seeds as :func:`comparison.studies.evacuation.intermittency`: SeedSequence(seed)
     spawns (tail bootstrap, size bootstrap)."""
@@ -223,7 +258,11 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     if sizes.size < MIN_SIZES:
         raise ValueError(f"--t-clog {tc:.4g}: gives {sizes.size} uncensored avalanche(s); need at least {MIN_SIZES} "
                          "(a smaller t_clog splits the record into more avalanches)")
+    if progress is not None:
+        progress(0.1, f"lapse tail of {n_pos} lapses ({n_bootstrap} bootstrap replicates)")
     tail = tail_exponent(lapses, min_tail=MIN_TAIL, n_bootstrap=n_bootstrap, seed=s_tail)
+    if progress is not None:
+        progress(0.5, f"{sizes.size} avalanche sizes ({n_resamples} resamples)")
     fit = _size_fit(sizes, n_resamples=n_resamples, seed_gof=s_gof)
     scans = [t_clog_scan(g, t_clog_values=[tc * f for f in SCAN_FACTORS]) for g in groups]
     sc = pd.concat(scans, ignore_index=True)
@@ -255,7 +294,8 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     }
 
 
-def analyse_sizes(rec: pd.DataFrame, *, seed: int = 0, n_resamples: int = 999, source: str = "") -> dict:
+def analyse_sizes(rec: pd.DataFrame, *, seed: int = 0, n_resamples: int = 999, source: str = "",
+                  progress=None) -> dict:
     """Statistics of given avalanche sizes (``value``: whole numbers >= 1)."""
     from comparison.stats import MIN_SIZES
 
@@ -266,10 +306,16 @@ def analyse_sizes(rec: pd.DataFrame, *, seed: int = 0, n_resamples: int = 999, s
     if np.any(v != np.floor(v)):
         i = int(np.flatnonzero(v != np.floor(v))[0])
         raise ValueError(f"{source}: avalanche size {v[i]:g} in row {i + 1} is not a whole number")
+    if np.any(v > SIZE_MAX):
+        i = int(np.flatnonzero(v > SIZE_MAX)[0])
+        raise ValueError(f"{source}: avalanche size {v[i]:g} in row {i + 1} is out of range; allowed: whole numbers "
+                         f"from 1 to {SIZE_MAX}")
     sizes = v.astype(np.int64)
     if np.count_nonzero(sizes >= 1) < MIN_SIZES:
         raise ValueError(f"{source}: {np.count_nonzero(sizes >= 1)} avalanche size(s) >= 1; need at least {MIN_SIZES}")
     _, s_gof = np.random.SeedSequence(int(seed)).spawn(2)
+    if progress is not None:
+        progress(0.1, f"{np.count_nonzero(sizes >= 1)} avalanche sizes ({n_resamples} resamples)")
     fit = _size_fit(sizes[sizes >= 1], n_resamples=n_resamples, seed_gof=s_gof)
     return {"mode": "sizes", "n_values": int(sizes.size), "sizes": _summary(sizes[sizes >= 1]),
             "zeros_left_out": int(np.count_nonzero(sizes == 0)),
@@ -277,15 +323,38 @@ def analyse_sizes(rec: pd.DataFrame, *, seed: int = 0, n_resamples: int = 999, s
             "n_resamples": int(n_resamples), "_sizes": sizes[sizes >= 1], "_hist": fit["hist"]}
 
 
+def _verdict_reason(tail: dict) -> str:
+    """Why the verdict is what it is, in terms of the one interval it uses."""
+    lo, hi = tail["ci"]
+    kind = tail["ci_kind"]
+    if tail["verdict"] == "clogged":
+        return f"the whole {kind} interval lies at or below 2: the mean lapse diverges"
+    if tail["verdict"] == "flowing":
+        return f"the whole {kind} interval lies above 2: the mean lapse is finite"
+    return f"the {kind} interval [{lo:.3g}, {hi:.3g}] contains 2: the record does not decide; alpha <= 2 is clogged"
+
+
 def _md_table(rows: list[dict], cols: list[str]) -> str:
     def fmt(v):
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return "–"  # no value (e.g. no uncensored avalanche at this t_clog)
         return f"{v:.4g}" if isinstance(v, float) else str(v)
     return "\n".join(["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
                      + ["| " + " | ".join(fmt(r.get(c, "")) for c in cols) + " |" for r in rows])
 
 
 def write_outputs(res: dict, out: Path, *, source: str, unit: str = "s") -> list[str]:
-    """avalanches.json, report.md, the CSVs and figures into ``out`` (each file atomically)."""
+    """avalanches.json, report.md, the CSVs and figures into ``out`` as one set
+    (:func:`comparison.pipeline.store.staged_set`: interrupted or failed, the previous set stays
+    whole; a --sizes rerun leaves no lapse figure of an earlier times run beside its own)."""
+    from comparison.pipeline.store import staged_set
+
+    with staged_set(out, command="avalanches") as stage:
+        files = _write_files(res, stage, source=source, unit=unit)
+    return files
+
+
+def _write_files(res: dict, out: Path, *, source: str, unit: str) -> list[str]:
     from comparison.pipeline.store import atomic_path, write_json
     from figures.avalanches import draw_size_histogram, draw_t_clog_scan
     from figures.lapses import draw_lapse_ccdf
@@ -321,8 +390,7 @@ def write_outputs(res: dict, out: Path, *, source: str, unit: str = "s") -> list
                f"(mean {res['lapses']['mean']:.4g} {unit}, max {res['lapses']['max']:.4g} {unit}).", "",
                f"**Lapse tail** (Zuriguel et al. 2014): alpha = {tail['alpha']:.3g} [{tail['ci'][0]:.3g}, "
                f"{tail['ci'][1]:.3g}] ({tail['ci_kind']} 95 % interval) above t_min = {tail['t_min']:.4g} {unit} "
-               f"({tail['n_tail']} lapses): **{tail['verdict']}** (alpha <= 2 clogged, > 2 flowing; p of "
-               f"'flowing' = {tail['p_flowing']:.3g}).", "",
+               f"({tail['n_tail']} lapses): **{tail['verdict']}** ({_verdict_reason(tail)}).", "",
                f"**Avalanches**: split at lapses > t_clog = {tc['value']:.4g} {unit} ({how}); censored first and "
                f"last avalanche of each run dropped.", ""]
     md += [f"{res['sizes']['n']} avalanches, mean size {res['sizes']['mean']:.4g}, max {res['sizes']['max']}.", "",
@@ -333,7 +401,8 @@ def write_outputs(res: dict, out: Path, *, source: str, unit: str = "s") -> list
            "test for the stretched exponential):", "",
            _md_table(res["likelihood_ratios"], ["alternative", "log_likelihood_ratio", "p_value", "favoured"]), ""]
     if res["mode"] == "times":
-        md += ["Sensitivity to t_clog (`t_clog_scan.csv`):", "",
+        md += ["Sensitivity to t_clog (`t_clog_scan.csv`; – : no uncensored avalanche at that threshold, so no "
+               "mean size):", "",
                _md_table(res["t_clog_scan"], ["t_clog", "n_avalanches", "mean_size", "n_clogs", "clogged_fraction"]),
                "", "![sizes](avalanche_sizes.png) ![lapses](lapse_ccdf.png) ![t_clog](t_clog_scan.png)", ""]
     else:
@@ -358,32 +427,40 @@ def add_subparser(sub) -> None:
     a.add_argument("--sizes", action="store_true", help="the column holds avalanche sizes (whole numbers >= 1)")
     a.add_argument("--t-clog", default="auto", metavar="T|auto",
                    help="a lapse > T is a clog (the times' unit); auto (default): the gap in the lapse distribution")
-    a.add_argument("--unit", default="s", metavar="UNIT", help="time unit shown in the report (default s)")
+    a.add_argument("--unit", default=None, metavar="UNIT",
+                   help="time unit shown in the report and figures (default: by the record: sqrt(d/g) for a hopper "
+                        "run's events, dt for the shell model's, s otherwise)")
     a.add_argument("--seed", type=seed_arg, default=0, help="root seed of the bootstraps (default 0)")
     a.add_argument("--resamples", type=int_range("resamples", 0, 100_000), default=999,
                    help="bootstrap replicates of the geometric KS test (default 999)")
     a.add_argument("--bootstrap", type=int_range("bootstrap", 0, 100_000), default=200,
                    help="bootstrap replicates of the tail exponent's interval (default 200)")
+    a.add_argument("--quiet", action="store_true", help="no progress output")
 
 
 def run_command(args) -> int:
     """``egress avalanches``: everything computed before the first file is written."""
     import json
 
-    from comparison.commands.options import check_out_dir
+    from comparison.commands.options import check_out_dir, progress_for
 
     if args.sizes and args.t_clog != "auto":
         raise ValueError("--t-clog: applies to exit times only (not with --sizes)")
     _t_clog_value(args.t_clog)
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, command="avalanches")
+    unit = args.unit if args.unit is not None else record_time_unit(args.file)
     rec = read_column(args.file, args.column)
     source = Path(args.file).name
-    if args.sizes:
-        res = analyse_sizes(rec, seed=args.seed, n_resamples=args.resamples, source=source)
-    else:
-        res = analyse_times(rec, t_clog=args.t_clog, seed=args.seed, n_resamples=args.resamples,
-                            n_bootstrap=args.bootstrap, source=source)
-    files = write_outputs(res, out, source=source, unit=args.unit)
+    # the analyses report progress only once their input checks have passed (bad input: one line)
+    with progress_for(args, "avalanches") as progress:
+        if args.sizes:
+            res = analyse_sizes(rec, seed=args.seed, n_resamples=args.resamples, source=source, progress=progress)
+        else:
+            res = analyse_times(rec, t_clog=args.t_clog, seed=args.seed, n_resamples=args.resamples,
+                                n_bootstrap=args.bootstrap, source=source, progress=progress)
+        progress(0.9, "writing")
+        files = write_outputs(res, out, source=source, unit=unit)
+        progress(1.0, "done")
     g = res["geometric"]
     printed = {"out": str(out), "files": files, "avalanches": res["sizes"]["n"], "mean_size": g["mean"],
                "geometric_p": g["p_value"]}

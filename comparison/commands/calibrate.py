@@ -93,7 +93,7 @@ def run_command(args: argparse.Namespace) -> int:
     if n_sources > 1:
         raise SceneError("calibrate: give either SCENE or --data NAME or --trajectories FILE (exactly one, "
                          f"{n_sources} were given)")
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, command="calibrate")
     progress = Progress("calibrate", enabled=not args.quiet)
     if own:
         cal = calibrate_from_args(args, progress)
@@ -404,8 +404,24 @@ def calibration_status(law_fit) -> tuple[bool, str]:
     return True, f"Calibrated: every parameter of the {law_fit.law} law is pinned down by the data."
 
 
+#: what ``egress calibrate`` writes into ``--out`` as one set (besides ``sweep/``, the scene runs' cache)
+OUTPUT_FILES = ("calibration.json", "p_check.csv", "crossval.csv", "sensitivity.csv (--data, a hopper scene)",
+                "p_check.png", "avalanches.png", "report.md")
+
+
 def write_outputs(cal, out: Path) -> list[str]:
-    """calibration.json, the tables (CSV), the figures and report.md into ``out``; returns the files."""
+    """calibration.json, the tables (CSV), the figures and report.md into ``out`` as one set
+    (:func:`comparison.pipeline.store.staged_set`: interrupted or failed, the previous set stays
+    whole; a rerun with other options leaves none of the previous run's files beside its own).
+    Returns the files."""
+    from comparison.pipeline.store import staged_set
+
+    with staged_set(out, command="calibrate") as stage:
+        files = _write_files(cal, stage)
+    return files
+
+
+def _write_files(cal, out: Path) -> list[str]:
     from comparison.pipeline.store import atomic_path, write_json
     from comparison.studies.calibration import _comp_md, _fit_md
     from comparison.pipeline.report import markdown_table

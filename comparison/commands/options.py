@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -32,11 +33,34 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
-def check_out_dir(path: str) -> Path:
+#: the files by which a command recognises a directory as its own previous output (besides the
+#: manifest of :func:`comparison.pipeline.store.staged_set`)
+OWN_OUTPUT = {
+    "run": ("run.json",),
+    "sweep": ("sweep.parquet", "runs"),
+    "reproduce": ("summary.json", "report.md", "claims.json"),
+    "calibrate": ("calibration.json", "sweep"),
+    "avalanches": ("avalanches.json",),
+}
+
+
+def _foreign_entries(out: Path) -> list[str]:
+    """What is in ``out`` apart from the store's own temporaries and staging directories."""
+    from comparison.pipeline.store import MANIFEST
+
+    names = sorted(os.listdir(out))
+    return [n for n in names if n != MANIFEST and not n.startswith(".egress-set-")
+            and not re.match(r"^\..+\.egress-[A-Za-z0-9_]+-[0-9]+-[A-Za-z0-9_]+\.tmp$", n)]
+
+
+def check_out_dir(path: str, *, command: str | None = None) -> Path:
     """Refuse an output directory that cannot be created, before any work starts.
 
     A path with ``..`` comes back resolved (``a/x/../../b`` -> ``$PWD/b``): created as written,
-    ``mkdir(parents=True)`` would first make the stray directories ``a/x``.
+    ``mkdir(parents=True)`` would first make the stray directories ``a/x``. With ``command``, an
+    existing directory that is not empty must be that command's own previous output (its manifest
+    or its record file, :data:`OWN_OUTPUT`): the command replaces only its own files, but a user's
+    directory holding ``report.md`` or ``sizes.csv`` of their own would lose them.
     """
     if not str(path).strip():
         raise SceneError("--out: empty; expected a directory path")
@@ -49,6 +73,8 @@ def check_out_dir(path: str) -> Path:
             raise SceneError(f"--out {out}: exists and is not a directory")
         if not os.access(out, os.W_OK | os.X_OK):
             raise SceneError(f"--out {out}: directory is not writable")
+        if command is not None:
+            _check_own_output(out, command)
         return out
     parent = out.absolute().parent
     while not parent.exists():
@@ -58,6 +84,23 @@ def check_out_dir(path: str) -> Path:
     if not os.access(parent, os.W_OK | os.X_OK):
         raise SceneError(f"--out {out}: cannot be created ({parent} is not writable)")
     return out
+
+
+def _check_own_output(out: Path, command: str) -> None:
+    from comparison.pipeline.store import read_manifest
+
+    entries = _foreign_entries(out)
+    if not entries:
+        return
+    manifest = read_manifest(out)
+    if manifest is not None and manifest["command"] == command:
+        return
+    if manifest is None and any(n in entries for n in OWN_OUTPUT.get(command, ())):
+        return
+    shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
+    whose = f" (it is the output of 'egress {manifest['command']}')" if manifest is not None else ""
+    raise SceneError(f"--out {out}: not empty and not an earlier output of 'egress {command}'{whose}; it holds "
+                     f"{shown}; allowed: a new or empty directory, or one 'egress {command}' wrote before")
 
 
 def int_range(name: str, lo: int, hi: int):

@@ -212,7 +212,7 @@ def run_command(args) -> int:
         for s in only:
             if s not in STUDIES:
                 raise SceneError(f"--only {s!r}: unknown study; allowed: one of {', '.join(STUDIES)}")
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, command="reproduce")
     with progress_for(args, "reproduce") as progress:
         summary = reproduce(out, scale=args.scale, seed=args.seed, only=only, progress=progress)
     print(json.dumps({"out": str(out), "report": str(out / "report.md"),

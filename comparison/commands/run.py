@@ -22,7 +22,7 @@ def add_subparser(sub) -> None:
 
 def run_command(args) -> int:
     config = load_scene(args.scene, args.overrides)
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, command="run")
     seed = resolve_seed(args.seed, config)
     with progress_for(args, config.get("name") or config["model"]) as progress:
         record = run_scene(config, out, seed=seed, progress=progress)

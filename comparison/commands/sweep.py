@@ -41,7 +41,7 @@ def run_command(args) -> int:
 
         check_scheduler(args.scheduler)
     raw = load_toml(resolve_scene(args.scene))
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, command="sweep")
     tasks = plan(raw, parse_vary(args.vary), replicates=args.replicates, root_seed=args.seed,
                  overrides=args.overrides)
     # a remote cluster has its own workers; locally at most one process per run and per CPU

@@ -30,18 +30,26 @@ import json
 import math
 import os
 import re
+import shutil
+import signal
 import socket
 import stat
 import tempfile
+import threading
+from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Iterator, Mapping
+from typing import Any, Callable, Iterator, Mapping
 
 import pandas as pd
 
 __all__ = ["package_version", "run_key", "atomic_path", "write_json", "write_run", "read_run",
            "read_record", "verify_run", "StoreError", "RUN_FILE", "remove_stale_temporaries",
-           "temporary_prefix"]
+           "temporary_prefix", "write_set", "staged_set", "read_manifest", "MANIFEST", "deferred_interrupt"]
+
+#: the record of a set of files written together by :func:`write_set` (hidden; names the command
+#: and the files, so a rerun replaces exactly them and recognises its own previous output)
+MANIFEST = ".egress-output.json"
 
 RUN_FILE = "run.json"
 # Keys of a configuration that do not change results, so not part of the run key.
@@ -116,6 +124,8 @@ def _host_tag() -> str:
 
 # .<file>.egress-<host>-<pid>-<token>.tmp, where <token> is mkstemp's random part
 _TEMPORARY = re.compile(r"^\..+\.egress-(?P<host>[A-Za-z0-9_]+)-(?P<pid>[0-9]{1,10})-[A-Za-z0-9_]+\.tmp$")
+# .egress-set-<host>-<pid>-<token>: write_set's staging directory
+_STAGING = re.compile(r"^\.egress-set-(?P<host>[A-Za-z0-9_]+)-(?P<pid>[0-9]{1,10})-[A-Za-z0-9_]+$")
 
 
 def temporary_prefix(path: Path) -> str:
@@ -203,19 +213,116 @@ def remove_stale_temporaries(out: str | Path) -> list[Path]:
     except OSError:
         return removed
     for entry in entries:
-        m = _TEMPORARY.match(entry.name)
+        m = _TEMPORARY.match(entry.name) or _STAGING.match(entry.name)
         if m is None or m["host"] != host:
             continue
         try:
             st = entry.stat(follow_symlinks=False)
         except OSError:
             continue
-        if not stat.S_ISREG(st.st_mode) or st.st_uid != uid or _pid_alive(int(m["pid"])):
+        kind_ok = stat.S_ISREG(st.st_mode) if m.re is _TEMPORARY else stat.S_ISDIR(st.st_mode)
+        if not kind_ok or st.st_uid != uid or _pid_alive(int(m["pid"])):
             continue
         with contextlib.suppress(OSError):
-            os.unlink(entry.path)
+            if m.re is _TEMPORARY:
+                os.unlink(entry.path)
+            else:
+                shutil.rmtree(entry.path)
             removed.append(Path(entry.path))
     return removed
+
+
+@contextlib.contextmanager
+def deferred_interrupt() -> Iterator[None]:
+    """Hold Ctrl-C (SIGINT) for the duration of a short commit; raise it afterwards.
+
+    Used around the few renames that replace one set of files by another, so an interrupt leaves
+    the old set or the new one, never a mix. Outside the main thread signals cannot be held; the
+    commit then runs unprotected.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
+
+
+def read_manifest(out: str | Path) -> dict | None:
+    """The :data:`MANIFEST` of a directory written by :func:`write_set` (None if absent or not one)."""
+    try:
+        m = json.loads((Path(out) / MANIFEST).read_text())
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError):
+        return None
+    if not isinstance(m, dict) or not isinstance(m.get("command"), str) or not isinstance(m.get("files"), list) \
+            or not all(isinstance(f, str) and _plain_name(f) for f in m["files"]):
+        return None
+    return m
+
+
+def _plain_name(name: str) -> bool:
+    return bool(name) and name not in (".", "..", MANIFEST) and "/" not in name and "\\" not in name \
+        and "\0" not in name
+
+
+@contextlib.contextmanager
+def staged_set(out: str | Path, *, command: str) -> Iterator[Path]:
+    """Yield a hidden staging directory inside ``out``; on success move what was written there
+    into ``out`` as one set (see :func:`write_set`), on an exception discard it."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out)
+    staging = Path(tempfile.mkdtemp(prefix=f".egress-set-{_host_tag()}-{os.getpid()}-", dir=out))
+    try:
+        yield staging
+        names = sorted(p.name for p in staging.iterdir())
+        for name in names:
+            if not _plain_name(name) or not (staging / name).is_file() or (staging / name).is_symlink():
+                raise OSError(f"{command}: {name} in the set is not a plain file")
+            os.chmod(staging / name, 0o666 & ~_umask())
+        old = read_manifest(out)
+        previous = set(old["files"]) if old else set()
+        record = {"command": command, "files": names, "egress_version": package_version(),
+                  "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
+        with deferred_interrupt():
+            (out / MANIFEST).unlink(missing_ok=True)
+            for name in names:
+                os.replace(staging / name, out / name)
+            for name in sorted(previous - set(names)):
+                with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+                    (out / name).unlink()
+            write_json(out / MANIFEST, record)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def write_set(out: str | Path, writers: Mapping[str, Callable[[Path], Any]], *, command: str) -> list[str]:
+    """Write a set of files into ``out`` as one: all of them, or (interrupted, failed) none.
+
+    ``writers`` maps a file name (no directories) to a function that writes that file at the path
+    it is given. Every file is first written into a hidden staging directory inside ``out``
+    (:func:`staged_set`); only when all are written are they moved into place, with Ctrl-C held for
+    those renames (:func:`deferred_interrupt`): the manifest of the previous set (:data:`MANIFEST`)
+    is removed first, the new files replace the old, the previous set's files that the new one
+    does not have are removed (only names its manifest lists: nothing else in ``out`` is touched),
+    and the new manifest is written last. A crash (SIGKILL, power) inside those renames leaves no
+    manifest, so the directory is not taken for a complete set. Returns the names written.
+    """
+    names = list(writers)
+    for name in names:
+        if not _plain_name(name):
+            raise ValueError(f"write_set: {name!r} is not a plain file name")
+    with staged_set(out, command=command) as staging:
+        for name in names:
+            writers[name](staging / name)
+            if not (staging / name).is_file():
+                raise OSError(f"write_set: the writer of {name} wrote no file")
+    return names
 
 
 def write_run(out_dir: str | Path, *, config: Mapping[str, Any], seed: int,
