@@ -62,7 +62,7 @@ def test_profiles_on_a_branch_match_it(branch):
 
 @pytest.fixture(scope="module")
 def three_rooms(tmp_path_factory):
-    from comparison.commands.calibrate import calibrate_scene
+    from comparison.calibrate.scenes import calibrate_scene
 
     out = tmp_path_factory.mktemp("cal3")
     cal = calibrate_scene("evacuation", out, replicates=3, workers=1, scheduler=None, seed=5,
@@ -104,10 +104,11 @@ def test_crowd_replicates_cli_writes_outputs(tmp_path, capsys):
 
 
 def test_crowd_door_of_the_default_room_matches_its_geometry():
-    from comparison.commands.calibrate import _crowd_door
+    from comparison.records.record import crowd_geometry
     from discrete.geometry import default_room
 
-    c, inward, r0 = _crowd_door({"crowd": {"room_width": 20.0, "room_depth": 12.0, "door_width": 1.0}})
+    geo = crowd_geometry({"crowd": {"room_width": 20.0, "room_depth": 12.0, "door_width": 1.0}})
+    c, inward, r0 = geo.center, geo.inward, geo.r0
     g = default_room(width=20.0, depth=12.0, door_width=1.0)
     (x1, y1), (x2, y2) = g.door
     assert c == pytest.approx((0.5 * (x1 + x2), 0.5 * (y1 + y2)))

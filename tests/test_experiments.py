@@ -6,7 +6,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from comparison.records.datasets import DATASETS, crossing_times, escape_events, flow_summary
+from comparison.records.datasets import DATASETS, crossing_times, flow_summary
+from comparison.records.record import from_dataset
 
 # name: (crossings, J [1/s], gap median [s], gap max [s]) from the data README (PedPy compute_n_t).
 PEDPY_REFERENCE = {
@@ -19,7 +20,7 @@ PEDPY_REFERENCE = {
 @pytest.mark.parametrize("name", list(PEDPY_REFERENCE))
 def test_matches_pedpy_reference(name):
     n, flow, gap_med, gap_max = PEDPY_REFERENCE[name]
-    ev = escape_events(name)
+    ev = from_dataset(name).events
     s = flow_summary(ev["t"].to_numpy())
     assert s["n"] == n
     assert s["flow"] == pytest.approx(flow, abs=0.005)       # reference is given to 2 decimals
@@ -49,7 +50,7 @@ def test_crossing_rules_like_pedpy():
 
 def test_bad_input():
     with pytest.raises(ValueError, match="dataset"):
-        escape_events("nope")
+        from_dataset("nope")
     with pytest.raises(ValueError, match="event_times"):
         flow_summary(np.array([1.0]))
     with pytest.raises(ValueError, match="line"):

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from comparison.records import datasets as E
+from comparison.records.record import from_dataset
 from comparison.columns import SHELL_OCCUPANCY_COLUMNS, TRANSITION_COLUMNS
 from discrete.extraction import (DOWNSTREAM, ShellGeometry, ShellRecorder, exit_crossings, sample_times,
                                  shell_occupancies, shell_transitions)
@@ -147,14 +148,16 @@ def test_exit_crossings_first_passage():
 
 def test_real_trajectories_through_the_same_extraction():
     name = "wuppertal2018_040_c_56_h-"
-    tr = E.transitions(name, dr=0.5, n_shells=8, dt_sample=0.4)
+    rec = from_dataset(name)
+    geo = rec.geometry.shells(0.5, n_shells=8, particle_radius=0.0)
+    tr = shell_transitions(rec.positions, geo, events=None, dt_sample=0.4)
     assert list(tr.columns) == list(TRANSITION_COLUMNS)
     assert (tr["moved"] <= tr["n"]).all() and (tr["n"] >= 1).all()
     # everybody who passes the bottleneck leaves a shell once: total moves out of shell 0 and
     # across the exit line from further out add up to the 75 crossings, none more
     assert tr[tr["shell"] == 0]["moved"].sum() <= 75
-    sh = E.shells(name, dr=0.5, n_shells=8, dt_sample=0.4)
-    assert sh["area"].iloc[:9].tolist() == pytest.approx(E.shell_geometry(name, dr=0.5, n_shells=8).areas.tolist())
+    sh = shell_occupancies(rec.positions, geo, dt_sample=0.4)
+    assert sh["area"].iloc[:9].tolist() == pytest.approx(geo.areas.tolist())
 
 
 def test_occupancy_matches_pedpy_classic_density():
@@ -162,8 +165,9 @@ def test_occupancy_matches_pedpy_classic_density():
     import shapely
 
     name = "wuppertal2018_040_c_56_h-"
-    geo = E.shell_geometry(name, dr=0.5, n_shells=6)
-    traj = E.load_trajectories(E.data_path(name))
+    rec = from_dataset(name)
+    geo = rec.geometry.shells(0.5, n_shells=6, particle_radius=0.0)
+    traj = rec.positions
     k = 3  # shell 3: r in [1.25, 1.75) m, entirely inside the corridor
     data = pedpy.TrajectoryData(data=traj.rename(columns={"particle": "id"})[["id", "frame", "x", "y"]],
                                 frame_rate=traj.attrs["fps"])
@@ -210,8 +214,9 @@ def test_voronoi_cells_match_pedpy_individual_polygons():
 
 def test_accessible_area_of_the_real_waiting_area_and_old_default():
     name = "wuppertal2018_040_c_56_h-"
-    old = E.shell_geometry(name, dr=0.5, n_shells=8)
-    acc = E.shell_geometry(name, dr=0.5, n_shells=8, particle_radius=0.15)
+    geometry = from_dataset(name).geometry
+    old = geometry.shells(0.5, n_shells=8, particle_radius=0.0)
+    acc = geometry.shells(0.5, n_shells=8, particle_radius=0.15)
     # shell 3 (r in [1.25, 1.75) m) touches only the bottleneck wall y = 0: it loses two strips
     # 0.15 m high along it, 2 x 0.15 x 0.5 m^2 to within the strips' curvature
     assert old.areas[3] - acc.areas[3] == pytest.approx(2 * 0.15 * 0.5, rel=0.02)

@@ -66,7 +66,7 @@ def test_shipped_file_gives_the_data_paths_inputs(name, line, width, tmp_path, m
     assert sa == f"trajectories:{DATASETS[name].file}" and sb == f"experiment:{name}"
     pd.testing.assert_frame_equal(pa, pb)
     pd.testing.assert_frame_equal(ea, eb)
-    assert ka.pop("units") is None  # pedestrians: measured, as for --data
+    assert ka.pop("units") is None and kb.pop("units") is None  # pedestrians: measured, as for --data
     ka.pop("progress"), kb.pop("progress")
     assert ka == kb
     assert not (tmp_path / "a").exists()
@@ -295,7 +295,7 @@ def test_grain_units_on_a_sliding_hexagonal_packing():
     2/sqrt(3) per d^2 (the bulk Voronoi cells of a perfect lattice: exact; the densest shell read
     +0.6 %)."""
     from comparison.calibrate.own_data import grain_units
-    from comparison.calibrate.pipeline import crowd_extent
+    from comparison.records.record import from_positions
 
     v, fps = 3.0, 50.0
     ii, jj = np.meshgrid(np.arange(-12, 13), np.arange(0, 30))
@@ -305,8 +305,8 @@ def test_grain_units_on_a_sliding_hexagonal_packing():
                           "y": y0 - v * f / fps}) for f in range(60)]
     pos = pd.concat(rows, ignore_index=True)
     pos = pos[pos["y"] > -3].sort_values(["particle", "frame"]).reset_index(drop=True)
-    center, inward = (0.0, 0.0), (0.0, -1.0)
-    u = grain_units(pos, center=center, inward=inward, r0=2.0, r_extent=crowd_extent(pos, center=center, inward=inward))
+    # the exit: centre (0, 0), width 4 (r0 = 2), passage downwards
+    u = grain_units(from_positions("grains", pos, ((-2.0, 0.0), (2.0, 0.0)), inward=(0.0, -1.0), kind="grains"))
     assert u.dr == 1.0
     assert u.v_free == pytest.approx(v, rel=1e-9)
     assert u.dt == pytest.approx(1.0 / v, rel=1e-9)
@@ -318,7 +318,7 @@ def test_grain_units_fall_back_to_the_densest_shell_on_a_thin_layer():
     """Two rows of grains: no cell is 3 diameters from a free edge, so rho_max comes from the
     shells and the method says why."""
     from comparison.calibrate.own_data import grain_units
-    from comparison.calibrate.pipeline import crowd_extent
+    from comparison.records.record import from_positions
 
     ii = np.arange(-10, 11)
     rows = [pd.DataFrame({"particle": np.arange(2 * ii.size), "frame": f, "t": f / 10.0,
@@ -326,7 +326,7 @@ def test_grain_units_fall_back_to_the_densest_shell_on_a_thin_layer():
                                                              np.full(ii.size, 0.5 + math.sqrt(3) / 2 - 0.1 * f)]})
             for f in range(20)]
     pos = pd.concat(rows, ignore_index=True)
-    center, inward = (0.0, 0.0), (0.0, -1.0)
-    u = grain_units(pos, center=center, inward=inward, r0=2.0, r_extent=crowd_extent(pos, center=center, inward=inward))
+    # the exit: centre (0, 0), width 4 (r0 = 2), passage downwards
+    u = grain_units(from_positions("grains", pos, ((-2.0, 0.0), (2.0, 0.0)), inward=(0.0, -1.0), kind="grains"))
     assert "densest time-averaged shell" in u.method["rho_max"] and "no Voronoi bulk" in u.method["rho_max"]
     assert 0.0 < u.rho_max < 2 / math.sqrt(3) * 1.2

@@ -12,13 +12,11 @@ import dataclasses
 import math
 from pathlib import Path
 
-import numpy as np
-import pandas as pd
 
-from comparison.records.loaders import FORMATS, KINDS, UNITS, load_record, read_walkable_area
+from comparison.records.loaders import FORMATS, KINDS, UNITS
 
-__all__ = ["parse_numbers", "passage_direction", "grain_units", "calibrate_trajectories", "add_arguments",
-           "own_data_given", "calibrate_from_args"]
+__all__ = ["parse_numbers", "grain_units", "calibrate_trajectories", "add_arguments", "own_data_given",
+           "calibrate_from_args"]
 
 #: analysis constants of the pedestrian pipeline (as ``calibrate_experiment``): body size looked for
 #: within R_NEAR of the exit, free speed within EXIT_WINDOW past it (metres, or diameters for grains)
@@ -42,44 +40,29 @@ def parse_numbers(text, n: int, name: str) -> tuple[float, ...]:
     return vals
 
 
-def passage_direction(pos: pd.DataFrame, ev: pd.DataFrame, line) -> tuple[float, float]:
-    """Unit normal of ``line`` pointing the way the crossers went: the sign of the mean
-    displacement (first to last position) of the people who cross it (as the shipped experiments,
-    :func:`comparison.calibrate.pipeline.crossing_direction`)."""
-    from comparison.calibrate.pipeline import crossing_direction
-
-    nx, ny = crossing_direction(pos, ev, line)
-    return nx + 0.0, ny + 0.0  # + 0.0: no negative zero
-
-
-def grain_units(pos: pd.DataFrame, *, center, inward, r0: float, r_extent: float, domain=None):
-    """Units of a grain record in diameters: dr = 1 (the diameter), rho_max = the pile's bulk
-    packing from Voronoi cells 3 diameters from the walls (the edges of ``domain``) and from free
-    edges (:func:`comparison.calibrate.measure.rho_max_bulk_voronoi`, as for the hopper; if no
-    frame has enough such cells, the densest time-averaged shell,
+def grain_units(record):
+    """Units of a grain :class:`comparison.records.record.Record` in diameters: dr = 1 (the
+    diameter), rho_max = the pile's bulk packing from Voronoi cells 3 diameters from the walls
+    (the edges of its walkable area) and from free edges
+    (:func:`comparison.calibrate.measure.rho_max_bulk_voronoi`, as for the hopper; if no frame has
+    enough such cells, the densest time-averaged shell,
     :func:`comparison.calibrate.measure.rho_max_static_pile`, and the method says so), v0 = the
     median speed within one diameter past the exit line, dt = 1 / v0."""
     from comparison.calibrate.measure import measure_units, rho_max_bulk_voronoi, rho_max_static_pile
-    from comparison.calibrate.pipeline import draining_geometry
     from discrete.extraction import shell_occupancies
 
-    probe = draining_geometry(center=center, inward=inward, r0=r0, dr=1.0, r_extent=r_extent, domain=domain)
-    shells = shell_occupancies(pos, probe)
+    pos, geo = record.positions, record.geometry
+    shells = shell_occupancies(pos, geo.shells(1.0, r_extent=record.extent()))
     try:
-        bulk = rho_max_bulk_voronoi(pos, domain=domain)
+        bulk = rho_max_bulk_voronoi(pos, domain=geo.domain)
         rho_max, how = bulk.value, f"bulk packing of the pile: {bulk.method}"
     except ValueError as exc:
         rho_max, shell_at = rho_max_static_pile(shells)
         how = f"packing of the pile: densest time-averaged shell ({shell_at}); no Voronoi bulk ({exc})"
-    u = measure_units(pos, shells, center=center, inward=inward, r_near=R_NEAR, exit_window=EXIT_WINDOW, dr=1.0,
-                      rho_max=rho_max)
+    u = measure_units(pos, shells, center=geo.center, inward=geo.inward, r_near=R_NEAR, exit_window=EXIT_WINDOW,
+                      dr=1.0, rho_max=rho_max)
     method = dict(u.method, dr="1 grain diameter (lengths in diameters)", rho_max=how)
     return dataclasses.replace(u, method=method)
-
-
-def _polygon_domain(poly):
-    """A shapely polygon as the vertex list ShellGeometry takes (exterior ring, no repeated end)."""
-    return tuple(map(tuple, np.asarray(poly.exterior.coords)[:-1].tolist()))
 
 
 def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fps: float | None = None,
@@ -90,15 +73,14 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
     """Calibrate p(rho, r) from a trajectory file and cross-validate the shell model.
 
     ``exit_line`` = (x1, y1, x2, y2), ``inward`` = (x, y) (direction of passage; default: the way
-    the crossers went, :func:`passage_direction`) and ``exit_width`` (default: the line's length;
-    r0 = half of it) in the file's length unit. Everything is checked (file, line, area) before
-    the calibration starts. Returns a :class:`comparison.calibrate.pipeline.Calibration` whose
-    ``extra["own_data"]`` records the input.
+    the crossers went, :func:`comparison.records.record.passage_direction`) and ``exit_width``
+    (default: the line's length; r0 = half of it) in the file's length unit. Everything is checked
+    (file, line, area) before the calibration starts; the file becomes a Record
+    (:func:`comparison.records.record.from_file`) whose geometry the calibration uses. Returns a
+    :class:`comparison.calibrate.pipeline.Calibration` whose ``extra["own_data"]`` records the input.
     """
-    import shapely
-
-    from comparison.calibrate.pipeline import calibrate_positions, crowd_extent
-    from comparison.records.datasets import crossing_times
+    from comparison.calibrate.pipeline import calibrate_crowd_record
+    from comparison.records.record import from_file
 
     x1, y1, x2, y2 = (float(v) for v in exit_line)
     if (x1, y1) == (x2, y2):
@@ -109,61 +91,30 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
             raise ValueError(f"--inward {inward!r}: allowed: a non-zero direction X,Y")
         if abs(ix * (y2 - y1) - iy * (x2 - x1)) <= 1e-12 * math.hypot(ix, iy) * math.hypot(x2 - x1, y2 - y1):
             raise ValueError(f"--inward {ix:g},{iy:g}: is parallel to the exit line; allowed: a direction across it")
+        inward = (ix, iy)
     if exit_width is not None and not (math.isfinite(float(exit_width)) and float(exit_width) > 0):
         raise ValueError(f"--exit-width: {exit_width!r}; allowed: a number > 0 (the file's length unit)")
-    rec = load_record(path, fmt=fmt, fps=fps, unit=unit, kind=kind, diameter=diameter)
-    pos, s = rec.positions, rec.scale
-    wa, wa_src = rec.walkable_area, rec.walkable_source
-    if walkable_area is not None:
-        wa, wa_src = read_walkable_area(walkable_area, scale=s), str(walkable_area)
-    line = ((x1 * s, y1 * s), (x2 * s, y2 * s)) if s != 1.0 else ((x1, y1), (x2, y2))
-    lu = "diameters" if rec.length == "d" else "m"
-    xmin, xmax = float(pos["x"].min()), float(pos["x"].max())
-    ymin, ymax = float(pos["y"].min()), float(pos["y"].max())
-    seg = shapely.LineString(line)
-    if not shapely.box(xmin, ymin, xmax, ymax).intersects(seg):
-        raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: lies outside the data's extent x in "
-                         f"[{xmin / s:.4g}, {xmax / s:.4g}], y in [{ymin / s:.4g}, {ymax / s:.4g}] (file units)")
-    if wa is not None and not wa.intersects(shapely.box(xmin, ymin, xmax, ymax)):
-        b = [v / s for v in wa.bounds]
-        raise ValueError(f"--walkable-area {wa_src}: does not overlap the data (area x in [{b[0]:.4g}, {b[2]:.4g}], "
-                         f"y in [{b[1]:.4g}, {b[3]:.4g}]; data x in [{xmin / s:.4g}, {xmax / s:.4g}], y in "
-                         f"[{ymin / s:.4g}, {ymax / s:.4g}], file units): another unit?")
-    ev = crossing_times(pos, line)
-    n_people = int(pos["particle"].nunique())
-    if len(ev) == 0:
-        raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: nobody of the {n_people} people crosses it "
-                         f"(data extent x in [{xmin / s:.4g}, {xmax / s:.4g}], y in [{ymin / s:.4g}, {ymax / s:.4g}])")
-    if len(ev) < 2:
-        raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: only {len(ev)} person crosses it; "
+    rec = from_file(path, ((x1, y1), (x2, y2)), fmt=fmt, fps=fps, unit=unit, kind=kind, diameter=diameter,
+                    walkable_area=walkable_area, inward=inward, exit_width=exit_width)
+    if len(rec.events) < 2:
+        raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: only {len(rec.events)} person crosses it; "
                          "the calibration needs at least 2 passages")
-    if inward is None:
-        inward_v = passage_direction(pos, ev, line)
-    else:
-        n = math.hypot(ix, iy)
-        inward_v = (ix / n, iy / n)
-    center = (0.5 * (line[0][0] + line[1][0]), 0.5 * (line[0][1] + line[1][1]))
-    width = (float(exit_width) * s) if exit_width is not None else math.hypot(line[1][0] - line[0][0],
-                                                                              line[1][1] - line[0][1])
-    r0 = width / 2
-    domain = _polygon_domain(wa) if wa is not None else None
-    units = None
-    if kind == "grains":
-        units = grain_units(pos, center=center, inward=inward_v, r0=r0,
-                            r_extent=crowd_extent(pos, center=center, inward=inward_v), domain=domain)
-    cal = calibrate_positions(f"trajectories:{rec.path.name}", pos, ev, center=center, inward=inward_v, r0=r0,
-                              seed=seed, members=members, n_bootstrap=n_bootstrap, sensitivity=sensitivity,
-                              observation=observation, progress=progress, r_near=R_NEAR, exit_window=EXIT_WINDOW,
-                              units=units, domain=domain, law=law)
+    units = grain_units(rec) if kind == "grains" else None
+    cal = calibrate_crowd_record(rec, seed=seed, members=members, n_bootstrap=n_bootstrap, sensitivity=sensitivity,
+                                 observation=observation, progress=progress, r_near=R_NEAR, exit_window=EXIT_WINDOW,
+                                 units=units, law=law)
+    geo, u, pos = rec.geometry, rec.units, rec.positions
+    wa = geo.walkable_area
     if wa is not None and len(wa.interiors):
         cal.caveats.append(f"the walkable area has {len(wa.interiors)} hole(s) (obstacles); the shells are bounded "
                            "by its outline only")
     cal.extra["own_data"] = {
-        "file": str(rec.path), "format": rec.format, "fps": rec.fps, "unit": rec.unit, "kind": kind,
-        "diameter": diameter, "length_unit": lu, "exit_line": [x1, y1, x2, y2], "exit_width": width / s,
-        "inward": list(inward_v), "inward_from": "given" if inward is not None else "mean displacement of the crossers",
-        "walkable_area": wa_src, "people": n_people, "frames": int(pos["frame"].nunique()),
-        "passages": int(len(ev)),
+        "file": rec.provenance["file"], "format": rec.provenance["format"], "fps": u.fps, "unit": u.file_unit,
+        "kind": kind, "diameter": diameter, "length_unit": "diameters" if u.length == "d" else "m",
+        "exit_line": [x1, y1, x2, y2], "exit_width": geo.exit_width / u.scale,
+        "inward": list(geo.inward), "inward_from": "given" if inward is not None else "mean displacement of the crossers",
+        "walkable_area": rec.provenance["walkable_area"], "people": rec.n_particles, "frames": int(pos["frame"].nunique()),
+        "passages": int(len(rec.events)),
     }
     return cal
 

@@ -17,10 +17,10 @@ from comparison.calibrate.crossval import Comparison, binned_p, compare_outflows
 from comparison.calibrate.fit import PARAMS, PFit, fit_p
 from comparison.calibrate.measure import Units, measure_units
 
-__all__ = ["Calibration", "fit_laws", "LAW_CHOICES", "LawInDataUnits", "law_p_table", "law_caveats", "experiment_record", "crossing_direction", "calibrate_experiment", "calibrate_positions", "calibrate_record",
+__all__ = ["Calibration", "fit_laws", "LAW_CHOICES", "LawInDataUnits", "law_p_table", "law_caveats", "experiment_record", "crossing_direction", "calibrate_experiment", "calibrate_crowd_record", "calibrate_positions", "calibrate_record",
            "calibrate_hopper", "sensitivity_table", "hopper_units", "hopper_bulk", "hopper_dt_measured", "hopper_record_run",
            "hopper_runs", "hopper_sampling_interval", "hopper_records_at_measured_dt", "hopper_sensitivity",
-           "MEASURED_DT_CHECK_EVERY", "DT_MATCH_REL", "crowd_extent", "draining_geometry", "measure_crowd_units", "crowd_rho_max", "CROWD_DENSITY",
+           "MEASURED_DT_CHECK_EVERY", "DT_MATCH_REL", "crowd_extent", "draining_geometry", "measure_crowd_units", "crowd_rho_max",
            "sampling",
            "SCHEMA_VERSION"]
 
@@ -182,81 +182,61 @@ def sensitivity_table(refit, base: PFit) -> pd.DataFrame:
 # a shipped experiment (real trajectories through discrete.extraction)
 # ---------------------------------------------------------------------------------------------
 
-def _experiment_geometry(name: str):
-    from comparison.records.datasets import DATASETS
-
-    ds = DATASETS[name]
-    (x1, y1), (x2, y2) = ds.line
-    center = (0.5 * (x1 + x2), 0.5 * (y1 + y2))
-    return ds, center
-
-
 def experiment_record(name: str):
-    """Trajectories, exit events, flow direction of a shipped experiment: (positions, events, center,
-    inward, r0). The flow direction is the mean displacement of the people who cross the line."""
-    from comparison.records.datasets import crossing_times, data_path, load_trajectories
+    """Trajectories, exit events and exit of a shipped experiment as the tuple the studies take:
+    (positions, events, center, inward, r0) of its Record (:func:`comparison.records.record.from_dataset`)."""
+    from comparison.records.record import from_dataset
 
-    ds, center = _experiment_geometry(name)
-    pos = load_trajectories(data_path(name))
-    ev = crossing_times(pos, ds.line)
-    return pos, ev, center, crossing_direction(pos, ev, ds.line), ds.width_m / 2
+    rec = from_dataset(name)
+    g = rec.geometry
+    return rec.positions, rec.events, g.center, g.inward, g.r0
 
 
 def crossing_direction(pos: pd.DataFrame, ev: pd.DataFrame, line) -> tuple[float, float]:
-    """Unit normal of ``line`` ((x1, y1), (x2, y2)) pointing the way the crossers went: the sign of
-    the mean displacement (first to last position) of the people in ``ev`` (may give -0.0;
-    :func:`comparison.calibrate.own_data.passage_direction` drops the sign of a zero)."""
-    (x1, y1), (x2, y2) = line
-    nx, ny = -(y2 - y1), x2 - x1
-    norm = math.hypot(nx, ny)
-    nx, ny = nx / norm, ny / norm
-    g = pos[pos["particle"].isin(ev["particle"])].groupby("particle")
-    disp = (g[["x", "y"]].last() - g[["x", "y"]].first()).mean()
-    s = 1.0 if disp["x"] * nx + disp["y"] * ny > 0 else -1.0
-    return s * nx, s * ny
+    """:func:`comparison.records.record.passage_direction` (the one rule)."""
+    from comparison.records.record import passage_direction
+
+    return passage_direction(pos, ev, line)
 
 
 def calibrate_experiment(name: str, *, seed: int = 0, members: int = 200, n_bootstrap: int = 200,
                          sensitivity: bool = True, observation: str = "gap", progress=None,
                          law: str = "auto") -> Calibration:
     """Fit p from a shipped experiment's trajectories and compare its exits with the shell model."""
-    from comparison.records.datasets import DATASETS
+    from comparison.records.record import from_dataset
 
-    pos, ev, center, inward, r0 = experiment_record(name)
     # the waiting area bounds the shells and the Voronoi cells (issue 14)
-    return calibrate_positions(f"experiment:{name}", pos, ev, center=center, inward=inward, r0=r0, seed=seed,
-                               members=members, n_bootstrap=n_bootstrap, sensitivity=sensitivity,
-                               observation=observation, progress=progress, r_near=2.0, exit_window=1.0, law=law,
-                               domain=DATASETS[name].domain)
+    return calibrate_crowd_record(from_dataset(name), seed=seed, members=members, n_bootstrap=n_bootstrap,
+                                  sensitivity=sensitivity, observation=observation, progress=progress, r_near=2.0,
+                                  exit_window=1.0, law=law)
+
+
+def calibrate_crowd_record(record, *, units: Units | None = None, use_domain: bool = True, **kw) -> Calibration:
+    """:func:`calibrate_positions` on a draining crowd's :class:`comparison.records.record.Record`: its
+    positions, events, source and geometry (centre, direction, r0, walkable area unless
+    ``use_domain`` is False); ``kw`` as for :func:`calibrate_positions`."""
+    g = record.geometry
+    return calibrate_positions(record.source, record.positions, record.events, center=g.center, inward=g.inward,
+                               r0=g.r0, units=units, domain=g.domain if use_domain else None, **kw)
 
 
 def crowd_extent(pos: pd.DataFrame, *, center, inward) -> float:
-    """How far the crowd reaches upstream of the exit: the 99th percentile of the distances from
-    ``center`` of the positions with (p - center) . inward <= 0 (the shells' extent)."""
-    dx = pos["x"].to_numpy() - center[0]
-    dy = pos["y"].to_numpy() - center[1]
-    up = dx * inward[0] + dy * inward[1] <= 0
-    return float(np.quantile(np.hypot(dx, dy)[up], 0.99))
+    """:func:`comparison.records.record.crowd_extent` (the one rule: the 99th percentile of the
+    upstream distances from ``center``)."""
+    from comparison.records.record import crowd_extent as extent
 
-
-#: shell densities of crowds and real data (issue 14, docs/tables.md): counts on the area centres
-#: reach (with a ``domain``: its edges thickened by a particle radius dr / 2, a body's centre keeps
-#: half the measured body size from a wall). Not Voronoi cells: a crowd leaves the corners beside
-#: a bottleneck empty and their cells give that space to the front people (Wuppertal 040, shell 0:
-#: 2.2 /m^2 from cells against 11 /m^2 counted)
-CROWD_DENSITY = "area"
+    return extent(pos, center=center, inward=inward)
 
 
 def draining_geometry(*, center, inward, r0: float, dr: float, r_extent: float, domain=None,
-                      density: str = CROWD_DENSITY):
-    """The shells of a draining record: thickness ``dr`` out to ``r_extent`` (full half-annuli, or
-    cut by the walkable area ``domain``, a polygon [(x, y), ...], on the area centres reach, a
-    particle radius dr / 2 from its edges); densities per ``density`` (:class:`ShellGeometry`)."""
-    from discrete.extraction import ShellGeometry
+                      density: str | None = None):
+    """The shells of a draining record (:func:`comparison.records.record.shell_geometry`, the one
+    rule): thickness ``dr`` out to ``r_extent``, cut by the walkable area ``domain`` on the area
+    centres reach; densities per ``density`` (default :data:`comparison.records.record.CROWD_DENSITY`)."""
+    from comparison.records.record import CROWD_DENSITY, shell_geometry
 
-    return ShellGeometry(center=center, inward=inward, r0=r0, dr=dr,
-                         n_shells=max(1, int(math.ceil((r_extent - r0) / dr))), domain=domain,
-                         particle_radius=dr / 2 if domain is not None else 0.0, density=density)
+    return shell_geometry(center, inward, r0, dr, r_extent=r_extent, domain=domain,
+                          density=density or CROWD_DENSITY)
 
 
 def crowd_rho_max(pos: pd.DataFrame, *, dr: float, domain=None):

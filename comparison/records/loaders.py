@@ -25,13 +25,14 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["FORMATS", "UNITS", "KINDS", "OwnRecord", "detect_format", "load_record", "read_walkable_area"]
+__all__ = ["FORMATS", "LOADERS", "Loaded", "Format", "UNITS", "KINDS", "OwnRecord", "detect_format", "load_record",
+           "read_walkable_area"]
 
-FORMATS = ("auto", "petrack", "csv", "jupedsim", "hdf5")
 #: metres per file unit
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 KINDS = ("pedestrians", "grains")
@@ -80,10 +81,9 @@ def detect_format(path: str | Path) -> str:
         raise _err(p, "empty file")
     with p.open("rb") as fh:
         head = fh.read(16)
-    if head.startswith(_SQLITE_MAGIC):
-        return "jupedsim"
-    if head.startswith(_HDF5_MAGIC):
-        return "hdf5"
+    for name, spec in LOADERS.items():
+        if spec.magic is not None and head.startswith(spec.magic):
+            return name
     first = _first_data_line(p)
     if first is None:
         raise _err(p, "empty file (no data line, only comments or blank lines)")
@@ -312,6 +312,62 @@ def _load_pedpy_binary(p: Path, fmt: str, fps: float | None, unit: str | None):
     return traj.data[["id", "frame", "x", "y"]].reset_index(drop=True), float(traj.frame_rate), wa
 
 
+@dataclass(frozen=True)
+class Loaded:
+    """What a format's loader read, before the common checks: ``table`` with columns ``id``,
+    ``frame`` (or ``t`` in s, ``time_col``), ``x``, ``y`` in file order; its ``fps`` (None with
+    times), length ``unit``; ``metres``: the lengths are already metres (PedPy converted them);
+    the file's own ``walkable_area`` (shapely, metres) or None."""
+
+    table: pd.DataFrame
+    fps: float | None
+    unit: str
+    time_col: str = "frame"
+    metres: bool = False
+    walkable_area: object | None = None
+
+
+@dataclass(frozen=True)
+class Format:
+    """A trajectory format: ``load(path, fps, unit) -> Loaded`` (raises one ``ValueError`` line),
+    the leading bytes that identify it (``magic``; None: a text format, told apart by content) and
+    whether a file states its length unit (``states_unit(path)``; grains need none)."""
+
+    load: Callable[[Path, float | None, str | None], Loaded]
+    states_unit: Callable[[Path], bool]
+    magic: bytes | None = None
+
+
+def _petrack(p: Path, fps, unit) -> Loaded:
+    df, fps, unit = _load_petrack(p, fps, unit)
+    return Loaded(df, fps, unit, metres=True)
+
+
+def _csv(p: Path, fps, unit) -> Loaded:
+    df, fps, unit, time_col = _load_csv(p, fps, unit)
+    return Loaded(df, fps, unit, time_col=time_col)
+
+
+def _jupedsim(p: Path, fps, unit) -> Loaded:
+    df, fps, wa = _load_pedpy_binary(p, "jupedsim", fps, unit)
+    return Loaded(df, fps, "m", metres=True, walkable_area=wa)
+
+
+def _hdf5(p: Path, fps, unit) -> Loaded:
+    df, fps, wa = _load_pedpy_binary(p, "hdf5", fps, unit)
+    return Loaded(df, fps, "m", metres=True, walkable_area=wa)
+
+
+#: format name -> :class:`Format`. A new format: its loader function and one entry here.
+LOADERS: dict[str, Format] = {
+    "petrack": Format(_petrack, states_unit=lambda p: _header(p)[1] is not None),
+    "csv": Format(_csv, states_unit=lambda p: False),
+    "jupedsim": Format(_jupedsim, states_unit=lambda p: True, magic=_SQLITE_MAGIC),
+    "hdf5": Format(_hdf5, states_unit=lambda p: True, magic=_HDF5_MAGIC),
+}
+FORMATS = ("auto", *LOADERS)
+
+
 def _check_unit(unit) -> str | None:
     if unit is None:
         return None
@@ -350,22 +406,14 @@ def load_record(path: str | Path, *, fmt: str = "auto", fps: float | None = None
     detected = detect_format(p)
     if fmt == "auto":
         fmt = detected
-    elif fmt != detected and {fmt, detected} & {"jupedsim", "hdf5"}:
+    elif fmt != detected and (LOADERS[fmt].magic is not None or LOADERS[detected].magic is not None):
         raise _err(p, f"--format {fmt}: the file's content is {detected}")
     # grains: lengths are divided by the diameter, so an unstated unit does not matter (read as "m")
-    unknown_unit = kind == "grains" and unit is None and fmt in ("petrack", "csv") and (
-        fmt == "csv" or _header(p)[1] is None)
+    unknown_unit = kind == "grains" and unit is None and not LOADERS[fmt].states_unit(p)
     if unknown_unit:
         unit = "m"
-    wa = None
-    time_col = "frame"
-    if fmt == "petrack":
-        df, fps, unit = _load_petrack(p, fps, unit)
-    elif fmt == "csv":
-        df, fps, unit, time_col = _load_csv(p, fps, unit)
-    else:
-        df, fps, wa = _load_pedpy_binary(p, fmt, fps, unit)
-        unit = "m"
+    got = LOADERS[fmt].load(p, fps, unit)
+    df, fps, unit, time_col, wa = got.table, got.fps, got.unit, got.time_col, got.walkable_area
     df = _frame_table(p, df, time_col=time_col)
     if time_col == "frame":
         pos = _from_frames(p, df, fps)
@@ -376,7 +424,7 @@ def load_record(path: str | Path, *, fmt: str = "auto", fps: float | None = None
         pos = pd.DataFrame({"particle": df["id"].to_numpy(np.int64), "frame": frame, "t": t,
                             "x": df["x"].to_numpy(float), "y": df["y"].to_numpy(float)})
         pos = pos.sort_values(["particle", "frame"], kind="stable").reset_index(drop=True)
-    if fmt == "csv" and UNITS[unit] != 1.0:
+    if not got.metres and UNITS[unit] != 1.0:
         pos["x"] = pos["x"] * UNITS[unit]
         pos["y"] = pos["y"] * UNITS[unit]
     # now in metres (PedPy converts cm; PeTrack mm is scaled in _load_petrack, CSV here)

@@ -13,7 +13,8 @@ import numpy as np
 import pandas as pd
 
 from comparison.stats.avalanches import avalanche_sizes, time_lapses
-from comparison.records.datasets import DATASETS, escape_events, flow_summary
+from comparison.records.datasets import DATASETS, flow_summary
+from comparison.records.record import from_dataset
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.stats import tail_exponent
@@ -29,7 +30,7 @@ def lapse_table(*, seed: int, n_bootstrap: int, n_gof: int = 0) -> tuple[pd.Data
     rows, lapses, fits = [], {}, {}
     rng = np.random.SeedSequence(seed)
     for i, (name, ds) in enumerate(DATASETS.items()):
-        t = escape_events(name)["t"].to_numpy()
+        t = from_dataset(name).events["t"].to_numpy()
         lap = time_lapses(t)
         fit = tail_exponent(lap, n_bootstrap=n_bootstrap, n_gof=n_gof, seed=rng.spawn(1)[0])
         lapses[name], fits[name] = lap, fit

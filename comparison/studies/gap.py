@@ -502,11 +502,13 @@ WUPPERTAL = ("wuppertal2018_040_c_56_h-", "wuppertal2018_030_c_56_h0")
 
 def wuppertal_fronts(*, dr: float = 0.5, v0: float = 1.3) -> tuple[list, dict]:
     """R(t) of the Wuppertal 2018 entrance records (a crowd waiting at a 0.5 m bottleneck), t in s, R in m."""
-    from comparison.records import datasets as E
+    from comparison.records.record import from_dataset
+    from discrete.extraction import shell_occupancies
 
     out = []
     for name in WUPPERTAL:
-        sh = E.shells(name, dr=dr, n_shells=12)
+        rec = from_dataset(name)
+        sh = shell_occupancies(rec.positions, rec.geometry.shells(dr, n_shells=12, particle_radius=0.0))
         dt_sh = float(np.median(np.diff(np.unique(sh["t"]))))
         out.append(_front(sh, _data_threshold(sh), int(round(FRONT_SMOOTH * dr / v0 / dt_sh))))
     return out, dict(v0=v0, dr=dr)
