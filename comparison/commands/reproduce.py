@@ -23,7 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
-from comparison.pipeline.progress import Progress, silent
+from comparison.pipeline.progress import CostMeter, Progress, format_duration, silent
 from comparison.pipeline.report import ReportSection
 from comparison.pipeline.store import package_version, write_json
 
@@ -44,18 +44,43 @@ STUDIES: dict[str, str] = {
 }
 
 
-#: Wall seconds of each study on an otherwise idle 2-core machine (measured with ``egress reproduce``),
-#: used only to share the progress bar between the studies, so its ETA is honest when the studies
-#: differ tenfold in cost (an equal share each said "4 min 40 s left" at 67 %). Unlisted: 30 s.
+#: The quick scale's budget: wall seconds of each study on an otherwise idle 2-core machine with the
+#: kernels compiling (a fresh install), 300 s in all with the start-up and the report (issue 28).
+#: It shares the progress bar between the studies (an equal share each said "4 min 40 s left" at
+#: 67 %) and is printed beside the measured cost at the end of a run. Unlisted: 30 s.
 STUDY_COST_S: dict[str, dict[str, float]] = {
-    # measured 2026-12-17, egress reproduce on a quiet 2-core machine right after the kernels
-    # changed (numba compiling afresh, as on a new install): 522 s in all (capacity since trimmed to 26 s)
-    "quick": {"continuum": 10, "shell": 61, "experiments": 1, "hopper": 80, "evacuation": 62, "calibration": 212,
-              "peers": 29, "vibrated": 5, "capacity": 26, "gap": 10},
+    "quick": {"continuum": 10, "shell": 35, "experiments": 2, "hopper": 45, "evacuation": 35, "calibration": 60,
+              "peers": 25, "vibrated": 8, "capacity": 30, "gap": 10},
     # full: rough (the hopper's 1778 s measured, the others scaled from their quick share)
     "full": {"continuum": 60, "shell": 2400, "experiments": 5, "hopper": 1800, "evacuation": 900,
              "calibration": 900},
 }
+
+
+def budget_rows(summary: dict) -> list[dict]:
+    """One row per study of a reproduce summary: measured wall/CPU/compile seconds and the budget."""
+    budget = STUDY_COST_S.get(summary["scale"], {})
+    rows = []
+    for name, c in summary["study_cost"].items():
+        b = budget.get(name)
+        rows.append({"study": name, "wall_s": c["wall_s"], "cpu_s": c["cpu_s"], "compile_cpu_s": c["compile_cpu_s"],
+                     "kernels_compiled": c["kernels_compiled"], "budget_wall_s": b})
+    return rows
+
+
+def budget_lines(summary: dict) -> list[str]:
+    """The cost budget as a markdown table (also readable as plain text)."""
+    rows = budget_rows(summary)
+    lines = ["| study | wall s | CPU s | compiling CPU s (kernels) | budget wall s |", "|---|---:|---:|---:|---:|"]
+    for r in rows:
+        b = "not budgeted" if r["budget_wall_s"] is None else f"{r['budget_wall_s']:.0f}"
+        lines.append(f"| {r['study']} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | "
+                     f"{r['compile_cpu_s']:.1f} ({r['kernels_compiled']}) | {b} |")
+    total_b = sum(r["budget_wall_s"] or 0.0 for r in rows)
+    lines.append(f"| all (incl. start-up and report) | {summary['wall_time_s']:.1f} | {summary['cpu_time_s']:.1f} | "
+                 f"{sum(r['compile_cpu_s'] for r in rows):.1f} ({sum(r['kernels_compiled'] for r in rows)}) | "
+                 f"{total_b:.0f} |")
+    return lines
 
 
 def _progress_shares(names: Sequence[str], scale: str) -> list[tuple[float, float]]:
@@ -67,6 +92,73 @@ def _progress_shares(names: Sequence[str], scale: str) -> list[tuple[float, floa
         edges.append(edges[-1] + c / total)
     edges[-1] = 1.0
     return list(zip(edges[:-1], edges[1:]))
+
+
+class KernelCompiles:
+    """Numba compilations (cache misses) in this process while active: seconds, count, by kernel.
+
+    Each compilation that starts outside another one is shown as a progress note, so a first run
+    (kernels compiling, as after an install) says so instead of sitting at one percentage.
+    Cache hits do not count (numba fires ``numba:compile`` only when it compiles).
+    """
+
+    def __init__(self, progress: Progress | None = None):
+        self.progress = progress
+        self.seconds = 0.0
+        self.cpu_seconds = 0.0
+        self.count = 0
+        self.by_kernel: dict[str, float] = {}
+        self._depth = 0
+        self._t0 = 0.0
+        self._ev = None
+        self._listener = None
+
+    def __enter__(self) -> "KernelCompiles":
+        try:
+            from numba.core import event as ev
+        except ImportError:  # no numba: nothing compiles
+            return self
+        watch = self
+
+        class _Listener(ev.Listener):
+            def on_start(self, event):
+                watch._start(event)
+
+            def on_end(self, event):
+                watch._end(event)
+
+        self._ev, self._listener = ev, _Listener()
+        ev.register("numba:compile", self._listener)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._ev is not None:
+            self._ev.unregister("numba:compile", self._listener)
+            self._ev = None
+
+    @staticmethod
+    def _name(event) -> str:
+        disp = (event.data or {}).get("dispatcher")
+        py = getattr(disp, "py_func", None)
+        return f"{getattr(py, '__module__', '?')}.{getattr(py, '__qualname__', '?')}"
+
+    def _start(self, event) -> None:
+        self._depth += 1
+        if self._depth == 1:
+            self._t0, self._c0 = time.perf_counter(), time.process_time()
+            self._top = self._name(event)
+            if self.progress is not None:
+                self.progress.note(f"compiling kernels (first run after an install; cached afterwards): "
+                                   f"{self.count + 1}: {self._top.rsplit('.', 1)[-1]}")
+
+    def _end(self, event) -> None:
+        self._depth -= 1
+        if self._depth == 0:
+            dt = time.perf_counter() - self._t0
+            self.seconds += dt
+            self.cpu_seconds += time.process_time() - self._c0
+            self.count += 1
+            self.by_kernel[self._top] = self.by_kernel.get(self._top, 0.0) + dt
 
 
 def study_seed(root: int, name: str) -> int:
@@ -99,19 +191,23 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.staging-", dir=out.parent))
-    t_start = time.perf_counter()
+    whole = CostMeter()
+    total = whole.__enter__()
     sections: list[ReportSection] = []
     timings: dict[str, float] = {}
+    costs: dict[str, dict[str, float]] = {}
     try:
         shares = _progress_shares(names, scale)
         for i, name in enumerate(names):
-            module = importlib.import_module(STUDIES[name])
             sub = progress.sub(*shares[i])
             sub(0.0, f"study {name}")
-            t0 = time.perf_counter()
-            section = module.reproduce(staging, scale=scale, seed=study_seed(seed, name), progress=sub)
-            timings[name] = time.perf_counter() - t0
-            sub(1.0, f"study {name} done in {timings[name]:.1f} s")
+            with CostMeter() as cost, KernelCompiles(sub) as compiles:
+                module = importlib.import_module(STUDIES[name])
+                section = module.reproduce(staging, scale=scale, seed=study_seed(seed, name), progress=sub)
+            timings[name] = cost.wall_s
+            costs[name] = {**cost.as_dict(), "compile_s": compiles.seconds,
+                           "compile_cpu_s": compiles.cpu_seconds, "kernels_compiled": compiles.count}
+            sub(1.0, f"study {name} done in {format_duration(cost.wall_s)} ({cost.cpu_s:.0f} CPU-s)")
             sections.append(section)
         out.mkdir(parents=True, exist_ok=True)
         # The old record goes first: a move interrupted halfway leaves no summary.json/report.md
@@ -122,7 +218,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
     finally:
         shutil.rmtree(staging, ignore_errors=True)
 
-    wall = time.perf_counter() - t_start
+    whole.__exit__(None, None, None)
     summary = {
         "egress_version": package_version(),
         "command": f"egress reproduce --scale {scale} --seed {seed}" + "".join(f" --only {n}" for n in only or ()),
@@ -131,8 +227,12 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
         "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "machine": {"python": platform.python_version(), "platform": platform.platform(),
                     "cpus": os.cpu_count()},
-        "wall_time_s": wall,
+        "wall_time_s": total.wall_s,
         "study_wall_time_s": timings,
+        # per study: wall_s, cpu_s (this process + reaped workers), compile_s, compile_cpu_s,
+        # kernels_compiled (numba compilations in this process; 0 with a warm cache)
+        "study_cost": costs,
+        "cpu_time_s": total.cpu_s,
         "studies": {s.key: s.summary for s in sections},
         "files": sorted({f for s in sections for f in s.files}),
     }
@@ -154,14 +254,19 @@ def _write_report(out: Path, sections: list[ReportSection], summary: dict) -> No
         f"- command: `{summary['command']}`",
         f"- egress {summary['egress_version']}, Python {summary['machine']['python']}, "
         f"{summary['machine']['cpus']} CPUs, {summary['created_utc']}",
-        f"- wall time: {summary['wall_time_s']:.1f} s "
-        + "(" + ", ".join(f"{k} {v:.1f} s" for k, v in summary["study_wall_time_s"].items()) + ")",
+        f"- cost: {format_duration(summary['wall_time_s'])} wall, {summary['cpu_time_s']:.0f} CPU-s "
+        "(per study: the cost budget at the end)",
         "- numbers behind every figure are in the CSV files next to it; `summary.json` holds the "
         "headline numbers.",
         "",
     ]
     for s in sections:
         lines += [f"## {s.title}", "", s.markdown.strip(), ""]
+    lines += ["## Cost budget", "",
+              "Measured by this run: wall seconds, CPU seconds (this process and its worker processes) and "
+              "the CPU seconds numba spent compiling kernels in this process (0 once they are cached, i.e. "
+              f"from the second run after an install). Budget: {summary['scale']} scale on an idle 2-core "
+              "machine with the kernels compiling.", "", *budget_lines(summary), ""]
     with atomic_path(out / "report.md") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
 
@@ -193,6 +298,10 @@ def run_command(args) -> int:
     out = check_out_dir(args.out)
     with progress_for(args, "reproduce") as progress:
         summary = reproduce(out, scale=args.scale, seed=args.seed, only=only, progress=progress)
+    if not args.quiet:
+        import sys
+
+        print("cost budget (also at the end of report.md):", *budget_lines(summary), sep="\n", file=sys.stderr)
     print(json.dumps({"out": str(out), "report": str(out / "report.md"),
                       "wall_time_s": summary["wall_time_s"]}, indent=2))
     return 0

@@ -16,9 +16,15 @@ from __future__ import annotations
 
 import sys
 import time
+from dataclasses import dataclass
 from typing import TextIO
 
-__all__ = ["Progress", "silent"]
+__all__ = ["Progress", "silent", "Cost", "CostMeter", "format_duration"]
+
+
+def format_duration(seconds: float) -> str:
+    """``"12 s"``, ``"2 min 05 s"``, ``"1 h 03 min"``."""
+    return _duration(seconds)
 
 
 def _duration(seconds: float) -> str:
@@ -75,6 +81,14 @@ class Progress:
         except (TypeError, ValueError):
             f = 0.0
         root._report(self._lo + (self._hi - self._lo) * f, message)
+
+    def note(self, message: str) -> None:
+        """Show ``message`` now at the current fraction (a plain line is not held back by ``min_interval``)."""
+        root = self._root
+        if not root.enabled or root._closed:
+            return
+        root._last = -1e9
+        root._report(root._frac, message)
 
     def sub(self, lo: float, hi: float) -> "Progress":
         """A progress whose [0, 1] maps onto [lo, hi] of this one."""
@@ -168,3 +182,41 @@ class Progress:
 def silent() -> Progress:
     """A progress that prints nothing."""
     return Progress(enabled=False)
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its reaped children (worker pools)."""
+    try:
+        import resource
+    except ImportError:  # not POSIX: this process only
+        return time.process_time()
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+@dataclass
+class Cost:
+    """What a piece of work cost: wall seconds and CPU seconds (this process + its children)."""
+
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+
+    def as_dict(self) -> dict[str, float]:
+        return {"wall_s": self.wall_s, "cpu_s": self.cpu_s}
+
+
+class CostMeter:
+    """``with CostMeter() as cost: ...`` fills ``cost`` (a :class:`Cost`) when the block ends.
+
+    CPU of worker processes counts once they are reaped (a pool shut down inside the block).
+    """
+
+    def __enter__(self) -> Cost:
+        self.cost = Cost()
+        self._w0, self._c0 = time.perf_counter(), _cpu_seconds()
+        return self.cost
+
+    def __exit__(self, *exc) -> None:
+        self.cost.wall_s = time.perf_counter() - self._w0
+        self.cost.cpu_s = _cpu_seconds() - self._c0
