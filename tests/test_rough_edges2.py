@@ -303,3 +303,207 @@ def test_the_report_gives_the_verdicts_reason_and_no_none(tmp_path):
     verdict = json.loads((tmp_path / "o" / "avalanches.json").read_text())["tail"]["verdict"]
     reason = {"undecided": "contains 2", "flowing": "lies above 2", "clogged": "at or below 2"}[verdict]
     assert reason in report
+
+
+# --- egress export -------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def small_crowd_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("run") / "sf"
+    assert cli.main(["run", "evacuation", "--out", str(run), "--quiet", "--set", "crowd.n_pedestrians=6",
+                     "--set", "crowd.room_width=3", "--set", "crowd.room_depth=3", "--set", "crowd.duration=6",
+                     "--set", "output.trajectories=true", "--set", "output.shells=false"]) == 0
+    return run
+
+
+@pytest.mark.parametrize("inside", ["events.parquet", "run.json", "sub/x.txt", "trajectories.txt"])
+def test_export_into_the_run_itself_is_refused(small_crowd_run, inside, capsys):
+    before = {p.name: p.read_bytes() for p in small_crowd_run.iterdir()}
+    assert cli.main(["export", str(small_crowd_run), "--out", str(small_crowd_run / inside)]) == 2
+    assert "inside the run directory" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in small_crowd_run.iterdir()} == before
+    assert store.verify_run(small_crowd_run) == []
+
+
+def test_export_does_not_overwrite_a_users_file(small_crowd_run, tmp_path, capsys):
+    (tmp_path / "notes.wkt").write_text("my polygon")
+    assert cli.main(["export", str(small_crowd_run), "--out", str(tmp_path / "notes.txt")]) == 2
+    assert "notes.wkt exist(s)" in capsys.readouterr().err and (tmp_path / "notes.wkt").read_text() == "my polygon"
+    # an earlier export of the same name is replaced
+    for _ in range(2):
+        assert cli.main(["export", str(small_crowd_run), "--out", str(tmp_path / "r.txt")]) == 0
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("room_width", [1, 2], "crowd.room_width: expected a number"),
+    ("n_pedestrians", -3, "crowd.n_pedestrians: -3 is out of range"),
+    ("door_width", "wide", "crowd.door_width: expected a number"),
+])
+def test_a_damaged_run_json_config_is_one_line_at_export(small_crowd_run, tmp_path, capsys, key, value, match):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(small_crowd_run, run)
+    rec = json.loads((run / "run.json").read_text())
+    rec["config"]["crowd"][key] = value
+    (run / "run.json").write_text(json.dumps(rec))
+    assert cli.main(["export", str(run), "--out", str(tmp_path / "x.txt")]) == 2
+    err = capsys.readouterr().err
+    assert match in err and "run.json: config" in err and err.count("\n") == 1
+    assert not (tmp_path / "x.txt").exists()
+
+
+@pytest.mark.parametrize("scene", ["evacuation", "hopper", "fig2", "fig1a", "ao_300", "hopper_vibrated", "channel"])
+def test_every_stored_configuration_passes_the_read_back_check(scene):
+    from comparison import models
+    from comparison.pipeline.scene import check_stored
+    from comparison.runs.runner import load_scene
+
+    check_stored(json.loads(json.dumps(store._clean(load_scene(scene)))), models.schemas())
+
+
+# --- numbers read from trajectory files, checked as the options they stand for ----------------------------------
+
+def _walkers_table(n=4, fps=10.0, frames=30):
+    rows = []
+    for i in range(n):
+        for f in range(frames):
+            rows.append((i + 1, f, -0.3 + 0.2 * i, -3.0 + f / fps))
+    return rows
+
+
+def _petrack_text(rows, fps="10"):
+    return f"# framerate: {fps}\n# id frame x/m y/m z/m\n" + "".join(f"{i} {f} {x:.4f} {y:.4f} 1.7\n" for i, f, x, y in rows)
+
+
+def _hdf5(path, rows, *, fps=10.0, wkt="POLYGON ((-2 -5, 2 -5, 2 5, -2 5, -2 -5))", frame_offset=0):
+    h5py = pytest.importorskip("h5py")
+    arr = np.array([(i, f + frame_offset, x, y) for i, f, x, y in rows],
+                   dtype=[("id", "i8"), ("frame", "i8"), ("x", "f8"), ("y", "f8")])
+    with h5py.File(path, "w") as fh:
+        ds = fh.create_dataset("trajectory", data=arr)
+        ds.attrs["fps"] = fps
+        if wkt is not None:
+            fh.attrs["wkt_geometry"] = wkt
+    return path
+
+
+@pytest.mark.parametrize("fps", ["1e9", "0", "nan", "-5"])
+def test_a_petrack_framerate_header_is_checked_like_fps(tmp_path, fps):
+    from comparison.records.loaders import load_record
+
+    (tmp_path / "t.txt").write_text(_petrack_text(_walkers_table(), fps=fps))
+    with pytest.raises(ValueError, match=r"framerate header .*allowed: a frame rate in \(0, 10000\]"):
+        load_record(tmp_path / "t.txt")
+
+
+@pytest.mark.parametrize("fps", [0.0, float("nan"), 1e9])
+def test_an_hdf5_frame_rate_is_checked_like_fps(tmp_path, fps):
+    from comparison.records.loaders import load_record
+
+    _hdf5(tmp_path / "a.h5", _walkers_table(), fps=fps)
+    with pytest.raises(ValueError, match=r"frame rate .*allowed: a frame rate in \(0, 10000\]"):
+        load_record(tmp_path / "a.h5")
+
+
+def test_hdf5_frames_near_2_to_62_are_refused(tmp_path):
+    from comparison.records.loaders import load_record
+
+    _hdf5(tmp_path / "a.h5", _walkers_table(), frame_offset=2 ** 62)
+    with pytest.raises(ValueError, match=r"column 'frame': .* is out of range"):
+        load_record(tmp_path / "a.h5")
+
+
+def test_an_invalid_wkt_geometry_in_hdf5_is_an_error_not_dropped(tmp_path):
+    from comparison.records.loaders import load_record
+
+    _hdf5(tmp_path / "a.h5", _walkers_table(), wkt="POLYGON ((0 0, 1 1, 0 1, 1 0, 0 0")  # unclosed, bow-tie
+    with pytest.raises(ValueError, match="wkt_geometry is not a valid walkable area"):
+        load_record(tmp_path / "a.h5")
+    _hdf5(tmp_path / "b.h5", _walkers_table(), wkt=None)  # none stored: the shells are not bounded
+    assert load_record(tmp_path / "b.h5").walkable_area is None
+
+
+def test_a_csv_id_of_1e20_is_refused_not_wrapped(tmp_path):
+    from comparison.records.loaders import load_record
+
+    rows = _walkers_table()
+    text = "id,frame,x,y\n" + "".join(f"{'1e20' if i == 1 else i},{f},{x},{y}\n" for i, f, x, y in rows)
+    (tmp_path / "a.csv").write_text(text)
+    with pytest.raises(ValueError, match=r"column 'id': 1e20 in data row 1 is out of range"):
+        load_record(tmp_path / "a.csv", fps=10.0, unit="m")
+
+
+def test_jupedsim_frame_rate_0_is_one_line(tmp_path):
+    import sqlite3
+
+    jps = pytest.importorskip("jupedsim")
+    import shapely
+
+    from comparison.records.loaders import load_record
+
+    db = tmp_path / "r.sqlite"
+    sim = jps.Simulation(model=jps.CollisionFreeSpeedModel(), geometry=shapely.box(0, 0, 4, 4), dt=0.05,
+                         trajectory_writer=jps.SqliteTrajectoryWriter(output_file=db, every_nth_frame=2,
+                                                                     commit_every_nth_write=1))
+    exit_id = sim.add_exit_stage(shapely.box(3.5, 1.5, 4, 2.5))
+    journey = sim.add_journey(jps.JourneyDescription([exit_id]))
+    for p in [(1, 1), (1, 3), (2, 2)]:
+        sim.add_agent(jps.CollisionFreeSpeedModelAgentParameters(journey_id=journey, stage_id=exit_id, position=p,
+                                                                 radius=0.2))
+    for _ in range(40):
+        sim.iterate()
+    del sim
+    with sqlite3.connect(db) as con:
+        con.execute("UPDATE metadata SET value = '0' WHERE key = 'fps'")
+    with pytest.raises(ValueError, match=r"frame rate .*allowed: a frame rate in \(0, 10000\]"):
+        load_record(db)
+
+
+# --- shells that run through walls when no walkable area is given -----------------------------------------------
+
+def _record_in(tmp_path, inside, name):
+    """People walking towards an exit line y = 0, x in [-0.5, 0.5], from random points of ``inside``."""
+    from comparison.records.record import from_file
+
+    rng = np.random.default_rng(2)
+    rows = []
+    for i in range(60):
+        while True:
+            x, y = rng.uniform(-4, 4), rng.uniform(0.05, 4)
+            if inside(x, y):
+                break
+        for f in range(40):
+            yy = y - 0.12 * f
+            xx = x * max(0.0, yy / y) if y > 0 else x
+            rows.append((i + 1, f, xx, yy))
+    (tmp_path / name).write_text(_petrack_text(rows))
+    return from_file(tmp_path / name, ((-0.5, 0.0), (0.5, 0.0)))
+
+
+def test_a_warning_names_the_shells_that_cross_walls_without_a_walkable_area(tmp_path):
+    from comparison.calibrate.own_data import shells_beyond_walls
+
+    corridor = _record_in(tmp_path, lambda x, y: abs(x) < 1.0, "corridor.txt")  # a 2 m corridor, shells to ~4 m
+    msg = shells_beyond_walls(corridor)
+    assert msg is not None and "no --walkable-area given" in msg and "give --walkable-area" in msg
+    open_room = _record_in(tmp_path, lambda x, y: x * x + y * y < 16, "halfdisc.txt")  # fills its half-disc
+    assert shells_beyond_walls(open_room) is None
+
+
+# --- what a subcommand's help says -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("command", ["calibrate", "avalanches", "export", "sweep"])
+def test_subcommand_help_describes_writes_and_shows_examples(command, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main([command, "--help"])
+    assert exc.value.code == 0
+    text = capsys.readouterr().out
+    usage, _, rest = text.partition("\n\n")
+    description = rest.split("\n\n")[0]
+    assert len(description.split()) >= 15, "a description of what the command does"
+    assert "writes" in text and "examples:" in text
+    examples = text.split("examples:")[1].strip().splitlines()
+    assert sum(ln.strip().startswith(f"egress {command}") for ln in examples) >= 2
+    if command == "calibrate":
+        assert "(SCENE | --data NAME | --trajectories FILE" in usage

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 from pathlib import Path
 
+import numpy as np
 
 from comparison.records.loaders import FORMATS, KINDS, UNITS
 
@@ -99,12 +101,18 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
     if len(rec.events) < 2:
         raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: only {len(rec.events)} person crosses it; "
                          "the calibration needs at least 2 passages")
+    unbounded = shells_beyond_walls(rec) if rec.geometry.walkable_area is None else None
+    if unbounded:
+        # said now, before the calibration's minutes, and kept in the report's caveats
+        print(f"egress: warning: {unbounded}", file=sys.stderr)
     units = grain_units(rec) if kind == "grains" else None
     cal = calibrate_crowd_record(rec, seed=seed, members=members, n_bootstrap=n_bootstrap, sensitivity=sensitivity,
                                  observation=observation, progress=progress, r_near=R_NEAR, exit_window=EXIT_WINDOW,
                                  units=units, law=law)
     geo, u, pos = rec.geometry, rec.units, rec.positions
     wa = geo.walkable_area
+    if unbounded:
+        cal.caveats.append(unbounded)
     if wa is not None and len(wa.interiors):
         cal.caveats.append(f"the walkable area has {len(wa.interiors)} hole(s) (obstacles); the shells are bounded "
                            "by its outline only")
@@ -117,6 +125,51 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
         "passages": int(len(rec.events)),
     }
     return cal
+
+
+#: a shell counts as cut by walls when less than this share of its half-annulus lies where anybody walked
+OCCUPIED_MIN = 0.8
+
+
+def shells_beyond_walls(rec, *, dr: float | None = None) -> str | None:
+    """Without a walkable area the shells are whole half-annuli; where walls cut them, part of a
+    shell's area holds nobody and its density comes out too low. Returns a warning naming the
+    shells (between the exit and the farthest upstream position) of which less than
+    :data:`OCCUPIED_MIN` lies within the positions' convex hull (grown by dr / 2), else None."""
+    import shapely
+
+    geo, pos = rec.geometry, rec.positions
+    dr = float(dr or rec.units.dr or (1.0 if rec.units.length == "d" else 0.5))
+    c = np.asarray(geo.center, float)
+    n = np.asarray(geo.inward, float) / np.hypot(*geo.inward)
+    xy = pos[["x", "y"]].to_numpy(float)
+    up = xy[(xy - c) @ n < 0]
+    if len(up) < 3:
+        return None
+    r = np.hypot(*(up - c).T)
+    occupied = shapely.MultiPoint(up).convex_hull.buffer(dr / 2)
+    # the upstream half-plane as a large box on the far side of the exit line
+    t = np.array([-n[1], n[0]])
+    big = 4.0 * float(r.max()) + geo.r0 + dr
+    half = shapely.Polygon([c + big * t, c + big * t - big * n, c - big * t - big * n, c - big * t])
+    low = []
+    k, r_out = 1, geo.r0 + dr
+    while r_out <= r.max():
+        ring = shapely.Point(c).buffer(r_out, 256).difference(shapely.Point(c).buffer(r_out - dr, 256)).intersection(half)
+        frac = ring.intersection(occupied).area / ring.area
+        if frac < OCCUPIED_MIN:
+            low.append((k, frac))
+        k, r_out = k + 1, r_out + dr
+    if not low:
+        return None
+    ks = [k for k, _ in low]
+    span = f"{ks[0]}" if len(ks) == 1 else f"{ks[0]}-{ks[-1]}" if ks == list(range(ks[0], ks[-1] + 1)) else \
+        ", ".join(map(str, ks))
+    fr = [f for _, f in low]
+    return (f"no --walkable-area given and shell(s) {span} of {k - 1} (dr = {dr:g} {rec.units.length}) reach beyond "
+            f"where anybody walked: only {100 * min(fr):.0f}-{100 * max(fr):.0f} % of their half-annuli lie within "
+            f"the positions (walls?), so their densities come out too low; give --walkable-area FILE (WKT or "
+            f"geometry XML)")
 
 
 # ---------------------------------------------------------------------------------------------

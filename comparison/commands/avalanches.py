@@ -24,6 +24,7 @@ nothing written.
 """
 from __future__ import annotations
 
+from comparison.commands import options
 import math
 from pathlib import Path
 
@@ -413,11 +414,35 @@ def _write_files(res: dict, out: Path, *, source: str, unit: str) -> list[str]:
     return files
 
 
+AVALANCHES_EPILOG = """writes (into --out, as one set):
+  avalanches.json   every number: sizes, geometric fit and KS p, likelihood ratios; with exit times also
+                    the lapse tail (alpha, its interval, the verdict), t_clog and its scan
+  report.md         the same in words, with the figures
+  sizes.csv         observed and fitted counts per size
+  avalanche_sizes.png
+  t_clog_scan.csv, lapse_ccdf.png, t_clog_scan.png   (exit times only)
+
+examples:
+  egress run hopper_clog --out runs/clog
+  egress avalanches runs/clog --out runs/aval            # a run directory: its events, t in sqrt(d/g)
+  egress avalanches exits.csv --column t --out aval --t-clog 2.0
+  egress avalanches sizes.txt --sizes --out aval-sizes"""
+
+
 def add_subparser(sub) -> None:
     """Register ``egress avalanches`` (called by comparison.commands.main)."""
     from comparison.commands.options import int_range, seed_arg
 
-    a = sub.add_parser("avalanches", help="avalanche and lapse statistics of your own record (exit times or sizes)")
+    import argparse
+
+    a = sub.add_parser("avalanches", help="avalanche and lapse statistics of your own record (exit times or sizes)",
+                       formatter_class=options.HelpFormatter,
+                       description="Test the avalanche sizes of a record against the geometric (exponential) law "
+                                   "of the paper's Fig. 2a and, from exit times, the lapse tail against Zuriguel "
+                                   "et al.'s alpha <= 2 (clogged), with t_clog from the gap in the lapses and its "
+                                   "sensitivity scan. Everything is computed before the first file is written; "
+                                   "the files are written as one set.",
+                       epilog=AVALANCHES_EPILOG)
     a.add_argument("file", help="CSV / whitespace table with a header, a one-column file, Parquet (events.parquet) "
                                "or a run directory of 'egress run' (its events)")
     a.add_argument("--out", required=True, help="output directory")

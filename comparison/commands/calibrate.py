@@ -15,6 +15,7 @@ trajectories for the calibration (``output.trajectories = true`` is set). Runs g
 """
 from __future__ import annotations
 
+from comparison.commands import options
 import argparse
 import json
 from pathlib import Path
@@ -31,12 +32,33 @@ def _dataset_names() -> list[str]:
     return list(DATASETS)
 
 
+CALIBRATE_EPILOG = """writes (into --out, as one set; a SCENE's runs also go to DIR/sweep/runs/<key>/, reused by a rerun):
+  calibration.json   the units, the fit, the law selection, the cross-validation and the status
+  p_check.csv, crossval.csv, sensitivity.csv (--data and hopper scenes)
+  p_check.png, avalanches.png
+  report.md
+
+examples:
+  egress calibrate hopper --out runs/cal
+  egress calibrate --data wuppertal2018_040_c_56_h- --out runs/cal-wup --law logistic
+  egress calibrate --trajectories my.txt --exit-line=-0.4,0,0.4,0 --out runs/mine --walkable-area room.wkt"""
+
+
 def add_subparser(sub) -> None:
     """Register ``calibrate`` on the CLI's subparsers (called by comparison.commands.main)."""
     from comparison.commands.options import REPLICATES_MAX, WORKERS_MAX, int_range as _int_range, seed_arg as _seed_arg
 
     c = sub.add_parser("calibrate", help="fit p(rho, r) from a discrete scene, a shipped experiment or your own "
-                                         "trajectories and cross-validate the shell model")
+                                         "trajectories and cross-validate the shell model",
+                       usage="egress calibrate (SCENE | --data NAME | --trajectories FILE --exit-line X1,Y1,X2,Y2) "
+                             "--out DIR [options]",
+                       formatter_class=options.HelpFormatter,
+                       description="Fit the escape law p(rho, r) of the shell model (eq. min) to the shell-to-shell "
+                                   "moves of one source -- a hopper or social_force SCENE run here, a shipped "
+                                   "experiment (--data) or your own trajectory file (--trajectories) -- then run "
+                                   "the shell model with the fitted law and compare it with the source. Give "
+                                   "exactly one of the three sources.",
+                       epilog=CALIBRATE_EPILOG)
     c.add_argument("scene", nargs="?", default=None, help="hopper or social_force scene (file or built-in name)")
     c.add_argument("--data", default=None, metavar="NAME",
                    help="a shipped experiment instead of a scene: " + ", ".join(_dataset_names()))

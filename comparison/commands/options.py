@@ -15,7 +15,7 @@ from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import SEED_MAX, SceneError
 
 __all__ = ["EXIT_USAGE", "EXIT_IO", "EXIT_UNRESOLVED", "EXIT_INTERRUPTED", "WORKERS_MAX", "REPLICATES_MAX", "Parser",
-           "check_out_dir", "int_range", "seed_arg", "progress_for"]
+           "check_out_dir", "HelpFormatter", "int_range", "seed_arg", "progress_for"]
 
 EXIT_USAGE = 2
 EXIT_IO = 1
@@ -42,6 +42,23 @@ OWN_OUTPUT = {
     "calibrate": ("calibration.json", "sweep"),
     "avalanches": ("avalanches.json",),
 }
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Prose paragraphs wrapped to the terminal, indented blocks (lists of files, examples) as written."""
+
+    def _fill_text(self, text, width, indent):
+        import textwrap
+
+        paras = []
+        for para in text.split("\n\n"):
+            lines = para.splitlines()
+            if any(ln.startswith(" ") for ln in lines):
+                paras.append("\n".join(indent + ln for ln in lines))
+            else:
+                paras.append(textwrap.fill(" ".join(para.split()), width, initial_indent=indent,
+                                           subsequent_indent=indent))
+        return "\n\n".join(paras)
 
 
 def _foreign_entries(out: Path) -> list[str]:

@@ -2,6 +2,8 @@
 replicate seeds (:mod:`comparison.runs.sweep`), here or on Dask."""
 from __future__ import annotations
 
+from comparison.commands import options
+import argparse
 import json
 import os
 
@@ -12,8 +14,23 @@ from comparison.pipeline.scene import load_toml
 __all__ = ["add_subparser", "run_command"]
 
 
+SWEEP_EPILOG = """writes (into --out):
+  runs/<key>/run.json, runs/<key>/*.parquet   one run directory per point and seed (as 'egress run')
+  sweep.parquet                               one row per run: the varied values, replicate, seed, key, summary
+
+examples:
+  egress sweep fig2 --out runs/sw --vary shell.r0_over_dr=2,3,4 --replicates 4 --workers 2
+  egress sweep fig2 --out runs/sw --vary shell.r0_over_dr=2,3 --scheduler tcp://host:8786   # on Dask"""
+
+
 def add_subparser(sub) -> None:
-    sw = sub.add_parser("sweep", help="run a scene over a parameter grid and replicate seeds")
+    sw = sub.add_parser("sweep", help="run a scene over a parameter grid and replicate seeds",
+                        formatter_class=options.HelpFormatter,
+                        description="Run a scene at every point of a parameter grid (the product of the --vary "
+                                    "values), each with --replicates seeds spawned from --seed; every point is "
+                                    "validated before any run starts. Finished runs are kept and reused, so an "
+                                    "interrupted sweep resumes.",
+                        epilog=SWEEP_EPILOG)
     sw.add_argument("scene", help="scene TOML file or built-in scene name")
     sw.add_argument("--out", required=True, help="output directory (runs/<key>/ and sweep.parquet)")
     sw.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",

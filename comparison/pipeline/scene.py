@@ -323,6 +323,40 @@ def validate(raw: Mapping[str, Any], schemas: Mapping[str, Schema]) -> dict:
     return cfg
 
 
+def check_stored(config: Any, schemas: Mapping[str, Schema], *, where: str = "config") -> None:
+    """Check a configuration read back from a run's record (``run.json``): the resolved form that
+    :func:`validate` returned (every key present, keys of effects that are off included), each value
+    of the type and range its :class:`Field` allows. A record edited or damaged after it was written
+    raises :class:`SceneError` naming the key, rather than a TypeError deep in whatever reads it."""
+    if not isinstance(config, Mapping):
+        raise SceneError(f"{where}: expected a table of keys, got {_kind(config)}")
+    model = config.get("model")
+    if not isinstance(model, str) or model not in schemas:
+        raise SceneError(f"{where}.model: {_short(model)} is not a model; allowed: one of {', '.join(map(repr, schemas))}")
+    schema = schemas[model]
+    for key, f in _top_level_fields().items():
+        if key in config and config[key] is not None:
+            f.check(f"{where}.{key}", config[key])
+    effects = config.get("effects", [])
+    if not isinstance(effects, list) or not all(isinstance(e, str) and e in schema.effects for e in effects):
+        raise SceneError(f"{where}.effects: {_short(effects)}; allowed: a list of {', '.join(sorted(schema.effects))}")
+    for key, value in config.items():
+        if key in TOP_LEVEL_KEYS:
+            continue
+        if key not in schema.sections:
+            raise SceneError(f"{where}.{_name(key)}: unknown key for model {model!r}")
+        if not isinstance(value, Mapping):
+            raise SceneError(f"{where}.{key}: expected a table, got {_kind(value)} ({_short(value)})")
+        fields = schema.sections[key]
+        for k, v in value.items():
+            if k not in fields:
+                raise SceneError(f"{where}.{key}.{_name(k)}: unknown key; allowed in [{key}]: {', '.join(fields)}")
+            f = fields[k]
+            if v is None and f.default in (None, REQUIRED):
+                continue
+            f.check(f"{where}.{key}.{k}", v)
+
+
 def _run_check(schema: Schema, cfg: dict, given: frozenset[str]) -> list[str]:
     """The model's cross-field check; a crash inside it (an extreme but in-range value such as a
     denormal) becomes a :class:`SceneError` naming the key(s) whose default makes it pass."""
@@ -384,4 +418,4 @@ class RunResult:
     tables: dict[str, Any] = field(default_factory=dict)
 
 
-__all__ += ["RunResult", "describe", "describe_top_level", "MAX_OUTPUT_GB"]
+__all__ += ["RunResult", "describe", "describe_top_level", "MAX_OUTPUT_GB", "check_stored"]

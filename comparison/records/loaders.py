@@ -39,7 +39,7 @@ KINDS = ("pedestrians", "grains")
 
 _SQLITE_MAGIC = b"SQLite format 3\x00"
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
-_FPS = re.compile(r"framerate:?\s*([0-9.eE+-]+)", re.IGNORECASE)
+_FPS = re.compile(r"framerate:?\s*([^\s,;]+)", re.IGNORECASE)  # any token: "nan" is refused, not missed
 
 
 @dataclass(frozen=True)
@@ -161,6 +161,9 @@ def _frame_table(p: Path, df: pd.DataFrame, *, time_col: str = "frame") -> pd.Da
     """Check an ``id, frame|t, x, y`` table (file order) before any work."""
     if df.empty:
         raise _err(p, "no data rows")
+    _check_whole_range(p, "id", df["id"].to_numpy(dtype=float), ID_MAX)
+    if time_col == "frame":
+        _check_whole_range(p, "frame", df["frame"].to_numpy(dtype=float), FRAME_MAX)
     for c in ("x", "y", time_col):
         v = df[c].to_numpy(dtype=float)
         bad = ~np.isfinite(v)
@@ -197,13 +200,41 @@ def _from_frames(p: Path, df: pd.DataFrame, fps: float) -> pd.DataFrame:
     return out
 
 
+#: the frame rates a record may have, from --fps or from the file (the same rule for both)
+FPS_MAX = 1e4
+#: largest |frame number| (its time frame / fps keeps sub-microsecond steps at FPS_MAX) and |id|
+#: (ids are stored as 64-bit integers; beyond 2**53 a float id is no longer exact and splits people)
+FRAME_MAX = 1e9
+ID_MAX = 2.0 ** 53
+
+
 def _check_fps(fps) -> float | None:
     if fps is None:
         return None
     f = float(fps)
-    if not (math.isfinite(f) and 0 < f <= 1e4):
+    if not (math.isfinite(f) and 0 < f <= FPS_MAX):
         raise ValueError(f"--fps: {fps!r}; allowed: a frame rate in (0, 10000] frames per second")
     return f
+
+
+def _check_file_fps(p: Path, fps, where: str) -> float:
+    """A frame rate read from a file, checked as --fps is."""
+    try:
+        f = float(fps)
+    except (TypeError, ValueError):
+        f = math.nan
+    if not (math.isfinite(f) and 0 < f <= FPS_MAX):
+        raise _err(p, f"{where} {fps!r}; allowed: a frame rate in (0, 10000] frames per second (as for --fps)")
+    return f
+
+
+def _check_whole_range(p: Path, name: str, v: np.ndarray, limit: float, text=None) -> None:
+    big = np.abs(v) > limit
+    if big.any():
+        i = int(np.flatnonzero(big)[0])
+        shown = text.iloc[i] if text is not None else f"{v[i]:g}"
+        raise _err(p, f"column {name!r}: {shown} in data row {i + 1} is out of range; allowed: whole numbers of at "
+                      f"most {limit:.3g} in size")
 
 
 def _load_petrack(p: Path, fps: float | None, unit: str | None) -> tuple[pd.DataFrame, float, str]:
@@ -214,8 +245,8 @@ def _load_petrack(p: Path, fps: float | None, unit: str | None) -> tuple[pd.Data
         raise ValueError(f"--fps {fps:g}: differs from the file's framerate header ({h_fps:g}); leave --fps out")
     if fps is None and h_fps is None:
         raise _err(p, "no frame rate: the header has no '# framerate: F' line; give --fps F")
-    if h_fps is not None and not (math.isfinite(h_fps) and h_fps > 0):
-        raise _err(p, f"framerate header {h_fps!r}; allowed: > 0")
+    if h_fps is not None:
+        h_fps = _check_file_fps(p, h_fps, "framerate header")
     if unit is not None and h_unit is not None and unit != h_unit:
         raise ValueError(f"--unit {unit}: differs from the file's header unit ({h_unit}); leave --unit out")
     unit = unit or h_unit
@@ -283,6 +314,8 @@ def _load_csv(p: Path, fps: float | None, unit: str | None) -> tuple[pd.DataFram
             if frac.any():
                 i = int(np.flatnonzero(frac)[0])
                 raise _err(p, f"column {name!r}: {text.iloc[i]!r} in data row {i + 1} is not a whole number")
+            # before the cast: 1e20 would wrap to another id (one person split in two)
+            _check_whole_range(p, name, v, ID_MAX if name == "id" else FRAME_MAX, text)
             num = num.astype(np.int64)
         df[name] = num
     return df, fps, unit, time_col
@@ -299,17 +332,29 @@ def _load_pedpy_binary(p: Path, fmt: str, fps: float | None, unit: str | None):
         traj = load(trajectory_file=p)
     except Exception as exc:
         raise _err(p, f"PedPy could not read it as {fmt}: {' '.join(str(exc).split())}") from None
-    if fps is not None and fps != float(traj.frame_rate):
-        raise ValueError(f"--fps {fps:g}: differs from the file's frame rate ({float(traj.frame_rate):g}); "
+    file_fps = _check_file_fps(p, traj.frame_rate, "frame rate")
+    if fps is not None and fps != file_fps:
+        raise ValueError(f"--fps {fps:g}: differs from the file's frame rate ({file_fps:g}); "
                          "leave --fps out")
     wa = None
-    try:
+    stored = True
+    if fmt == "hdf5":
+        import h5py
+
+        with h5py.File(p, "r") as fh:
+            stored = "wkt_geometry" in fh.attrs
+    if stored:
         wl = (pedpy.load_walkable_area_from_jupedsim_sqlite if fmt == "jupedsim"
               else pedpy.load_walkable_area_from_ped_data_archive_hdf5)
-        wa = wl(trajectory_file=p).polygon
-    except Exception:  # no geometry stored: the shells are not bounded
-        wa = None
-    return traj.data[["id", "frame", "x", "y"]].reset_index(drop=True), float(traj.frame_rate), wa
+        try:
+            wa = wl(trajectory_file=p).polygon
+        except Exception as exc:
+            if fmt == "hdf5":  # the file states a walkable area and it is not one: never drop it silently
+                msg = " ".join(str(exc).split())[:160]
+                raise _err(p, f"its wkt_geometry is not a valid walkable area ({msg}); fix it or remove the "
+                              "attribute (then give --walkable-area)") from None
+            wa = None  # a JuPedSim file without geometry rows: the shells are not bounded
+    return traj.data[["id", "frame", "x", "y"]].reset_index(drop=True), file_fps, wa
 
 
 @dataclass(frozen=True)
