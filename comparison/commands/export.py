@@ -1,5 +1,6 @@
-"""``egress export RUN_DIR --out FILE``: a stored run's trajectories and walkable area as files
-PedPy and JuPedSim read (:func:`comparison.records.export.export_run`)."""
+"""``egress export RUN_DIR --format pedpy|jupedsim|xyz|lammps --out FILE``: a stored run's positions
+(and walkable area) as files PedPy, JuPedSim's visualiser or OVITO open
+(:func:`comparison.records.export.export_run`)."""
 from __future__ import annotations
 
 import json
@@ -11,13 +12,14 @@ __all__ = ["add_subparser", "run_command"]
 
 def add_subparser(sub) -> None:
     """Register ``egress export`` (called by comparison.commands.main)."""
-    e = sub.add_parser("export", help="write a run's trajectories and walkable area for PedPy / JuPedSim")
-    e.add_argument("run_dir", help="a run directory of 'egress run' (a crowd run with output.trajectories = true)")
-    e.add_argument("--format", choices=FORMATS, default="pedpy", dest="export_format",
-                   help="pedpy: PeTrack text (id frame x y z, exact frame rate) + walkable area as WKT and "
-                        "JuPedSim geometry XML (default)")
+    e = sub.add_parser("export", help="write a run's trajectories and walkable area for PedPy / JuPedSim / OVITO")
+    e.add_argument("run_dir", help="a run directory of 'egress run' with positions (a crowd run with "
+                                   "output.trajectories = true)")
+    e.add_argument("--format", choices=tuple(FORMATS), default="pedpy", dest="export_format",
+                   help="; ".join(f"{k}: {v}" for k, v in FORMATS.items()) + " (default pedpy)")
     e.add_argument("--out", required=True, metavar="FILE",
-                   help="trajectory file to write (e.g. run.txt); FILE.wkt and FILE_geo.xml go beside it")
+                   help="trajectory file to write (e.g. run.txt, run.sqlite, run.xyz, run.dump); with pedpy, "
+                        "FILE.wkt and FILE_geo.xml go beside it")
 
 
 def run_command(args) -> int:

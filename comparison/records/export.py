@@ -39,7 +39,8 @@ from comparison.columns import PARTICLE, TIME, require_columns
 
 __all__ = ["TRAJECTORY_COLUMNS", "PEDPY_COLUMNS", "to_frames", "to_trajectory_data", "write_txt",
            "frame_rate_of", "exact_rate", "run_frames", "run_walkable_area", "write_wkt", "write_geometry_xml",
-           "export_run"]
+           "write_jupedsim_sqlite", "write_extxyz", "write_lammps_dump", "FORMATS", "export_run", "record_frames",
+           "export_record"]
 
 #: Columns of a simulated trajectory table.
 TRAJECTORY_COLUMNS = (PARTICLE, TIME, "x", "y")
@@ -224,12 +225,22 @@ def run_frames(record: dict, tables: dict, *, run_dir="run") -> pd.DataFrame:
     dt = (cfg.get("output") or {}).get("sample_dt")
     fr = exact_rate(1.0 / float(dt)) if dt else frame_rate_of(tr)
     if "frame" in tr.columns:
-        out = pd.DataFrame({"id": tr[PARTICLE].to_numpy(np.int64), "frame": tr["frame"].to_numpy(np.int64),
-                            "x": tr["x"].to_numpy(float), "y": tr["y"].to_numpy(float)})
-        off = np.abs(tr[TIME].to_numpy(float) * fr - out["frame"].to_numpy())
-        if off.max() > 1e-6 * max(1.0, float(out["frame"].max())):
+        t = tr[TIME].to_numpy(float)
+        frames = tr["frame"].to_numpy(np.int64)
+        # a replay samples at its recording's rate, not at output.sample_dt: the frames say which
+        late = t > 0
+        cands = [fr] + ([exact_rate(float(np.median(frames[late] / t[late])))] if late.any() else [])
+        offs = [np.abs(t * c - frames).max() for c in cands]
+        k = int(np.argmin(offs))
+        if offs[k] > 1e-6 * max(1.0, float(frames.max())):
             raise ValueError(f"{run_dir}: sample times are off the frame grid of {fr:g}/s by up to "
-                             f"{off.max():.3g} frames; the run's output.sample_dt does not match its frames")
+                             f"{offs[0]:.3g} frames; the run's output.sample_dt does not match its frames")
+        fr = cands[k]
+        out = pd.DataFrame({"id": tr[PARTICLE].to_numpy(np.int64), "frame": frames,
+                            "x": tr["x"].to_numpy(float), "y": tr["y"].to_numpy(float)})
+        for extra in ("radius",):
+            if extra in tr.columns:
+                out[extra] = tr[extra].to_numpy(float)
         out = out.sort_values(["id", "frame"], kind="stable").reset_index(drop=True)
         if out.duplicated(["id", "frame"]).any():
             raise ValueError(f"{run_dir}: a person has two samples in one frame")
@@ -325,27 +336,216 @@ def write_geometry_xml(polygon, path, *, caption: str = "egress run") -> Path:
     return path
 
 
-FORMATS = ("pedpy",)
+def _frames_from_zero(frames: pd.DataFrame) -> pd.DataFrame:
+    f = frames.copy()
+    f["frame"] = f["frame"] - int(f["frame"].min())
+    f.attrs.update(frames.attrs)
+    return f
+
+
+def _orientations(frames: pd.DataFrame) -> np.ndarray:
+    """Unit direction of each row's displacement to the person's next frame (from the previous one
+    at their last frame); (0, 0) when they did not move or have one frame only."""
+    pid = frames["id"].to_numpy()
+    xy = frames[["x", "y"]].to_numpy(float)
+    same = pid[1:] == pid[:-1]
+    step = np.where(same[:, None], xy[1:] - xy[:-1], 0.0)
+    nxt, prv = np.zeros_like(xy), np.zeros_like(xy)
+    nxt[:-1], prv[1:] = step, step
+    d = np.where(np.r_[same, False][:, None], nxt, prv)
+    n = np.hypot(d[:, 0], d[:, 1])
+    return d / np.where(n > 0, n, 1.0)[:, None]
+
+
+def write_jupedsim_sqlite(frames: pd.DataFrame, path, *, walkable_area=None) -> Path:
+    """JuPedSim's SQLite trajectory file (schema version 2, as ``jupedsim.SqliteTrajectoryWriter``
+    writes it): ``trajectory_data(frame, id, pos_x, pos_y, ori_x, ori_y)``, ``metadata`` (version,
+    fps, xmin/xmax/ymin/ymax), ``geometry(hash, wkt)`` (the walkable area, else the positions'
+    hull) and ``frame_data(frame, geometry_hash)`` for every frame from 0; frames renumbered to
+    start at 0. Read by ``pedpy.load_trajectory_from_jupedsim_sqlite`` and
+    ``jupedsim.recording.Recording`` (the visualiser's reader). Atomic."""
+    import hashlib
+    import sqlite3
+
+    import shapely
+
+    from comparison.pipeline.store import atomic_path
+
+    f = _frames_from_zero(frames)
+    fr = float(f.attrs["frame_rate"])
+    xy = f[["x", "y"]].to_numpy(float)
+    area = walkable_area if walkable_area is not None else shapely.MultiPoint(xy).convex_hull.buffer(AREA_MARGIN)
+    wkt = shapely.to_wkt(area, rounding_precision=-1)
+    ghash = int.from_bytes(hashlib.sha256(wkt.encode()).digest()[:8], "big", signed=True)
+    ori = _orientations(f)
+    xmin, ymin, xmax, ymax = shapely.bounds(shapely.union(area, shapely.MultiPoint(xy)))
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        con = sqlite3.connect(tmp)
+        try:
+            con.executescript(
+                "CREATE TABLE trajectory_data (frame INTEGER NOT NULL, id INTEGER NOT NULL, pos_x REAL NOT NULL, "
+                "pos_y REAL NOT NULL, ori_x REAL NOT NULL, ori_y REAL NOT NULL);"
+                "CREATE TABLE metadata(key TEXT NOT NULL UNIQUE PRIMARY KEY, value TEXT NOT NULL);"
+                "CREATE TABLE geometry(hash INTEGER NOT NULL, wkt TEXT NOT NULL);"
+                "CREATE UNIQUE INDEX geometry_hash on geometry(hash);"
+                "CREATE TABLE frame_data(frame INTEGER NOT NULL, geometry_hash INTEGER NOT NULL);")
+            con.executemany("INSERT INTO metadata VALUES (?, ?)",
+                            [("version", "2"), ("fps", repr(fr)), ("xmin", repr(float(xmin))),
+                             ("xmax", repr(float(xmax))), ("ymin", repr(float(ymin))), ("ymax", repr(float(ymax)))])
+            con.execute("INSERT INTO geometry VALUES (?, ?)", (ghash, wkt))
+            con.executemany("INSERT INTO frame_data VALUES (?, ?)",
+                            ((k, ghash) for k in range(int(f["frame"].max()) + 1)))
+            order = np.lexsort((f["id"].to_numpy(), f["frame"].to_numpy()))
+            rows = zip(f["frame"].to_numpy()[order].tolist(), f["id"].to_numpy()[order].tolist(),
+                       xy[order, 0].tolist(), xy[order, 1].tolist(), ori[order, 0].tolist(), ori[order, 1].tolist())
+            con.executemany("INSERT INTO trajectory_data VALUES (?, ?, ?, ?, ?, ?)", rows)
+            con.execute("CREATE INDEX frame_id_idx ON trajectory_data(frame, id)")
+            con.commit()
+        finally:
+            con.close()
+    return path
+
+
+def _box(frames: pd.DataFrame, margin: float = 1.0) -> tuple[float, float, float, float]:
+    x, y = frames["x"].to_numpy(float), frames["y"].to_numpy(float)
+    r = float(frames["radius"].max()) if "radius" in frames.columns else 0.0
+    return (float(x.min()) - r - margin, float(x.max()) + r + margin, float(y.min()) - r - margin,
+            float(y.max()) + r + margin)
+
+
+def _frame_groups(frames: pd.DataFrame):
+    f = frames.sort_values(["frame", "id"], kind="stable")
+    k = f["frame"].to_numpy()
+    cuts = np.flatnonzero(np.r_[True, k[1:] != k[:-1], True])
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        yield int(k[a]), f.iloc[a:b]
+
+
+def write_extxyz(frames: pd.DataFrame, path, *, unit: str = "m") -> Path:
+    """Extended XYZ (OVITO, ASE): per frame the particle count, a comment line with ``Lattice``
+    (the positions' box), ``Properties=id:I:1:pos:R:3[:radius:R:1]``, ``Time`` (s, or the
+    record's time unit) and ``pbc="F F F"``, then one line per particle (z = 0). Atomic."""
+    from comparison.pipeline.store import atomic_path
+
+    fr = float(frames.attrs["frame_rate"])
+    x0, x1, y0, y1 = _box(frames)
+    has_r = "radius" in frames.columns
+    props = "id:I:1:pos:R:3" + (":radius:R:1" if has_r else "")
+    path = Path(path)
+    with atomic_path(path) as tmp, tmp.open("w") as fh:
+        for k, g in _frame_groups(frames):
+            fh.write(f"{len(g)}\n")
+            fh.write(f'Lattice="{x1 - x0!r} 0.0 0.0 0.0 {y1 - y0!r} 0.0 0.0 0.0 1.0" Origin="{x0!r} {y0!r} -0.5" '
+                     f'Properties={props} Time={k / fr!r} frame={k} unit={unit} pbc="F F F"\n')
+            cols = [g["id"].tolist(), g["x"].astype(float).tolist(), g["y"].astype(float).tolist()]
+            if has_r:
+                cols.append(g["radius"].astype(float).tolist())
+                fh.writelines(f"{i} {px!r} {py!r} 0.0 {r!r}\n" for i, px, py, r in zip(*cols))
+            else:
+                fh.writelines(f"{i} {px!r} {py!r} 0.0\n" for i, px, py in zip(*cols))
+    return path
+
+
+def write_lammps_dump(frames: pd.DataFrame, path) -> Path:
+    """A LAMMPS text dump (``dump custom``; OVITO reads it): per frame ``ITEM: TIMESTEP`` (the frame
+    number), ``ITEM: NUMBER OF ATOMS``, ``ITEM: BOX BOUNDS ff ff ff`` (the positions' box, z in
+    [-0.5, 0.5]) and ``ITEM: ATOMS id type x y z [radius]`` (type 1). Atomic."""
+    from comparison.pipeline.store import atomic_path
+
+    x0, x1, y0, y1 = _box(frames)
+    has_r = "radius" in frames.columns
+    path = Path(path)
+    with atomic_path(path) as tmp, tmp.open("w") as fh:
+        for k, g in _frame_groups(frames):
+            fh.write(f"ITEM: TIMESTEP\n{k}\nITEM: NUMBER OF ATOMS\n{len(g)}\n"
+                     f"ITEM: BOX BOUNDS ff ff ff\n{x0!r} {x1!r}\n{y0!r} {y1!r}\n-0.5 0.5\n"
+                     f"ITEM: ATOMS id type x y z{' radius' if has_r else ''}\n")
+            cols = [g["id"].tolist(), g["x"].astype(float).tolist(), g["y"].astype(float).tolist()]
+            if has_r:
+                cols.append(g["radius"].astype(float).tolist())
+                fh.writelines(f"{i} 1 {px!r} {py!r} 0.0 {r!r}\n" for i, px, py, r in zip(*cols))
+            else:
+                fh.writelines(f"{i} 1 {px!r} {py!r} 0.0\n" for i, px, py in zip(*cols))
+    return path
+
+
+#: export format -> what ``egress export`` writes (the trajectory file is ``--out``)
+FORMATS = {"pedpy": "PeTrack text (id frame x y z, exact frame rate) + the walkable area as WKT (FILE.wkt) and "
+                    "JuPedSim geometry XML (FILE_geo.xml)",
+           "jupedsim": "JuPedSim SQLite (trajectories + walkable area; jupedsim's visualiser and PedPy open it)",
+           "xyz": "extended XYZ, one block per frame (OVITO, ASE)",
+           "lammps": "LAMMPS text dump, one block per frame (OVITO)"}
 
 
 def export_run(run_dir, out, *, fmt: str = "pedpy") -> dict[str, Path]:
-    """Write a stored crowd run for PedPy/JuPedSim: ``out`` (PeTrack text, exact frame rate),
-    ``out`` with suffix ``.wkt`` and ``<stem>_geo.xml`` (the walkable area). Everything is read and
-    checked before the first file is written. Returns {"trajectories", "wkt", "xml"} -> path."""
+    """Write a stored run's positions for PedPy, JuPedSim or OVITO (:data:`FORMATS`): ``pedpy``:
+    ``out`` (PeTrack text, exact frame rate), ``out`` with suffix ``.wkt`` and ``<stem>_geo.xml``
+    (the walkable area); ``jupedsim``: one SQLite file with the walkable area; ``xyz`` / ``lammps``:
+    one file, every frame. Everything is read and checked before the first file is written.
+    Returns {"trajectories", ["wkt", "xml"]} -> path."""
     if fmt not in FORMATS:
         raise ValueError(f"--format: {fmt!r}; allowed: one of {', '.join(FORMATS)}")
     out = Path(out)
     if out.is_dir():
         raise ValueError(f"--out {out}: is a directory; give a file name such as {out / 'run.txt'}")
-    if out.suffix.lower() in (".wkt", ".xml"):
+    if fmt == "pedpy" and out.suffix.lower() in (".wkt", ".xml"):
         raise ValueError(f"--out {out}: the trajectory file; its walkable area is written beside it")
     record, tables = _read(run_dir)
     frames = run_frames(record, tables, run_dir=run_dir)
-    area = run_walkable_area(record, frames)
-    paths = {"trajectories": out, "wkt": out.with_suffix(".wkt"), "xml": out.with_name(out.stem + "_geo.xml")}
     name = (record.get("config") or {}).get("name") or (record.get("config") or {}).get("model", "run")
+    if fmt == "xyz":
+        return {"trajectories": write_extxyz(frames, out)}
+    if fmt == "lammps":
+        return {"trajectories": write_lammps_dump(frames, out)}
+    area = run_walkable_area(record, frames)
+    if fmt == "jupedsim":
+        return {"trajectories": write_jupedsim_sqlite(frames, out, walkable_area=area)}
+    paths = {"trajectories": out, "wkt": out.with_suffix(".wkt"), "xml": out.with_name(out.stem + "_geo.xml")}
     desc = " ".join(f"egress run {name}, seed {record.get('seed')}, key {str(record.get('key', ''))[:12]}".split())
     _write_frames(frames, paths["trajectories"], z=0.0, description=desc)
     write_wkt(area, paths["wkt"])
     write_geometry_xml(area, paths["xml"], caption=f"egress run {name}")
+    return paths
+
+
+def record_frames(record) -> pd.DataFrame:
+    """A :class:`comparison.records.record.Record`'s positions as frames (``id, frame, x, y`` [+
+    ``radius``], ``attrs["frame_rate"]`` = its fps); a record without positions is refused."""
+    if record.positions is None:
+        raise ValueError(f"{record.source}: the record has no positions (a hopper run stores only events and "
+                         "shells); nothing to export")
+    pos = record.positions
+    fps = record.units.fps
+    if fps is None or "frame" not in pos.columns:
+        return to_frames(pos, frame_rate=fps)
+    out = pd.DataFrame({"id": pos[PARTICLE].to_numpy(np.int64), "frame": pos["frame"].to_numpy(np.int64),
+                        "x": pos["x"].to_numpy(float), "y": pos["y"].to_numpy(float)})
+    if "radius" in pos.columns:
+        out["radius"] = pos["radius"].to_numpy(float)
+    out = out.sort_values(["id", "frame"], kind="stable").reset_index(drop=True)
+    out.attrs["frame_rate"] = float(fps)
+    return out
+
+
+def export_record(record, out, *, fmt: str = "pedpy") -> dict[str, Path]:
+    """Write a Record's positions (and walkable area) in one of :data:`FORMATS`, as
+    :func:`export_run` does for a stored run; lengths in the record's unit (m, or grain
+    diameters)."""
+    if fmt not in FORMATS:
+        raise ValueError(f"--format: {fmt!r}; allowed: one of {', '.join(FORMATS)}")
+    frames = record_frames(record)
+    out = Path(out)
+    if fmt == "xyz":
+        return {"trajectories": write_extxyz(frames, out, unit=record.units.length)}
+    if fmt == "lammps":
+        return {"trajectories": write_lammps_dump(frames, out)}
+    area = record.geometry.walkable_area
+    if fmt == "jupedsim":
+        return {"trajectories": write_jupedsim_sqlite(frames, out, walkable_area=area)}
+    paths = {"trajectories": out}
+    _write_frames(frames, out, z=0.0, description=" ".join(str(record.source).split()))
+    if area is not None:
+        paths.update(wkt=write_wkt(area, out.with_suffix(".wkt")),
+                     xml=write_geometry_xml(area, out.with_name(out.stem + "_geo.xml"), caption=str(record.source)))
     return paths
