@@ -16,7 +16,6 @@ Units: v0, rho_max and the opening factor f are parameters (defaults 1). All flo
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from continuum._validate import check_number, check_positive
 
@@ -132,6 +131,8 @@ def shock_position(t, R0: float, Q_in: float, Q_out: float, *, v0: float = 1.0, 
     t_end = float(np.max(t)) if t.size else 0.0
     if t_end == 0.0:
         return np.full(t.shape, R0)
+    from scipy.integrate import solve_ivp  # loaded when a shock is integrated
+
     sol = solve_ivp(rhs, (0.0, t_end), [R0], method="DOP853", rtol=rtol, atol=1e-14 * R0,
                     dense_output=True, events=hit)
     if sol.status == 1:
@@ -251,6 +252,8 @@ def shock_position_general(t, R0: float, Q_in: float, Q_out: float, *, fd, width
         return (rp - rm) if np.isfinite(rm) and np.isfinite(rp) else -1.0
 
     gap.terminal = True
+    from scipy.integrate import solve_ivp  # loaded when a shock is integrated
+
     sol = solve_ivp(rhs, (0.0, t_end), [R0], method="DOP853", rtol=rtol, atol=1e-14 * R0,
                     dense_output=True, events=gap)
     if sol.status == 1 or not sol.success:

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from scipy import optimize
 
 from continuum._validate import check_positive
 
@@ -165,6 +164,8 @@ def greenshields(v0: float = 1.0, rho_max: float = 1.0) -> FundamentalDiagram:
 def _tabulated(name: str, V: Callable, v0: float, rho_max: float, n_table: int) -> FundamentalDiagram:
     def q(rho):
         return rho * V(rho)
+
+    from scipy import optimize  # here, not at import: validating a scene should not load scipy
 
     res = optimize.minimize_scalar(lambda x: -float(q(np.array([x]))[0]), bounds=(0.0, rho_max),
                                    method="bounded", options={"xatol": 1e-13 * rho_max})

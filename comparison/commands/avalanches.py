@@ -26,9 +26,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+if TYPE_CHECKING:  # numpy and pandas load when a command runs, not for --help
+    import numpy as np
+    import pandas as pd
+
 
 __all__ = ["MIN_LAPSES", "MIN_TAIL", "SCAN_FACTORS", "read_column", "analyse_times", "analyse_sizes",
            "write_outputs", "add_subparser", "run_command"]
@@ -42,6 +45,12 @@ SCAN_FACTORS = (0.25, 0.5, 1.0, 2.0, 4.0)
 SCHEMA_VERSION = 1
 
 
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "avalanches": "avalanche and lapse statistics of your own record (exit times or sizes)",
+}
+
+
 def _err(path, msg: str) -> ValueError:
     return ValueError(f"{path}: {msg}")
 
@@ -49,6 +58,7 @@ def _err(path, msg: str) -> ValueError:
 def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
     """The record as a DataFrame: the chosen column as ``value`` (float, file order), plus ``run``
     if the file has a ``run`` column. A one-column file needs no ``--column``."""
+    import pandas as pd
     p = Path(path)
     if p.is_dir():  # a run directory of egress run: its escape events (verified against run.json)
         from comparison.pipeline.store import StoreError, read_run
@@ -102,6 +112,8 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
 
 
 def _numeric(p: Path, df: pd.DataFrame, column: str | None) -> pd.DataFrame:
+    import numpy as np
+    import pandas as pd
     if column is None:
         if df.shape[1] != 1:
             raise ValueError(f"--column: required, {p} has {df.shape[1]} columns ({', '.join(df.columns)})")
@@ -150,6 +162,8 @@ def _tclog_choice(lapses: np.ndarray):
 
 def _size_fit(sizes: np.ndarray, *, n_resamples: int, seed_gof) -> dict:
     """Geometric fit, its KS bootstrap p and the likelihood ratios (hopper study: same calls)."""
+    import numpy as np
+    import pandas as pd
     from comparison.stats import ALTERNATIVES, exponential_gof, exponential_vs
 
     g = exponential_gof(sizes, n_resamples=n_resamples, seed=seed_gof)
@@ -177,6 +191,7 @@ def _size_fit(sizes: np.ndarray, *, n_resamples: int, seed_gof) -> dict:
 
 
 def _summary(sizes: np.ndarray) -> dict:
+    import numpy as np
     return {"n": int(sizes.size), "mean": float(sizes.mean()), "median": float(np.median(sizes)),
             "sd": float(sizes.std(ddof=1)) if sizes.size > 1 else math.nan, "min": int(sizes.min()),
             "max": int(sizes.max())}
@@ -187,6 +202,8 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     """Statistics of exit times (``rec``: ``value`` = exit time, optional ``run``); see the module
     docstring. Seeds as :func:`comparison.studies.evacuation.intermittency`: SeedSequence(seed)
     spawns (tail bootstrap, size bootstrap)."""
+    import numpy as np
+    import pandas as pd
     from comparison.stats import tail_exponent
     from comparison.stats.avalanches import avalanches_by_run, t_clog_scan, time_lapses
 
@@ -257,6 +274,7 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
 
 def analyse_sizes(rec: pd.DataFrame, *, seed: int = 0, n_resamples: int = 999, source: str = "") -> dict:
     """Statistics of given avalanche sizes (``value``: whole numbers >= 1)."""
+    import numpy as np
     from comparison.stats import MIN_SIZES
 
     v = rec["value"].to_numpy(float)
@@ -348,7 +366,7 @@ def add_subparser(sub) -> None:
     """Register ``egress avalanches`` (called by comparison.commands.main)."""
     from comparison.commands.options import int_range, seed_arg
 
-    a = sub.add_parser("avalanches", help="avalanche and lapse statistics of your own record (exit times or sizes)")
+    a = sub.add_parser("avalanches", help=HELP["avalanches"])
     a.add_argument("file", help="CSV / whitespace table with a header, a one-column file, Parquet (events.parquet) "
                                "or a run directory of 'egress run' (its events)")
     a.add_argument("--out", required=True, help="output directory")

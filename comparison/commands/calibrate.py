@@ -24,13 +24,21 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+if TYPE_CHECKING:  # pandas loads when a command runs, not for --help
+    import pandas as pd
+
 
 __all__ = ["add_subparser", "run_command", "calibrate_scene", "calibrate_crowd_replicates", "write_outputs"]
 
 MODELS = ("hopper", "social_force")
+
+
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "calibrate": "fit p(rho, r) from a discrete scene, a shipped experiment or your own trajectories and cross-validate the shell model",
+}
 
 
 def _dataset_names() -> list[str]:
@@ -43,8 +51,7 @@ def add_subparser(sub) -> None:
     """Register ``calibrate`` on the CLI's subparsers (called by comparison.commands.main)."""
     from comparison.commands.options import REPLICATES_MAX, WORKERS_MAX, int_range as _int_range, seed_arg as _seed_arg
 
-    c = sub.add_parser("calibrate", help="fit p(rho, r) from a discrete scene, a shipped experiment or your own "
-                                         "trajectories and cross-validate the shell model")
+    c = sub.add_parser("calibrate", help=HELP["calibrate"])
     c.add_argument("scene", nargs="?", default=None, help="hopper or social_force scene (file or built-in name)")
     c.add_argument("--data", default=None, metavar="NAME",
                    help="a shipped experiment instead of a scene: " + ", ".join(_dataset_names()))
@@ -267,6 +274,7 @@ def _crowd_door(cfg: dict):
 def _median_units(units: list):
     """One set of units for several rooms of one scene: the medians of the per-room measurements
     (dt = dr / v0 of the medians), the counts behind them summed."""
+    import numpy as np
     from comparison.calibrate.measure import Units
 
     dr = float(np.median([u.dr for u in units]))
@@ -290,6 +298,8 @@ def calibrate_crowd_replicates(source: str, records: list, *, center, inward, r0
     shell model with the pooled fit drains each room's initial occupancies (``members`` runs per
     room) and :func:`comparison.calibrate.crossval.compare_outflows` compares all rooms' outflow
     series with all model runs. The +-20 % unit refits are skipped (``sensitivity`` empty)."""
+    import numpy as np
+    import pandas as pd
     from comparison.calibrate.crossval import binned_p, compare_outflows, outflow_steps, shell_with_fit
     from comparison.calibrate.pipeline import (Calibration, crowd_extent, draining_geometry, measure_crowd_units,
                                                sampling)
@@ -371,6 +381,7 @@ def calibrate_crowd_replicates(source: str, records: list, *, center, inward, r0
 def laws_table(selection) -> pd.DataFrame:
     """One row per escape law: held-out log-likelihood per row with its interval, AIC, parameters,
     identified (the report's table)."""
+    import pandas as pd
     rows = []
     for name, v in selection.laws.items():
         lo, hi = v["heldout_ci"]
@@ -387,6 +398,7 @@ def calibration_status(law_fit) -> tuple[bool, str]:
     Not when a parameter is not pinned down (open or over-wide interval, or an MLE on the box's
     bounds: the paper's corners) and not when p sits at its bound 1 in every cell (the data then
     bound p from below and the receiving shell's free fraction, eq. ``min``, explains the moves)."""
+    import numpy as np
     if law_fit is None:
         return False, "**Not a calibration:** no escape law was fitted."
     loose = [k for k, ok in law_fit.identified.items() if not ok]

@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import json
 
-from comparison.records.export import FORMATS, export_run
-
 __all__ = ["add_subparser", "run_command"]
+
+
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "export": "write a run's trajectories and walkable area for PedPy / JuPedSim",
+}
 
 
 def add_subparser(sub) -> None:
     """Register ``egress export`` (called by comparison.commands.main)."""
-    e = sub.add_parser("export", help="write a run's trajectories and walkable area for PedPy / JuPedSim")
+    from comparison.records.export import FORMATS
+
+    e = sub.add_parser("export", help=HELP["export"])
     e.add_argument("run_dir", help="a run directory of 'egress run' (a crowd run with output.trajectories = true)")
     e.add_argument("--format", choices=FORMATS, default="pedpy", dest="export_format",
                    help="pedpy: PeTrack text (id frame x y z, exact frame rate) + walkable area as WKT and "
@@ -22,6 +28,8 @@ def add_subparser(sub) -> None:
 
 def run_command(args) -> int:
     """``egress export``: print the written files as JSON."""
+    from comparison.records.export import export_run
+
     paths = export_run(args.run_dir, args.out, fmt=args.export_format)
     print(json.dumps({k: str(v) for k, v in paths.items()}, indent=2))
     return 0

@@ -35,19 +35,36 @@ from comparison.pipeline.scene import SceneError, UnresolvedRunError
 
 __all__ = ["main", "console", "COMMANDS"]
 
-#: the subcommand modules, in the order of ``egress --help`` (scenes registers validate, describe, scenes)
+#: the subcommand modules, in the order of ``egress --help`` (scenes registers validate, describe, scenes).
+#: Each imports only the standard library and light modules at its top; what a command needs loads
+#: when it runs, so ``egress --help`` and ``egress scenes`` start in a fraction of a second.
 SUBCOMMANDS = (run, scenes, sweep, reproduce, calibrate, avalanches, export, replay)
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``command``, only that command's arguments are built (the others are listed by
+    their one-line ``HELP``: some, like ``calibrate``'s dataset names, cost imports to build)."""
     p = Parser(prog="egress", description="Bottleneck-flow cross-validation suite "
                                           "(Helbing et al., PRL 97, 168001, 2006).",
                epilog=_EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--version", action="store_true", help="print the version and exit")
     sub = p.add_subparsers(dest="command", parser_class=Parser)
     for module in SUBCOMMANDS:
-        module.add_subparser(sub)
+        if command is None or command in module.HELP:
+            module.add_subparser(sub)
+        else:
+            for name, text in module.HELP.items():
+                sub.add_parser(name, help=text, add_help=False)
     return p
+
+
+def _command_in(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (its first word), else None."""
+    known = {name for module in SUBCOMMANDS for name in module.HELP}
+    for a in argv:
+        if not a.startswith("-"):
+            return a if a in known else None
+    return None
 
 
 _EXAMPLES = """examples:
@@ -82,7 +99,8 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``egress`` console script; returns the exit status."""
-    args = _parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = _parser(_command_in(argv) or "").parse_args(argv)
     if args.version:
         from comparison.pipeline.store import package_version
 
@@ -90,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     handler = COMMANDS.get(args.command)
     if handler is None:
-        _parser().print_help()
+        _parser("").print_help()
         return EXIT_USAGE
     try:
         return handler(args)

@@ -9,6 +9,9 @@ from __future__ import annotations
 
 __all__: list[str] = []
 
+#: the commands this module registers, with their one-line help (none yet)
+HELP: dict[str, str] = {}
+
 
 def add_subparser(sub) -> None:
     """Registers nothing yet: ``egress replay`` is issue 27's."""

@@ -26,7 +26,6 @@ import numpy as np
 from comparison.pipeline.claims import Claim, claims_to_json, render_markdown
 from comparison.pipeline.progress import CostMeter, Progress, format_duration, silent
 from comparison.pipeline.report import ReportSection
-from comparison.pipeline.store import package_version, write_json
 
 __all__ = ["STUDIES", "reproduce", "study_seed", "add_subparser", "run_command"]
 
@@ -55,6 +54,12 @@ STUDY_COST_S: dict[str, dict[str, float]] = {
     # full: rough (the hopper's 1778 s measured, the others scaled from their quick share)
     "full": {"continuum": 60, "shell": 2400, "experiments": 5, "hopper": 1800, "evacuation": 900,
              "calibration": 900},
+}
+
+
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "reproduce": "reproduce the paper's figures, the accuracy-cost studies and the report",
 }
 
 
@@ -188,6 +193,8 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
     unknown = set(only or ()) - set(STUDIES)
     if unknown:
         raise ValueError(f"only: unknown studies {sorted(unknown)}; allowed: {', '.join(STUDIES)}")
+    from comparison.pipeline.store import package_version, write_json
+
     progress = progress or silent()
     out = Path(out_dir)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -296,7 +303,7 @@ def _write_report(out: Path, sections: list[ReportSection], summary: dict, claim
 def add_subparser(sub) -> None:
     from comparison.commands.options import seed_arg
 
-    rp = sub.add_parser("reproduce", help="reproduce the paper's figures, the accuracy-cost studies and the report")
+    rp = sub.add_parser("reproduce", help=HELP["reproduce"])
     rp.add_argument("--out", default="egress-out", help="output directory (default: egress-out)")
     rp.add_argument("--scale", choices=("quick", "full"), default="quick",
                     help="quick (default, a few minutes) or full (publication statistics, long)")

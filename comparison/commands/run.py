@@ -9,8 +9,14 @@ from comparison.runs.runner import DEFAULT_SEED, load_scene, resolve_seed, run_s
 __all__ = ["add_subparser", "run_command"]
 
 
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "run": "run one scene and write DIR/run.json plus Parquet tables",
+}
+
+
 def add_subparser(sub) -> None:
-    r = sub.add_parser("run", help="run one scene and write DIR/run.json plus Parquet tables")
+    r = sub.add_parser("run", help=HELP["run"])
     r.add_argument("scene", help="scene TOML file or built-in scene name")
     r.add_argument("--out", required=True, help="output directory")
     r.add_argument("--seed", type=seed_arg, default=None,

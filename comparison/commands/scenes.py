@@ -11,19 +11,27 @@ from comparison.pipeline.scene import SceneError, describe, describe_top_level, 
 __all__ = ["add_subparser", "run_validate", "run_describe", "run_scenes"]
 
 
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "validate": "validate a scene and print the resolved configuration",
+    "describe": "print the scene keys of a model (or all models)",
+    "scenes": "list the built-in scenes with their model and description",
+}
+
+
 def add_subparser(sub) -> None:
     """Register ``validate``, ``describe`` and ``scenes`` (in the order of ``egress --help``)."""
-    v = sub.add_parser("validate", help="validate a scene and print the resolved configuration")
+    v = sub.add_parser("validate", help=HELP["validate"])
     v.add_argument("scene", help="scene TOML file or built-in scene name")
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override a scene value (TOML syntax); repeatable")
 
-    d = sub.add_parser("describe", help="print the scene keys of a model (or all models)")
+    d = sub.add_parser("describe", help=HELP["describe"])
     d.add_argument("model", nargs="?", default=None,
                    help="a model name (continuum, shell, hopper, social_force) or a built-in scene name "
                         "(its model); default: every model")
 
-    sub.add_parser("scenes", help="list the built-in scenes with their model and description")
+    sub.add_parser("scenes", help=HELP["scenes"])
 
 
 def run_validate(args) -> int:

@@ -12,8 +12,14 @@ from comparison.pipeline.scene import load_toml
 __all__ = ["add_subparser", "run_command"]
 
 
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "sweep": "run a scene over a parameter grid and replicate seeds",
+}
+
+
 def add_subparser(sub) -> None:
-    sw = sub.add_parser("sweep", help="run a scene over a parameter grid and replicate seeds")
+    sw = sub.add_parser("sweep", help=HELP["sweep"])
     sw.add_argument("scene", help="scene TOML file or built-in scene name")
     sw.add_argument("--out", required=True, help="output directory (runs/<key>/ and sweep.parquet)")
     sw.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",

@@ -13,6 +13,7 @@ plain install does not bring) is left out when exactly that requirement is missi
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from types import ModuleType
 
@@ -74,10 +75,30 @@ def available(name: str) -> bool:
         raise
 
 
-def schemas() -> dict[str, Schema]:
-    """Schemas of every registered model.
+class _Schemas(Mapping):
+    """Schemas by model name; a model's adapter is imported when its schema is first read, so
+    validating a continuum scene does not load the hopper's physics engine. The names are the
+    registered models, less an ``optional`` one whose own requirement is not installed."""
 
-    A broken import of any model raises :class:`ModelUnavailable`; only an ``optional`` model
-    whose own optional requirement is not installed is skipped.
+    def __init__(self) -> None:
+        self._names = [n for n in MODELS if MODELS[n].optional is None or available(n)]
+
+    def __getitem__(self, name: str) -> Schema:
+        if name not in self._names:
+            raise KeyError(name)
+        return adapter(name).SCHEMA
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+
+def schemas() -> Mapping[str, Schema]:
+    """Schemas of every registered model (a read-only mapping, each adapter imported on first read).
+
+    Reading the schema of a model whose adapter cannot be imported raises :class:`ModelUnavailable`;
+    only an ``optional`` model whose own optional requirement is not installed is left out.
     """
-    return {name: adapter(name).SCHEMA for name in MODELS if available(name)}
+    return _Schemas()

@@ -33,11 +33,15 @@ The model is deterministic: ``seed`` is accepted and ignored.
 from __future__ import annotations
 
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import pandas as pd
 
 import continuum as C
 from comparison.pipeline.scene import Field, RunResult, Schema
+
+if TYPE_CHECKING:  # pandas loads when the model runs, not when a scene is validated
+    import pandas as pd
 
 __all__ = ["SCHEMA", "run", "estimate_output_bytes", "build", "shock_location", "shock_theory", "width_function"]
 
@@ -405,6 +409,8 @@ def _stationary_table(cfg, fd, Q_in, Q_out) -> pd.DataFrame:
     r = np.linspace(g["r0"], g["r_in"], 401)
     free = _branch(cfg, fd, r, Q_in, "free") if Q_in is not None else np.full(r.size, np.nan)
     jam = _branch(cfg, fd, r, Q_out, "jammed")
+    import pandas as pd
+
     return pd.DataFrame({"r": r, "rho_free": free, "rho_jammed": jam})
 
 
@@ -489,6 +495,8 @@ def run(config: dict, *, seed: int, progress) -> RunResult:
         # outside (r0, r_in) the law no longer applies (the shock left, or the queue throttles the inflow)
         R_th = np.where((R_th > grid.r0) & (R_th < grid.r_in), R_th, np.nan)
         dr_loc = np.interp(np.nan_to_num(R_num, nan=grid.r0), r, grid.dr)
+        import pandas as pd
+
         shock = pd.DataFrame({"t": shock_times, "R_numerical": R_num, "R_theory": R_th,
                               "error_over_dr": np.abs(R_num - R_th) / dr_loc})
         tables["shock"] = shock
