@@ -18,11 +18,19 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+if TYPE_CHECKING:  # pandas loads when a command runs, not for --help
+    import pandas as pd
+
 
 __all__ = ["add_subparser", "run_command", "laws_table", "calibration_status", "write_outputs"]
+
+
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "calibrate": "fit p(rho, r) from a discrete scene, a shipped experiment or your own trajectories and cross-validate the shell model",
+}
 
 
 def _dataset_names() -> list[str]:
@@ -35,8 +43,7 @@ def add_subparser(sub) -> None:
     """Register ``calibrate`` on the CLI's subparsers (called by comparison.commands.main)."""
     from comparison.commands.options import REPLICATES_MAX, WORKERS_MAX, int_range as _int_range, seed_arg as _seed_arg
 
-    c = sub.add_parser("calibrate", help="fit p(rho, r) from a discrete scene, a shipped experiment or your own "
-                                         "trajectories and cross-validate the shell model")
+    c = sub.add_parser("calibrate", help=HELP["calibrate"])
     c.add_argument("scene", nargs="?", default=None, help="hopper or social_force scene (file or built-in name)")
     c.add_argument("--data", default=None, metavar="NAME",
                    help="a shipped experiment instead of a scene: " + ", ".join(_dataset_names()))
@@ -85,7 +92,7 @@ def run_command(args: argparse.Namespace) -> int:
     if n_sources > 1:
         raise SceneError("calibrate: give either SCENE or --data NAME or --trajectories FILE (exactly one, "
                          f"{n_sources} were given)")
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, command="calibrate")
     progress = Progress("calibrate", enabled=not args.quiet)
     if own:
         cal = calibrate_from_args(args, progress)
@@ -120,6 +127,8 @@ def run_command(args: argparse.Namespace) -> int:
 def laws_table(selection) -> pd.DataFrame:
     """One row per escape law: held-out log-likelihood per row with its interval, AIC, parameters,
     identified (the report's table)."""
+    import pandas as pd
+
     rows = []
     for name, v in selection.laws.items():
         lo, hi = v["heldout_ci"]
@@ -136,6 +145,8 @@ def calibration_status(law_fit) -> tuple[bool, str]:
     Not when a parameter is not pinned down (open or over-wide interval, or an MLE on the box's
     bounds: the paper's corners) and not when p sits at its bound 1 in every cell (the data then
     bound p from below and the receiving shell's free fraction, eq. ``min``, explains the moves)."""
+    import numpy as np
+
     if law_fit is None:
         return False, "**Not a calibration:** no escape law was fitted."
     loose = [k for k, ok in law_fit.identified.items() if not ok]
@@ -153,8 +164,24 @@ def calibration_status(law_fit) -> tuple[bool, str]:
     return True, f"Calibrated: every parameter of the {law_fit.law} law is pinned down by the data."
 
 
+#: what ``egress calibrate`` writes into ``--out`` as one set (besides ``sweep/``, the scene runs' cache)
+OUTPUT_FILES = ("calibration.json", "p_check.csv", "crossval.csv", "sensitivity.csv (--data, a hopper scene)",
+                "p_check.png", "avalanches.png", "report.md")
+
+
 def write_outputs(cal, out: Path) -> list[str]:
-    """calibration.json, the tables (CSV), the figures and report.md into ``out``; returns the files."""
+    """calibration.json, the tables (CSV), the figures and report.md into ``out`` as one set
+    (:func:`comparison.pipeline.store.staged_set`: interrupted or failed, the previous set stays
+    whole; a rerun with other options leaves none of the previous run's files beside its own).
+    Returns the files."""
+    from comparison.pipeline.store import staged_set
+
+    with staged_set(out, command="calibrate") as stage:
+        files = _write_files(cal, stage)
+    return files
+
+
+def _write_files(cal, out: Path) -> list[str]:
     from comparison.pipeline.store import atomic_path, write_json
     from comparison.studies.calibration import _comp_md, _fit_md
     from comparison.pipeline.report import markdown_table
