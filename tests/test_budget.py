@@ -5,6 +5,8 @@ import io
 import subprocess
 import sys
 
+import pytest
+
 from comparison.commands import reproduce as rp
 from comparison.pipeline.progress import CostMeter, Progress
 
@@ -55,3 +57,50 @@ def test_budget_lines_show_every_study_and_the_total():
 def test_the_quick_budget_is_five_minutes():
     assert sum(rp.STUDY_COST_S["quick"].values()) <= 300
     assert set(rp.STUDY_COST_S["quick"]) == set(rp.STUDIES)
+
+
+# --- no raw nan/None in report.md ---------------------------------------------------------
+
+def test_markdown_table_says_what_is_missing():
+    import numpy as np
+    import pandas as pd
+
+    from comparison.pipeline.report import MISSING, markdown_table, raw_missing
+
+    df = pd.DataFrame({"t_clog": [np.nan, 2.5], "law": [None, "paper"], "n": pd.array([pd.NA, 3], dtype="Int64"),
+                       "when": [pd.NaT, pd.Timestamp("2026-01-01")]})
+    md = markdown_table(df, missing={"t_clog": "no clog: the hopper never stopped"})
+    assert raw_missing(md) == []
+    rows = md.splitlines()[2:]
+    assert rows[0] == f"| no clog: the hopper never stopped | {MISSING} | {MISSING} | {MISSING} |"
+    assert rows[1].startswith("| 2.5 | paper | 3 |")
+
+
+@pytest.mark.parametrize("line, raw", [
+    ("t_clog = nan s", True), ("| None |", True), ("(nan, 3.1)", True), ("interval [NaN, 2]", True),
+    ("value <NA>", True), ("None of the runs stopped.", False), ("`--set x=None`", False),
+    ("nan_count: 3", False), ("finite (no nan)", True), ("Nancy", False),
+])
+def test_raw_missing_finds_raw_values_only(line, raw):
+    from comparison.pipeline.report import raw_missing
+
+    assert bool(raw_missing(line)) is raw
+    assert raw_missing("```\n" + line + "\n```") == []  # a fenced block is code
+
+
+def test_reproduce_flags_a_section_with_a_raw_nan(monkeypatch, tmp_path):
+    import sys
+    import types
+
+    from comparison.pipeline.report import ReportSection
+
+    mod = types.ModuleType("egress_test_study_nan")
+    mod.reproduce = lambda out_dir, *, scale, seed, progress: ReportSection(
+        title="nan", markdown="fine line\n| a | nan |\n", key="bad")
+    monkeypatch.setitem(sys.modules, mod.__name__, mod)
+    monkeypatch.setattr(rp, "STUDIES", {"bad": mod.__name__})
+    stream = io.StringIO()
+    summary = rp.reproduce(tmp_path / "out", seed=1, progress=Progress("r", stream=stream, tty=False))
+    assert summary["raw_missing_values"] == {"bad": {"lines": 1, "first": "| a | nan |"}}
+    assert "section bad shows a raw nan/None" in stream.getvalue()
+    assert summary["study_cost"]["bad"]["cpu_s"] >= 0 and "## Cost budget" in (tmp_path / "out" / "report.md").read_text()

@@ -25,7 +25,7 @@ import numpy as np
 
 from comparison.pipeline.claims import Claim, claims_to_json, render_markdown
 from comparison.pipeline.progress import CostMeter, Progress, format_duration, silent
-from comparison.pipeline.report import ReportSection
+from comparison.pipeline.report import ReportSection, raw_missing
 
 __all__ = ["STUDIES", "reproduce", "study_seed", "add_subparser", "run_command"]
 
@@ -204,6 +204,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
     sections: list[ReportSection] = []
     timings: dict[str, float] = {}
     costs: dict[str, dict[str, float]] = {}
+    raw: dict[str, dict] = {}
     try:
         shares = _progress_shares(names, scale)
         for i, name in enumerate(names):
@@ -215,6 +216,11 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
             timings[name] = cost.wall_s
             costs[name] = {**cost.as_dict(), "compile_s": compiles.seconds,
                            "compile_cpu_s": compiles.cpu_seconds, "kernels_compiled": compiles.count}
+            # a raw nan/None in the report is a bug of the section that wrote it (say in words what is missing)
+            if lines := raw_missing(section.markdown):
+                raw[section.key] = {"lines": len(lines), "first": lines[0][:200]}
+                sub.note(f"warning: section {section.key} shows a raw nan/None on {len(lines)} line(s), "
+                         f"e.g. {lines[0][:120]!r}")
             sub(1.0, f"study {name} done in {format_duration(cost.wall_s)} ({cost.cpu_s:.0f} CPU-s)")
             sections.append(section)
         out.mkdir(parents=True, exist_ok=True)
@@ -241,6 +247,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
         # kernels_compiled (numba compilations in this process; 0 with a warm cache)
         "study_cost": costs,
         "cpu_time_s": total.cpu_s,
+        "raw_missing_values": raw,  # section key -> lines with a raw nan/None, the first of them
         "studies": {s.key: s.summary for s in sections},
         "files": sorted({f for s in sections for f in s.files}),
     }
@@ -331,6 +338,8 @@ def run_command(args) -> int:
         import sys
 
         print("cost budget (also at the end of report.md):", *budget_lines(summary), sep="\n", file=sys.stderr)
+        for key, r in summary["raw_missing_values"].items():
+            print(f"egress: warning: report section {key} shows a raw nan/None on {r['lines']} line(s)", file=sys.stderr)
     print(json.dumps({"out": str(out), "report": str(out / "report.md"),
                       "wall_time_s": summary["wall_time_s"]}, indent=2))
     return 0
