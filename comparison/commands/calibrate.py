@@ -15,15 +15,24 @@ trajectories for the calibration (``output.trajectories = true`` is set). Runs g
 """
 from __future__ import annotations
 
-from comparison.commands import options
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+from comparison.commands import options
+
+if TYPE_CHECKING:  # pandas loads when a command runs, not for --help
+    import pandas as pd
+
 
 __all__ = ["add_subparser", "run_command", "laws_table", "calibration_status", "write_outputs"]
+
+
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "calibrate": "fit p(rho, r) from a discrete scene, a shipped experiment or your own trajectories and cross-validate the shell model",
+}
 
 
 def _dataset_names() -> list[str]:
@@ -48,8 +57,7 @@ def add_subparser(sub) -> None:
     """Register ``calibrate`` on the CLI's subparsers (called by comparison.commands.main)."""
     from comparison.commands.options import REPLICATES_MAX, WORKERS_MAX, int_range as _int_range, seed_arg as _seed_arg
 
-    c = sub.add_parser("calibrate", help="fit p(rho, r) from a discrete scene, a shipped experiment or your own "
-                                         "trajectories and cross-validate the shell model",
+    c = sub.add_parser("calibrate", help=HELP["calibrate"],
                        usage="egress calibrate (SCENE | --data NAME | --trajectories FILE --exit-line X1,Y1,X2,Y2) "
                              "--out DIR [options]",
                        formatter_class=options.HelpFormatter,
@@ -142,6 +150,8 @@ def run_command(args: argparse.Namespace) -> int:
 def laws_table(selection) -> pd.DataFrame:
     """One row per escape law: held-out log-likelihood per row with its interval, AIC, parameters,
     identified (the report's table)."""
+    import pandas as pd
+
     rows = []
     for name, v in selection.laws.items():
         lo, hi = v["heldout_ci"]
@@ -158,6 +168,8 @@ def calibration_status(law_fit) -> tuple[bool, str]:
     Not when a parameter is not pinned down (open or over-wide interval, or an MLE on the box's
     bounds: the paper's corners) and not when p sits at its bound 1 in every cell (the data then
     bound p from below and the receiving shell's free fraction, eq. ``min``, explains the moves)."""
+    import numpy as np
+
     if law_fit is None:
         return False, "**Not a calibration:** no escape law was fitted."
     loose = [k for k, ok in law_fit.identified.items() if not ok]

@@ -2,16 +2,21 @@
 replicate seeds (:mod:`comparison.runs.sweep`), here or on Dask."""
 from __future__ import annotations
 
-from comparison.commands import options
-import argparse
 import json
 import os
 
 from comparison.commands.options import REPLICATES_MAX, WORKERS_MAX, check_out_dir, int_range, progress_for, seed_arg
 from comparison.runs.runner import resolve_scene
 from comparison.pipeline.scene import load_toml
+from comparison.commands import options
 
 __all__ = ["add_subparser", "run_command"]
+
+
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "sweep": "run a scene over a parameter grid and replicate seeds",
+}
 
 
 SWEEP_EPILOG = """writes (into --out):
@@ -24,7 +29,7 @@ examples:
 
 
 def add_subparser(sub) -> None:
-    sw = sub.add_parser("sweep", help="run a scene over a parameter grid and replicate seeds",
+    sw = sub.add_parser("sweep", help=HELP["sweep"],
                         formatter_class=options.HelpFormatter,
                         description="Run a scene at every point of a parameter grid (the product of the --vary "
                                     "values), each with --replicates seeds spawned from --seed; every point is "
