@@ -7,7 +7,7 @@ See ``docs/continuum.md``.
 """
 import importlib
 
-# name -> submodule; loaded on first use (PEP 562), so ``continuum._validate`` (imported by the scene
+# name -> submodule; loaded on first use (PEP 562), so ``continuum.validate`` (imported by the scene
 # machinery) and the command line's start-up do not pay for scipy and numba.
 _WHERE = {
     **dict.fromkeys(("q_max", "r_crit", "q_out", "rho_stationary", "shock_position", "stationary_cell_averages",

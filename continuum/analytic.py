@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from continuum._validate import check_number, check_positive
+from continuum.validate import check_number, check_positive
 
 __all__ = ["q_max", "r_crit", "q_out", "rho_stationary", "shock_position",
            "stationary_cell_averages", "riemann_planar", "stationary_width_profile",

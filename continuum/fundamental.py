@@ -27,7 +27,7 @@ from typing import Callable
 
 import numpy as np
 
-from continuum._validate import check_positive
+from continuum.validate import check_positive
 
 __all__ = [
     "FundamentalDiagram",

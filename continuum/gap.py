@@ -45,7 +45,7 @@ import numpy as np
 import pandas as pd
 
 from continuum import _gap_kernels as K
-from continuum._validate import check_number
+from continuum.validate import check_number
 from continuum.fundamental import FundamentalDiagram, greenshields
 from continuum.grid import Grid
 from continuum.solver import _check_times, _split_span

@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from continuum._validate import check_number
+from continuum.validate import check_number
 
 __all__ = ["Grid", "polar_faces"]
 

@@ -28,7 +28,7 @@ import pandas as pd
 
 from continuum import _gap_kernels as K
 from continuum import shell_model as S
-from continuum._validate import check_number
+from continuum.validate import check_number
 
 __all__ = ["MeanFieldRun", "run", "N_TABLE"]
 

@@ -47,7 +47,7 @@ import numpy as np
 import pandas as pd
 
 from continuum import _shell_kernels as _k
-from continuum._validate import check_number
+from continuum.validate import check_number
 
 __all__ = [
     "VARIANTS",

@@ -41,10 +41,10 @@ import pymunk
 
 from discrete import _hopper_kernels as kern
 from discrete import hopper as hp
-from discrete._lammps_import import lammps_version, new_instance
+from discrete._lammps_import import lammps_class, lammps_version, new_instance
 
 __all__ = ["ENGINE", "EFFECTS", "DEFAULTS", "RANGES", "PYMUNK_ONLY", "V_IMPACT", "validate_params",
-           "contact_constants", "run"]
+           "contact_constants", "run", "lammps_class"]
 
 ENGINE = "lammps"
 #: Effects this engine honours (any other effect of :data:`discrete.hopper.EFFECTS` is refused).

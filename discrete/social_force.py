@@ -60,7 +60,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.columns import ESCAPE_EVENT_COLUMNS, PARTICLE, RUN, TIME
-from continuum._validate import check_number
+from continuum.validate import check_number
 from discrete import _social_force_kernels as _k
 from discrete import geometry as geo
 

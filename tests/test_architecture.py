@@ -1,7 +1,13 @@
 """The layering of docs/architecture.md, checked on the imports (ast) of every module.
 
 Every ``import`` and ``from ... import`` anywhere in a module counts, including the ones inside
-functions: a lazy import is still a dependency.
+functions: a lazy import is still a dependency. Three rules, each with a test that feeds the
+checker a synthetic module breaking it:
+
+1. a module imports only its own package ("room") and what :data:`RULES` allows it, and every
+   allowed room is on a lower floor (:data:`FLOORS`): no import runs up a layer;
+2. no private name (``_x``: a module or an object) is imported from another package;
+3. no import circles among egress modules.
 """
 from __future__ import annotations
 
@@ -28,7 +34,7 @@ RULES: dict[str, tuple[str, ...]] = {
     "comparison.columns": (),
     "comparison.stats": ("comparison.columns",),
     # the base of the run machinery: scene schema, progress protocol, store, report sections
-    "comparison.pipeline": ("continuum._validate",),
+    "comparison.pipeline": ("continuum.validate",),
     # records: shipped datasets, loaders, exporters (atomic writes through the store), replays
     "comparison.records": ("comparison.columns", "comparison.stats", "comparison.pipeline.store", "discrete"),
     "comparison.models": ("comparison.pipeline.scene", "comparison.pipeline.progress", "comparison.columns",
@@ -43,10 +49,26 @@ RULES: dict[str, tuple[str, ...]] = {
 }
 TOP_FLOOR = "comparison.commands"
 
+# The floors, low to high: a room may import only rooms on lower floors (and its own). Rooms on one
+# floor know nothing of each other.
+FLOORS: dict[str, int] = {
+    "continuum": 0, "figures": 0, "scenes": 0, "comparison.columns": 0,
+    "discrete": 1, "comparison.stats": 1, "comparison.pipeline": 1, "comparison": 1,
+    "comparison.records": 2,
+    "comparison.models": 3,
+    "comparison.runs": 4,
+    "comparison.calibrate": 5,
+    "comparison.studies": 6,
+    "comparison.commands": 7,
+}
+
 # Violations known when this test was written, each to be removed by the owner of the module.
 PENDING: set[tuple[str, str]] = {
     # the console-script target of installs made before the commands moved (issue 24); removed with them
     ("comparison.pipeline.cli", "comparison.commands.main"),
+    # the calibration report's renderers live in the study (issue 23 moves them to calibrate/report.py)
+    ("comparison.commands.calibrate", "comparison.studies.calibration._comp_md"),
+    ("comparison.commands.calibrate", "comparison.studies.calibration._fit_md"),
 }
 
 
@@ -96,6 +118,33 @@ def _own_package(name: str) -> str:
     return rule if rule != "comparison" else name
 
 
+def _private_imports(name: str, path: Path, source: str | None = None) -> set[str]:
+    """Private names (a module or object ``_x``; dunders aside) that ``name`` imports from
+    another package, as dotted ``module.name`` strings."""
+    tree = ast.parse(path.read_text() if source is None else source, filename=str(path))
+    is_pkg = path.name == "__init__.py"
+    own = _own_package(name)
+    out = set()
+    for node in ast.walk(tree):
+        targets = []
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = name.split(".")
+                base = base[: len(base) - node.level + (1 if is_pkg else 0)]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            targets = [f"{mod}.{a.name}" for a in node.names]
+        for t in targets:
+            if t.split(".")[0] not in PACKAGES or _within(t, (own,)):
+                continue
+            if any(part.startswith("_") and not part.startswith("__") for part in t.split(".")):
+                out.add(t)
+    return out
+
+
 def test_every_module_is_covered():
     assert {"comparison.commands.main", "comparison.models.shell", "continuum.shell_model", "figures.fig2"} <= set(MODULES)
 
@@ -107,6 +156,35 @@ def test_imports_follow_the_layers(name):
     bad = sorted(t for t in _imports(name, MODULES[name])
                  if not _within(t, allowed) and (name, t) not in PENDING)
     assert not bad, f"{name} (layer {rule!r}) imports {bad}; allowed: {sorted(allowed)} (docs/architecture.md)"
+
+
+def test_every_room_has_a_floor_and_allows_only_lower_floors():
+    assert set(RULES) == set(FLOORS)
+    for room, allowed in RULES.items():
+        for target in allowed:
+            t_room = _rule(target)
+            assert FLOORS[t_room] < FLOORS[room], (f"{room} (floor {FLOORS[room]}) may import {target} "
+                                                   f"(floor {FLOORS[t_room]}): an import up a layer")
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_no_private_name_crosses_a_package(name):
+    bad = sorted(t for t in _private_imports(name, MODULES[name]) if (name, t) not in PENDING)
+    assert not bad, f"{name} imports private names of another package: {bad} (make them public there)"
+
+
+def test_the_checker_sees_an_upward_and_a_private_import():
+    """A synthetic model adapter importing a study (three floors up) and a private kernel of
+    discrete: both rules report it; a private module of its own package is fine."""
+    src = ("from comparison.columns import PARTICLE\n"
+           "def f():\n    from comparison.studies.hopper import run_tasks\n"
+           "    from discrete._hopper_kernels import overlaps\n    from . import _helpers\n")
+    fake = ROOT / "comparison" / "models" / "fake.py"
+    found = _imports("comparison.models.fake", fake, src)
+    allowed = RULES[_rule("comparison.models.fake")] + (_own_package("comparison.models.fake"),)
+    assert sorted(t for t in found if not _within(t, allowed)) == ["comparison.studies.hopper"]
+    assert FLOORS[_rule("comparison.studies.hopper")] > FLOORS["comparison.models"]
+    assert _private_imports("comparison.models.fake", fake, src) == {"discrete._hopper_kernels.overlaps"}
 
 
 def test_nothing_imports_the_cli():

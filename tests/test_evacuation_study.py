@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from comparison.records.replay import _seg_dist
 from comparison.studies import evacuation as ev
 
 
@@ -112,7 +113,7 @@ def test_push_from_walls_keeps_the_clearance():
     p = np.array([[1.0, 0.05], [0.02, 2.0], [0.1, 0.1], [2.0, 2.0]])
     q = ev.push_from_walls(p, walls, 0.3)
     for a, b in walls:
-        d, _ = ev._seg_dist(q, a, b)
+        d, _ = _seg_dist(q, a, b)
         assert np.all(d >= 0.3 - 1e-9)
     assert np.allclose(q[3], [2.0, 2.0])      # far from walls: unchanged
     assert np.allclose(q[0], [1.0, 0.3])
@@ -131,7 +132,7 @@ def test_experiment_setup_from_the_recording(name, width, fps):
     assert s.ids.size == 75 and np.all(s.entry_t == 0.0)
     assert s.exp_times.size == 75
     for a, b in s.walls:
-        d, _ = ev._seg_dist(s.start_xy, a, b)
+        d, _ = _seg_dist(s.start_xy, a, b)
         assert d.min() >= 0.25 - 1e-9
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import continuum
-from continuum._validate import allowed_range, check_number, check_positive
+from continuum.validate import allowed_range, check_number, check_positive
 from continuum.shell_model import run
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from continuum._validate import allowed_range, check_number
+from continuum.validate import allowed_range, check_number
 
 __all__ = [
     "REQUIRED",

@@ -22,7 +22,7 @@ from comparison.runs.tasks import map_tasks
 from comparison.pipeline.progress import Progress
 
 
-__all__ = ['EVAC_COLUMNS', 'EXP_DESIRED_SPEED', 'EXP_DIAMETERS', 'ExperimentSetup', 'FINISHED_FRACTION', 'FIT_EXPERIMENTS', 'MinimumVerdict', 'Segment', '_entry_gaps', '_one_run', '_outward', '_paired_rise', '_plain', '_seg_dist', '_trajectory_keys', '_wuppertal_walls', '_xml_walls', 'compare_with_experiment', 'evacuation_table', 'experiment_radii', 'experiment_setup', 'experiment_task', 'fit_objective', 'flow_censored', 'flow_of', 'gap_frames', 'intermittency', 'measured_passages', 'minimum_verdict', 'n_of_t', 'push_from_walls', 'run_tasks', 'seed_summary', 'task_seed']
+__all__ = ['EVAC_COLUMNS', 'EXP_DESIRED_SPEED', 'EXP_DIAMETERS', 'ExperimentSetup', 'FINISHED_FRACTION', 'FIT_EXPERIMENTS', 'MinimumVerdict', 'Segment', '_one_run', '_paired_rise', '_plain', '_trajectory_keys', 'compare_with_experiment', 'evacuation_table', 'experiment_radii', 'experiment_setup', 'experiment_task', 'fit_objective', 'flow_censored', 'flow_of', 'gap_frames', 'intermittency', 'measured_passages', 'minimum_verdict', 'n_of_t', 'push_from_walls', 'run_tasks', 'seed_summary', 'task_seed']
 
 #: Experiments the fit uses (one per room).
 FIT_EXPERIMENTS = ("wuppertal2018_040_c_56_h-", "ao_300")
@@ -283,8 +283,8 @@ def intermittency(events: pd.DataFrame, *, t_clog: float, n_bootstrap: int = 0, 
 # The rooms as replay scenes live one layer down (comparison.records.replay), where the crowd adapter's
 # replay scenes use them too; re-exported here under their old names.
 from comparison.records.replay import (EXP_DESIRED_SPEED, EXP_DIAMETERS, ExperimentSetup, Segment,  # noqa: E402,F401
-                               _entry_gaps, _outward, _seg_dist, _wuppertal_walls, _xml_walls, experiment_radii,
-                               experiment_setup, experiment_task, measured_passages, push_from_walls)
+                                       experiment_radii, experiment_setup, experiment_task, measured_passages,
+                                       push_from_walls)
 
 
 def flow_of(times) -> float:

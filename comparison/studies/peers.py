@@ -81,7 +81,7 @@ def engine_available(engine: str) -> str:
     """'' if ``engine`` can run here, else the one-line reason (the missing extra)."""
     try:
         if engine == "lammps":
-            from discrete._lammps_import import lammps_class
+            from discrete.hopper_lammps import lammps_class
 
             lammps_class()
         elif engine.startswith("jupedsim"):
