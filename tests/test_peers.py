@@ -178,7 +178,7 @@ def test_jupedsim_tables_match_egress_columns(crowd_runs):
 def test_jupedsim_conserves_people_and_detects_exits(crowd_runs):
     for e in ("jupedsim-sfm", "jupedsim-cfsm"):
         s = crowd_runs[e].summary
-        assert s["n_evacuated"] + s["n_present"] + s["n_waiting"] + s.get("entries_held_at_end", 0) * 0 >= 0
+        assert s["n_evacuated"] + s["n_in_room_at_end"] + s["n_not_entered_at_end"] == s["n_pedestrians"]
         ev = crowd_runs[e].tables["events"]
         assert len(ev) >= 5, e  # a 1 m door and 15 s: several people pass on every model
         assert ev["particle"].is_unique and np.all(np.diff(ev["t"].to_numpy()) >= 0)

@@ -10,6 +10,7 @@ import re
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -507,3 +508,33 @@ def test_subcommand_help_describes_writes_and_shows_examples(command, capsys):
     assert sum(ln.strip().startswith(f"egress {command}") for ln in examples) >= 2
     if command == "calibrate":
         assert "(SCENE | --data NAME | --trajectories FILE" in usage
+
+
+# --- egress run evacuation: head counts that say what they count ---------------------------------------------------
+
+def test_the_evacuation_summary_counts_add_up_under_names_that_say_what_they_count(tmp_path, capsys):
+    from comparison.models.social_force import PEOPLE_COUNTS
+
+    assert cli.main(["run", "evacuation", "--out", str(tmp_path / "e"), "--quiet", "--set", "crowd.n_pedestrians=8",
+                     "--set", "crowd.room_width=3", "--set", "crowd.room_depth=3", "--set", "crowd.duration=20"]) == 0
+    s = json.loads(capsys.readouterr().out)["summary"]
+    for unclear in ("n_present", "n_waiting", "n_removed"):
+        assert unclear not in s
+    assert set(PEOPLE_COUNTS) <= set(s)
+    assert s["n_evacuated"] + s["n_in_room_at_end"] + s["n_not_entered_at_end"] == s["n_pedestrians"] == 8
+    assert s["n_removed_past_exit"] + s["n_walking_past_exit_at_end"] == s["n_evacuated"]
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "social_force.md").read_text()
+    for key in PEOPLE_COUNTS:
+        assert f"`{key}`" in doc, f"{key} is not documented"
+
+
+def test_a_closed_stdout_is_left_quietly_not_reported_as_an_io_error():
+    # `egress describe | head -1`: the reader goes away; no "egress: error: [Errno 32] Broken pipe"
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root))
+    p = subprocess.Popen([sys.executable, "-c", "import sys; from comparison.commands.main import console; "
+                          "sys.argv = ['egress', 'describe']; sys.exit(console())"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait() == 1 and "error" not in err, err

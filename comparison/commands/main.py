@@ -127,6 +127,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if os.environ.get("EGRESS_DEBUG"):
             raise
         return _fail(str(exc))
+    except BrokenPipeError:
+        raise  # stdout closed by the reader (`egress run ... | head`): console() leaves quietly
     except OSError as exc:
         # Writing the results failed (disk full, permissions changed during the run).
         if os.environ.get("EGRESS_DEBUG"):

@@ -202,6 +202,7 @@ def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
         "door_width_m": res.params["door_width"],
     }
     summary.update({k: v for k, v in res.diagnostics.items() if isinstance(v, (int, float))})
+    summary.update(people_counts(summary))
     summary["engine"] = engine
     if setup is not None:
         from comparison.records.replay import record_metrics
@@ -213,6 +214,32 @@ def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
         summary["jupedsim_version"] = res.diagnostics["jupedsim_version"]
         summary["engine_error"] = res.diagnostics["engine_error"]
     return RunResult(summary=summary, tables=tables)
+
+
+#: the run summary's head counts at the end of the run, under names that say what they count (the
+#: model's diagnostics call the first three n_present, n_waiting, n_removed); docs/social_force.md
+PEOPLE_COUNTS = {
+    "n_evacuated": "passed the exit line (their escape events)",
+    "n_in_room_at_end": "still inside, not through the door when the run ended",
+    "n_not_entered_at_end": "never entered: entry time after the end, or held back for space",
+    "n_removed_past_exit": "evacuated and taken out of the simulation once well past the exit line",
+    "n_walking_past_exit_at_end": "evacuated but still walking away past the line when the run ended",
+}
+
+
+def people_counts(summary: dict) -> dict:
+    """The head counts of :data:`PEOPLE_COUNTS` from the diagnostics' n_present / n_waiting / n_removed
+    (those names are removed from the summary): n_evacuated + n_in_room_at_end + n_not_entered_at_end
+    = n_pedestrians, and n_removed_past_exit + n_walking_past_exit_at_end = n_evacuated."""
+    out = {}
+    if "n_present" in summary:
+        out["n_in_room_at_end"] = int(summary.pop("n_present"))
+    if "n_waiting" in summary:
+        out["n_not_entered_at_end"] = int(summary.pop("n_waiting"))
+    if "n_removed" in summary:
+        out["n_removed_past_exit"] = int(summary.pop("n_removed"))
+        out["n_walking_past_exit_at_end"] = int(summary["n_evacuated"]) - out["n_removed_past_exit"]
+    return out
 
 
 def unresolved(config: dict, summary: dict) -> list[str]:
