@@ -11,6 +11,10 @@ column      dtype      meaning
 ``t``       float      time of passage through the exit line (model time units or s)
 ==========  =========  =============================================================
 
+The hopper's events add ``t_orifice`` (:data:`ORIFICE_TIME`): the time the disk's centre crossed the
+orifice line y = 0, while its ``t`` is the crossing of the exit depth y = -exit_depth below it
+(where the disk is removed); exits are counted at the orifice line (issue 23).
+
 Shell occupancies (one row per time and shell), emitted by the shell model and measured in the
 discrete models by counting particles in half-annuli around the exit:
 
@@ -60,6 +64,8 @@ MOVED: Final = "moved"
 SHELL_DENSITY: Final = "density"
 COUNT_INNER: Final = "n_inner"
 DENSITY_INNER: Final = "density_inner"
+
+ORIFICE_TIME: Final = "t_orifice"
 
 ESCAPE_EVENT_COLUMNS: Final = (RUN, PARTICLE, TIME)
 SHELL_OCCUPANCY_COLUMNS: Final = (TIME, SHELL, RADIUS, COUNT, AREA)

@@ -533,3 +533,126 @@ def p_unobstructed_array(fill, radius, beta, gamma, epsilon):
     for i in range(fill.size):
         out[i] = p_unobstructed(fill[i], radius[i], beta, epsilon * (gamma - 1.0 / radius[i]))
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the shell model on a record's own cells (issue 23): integer occupancies, K substeps per
+# recorded step, exits at a given fraction per substep, arrivals over time with a backlog
+# ---------------------------------------------------------------------------------------------
+
+#: Carried state of :func:`run_cells` (float64[6]): total, arrivals due (the backlog), delivered,
+#: exited, max |balance| over substeps, the summed balance.
+C_TOTAL, C_DUE, C_IN, C_OUT, C_MAX_BAL, C_CUM_BAL = range(6)
+CELLS_STATE_SIZE = 6
+
+
+@njit(inline="always")
+def _originals_among(o: int, n: int, k: int) -> int:
+    """How many of ``k`` particles drawn without replacement from a cell of ``n`` hold ``o``
+    of the particles that were there at the start of the recorded step (hypergeometric, drawn
+    sequentially: O(k))."""
+    h = 0
+    for i in range(k):
+        if np.random.random() * (n - i) < (o - h):
+            h += 1
+    return h
+
+
+@njit(cache=True, nogil=True)
+def run_cells(count, capacity, tab, tab_off, exit_frac, lam, arrivals, t_begin, t_end, outflow, delivered,
+              occupancy, record_occupancy, state, rec_tr, tr_n, tr_moved, tr_inner):
+    """Recorded steps t_begin .. t_end-1 of eq. ``min`` on given cells (integer occupancies), in place.
+
+    count, capacity : int64[n]; cell 0 is the exit cell. tab[tab_off[j] + N] : p of cell j at
+    occupancy N (0..capacity[j]). Each recorded step has floor(lam) substeps, one more with
+    probability frac(lam), so a recorded step holds lam substeps on average (the model's free speed
+    in units of the record's: v0 = lam dr / dt). Per substep, from the state at its start: at
+    interface j (cell j into j-1) min(N_j, C_{j-1}) candidates move with probability
+    p_j(N_j) (C_{j-1} - N_{j-1}) / C_{j-1}, clipped to the free slots; each particle in cell 0
+    leaves with probability ``exit_frac`` (the exit rate per substep); arrivals[t] particles are due
+    at the outermost cell in step t, spread evenly over its substeps, each substep delivering
+    min(due, free slots) (undelivered ones wait: the backlog ``state[C_DUE]``).
+
+    With ``rec_tr`` each recorded step writes the record's transitions: tr_n[t, j] = N_j at its start,
+    tr_moved[t, j] = how many of those are in a lower cell (or out) at its end (movers are drawn from
+    a cell's current particles at random, :func:`_originals_among`), tr_inner[t, j] = N_{j-1} at its start.
+    """
+    n = count.shape[0]
+    flux = np.zeros(n, dtype=np.int64)
+    orig = np.zeros(n, dtype=np.int64)
+    k_floor = int(math.floor(lam))
+    k_frac = lam - k_floor
+    total = int(state[C_TOTAL])
+    due = int(state[C_DUE])
+    tot_in = state[C_IN]
+    tot_out = state[C_OUT]
+    max_bal = state[C_MAX_BAL]
+    cum_bal = state[C_CUM_BAL]
+    last = n - 1
+    for t in range(t_begin, t_end):
+        ksub = k_floor
+        if k_frac > 0.0 and np.random.random() < k_frac:
+            ksub += 1
+        a = arrivals[t]
+        if rec_tr:
+            for j in range(n):
+                orig[j] = count[j]
+                tr_n[t, j] = count[j]
+                tr_inner[t, j] = count[j - 1] if j > 0 else 0
+        out_t = 0
+        in_t = 0
+        for i in range(ksub):
+            due += (a * (i + 1)) // ksub - (a * i) // ksub
+            for j in range(1, n):
+                nj = count[j]
+                room = capacity[j - 1] - count[j - 1]
+                if nj <= 0 or room <= 0:
+                    flux[j] = 0
+                    continue
+                cand = nj if nj < capacity[j - 1] else capacity[j - 1]
+                pq = tab[tab_off[j] + nj] * (room / capacity[j - 1])
+                k = binomial(cand, pq)
+                flux[j] = k if k < room else room
+            out = binomial(count[0], exit_frac)
+            room = capacity[last] - count[last]
+            d = due if due < room else room
+            if d < 0:
+                d = 0
+            if rec_tr:
+                for j in range(1, n):
+                    if flux[j] > 0 and orig[j] > 0:
+                        orig[j] -= _originals_among(orig[j], count[j], flux[j])
+                if out > 0 and orig[0] > 0:
+                    orig[0] -= _originals_among(orig[0], count[0], out)
+            for j in range(1, n):
+                count[j] -= flux[j]
+                count[j - 1] += flux[j]
+            count[0] -= out
+            count[last] += d
+            due -= d
+            new_total = 0
+            for j in range(n):
+                new_total += count[j]
+            bal = float(d - out - (new_total - total))
+            total = new_total
+            if abs(bal) > max_bal:
+                max_bal = abs(bal)
+            cum_bal += bal
+            out_t += out
+            in_t += d
+        tot_in += in_t
+        tot_out += out_t
+        outflow[t] = out_t
+        delivered[t] = in_t
+        if record_occupancy:
+            for j in range(n):
+                occupancy[t, j] = count[j]
+        if rec_tr:
+            for j in range(n):
+                tr_moved[t, j] = tr_n[t, j] - orig[j]
+    state[C_TOTAL] = total
+    state[C_DUE] = due
+    state[C_IN] = tot_in
+    state[C_OUT] = tot_out
+    state[C_MAX_BAL] = max_bal
+    state[C_CUM_BAL] = cum_bal

@@ -846,3 +846,142 @@ def run_ensemble(*, r0_over_dr: float | Iterable[float], members: int, seed: int
 
 
 __all__ += ["ensemble_runs", "default_workers"]
+
+
+# ---------------------------------------------------------------------------------------------
+# the shell model on a record's own cells (issue 23)
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class CellsRun:
+    """Result of :func:`run_cells` (one recorded step = the record's sampling interval dt).
+
+    outflow : int64[steps], particles leaving cell 0 per recorded step (summed over its substeps).
+    delivered : int64[steps], arrivals put into the outermost cell per recorded step.
+    occupancy : int64[steps, n_cells] (after each recorded step) or None.
+    backlog : arrivals still waiting at the end (the outermost cell was full).
+    transitions : with ``record_transitions``, int64[steps, n_cells] arrays (n, moved, n_inner) of the
+        record's kind (:meth:`transitions_frame`).
+    params : the resolved arguments (JSON-serialisable); balance_max : max |balance| over substeps.
+    """
+
+    outflow: np.ndarray
+    delivered: np.ndarray
+    occupancy: np.ndarray | None
+    final_occupancy: np.ndarray
+    backlog: int
+    capacity: np.ndarray
+    params: dict
+    balance_max: float
+    transitions: tuple | None = None
+
+    def transitions_frame(self, *, radius=None, area=None) -> pd.DataFrame:
+        """The recorded steps as a transitions table (columns :data:`TRANSITION_COLUMNS`; ``t`` = recorded
+        step, ``dt`` = 1), one row per step and cell j >= 0 with n >= 1: ``n`` particles in cell j at the
+        step's start, ``moved`` of them in a lower cell (or out) at its end, ``n_inner`` in cell j - 1 at
+        the start. ``radius``/``area`` per cell (default: index and capacity), densities n / area."""
+        if self.transitions is None:
+            raise ValueError("record_transitions: the run did not record transitions; rerun with record_transitions=True")
+        tn, tm, ti = self.transitions
+        steps, nc = tn.shape
+        rad = np.arange(nc, dtype=float) if radius is None else np.asarray(radius, float)
+        ar = self.capacity.astype(float) if area is None else np.asarray(area, float)
+        ar_in = np.concatenate(([np.inf], ar[:-1]))
+        df = pd.DataFrame({"t": np.repeat(np.arange(steps, dtype=float), nc), "dt": 1.0,
+                           "shell": np.tile(np.arange(nc), steps), "r": np.tile(rad, steps), "area": np.tile(ar, steps),
+                           "n": tn.ravel(), "moved": tm.ravel(), "density": tn.ravel() / np.tile(ar, steps),
+                           "n_inner": ti.ravel(), "density_inner": ti.ravel() / np.tile(ar_in, steps)},
+                          columns=list(TRANSITION_COLUMNS))
+        return df[df["n"] >= 1].reset_index(drop=True)
+
+
+def run_cells(*, capacity, p_table, exit_fraction_per_substep: float, substeps: float, steps: int,
+              seed: int | np.random.SeedSequence, initial_occupancy=None, arrivals=None,
+              record_occupancy: bool = True, record_transitions: bool = False, chunk_steps: int | None = None,
+              progress=None) -> CellsRun:
+    """The shell model (eq. ``min``, ``particles`` variant) on given cells, ``substeps`` substeps per
+    recorded step, the exit cell emptied at a given rate, arrivals over time (issue 23).
+
+    Unlike :func:`run`, whose cells are the paper's half-annuli in shell units and whose step is the
+    recorded step, this runs a record's own cells: ``capacity`` int[n_cells] (cell 0 the exit cell; a
+    record's measured capacities rho_max x area), ``p_table`` a sequence of arrays, one per cell, p at
+    occupancy N = 0..capacity[j] (any law; cell 0's is not used). One recorded step (the record's
+    sampling interval dt) holds ``substeps`` = lam >= 1 substeps on average (floor(lam), plus one with
+    probability frac(lam)): the model's free speed is v0 = lam dr / dt, and lam = 1 is the paper's
+    dt = dr / v0. ``exit_fraction_per_substep`` in [0, 1]: each particle in cell 0 leaves per substep
+    with this probability (eq. ``eleven`` at a physical exit rate: 2 r0 v_exit (dt / lam) / A0).
+    ``arrivals`` int[steps] (default none): particles reaching the outermost cell in each recorded step
+    (a record's measured inflow through its outermost shell), spread over the step's substeps; what
+    does not fit waits (:attr:`CellsRun.backlog`). ``initial_occupancy`` int[n_cells] in
+    [0, capacity] (default empty). ``record_transitions``: the record-like transitions of every
+    recorded step (:meth:`CellsRun.transitions_frame`).
+    """
+    cap = np.asarray(capacity)
+    if cap.ndim != 1 or cap.size < 2 or not np.issubdtype(cap.dtype, np.number) or not np.all(np.isfinite(cap)) \
+            or np.any(cap != np.round(cap)) or np.any(cap < 1):
+        raise ValueError(f"capacity: expected >= 2 integers >= 1 (one per cell, cell 0 the exit cell), got {cap!r}")
+    cap = cap.astype(np.int64)
+    nc = cap.size
+    if len(p_table) != nc:
+        raise ValueError(f"p_table: {len(p_table)} arrays; expected one per cell ({nc})")
+    tabs = []
+    for j, (tj, cj) in enumerate(zip(p_table, cap)):
+        tj = np.asarray(tj, float)
+        if tj.shape != (cj + 1,) or not np.all(np.isfinite(tj)) or np.any(tj < 0) or np.any(tj > 1):
+            raise ValueError(f"p_table[{j}]: expected {cj + 1} probabilities in [0, 1] (occupancy 0..capacity), "
+                             f"got shape {tj.shape}")
+        tabs.append(tj)
+    tab = np.concatenate(tabs)
+    tab_off = np.concatenate(([0], np.cumsum(cap + 1)[:-1])).astype(np.int64)
+    ef = _check_number("exit_fraction_per_substep", exit_fraction_per_substep, 0.0, 1.0)
+    lam = _check_number("substeps", substeps, 1.0, 1.0e4)
+    steps = _check_number("steps", steps, 1, STEPS_MAX, integer=True)
+    record_occupancy = _check_bool("record_occupancy", record_occupancy)
+    record_transitions = _check_bool("record_transitions", record_transitions)
+    if initial_occupancy is None:
+        x0 = np.zeros(nc, np.int64)
+    else:
+        x0 = np.asarray(initial_occupancy, float)
+        if x0.shape != (nc,) or not np.all(np.isfinite(x0)) or np.any(x0 != np.round(x0)) or np.any(x0 < 0) \
+                or np.any(x0 > cap):
+            raise ValueError(f"initial_occupancy: expected {nc} integers in [0, capacity], got {x0!r}")
+        x0 = x0.astype(np.int64)
+    if arrivals is None:
+        arr = np.zeros(steps, np.int64)
+    else:
+        arr = np.asarray(arrivals, float)
+        if arr.shape != (steps,) or not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)) or np.any(arr < 0):
+            raise ValueError(f"arrivals: expected {steps} integers >= 0 (one per recorded step), got shape {arr.shape}")
+        arr = arr.astype(np.int64)
+    if record_occupancy and steps * nc > 5e8:
+        raise ValueError(f"record_occupancy: steps * cells = {steps * nc:.3g} values; allowed: at most 5e8")
+    if chunk_steps is None:
+        chunk_steps = max(1, int(CHUNK_WORK // max(1.0, nc * lam)))
+    chunk_steps = _check_number("chunk_steps", chunk_steps, 1, STEPS_MAX, integer=True)
+    if isinstance(seed, np.random.SeedSequence):
+        seed_rec = {"entropy": str(seed.entropy), "spawn_key": list(seed.spawn_key)}
+    else:
+        seed = _check_number("seed", seed, 0, 2**63 - 1, integer=True)
+        seed_rec = seed
+    _k.seed_numba(numba_seed(seed))
+    count = x0.copy()
+    outflow = np.zeros(steps, np.int64)
+    delivered = np.zeros(steps, np.int64)
+    occ = np.zeros((steps, nc), np.int64) if record_occupancy else np.zeros((1, nc), np.int64)
+    shp = (steps, nc) if record_transitions else (1, nc)
+    tr = (np.zeros(shp, np.int64), np.zeros(shp, np.int64), np.zeros(shp, np.int64))
+    state = np.zeros(_k.CELLS_STATE_SIZE)
+    state[_k.C_TOTAL] = float(count.sum())
+    t0 = 0
+    while t0 < steps:
+        t1 = min(steps, t0 + chunk_steps)
+        _k.run_cells(count, cap, tab, tab_off, ef, lam, arr, t0, t1, outflow, delivered, occ, record_occupancy,
+                     state, record_transitions, *tr)
+        t0 = t1
+        if progress is not None:
+            progress(t0 / steps, f"shell model on {nc} cells: step {t0} of {steps}")
+    prm = dict(n_cells=int(nc), substeps=lam, exit_fraction_per_substep=ef, steps=steps, seed=seed_rec,
+               arrivals=int(arr.sum()), initial_total=int(x0.sum()))
+    return CellsRun(outflow=outflow, delivered=delivered, occupancy=occ if record_occupancy else None,
+                    final_occupancy=count.copy(), backlog=int(state[_k.C_DUE]), capacity=cap, params=prm,
+                    balance_max=float(state[_k.C_MAX_BAL]), transitions=tr if record_transitions else None)

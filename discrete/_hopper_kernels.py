@@ -12,12 +12,18 @@ __all__ = ["scan", "overlaps", "free_slots"]
 
 @njit(cache=True)
 def scan(pos, vel, prev, present, half_width, height, r0, tan_a, exit_y, tol, gone_out, back_out, dt_check,
-         dt_step, gravity):
+         dt_step, gravity, t_now, line_t, line_out):
     """Invariants and exits of one read-out.
 
     Returns (max squared speed over all rows, disks whose centre crossed a wall since ``prev``,
     number of exits written to ``gone_out``, with the time since each crossed ``exit_y`` in
-    ``back_out``). A wall crossing is: |x| beyond the side walls or y above the lid; below a slanted
+    ``back_out`` and the time it crossed the orifice line y = 0 in ``line_out``).
+
+    Orifice line: ``line_t[i]`` (per slot, NaN while the disk is above the line) holds the time of
+    slot i's last downward crossing of y = 0 (linear between the read-outs, which is where the
+    disk's centre passes the orifice: the event an experiment counts); an upward crossing clears it.
+    A disk that exits without a recorded crossing (below the line from the start) reports the
+    exit-depth time. A wall crossing is: |x| beyond the side walls or y above the lid; below a slanted
     hopper wall; or a centre that went below y = 0 with the crossing point (linear between the
     read-outs) outside the orifice edges |x| <= r0 (here the segments' ends).
 
@@ -50,6 +56,9 @@ def scan(pos, vel, prev, present, half_width, height, r0, tan_a, exit_y, tol, go
             xc = prev[i, 0] + (x - prev[i, 0]) * y0 / (y0 - y)
             if abs(xc) > r0 + tol:
                 out = True
+            line_t[i] = t_now - dt_check * (-y) / (y0 - y)
+        elif y0 < 0.0 and y >= 0.0:
+            line_t[i] = math.nan
         if out:
             bad += 1
         if y < exit_y:
@@ -64,6 +73,8 @@ def scan(pos, vel, prev, present, half_width, height, r0, tan_a, exit_y, tol, go
             else:
                 tau = 0.0
             back_out[k] = min(max(tau, 0.0), dt_check)
+            line_out[k] = line_t[i] if line_t[i] == line_t[i] else t_now - back_out[k]
+            line_t[i] = math.nan
             k += 1
     return vmax2, bad, k
 
@@ -139,7 +150,8 @@ def warm_up() -> None:
     """Compile (or load from the cache) both kernels with the loop's argument types."""
     z2 = np.zeros((1, 2))
     pres = np.ones(1, dtype=np.bool_)
-    scan(z2, z2, z2, pres, 1.0, 1.0, 0.5, 0.0, -1.0, 0.05, np.zeros(1, dtype=np.intp), np.zeros(1), 0.05, 0.01, 1.0)
+    scan(z2, z2, z2, pres, 1.0, 1.0, 0.5, 0.0, -1.0, 0.05, np.zeros(1, dtype=np.intp), np.zeros(1), 0.05, 0.01, 1.0,
+         0.0, np.full(1, np.nan), np.zeros(1))
     free_slots(z2, pres, 0.0, 1.0, 1.15, 1, 1, 1.12, np.zeros(1, dtype=np.bool_))
     ids = np.zeros(1, dtype=np.uintp)
     overlaps(z2, pres, np.ones(1), np.zeros((0, 2), dtype=np.uintp), ids, np.zeros(1, dtype=np.intp),

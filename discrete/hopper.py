@@ -18,7 +18,9 @@ values, so each shape (walls included) gets sqrt(e) and sqrt(mu).
 Protocol (``run``): the space is stepped with ``dt`` in chunks; every ``check_every`` steps all
 positions and velocities are read in one :mod:`pymunk.batch` call. A disk whose centre is below
 ``y = -exit_depth`` has left: one escape event (time of the crossing of that depth on the free-fall
-parabola through the step positions, exact for Chipmunk's integrator).
+parabola through the step positions, exact for Chipmunk's integrator), which also carries the time
+its centre last crossed the orifice line y = 0 downwards (column ``t_orifice``, linear between
+read-outs): the passage an experiment counts, about one sampling interval earlier at D ~ 6 (issue 23).
 With ``reinjection`` on it is re-inserted with a new particle id at a random free slot of
 ``inject_rows`` rows under the lid (free = no disk centre closer than r_new + r_max + 0.02), moving
 down at ``inject_speed``, immediately (``feed = "reinject"``) or at the rate ``q_in``
@@ -41,7 +43,7 @@ set to y(t_n) and its velocity to the secant to y(t_n+1) (exact displacement, no
 velocities seen by the solver). Read-outs are shifted into the container's frame before exits, walls,
 clogs, shells and injection use them. A = 0 or the effect off: static walls, the unvibrated loop.
 
-Observables: ``events`` (run, particle, t), ``shells``/``transitions`` from the shared streaming
+Observables: ``events`` (run, particle, t, t_orifice), ``shells``/``transitions`` from the shared streaming
 :class:`discrete.extraction.ShellRecorder` sampled every ``dt_s`` after ``transient``; diagnostics
 (max penetration from the contact arbiters, max speed, disks found outside the walls, balance).
 """
@@ -57,7 +59,7 @@ import pandas as pd
 import pymunk
 import pymunk.batch as pb
 
-from comparison.columns import ESCAPE_EVENT_COLUMNS, PARTICLE, RUN, TIME
+from comparison.columns import ESCAPE_EVENT_COLUMNS, ORIFICE_TIME, PARTICLE, RUN, TIME
 from discrete import _hopper_kernels as kern
 from discrete._hopper_batch import BodyReader, contact_pairs
 
@@ -515,6 +517,8 @@ class _Loop:
         self.next_pid = n
         self.reservoir: list[int] = []         # slots waiting for injection (removed from the space)
         self.exit_t: list[float] = []
+        self.exit_line_t: list[float] = []   # orifice-line crossing of each exit (column t_orifice)
+        self.line_t = np.full(n, np.nan)     # per slot: last downward crossing of y = 0 (NaN above it)
         self.exit_pid: list[int] = []
         self.n_exits = 0
         self.n_removed = 0
@@ -560,6 +564,7 @@ class _Loop:
         kern.warm_up()
         gone_buf = np.zeros(p["n_particles"], dtype=np.intp)
         back_buf = np.zeros(p["n_particles"])
+        line_buf = np.zeros(p["n_particles"])
         half_w, exit_y = hop.L / 2.0, -p["exit_depth"]
         max_v2 = 0.0
         vib, wb = hop.vib, hop.wall_body
@@ -591,7 +596,8 @@ class _Loop:
                     vel[:, 1] -= self.vc
                 # one compiled pass: max speed, wall crossings since the last read-out, exits
                 vmax2, bad, n_gone = kern.scan(pos, vel, prev, present, half_w, hop.H, hop.x_edge, hop.ta,
-                                               exit_y, 0.05, gone_buf, back_buf, dt * ce, dt, GRAVITY)
+                                               exit_y, 0.05, gone_buf, back_buf, dt * ce, dt, GRAVITY, t,
+                                               self.line_t, line_buf)
                 if not math.isfinite(vmax2):
                     raise FloatingPointError(f"hopper: non-finite velocity at t = {t:.6g} (dt = {dt}); "
                                              "the solver blew up")
@@ -603,7 +609,7 @@ class _Loop:
                     self.max_overlap = max(self.max_overlap, dd)
                     self.max_wall_overlap = max(self.max_wall_overlap, dw)
                 if n_gone:
-                    self._exits(gone_buf[:n_gone].copy(), t - back_buf[:n_gone])
+                    self._exits(gone_buf[:n_gone].copy(), t - back_buf[:n_gone], line_buf[:n_gone].copy())
                 if self.rate_feed:
                     self.credit = min(self.credit + self.q_check, self.credit_cap)
                 if self.reservoir:
@@ -617,12 +623,14 @@ class _Loop:
             self.progress(k / n_checks, f"t = {t:.1f}, exits = {self.n_exits}, clogs = {len(self.clogs)}")
         return self._result(t)
 
-    def _exits(self, gone: np.ndarray, te: np.ndarray) -> None:
-        """Record exits (slots ``gone`` crossed the exit depth at times ``te``) and re-feed them."""
+    def _exits(self, gone: np.ndarray, te: np.ndarray, tl: np.ndarray) -> None:
+        """Record exits (slots ``gone`` crossed the exit depth at times ``te``, the orifice line at
+        ``tl``) and re-feed them."""
         if gone.size > 1:
             order = np.argsort(te, kind="stable")
-            gone, te = gone[order], te[order]
+            gone, te, tl = gone[order], te[order], tl[order]
         self.exit_t.extend(te.tolist())
+        self.exit_line_t.extend(tl.tolist())
         self.exit_pid.extend(self.pid[gone].tolist())
         self.sample_exited.extend(self.pid[gone].tolist())
         self.n_exits += gone.size
@@ -682,6 +690,7 @@ class _Loop:
                 hop.space.add(b, hop.shapes[s])
                 hop.in_space[s] = True
             hop.reader.present[s] = True
+            self.line_t[s] = math.nan
             hop.reader.pos[s] = (x, y)  # later placements in this call see it
             self.pid[s] = self.next_pid
             self.next_pid += 1
@@ -759,8 +768,9 @@ class _Loop:
             self.clog = None
         exit_times = np.asarray(self.exit_t, dtype=np.float64)
         events = pd.DataFrame({RUN: np.zeros(exit_times.size, dtype=np.int64),
-                               PARTICLE: np.asarray(self.exit_pid, dtype=np.int64), TIME: exit_times},
-                              columns=list(ESCAPE_EVENT_COLUMNS))
+                               PARTICLE: np.asarray(self.exit_pid, dtype=np.int64), TIME: exit_times,
+                               ORIFICE_TIME: np.asarray(self.exit_line_t, dtype=np.float64)},
+                              columns=list(ESCAPE_EVENT_COLUMNS) + [ORIFICE_TIME])
         clogs = pd.DataFrame(self.clogs, columns=list(CLOG_COLUMNS)).astype(
             {"start": float, "duration": float, "attempts": np.int64, "method": str, "removed": np.int64})
         if self.rec is not None:

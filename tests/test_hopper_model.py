@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from comparison.columns import ESCAPE_EVENT_COLUMNS, SHELL_OCCUPANCY_COLUMNS, TRANSITION_COLUMNS
+from comparison.columns import ESCAPE_EVENT_COLUMNS, ORIFICE_TIME, SHELL_OCCUPANCY_COLUMNS, TRANSITION_COLUMNS
 from discrete import hopper as hp
 
 # A small flowing silo: N = 250 disks, width 16 d, D = 4 d.
@@ -20,7 +20,7 @@ def flowing():
 
 def test_tables_have_documented_columns(flowing):
     r = flowing
-    assert tuple(r.events.columns) == ESCAPE_EVENT_COLUMNS
+    assert tuple(r.events.columns) == ESCAPE_EVENT_COLUMNS + (ORIFICE_TIME,)
     assert tuple(r.shells.columns) == SHELL_OCCUPANCY_COLUMNS
     assert tuple(r.transitions.columns) == TRANSITION_COLUMNS
     assert tuple(r.clogs.columns) == hp.CLOG_COLUMNS

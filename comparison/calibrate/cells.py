@@ -1,0 +1,203 @@
+"""The same system on both sides (issue 23, item 2): the shell model run on a record's own cells,
+with the record's own boundary conditions.
+
+A record (a hopper run, a crowd, a real room) is recorded as shells around its exit: occupancies
+``n`` and areas ``area`` every sampling interval dt (:mod:`discrete.extraction`), and passages
+through the exit line. The shell model (:func:`continuum.shell_model.run_cells`) is run on
+
+- the record's cells: cell j has the record's mean area A_j of shell j (the accessible or Voronoi
+  area, as measured) and capacity C_j = max(1, round(rho_max A_j)) real particles, so one model
+  particle is one real particle and no conversion is needed anywhere else (:class:`RecordCells`);
+- the record's initial occupancies (clipped to the capacities; the clipped number is reported);
+- the record's inflow: the arrivals into the recorded region per interval, N(t + dt) - N(t) + the
+  passages in (t, t + dt], N the particles in the cells (:func:`arrivals`);
+- eq. ``eleven`` at its physical rate: a particle in the exit cell leaves in dt with probability
+  kappa = 2 r0 v_exit dt / A_0 (v_exit the measured exit speed), kappa / lam per substep when the model's
+  free speed is lam times the record's (:mod:`comparison.calibrate.units_fit`).
+
+Windows (:func:`passage_window`): the comparison starts at the first passage and ends at the last
+(or the record's end); a record drains when its cells hold (almost) nobody at the end (decided
+from the data, :func:`drains`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from comparison.columns import ORIFICE_TIME, TIME
+
+__all__ = ["RecordCells", "record_cells", "passage_times", "arrivals", "occupancy_at", "passage_window",
+           "drains", "law_tables", "simulate", "DRAINED_FRACTION"]
+
+#: a record drains when its cells hold at most this fraction of their largest content at the end
+DRAINED_FRACTION = 0.05
+
+
+def passage_times(events: pd.DataFrame) -> np.ndarray:
+    """Exit times counted at the exit line: the hopper's orifice-line crossings (``t_orifice``) where
+    the events carry them, else ``t`` (a crowd's and a real record's passages are at the line)."""
+    if ORIFICE_TIME in events.columns:
+        t = events[ORIFICE_TIME].to_numpy(float)
+        return np.where(np.isfinite(t), t, events[TIME].to_numpy(float))
+    return events[TIME].to_numpy(float)
+
+
+@dataclass(frozen=True)
+class RecordCells:
+    """A record's shells as the shell model's cells.
+
+    ``radius`` r per cell (data units; cell 0 = r0, cell j the inner radius of shell j), ``area`` the
+    record's mean area of each shell, ``capacity`` = max(1, round(rho_max area)), ``r0``, ``dr``,
+    ``rho_max`` the model's jam density (data units), ``kappa`` the exit cell's leaving probability per
+    sampling interval (eq. ``eleven`` at the measured exit speed), ``dt`` the sampling interval."""
+
+    radius: np.ndarray
+    area: np.ndarray
+    capacity: np.ndarray
+    r0: float
+    dr: float
+    rho_max: float
+    kappa: float
+    dt: float
+    notes: tuple = field(default_factory=tuple)
+
+    @property
+    def n_cells(self) -> int:
+        return int(self.capacity.size)
+
+    def with_rho_max(self, rho_max: float) -> "RecordCells":
+        """The same cells with another jam density (capacities rescaled)."""
+        cap = np.maximum(1, np.round(rho_max * self.area)).astype(np.int64)
+        return RecordCells(radius=self.radius, area=self.area, capacity=cap, r0=self.r0, dr=self.dr,
+                           rho_max=float(rho_max), kappa=self.kappa, dt=self.dt, notes=self.notes)
+
+    def to_dict(self) -> dict:
+        return {"radius": self.radius.tolist(), "area": self.area.tolist(), "capacity": self.capacity.tolist(),
+                "r0": self.r0, "dr": self.dr, "rho_max": self.rho_max, "kappa": self.kappa, "dt": self.dt,
+                "notes": list(self.notes)}
+
+
+def record_cells(shells: pd.DataFrame, *, r0: float, dr: float, rho_max: float, v_exit: float, dt: float,
+                 n_cells: int | None = None) -> RecordCells:
+    """The cells of a record's shells table (t, shell, r, n, area): the first ``n_cells`` shells (all
+    recorded ones by default), each with its mean area over the samples it was occupied in (every
+    sample when never occupied). kappa = 2 r0 v_exit dt / A_0 (eq. ``eleven``: 2 r0 rho_0 v_exit dt of
+    the N_0 = rho_0 A_0 particles leave per interval), capped at 1 with a note."""
+    for k, v in (("r0", r0), ("dr", dr), ("rho_max", rho_max), ("v_exit", v_exit), ("dt", dt)):
+        if not (isinstance(v, (int, float, np.integer, np.floating)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"{k}: {v!r}; allowed: a finite number > 0")
+    sh = shells
+    if "run" in sh.columns:
+        sh = sh.drop(columns="run")
+    if sh.empty:
+        raise ValueError("shells: empty table; need the record's shell occupancies")
+    k_all = np.sort(sh["shell"].unique()).astype(int)
+    if n_cells is None:
+        n_cells = int(k_all.max()) + 1
+    if not (isinstance(n_cells, (int, np.integer)) and 2 <= n_cells <= k_all.max() + 1):
+        raise ValueError(f"n_cells: {n_cells!r}; allowed: an integer in [2, {int(k_all.max()) + 1}] (recorded shells + 1)")
+    sh = sh[sh["shell"] < n_cells]
+    occ = sh[sh["n"] > 0]
+    a_occ = occ.groupby("shell")["area"].mean()
+    a_all = sh.groupby("shell")["area"].mean()
+    area = a_occ.reindex(range(n_cells)).fillna(a_all.reindex(range(n_cells))).to_numpy(float)
+    radius = sh.groupby("shell")["r"].first().reindex(range(n_cells)).to_numpy(float)
+    if not np.all(np.isfinite(area) & (area > 0)):
+        raise ValueError("shells: a cell without a positive area; the shells table must hold every shell 0..n_cells-1")
+    cap = np.maximum(1, np.round(rho_max * area)).astype(np.int64)
+    kappa = 2.0 * r0 * v_exit * dt / area[0]
+    notes = []
+    if kappa > 1:
+        notes.append(f"eq. eleven's exit fraction per interval 2 r0 v_exit dt / A0 = {kappa:.3g} > 1: the exit cell "
+                     "empties within one interval (capped at 1 per substep)")
+    return RecordCells(radius=radius, area=area, capacity=cap, r0=float(r0), dr=float(dr), rho_max=float(rho_max),
+                       kappa=float(kappa), dt=float(dt), notes=tuple(notes))
+
+
+def _totals(shells: pd.DataFrame, n_cells: int) -> pd.Series:
+    s = shells[shells["shell"] < n_cells]
+    return s.groupby(TIME)["n"].sum().sort_index()
+
+
+def arrivals(shells: pd.DataFrame, passages: np.ndarray, *, n_cells: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """The record's inflow into its first ``n_cells`` cells per sampling interval: arrivals_i =
+    N(t_{i+1}) - N(t_i) + the passages in (t_i, t_{i+1}] (N the particles in the cells). Returns
+    (sample times t_0..t_m, arrivals per interval (m), how many negative values were set to 0: particles
+    leaving the region upstream, which the model does not have)."""
+    tot = _totals(shells, n_cells)
+    t = tot.index.to_numpy(float)
+    if t.size < 2:
+        raise ValueError(f"shells: {t.size} sample times; the inflow needs at least 2")
+    e = np.sort(np.asarray(passages, float))
+    out = np.searchsorted(e, t[1:], side="right") - np.searchsorted(e, t[:-1], side="right")
+    a = np.diff(tot.to_numpy(float)) + out
+    neg = int((a < 0).sum())
+    return t, np.maximum(a, 0).astype(np.int64), neg
+
+
+def occupancy_at(shells: pd.DataFrame, t: float, *, n_cells: int) -> np.ndarray:
+    """Occupancy of cells 0..n_cells-1 at the sample time nearest to ``t``."""
+    ts = np.unique(shells[TIME].to_numpy(float))
+    tt = ts[np.argmin(np.abs(ts - t))]
+    s = shells[(shells[TIME] == tt) & (shells["shell"] < n_cells)].groupby("shell")["n"].sum()
+    return s.reindex(range(n_cells), fill_value=0).to_numpy(float)
+
+
+def passage_window(passages: np.ndarray, sample_times: np.ndarray, *, t_start: float | None = None) -> tuple[float, float]:
+    """The comparison window on the record's sample clock: from the last sample at or before the first
+    passage (after ``t_start``) to the first sample at or after the last passage, or the record's end.
+    ValueError naming the window when it holds no passage."""
+    ts = np.sort(np.asarray(sample_times, float))
+    e = np.sort(np.asarray(passages, float))
+    if t_start is not None:
+        e = e[e >= t_start]
+    e = e[(e > ts[0]) & (e <= ts[-1])]
+    if e.size == 0:
+        raise ValueError(f"window: no passage between the record's first and last sample ({ts[0]:g} .. {ts[-1]:g}); "
+                         "nothing to compare")
+    a = ts[max(0, np.searchsorted(ts, e[0], side="left") - 1)]
+    b = ts[min(ts.size - 1, np.searchsorted(ts, e[-1], side="left"))]
+    return float(a), float(b)
+
+
+def drains(shells: pd.DataFrame, *, n_cells: int, fraction: float = DRAINED_FRACTION) -> bool:
+    """Whether the record drains: its cells hold at most ``fraction`` of their largest content at the end."""
+    tot = _totals(shells, n_cells)
+    return bool(tot.iloc[-1] <= fraction * max(tot.max(), 1))
+
+
+def law_tables(cells: RecordCells, p_of) -> list[np.ndarray]:
+    """p per cell at every occupancy 0..C_j for :func:`continuum.shell_model.run_cells`: ``p_of(fill,
+    r_over_dr, r_over_r0)`` (a fitted law, e.g. :meth:`comparison.calibrate.units_fit.UnitsFit.p`) at
+    fill = N / C_j and the cell's radius."""
+    out = []
+    for j, c in enumerate(cells.capacity):
+        fill = np.arange(c + 1) / c
+        out.append(np.clip(np.asarray(p_of(fill, cells.radius[j] / cells.dr, cells.radius[j] / cells.r0), float)
+                           * np.ones(c + 1), 0.0, 1.0))
+    return out
+
+
+def simulate(cells: RecordCells, p_of, *, lam: float, steps: int, members: int, seed, initial_occupancy=None,
+             arrivals=None, record_transitions: bool = False):
+    """``members`` runs of the shell model on ``cells`` (:func:`continuum.shell_model.run_cells`), ``lam``
+    substeps per interval, exits at kappa / lam per substep; returns (runs, clipped particles of the
+    initial occupancy)."""
+    from continuum.shell_model import run_cells
+
+    x0 = None
+    clipped = 0
+    if initial_occupancy is not None:
+        raw = np.round(np.asarray(initial_occupancy, float)).astype(np.int64)
+        x0 = np.minimum(raw, cells.capacity)
+        clipped = int((raw - x0).sum())
+    tabs = law_tables(cells, p_of)
+    ef = min(1.0, cells.kappa / lam)
+    runs = [run_cells(capacity=cells.capacity, p_table=tabs, exit_fraction_per_substep=ef, substeps=lam, steps=steps,
+                      seed=np.random.SeedSequence(seed, spawn_key=(i,)), initial_occupancy=x0, arrivals=arrivals,
+                      record_transitions=record_transitions)
+            for i in range(members)]
+    return runs, clipped
