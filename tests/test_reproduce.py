@@ -7,7 +7,7 @@ import types
 
 import pytest
 
-from comparison.pipeline import reproduce as rp
+from comparison.commands import reproduce as rp
 from comparison.pipeline.report import ReportSection
 
 
@@ -39,7 +39,7 @@ def studies(monkeypatch):
 def test_writes_report_summary_and_files(studies, tmp_path):
     out = tmp_path / "out"
     summary = rp.reproduce(out, seed=1)
-    assert sorted(p.name for p in out.iterdir()) == ["one.csv", "report.md", "summary.json", "two.csv"]
+    assert sorted(p.name for p in out.iterdir()) == ["claims.json", "one.csv", "report.md", "summary.json", "two.csv"]
     on_disk = json.loads((out / "summary.json").read_text())
     assert on_disk["studies"] == {"one": {"v": 1}, "two": {"v": 1}} == summary["studies"]
     assert "## one" in (out / "report.md").read_text()
@@ -74,7 +74,7 @@ def test_bad_arguments(studies, tmp_path):
 
 
 def test_interrupt_exit_130_leaves_previous_output(studies, tmp_path, monkeypatch, capsys):
-    from comparison.pipeline import cli
+    from comparison.commands import main as cli
 
     out = tmp_path / "out"
     rp.reproduce(out, seed=1)
