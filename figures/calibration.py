@@ -23,10 +23,17 @@ def draw_p_check(binned: pd.DataFrame, path: str | Path, *, title: str) -> None:
     fig, ax = plt.subplots(figsize=(5.5, 4.0))
     for i, (band, g) in enumerate(binned.groupby("r_band", sort=False)):
         c = f"C{i}"
-        yerr = np.clip([g["p_obs"] - g["p_lo"], g["p_hi"] - g["p_obs"]], 0.0, None)  # rounding at p = 0, 1
-        ax.errorbar(g["fill"], g["p_obs"], yerr=yerr, fmt="o", ms=4,
-                    color=c, capsize=2, label=f"observed, r/dr {band}")
-        ax.plot(g["fill"], g["p_fit"], "-", color=c, lw=1.5, label=f"fitted P, r/dr {band}")
+        obs = g[np.isfinite(g["p_obs"])]
+        if len(obs):
+            yerr = np.clip([obs["p_obs"] - obs["p_lo"], obs["p_hi"] - obs["p_obs"]], 0.0, None)  # rounding at p = 0, 1
+            ax.errorbar(obs["fill"], obs["p_obs"], yerr=yerr, fmt="o", ms=4,
+                        color=c, capsize=2, label=f"observed, r/dr {band}")
+        fit = g[np.isfinite(g["p_fit"])].sort_values("fill")
+        if len(fit):
+            # a band with one density bin is a single point: marked, so a legend entry is never a line
+            # that is not drawn (issue 25)
+            ax.plot(fit["fill"], fit["p_fit"], "-" if len(fit) > 1 else "none", marker="_" if len(fit) > 1 else "D",
+                    ms=6, color=c, lw=1.5, label=f"fitted P, r/dr {band}")
     ax.set_xlabel(r"density $\rho/\rho_{\max}$")
     ax.set_ylabel("fraction moved per step, moved/n")
     ax.set_ylim(0, 1.02)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import pytest
 
@@ -42,7 +43,8 @@ def test_calibrate_data_writes_documented_outputs(tmp_path, capsys):
     assert j["law"] in j["laws"] and j["law_selected"] in (None, j["law"])
     assert set(j["parameters"]) == set(j["laws"][j["law"]]["parameters"])
     assert printed["law"] == j["law"] and set(printed["parameters"]) == set(j["parameters"])
-    assert set(j["fit"]["mle"]) == {"beta", "gamma", "epsilon"}  # the paper's fit is kept
+    assert set(j["fit_paper"]["mle"]) == {"beta", "gamma", "epsilon"}  # the paper's fit is kept
+    assert j["fit"]["law"] == j["law"]  # fit is the used law's (issue 25)
     assert "statistic" in j["markov"] and j["shell_model"]["law"] == j["law"]
 
 
@@ -52,7 +54,15 @@ def test_calibrate_law_and_observation_options(tmp_path, capsys):
                  "--bootstrap", "0", "--no-sensitivity", "--quiet", "--law", "paper", "--observation", "direct"]) == 0
     j = json.loads((out / "calibration.json").read_text())
     assert j["law"] == "paper" and set(j["parameters"]) == {"beta", "gamma", "epsilon"}
-    assert j["fit"]["observation"] == "direct"
+    assert j["fit"]["observation"] == "direct" and j["fit_paper"]["observation"] == "direct"
+    # one wording (issue 23/25): the status in report.md, calibration.json and stdout is the same sentence,
+    # about the law whose table follows it; no number printed with a float's repr
+    printed = json.loads(capsys.readouterr().out)
+    report = (out / "report.md").read_text()
+    assert report.splitlines()[2] == j["calibration_status"] == printed["status"]
+    assert "the paper law" in j["calibration_status"] or j["calibrated"]
+    assert "The paper law (observation model direct" in report
+    assert not re.search(r"\d\.\d{9,}", report)  # e.g. odds ratios were printed with 16 digits
     with pytest.raises(SystemExit) as e:  # argparse: the allowed choices named, before any work
         main(["calibrate", "--data", "wuppertal2018_030_c_56_h0", "--out", str(tmp_path / "x"), "--law", "cubic"])
     assert e.value.code == 2 and "--law" in capsys.readouterr().err
@@ -85,15 +95,22 @@ def test_a_fit_on_its_bounds_is_not_called_a_calibration():
 
     from comparison.commands.calibrate import calibration_status
 
-    loose = SimpleNamespace(law="paper", identified={"beta": False, "gamma": False, "epsilon": True},
+    loose = SimpleNamespace(law="paper", observation="gap", identified={"beta": False, "gamma": False, "epsilon": True},
                             corner="beta at its lower bound", parameters={"beta": 0.01, "gamma": 1e4, "epsilon": 1e-3},
-                            ci={})
+                            ci={}, bound={"at_bound": ["beta"], "rejected": False})
     ok, text = calibration_status(loose)
-    assert not ok and text.startswith("**Not a calibration:**") and "beta, gamma" in text
-    at_one = SimpleNamespace(law="table", identified={"p[0,0]": True, "p[0,1]": True}, corner=None,
-                             parameters={"p[0,0]": 1.0, "p[0,1]": 1.0}, ci={"p[0,0]": (0.996, 1.0), "p[0,1]": (0.99, 1.0)})
+    assert not ok and text.startswith("**Not a calibration:**") and "on a bound of the box: beta" in text
+    assert "open or over-wide interval: gamma" in text
+    # a table at p = 1 whose data move 6x what p = 1 allows: the observation model is rejected (it used
+    # to be "identified", selected, and reported as "Calibrated")
+    at_one = SimpleNamespace(law="table", observation="gap", identified={"p[0,0]": False, "p[0,1]": False},
+                             corner=None, parameters={"p[0,0]": 1.0, "p[0,1]": 1.0},
+                             ci={"p[0,0]": (0.996, 1.0), "p[0,1]": (0.99, 1.0)},
+                             bound={"at_bound": ["p[0,0]", "p[0,1]"], "rejected": True, "ratio_to_bound": 6.1,
+                                    "ratio_ci": [5.5, 6.7], "saturated_share": 0.93})
     ok, text = calibration_status(at_one)
-    assert not ok and "bound 1" in text and ">= 0.99" in text
-    inner = SimpleNamespace(law="logistic", identified={"a": True, "c": True}, corner=None,
-                            parameters={"a": 0.3, "c": 1.1}, ci={"a": (0.2, 0.4), "c": (1.0, 1.2)})
-    assert calibration_status(inner)[0]
+    assert not ok and "observation model is rejected" in text and "6.1 [5.5, 6.7]" in text and "93%" in text
+    inner = SimpleNamespace(law="logistic", observation="gap", identified={"a": True, "c": True}, corner=None,
+                            parameters={"a": 0.3, "c": 1.1}, ci={"a": (0.2, 0.4), "c": (1.0, 1.2)}, bound={})
+    ok, text = calibration_status(inner)
+    assert ok and text.startswith("Calibrated: every parameter of the logistic law")

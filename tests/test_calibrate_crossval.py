@@ -93,9 +93,11 @@ def test_experiment_pipeline_end_to_end():
 
     c = calibrate_experiment("wuppertal2018_040_c_56_h-", seed=0, members=5, n_bootstrap=0, sensitivity=False)
     j = c.to_json()
-    # issue 14: ``parameters`` are the law the shell model ran with (``law``), the paper's stay in ``fit``
+    # issue 14: ``parameters`` are the law the shell model ran with (``law``), and so is ``fit`` (issue 25);
+    # the paper's stay in ``fit_paper``
     assert j["schema_version"] == 1 and j["law"] in ("paper", "logistic", "table") and j["parameters"]
-    assert {"beta", "gamma", "epsilon"} <= set(j["fit"].get("mle", j["fit"]))
+    assert j["fit"]["law"] == j["law"] and set(j["fit"]["parameters"]) == set(j["parameters"])
+    assert {"beta", "gamma", "epsilon"} <= set(j["fit_paper"]["mle"])
     # the measured units are physical: a body 0.25-0.6 m, a walking speed 0.3-2 m/s
     assert 0.25 < c.units.dr < 0.6 and 0.3 < c.units.v_free < 2.0
     assert c.fit.n_obs > 500
@@ -207,6 +209,28 @@ def test_gap_capacity_holds_when_p_is_at_most_one_and_fails_when_moves_exceed_it
     assert bad.verdict == "fails" and bad.ratio_ci[0] > 1.5  # everyone moves whatever the free fraction
     with pytest.raises(ValueError, match="rho_max"):
         gap_capacity_test(_gap_rows("gap"), rho_max=0.0)
+
+
+def test_gap_capacity_is_tested_shell_by_shell_over_the_whole_depth():
+    # issue 23: in a silo the moves exceed eq. min's free fraction more deeply in the bulk than next to
+    # the exit; a test of shell 1 alone ("next to the orifice") said "holds"
+    from comparison.calibrate.crossval import gap_capacity_test
+
+    df = _gap_rows("gap", seed=21, boost=1e6, n_rows=6000)
+    rng = np.random.default_rng(3)
+    deep = df["shell"].to_numpy() >= 5
+    s = np.clip(1 - df["density_inner"], 0.5 / (np.pi * (df["r"] - 1.0)), 1) * np.minimum(
+        1.0, np.pi * (df["r"] - 1.0) / df["n"])
+    df.loc[deep, "moved"] = rng.binomial(df["n"].to_numpy()[deep], np.minimum(1.0, 4.0 * s.to_numpy()[deep]))
+    shell1 = gap_capacity_test(df, rho_max=1.0, shells=(1,), seed=1, n_resamples=299)
+    assert shell1.verdict == "holds"  # what the old default (shell 1 only) reported
+    res = gap_capacity_test(df, rho_max=1.0, seed=1, n_resamples=299)
+    assert res.verdict == "fails" and set(res.fails) == {5, 6, 7, 8}
+    ps = res.per_shell.set_index("shell")
+    assert list(ps.index) == list(range(1, 9))
+    assert (ps.loc[[1, 2, 3, 4], "hi"] >= 0.9).all() and (ps.loc[[1, 2, 3, 4], "lo"] <= 1.05).all()
+    assert (ps.loc[[5, 6, 7, 8], "lo"] > 1.5).all() and res.worst >= 5
+    assert "shells 5-8" in res.text()
 
 
 def _shell_record(seed, *, steps=800, r0=4.0, n_shells=10, beta=3.0, gamma=2.0, epsilon=0.3):

@@ -203,3 +203,33 @@ def test_hopper_part_quick_scale_end_to_end(tmp_path):
     assert set(summ["threshold"]) == {"gap", "direct"}
     ratio = widths[widths["parameter"] == "avalanche_ratio"]
     assert len(ratio) == 4 and ratio["rel_width"].iloc[-1] < ratio["rel_width"].iloc[0]
+
+
+@pytest.fixture(scope="module")
+def flowing_d6():
+    from discrete import hopper
+
+    return hopper.run(orifice_width=6.0, duration=40.0, seed=3, n_particles=600, width=30.0, check_every=2,
+                      dt_s=0.4, n_shells=6)
+
+
+def test_exits_are_counted_at_the_orifice_line_and_follow_eq_eleven(flowing_d6):
+    # issue 23: counted at the exit depth (1.5 d below the orifice, ~one sampling step later, with a
+    # jitter), exits per step did not grow with the exit half-disc's occupancy ("slope ~ 0: the orifice
+    # passes a fixed number per step"); counted where the disks cross the orifice they do, at eq.
+    # eleven's rate 4 dr / (pi r0) = 0.42
+    from comparison.calibrate.cells import passage_times
+    from comparison.calibrate.crossval import exit_rule_test
+    from comparison.columns import ORIFICE_TIME
+
+    r = flowing_d6
+    ev = r.events
+    lag = ev["t"] - ev[ORIFICE_TIME]
+    assert ev[ORIFICE_TIME].notna().all() and (lag >= 0).all()
+    assert 0.2 < lag.mean() < 0.8  # the free fall through 1.5 d
+    sh = r.shells[r.shells["t"] >= 10.0]
+    at_line = exit_rule_test(sh, passage_times(ev), dt=0.4, r0_over_dr=3.0, seed=1, n_resamples=299)
+    at_depth = exit_rule_test(sh, ev["t"].to_numpy(), dt=0.4, r0_over_dr=3.0, seed=1, n_resamples=299)
+    assert at_line.slope_ci[0] <= at_line.kappa_eleven <= at_line.slope_ci[1], at_line.text()
+    assert at_line.slope_ci[0] > 0.1
+    assert not (at_depth.slope_ci[0] <= at_depth.kappa_eleven <= at_depth.slope_ci[1])

@@ -175,7 +175,36 @@ def test_paper_corner_in_words():
     df["area_inner"] = 1e6
     df["moved"] = rng.binomial(df["n"].to_numpy(), 1 - rho_in)
     lf = L.fit_law("paper", df, dr=1.0, rho_max=1.0, observation="gap")
-    assert lf.corner is not None and "p ≡ 1" in lf.corner and "free fraction" in lf.corner
+    assert lf.corner is not None and "p ≡ 1" in lf.corner
+    # the moves are exactly what p = 1 allows: at the bound, but the observation model is not rejected
+    b = lf.bound
+    assert b["saturated_share"] > 0.99 and b["ratio_to_bound"] == pytest.approx(1.0, abs=0.03)
+    assert not b["rejected"] and not lf.all_identified
+
+
+def _beyond_the_bound(seed=5, boost=3.0):
+    """Rows whose moves exceed eq. min's free fraction (a silo's: P = min(1, boost (1 - rho_inner)))."""
+    rng = np.random.default_rng(seed)
+    df = binomial_transitions(20_000, **TRUE, r0=3.0, n_shells=6, rho_range=(0.3, 1.0), seed=seed)
+    rho_in = rng.uniform(0.7, 0.98, len(df))
+    df["density_inner"] = rho_in
+    df["area_inner"] = 1e6
+    df["moved"] = rng.binomial(df["n"].to_numpy(), np.minimum(1.0, boost * (1 - rho_in)))
+    return df
+
+
+def test_a_law_at_the_bound_p_one_is_not_identified_and_rejects_the_observation_model():
+    # issue 23: the data need p > 1 under gap; every law sits at p = 1 and the table used to count its
+    # cells at 1 as identified (closed side), so it was "selected" and the report said "Calibrated"
+    df = _beyond_the_bound()
+    tab = L.fit_law("table", df, dr=1.0, rho_max=1.0, observation="gap")
+    at_one = [k for k, v in tab.parameters.items() if v >= 1 - 1e-6]
+    assert at_one and not any(tab.identified[k] for k in at_one)
+    b = tab.bound
+    assert b["rejected"] and b["ratio_ci"][0] > 1.5 and "rejected" in b["text"]
+    assert L.fit_law("paper", df, dr=1.0, rho_max=1.0, observation="gap").bound["rejected"]
+    sel = L.select_law(df, dr=1.0, rho_max=1.0, observation="gap", n_folds=3)
+    assert sel.law is None or not sel.fits[sel.law].bound.get("rejected")
 
 
 def test_markov_test_calibrated_and_powerful():

@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 from scipy import stats
 
-from comparison.calibrate.fit import PFit, _gap_factor
+from comparison.calibrate.fit import PFit, _gap_factor, time_blocks
 
 __all__ = ["predicted_P", "binned_p", "density_profiles", "outflow_steps", "flowing_runs", "stopped_runs",
            "compare_outflows", "verdict_ratio",
@@ -500,11 +500,7 @@ def all_identified(law) -> bool:
     return bool(law.identified) and all(bool(v) for v in law.identified.values())
 
 
-def _time_blocks(t: np.ndarray, n_blocks: int) -> np.ndarray:
-    """Contiguous time-block index of every row (equal counts of distinct times per block)."""
-    u = np.unique(t)
-    edges = u[np.linspace(0, u.size, n_blocks + 1).astype(int)[1:-1]] if u.size > n_blocks else u[1:]
-    return np.searchsorted(edges, t, side="right")
+_time_blocks = time_blocks
 
 
 def fold_labels(transitions: pd.DataFrame, n_folds: int = 5) -> np.ndarray:
@@ -730,18 +726,21 @@ def exit_rule_from_samples(s: pd.DataFrame, *, r0_over_dr: float, n_blocks: int 
                         n_samples=int(n0.size), verdict=verdict_ratio(*rci))
 
 
-# --- (d) eq. min's free fraction next to the exit ------------------------------------------
+# --- (d) eq. min's free fraction, shell by shell over the recorded depth ---------------------
 
 @dataclass
 class GapCapacityTest:
-    """Do the moves into the shells next to the exit fit under eq. ``min``'s limit?
+    """Do the moves fit under eq. ``min``'s limit, in every shell?
 
     Under the gap observation model a shell's moving fraction is P = p q_inner m <= q_inner m
     (p <= 1: the receiving shell's free fraction 1 - rho_inner/rho_max and the merging limit cap
-    it whatever the law). ``ratio`` = observed moves / sum n q_inner m over the rows of ``shells``
-    (default: shell 1, which feeds the exit half-disc) with ``ratio_ci`` (bootstrap over time
-    blocks); a ratio above 1 means no law p <= 1 can produce the observed flow: the free-fraction
-    factor, not p, is what fails. ``n_rows``, ``shells``."""
+    it whatever the law). Per shell j >= 1 of the record (issue 23: the violation is not "next to
+    the exit", it grows into the bulk, so every recorded shell is tested): ratio_j = observed moves
+    / sum n q_inner m, with a bootstrap interval over time blocks (``per_shell``: columns ``shell, r,
+    ratio, lo, hi, moved, allowed, rows``). ``ratio``/``ratio_ci``: pooled over the shells; ``worst``
+    the shell with the largest ratio; ``fails`` the shells whose interval lies above 1 (no law
+    p <= 1 can produce their flow: the free-fraction factor, not p, is what fails there);
+    ``verdict`` "fails" when any shell fails."""
 
     ratio: float
     ratio_ci: tuple
@@ -750,45 +749,95 @@ class GapCapacityTest:
     n_rows: int
     shells: tuple
     verdict: str
+    per_shell: pd.DataFrame = field(default_factory=pd.DataFrame)
+    worst: int | None = None
+    fails: tuple = ()
 
     def text(self) -> str:
-        return (f"moves out of shell(s) {', '.join(map(str, self.shells))} / eq. min's maximum (p = 1) = {self.ratio:.3g} "
-                f"[{self.ratio_ci[0]:.3g}, {self.ratio_ci[1]:.3g}]"
-                + (" > 1: no law p <= 1 reaches the observed flow" if self.ratio_ci[0] > 1 else ""))
+        if self.per_shell.empty:
+            return f"moves / eq. min's maximum (p = 1) = {self.ratio:.3g}"
+        ps = self.per_shell.set_index("shell")
+        first = int(ps.index.min())
+        w = ps.loc[self.worst] if self.worst is not None else None
+        txt = (f"moves / eq. min's maximum at p = 1: shell {first} {ps.loc[first, 'ratio']:.3g} "
+               f"[{ps.loc[first, 'lo']:.3g}, {ps.loc[first, 'hi']:.3g}]")
+        if w is not None and self.worst != first:
+            txt += f", largest at shell {self.worst} {w['ratio']:.3g} [{w['lo']:.3g}, {w['hi']:.3g}]"
+        if self.fails:
+            txt += (f"; above 1 in {len(self.fails)} of {len(ps)} shells ({_span(self.fails)}): no law p <= 1 "
+                    "reaches the observed flow there")
+        else:
+            txt += f"; at most 1 in every shell ({len(ps)} shells)"
+        return txt
 
     def to_dict(self) -> dict:
-        d = dict(self.__dict__)
+        d = {k: v for k, v in self.__dict__.items() if k != "per_shell"}
         d["ratio_ci"] = list(d["ratio_ci"])
         d["shells"] = list(d["shells"])
+        d["fails"] = list(d["fails"])
+        d["per_shell"] = self.per_shell.to_dict("records")
         return d
 
 
-def gap_capacity_test(transitions: pd.DataFrame, *, rho_max: float, shells=(1,), n_blocks: int = 20, seed=None,
+def _span(shells) -> str:
+    """'1-4, 7' for a sorted sequence of shells."""
+    out, run = [], []
+    for k in sorted(shells):
+        if run and k == run[-1] + 1:
+            run.append(k)
+            continue
+        if run:
+            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else f"{run[0]}")
+        run = [k]
+    if run:
+        out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else f"{run[0]}")
+    return "shells " + ", ".join(out)
+
+
+def gap_capacity_test(transitions: pd.DataFrame, *, rho_max: float, shells=None, n_blocks: int = 20, seed=None,
                       n_resamples: int = 999) -> GapCapacityTest:
-    """:class:`GapCapacityTest` on a transitions table (needs ``density_inner`` and ``n_inner``)."""
+    """:class:`GapCapacityTest` on a transitions table (needs ``density_inner`` and ``n_inner``), for
+    every recorded shell >= 1 (``shells`` None) or the given ones."""
     if not (math.isfinite(rho_max) and rho_max > 0):
         raise ValueError(f"rho_max: {rho_max!r}; allowed: a finite number > 0")
-    tr = transitions[transitions["shell"].isin(list(shells)) & (transitions["n"] > 0)]
+    allp = transitions[(transitions["n"] > 0) & (transitions["shell"] >= 1)]
+    if shells is None:
+        shells = tuple(int(x) for x in np.unique(allp["shell"]))
+    tr = allp[allp["shell"].isin(list(shells))]
     if len(tr) < 2:
         raise ValueError(f"transitions: {len(tr)} rows with n > 0 in shells {tuple(shells)}; need at least 2")
     # the receiving shell's area from the whole table (as the fit does), then the rows wanted
-    allp = transitions[transitions["n"] > 0]
     cap_all = _gap_factor(allp, allp["n"].to_numpy(float), rho_max)
     sel = allp["shell"].isin(list(shells)).to_numpy()
     cap = cap_all[sel] * allp["n"].to_numpy(float)[sel]
     k = allp["moved"].to_numpy(float)[sel]
     t = allp["t"].to_numpy(float)[sel]
+    sh = allp["shell"].to_numpy()[sel]
+    r = allp["r"].to_numpy(float)[sel]
     b = _time_blocks(t, n_blocks)
-    K = np.bincount(b, k)
-    C = np.bincount(b, cap)
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, K.size, (n_resamples, K.size))
+    nb = int(b.max()) + 1
+    idx = rng.integers(0, nb, (n_resamples, nb))
+    rows, fails = [], []
+    for j in np.unique(sh):
+        m = sh == j
+        Kb = np.bincount(b[m], k[m], minlength=nb)
+        Cb = np.bincount(b[m], cap[m], minlength=nb)
+        boots = Kb[idx].sum(axis=1) / np.maximum(Cb[idx].sum(axis=1), 1e-300)
+        lo, hi = (float(x) for x in np.quantile(boots, [0.025, 0.975]))
+        ratio = float(k[m].sum() / max(cap[m].sum(), 1e-300))
+        rows.append({"shell": int(j), "r": float(r[m][0]), "ratio": ratio, "lo": lo, "hi": hi,
+                     "moved": int(k[m].sum()), "allowed": float(cap[m].sum()), "rows": int(m.sum())})
+        if lo > 1.0:
+            fails.append(int(j))
+    per = pd.DataFrame(rows)
+    K, C = np.bincount(b, k, minlength=nb), np.bincount(b, cap, minlength=nb)
     boots = K[idx].sum(axis=1) / np.maximum(C[idx].sum(axis=1), 1e-300)
     lo, hi = (float(x) for x in np.quantile(boots, [0.025, 0.975]))
-    ratio = float(k.sum() / cap.sum())
-    verdict = "fails" if lo > 1.0 else "holds"
-    return GapCapacityTest(ratio=ratio, ratio_ci=(lo, hi), moved=int(k.sum()), allowed=float(cap.sum()),
-                           n_rows=int(sel.sum()), shells=tuple(int(x) for x in shells), verdict=verdict)
+    worst = int(per.loc[per["ratio"].idxmax(), "shell"]) if len(per) else None
+    return GapCapacityTest(ratio=float(k.sum() / cap.sum()), ratio_ci=(lo, hi), moved=int(k.sum()),
+                           allowed=float(cap.sum()), n_rows=int(sel.sum()), shells=tuple(int(x) for x in shells),
+                           verdict="fails" if fails else "holds", per_shell=per, worst=worst, fails=tuple(fails))
 
 
 # --- (a) the Markov assumption ---------------------------------------------------------------

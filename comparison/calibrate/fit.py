@@ -355,6 +355,14 @@ def prepare(transitions: pd.DataFrame, *, dr: float, rho_max: float, observation
                  rows_run=run_rows, extra=zg, keep=keep)
 
 
+def time_blocks(t: np.ndarray, n_blocks: int) -> np.ndarray:
+    """Contiguous time-block index of every row (equal counts of distinct times per block): the
+    clusters of the block bootstraps (consecutive samples share particles)."""
+    u = np.unique(t)
+    edges = u[np.linspace(0, u.size, n_blocks + 1).astype(int)[1:-1]] if u.size > n_blocks else u[1:]
+    return np.searchsorted(edges, t, side="right")
+
+
 def _gap_factor(df: pd.DataFrame, n: np.ndarray, rho_max: float) -> np.ndarray:
     """q_inner * m of the gap observation model (module docstring), per row, in (0, 1]."""
     rho_in = _col(df, "density_inner")

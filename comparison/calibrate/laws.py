@@ -27,9 +27,9 @@ Laws (:data:`LAWS`):
   regression of K/N with weights N); under ``gap`` the block value maximises the concave
   sum K log(p s) + (N - K) log(1 - p s) (a 1-d root), which is the exact constrained MLE
   (PAVA is exact for separable concave objectives on a chain). Intervals: the profile of the
-  block's likelihood (cells pooled into one block share it). A probability's top, p = 1, counts
-  as a closed side (the value "never obstructed" is inside the range); a lower side reaching 0 is
-  open. ``n_params`` = the number of distinct blocks (the effective dimension of an isotonic fit,
+  block's likelihood (cells pooled into one block share it). A cell at p = 1 sits on the bound of
+  [0, 1] and is not identified (issue 23: the data then say only that p is at least the interval's
+  lower end); a lower side reaching 0 is open. ``n_params`` = the number of distinct blocks (the effective dimension of an isotonic fit,
   Meyer & Woodroofe 2000), used in the AIC. Held-out p is clipped to [1e-6, 1 - 1e-6].
 
 :func:`select_law` compares laws by held-out log-likelihood per row (folds are whole runs where
@@ -50,10 +50,14 @@ from comparison.calibrate import _law_kernels as _lk
 from comparison.calibrate import fit as _fit
 
 __all__ = ["LawFit", "EscapeLaw", "LAWS", "LAW_NAMES", "fit_law", "select_law", "LawSelection", "markov_test",
-           "MarkovTest", "lagged_indicator", "HELDOUT_P_CLIP"]
+           "MarkovTest", "lagged_indicator", "HELDOUT_P_CLIP", "bound_info", "TABLE_BOUND_TOL", "SATURATED_P"]
 
 LAW_NAMES = ("paper", "logistic", "table")
 HELDOUT_P_CLIP = 1e-6
+#: a table cell within this of p = 1 is on its bound (not identified)
+TABLE_BOUND_TOL = 1e-6
+#: p at least 1 - this on a row counts as saturated (p = 1, the bound) in :func:`bound_info`
+SATURATED_P = 1e-3
 CHI2_95 = _fit.CHI2_95
 MAX_LOG_SPAN = _fit.MAX_LOG_SPAN
 
@@ -94,6 +98,10 @@ class LawFit:
     notes: tuple = ()
     dispersion: float = math.nan
     detail: Any = None
+    #: :func:`bound_info`: parameters on a bound, the saturated share of the trials and, under ``gap``,
+    #: the data's moves over what p = 1 allows on the saturated rows (``ratio_to_bound``, with an interval),
+    #: ``rejected`` when that interval lies above 1 (no law p <= 1 fits: the observation model fails)
+    bound: dict = field(default_factory=dict)
 
     @property
     def all_identified(self) -> bool:
@@ -148,6 +156,8 @@ class LawFit:
         """'value [lo, hi]', 'not pinned down: [...]' or 'unidentified (...)' for one parameter."""
         v, c = self.parameters[name], self.ci.get(name)
         fmt = lambda x: "open" if x is None else f"{x:.4g}"  # noqa: E731
+        if name in (self.bound or {}).get("at_bound", ()):
+            return f"on its bound (not identified): MLE {v:.4g}" + ("" if c is None else f", [{fmt(c[0])}, {fmt(c[1])}]")
         if c is None:
             return f"unidentified (MLE {v:.3g}, flat profile)"
         if not self.identified.get(name, False):
@@ -171,7 +181,8 @@ class LawFit:
         return {"law": self.law, "observation": self.observation, "parameters": self.parameters_dict(),
                 "all_identified": self.all_identified, "loglik": self.loglik, "n_rows": self.n_rows,
                 "n_params": self.n_params, "aic": self.aic, "corner": self.corner, "spec": _jsonable(self.spec),
-                "tests": _jsonable(self.tests), "notes": list(self.notes), "dispersion": _num(self.dispersion)}
+                "tests": _jsonable(self.tests), "notes": list(self.notes), "dispersion": _num(self.dispersion),
+                "bound": _jsonable(self.bound)}
 
 
 def _num(x):
@@ -403,8 +414,11 @@ def _paper_corner(pf, p_rows: np.ndarray | None) -> str | None:
         return None
     words = []
     if p_rows is not None and p_rows.size and float(np.min(p_rows)) > 0.99:
-        words.append("p ≡ 1: " + ("the free fraction of the receiving shell alone explains the moves"
-                                  if pf.observation == "gap" else "every particle moves one shell per interval"))
+        # p = 1 is the top of the family: the data want at least that (under gap: at least the receiving
+        # shell's free fraction; bound_info says whether they want more, i.e. reject the observation model)
+        words.append("p ≡ 1 (the MLE at the top of the family): " + ("the moves are at or above what eq. min passes at "
+                                                                   "p = 1" if pf.observation == "gap" else
+                                                                   "every particle moves one shell per interval"))
     m = pf.mle
     for name in at:
         if name == "beta":
@@ -551,18 +565,11 @@ class LogisticLaw(EscapeLaw):
             ident[n] = _identified(a, b, theta[j], lo[j], hi[j])
         notes = []
         if "a_jam" in names:
-            # the jam term is a probability: judged as a table cell, p_jam = sigmoid(a_jam + c <log r>)
-            # at the jam rows' trial-weighted mean log radius; p_jam -> 1 (a_jam at or open towards its
-            # upper bound) is a closed side, identified if p_jam's interval is within a factor 100
-            jam = np.isneginf(d.logu)
-            lr = float(np.average(d.logr[jam], weights=d.N[jam] + 1e-300))
             j = names.index("a_jam")
-            a, b = ivs[j]
-            if a is not None and (b is None or hi[j] - theta[j] < _fit._BOUND_TOL):
-                p_lo = float(special.expit(a + theta[1] * lr))
-                ident["a_jam"] = p_lo > 0 and 1.0 / p_lo <= 100.0
-                notes.append(f"a_jam open towards +inf: the jam-limit p at rho_max is in [{p_lo:.3g}, 1] "
-                             "(a probability's top is a closed side, as for the table's cells)")
+            if hi[j] - theta[j] < _fit._BOUND_TOL:
+                # p_jam -> 1: the jam-limit term sits on its bound (issue 23: a law at a bound of its
+                # box is not identified, whatever the other side of its interval says)
+                notes.append("a_jam on its upper bound: the jam-limit p at rho_max -> 1 (not identified)")
         Pg = self.group_p(d, theta) * np.exp(d.logs)
         disp = _dispersion_P(d, Pg, len(names))
         # the paper's form (eps = 0): a = 0, c = 1 nested in this law
@@ -788,7 +795,9 @@ class TableLaw(EscapeLaw):
                     continue
                 lo, hi = block_ci[bid[j]]
                 ci[key] = (lo, hi)
-                ident[key] = lo is not None and lo > 0 and hi / lo <= 100.0
+                # a cell at p = 1 sits on the bound of [0, 1]: the data bound it, they do not determine it
+                ident[key] = (lo is not None and lo > 0 and hi / lo <= 100.0
+                              and values[band][j] < 1.0 - TABLE_BOUND_TOL)
         P_g = self._lookup(grid, values, _fill_of(d), np.exp(d.logr)) * np.exp(d.logs)
         with np.errstate(divide="ignore", invalid="ignore"):
             ll = float(np.where(d.K > 0, d.K * np.log(P_g), 0.0).sum()
@@ -820,12 +829,76 @@ def _check(name, observation):
         raise ValueError(f"observation: {observation!r}; allowed: one of {_fit.OBSERVATIONS}")
 
 
+def bound_info(lf: LawFit, transitions: pd.DataFrame, *, dr: float, rho_max: float, n_blocks: int = 20,
+               n_resamples: int = 499, seed=0) -> dict:
+    """Where a fitted law sits on the bound p = 1 of its box and what that says about the observation
+    model: ``at_bound`` (parameters, or table cells, whose MLE is on a bound), ``saturated_share`` (the
+    share of the trials whose p is within :data:`SATURATED_P` of 1), and under ``gap`` on those rows
+    ``ratio_to_bound`` = observed moves / the most eq. ``min`` passes at p = 1 (sum n q_inner m), with a
+    95 % interval (bootstrap over ``n_blocks`` contiguous time blocks) and ``rejected`` = its lower end
+    above 1: the data need p > 1, so the observation model the law was fitted under is rejected
+    (a law that sits at p = 1 because the moves exceed the free fraction measures the observation
+    model, not an obstruction). ``text`` says it in one sentence (or None)."""
+    at = [k for k, v in lf.parameters.items() if not lf.identified.get(k, False) and _on_bound(lf, k)]
+    tr = transitions[(transitions["n"] >= 1) & (transitions["shell"] >= 1)]
+    out = {"at_bound": at, "saturated_share": None, "ratio_to_bound": None, "ratio_ci": None, "rejected": False,
+           "text": None}
+    if tr.empty:
+        return out
+    n = tr["n"].to_numpy(float)
+    k = tr["moved"].to_numpy(float)
+    fill = np.minimum(tr["density"].to_numpy(float) / rho_max, 1.0)
+    with np.errstate(all="ignore"):
+        p = np.nan_to_num(np.asarray(lf.p(fill, tr["r"].to_numpy(float) / dr), float), nan=0.0)
+    sat = p >= 1.0 - SATURATED_P
+    out["saturated_share"] = float(n[sat].sum() / n.sum())
+    if lf.observation == "gap" and sat.any():
+        s = _fit._gap_factor(tr, n, rho_max)
+        K, A = k[sat], (n * s)[sat]
+        ratio = float(K.sum() / A.sum())
+        b = _fit.time_blocks(tr["t"].to_numpy(float)[sat], n_blocks)
+        Kb, Ab = np.bincount(b, K), np.bincount(b, A)
+        rng = np.random.default_rng(seed)
+        idx = rng.integers(0, Kb.size, (n_resamples, Kb.size))
+        boots = Kb[idx].sum(axis=1) / np.maximum(Ab[idx].sum(axis=1), 1e-300)
+        lo, hi = (float(x) for x in np.quantile(boots, [0.025, 0.975]))
+        out.update(ratio_to_bound=ratio, ratio_ci=[lo, hi], rejected=bool(lo > 1.0))
+        if out["rejected"]:
+            out["text"] = (f"the gap observation model is rejected: on the {out['saturated_share']:.0%} of the trials "
+                           f"where the fitted p is 1 the data move {ratio:.3g} [{lo:.3g}, {hi:.3g}] times what "
+                           "eq. min passes at p = 1 (the receiving shell's free fraction), so no law p <= 1 fits")
+    if out["text"] is None and at:
+        out["text"] = f"{len(at)} parameter(s) on a bound of the box ({', '.join(at[:4])}{', ...' if len(at) > 4 else ''})"
+    return out
+
+
+def _on_bound(lf: LawFit, k: str) -> bool:
+    """Whether parameter ``k`` of a fit sits on a bound (the MLE at an edge of its box, a table cell at
+    p = 0 or 1, or a side of the interval running into the box)."""
+    v = lf.parameters[k]
+    if lf.law == "table":
+        return v >= 1.0 - TABLE_BOUND_TOL or v <= TABLE_BOUND_TOL
+    if lf.law == "logistic":
+        return v <= _LG_LO.get(k, -math.inf) + _fit._BOUND_TOL or v >= _LG_HI.get(k, math.inf) - _fit._BOUND_TOL
+    if lf.law == "paper" and lf.detail is not None:
+        return k in lf.detail.convergence.get("at_bound", [])
+    return False
+
+
+def _with_bound(lf: LawFit, transitions, dr, rho_max, seed) -> LawFit:
+    import dataclasses
+
+    return dataclasses.replace(lf, bound=bound_info(lf, transitions, dr=dr, rho_max=rho_max, seed=seed or 0))
+
+
 def fit_law(name: str, transitions: pd.DataFrame, *, dr: float, rho_max: float, observation: str = "gap",
             seed=None, n_bootstrap: int = 0) -> LawFit:
-    """Fit law ``name`` (:data:`LAWS`) with intervals (and ``n_bootstrap`` cluster resamples)."""
+    """Fit law ``name`` (:data:`LAWS`) with intervals (and ``n_bootstrap`` cluster resamples), and its
+    :func:`bound_info`."""
     _check(name, observation)
-    return LAWS[name].fit(transitions, dr=dr, rho_max=rho_max, observation=observation, seed=seed,
-                          n_bootstrap=n_bootstrap)
+    lf = LAWS[name].fit(transitions, dr=dr, rho_max=rho_max, observation=observation, seed=seed,
+                        n_bootstrap=n_bootstrap)
+    return _with_bound(lf, transitions, dr, rho_max, seed)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -905,6 +978,7 @@ def select_law(transitions: pd.DataFrame, *, dr: float, rho_max: float, observat
         else:
             fits[name] = law.fit(transitions, dr=dr, rho_max=rho_max, observation=observation, seed=seed,
                                  n_bootstrap=n_bootstrap)
+        fits[name] = _with_bound(fits[name], transitions, dr, rho_max, seed)
         step += 1
         progress(step / n_steps, f"law {name}: fitted on all rows")
         lls = np.zeros(F)
@@ -935,18 +1009,23 @@ def select_law(transitions: pd.DataFrame, *, dr: float, rho_max: float, observat
         table[name] = {"heldout_loglik_per_row": mean if math.isfinite(mean) else None,
                        "heldout_ci": list(ci), "heldout_folds": [float(x) for x in per],
                        "aic": lf.aic, "loglik": lf.loglik, "n_params": lf.n_params, "all_identified": lf.all_identified,
-                       "corner": lf.corner, "tests": lf.tests, "parameters": {k: {"value": v, "ci": (None if lf.ci.get(k) is None
+                       "corner": lf.corner, "bound": lf.bound, "tests": lf.tests, "parameters": {k: {"value": v, "ci": (None if lf.ci.get(k) is None
                                                                                 else list(lf.ci[k])),
                                                                "identified": lf.identified.get(k, False)}
                                                            for k, v in lf.parameters.items()}}
     score = {n: (table[n]["heldout_loglik_per_row"] if table[n]["heldout_loglik_per_row"] is not None else -math.inf)
              for n in laws}
     best = max(laws, key=lambda n: score[n])
-    ok = [n for n in laws if table[n]["all_identified"]]
+    # a law whose fit rejects its own observation model (the data need p > 1) is no candidate either
+    ok = [n for n in laws if table[n]["all_identified"] and not fits[n].bound.get("rejected")]
     unident = {n: [k for k, v in fits[n].identified.items() if not v] for n in laws}
 
     def which(n):
         u = unident[n]
+        if fits[n].bound.get("rejected"):
+            r = fits[n].bound
+            return (f"{n} (at p = 1 with the data {r['ratio_to_bound']:.3g} times over the bound: its observation "
+                    "model is rejected)")
         return f"{n} ({len(u)} unidentified: {', '.join(u[:4])}{', ...' if len(u) > 4 else ''})"
 
     if ok:
@@ -957,10 +1036,11 @@ def select_law(transitions: pd.DataFrame, *, dr: float, rho_max: float, observat
             reason += f"; {best} is better held out ({score[best]:.5g}) but not identified"
         rest = [n for n in laws if n not in ok]
         if rest:
-            reason += "; not identified: " + "; ".join(which(n) for n in rest)
+            reason += "; not a candidate: " + "; ".join(which(n) for n in rest)
     else:
         sel = None
-        reason = ("no law has all its parameters identified: " + "; ".join(which(n) for n in laws)
+        reason = ("no law has all its parameters identified (and its observation model not rejected): "
+                  + "; ".join(which(n) for n in laws)
                   + f"; the best held-out law is {best} ({score[best]:.5g} per row)")
     return LawSelection(law=sel, reason=reason, fits=fits, laws=table, best_heldout=best,
                         folds={"kind": kind, "n_folds": F, "rows": [int(x) for x in rows]})

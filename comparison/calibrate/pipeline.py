@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from comparison.calibrate.cells import passage_times
 from comparison.calibrate.crossval import Comparison, binned_p, compare_outflows, outflow_steps, shell_with_fit
 from comparison.calibrate.fit import PARAMS, PFit, fit_p
 from comparison.calibrate.measure import Units, measure_units
@@ -55,7 +56,10 @@ class Calibration:
             "schema_version": SCHEMA_VERSION,
             "source": self.source,
             "units": self.units.to_dict(),
-            "fit": self.fit.to_dict(),
+            # the fit of the law that ran the shell model (issue 25: it was the paper's whatever the law);
+            # the paper's PFit stays under fit_paper
+            "fit": self.law_fit.to_dict() if self.law_fit is not None else self.fit.to_dict(),
+            "fit_paper": self.fit.to_dict(),
             "parameters": {k: {"value": getattr(self.fit, k), "mle": self.fit.mle[k],
                                "ci": None if self.fit.ci[k] is None else list(self.fit.ci[k]),
                                "ci_bootstrap": None if self.fit.ci_bootstrap[k] is None else list(self.fit.ci_bootstrap[k]),
@@ -425,7 +429,8 @@ def calibrate_record(source: str, *, events: pd.DataFrame, shells: pd.DataFrame,
     obs = []
     runs_col = events["run"] if "run" in events.columns else pd.Series(0, index=events.index)
     for _, g in events.groupby(runs_col):
-        obs.append(outflow_steps(g["t"].to_numpy(), dt=units.dt, t_start=t_start, t_end=t_end))
+        # exits counted where the particles cross the exit line (a hopper's orifice, not its exit depth)
+        obs.append(outflow_steps(passage_times(g), dt=units.dt, t_start=t_start, t_end=t_end))
     n_steps = steps or max(x.size for x in obs)
     runs = shell_with_fit(fit, r0_over_dr=r0 / units.dr, n_shells=shell_depth, steps=n_steps, members=members,
                           seed=seed, f=f, q_in=q_in_per_step, burn_in=burn_in,

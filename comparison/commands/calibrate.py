@@ -113,13 +113,9 @@ def run_command(args: argparse.Namespace) -> int:
                               sampling_dt=args.sampling_dt, law=args.law, observation=args.observation)
     files = write_outputs(cal, out)
     calibrated, status = calibration_status(getattr(cal, "law_fit", None))
-    print(json.dumps({"out": str(out), "calibration": str(out / "calibration.json"), "files": files,
-                      "law": getattr(cal.law_fit, "law", "paper"), "calibrated": calibrated, "status": status,
-                      "parameters": ({k: cal.law_fit.describe(k) for k in cal.law_fit.parameters}
-                                     if getattr(cal, "law_fit", None) is not None else
-                                     {k: cal.fit.describe(k) for k in ("beta", "gamma", "epsilon")}),
-                      "verdicts": {r["quantity"]: r["verdict"] for r in cal.comparison.table.to_dict("records")}},
-                     indent=2))
+    from comparison.calibrate.report import stdout_summary
+
+    print(json.dumps(stdout_summary(cal, out=out, files=files, calibrated=calibrated, status=status), indent=2))
     return 0
 
 
@@ -382,33 +378,17 @@ def laws_table(selection) -> pd.DataFrame:
 
 
 def calibration_status(law_fit) -> tuple[bool, str]:
-    """Is the law that ran the shell model a calibration? ``(calibrated, sentence)``.
+    """Is the law that ran the shell model a calibration? (:func:`comparison.calibrate.report.calibration_status`:
+    one wording for report.md, calibration.json and stdout.)"""
+    from comparison.calibrate.report import calibration_status as status
 
-    Not when a parameter is not pinned down (open or over-wide interval, or an MLE on the box's
-    bounds: the paper's corners) and not when p sits at its bound 1 in every cell (the data then
-    bound p from below and the receiving shell's free fraction, eq. ``min``, explains the moves)."""
-    if law_fit is None:
-        return False, "**Not a calibration:** no escape law was fitted."
-    loose = [k for k, ok in law_fit.identified.items() if not ok]
-    if loose:
-        corner = f" ({law_fit.corner})" if law_fit.corner else ""
-        return False, (f"**Not a calibration:** the {law_fit.law} law's parameters {', '.join(loose)} are not pinned "
-                       f"down by these data{corner}; the shell-model comparison below runs with their maximum-likelihood "
-                       "values and does not test a calibrated p.")
-    vals = np.asarray([float(v) for v in law_fit.parameters.values()], float)
-    if law_fit.law == "table" and vals.size and np.all(vals >= 1.0 - 1e-6):
-        lows = [lo for lo, _ in (c for c in law_fit.ci.values() if c is not None) if lo is not None]
-        bound = f" >= {min(lows):.3g}" if lows else ""
-        return False, ("**p sits at its bound 1 in every cell:** the data say only that p" + bound + " (the receiving "
-                       "shell's free fraction alone explains the moves); p is bounded, not calibrated.")
-    return True, f"Calibrated: every parameter of the {law_fit.law} law is pinned down by the data."
+    return status(law_fit)
 
 
 def write_outputs(cal, out: Path) -> list[str]:
     """calibration.json, the tables (CSV), the figures and report.md into ``out``; returns the files."""
     from comparison.pipeline.store import atomic_path, write_json
-    from comparison.studies.calibration import _comp_md, _fit_md
-    from comparison.pipeline.report import markdown_table
+    from comparison.calibrate.report import report_markdown
     from figures.calibration import draw_crossval, draw_p_check
 
     out.mkdir(parents=True, exist_ok=True)
@@ -426,25 +406,8 @@ def write_outputs(cal, out: Path) -> list[str]:
     draw_p_check(cal.binned, out / "p_check.png", title=f"{cal.source}: moved/n vs fitted P")
     draw_crossval({"discrete": cal.comparison.sizes_discrete, "shell model (fitted p)": cal.comparison.sizes_model},
                   out / "avalanches.png", title=f"{cal.source}: avalanche sizes")
-    md = [f"# Calibration: {cal.source}", "", status, "",
-          f"Units: dr = {cal.units.dr:.4g}, v0 = {cal.units.v_free:.4g}, dt = {cal.units.dt:.4g}, "
-          f"rho_max = {cal.units.rho_max:.4g} ({'; '.join(f'{k}: {v}' for k, v in cal.units.method.items())}). "
-          f"Observation model {cal.fit.observation}; over-dispersion chi2/df = {cal.fit.dispersion:.3g}.", "",
-          _fit_md(cal), "", "Cross-validation against the shell model with the fitted p:", "", _comp_md(cal), ""]
-    if getattr(cal, "selection", None) is not None:
-        md += ["Escape laws (held-out log-likelihood per row over folds, docs/calibration.md \"Escape laws\"):", "",
-               markdown_table(laws_table(cal.selection)), "",
-               f"Law used: {cal.law_fit.law}. {cal.selection.reason}.", ""]
-        if cal.markov and cal.markov.get("statistic") is not None:
-            m = cal.markov
-            md += [f"Markov test ({m['law']} law, lag {m['lag']}): LR {m['statistic']:.3g} on {m['df']} df, "
-                   f"p = {m['p_value']:.2g} (over-dispersion-corrected {m['p_value_quasi']:.2g}); odds ratio "
-                   f"{m['odds_ratio']:.3g} {m['odds_ratio_ci']}.", ""]
-        elif cal.markov:
-            md += [f"Markov test: {cal.markov.get('note') or cal.markov.get('error', '')}.", ""]
-    if not cal.sensitivity.empty:
-        md += ["Sensitivity to the units (+-20 %):", "", markdown_table(cal.sensitivity), ""]
-    md += ["Caveats: " + "; ".join(cal.caveats) + ".", "", "![p check](p_check.png) ![avalanches](avalanches.png)", ""]
+    md = report_markdown(cal, status=status,
+                         laws_table=laws_table(cal.selection) if getattr(cal, "selection", None) is not None else None)
     with atomic_path(out / "report.md") as tmp:
-        tmp.write_text("\n".join(md))
+        tmp.write_text(md)
     return files

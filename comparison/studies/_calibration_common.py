@@ -51,6 +51,11 @@ def comp_md(cal) -> str:
 
 
 def fit_md(cal) -> str:
+    """The parameters of the law that ran the shell model (the paper's when no other was fitted)."""
+    if getattr(cal, "law_fit", None) is not None:
+        from comparison.calibrate.report import law_md
+
+        return law_md(cal.law_fit)
     rows = [{"parameter": k, "estimate": cal.fit.describe(k),
              "bootstrap 95 %": ("-" if cal.fit.ci_bootstrap[k] is None else
                                 f"[{cal.fit.ci_bootstrap[k][0]:.3g}, {cal.fit.ci_bootstrap[k][1]:.3g}]")}

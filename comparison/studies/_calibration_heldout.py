@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from comparison.calibrate.cells import passage_times
 from comparison.calibrate.crossval import (OUTFLOW_GOAL, CrossRecord, Part, crossvalidate, diagnose,
                                            split_in_time)
 from comparison.pipeline.report import markdown_table
@@ -96,7 +97,7 @@ def hopper_crossrecords(cfg: dict, seed: int, *, workers: int | None = None, pro
             tr = r["transitions"]
             tr = tr[tr["t"] >= t0]
             sh = r["shells"][r["shells"]["t"] >= t0]
-            parts.append(Part(label=f"seed {k}", transitions=tr, exit_times=r["events"]["t"].to_numpy(float),
+            parts.append(Part(label=f"seed {k}", transitions=tr, exit_times=passage_times(r["events"]),
                               shells=sh, t_start=t0, t_end=t1))
         notes = [f"D = {D:g}: dt = {units.dt:g} (pilot dr/v0 = {info[D]['dt_pilot']:.3g}, this record's "
                  f"{uinfo['dt_measured']:.3g}); rho_max = {units.rho_max:.3g} ({units.method['rho_max']})"]
@@ -201,6 +202,9 @@ def diagnostics_table(diags) -> pd.DataFrame:
             "gap_capacity_ratio": d.gap_capacity.ratio if d.gap_capacity else math.nan,
             "gap_capacity_lo": d.gap_capacity.ratio_ci[0] if d.gap_capacity else math.nan,
             "gap_capacity_hi": d.gap_capacity.ratio_ci[1] if d.gap_capacity else math.nan,
+            "gap_capacity_worst_shell": d.gap_capacity.worst if d.gap_capacity else None,
+            "gap_capacity_failing_shells": len(d.gap_capacity.fails) if d.gap_capacity else 0,
+            "gap_capacity_text": d.gap_capacity.text() if d.gap_capacity else "",
             "notes": "; ".join(d.notes + ([] if d.markov is None or d.markov.get("available", True)
                                           else [d.markov.get("text", "")])),
         })
@@ -246,12 +250,9 @@ def _why(rec_name: str, summ: pd.DataFrame, diag_row: dict) -> str:
                         + ("not at all" if diag_row["exit_slope_lo"] <= 0 else "more slowly" if
                            diag_row["exit_slope_hi"] < diag_row["exit_kappa_eleven"] else "faster")
                         + " than eq. eleven says"))
-    if math.isfinite(diag_row.get("gap_capacity_ratio", math.nan)):
-        lo = diag_row["gap_capacity_lo"]
-        parts.append(f"eq. min's free fraction: moves out of shell 1 / the maximum with p = 1 = "
-                     f"{diag_row['gap_capacity_ratio']:.3g} [{lo:.3g}, {diag_row['gap_capacity_hi']:.3g}]"
-                     + (" - **fails**: no law p <= 1 passes the observed flow into the exit shell" if lo > 1 else
-                        " - holds"))
+    if diag_row.get("gap_capacity_text"):
+        parts.append("eq. min's free fraction, shell by shell: " + diag_row["gap_capacity_text"]
+                     + (" - **fails**" if diag_row.get("gap_capacity_failing_shells") else " - holds"))
     return f"*{rec_name}*: " + "; ".join(parts)
 
 

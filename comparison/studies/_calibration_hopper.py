@@ -24,6 +24,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from comparison.calibrate.cells import passage_times
 from comparison.calibrate import PARAMS, fit_p
 from comparison.pipeline.report import markdown_table
 from comparison.studies._calibration_common import widths_vs_time
@@ -158,7 +159,7 @@ def hopper_outflow(record: dict, *, dt: float) -> np.ndarray:
     from comparison.calibrate.crossval import outflow_steps
 
     p = record["params"]
-    return outflow_steps(record["events"]["t"].to_numpy(), dt=dt, t_start=float(p["transient"]),
+    return outflow_steps(passage_times(record["events"]), dt=dt, t_start=float(p["transient"]),
                          t_end=float(p["duration"]))
 
 
@@ -278,7 +279,7 @@ def ratio_widths_vs_time(source: str, record: dict, *, dt: float, rho_max: float
 
     p = record["params"]
     D = float(p["orifice_width"])
-    tr, ev = record["transitions"], record["events"]["t"].to_numpy()
+    tr, ev = record["transitions"], passage_times(record["events"])
     # the prefixes of widths_vs_time: fractions of the sampled span
     t0, t_end = float(tr["t"].min()), float(tr["t"].max())
     rows = []
