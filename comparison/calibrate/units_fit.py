@@ -387,6 +387,20 @@ def _bounds(law: _Law, fixed: dict):
     return np.asarray(lo, float), np.asarray(hi, float)
 
 
+def _minimize(f, z0, lo, hi, maxiter: int = 500):
+    """Bounded minimisation of ``f`` (value, gradient): SLSQP, L-BFGS-B when SLSQP does not converge.
+    (On a loaded 2-core machine OpenBLAS threads make each L-BFGS-B iteration ~10 ms on a 6-parameter
+    problem, measured 0.65 s against SLSQP's 0.04 s for the same optimum.)"""
+    b = list(zip(lo, hi))
+    r = optimize.minimize(f, z0, jac=True, method="SLSQP", bounds=b, options={"maxiter": maxiter, "ftol": 1e-11})
+    if not r.success or not np.all(np.isfinite(r.x)):
+        r2 = optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=b,
+                               options={"maxiter": maxiter, "ftol": 1e-12, "gtol": 1e-7})
+        if not np.isfinite(r.fun) or r2.fun <= r.fun:
+            r = r2
+    return r
+
+
 def _maximise(law, g, K, N, fixed, starts, lo, hi):
     def f(z):
         ll, gr = _loglik_grad(_unpack(z, law, fixed), law, g, K, N)
@@ -400,8 +414,7 @@ def _maximise(law, g, K, N, fixed, starts, lo, hi):
     best = None
     for z0 in starts:
         z0 = np.clip(np.asarray(z0, float), lo + 1e-9, hi - 1e-9)
-        r = optimize.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=list(zip(lo, hi)),
-                              options={"maxiter": 500, "ftol": 1e-12, "gtol": 1e-7})
+        r = _minimize(f, z0, lo, hi)
         if best is None or r.fun < best.fun:
             best = r
     return best.x, -float(best.fun)
@@ -493,10 +506,12 @@ def _natural_one(law, name, coord, g):
 
 
 def fit_units(table: pd.DataFrame | _Groups, *, law: str = "logistic_r0", free_units=UNIT_PARAMS,
-              profile: bool = True, starts=None) -> UnitsFit:
+              profile: bool | tuple = True, starts=None) -> UnitsFit:
     """Fit ``law`` and the units in ``free_units`` (a subset of ``("lam", "rho_fac")``; the others held
     at their measured value 1) by maximum likelihood on a pooled table (:func:`units_table`) or its
-    groups (:func:`prepare_units`). ``profile``: 95 % profile-likelihood intervals."""
+    groups (:func:`prepare_units`). ``profile``: 95 % profile-likelihood intervals for every fitted
+    parameter (True), for the named ones (a tuple; the others get no interval and are not identified),
+    or none (False)."""
     if law not in LAWS:
         raise ValueError(f"law: {law!r}; allowed: one of {', '.join(LAWS)}")
     free_units = tuple(free_units)
@@ -513,7 +528,9 @@ def fit_units(table: pd.DataFrame | _Groups, *, law: str = "logistic_r0", free_u
         for lam0 in (1.5, 6.0):
             for rf0 in (1.05, 1.3):
                 unit_starts.append(tuple(math.log(v) for nm, v in (("lam", lam0), ("rho_fac", rf0)) if nm not in fixed))
-        starts = [tuple(a) + tuple(b) for a in law_starts for b in unit_starts]
+        # every unit start with the law's first start, the law's other starts with the first unit start
+        starts = [tuple(law_starts[0]) + tuple(b) for b in unit_starts]
+        starts += [tuple(a) + tuple(unit_starts[0]) for a in law_starts[1:]]
     z, ll = _maximise(L, g, g.K, g.N, fixed, starts, lo, hi)
     names = list(L.names) + [nm for nm in UNIT_PARAMS if nm not in fixed]
     full = _unpack(z, L, fixed)
@@ -521,7 +538,11 @@ def fit_units(table: pd.DataFrame | _Groups, *, law: str = "logistic_r0", free_u
     on_bound = [nm for i, nm in enumerate(names) if z[i] <= lo[i] + _BOUND_TOL or z[i] >= hi[i] - _BOUND_TOL]
     ci, ident = {}, {}
     if profile:
+        wanted = names if profile is True else [nm for nm in names if nm in tuple(profile)]
         for i, nm in enumerate(names):
+            if nm not in wanted:
+                ident[nm] = False
+                continue
             a, b = _profile(L, g, fixed, z, ll, i, lo, hi)
             lo_n = None if a is None else _natural_one(L, nm, a, g)
             hi_n = None if b is None else _natural_one(L, nm, b, g)
@@ -556,9 +577,8 @@ def _profile(L, g, fixed, z_hat, ll_hat, i, lo, hi):
                 return 1e300, np.zeros_like(y)
             return -ll, -_free_grad(gr, L, fixed)[others]
 
-        r = optimize.minimize(f, np.clip(warm[others], lo[others] + 1e-9, hi[others] - 1e-9), jac=True,
-                              method="L-BFGS-B", bounds=list(zip(lo[others], hi[others])),
-                              options={"maxiter": 300, "ftol": 1e-12, "gtol": 1e-7})
+        r = _minimize(f, np.clip(warm[others], lo[others] + 1e-9, hi[others] - 1e-9), lo[others], hi[others],
+                      maxiter=300)
         zz = z_hat.copy()
         zz[i] = v
         zz[others] = r.x
