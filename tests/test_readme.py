@@ -119,3 +119,12 @@ def test_readmes_observed_orders_are_the_ones_the_continuum_study_computes():
                 f"{orders['wb', 'shock']:.2f} on the shock", f"{orders['wb', 'transient']:.2f} on the transient hump"]
     missing = [e for e in expected if e not in text]
     assert not missing, f"README's observed orders differ from the study's: expected {missing}"
+
+
+def test_readmes_images_were_made_by_the_script_that_says_how():
+    from PIL import Image
+
+    for name in ("fig1.png", "fig2.png"):
+        with Image.open(ROOT / "docs" / "img" / name) as im:
+            assert im.text.get("Source", "").startswith("docs/make_images.py:"), f"{name}: not from docs/make_images.py"
+    assert (ROOT / "docs" / "make_images.py").is_file()

@@ -538,3 +538,18 @@ def test_a_closed_stdout_is_left_quietly_not_reported_as_an_io_error():
     p.stdout.close()
     err = p.stderr.read().decode()
     assert p.wait() == 1 and "error" not in err, err
+
+
+def test_an_interrupted_earlier_output_is_still_the_commands_own(tmp_path):
+    # Ctrl-C after the tables, before run.json: the rerun may write there; a directory of notes may not
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "events.parquet").write_bytes(b"PAR1")
+    assert check_out_dir(str(tmp_path / "r"), command="run") == tmp_path / "r"
+    (tmp_path / "n").mkdir()
+    (tmp_path / "n" / "notes.txt").write_text("x")
+    with pytest.raises(SceneError, match="not empty and not an earlier output of 'egress run'"):
+        check_out_dir(str(tmp_path / "n"), command="run")
+    # only the store's own leftovers: as good as empty
+    (tmp_path / "e").mkdir()
+    (tmp_path / "e" / f".a.parquet.egress-{_host()}-{_dead_pid()}-k.tmp").write_bytes(b"")
+    assert check_out_dir(str(tmp_path / "e"), command="calibrate") == tmp_path / "e"

@@ -6,6 +6,7 @@ Shared by the subcommand modules of :mod:`comparison.commands`.
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import os
 import re
 import sys
@@ -35,10 +36,11 @@ class Parser(argparse.ArgumentParser):
 
 #: the files by which a command recognises a directory as its own previous output (besides the
 #: manifest of :func:`comparison.pipeline.store.staged_set`)
+#: (glob patterns: an interrupted earlier run may have left its tables but not yet its record)
 OWN_OUTPUT = {
-    "run": ("run.json",),
+    "run": ("run.json", "*.parquet"),
     "sweep": ("sweep.parquet", "runs"),
-    "reproduce": ("summary.json", "report.md", "claims.json"),
+    "reproduce": ("summary.json", "report.md", "claims.json", "fig1_continuum.png", "fig2.png"),
     "calibrate": ("calibration.json", "sweep"),
     "avalanches": ("avalanches.json",),
 }
@@ -112,7 +114,7 @@ def _check_own_output(out: Path, command: str) -> None:
     manifest = read_manifest(out)
     if manifest is not None and manifest["command"] == command:
         return
-    if manifest is None and any(n in entries for n in OWN_OUTPUT.get(command, ())):
+    if manifest is None and any(fnmatch.fnmatchcase(n, pat) for n in entries for pat in OWN_OUTPUT.get(command, ())):
         return
     shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
     whose = f" (it is the output of 'egress {manifest['command']}')" if manifest is not None else ""
