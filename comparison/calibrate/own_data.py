@@ -127,8 +127,8 @@ def add_arguments(c) -> None:
     """The ``--trajectories`` options of ``egress calibrate``."""
     g = c.add_argument_group("your own trajectories (docs/own-data.md)")
     g.add_argument("--trajectories", default=None, metavar="FILE",
-                   help="a trajectory file: PeTrack/PedPy text, CSV (id,frame,x,y or id,t,x,y), JuPedSim SQLite "
-                        "or data-archive HDF5")
+                   help="a trajectory file: PeTrack/PedPy text, CSV (id,frame,x,y or id,t,x,y), JuPedSim SQLite, "
+                        "data-archive HDF5, Vadere, Pathfinder CSV/JSON, crowd:it or Viswalk")
     g.add_argument("--exit-line", default=None, metavar="X1,Y1,X2,Y2",
                    help="the exit (measurement) line, in the file's length unit (write --exit-line=-1,0,1,0 "
                         "when X1 is negative)")
@@ -141,8 +141,8 @@ def add_arguments(c) -> None:
     g.add_argument("--unit", choices=tuple(UNITS), default=None,
                    help="length unit of the file, when it does not say (JuPedSim/HDF5: m)")
     g.add_argument("--walkable-area", default=None, metavar="FILE",
-                   help="WKT polygon, JuPedSim/JPSreport geometry XML or JuPedSim SQLite: bounds the shells "
-                        "(default: the trajectory file's own, if it has one)")
+                   help="WKT polygon, JuPedSim/JPSreport geometry XML, JuPedSim SQLite, Vadere scenario or "
+                        "crowd:it floor: bounds the shells (default: the trajectory file's own, if it has one)")
     g.add_argument("--kind", choices=KINDS, default="pedestrians",
                    help="pedestrians (lengths in m) or grains (lengths in diameters, needs --diameter)")
     g.add_argument("--diameter", type=float, default=None, metavar="D",

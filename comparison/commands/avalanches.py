@@ -4,9 +4,13 @@
 
     egress avalanches FILE --out DIR --column NAME [--t-clog T|auto] [--seed N]   # exit times
     egress avalanches FILE --out DIR --sizes [--column NAME]                        # avalanche sizes
+    egress avalanches TRAJECTORIES --exit-line X1,Y1,X2,Y2 --out DIR [--format F] [--fps F]   # passages
 
 FILE is a CSV or whitespace table with a header (``#`` comments), a one-column file of numbers,
-a Parquet table (e.g. a run's ``events.parquet``) or a run directory (its ``events``, column ``t``). With exit times (``--column NAME``) the lapses
+a Parquet table (e.g. a run's ``events.parquet``) or a run directory (its ``events``, column ``t``);
+with ``--exit-line`` FILE is a trajectory file in any format of :mod:`comparison.records.loaders`
+(``--format`` forces one) and the exit times are the first crossings of that line (PedPy's rule,
+:func:`comparison.records.record.from_file`). With exit times (``--column NAME``) the lapses
 between consecutive exits give the lapse-tail exponent alpha (:func:`comparison.stats.tail_exponent`,
 Zuriguel et al., Sci. Rep. 4, 7324 (2014): alpha <= 2 clogged, else flowing) and, split at lapses
 ``> t_clog``, the avalanche sizes (censored first and last avalanche dropped); a ``run`` column
@@ -30,7 +34,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-__all__ = ["MIN_LAPSES", "MIN_TAIL", "SCAN_FACTORS", "SIZE_MAX", "MODEL_TIME_UNIT", "record_time_unit", "read_column", "analyse_times", "analyse_sizes",
+__all__ = ["MIN_LAPSES", "MIN_TAIL", "SCAN_FACTORS", "SIZE_MAX", "MODEL_TIME_UNIT", "record_time_unit", "read_column",
+           "read_trajectory_exits", "analyse_times", "analyse_sizes",
            "write_outputs", "add_subparser", "run_command"]
 
 #: fewest lapses in the power-law tail (as the evacuation study's intermittency)
@@ -105,6 +110,29 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
             df.columns = [f"column {k + 1}" for k in range(df.shape[1])]
     df.columns = [str(c).strip() for c in df.columns]
     return _numeric(p, df, column)
+
+
+def read_trajectory_exits(path: str | Path, exit_line: str, *, fmt: str = "auto", fps: float | None = None
+                          ) -> pd.DataFrame:
+    """The first crossings of ``exit_line`` (``"X1,Y1,X2,Y2"``, the file's length unit) in a
+    trajectory file, in time order, as ``value`` (s). The length unit does not change a crossing:
+    a file that does not state it is read as metres, and so is the line."""
+    from comparison.calibrate.own_data import parse_numbers
+    from comparison.records.loaders import FORMATS, LOADERS, detect_format
+    from comparison.records.record import from_file
+
+    x1, y1, x2, y2 = parse_numbers(exit_line, 4, "--exit-line")
+    if (x1, y1) == (x2, y2):
+        raise ValueError(f"--exit-line {exit_line}: the two end points must differ")
+    if fmt not in FORMATS:
+        raise ValueError(f"--format: {fmt!r}; allowed: one of {', '.join(FORMATS)}")
+    fmt_read = detect_format(path) if fmt == "auto" else fmt
+    unit = None if LOADERS[fmt_read].states_unit(Path(path)) else "m"
+    rec = from_file(path, ((x1, y1), (x2, y2)), fmt=fmt, fps=fps, unit=unit)
+    t = np.sort(rec.events["t"].to_numpy(float))
+    out = pd.DataFrame({"value": t})
+    out.attrs["column"] = f"first crossings of {exit_line}"
+    return out
 
 
 def record_time_unit(path: str | Path) -> str:
@@ -436,6 +464,15 @@ def add_subparser(sub) -> None:
     a.add_argument("--bootstrap", type=int_range("bootstrap", 0, 100_000), default=200,
                    help="bootstrap replicates of the tail exponent's interval (default 200)")
     a.add_argument("--quiet", action="store_true", help="no progress output")
+    from comparison.records.loaders import FORMATS
+
+    t = a.add_argument_group("passages from trajectories (docs/own-data.md)")
+    t.add_argument("--exit-line", default=None, metavar="X1,Y1,X2,Y2",
+                   help="FILE is a trajectory file: the exit times are the first crossings of this line (the "
+                        "file's length unit; write --exit-line=-1,0,1,0 when X1 is negative)")
+    t.add_argument("--format", choices=FORMATS, default="auto", dest="traj_format",
+                   help="trajectory format with --exit-line (default auto: by content)")
+    t.add_argument("--fps", type=float, default=None, help="frame rate with --exit-line, when the file has none")
 
 
 def run_command(args) -> int:
@@ -446,10 +483,21 @@ def run_command(args) -> int:
 
     if args.sizes and args.t_clog != "auto":
         raise ValueError("--t-clog: applies to exit times only (not with --sizes)")
+    trajectories = getattr(args, "exit_line", None) is not None
+    if trajectories and (args.sizes or args.column is not None):
+        raise ValueError(f"--{'sizes' if args.sizes else 'column'}: not with --exit-line (the exit times are the "
+                         "line's crossings)")
+    if not trajectories and (getattr(args, "traj_format", "auto") != "auto" or getattr(args, "fps", None) is not None):
+        raise ValueError(f"--{'format' if args.traj_format != 'auto' else 'fps'}: applies only with --exit-line "
+                         "(a trajectory file)")
     _t_clog_value(args.t_clog)
     out = check_out_dir(args.out, command="avalanches")
-    unit = args.unit if args.unit is not None else record_time_unit(args.file)
-    rec = read_column(args.file, args.column)
+    if trajectories:
+        unit = args.unit if args.unit is not None else "s"
+        rec = read_trajectory_exits(args.file, args.exit_line, fmt=args.traj_format, fps=args.fps)
+    else:
+        unit = args.unit if args.unit is not None else record_time_unit(args.file)
+        rec = read_column(args.file, args.column)
     source = Path(args.file).name
     # the analyses report progress only once their input checks have passed (bad input: one line)
     with progress_for(args, "avalanches") as progress:

@@ -12,7 +12,15 @@ Formats (``--format``, default ``auto``: by content):
   its walkable area, ``pedpy.load_walkable_area_from_jupedsim_sqlite``, bounds the shells unless
   ``--walkable-area`` is given);
 - ``hdf5``: the pedestrian-dynamics data archive's HDF5 (``pedpy.load_trajectory_from_ped_data_archive_hdf5``,
-  and its ``wkt_geometry`` walkable area when present).
+  and its ``wkt_geometry`` walkable area when present);
+- the simulators' outputs PedPy reads (issue 27), all in metres: ``vadere`` (``postvis.traj``,
+  event-driven, resampled by PedPy at ``--fps``, which it needs; the walkable area from the one
+  ``*.scenario`` beside it, as a Vadere output directory holds it), ``pathfinder-csv`` (a header and a
+  unit line; x, y must say ``m``), ``pathfinder-json``, ``crowdit`` (``pedID,time,posX,posY``, also as
+  ``*.gz``; the walkable area from the one ``*.floor`` beside it), ``viswalk`` (``$VISION``, ``;``).
+  The time-stamped ones (all but Vadere) get PedPy's frame rate round(1 / mean time step), a
+  whole number: times that are not every 1/n s are refused (frame / fps would drift from them),
+  and so is a frame rate outside (0, 10000] (steps longer than 2 s give 0).
 
 Every check runs before any analysis and fails with one line naming the file or option (a
 ``ValueError``; the CLI prints it and exits with status 2, nothing written). Lengths are
@@ -72,8 +80,9 @@ def _err(path, msg: str) -> ValueError:
 # ---------------------------------------------------------------------------------------------
 
 def detect_format(path: str | Path) -> str:
-    """``petrack``, ``csv``, ``jupedsim`` or ``hdf5`` from a file's content (magic bytes, then the
-    first data line: a comma or a non-numeric first field means a CSV with a header)."""
+    """A format of :data:`LOADERS` from a file's content: magic bytes (``jupedsim``, ``hdf5``), a
+    simulator's header (:func:`_sniff_text`), else the first data line (a comma or a non-numeric
+    first field means a CSV with a header, else ``petrack``)."""
     p = Path(path)
     if not p.is_file():
         raise _err(p, "no such file")
@@ -84,6 +93,9 @@ def detect_format(path: str | Path) -> str:
     for name, spec in LOADERS.items():
         if spec.magic is not None and head.startswith(spec.magic):
             return name
+    sniffed = _sniff_text(p)
+    if sniffed is not None:
+        return sniffed
     first = _first_data_line(p)
     if first is None:
         raise _err(p, "empty file (no data line, only comments or blank lines)")
@@ -317,7 +329,8 @@ class Loaded:
     """What a format's loader read, before the common checks: ``table`` with columns ``id``,
     ``frame`` (or ``t`` in s, ``time_col``), ``x``, ``y`` in file order; its ``fps`` (None with
     times), length ``unit``; ``metres``: the lengths are already metres (PedPy converted them);
-    the file's own ``walkable_area`` (shapely, metres) or None."""
+    the file's own ``walkable_area`` (shapely, metres) or None, and where it came from
+    (``walkable_source``; None: the trajectory file itself)."""
 
     table: pd.DataFrame
     fps: float | None
@@ -325,6 +338,7 @@ class Loaded:
     time_col: str = "frame"
     metres: bool = False
     walkable_area: object | None = None
+    walkable_source: str | None = None
 
 
 @dataclass(frozen=True)
@@ -358,12 +372,207 @@ def _hdf5(p: Path, fps, unit) -> Loaded:
     return Loaded(df, fps, "m", metres=True, walkable_area=wa)
 
 
+# ---------------------------------------------------------------------------------------------
+# the simulators' formats PedPy reads (issue 27): Vadere, Pathfinder CSV/JSON, crowd:it, Viswalk
+# ---------------------------------------------------------------------------------------------
+
+#: largest frame rate taken from a file (as ``--fps``)
+FPS_MAX = 1e4
+#: largest share of a person's steps off the frame grid PedPy's whole frame rate puts them on
+#: (rounding 1 / step to a whole number makes 0-frame or 2-frame steps; below this the clock is
+#: off by less than 0.5 %)
+CLOCK_TOLERANCE = 0.005
+_GZIP_MAGIC = b"\x1f\x8b"
+
+
+def _pedpy_error(p: Path, what: str, exc: Exception) -> ValueError:
+    msg = " ".join(str(exc).split())
+    return _err(p, f"PedPy could not read it as {what}: {msg[:300]}")
+
+
+def _metres_only(fmt: str, unit: str | None) -> None:
+    if unit not in (None, "m"):
+        raise ValueError(f"--unit {unit}: PedPy reads {fmt} files in metres; leave --unit out")
+
+
+def _check_file_fps(p: Path, fps: float, how: str) -> float:
+    """A frame rate read from a file, checked like ``--fps``."""
+    f = float(fps)
+    if not (math.isfinite(f) and 0 < f <= FPS_MAX):
+        raise _err(p, f"frame rate {f:g} ({how}); allowed: (0, {FPS_MAX:g}] frames per second")
+    return f
+
+
+def _check_clock(p: Path, fmt: str, df: pd.DataFrame, fps: float) -> None:
+    """The times of a time-stamped format on PedPy's frames: PedPy takes fps = round(1 / mean
+    step) (a whole number) and frame = round(t fps); a step that is not 1/n s puts two positions on
+    one frame or skips frames, and the times frame / fps drift from the file's."""
+    fps = _check_file_fps(p, fps, f"PedPy's round(1 / mean time step) of the {fmt} times")
+    d = df.sort_values(["id", "frame"], kind="stable").groupby("id", sort=False)["frame"].diff().dropna()
+    steps = d.to_numpy(np.int64)
+    if steps.size == 0:
+        return
+    if (steps == 0).any():
+        i = int(np.flatnonzero(steps == 0)[0])
+        raise _err(p, f"two positions of person {df.loc[d.index[i], 'id']} fall on one frame at PedPy's "
+                      f"{fps:g} fps (its whole-number frame rate of these times): the time step is not 1/n s; "
+                      "allowed: times every 1/n s (n whole, e.g. 0.1 s or 0.25 s)")
+    vals, counts = np.unique(steps, return_counts=True)
+    m = int(vals[np.argmax(counts)])
+    off = float(np.mean((steps != m) & (steps < 3 * m)))
+    if off > CLOCK_TOLERANCE:
+        raise _err(p, f"the times are not on PedPy's frames of 1/{fps:g} s ({off:.1%} of a person's steps are "
+                      f"not {m} frame(s): PedPy rounds the frame rate 1 / mean step to a whole number); allowed: "
+                      "times every 1/n s (n whole, e.g. 0.1 s or 0.25 s)")
+
+
+def _sibling_area(p: Path, pattern: str, fmt: str):
+    """The walkable area of the one geometry file ``pattern`` beside ``p`` (a Vadere output
+    directory holds its scenario, a crowd:it project its floor); (None, None) if there is none or
+    more than one."""
+    found = sorted(q for q in p.parent.glob(pattern) if q.is_file())
+    if len(found) != 1:
+        return None, None
+    return read_walkable_area(found[0]), f"{found[0]} (the {fmt} geometry beside the trajectories)"
+
+
+def _vadere(p: Path, fps, unit) -> Loaded:
+    """Vadere's ``postvis.traj`` (``pedestrianId simTime startX startY ...``, space separated,
+    event-driven times): resampled by PedPy at ``--fps`` (required)."""
+    import pedpy
+
+    _metres_only("Vadere", unit)
+    if fps is None:
+        raise _err(p, "no frame rate: Vadere writes event-driven times; give --fps F to sample the trajectories "
+                      "at F frames per second (PedPy interpolates)")
+    try:
+        traj = pedpy.load_trajectory_from_vadere(trajectory_file=p, frame_rate=float(fps))
+    except Exception as exc:  # PedPy's LoadTrajectoryError, parser errors
+        raise _pedpy_error(p, "Vadere trajectories", exc) from None
+    wa, src = _sibling_area(p, "*.scenario", "Vadere")
+    return Loaded(traj.data[["id", "frame", "x", "y"]].reset_index(drop=True), float(fps), "m", metres=True,
+                  walkable_area=wa, walkable_source=src)
+
+
+def _pathfinder_units(p: Path) -> None:
+    """Pathfinder CSV's second line gives the columns' units; PedPy reads x, y as metres."""
+    import csv
+
+    with p.open(encoding="utf-8-sig", errors="replace", newline="") as fh:
+        rows = [r for _, r in zip(range(2), csv.reader(fh))]
+    if len(rows) < 2:
+        return
+    head, units = [c.strip() for c in rows[0]], [c.strip() for c in rows[1]]
+    for col in ("x", "y"):
+        if col in head and head.index(col) < len(units):
+            u = units[head.index(col)]
+            if u and not _is_number(u) and u != "m":
+                raise _err(p, f"the unit line gives {col} in {u!r}; PedPy reads Pathfinder CSV in metres "
+                              "(export the trajectories in m)")
+
+
+def _timed(p: Path, what: str, load, fps, unit) -> Loaded:
+    """A time-stamped format read by PedPy (its frame rate from the times, checked)."""
+    _metres_only(what, unit)
+    try:
+        traj = load(trajectory_file=p)
+    except Exception as exc:
+        raise _pedpy_error(p, what, exc) from None
+    df = traj.data[["id", "frame", "x", "y"]].reset_index(drop=True)
+    _check_clock(p, what, df, float(traj.frame_rate))
+    f = float(traj.frame_rate)
+    if fps is not None and fps != f:
+        raise ValueError(f"--fps {fps:g}: differs from the frame rate of the file's times ({f:g}); leave --fps out")
+    return Loaded(df, f, "m", metres=True)
+
+
+def _pathfinder_csv(p: Path, fps, unit) -> Loaded:
+    import pedpy
+
+    _pathfinder_units(p)
+    return _timed(p, "Pathfinder CSV", pedpy.load_trajectory_from_pathfinder_csv, fps, unit)
+
+
+def _pathfinder_json(p: Path, fps, unit) -> Loaded:
+    import pedpy
+
+    return _timed(p, "Pathfinder JSON", pedpy.load_trajectory_from_pathfinder_json, fps, unit)
+
+
+def _crowdit(p: Path, fps, unit) -> Loaded:
+    """crowd:it CSV (``pedID,time,posX,posY``, also gzip-compressed as ``*.gz``); its floor
+    geometry (``*.floor`` beside it) as the walkable area."""
+    import pedpy
+
+    got = _timed(p, "crowd:it CSV", pedpy.load_trajectory_from_crowdit, fps, unit)
+    wa, src = _sibling_area(p, "*.floor", "crowd:it")
+    return Loaded(got.table, got.fps, "m", metres=True, walkable_area=wa, walkable_source=src)
+
+
+def _viswalk(p: Path, fps, unit) -> Loaded:
+    import pedpy
+
+    return _timed(p, "Viswalk", pedpy.load_trajectory_from_viswalk, fps, unit)
+
+
+def _sniff_text(p: Path) -> str | None:
+    """A simulator's text format by its header: Viswalk's ``$VISION``, Pathfinder's JSON object or
+    CSV unit line, Vadere's ``pedestrianId simTime`` columns, crowd:it's ``pedID, posX, posY``."""
+    import csv
+    import gzip
+
+    with p.open("rb") as fh:
+        gz = fh.read(2) == _GZIP_MAGIC
+    opener = gzip.open if gz else open
+    lines = []
+    try:
+        with opener(p, "rt", encoding="utf-8-sig", errors="replace") as fh:
+            for line in fh:
+                if line.strip():
+                    lines.append(line.strip())
+                if len(lines) >= 40:
+                    break
+    except (OSError, EOFError) as exc:
+        raise _err(p, f"cannot read ({exc})") from None
+    if not lines:
+        return None
+    found = None
+    if lines[0].startswith(("{", "[")):
+        found = "pathfinder-json"
+    elif lines[0].startswith("$VISION") or any(ln.startswith("$PEDESTRIAN") for ln in lines):
+        found = "viswalk"
+    else:
+        data = [ln for ln in lines if not ln.startswith("#")]
+        if data and "pedestrianId" in data[0] and "simTime" in data[0]:
+            found = "vadere"
+        elif data:
+            head = {c.strip() for c in next(csv.reader([data[0]]))}
+            if {"pedID", "posX", "posY"} <= head:
+                found = "crowdit"
+            elif {"id", "t", "x", "y"} <= head and len(data) > 1:
+                row = next(csv.reader([data[1]]))
+                cols = [c.strip() for c in next(csv.reader([data[0]]))]
+                t = row[cols.index("t")].strip() if cols.index("t") < len(row) else ""
+                if not _is_number(t):  # the unit line ("s", "", "m", ...)
+                    found = "pathfinder-csv"
+    if gz and found != "crowdit":
+        raise _err(p, "gzip-compressed: egress reads compressed crowd:it files only; decompress it first")
+    if gz and p.suffix.lower() != ".gz":
+        raise _err(p, "gzip-compressed but not named *.gz (PedPy decompresses by the name); rename it")
+    return found
+
+
 #: format name -> :class:`Format`. A new format: its loader function and one entry here.
 LOADERS: dict[str, Format] = {
     "petrack": Format(_petrack, states_unit=lambda p: _header(p)[1] is not None),
     "csv": Format(_csv, states_unit=lambda p: False),
     "jupedsim": Format(_jupedsim, states_unit=lambda p: True, magic=_SQLITE_MAGIC),
     "hdf5": Format(_hdf5, states_unit=lambda p: True, magic=_HDF5_MAGIC),
+    "vadere": Format(_vadere, states_unit=lambda p: True),
+    "pathfinder-csv": Format(_pathfinder_csv, states_unit=lambda p: True),
+    "pathfinder-json": Format(_pathfinder_json, states_unit=lambda p: True),
+    "crowdit": Format(_crowdit, states_unit=lambda p: True),
+    "viswalk": Format(_viswalk, states_unit=lambda p: True),
 }
 FORMATS = ("auto", *LOADERS)
 
@@ -442,12 +651,56 @@ def load_record(path: str | Path, *, fmt: str = "auto", fps: float | None = None
     pos.attrs["fps"] = fps
     return OwnRecord(positions=pos, fps=fps, format=fmt, unit="file unit" if unknown_unit else unit, scale=scale,
                      length="d" if kind == "grains" else "m", walkable_area=wa,
-                     walkable_source=f"{fmt} file" if wa is not None else None, path=p)
+                     walkable_source=(got.walkable_source or f"{fmt} file") if wa is not None else None, path=p)
+
+
+def _xml_root(p: Path) -> str | None:
+    import xml.etree.ElementTree as ET
+
+    try:
+        for _, elem in ET.iterparse(p, events=("start",)):
+            return elem.tag
+    except ET.ParseError:
+        return None
+    return None
+
+
+#: margin (m) by which a Vadere scenario's area grows when its obstacles touch the bounding box
+#: (PedPy refuses them at 0; its user guide uses 1e-3)
+VADERE_MARGIN = 1e-3
+
+
+def _vadere_area(p: Path):
+    """The walkable area of a Vadere scenario file (JSON: ``scenario.topography``), by PedPy."""
+    import json
+
+    import pedpy
+
+    try:
+        data = json.loads(p.read_text(encoding="utf-8-sig"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"--walkable-area {p}: not a JSON file ({exc})") from None
+    if not (isinstance(data, dict) and isinstance(data.get("scenario"), dict)
+            and "topography" in data["scenario"]):
+        raise ValueError(f"--walkable-area {p}: a JSON file without scenario.topography; allowed: a Vadere "
+                         "scenario file")
+    try:
+        try:
+            return pedpy.load_walkable_area_from_vadere_scenario(p).polygon
+        except Exception as exc:
+            if "touch the bound" not in str(exc):
+                raise
+            # obstacles on the bounding box: PedPy's user guide reads its demo scenario with a 1 mm margin
+            return pedpy.load_walkable_area_from_vadere_scenario(p, margin=VADERE_MARGIN).polygon
+    except Exception as exc:
+        raise ValueError(f"--walkable-area {p}: PedPy could not read it as a Vadere scenario "
+                         f"({' '.join(str(exc).split())[:200]})") from None
 
 
 def read_walkable_area(path: str | Path, *, scale: float = 1.0):
     """The walkable area of a WKT file (``POLYGON (...)``), a JuPedSim/JPSreport geometry XML (the
-    union of its closed subrooms) or a JuPedSim SQLite file, as a shapely Polygon scaled by
+    union of its closed subrooms), a JuPedSim SQLite file, a Vadere scenario (JSON) or a crowd:it
+    floor (XML; its walls become holes in their bounding box), as a shapely Polygon scaled by
     ``scale`` (file unit -> analysis length). Anything but one valid polygon of positive area is
     refused."""
     import shapely
@@ -470,7 +723,17 @@ def read_walkable_area(path: str | Path, *, scale: float = 1.0):
             raise ValueError(f"--walkable-area {p}: no walkable area in this SQLite file ({exc})") from None
     else:
         text = p.read_text(encoding="utf-8-sig", errors="replace").strip()
-        if text.startswith("<"):
+        if text.startswith("{"):
+            geom = _vadere_area(p)
+        elif text.startswith("<") and _xml_root(p) == "floor":
+            import pedpy
+
+            try:
+                geom = pedpy.load_walkable_area_from_crowdit(geometry_file=p).polygon
+            except Exception as exc:
+                raise ValueError(f"--walkable-area {p}: PedPy could not read it as a crowd:it floor "
+                                 f"({' '.join(str(exc).split())[:200]})") from None
+        elif text.startswith("<"):
             from discrete.geometry import read_geometry_xml
 
             try:
