@@ -30,9 +30,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+from comparison.commands import options
+
+if TYPE_CHECKING:  # numpy and pandas load when a command runs, not for --help
+    import numpy as np
+    import pandas as pd
+
 
 __all__ = ["MIN_LAPSES", "MIN_TAIL", "SCAN_FACTORS", "SIZE_MAX", "MODEL_TIME_UNIT", "record_time_unit", "read_column",
            "read_trajectory_exits", "analyse_times", "analyse_sizes",
@@ -53,6 +58,12 @@ MODEL_TIME_UNIT = {"hopper": "sqrt(d/g)", "social_force": "s", "shell": "dt"}
 SCHEMA_VERSION = 1
 
 
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "avalanches": "avalanche and lapse statistics of your own record (exit times or sizes)",
+}
+
+
 def _err(path, msg: str) -> ValueError:
     return ValueError(f"{path}: {msg}")
 
@@ -60,6 +71,8 @@ def _err(path, msg: str) -> ValueError:
 def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
     """The record as a DataFrame: the chosen column as ``value`` (float, file order), plus ``run``
     if the file has a ``run`` column. A one-column file needs no ``--column``."""
+    import pandas as pd
+
     p = Path(path)
     if p.is_dir():  # a run directory of egress run: its escape events (verified against run.json)
         from comparison.pipeline.store import StoreError, read_run
@@ -159,6 +172,9 @@ def record_time_unit(path: str | Path) -> str:
 
 
 def _numeric(p: Path, df: pd.DataFrame, column: str | None) -> pd.DataFrame:
+    import numpy as np
+    import pandas as pd
+
     if column is None:
         if df.shape[1] != 1:
             raise ValueError(f"--column: required, {p} has {df.shape[1]} columns ({', '.join(df.columns)})")
@@ -213,6 +229,8 @@ def _tclog_choice(lapses: np.ndarray):
 
 def _size_fit(sizes: np.ndarray, *, n_resamples: int, seed_gof) -> dict:
     """Geometric fit, its KS bootstrap p and the likelihood ratios (hopper study: same calls)."""
+    import numpy as np
+    import pandas as pd
     from comparison.stats import ALTERNATIVES, exponential_gof, exponential_vs
 
     g = exponential_gof(sizes, n_resamples=n_resamples, seed=seed_gof)
@@ -240,6 +258,8 @@ def _size_fit(sizes: np.ndarray, *, n_resamples: int, seed_gof) -> dict:
 
 
 def _summary(sizes: np.ndarray) -> dict:
+    import numpy as np
+
     return {"n": int(sizes.size), "mean": float(sizes.mean()), "median": float(np.median(sizes)),
             "sd": float(sizes.std(ddof=1)) if sizes.size > 1 else math.nan, "min": int(sizes.min()),
             "max": int(sizes.max())}
@@ -250,6 +270,8 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     """Statistics of exit times (``rec``: ``value`` = exit time, optional ``run``); see the module
     docstring. Seeds as :func:`comparison.studies.evacuation.intermittency`: SeedSequence(seed)
     spawns (tail bootstrap, size bootstrap)."""
+    import numpy as np
+    import pandas as pd
     from comparison.stats import tail_exponent
     from comparison.stats.avalanches import avalanches_by_run, t_clog_scan, time_lapses
 
@@ -325,6 +347,7 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
 def analyse_sizes(rec: pd.DataFrame, *, seed: int = 0, n_resamples: int = 999, source: str = "",
                   progress=None) -> dict:
     """Statistics of given avalanche sizes (``value``: whole numbers >= 1)."""
+    import numpy as np
     from comparison.stats import MIN_SIZES
 
     v = rec["value"].to_numpy(float)
@@ -441,11 +464,33 @@ def _write_files(res: dict, out: Path, *, source: str, unit: str) -> list[str]:
     return files
 
 
+AVALANCHES_EPILOG = """writes (into --out, as one set):
+  avalanches.json   every number: sizes, geometric fit and KS p, likelihood ratios; with exit times also
+                    the lapse tail (alpha, its interval, the verdict), t_clog and its scan
+  report.md         the same in words, with the figures
+  sizes.csv         observed and fitted counts per size
+  avalanche_sizes.png
+  t_clog_scan.csv, lapse_ccdf.png, t_clog_scan.png   (exit times only)
+
+examples:
+  egress run hopper_clog --out runs/clog
+  egress avalanches runs/clog --out runs/aval            # a run directory: its events, t in sqrt(d/g)
+  egress avalanches exits.csv --column t --out aval --t-clog 2.0
+  egress avalanches sizes.txt --sizes --out aval-sizes"""
+
+
 def add_subparser(sub) -> None:
     """Register ``egress avalanches`` (called by comparison.commands.main)."""
     from comparison.commands.options import int_range, seed_arg
 
-    a = sub.add_parser("avalanches", help="avalanche and lapse statistics of your own record (exit times or sizes)")
+    a = sub.add_parser("avalanches", help=HELP["avalanches"],
+                       formatter_class=options.HelpFormatter,
+                       description="Test the avalanche sizes of a record against the geometric (exponential) law "
+                                   "of the paper's Fig. 2a and, from exit times, the lapse tail against Zuriguel "
+                                   "et al.'s alpha <= 2 (clogged), with t_clog from the gap in the lapses and its "
+                                   "sensitivity scan. Everything is computed before the first file is written; "
+                                   "the files are written as one set.",
+                       epilog=AVALANCHES_EPILOG)
     a.add_argument("file", help="CSV / whitespace table with a header, a one-column file, Parquet (events.parquet) "
                                "or a run directory of 'egress run' (its events)")
     a.add_argument("--out", required=True, help="output directory")

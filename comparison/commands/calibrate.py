@@ -18,11 +18,21 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import pandas as pd
+from comparison.commands import options
+
+if TYPE_CHECKING:  # pandas loads when a command runs, not for --help
+    import pandas as pd
+
 
 __all__ = ["add_subparser", "run_command", "laws_table", "calibration_status", "write_outputs"]
+
+
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "calibrate": "fit p(rho, r) from a discrete scene, a shipped experiment or your own trajectories and cross-validate the shell model",
+}
 
 
 def _dataset_names() -> list[str]:
@@ -31,12 +41,32 @@ def _dataset_names() -> list[str]:
     return list(DATASETS)
 
 
+CALIBRATE_EPILOG = """writes (into --out, as one set; a SCENE's runs also go to DIR/sweep/runs/<key>/, reused by a rerun):
+  calibration.json   the units, the fit, the law selection, the cross-validation and the status
+  p_check.csv, crossval.csv, sensitivity.csv (--data and hopper scenes)
+  p_check.png, avalanches.png
+  report.md
+
+examples:
+  egress calibrate hopper --out runs/cal
+  egress calibrate --data wuppertal2018_040_c_56_h- --out runs/cal-wup --law logistic
+  egress calibrate --trajectories my.txt --exit-line=-0.4,0,0.4,0 --out runs/mine --walkable-area room.wkt"""
+
+
 def add_subparser(sub) -> None:
     """Register ``calibrate`` on the CLI's subparsers (called by comparison.commands.main)."""
     from comparison.commands.options import REPLICATES_MAX, WORKERS_MAX, int_range as _int_range, seed_arg as _seed_arg
 
-    c = sub.add_parser("calibrate", help="fit p(rho, r) from a discrete scene, a shipped experiment or your own "
-                                         "trajectories and cross-validate the shell model")
+    c = sub.add_parser("calibrate", help=HELP["calibrate"],
+                       usage="egress calibrate (SCENE | --data NAME | --trajectories FILE --exit-line X1,Y1,X2,Y2) "
+                             "--out DIR [options]",
+                       formatter_class=options.HelpFormatter,
+                       description="Fit the escape law p(rho, r) of the shell model (eq. min) to the shell-to-shell "
+                                   "moves of one source -- a hopper or social_force SCENE run here, a shipped "
+                                   "experiment (--data) or your own trajectory file (--trajectories) -- then run "
+                                   "the shell model with the fitted law and compare it with the source. Give "
+                                   "exactly one of the three sources.",
+                       epilog=CALIBRATE_EPILOG)
     c.add_argument("scene", nargs="?", default=None, help="hopper or social_force scene (file or built-in name)")
     c.add_argument("--data", default=None, metavar="NAME",
                    help="a shipped experiment instead of a scene: " + ", ".join(_dataset_names()))
@@ -107,19 +137,17 @@ def run_command(args: argparse.Namespace) -> int:
                               sampling_dt=args.sampling_dt, law=args.law, observation=args.observation)
     files = write_outputs(cal, out)
     calibrated, status = calibration_status(getattr(cal, "law_fit", None))
-    print(json.dumps({"out": str(out), "calibration": str(out / "calibration.json"), "files": files,
-                      "law": getattr(cal.law_fit, "law", "paper"), "calibrated": calibrated, "status": status,
-                      "parameters": ({k: cal.law_fit.describe(k) for k in cal.law_fit.parameters}
-                                     if getattr(cal, "law_fit", None) is not None else
-                                     {k: cal.fit.describe(k) for k in ("beta", "gamma", "epsilon")}),
-                      "verdicts": {r["quantity"]: r["verdict"] for r in cal.comparison.table.to_dict("records")}},
-                     indent=2))
+    from comparison.calibrate.report import stdout_summary
+
+    print(json.dumps(stdout_summary(cal, out=out, files=files, calibrated=calibrated, status=status), indent=2))
     return 0
 
 
 def laws_table(selection) -> pd.DataFrame:
     """One row per escape law: held-out log-likelihood per row with its interval, AIC, parameters,
     identified (the report's table)."""
+    import pandas as pd
+
     rows = []
     for name, v in selection.laws.items():
         lo, hi = v["heldout_ci"]
@@ -131,26 +159,11 @@ def laws_table(selection) -> pd.DataFrame:
 
 
 def calibration_status(law_fit) -> tuple[bool, str]:
-    """Is the law that ran the shell model a calibration? ``(calibrated, sentence)``.
+    """Is the law that ran the shell model a calibration? (:func:`comparison.calibrate.report.calibration_status`:
+    one wording for report.md, calibration.json and stdout.)"""
+    from comparison.calibrate.report import calibration_status as status
 
-    Not when a parameter is not pinned down (open or over-wide interval, or an MLE on the box's
-    bounds: the paper's corners) and not when p sits at its bound 1 in every cell (the data then
-    bound p from below and the receiving shell's free fraction, eq. ``min``, explains the moves)."""
-    if law_fit is None:
-        return False, "**Not a calibration:** no escape law was fitted."
-    loose = [k for k, ok in law_fit.identified.items() if not ok]
-    if loose:
-        corner = f" ({law_fit.corner})" if law_fit.corner else ""
-        return False, (f"**Not a calibration:** the {law_fit.law} law's parameters {', '.join(loose)} are not pinned "
-                       f"down by these data{corner}; the shell-model comparison below runs with their maximum-likelihood "
-                       "values and does not test a calibrated p.")
-    vals = np.asarray([float(v) for v in law_fit.parameters.values()], float)
-    if law_fit.law == "table" and vals.size and np.all(vals >= 1.0 - 1e-6):
-        lows = [lo for lo, _ in (c for c in law_fit.ci.values() if c is not None) if lo is not None]
-        bound = f" >= {min(lows):.3g}" if lows else ""
-        return False, ("**p sits at its bound 1 in every cell:** the data say only that p" + bound + " (the receiving "
-                       "shell's free fraction alone explains the moves); p is bounded, not calibrated.")
-    return True, f"Calibrated: every parameter of the {law_fit.law} law is pinned down by the data."
+    return status(law_fit)
 
 
 #: what ``egress calibrate`` writes into ``--out`` as one set (besides ``sweep/``, the scene runs' cache)
@@ -172,8 +185,7 @@ def write_outputs(cal, out: Path) -> list[str]:
 
 def _write_files(cal, out: Path) -> list[str]:
     from comparison.pipeline.store import atomic_path, write_json
-    from comparison.studies.calibration import _comp_md, _fit_md
-    from comparison.pipeline.report import markdown_table
+    from comparison.calibrate.report import report_markdown
     from figures.calibration import draw_crossval, draw_p_check
 
     out.mkdir(parents=True, exist_ok=True)
@@ -191,25 +203,8 @@ def _write_files(cal, out: Path) -> list[str]:
     draw_p_check(cal.binned, out / "p_check.png", title=f"{cal.source}: moved/n vs fitted P")
     draw_crossval({"discrete": cal.comparison.sizes_discrete, "shell model (fitted p)": cal.comparison.sizes_model},
                   out / "avalanches.png", title=f"{cal.source}: avalanche sizes")
-    md = [f"# Calibration: {cal.source}", "", status, "",
-          f"Units: dr = {cal.units.dr:.4g}, v0 = {cal.units.v_free:.4g}, dt = {cal.units.dt:.4g}, "
-          f"rho_max = {cal.units.rho_max:.4g} ({'; '.join(f'{k}: {v}' for k, v in cal.units.method.items())}). "
-          f"Observation model {cal.fit.observation}; over-dispersion chi2/df = {cal.fit.dispersion:.3g}.", "",
-          _fit_md(cal), "", "Cross-validation against the shell model with the fitted p:", "", _comp_md(cal), ""]
-    if getattr(cal, "selection", None) is not None:
-        md += ["Escape laws (held-out log-likelihood per row over folds, docs/calibration.md \"Escape laws\"):", "",
-               markdown_table(laws_table(cal.selection)), "",
-               f"Law used: {cal.law_fit.law}. {cal.selection.reason}.", ""]
-        if cal.markov and cal.markov.get("statistic") is not None:
-            m = cal.markov
-            md += [f"Markov test ({m['law']} law, lag {m['lag']}): LR {m['statistic']:.3g} on {m['df']} df, "
-                   f"p = {m['p_value']:.2g} (over-dispersion-corrected {m['p_value_quasi']:.2g}); odds ratio "
-                   f"{m['odds_ratio']:.3g} {m['odds_ratio_ci']}.", ""]
-        elif cal.markov:
-            md += [f"Markov test: {cal.markov.get('note') or cal.markov.get('error', '')}.", ""]
-    if not cal.sensitivity.empty:
-        md += ["Sensitivity to the units (+-20 %):", "", markdown_table(cal.sensitivity), ""]
-    md += ["Caveats: " + "; ".join(cal.caveats) + ".", "", "![p check](p_check.png) ![avalanches](avalanches.png)", ""]
+    md = report_markdown(cal, status=status,
+                         laws_table=laws_table(cal.selection) if getattr(cal, "selection", None) is not None else None)
     with atomic_path(out / "report.md") as tmp:
-        tmp.write_text("\n".join(md))
+        tmp.write_text(md)
     return files
