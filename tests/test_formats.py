@@ -240,7 +240,7 @@ def test_frame_rate_below_one_refused(tmp_path):
     """Steps of 4 s: PedPy's round(1 / 4) = 0 fps, refused like --fps 0 (not a division by zero)."""
     df = _walkers()
     write_viswalk(tmp_path / "v.pp", df.assign(t=df["t"] * 16))
-    with pytest.raises(ValueError, match=r"frame rate 0 .*allowed: \(0, 10000\]"):
+    with pytest.raises(ValueError, match=r"frame rate \(PedPy.s round.* 0.0; allowed: a frame rate in \(0, 10000\]"):
         load_record(tmp_path / "v.pp")
 
 

@@ -130,6 +130,9 @@ def read_trajectory_exits(path: str | Path, exit_line: str, *, fmt: str = "auto"
     """The first crossings of ``exit_line`` (``"X1,Y1,X2,Y2"``, the file's length unit) in a
     trajectory file, in time order, as ``value`` (s). The length unit does not change a crossing:
     a file that does not state it is read as metres, and so is the line."""
+    import numpy as np
+    import pandas as pd
+
     from comparison.calibrate.own_data import parse_numbers
     from comparison.records.loaders import FORMATS, LOADERS, detect_format
     from comparison.records.record import from_file
@@ -476,7 +479,8 @@ examples:
   egress run hopper_clog --out runs/clog
   egress avalanches runs/clog --out runs/aval            # a run directory: its events, t in sqrt(d/g)
   egress avalanches exits.csv --column t --out aval --t-clog 2.0
-  egress avalanches sizes.txt --sizes --out aval-sizes"""
+  egress avalanches sizes.txt --sizes --out aval-sizes
+  egress avalanches traj.txt --exit-line=0.4,0,-0.4,0 --out aval-traj   # a trajectory file's passages"""
 
 
 def add_subparser(sub) -> None:
@@ -491,8 +495,8 @@ def add_subparser(sub) -> None:
                                    "sensitivity scan. Everything is computed before the first file is written; "
                                    "the files are written as one set.",
                        epilog=AVALANCHES_EPILOG)
-    a.add_argument("file", help="CSV / whitespace table with a header, a one-column file, Parquet (events.parquet) "
-                               "or a run directory of 'egress run' (its events)")
+    a.add_argument("file", help="CSV / whitespace table with a header, a one-column file, Parquet (events.parquet), "
+                               "a run directory of 'egress run' (its events), or with --exit-line a trajectory file")
     a.add_argument("--out", required=True, help="output directory")
     a.add_argument("--column", default=None, metavar="NAME",
                    help="the column of exit times (one per row, in order of the exits), or of sizes with --sizes; "

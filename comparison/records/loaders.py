@@ -421,8 +421,6 @@ def _hdf5(p: Path, fps, unit) -> Loaded:
 # the simulators' formats PedPy reads (issue 27): Vadere, Pathfinder CSV/JSON, crowd:it, Viswalk
 # ---------------------------------------------------------------------------------------------
 
-#: largest frame rate taken from a file (as ``--fps``)
-FPS_MAX = 1e4
 #: largest share of a person's steps off the frame grid PedPy's whole frame rate puts them on
 #: (rounding 1 / step to a whole number makes 0-frame or 2-frame steps; below this the clock is
 #: off by less than 0.5 %)
@@ -440,19 +438,11 @@ def _metres_only(fmt: str, unit: str | None) -> None:
         raise ValueError(f"--unit {unit}: PedPy reads {fmt} files in metres; leave --unit out")
 
 
-def _check_file_fps(p: Path, fps: float, how: str) -> float:
-    """A frame rate read from a file, checked like ``--fps``."""
-    f = float(fps)
-    if not (math.isfinite(f) and 0 < f <= FPS_MAX):
-        raise _err(p, f"frame rate {f:g} ({how}); allowed: (0, {FPS_MAX:g}] frames per second")
-    return f
-
-
 def _check_clock(p: Path, fmt: str, df: pd.DataFrame, fps: float) -> None:
     """The times of a time-stamped format on PedPy's frames: PedPy takes fps = round(1 / mean
     step) (a whole number) and frame = round(t fps); a step that is not 1/n s puts two positions on
     one frame or skips frames, and the times frame / fps drift from the file's."""
-    fps = _check_file_fps(p, fps, f"PedPy's round(1 / mean time step) of the {fmt} times")
+    fps = _check_file_fps(p, fps, f"frame rate (PedPy's round(1 / mean time step) of the {fmt} times)")
     d = df.sort_values(["id", "frame"], kind="stable").groupby("id", sort=False)["frame"].diff().dropna()
     steps = d.to_numpy(np.int64)
     if steps.size == 0:
