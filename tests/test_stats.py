@@ -17,7 +17,7 @@ import pytest
 from scipy import optimize, special, stats
 
 from comparison import stats as cs
-from comparison.stats._kernels import ks_geometric_rows, pareto_scan
+from comparison.stats._kernels import ks_geometric_rows, tail_candidates, tail_scan_block, tail_suffix_sums
 from comparison.stats.laws import loglik_geometric, loglik_weibull
 
 
@@ -417,10 +417,13 @@ def test_tail_bootstrap_ci():
     assert 0.5 < (hi - lo) / (res.ci[1] - res.ci[0]) < 2.5
 
 
-def test_pareto_scan_picks_exact_candidates():
+def test_tail_scan_picks_exact_candidates():
     x = np.sort(np.array([1.0, 2.0, 2.0, 3.0, 5.0, 9.0]))
-    idx, alphas, _ = pareto_scan(x, 3)
-    assert idx.tolist() == [0, 1, 3]  # distinct values leaving >= 3 in the tail
+    v, c = np.unique(x, return_counts=True)
+    N, W = tail_suffix_sums(np.log(v), c.astype(np.int64))
+    cand = tail_candidates(c.astype(np.int64), N, 3, 0, 0)
+    assert cand.tolist() == [0, 1, 2]  # distinct values leaving >= 3 in the tail
+    alphas, _ = tail_scan_block(np.log(v), N, W, cand, np.inf, False)
     assert alphas[1] == pytest.approx(1 + 5 / np.log(x[1:] / 2.0).sum())
 
 

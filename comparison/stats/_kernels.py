@@ -1,13 +1,14 @@
 """Compiled inner loops of :mod:`comparison.stats` (numba, cached).
 
-Every kernel works on rows that are already sorted ascending.
+Every kernel works on values that are already sorted ascending.
 """
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-__all__ = ["ks_geometric_rows", "pareto_scan", "cvm_from_codes"]
+__all__ = ["ks_geometric_rows", "tail_suffix_sums", "tail_ks", "tail_candidates", "tail_scan_block",
+           "tail_scan_rows", "tail_scan_ragged", "tail_fixed_ragged", "cvm_from_codes"]
 
 
 @njit(cache=True)
@@ -42,54 +43,236 @@ def ks_geometric_rows(xs: np.ndarray, q: np.ndarray, s_min: int) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
-def pareto_scan(x: np.ndarray, min_tail: int):
-    """Clauset-Shalizi-Newman scan over t_min candidates for a continuous power-law tail.
+# --------------------------------------------------------------------------------------------
+# Power-law tail: the t_min scan of Clauset, Shalizi & Newman (2009, Sec. 3.3)
+# --------------------------------------------------------------------------------------------
+# The data are distinct sorted values v_0 < ... < v_{u-1} (logs ``logv``) with counts c_i >= 0
+# (ties and bootstrap resamples are counts; a zero count is no observation). N_i = sum_{l >= i} c_l
+# (N_u = 0) and W_i = sum_{l >= i} c_l log v_l make the MLE of every candidate t_min = v_k O(1):
+# alpha_k = 1 + N_k / (W_k - N_k log v_k). The KS distance of candidate k is
+#   D_k = max_{i >= k} max(N_i / m - S_i, S_i - N_{i+1} / m),   S_i = (v_i / v_k)**(1 - alpha_k),
+# m = N_k (N_i / m: empirical P(T >= v_i); N_{i+1} / m: P(T > v_i); S_i the model's survival).
+# Because N and S both fall with i, on an index range [a, b] every term is bounded by the range's
+# ends, max(N_a / m - S_b, S_a - N_{b+1} / m): a branch and bound over bisected ranges finds D_k
+# exactly while visiting only the ranges whose bound exceeds the largest term found so far (about
+# sqrt(m) evaluations for a tail that follows the law), and stops as soon as D_k exceeds the best
+# D of the candidates before it (that candidate cannot win).
 
-    ``x`` is sorted ascending and positive. For every distinct value x[k] with at least
-    ``min_tail`` values >= x[k], fit alpha = 1 + m / sum(log(x_j / x[k])) over the m tail values
-    and compute the KS distance between the tail ECDF and the Pareto CDF 1 - (x/t_min)**(1-alpha).
-    Returns (candidate indices, alpha, ks) arrays (ks = inf where alpha is undefined).
+_LEAF = 16  # ranges this short are evaluated point by point
+_STACK = 160  # > 2 log2(2**63): one pending sibling per bisection level
+
+
+@njit(cache=True)
+def tail_suffix_sums(logv: np.ndarray, counts: np.ndarray):
+    """(N, W): suffix counts (int64, length u + 1, N[u] = 0) and suffix sums of count * log v."""
+    u = logv.size
+    N = np.zeros(u + 1, dtype=np.int64)
+    W = np.zeros(u + 1)
+    for i in range(u - 1, -1, -1):
+        N[i] = N[i + 1] + counts[i]
+        W[i] = W[i + 1] + counts[i] * logv[i]
+    return N, W
+
+
+@njit(cache=True)
+def tail_ks(logv: np.ndarray, N: np.ndarray, k: int, beta: float, threshold: float, hint: int):
+    """KS distance D_k of candidate ``k`` (tail size N[k], exponent alpha = 1 + beta) and the index
+    where it is attained.
+
+    Exact (up to rounding) unless it exceeds ``threshold``: then some value > threshold is returned
+    as soon as one is found (the candidate loses to one with D <= threshold); ``np.inf`` disables
+    that. ``hint`` (an index, e.g. the previous candidate's maximiser; -1 for none) is evaluated
+    first: neighbouring candidates deviate most at nearly the same place, so the search starts
+    with a near-maximal value and prunes almost everything else.
     """
-    n = x.size
-    logx = np.log(x)
-    suffix = np.zeros(n + 1)
-    for i in range(n - 1, -1, -1):
-        suffix[i] = suffix[i + 1] + logx[i]
-    idx = np.empty(n, dtype=np.int64)
-    alphas = np.empty(n)
-    kss = np.empty(n)
-    c = 0
-    for k in range(n):
-        if k > 0 and x[k] == x[k - 1]:
+    u = logv.size
+    inv_m = 1.0 / N[k]
+    lk = logv[k]
+    best = 0.0
+    arg = k
+    if hint >= k and hint < u:
+        s = np.exp(-beta * (logv[hint] - lk))
+        best = max(N[hint] * inv_m - s, s - N[hint + 1] * inv_m)
+        arg = hint
+        if best > threshold:
+            return best, arg
+    st_a = np.empty(_STACK, dtype=np.int64)
+    st_b = np.empty(_STACK, dtype=np.int64)
+    st_sa = np.empty(_STACK)
+    st_sb = np.empty(_STACK)
+    sp = 0
+    st_a[0], st_b[0], st_sa[0], st_sb[0] = k, u - 1, 1.0, np.exp(-beta * (logv[u - 1] - lk))
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        a, b, sa, sb = st_a[sp], st_b[sp], st_sa[sp], st_sb[sp]
+        ub = max(N[a] * inv_m - sb, sa - N[b + 1] * inv_m)
+        if ub <= best:
             continue
-        m = n - k
+        if b - a < _LEAF:
+            for i in range(a, b + 1):
+                s = np.exp(-beta * (logv[i] - lk))
+                e = max(N[i] * inv_m - s, s - N[i + 1] * inv_m)
+                if e > best:
+                    best = e
+                    arg = i
+            if best > threshold:
+                return best, arg
+            continue
+        mid = (a + b) // 2
+        sm = np.exp(-beta * (logv[mid] - lk))
+        sm1 = np.exp(-beta * (logv[mid + 1] - lk))
+        e0 = max(N[mid] * inv_m - sm, sm - N[mid + 1] * inv_m)
+        e1 = max(N[mid + 1] * inv_m - sm1, sm1 - N[mid + 2] * inv_m)
+        if e0 > best or e1 > best:
+            if e0 >= e1:
+                best, arg = e0, mid
+            else:
+                best, arg = e1, mid + 1
+            if best > threshold:
+                return best, arg
+        ub_l = max(N[a] * inv_m - sm, sa - N[mid + 1] * inv_m)
+        ub_r = max(N[mid + 1] * inv_m - sb, sm1 - N[b + 1] * inv_m)
+        # push the weaker child first so that the stronger one is searched next
+        if ub_l >= ub_r:
+            if ub_r > best:
+                st_a[sp], st_b[sp], st_sa[sp], st_sb[sp] = mid + 1, b, sm1, sb
+                sp += 1
+            if ub_l > best:
+                st_a[sp], st_b[sp], st_sa[sp], st_sb[sp] = a, mid, sa, sm
+                sp += 1
+        else:
+            if ub_l > best:
+                st_a[sp], st_b[sp], st_sa[sp], st_sb[sp] = a, mid, sa, sm
+                sp += 1
+            if ub_r > best:
+                st_a[sp], st_b[sp], st_sa[sp], st_sb[sp] = mid + 1, b, sm1, sb
+                sp += 1
+    return best, arg
+
+
+@njit(cache=True)
+def tail_candidates(counts: np.ndarray, N: np.ndarray, min_tail: int, grid: int, k_lo: int) -> np.ndarray:
+    """Indices k >= ``k_lo`` of the candidate t_min values, ascending.
+
+    A candidate is an observed value (count > 0) with at least ``min_tail`` values at or above it.
+    Every such value is a candidate while its tail holds at most ``grid`` values; above that they are
+    thinned to one per relative change 1 / ``grid`` of the tail size (``grid`` = 0: no thinning).
+    """
+    u = counts.size
+    out = np.empty(u, dtype=np.int64)
+    c = 0
+    last = -1
+    for k in range(k_lo, u):
+        if counts[k] == 0:
+            continue
+        m = N[k]
         if m < min_tail:
             break
-        s = suffix[k] - m * logx[k]
-        idx[c] = k
-        if s <= 0.0:
-            alphas[c] = np.inf
-            kss[c] = np.inf
-            c += 1
+        if grid > 0 and last > grid and (last - m) * grid < last:
             continue
-        a = 1.0 + m / s
-        d = 0.0
-        for j in range(k, n):
-            f = 1.0 - np.exp((1.0 - a) * (logx[j] - logx[k]))
-            # ECDF right limit (j-k+1)/m after the last of ties, left limit (j-k)/m before the first.
-            if j == n - 1 or x[j + 1] != x[j]:
-                e = abs((j - k + 1) / m - f)
-                if e > d:
-                    d = e
-            if j == k or x[j - 1] != x[j]:
-                e = abs((j - k) / m - f)
-                if e > d:
-                    d = e
-        alphas[c] = a
-        kss[c] = d
+        out[c] = k
         c += 1
-    return idx[:c], alphas[:c], kss[:c]
+        last = m
+    return out[:c]
+
+
+@njit(cache=True)
+def tail_scan_block(logv: np.ndarray, N: np.ndarray, W: np.ndarray, cand: np.ndarray, best_d: float,
+                    prune: bool):
+    """Alpha and D of the candidates ``cand`` (one block of a scan).
+
+    Returns (alpha, D) arrays. With ``prune`` a candidate's D is exact only if it is <= the running
+    best (``best_d`` on entry, then the block's own minimum); a pruned one is some value above it.
+    alpha is inf (and D inf) where every tail value equals t_min.
+    """
+    nc = cand.size
+    alphas = np.empty(nc)
+    ds = np.empty(nc)
+    hint = -1
+    for j in range(nc):
+        k = cand[j]
+        m = N[k]
+        s = W[k] - m * logv[k]
+        if s <= 0.0:
+            alphas[j] = np.inf
+            ds[j] = np.inf
+            continue
+        beta = m / s
+        alphas[j] = 1.0 + beta
+        d, hint = tail_ks(logv, N, k, beta, best_d if prune else np.inf, hint)
+        ds[j] = d
+        if d < best_d:
+            best_d = d
+    return alphas, ds
+
+
+@njit(cache=True)
+def _scan_pass(logv, N, W, cand, k_hi, step, best_k, best_a, best_d):
+    """Every ``step``-th candidate below ``k_hi`` against the running best (k, alpha, D)."""
+    hint = -1
+    for j in range(0, cand.size, step):
+        k = cand[j]
+        if k >= k_hi:
+            break
+        m = N[k]
+        s = W[k] - m * logv[k]
+        if s <= 0.0:
+            continue
+        beta = m / s
+        d, hint = tail_ks(logv, N, k, beta, best_d, hint)
+        # the smallest t_min wins a tie, as np.argmin over all candidates would
+        if d < best_d or (d == best_d and k < best_k):
+            best_k, best_a, best_d = k, 1.0 + beta, d
+    return best_k, best_a, best_d
+
+
+@njit(cache=True)
+def _tail_scan_one(logv, counts, min_tail, grid, k_lo, k_hi):
+    """Best candidate in [k_lo, k_hi) of one data set: (k, alpha, D, m); k = -1 if none.
+
+    A first pass over ~256 evenly spread candidates finds a small D; with it as the threshold the
+    full pass abandons every worse candidate at its first large deviation. The result is the same
+    as evaluating every candidate in full.
+    """
+    N, W = tail_suffix_sums(logv, counts)
+    cand = tail_candidates(counts, N, min_tail, grid, k_lo)
+    best_k, best_a, best_d = _scan_pass(logv, N, W, cand, k_hi, max(1, cand.size // 256), -1, np.nan, np.inf)
+    best_k, best_a, best_d = _scan_pass(logv, N, W, cand, k_hi, 1, best_k, best_a, best_d)
+    return best_k, best_a, best_d, (N[best_k] if best_k >= 0 else 0)
+
+
+@njit(parallel=True, cache=True)
+def tail_scan_rows(logv: np.ndarray, counts: np.ndarray, min_tail: int, grid: int, k_lo: np.ndarray,
+                   k_hi: np.ndarray):
+    """The KS-chosen t_min of every row of ``counts`` (rows: resamples of the same values ``logv``).
+
+    Row r searches candidates k_lo[r] <= k < k_hi[r]. Returns (k, alpha, D, n_tail) arrays; k = -1
+    where no candidate exists. Rows are independent, so the result does not depend on the threads.
+    """
+    r = counts.shape[0]
+    ks = np.empty(r, dtype=np.int64)
+    al = np.empty(r)
+    ds = np.empty(r)
+    ms = np.empty(r, dtype=np.int64)
+    for i in prange(r):
+        ks[i], al[i], ds[i], ms[i] = _tail_scan_one(logv, counts[i], min_tail, grid, k_lo[i], k_hi[i])
+    return ks, al, ds, ms
+
+
+@njit(parallel=True, cache=True)
+def tail_scan_ragged(logv: np.ndarray, counts: np.ndarray, offsets: np.ndarray, min_tail: int, grid: int):
+    """As :func:`tail_scan_rows` for data sets of different values: set r is
+    ``logv[offsets[r]:offsets[r + 1]]`` with its counts; all candidates searched. Returns (alpha, D,
+    n_tail) arrays (alpha NaN where none)."""
+    r = offsets.size - 1
+    al = np.empty(r)
+    ds = np.empty(r)
+    ms = np.empty(r, dtype=np.int64)
+    for i in prange(r):
+        lo, hi = offsets[i], offsets[i + 1]
+        _, al[i], ds[i], ms[i] = _tail_scan_one(logv[lo:hi], counts[lo:hi], min_tail, grid, 0, hi - lo)
+    return al, ds, ms
 
 
 @njit(cache=True)
@@ -122,3 +305,29 @@ def cvm_from_codes(codes_a: np.ndarray, n_codes: int, total_counts: np.ndarray) 
             acc += total_counts[j] * diff * diff
         out[r] = acc * na * nb / (big_n * big_n)
     return out
+
+
+@njit(parallel=True, cache=True)
+def tail_fixed_ragged(logv: np.ndarray, counts: np.ndarray, offsets: np.ndarray):
+    """alpha and exact KS distance of data sets whose t_min is fixed at their first value.
+
+    Set r is ``logv[offsets[r]:offsets[r + 1]]`` with its counts; its first value is t_min (it may
+    have count 0: a t_min that is not an observation). Returns (alpha, D); NaN / inf where the tail
+    is empty or all equal to t_min.
+    """
+    r = offsets.size - 1
+    al = np.empty(r)
+    ds = np.empty(r)
+    for i in prange(r):
+        lo, hi = offsets[i], offsets[i + 1]
+        lv = logv[lo:hi]
+        N, W = tail_suffix_sums(lv, counts[lo:hi])
+        m = N[0]
+        s = W[0] - m * lv[0]
+        if m == 0 or s <= 0.0:
+            al[i], ds[i] = np.nan, np.inf
+            continue
+        beta = m / s
+        al[i] = 1.0 + beta
+        ds[i], _ = tail_ks(lv, N, 0, beta, np.inf, -1)
+    return al, ds

@@ -28,7 +28,7 @@ from scipy import special, stats
 
 from . import laws
 from ._checks import as_1d_finite, as_count, as_probability, as_rng, as_sizes
-from ._kernels import cvm_from_codes, ks_geometric_rows, pareto_scan
+from ._kernels import _tail_scan_one, cvm_from_codes, ks_geometric_rows, tail_fixed_ragged
 
 __all__ = [
     "GeometricFit", "exponential_gof",
@@ -514,17 +514,32 @@ def _pareto_fit_given(x_tail: np.ndarray, t_min: float) -> float:
 
 
 def _choose_t_min(x_sorted: np.ndarray, min_tail: int):
-    idx, alphas, kss = pareto_scan(x_sorted, min_tail)
-    if idx.size == 0 or not np.any(np.isfinite(kss)):
+    """KS choice of t_min over every distinct value of ``x_sorted`` (``comparison.stats.arrests``'
+    O(n log n) scan, every value a candidate): (t_min, alpha, D)."""
+    v, c = np.unique(x_sorted, return_counts=True)
+    k, alpha, d, _ = _tail_scan_one(np.log(v), c.astype(np.int64), min_tail, 0, 0, v.size)
+    if k < 0 or not np.isfinite(alpha):
         raise ValueError(f"lapses: no t_min candidate leaves at least min_tail={min_tail} distinct "
                          "positive lapses in the tail")
-    j = int(np.argmin(kss))
-    return float(x_sorted[idx[j]]), float(alphas[j]), float(kss[j])
+    return float(v[k]), float(alpha), float(d)
+
+
+def _ks_given(tail_sorted: np.ndarray, t0: float) -> float:
+    """KS distance of a tail (all >= t0) to the power law fitted with t_min = t0."""
+    v, c = np.unique(tail_sorted, return_counts=True)
+    lv = np.concatenate(([np.log(t0)], np.log(v)))
+    cc = np.concatenate(([0], c)).astype(np.int64)
+    _, d = tail_fixed_ragged(lv, cc, np.array([0, lv.size], dtype=np.int64))
+    return float(d[0])
 
 
 def tail_exponent(lapses, *, t_min: float | None = None, min_tail: int = 10, n_bootstrap: int = 0,
                   seed=None, confidence_level: float = 0.95, n_gof: int = 0) -> TailExponent:
-    """Power-law tail exponent of time lapses and the clogging criterion alpha <= 2.
+    """Power-law tail exponent of *all* positive time lapses and the clogging criterion alpha <= 2.
+
+    Superseded by :func:`comparison.stats.arrests.arrest_tail`, which fits the arrests only
+    (lapses >= t_clog): a tail fitted to every lapse can sit in the flowing body (issue 26). Kept,
+    with the same numbers, until its callers have moved to ``arrest_tail``.
 
     Parameters
     ----------
@@ -538,7 +553,7 @@ def tail_exponent(lapses, *, t_min: float | None = None, min_tail: int = 10, n_b
     seed : None, int >= 0, SeedSequence or Generator for the bootstrap and the GOF test.
     confidence_level : level of the intervals, in (0, 1).
     n_gof : replicates of the power-law goodness-of-fit test (>= 0; 0 skips it; Clauset et al.
-        use 2500 for p to +-0.01). With t_min chosen each replicate costs one O(n^2) scan.
+        use 2500 for p to +-0.01).
 
     Returns
     -------
@@ -571,8 +586,7 @@ def tail_exponent(lapses, *, t_min: float | None = None, min_tail: int = 10, n_b
         raise ValueError(f"lapses: all tail values equal t_min={t0:g}; the exponent is undefined")
     alpha = 1.0 + m / sum_log
     if not chosen:
-        _, _, ks_arr = pareto_scan(tail, m)  # single candidate: the tail itself
-        ks = float(ks_arr[0])
+        ks = _ks_given(tail, t0)
     a_lvl = 1 - level
     ci = (1.0 + float(stats.chi2.ppf(a_lvl / 2, 2 * m)) / (2 * sum_log),
           1.0 + float(stats.chi2.ppf(1 - a_lvl / 2, 2 * m)) / (2 * sum_log))
@@ -614,7 +628,7 @@ def _pareto_gof(pos: np.ndarray, t0: float, alpha: float, ks: float, *, chosen: 
     n = pos.size
     n_tail = n - body.size
     count = 0
-    for _ in range(n_gof):  # each replicate is one compiled scan
+    for _ in range(n_gof):
         m = int(rng.binomial(n, n_tail / n)) if chosen else n_tail
         tail = t0 * rng.random(m) ** (-1.0 / (alpha - 1.0))
         xb = np.sort(np.concatenate((rng.choice(body, n - m), tail))) if chosen and body.size else np.sort(tail)
@@ -622,8 +636,7 @@ def _pareto_gof(pos: np.ndarray, t0: float, alpha: float, ks: float, *, chosen: 
             if chosen:
                 _, _, d = _choose_t_min(xb, min_tail)
             else:
-                _, _, d_arr = pareto_scan(xb, xb.size)
-                d = float(d_arr[0]) if d_arr.size else np.inf
+                d = _ks_given(xb, t0) if xb.size else np.inf
         except ValueError:
             d = np.inf  # a degenerate replicate counts as D* >= D: conservative
         count += d >= ks * (1 - 1e-12)
