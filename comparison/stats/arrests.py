@@ -661,6 +661,8 @@ def compare_tail(tail, t_min: float, alpha: float, alternative: str) -> TailComp
         params, at = {"lambda": lam}, not math.isfinite(lam)
         ll_alt = math.log(lam) - lam * (t - t_min) if math.isfinite(lam) else np.full(t.size, -np.inf)
     d = ll_pl - ll_alt
+    if nested and params["lambda"] == 0.0:
+        d = np.zeros_like(d)  # the alternative is the power law itself: only rounding would remain
     n = t.size
     r = float(d.sum())
     sigma = float(d.std())
