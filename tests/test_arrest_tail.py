@@ -242,14 +242,21 @@ def test_interval_coverage_and_verdicts_slow():
 
 
 def test_bootstrap_replicate_is_the_fit_on_a_resample():
-    """A bootstrap replicate is the whole fit, t_min re-chosen, on a resample of the arrests."""
-    rng = stream(8)
-    x = synthetic_lapses(rng, 2.0, 300, body_mean=0.6)
+    """A bootstrap replicate is the whole fit, t_min re-chosen, on a resample of the arrests: the
+    replicate's counts redrawn with its seed (the kernel's own draw), expanded and refitted."""
+    from numba import njit
+
+    @njit
+    def counts_of(seed, pos2idx, u):
+        np.random.seed(seed)
+        return K._resample_counts(pos2idx, pos2idx.size, pos2idx.size, u)
+
+    x = synthetic_lapses(stream(8), 2.0, 300, body_mean=0.6)
     res = ar.arrest_tail(x, t_clog=T_CLOG, n_bootstrap=1, seed=5, compare=False, t_clog_values=())
-    ss = np.random.SeedSequence(5)
-    s_boot = ss.spawn(2)[0]
-    arrests = np.sort(x[x >= T_CLOG])
-    resample = arrests[np.random.default_rng(s_boot).integers(0, arrests.size, arrests.size)]
+    seed = ar._seeds(np.random.default_rng(np.random.SeedSequence(5).spawn(2)[0]), 1)[0]
+    sd = ar._Sorted(x[x >= T_CLOG])
+    resample = np.repeat(sd.v, counts_of(seed, sd.pos2idx, sd.v.size))
+    assert resample.size == sd.n
     refit = ar.arrest_tail(resample, t_clog=T_CLOG, n_bootstrap=0, compare=False, t_clog_values=())
     assert res.ci == pytest.approx((refit.alpha, refit.alpha), rel=1e-12)
     assert refit.t_min != res.t_min or refit.n_tail != res.n_tail  # a different tail was chosen

@@ -64,10 +64,16 @@ def test_registry_files_exist():
 
 
 def test_real_runs_do_not_clog():
-    """These non-competitive runs never clog (data README): the tail exponent of the lapses must
-    come out above 2 (finite mean lapse) with its whole confidence interval."""
+    """These non-competitive runs never clog (data README): wherever enough lapses reach t_clog for
+    an arrest tail, its exponent comes out above 2 (finite mean lapse) with its whole interval; a
+    record with too few arrests has no tail and no verdict either way."""
+    from comparison.stats.arrests import MIN_TAIL
     from comparison.studies.experiments import lapse_table
 
     table, _, fits = lapse_table(seed=0, n_bootstrap=0)
-    assert (table["verdict"] == "flowing").all()
-    assert (table["alpha_lo"] > 2).all()
+    fitted = table["n_arrests"] >= MIN_TAIL
+    assert fitted.sum() >= 2  # the two Wuppertal runs
+    assert (table.loc[fitted, "verdict"] == "flowing").all()
+    assert (table.loc[fitted, "alpha_lo"] > 2).all()
+    assert table.loc[~fitted, "alpha"].isna().all()
+    assert table.loc[~fitted, "verdict"].str.startswith("no arrests").all()

@@ -126,11 +126,14 @@ def test_lapse_table_separates_heavy_and_light_tails():
     rng = np.random.default_rng(4)
     heavy = (1.0 - rng.random(3000)) ** (-1.0 / 0.6)  # Pareto alpha = 1.6 < 2: clogging
     light = rng.exponential(0.1, 3000)
-    tab = st.lapse_table({"heavy": heavy, "light": light}, min_tail=50)
+    # arrests only: lapses >= t_clog (given for "heavy"; "light" takes choose_t_clog's, above which an
+    # exponential flow leaves too few lapses for any tail)
+    tab = st.lapse_table({"heavy": heavy, "light": light}, t_clog={"heavy": 1.0}, min_tail=50)
     h = tab.set_index("case")
-    assert h.loc["heavy", "verdict"] == "clogged"
+    assert h.loc["heavy", "verdict"] == "clogged" and h.loc["heavy", "n_arrests"] == 3000
     assert abs(h.loc["heavy", "alpha"] - 1.6) < 0.15
-    assert h.loc["light", "alpha"] > 2.0
+    assert np.isnan(h.loc["light", "alpha"]) and h.loc["light", "verdict"].startswith("no fit")
+    assert h.loc["light", "n_arrests"] < 50
 
 
 TINY = dict(

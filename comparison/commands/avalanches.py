@@ -7,9 +7,11 @@
 
 FILE is a CSV or whitespace table with a header (``#`` comments), a one-column file of numbers,
 a Parquet table (e.g. a run's ``events.parquet``) or a run directory (its ``events``, column ``t``). With exit times (``--column NAME``) the lapses
-between consecutive exits give the lapse-tail exponent alpha (:func:`comparison.stats.tail_exponent`,
-Zuriguel et al., Sci. Rep. 4, 7324 (2014): alpha <= 2 clogged, else flowing) and, split at lapses
-``> t_clog``, the avalanche sizes (censored first and last avalanche dropped); a ``run`` column
+between consecutive exits give the arrest-time tail exponent alpha, fitted on the arrests (lapses
+``>= t_clog``) only (:func:`comparison.stats.arrests.arrest_tail`: t_min by KS re-chosen in every
+bootstrap replicate, the Clauset-Shalizi-Newman goodness of fit, likelihood ratios; Zuriguel et al.,
+Sci. Rep. 4, 7324 (2014): alpha <= 2 clogged, else flowing) and, split at lapses ``> t_clog``, the
+avalanche sizes (censored first and last avalanche dropped); a ``run`` column
 splits the record into independent runs (lapses and avalanches within each run, pooled).
 ``--t-clog auto`` takes the gap in the lapse distribution (:func:`comparison.stats.avalanches.choose_t_clog`).
 The sizes are tested against the geometric (discrete exponential) law with a parametric-bootstrap
@@ -59,7 +61,7 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
             raise _err(p, str(exc)) from None
         if "events" not in tables:
             raise _err(p, "the run has no events table")
-        df = tables["events"].astype(str)
+        df = tables["events"]
         column = column or "t"
         if column not in df.columns:
             raise ValueError(f"--column {column!r}: not in {p}/events; allowed: one of {', '.join(df.columns)}")
@@ -90,11 +92,15 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
             header = None  # numbers from the first line: no header
         except ValueError:
             pass
-        try:
-            df = pd.read_csv(p, sep=sep, comment="#", header=header, dtype=str, keep_default_na=False,
-                             skipinitialspace=True)
-        except Exception as exc:
-            raise _err(p, f"not a readable table ({' '.join(str(exc).split())})") from None
+        try:  # all numbers (the common, large case): parsed as floats directly
+            df = pd.read_csv(p, sep=sep, comment="#", header=header, dtype=np.float64, keep_default_na=False,
+                             na_values=["nan", "NaN", ""], skipinitialspace=True)
+        except Exception:  # anything else as text, so that the first bad entry can be named
+            try:
+                df = pd.read_csv(p, sep=sep, comment="#", header=header, dtype=str, keep_default_na=False,
+                                 skipinitialspace=True)
+            except Exception as exc:
+                raise _err(p, f"not a readable table ({' '.join(str(exc).split())})") from None
         if header is None:
             df.columns = [f"column {k + 1}" for k in range(df.shape[1])]
     df.columns = [str(c).strip() for c in df.columns]
@@ -108,13 +114,16 @@ def _numeric(p: Path, df: pd.DataFrame, column: str | None) -> pd.DataFrame:
         column = df.columns[0]
     if column not in df.columns:
         raise ValueError(f"--column {column!r}: not in {p}; allowed: one of {', '.join(df.columns)}")
-    text = df[column].astype(str).str.strip()
-    num = pd.to_numeric(text, errors="coerce")
-    bad = num.isna() & ~text.str.lower().isin(("nan", ""))
-    if bad.any():
-        i = int(np.flatnonzero(bad.to_numpy())[0])
-        raise _err(p, f"column {column!r}: {text.iloc[i]!r} in row {i + 1} is not a number")
-    v = num.to_numpy(float)
+    if pd.api.types.is_numeric_dtype(df[column]) and not pd.api.types.is_bool_dtype(df[column]):
+        v = df[column].to_numpy(float)
+    else:
+        text = df[column].astype(str).str.strip()
+        num = pd.to_numeric(text, errors="coerce")
+        bad = num.isna() & ~text.str.lower().isin(("nan", ""))
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            raise _err(p, f"column {column!r}: {text.iloc[i]!r} in row {i + 1} is not a number")
+        v = num.to_numpy(float)
     if not np.all(np.isfinite(v)):
         i = int(np.flatnonzero(~np.isfinite(v))[0])
         raise _err(p, f"column {column!r}: NaN, empty or infinite value in row {i + 1}")
@@ -183,11 +192,11 @@ def _summary(sizes: np.ndarray) -> dict:
 
 
 def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples: int = 999,
-                  n_bootstrap: int = 200, source: str = "") -> dict:
+                  n_bootstrap: int = 200, n_gof: int = 200, source: str = "", progress=None) -> dict:
     """Statistics of exit times (``rec``: ``value`` = exit time, optional ``run``); see the module
     docstring. Seeds as :func:`comparison.studies.evacuation.intermittency`: SeedSequence(seed)
-    spawns (tail bootstrap, size bootstrap)."""
-    from comparison.stats import tail_exponent
+    spawns (tail fit, size bootstrap). ``progress(fraction, message)`` follows the tail fit."""
+    from comparison.stats.arrests import arrest_tail
     from comparison.stats.avalanches import avalanches_by_run, t_clog_scan, time_lapses
 
     runs = rec["run"].to_numpy() if "run" in rec.columns else np.zeros(len(rec), np.int64)
@@ -223,7 +232,17 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     if sizes.size < MIN_SIZES:
         raise ValueError(f"--t-clog {tc:.4g}: gives {sizes.size} uncensored avalanche(s); need at least {MIN_SIZES} "
                          "(a smaller t_clog splits the record into more avalanches)")
-    tail = tail_exponent(lapses, min_tail=MIN_TAIL, n_bootstrap=n_bootstrap, seed=s_tail)
+    try:
+        tail = arrest_tail(lapses, t_clog=tc, min_tail=MIN_TAIL, n_bootstrap=n_bootstrap, n_gof=n_gof, seed=s_tail,
+                           progress=progress)
+        tail_info = dict(tail.to_dict(), fitted=True)
+    except ValueError as exc:  # too few arrests for a tail: no alpha, and no claim either way
+        tail = None
+        tail_info = {"fitted": False, "reason": str(exc), "t_clog": tc,
+                     "n_arrests": int(np.count_nonzero(lapses >= tc)), "verdict": "no tail fit"}
+    tail_info["criterion"] = ("Zuriguel et al. 2014: alpha <= 2 (diverging mean lapse) is clogged, alpha > 2 flowing; "
+                              "fitted on the arrests (lapses >= t_clog) only; the verdict needs the whole interval "
+                              "on one side")
     fit = _size_fit(sizes, n_resamples=n_resamples, seed_gof=s_gof)
     scans = [t_clog_scan(g, t_clog_values=[tc * f for f in SCAN_FACTORS]) for g in groups]
     sc = pd.concat(scans, ignore_index=True)
@@ -235,7 +254,6 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     scan["mean_size"] = np.where(scan["n_avalanches"] > 0, scan["size_sum"] / scan["n_avalanches"].clip(lower=1),
                                  np.nan)
     scan = scan[["t_clog", "n_avalanches", "n_censored", "mean_size", "n_clogs", "clogged_fraction"]]
-    lo, hi = tail.ci_bootstrap if tail.ci_bootstrap is not None else tail.ci
     return {
         "mode": "times", "runs": int(len(np.unique(runs))), "n_events": int(t.size),
         "t_clog": dict(value=tc, **tc_info),
@@ -243,14 +261,9 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
         "geometric": fit["geometric"], "likelihood_ratios": fit["likelihood_ratios"],
         "lapses": {"n": int(lapses.size), "positive": n_pos, "mean": float(lapses.mean()),
                    "median": float(np.median(lapses)), "max": float(lapses.max())},
-        "tail": {"alpha": tail.alpha, "ci": [lo, hi],
-                 "ci_kind": "bootstrap" if tail.ci_bootstrap is not None else "exact",
-                 "ci_exact": list(tail.ci), "t_min": tail.t_min, "n_tail": tail.n_tail, "ks": tail.ks,
-                 "p_flowing": tail.p_flowing, "verdict": tail.verdict, "clogged": tail.clogged,
-                 "criterion": "Zuriguel et al. 2014: alpha <= 2 (diverging mean lapse) is clogged, alpha > 2 flowing; "
-                              "the verdict needs the whole interval on one side"},
+        "tail": tail_info,
         "t_clog_scan": scan.replace({np.nan: None}).to_dict("records"),
-        "seed": int(seed), "n_resamples": int(n_resamples), "n_bootstrap": int(n_bootstrap),
+        "seed": int(seed), "n_resamples": int(n_resamples), "n_bootstrap": int(n_bootstrap), "n_gof": int(n_gof),
         "_sizes": sizes, "_hist": fit["hist"], "_lapses": lapses, "_tail": tail, "_scan": scan,
     }
 
@@ -309,7 +322,8 @@ def write_outputs(res: dict, out: Path, *, source: str, unit: str = "s") -> list
         with atomic_path(out / "t_clog_scan.csv") as tmp:
             res["_scan"].to_csv(tmp, index=False)
         with atomic_path(out / "lapse_ccdf.png") as tmp:
-            draw_lapse_ccdf({source: res["_lapses"]}, {source: res["_tail"]}, tmp.with_suffix(".png"), unit=unit)
+            fits = {source: res["_tail"]} if res["_tail"] is not None else {}
+            draw_lapse_ccdf({source: res["_lapses"]}, fits, tmp.with_suffix(".png"), unit=unit)
             tmp.with_suffix(".png").replace(tmp)
         with atomic_path(out / "t_clog_scan.png") as tmp:
             draw_t_clog_scan(res["_scan"], tmp.with_suffix(".png"), t_clog=tc["value"], unit=unit,
@@ -319,10 +333,7 @@ def write_outputs(res: dict, out: Path, *, source: str, unit: str = "s") -> list
                if tc["chosen"] == "auto" else "given")
         md += [f"{res['n_events']} exit times in {res['runs']} run(s); {res['lapses']['positive']} positive lapses "
                f"(mean {res['lapses']['mean']:.4g} {unit}, max {res['lapses']['max']:.4g} {unit}).", "",
-               f"**Lapse tail** (Zuriguel et al. 2014): alpha = {tail['alpha']:.3g} [{tail['ci'][0]:.3g}, "
-               f"{tail['ci'][1]:.3g}] ({tail['ci_kind']} 95 % interval) above t_min = {tail['t_min']:.4g} {unit} "
-               f"({tail['n_tail']} lapses): **{tail['verdict']}** (alpha <= 2 clogged, > 2 flowing; p of "
-               f"'flowing' = {tail['p_flowing']:.3g}).", "",
+               _tail_text(tail, unit), "",
                f"**Avalanches**: split at lapses > t_clog = {tc['value']:.4g} {unit} ({how}); censored first and "
                f"last avalanche of each run dropped.", ""]
     md += [f"{res['sizes']['n']} avalanches, mean size {res['sizes']['mean']:.4g}, max {res['sizes']['max']}.", "",
@@ -344,6 +355,27 @@ def write_outputs(res: dict, out: Path, *, source: str, unit: str = "s") -> list
     return files
 
 
+def _tail_text(tail: dict, unit: str) -> str:
+    """The report's paragraph on the arrest-time tail (``tail``: the JSON block)."""
+    if not tail["fitted"]:
+        return (f"**Arrest-time tail** (Zuriguel et al. 2014): no fit, {tail['n_arrests']} arrest(s) (lapses >= "
+                f"t_clog = {tail['t_clog']:.4g} {unit}); at least {MIN_TAIL} are needed. No verdict.")
+    lr = "; ".join(f"{c['alternative'].replace('_', ' ')}: R = {c['log_likelihood_ratio']:.3g}, p = {c['p_value']:.2g} "
+                   f"({c['favoured'].replace('_', ' ')}{', fit on its bound' if c['at_bound'] else ''})"
+                   for c in tail["comparisons"])
+    gof = (f"Clauset-Shalizi-Newman goodness of fit p = {tail['gof_p_value']:.3g} ({tail['n_gof']} synthetic sets; "
+           "p <= 0.1 rules the power law out)" if tail["n_gof"] else "no goodness-of-fit test (--gof 0)")
+    sens = ", ".join(f"{r['t_clog']:.3g}: {r['alpha']:.3g} [{r['ci'][0]:.3g}, {r['ci'][1]:.3g}] ({r['n_arrests']})"
+                     if r["n_tail"] else f"{r['t_clog']:.3g}: {r['verdict']} ({r['n_arrests']})"
+                     for r in tail["sensitivity"])
+    return (f"**Arrest-time tail** (Zuriguel et al. 2014, fitted on the {tail['n_arrests']} arrests, lapses >= "
+            f"t_clog = {tail['t_clog']:.4g} {unit}): alpha = {tail['alpha']:.3g} [{tail['ci'][0]:.3g}, "
+            f"{tail['ci'][1]:.3g}] ({tail['ci_kind']} 95 % interval, t_min re-chosen in each of "
+            f"{tail['n_bootstrap']} replicates) above t_min = {tail['t_min']:.4g} {unit} ({tail['n_tail']} arrests): "
+            f"**{tail['verdict']}** (alpha <= 2 clogged, > 2 flowing). {gof}. Likelihood ratios on the tail (R > 0 "
+            f"favours the power law): {lr}. alpha [interval] (arrests) at other t_clog: {sens}.")
+
+
 def add_subparser(sub) -> None:
     """Register ``egress avalanches`` (called by comparison.commands.main)."""
     from comparison.commands.options import int_range, seed_arg
@@ -363,7 +395,10 @@ def add_subparser(sub) -> None:
     a.add_argument("--resamples", type=int_range("resamples", 0, 100_000), default=999,
                    help="bootstrap replicates of the geometric KS test (default 999)")
     a.add_argument("--bootstrap", type=int_range("bootstrap", 0, 100_000), default=200,
-                   help="bootstrap replicates of the tail exponent's interval (default 200)")
+                   help="bootstrap replicates of the tail exponent's interval, t_min re-chosen in each (default 200)")
+    a.add_argument("--gof", type=int_range("gof", 0, 100_000), default=200,
+                   help="synthetic sets of the arrest tail's goodness-of-fit test (default 200; 0 skips it)")
+    a.add_argument("--quiet", action="store_true", help="no progress display")
 
 
 def run_command(args) -> int:
@@ -381,14 +416,17 @@ def run_command(args) -> int:
     if args.sizes:
         res = analyse_sizes(rec, seed=args.seed, n_resamples=args.resamples, source=source)
     else:
+        from comparison.commands.options import progress_for
+
         res = analyse_times(rec, t_clog=args.t_clog, seed=args.seed, n_resamples=args.resamples,
-                            n_bootstrap=args.bootstrap, source=source)
+                            n_bootstrap=args.bootstrap, n_gof=args.gof, source=source,
+                            progress=progress_for(args, "avalanches: arrest tail"))
     files = write_outputs(res, out, source=source, unit=args.unit)
     g = res["geometric"]
     printed = {"out": str(out), "files": files, "avalanches": res["sizes"]["n"], "mean_size": g["mean"],
                "geometric_p": g["p_value"]}
     if res["mode"] == "times":
-        printed.update(t_clog=res["t_clog"]["value"], alpha=res["tail"]["alpha"], alpha_ci=res["tail"]["ci"],
+        printed.update(t_clog=res["t_clog"]["value"], alpha=res["tail"].get("alpha"), alpha_ci=res["tail"].get("ci"),
                        verdict=res["tail"]["verdict"])
     print(json.dumps(printed, indent=2))
     return 0

@@ -8,7 +8,8 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = ["ks_geometric_rows", "tail_suffix_sums", "tail_ks", "tail_candidates", "tail_scan_block",
-           "tail_scan_rows", "tail_scan_ragged", "tail_fixed_ragged", "cvm_from_codes"]
+           "tail_scan_rows", "tail_scan_ragged", "tail_fixed_ragged", "tail_bootstrap_rows", "tail_gof_rows",
+           "cvm_from_codes"]
 
 
 @njit(cache=True)
@@ -228,16 +229,21 @@ def _scan_pass(logv, N, W, cand, k_hi, step, best_k, best_a, best_d):
 
 
 @njit(cache=True)
-def _tail_scan_one(logv, counts, min_tail, grid, k_lo, k_hi):
+def _tail_scan_one(logv, counts, min_tail, grid, k_lo, k_hi, k_hint=-1):
     """Best candidate in [k_lo, k_hi) of one data set: (k, alpha, D, m); k = -1 if none.
 
-    A first pass over ~256 evenly spread candidates finds a small D; with it as the threshold the
+    A first pass over the candidate nearest ``k_hint`` (e.g. the choice on the data a resample was
+    drawn from) and ~256 evenly spread candidates finds a small D; with it as the threshold the
     full pass abandons every worse candidate at its first large deviation. The result is the same
     as evaluating every candidate in full.
     """
     N, W = tail_suffix_sums(logv, counts)
     cand = tail_candidates(counts, N, min_tail, grid, k_lo)
-    best_k, best_a, best_d = _scan_pass(logv, N, W, cand, k_hi, max(1, cand.size // 256), -1, np.nan, np.inf)
+    best_k, best_a, best_d = -1, np.nan, np.inf
+    if k_hint >= 0 and cand.size > 0:
+        j = min(np.searchsorted(cand, k_hint), cand.size - 1)
+        best_k, best_a, best_d = _scan_pass(logv, N, W, cand[j:j + 1], k_hi, 1, best_k, best_a, best_d)
+    best_k, best_a, best_d = _scan_pass(logv, N, W, cand, k_hi, max(1, cand.size // 256), best_k, best_a, best_d)
     best_k, best_a, best_d = _scan_pass(logv, N, W, cand, k_hi, 1, best_k, best_a, best_d)
     return best_k, best_a, best_d, (N[best_k] if best_k >= 0 else 0)
 
@@ -331,3 +337,118 @@ def tail_fixed_ragged(logv: np.ndarray, counts: np.ndarray, offsets: np.ndarray)
         al[i] = 1.0 + beta
         ds[i], _ = tail_ks(lv, N, 0, beta, np.inf, -1)
     return al, ds
+
+
+# --------------------------------------------------------------------------------------------
+# Bootstrap and goodness-of-fit replicates, drawn inside the kernels
+# --------------------------------------------------------------------------------------------
+# Each replicate r seeds the generator of the thread that runs it with seeds[r] (numba keeps one
+# Mersenne-Twister state per thread; np.random.seed inside a parallel loop seeds the current
+# thread's), then draws its data: replicate r's numbers depend on seeds[r] only, never on the
+# threads. The seeds come from a spawned SeedSequence.
+
+
+@njit(cache=True)
+def _resample_counts(pos2idx: np.ndarray, n_pos: int, n_draw: int, u: int) -> np.ndarray:
+    """Counts over u distinct values of ``n_draw`` draws with replacement from the first ``n_pos``
+    positions of a sorted sample (``pos2idx``: position -> distinct value)."""
+    counts = np.zeros(u, dtype=np.int64)
+    buf = np.empty(4096, dtype=np.int64)
+    done = 0
+    while done < n_draw:
+        b = min(4096, n_draw - done)
+        # floor(U n_pos), U a 53-bit uniform: uniform on 0..n_pos-1 to within n_pos / 2**53. Drawn
+        # block-wise, so that the scatter below has independent iterations whose cache misses overlap
+        # (drawing and scattering one by one is ~7x slower)
+        for j in range(b):
+            buf[j] = int(np.random.random() * n_pos)
+        for j in range(b):
+            counts[pos2idx[buf[j]]] += 1
+        done += b
+    return counts
+
+
+@njit(parallel=True, cache=True)
+def tail_bootstrap_rows(logv: np.ndarray, pos2idx: np.ndarray, seeds: np.ndarray, min_tail: int, grid: int,
+                        k_fixed: int, k_hint: int):
+    """alpha of bootstrap resamples of a sample (distinct sorted ``logv``, ``pos2idx`` of its n values).
+
+    ``k_fixed`` >= 0: t_min fixed at value ``k_fixed`` (alpha in closed form); -1: t_min re-chosen by
+    the KS scan in every resample (``k_hint``: the sample's own choice, tried first). NaN where a
+    resample has fewer than ``min_tail`` values in the tail.
+    """
+    r = seeds.size
+    u = logv.size
+    n = pos2idx.size
+    al = np.empty(r)
+    for i in prange(r):
+        np.random.seed(seeds[i])
+        counts = _resample_counts(pos2idx, n, n, u)
+        if k_fixed >= 0:
+            N, W = tail_suffix_sums(logv, counts)
+            m = N[k_fixed]
+            s = W[k_fixed] - m * logv[k_fixed]
+            al[i] = 1.0 + m / s if m >= min_tail and s > 0.0 else np.nan
+        else:
+            k, a, _, _ = _tail_scan_one(logv, counts, min_tail, grid, 0, u, k_hint)
+            al[i] = a if k >= 0 else np.nan
+    return al
+
+
+@njit(cache=True)
+def _sorted_power_law_logs(m: int, log_t_min: float, beta: float) -> np.ndarray:
+    """log of ``m`` power-law values t_min U^(-1/beta), ascending, drawn already sorted: the uniform
+    order statistics are normalised cumulative sums of m + 1 exponential spacings (O(m), no sort)."""
+    e = np.empty(m + 1)
+    acc = 0.0
+    for j in range(m + 1):
+        acc += -np.log(1.0 - np.random.random())
+        e[j] = acc
+    out = np.empty(m)
+    for j in range(m):  # the largest uniform gives the smallest value
+        out[j] = log_t_min - np.log(e[m - 1 - j] / e[m]) / beta
+    return out
+
+
+@njit(parallel=True, cache=True)
+def tail_gof_rows(logv_body: np.ndarray, pos2idx_body: np.ndarray, n: int, n_tail: int, log_t_min: float,
+                  beta: float, seeds: np.ndarray, min_tail: int, grid: int, chosen: bool, k_hint: int):
+    """KS distances of Clauset-Shalizi-Newman synthetic data sets (Sec. 4.1).
+
+    Each set has ``n`` values: with probability n_tail / n a power law (exponent 1 + beta) above
+    t_min, else a draw from the body (the values below t_min: distinct ``logv_body``, ``pos2idx_body``
+    over its n - n_tail values); ``chosen``: t_min re-chosen by the KS scan, else fixed (the set is the
+    tail alone, n_tail values). Returns D* (inf where a set has no tail).
+    """
+    r = seeds.size
+    ub = logv_body.size
+    n_body = pos2idx_body.size
+    out = np.empty(r)
+    for i in prange(r):
+        np.random.seed(seeds[i])
+        if chosen and n_body > 0:
+            m = np.random.binomial(n, n_tail / n)
+            body = _resample_counts(pos2idx_body, n_body, n - m, ub)
+            tail = _sorted_power_law_logs(m, log_t_min, beta)
+            lv = np.empty(ub + m)
+            c = np.empty(ub + m, dtype=np.int64)
+            lv[:ub] = logv_body
+            c[:ub] = body
+            lv[ub:] = tail
+            c[ub:] = 1
+            k, _, d, _ = _tail_scan_one(lv, c, min_tail, grid, 0, lv.size, k_hint)
+            out[i] = d if k >= 0 else np.inf
+        else:
+            m = n_tail
+            lv = np.empty(m + 1)
+            c = np.ones(m + 1, dtype=np.int64)
+            lv[0] = log_t_min  # t_min itself, no observation: the fixed lower end
+            c[0] = 0
+            lv[1:] = _sorted_power_law_logs(m, log_t_min, beta)
+            N, W = tail_suffix_sums(lv, c)
+            s = W[0] - N[0] * lv[0]
+            if N[0] < 2 or s <= 0.0:
+                out[i] = np.inf
+            else:
+                out[i], _ = tail_ks(lv, N, 0, N[0] / s, np.inf, -1)
+    return out

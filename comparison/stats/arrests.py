@@ -40,11 +40,11 @@ import numpy as np
 from scipy import integrate, optimize, special, stats
 
 from ._checks import as_1d_finite, as_count, as_positive_float, as_probability, as_rng
-from ._kernels import (tail_candidates, tail_fixed_ragged, tail_ks, tail_scan_block, tail_scan_ragged,
-                       tail_scan_rows, tail_suffix_sums)
+from ._kernels import (tail_bootstrap_rows, tail_candidates, tail_fixed_ragged, tail_gof_rows, tail_scan_block,
+                       tail_suffix_sums)
 
-__all__ = ["MIN_TAIL", "T_MIN_GRID", "T_CLOG_FACTORS", "ALTERNATIVES", "TailComparison", "ThresholdFit",
-           "ArrestTail", "arrest_tail", "compare_tail", "log_expint"]
+__all__ = ["MIN_TAIL", "T_MIN_GRID", "T_CLOG_FACTORS", "ALTERNATIVES", "TAIL_ROW_COLUMNS", "TailComparison",
+           "ThresholdFit", "ArrestTail", "arrest_tail", "compare_tail", "no_fit_row", "verdict_of", "log_expint"]
 
 #: fewest arrests in the fitted tail (a bound on the candidates for t_min)
 MIN_TAIL = 10
@@ -197,6 +197,18 @@ class ArrestTail:
             f = (self.n_tail / self.n) * (t / self.t_min) ** (1.0 - self.alpha)
         return np.where(t >= self.t_min, f, np.nan)
 
+    def row(self) -> dict:
+        """The fit as one flat table row (columns :data:`TAIL_ROW_COLUMNS`)."""
+        r = dict(t_clog=self.t_clog, n_lapses=self.n, n_arrests=self.n_arrests, t_min=self.t_min,
+                 n_tail=self.n_tail, alpha=self.alpha, ci_lo=self.ci[0], ci_hi=self.ci[1], ci_kind=self.ci_kind,
+                 ci_exact_lo=self.ci_exact[0], ci_exact_hi=self.ci_exact[1], ks=self.ks,
+                 gof_p=self.gof_p_value, p_flowing=self.p_flowing, verdict=self.verdict)
+        for alt in ALTERNATIVES:
+            c = self.comparison(alt)
+            r[f"R_{alt}"] = c.log_likelihood_ratio if c else math.nan
+            r[f"p_{alt}"] = c.p_value if c else math.nan
+        return r
+
     def to_dict(self) -> dict:
         """Plain JSON-ready fields (tuples as lists, comparisons and sensitivity as lists of dicts)."""
         d = asdict(self)
@@ -208,6 +220,25 @@ class ArrestTail:
         for s in d["sensitivity"]:
             s["ci"] = list(s["ci"])
         return d
+
+
+#: Columns of :meth:`ArrestTail.row` / :func:`no_fit_row`: ``t_clog``, ``n_lapses`` (positive
+#: lapses), ``n_arrests`` (>= t_clog), ``t_min``, ``n_tail``, ``alpha``, ``ci_lo``/``ci_hi`` (the
+#: verdict's interval, ``ci_kind`` "bootstrap" or "exact"), ``ci_exact_lo``/``ci_exact_hi``, ``ks``,
+#: ``gof_p`` (CSN, NaN if not computed), ``p_flowing``, ``verdict``, and per alternative ``R_<alt>``
+#: (R > 0 favours the power law) and ``p_<alt>``.
+TAIL_ROW_COLUMNS = ("t_clog", "n_lapses", "n_arrests", "t_min", "n_tail", "alpha", "ci_lo", "ci_hi", "ci_kind",
+                    "ci_exact_lo", "ci_exact_hi", "ks", "gof_p", "p_flowing", "verdict",
+                    *(f"{k}_{a}" for a in ALTERNATIVES for k in ("R", "p")))
+
+
+def no_fit_row(lapses, t_clog: float, verdict: str) -> dict:
+    """A :data:`TAIL_ROW_COLUMNS` row for a record without a tail fit (NaN numbers, ``verdict``)."""
+    x = np.asarray(lapses, dtype=float)
+    r = {c: math.nan for c in TAIL_ROW_COLUMNS}
+    r.update(t_clog=float(t_clog), n_lapses=int(np.count_nonzero(x > 0)), n_arrests=int(np.count_nonzero(x >= t_clog)),
+             n_tail=0, ci_kind="none", verdict=verdict)
+    return r
 
 
 def verdict_of(ci: tuple[float, float]) -> tuple[bool | None, str]:
@@ -426,7 +457,7 @@ def _fit(x, tc, t_min, min_tail, n_bootstrap, n_gof, level, grid, s_boot, s_gof,
     # at alpha = 2, 2 sum(log(t/t_min)) ~ chi^2_{2m}; large sums mean heavy tails (alpha <= 2)
     p_flowing = float(stats.chi2.sf(2.0 * sum_log, 2 * m))
     boots = _bootstrap(sd, t0v if t_min is not None else None, min_tail, grid, n_bootstrap,
-                       np.random.default_rng(s_boot), scan_s, tick)
+                       np.random.default_rng(s_boot), scan_s + sd.n * 2e-8, tick, k_hint=k if t_min is None else -1)
     ok = boots[np.isfinite(boots)]
     if n_bootstrap > 0 and ok.size:
         ci = (float(np.quantile(ok, a_lvl / 2)), float(np.quantile(ok, 1 - a_lvl / 2)))
@@ -436,93 +467,69 @@ def _fit(x, tc, t_min, min_tail, n_bootstrap, n_gof, level, grid, s_boot, s_gof,
     gof_p = math.nan
     if n_gof > 0:
         gof_p = _gof(sd, k, t0v, alpha, ks, chosen=t_min is None, min_tail=min_tail, grid=grid, n_gof=n_gof,
-                     rng=np.random.default_rng(s_gof), per_row_s=scan_s, tick=tick)
+                     rng=np.random.default_rng(s_gof), per_row_s=scan_s + sd.n * 3e-8, tick=tick)
     clogged, verdict = verdict_of(ci)
     return dict(alpha=float(alpha), se=float((alpha - 1) / math.sqrt(m)), ci=ci, ci_kind=kind, ci_exact=ci_exact,
                 t_min=t0v, n_arrests=int(arrests.size), n_tail=m, ks=float(ks), p_flowing=p_flowing, gof_p=gof_p,
                 clogged=clogged, verdict=verdict, n_boot_ok=int(ok.size), tail=tail)
 
 
+def _seeds(rng: np.random.Generator, k: int) -> np.ndarray:
+    """One 32-bit seed per replicate for the kernels' per-thread generators."""
+    return rng.integers(0, 2**32, size=k, dtype=np.uint64).astype(np.int64)
+
+
+def _in_chunks(total: int, per_row_s: float, run, tick, msg: str) -> np.ndarray:
+    """``run(i0, i1)`` over replicate ranges sized so that each compiled call takes ~_CHUNK_S."""
+    out = []
+    rows = _timed_rows(total, per_row_s)
+    b = 0
+    while b < total:
+        r = min(rows, total - b)
+        t0 = time.perf_counter()
+        out.append(run(b, b + r))
+        b += r
+        rows = _timed_rows(total, (time.perf_counter() - t0) / r)
+        tick(r, msg)
+    return np.concatenate(out) if out else np.zeros(0)
+
+
 def _bootstrap(sd: _Sorted, t_fixed: float | None, min_tail: int, grid: int, n_boot: int,
-               rng: np.random.Generator, per_row_s: float, tick) -> np.ndarray:
-    """alpha of ``n_boot`` resamples of the arrests (NaN where a resample has no tail)."""
-    out = np.full(n_boot, np.nan)
+               rng: np.random.Generator, per_row_s: float, tick, k_hint: int = -1) -> np.ndarray:
+    """alpha of ``n_boot`` resamples of the arrests (NaN where a resample has no tail); t_min
+    re-chosen in each unless ``t_fixed``."""
     if n_boot == 0:
-        return out
-    u, n = sd.v.size, sd.n
+        return np.zeros(0)
+    seeds = _seeds(rng, n_boot)
+    logv, pos2idx, k = sd.logv, sd.pos2idx, -1
     if t_fixed is not None:
         k = int(np.searchsorted(sd.v, t_fixed, side="left"))
-        lt = math.log(t_fixed)
-        for b in range(n_boot):  # O(n) numpy per replicate: no scan
-            c = np.bincount(sd.pos2idx[rng.integers(0, n, n)], minlength=u)[k:]
-            m = int(c.sum())
-            s = float(c @ (sd.logv[k:] - lt))
-            out[b] = 1.0 + m / s if m >= min_tail and s > 0 else np.nan
-        tick(n_boot, "bootstrap")
-        return out
-    rows = _timed_rows(n_boot, per_row_s)
-    b = 0
-    while b < n_boot:
-        r = min(rows, n_boot - b)
-        counts = np.empty((r, u), dtype=np.int64)
-        for i in range(r):
-            counts[i] = np.bincount(sd.pos2idx[rng.integers(0, n, n)], minlength=u)
-        t0 = time.perf_counter()
-        ks, al, _, _ = tail_scan_rows(sd.logv, counts, min_tail, grid, np.zeros(r, np.int64), np.full(r, u, np.int64))
-        out[b:b + r] = np.where(ks >= 0, al, np.nan)
-        b += r
-        rows = _timed_rows(n_boot, (time.perf_counter() - t0) / r)
-        tick(r, "bootstrap of alpha (t_min re-chosen)")
-    return out
+        if k == sd.v.size or sd.v[k] != t_fixed:  # t_min is no observation: a value of count 0
+            logv = np.insert(sd.logv, k, math.log(t_fixed))
+            pos2idx = pos2idx + (pos2idx >= k)
 
+    def run(i0, i1):
+        return tail_bootstrap_rows(logv, pos2idx, seeds[i0:i1], min_tail, grid, k, k_hint)
 
-def _sorted_pareto(rng: np.random.Generator, m: int, t_min: float, beta: float) -> np.ndarray:
-    """``m`` power-law values t_min * U^(-1/beta), drawn already sorted ascending: uniform order
-    statistics from normalised cumulative sums of m + 1 exponential spacings, O(m) (no sort)."""
-    e = np.cumsum(rng.standard_exponential(m + 1))
-    u = e[:-1] / e[-1]  # ascending uniforms in (0, 1)
-    return t_min * u[::-1] ** (-1.0 / beta)
+    return _in_chunks(n_boot, per_row_s, run, tick, "bootstrap of alpha (t_min re-chosen)" if k < 0 else "bootstrap")
 
 
 def _gof(sd: _Sorted, k: int, t_min: float, alpha: float, ks: float, *, chosen: bool, min_tail: int, grid: int,
          n_gof: int, rng: np.random.Generator, per_row_s: float, tick) -> float:
     """CSN semiparametric bootstrap: p = (1 + #{D* >= D}) / (n_gof + 1)."""
-    n = sd.n
+    seeds = _seeds(rng, n_gof)
     k_body = int(np.searchsorted(sd.v, t_min, side="left"))
     n_body = int(sd.n - sd.N[k_body])
-    n_tail = n - n_body
-    beta = alpha - 1.0
-    count = 0
-    rows = _timed_rows(n_gof, per_row_s)
-    g = 0
-    while g < n_gof:
-        r = min(rows, n_gof - g)
-        logs, cnts, offs = [], [], [0]
-        for _ in range(r):
-            if chosen and n_body > 0:
-                m = int(rng.binomial(n, n_tail / n))
-                body = np.bincount(sd.pos2idx[rng.integers(0, n_body, n - m)], minlength=k_body)
-                lv = np.concatenate((sd.logv[:k_body], np.log(_sorted_pareto(rng, m, t_min, beta))))
-                c = np.concatenate((body, np.ones(m, np.int64)))
-            else:
-                m = n_tail
-                lv = np.concatenate(([math.log(t_min)], np.log(_sorted_pareto(rng, m, t_min, beta))))
-                c = np.concatenate(([0], np.ones(m, np.int64)))
-            logs.append(lv)
-            cnts.append(c.astype(np.int64))
-            offs.append(offs[-1] + lv.size)
-        lv, c, off = np.concatenate(logs), np.concatenate(cnts), np.asarray(offs, np.int64)
-        t0 = time.perf_counter()
-        if chosen:
-            _, d, _ = tail_scan_ragged(lv, c, off, min_tail, grid)
-        else:
-            _, d = tail_fixed_ragged(lv, c, off)
-        # a replicate without a tail counts as D* >= D: conservative
-        count += int(np.sum(~(d < ks * (1 - 1e-12))))
-        g += r
-        rows = _timed_rows(n_gof, (time.perf_counter() - t0) / r)
-        tick(r, "goodness of fit (CSN bootstrap)")
-    return (1 + count) / (n_gof + 1)
+    logv_body = np.ascontiguousarray(sd.logv[:k_body])
+    pos_body = np.ascontiguousarray(sd.pos2idx[:n_body])
+
+    def run(i0, i1):
+        return tail_gof_rows(logv_body, pos_body, sd.n, sd.n - n_body, math.log(t_min), alpha - 1.0, seeds[i0:i1],
+                             min_tail, grid, chosen, k_body)
+
+    d = _in_chunks(n_gof, per_row_s, run, tick, "goodness of fit (CSN bootstrap)")
+    # a replicate without a tail counts as D* >= D: conservative
+    return (1 + int(np.sum(~(d < ks * (1 - 1e-12))))) / (n_gof + 1)
 
 
 # --------------------------------------------------------------------------------------------

@@ -49,6 +49,11 @@ OUTFLOW_COLUMNS: Final = (SIZE, PARTICLES, STEPS, START, STOP, CENSORED)
 EVENT_COLUMNS: Final = (SIZE, START, STOP, DURATION, FIRST_EVENT, CLOG_BEFORE, CENSORED)
 
 
+def _sorted(t: np.ndarray) -> np.ndarray:
+    """``t`` sorted ascending; a record that is already in order (the usual case) is not re-sorted."""
+    return t if t.size < 2 or bool(np.all(t[1:] >= t[:-1])) else np.sort(t)
+
+
 def time_lapses(event_times) -> np.ndarray:
     """Time lapses between consecutive passages.
 
@@ -61,7 +66,7 @@ def time_lapses(event_times) -> np.ndarray:
     numpy.ndarray of ``len(event_times) - 1`` non-negative floats, ``t[i+1] - t[i]`` of the sorted
     times. Simultaneous exits (ties) give lapses of exactly 0.
     """
-    t = np.sort(as_1d_finite(event_times, "event_times", min_len=2).astype(np.float64))
+    t = _sorted(as_1d_finite(event_times, "event_times", min_len=2).astype(np.float64))
     return np.diff(t)
 
 
@@ -220,7 +225,7 @@ def _from_outflow(outflow, *, threshold: float, count: str) -> pd.DataFrame:
 
 
 def _from_events(event_times, *, t_clog: float, t_start, t_end) -> pd.DataFrame:
-    t = np.sort(as_1d_finite(event_times, "event_times", min_len=1).astype(np.float64))
+    t = _sorted(as_1d_finite(event_times, "event_times", min_len=1).astype(np.float64))
     lapses = np.diff(t)
     is_clog = lapses > t_clog
     first = np.concatenate(([0], np.flatnonzero(is_clog) + 1))

@@ -40,6 +40,9 @@ __all__ = [
 
 #: Fewest sizes (at or above s_min) accepted by the fits and tests.
 MIN_SIZES = 2
+#: From this many sizes on, the fits work on the distinct sizes and their counts and the geometric
+#: bootstrap draws counts (the same statistics; O(distinct sizes) instead of O(n log n) per replicate).
+COUNTS_ROUTE_MIN = 20_000
 
 
 def _tail_sizes(sizes, s_min, name: str = "sizes", min_len: int = MIN_SIZES):
@@ -169,6 +172,41 @@ def _ks_geom_refit(s_min: int):
     return statistic
 
 
+def _ks_geometric_counts(counts: np.ndarray, s_min: int) -> np.ndarray:
+    """KS distance of samples given as counts over s_min, s_min + 1, ... (rows) to the geometric law
+    refitted to each row: max over the integers k of |F_n(k) - F(k)|. F_n and F are both step
+    functions on the integers, so this is the supremum that the sorted-sample kernel takes."""
+    counts = np.atleast_2d(counts).astype(np.float64)
+    n = counts.sum(axis=1, keepdims=True)
+    k = np.arange(counts.shape[1], dtype=np.float64)  # value - s_min
+    mean_excess = (counts @ k)[:, None] / n
+    q = 1.0 - 1.0 / (mean_excess + 1.0)
+    f = 1.0 - q ** (k + 1.0)
+    return np.abs(np.cumsum(counts, axis=1) / n - f).max(axis=1)
+
+
+def _geometric_gof_counts(s: np.ndarray, s_min: int, p: float, d_obs: float, n_resamples: int,
+                          rng: np.random.Generator) -> float:
+    """Parametric-bootstrap p of the KS statistic with p refitted, the samples drawn as counts: a
+    geometric law is memoryless, so the count at s_min + j is Binomial(values left, p) -- a chain of
+    binomials over the support, O(support) per replicate instead of n draws and a sort."""
+    count_ge = 0
+    batch = max(1, min(n_resamples, 4096))
+    done = 0
+    while done < n_resamples:
+        m = min(batch, n_resamples - done)
+        left = np.full(m, s.size, dtype=np.int64)
+        cols = []
+        while left.any():
+            c = rng.binomial(left, p)
+            cols.append(c)
+            left -= c
+        counts = np.stack(cols, axis=1)
+        count_ge += int(np.sum(_ks_geometric_counts(counts, s_min) >= d_obs * (1 - 1e-12)))
+        done += m
+    return (1 + count_ge) / (n_resamples + 1)
+
+
 def exponential_gof(sizes, *, n_resamples: int = 999, seed=None, s_min: int | None = None,
                     confidence_level: float = 0.95) -> GeometricFit:
     """Fit a geometric law to avalanche sizes and test the fit.
@@ -203,7 +241,9 @@ def exponential_gof(sizes, *, n_resamples: int = 999, seed=None, s_min: int | No
     p_ci = _geom_p_ci(n, total, 1 - level)
     statistic = _ks_geom_refit(s_min)
     d_obs = float(statistic(s))
-    if n_resamples > 0:
+    if n_resamples > 0 and n >= COUNTS_ROUTE_MIN:
+        p_value = _geometric_gof_counts(s, s_min, p, d_obs, n_resamples, rng)
+    elif n_resamples > 0:
         def rvs(size):
             return rng.geometric(p, size=size) + (s_min - 1)
         res = stats.monte_carlo_test(s, rvs, statistic, vectorized=True, n_resamples=n_resamples,
@@ -309,18 +349,27 @@ def exponential_vs(sizes, alternative: Literal["power_law", "lognormal", "stretc
                          f"{alternative} (all equal {s[0]})")
     if alternative == "power_law" and s_min < 1:
         raise ValueError(f"s_min must be >= 1 for alternative='power_law', got {s_min}")
-    exp_params, l_exp = laws.fit_geometric(s, s_min)
+    n = s.size
+    w = None
+    if n >= COUNTS_ROUTE_MIN:  # many sizes, few distinct values: fit on the distinct values, weighted
+        s, w = np.unique(s, return_counts=True)
+        w = w.astype(np.float64)
+    exp_params, l_exp = laws.fit_geometric(s, s_min, weights=w)
     nested = alternative == "stretched_exponential"
     if alternative == "power_law":
-        alt_params, l_alt = laws.fit_power_law(s, s_min)
+        alt_params, l_alt = laws.fit_power_law(s, s_min, weights=w)
     elif alternative == "lognormal":
-        alt_params, l_alt = laws.fit_lognormal(s, s_min)
+        alt_params, l_alt = laws.fit_lognormal(s, s_min, weights=w)
     else:
-        alt_params, l_alt = laws.fit_weibull(s, s_min, beta_max=1.0 if stretched_beta == "stretched" else None)
+        alt_params, l_alt = laws.fit_weibull(s, s_min, beta_max=1.0 if stretched_beta == "stretched" else None,
+                                             weights=w)
     d = l_exp - l_alt
-    n = s.size
-    r = float(d.sum())
-    sigma = float(d.std())
+    if w is None:
+        r = float(d.sum())
+        sigma = float(d.std())
+    else:
+        r = float(d @ w)
+        sigma = float(np.sqrt(((d - r / n) ** 2) @ w / n))
     z = r / (np.sqrt(n) * sigma) if sigma > 0 else 0.0
     if nested:
         g = max(-2.0 * r, 0.0)  # the alternative contains the exponential: R <= 0 up to rounding

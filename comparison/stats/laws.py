@@ -2,6 +2,8 @@
 
 Used by :func:`comparison.stats.exponential_vs`. Each ``fit_*`` returns ``(params, loglik_i)``
 with ``loglik_i`` the per-observation log-likelihood at the MLE (the Vuong test needs them).
+``weights`` (optional, one per value of ``s``): ``s`` are distinct values observed ``weights``
+times -- the same fit as on the expanded sample, at the cost of the distinct values.
 
 * geometric  P(s) = p (1-p)**(s - s_min)                       (closed-form MLE)
 * power law  P(s) = s**-alpha / zeta(alpha, s_min)               (Hurwitz zeta normalisation)
@@ -31,8 +33,16 @@ def loglik_geometric(s: np.ndarray, s_min: int, p: float) -> np.ndarray:
     return np.log(p) + special.xlog1py(k, -p)
 
 
-def fit_geometric(s: np.ndarray, s_min: int):
-    p = 1.0 / (s.mean() - s_min + 1.0)
+def _wsum(x: np.ndarray, w: np.ndarray | None) -> float:
+    return float(x.sum() if w is None else x @ w)
+
+
+def _wmean(x: np.ndarray, w: np.ndarray | None) -> float:
+    return float(x.mean() if w is None else (x @ w) / w.sum())
+
+
+def fit_geometric(s: np.ndarray, s_min: int, weights: np.ndarray | None = None):
+    p = 1.0 / (_wmean(s, weights) - s_min + 1.0)
     return {"p": p}, loglik_geometric(s, s_min, p)
 
 
@@ -40,11 +50,11 @@ def loglik_power_law(s: np.ndarray, s_min: int, alpha: float) -> np.ndarray:
     return -alpha * np.log(s) - np.log(special.zeta(alpha, s_min))
 
 
-def fit_power_law(s: np.ndarray, s_min: int):
+def fit_power_law(s: np.ndarray, s_min: int, weights: np.ndarray | None = None):
     if s_min < 1:
         raise ValueError(f"s_min must be >= 1 for a power law (s**-alpha needs s > 0), got {s_min}")
-    sum_log = np.log(s).sum()
-    n = s.size
+    sum_log = _wsum(np.log(s), weights)
+    n = s.size if weights is None else float(weights.sum())
 
     # -loglik is convex in alpha (log zeta is a log-sum-exp in alpha).
     def nll(a):
@@ -74,12 +84,13 @@ def loglik_lognormal(s: np.ndarray, s_min: int, mu: float, sigma: float) -> np.n
     return lp - special.log_ndtr(-z(np.float64(s_min) - 0.5))
 
 
-def fit_lognormal(s: np.ndarray, s_min: int):
+def fit_lognormal(s: np.ndarray, s_min: int, weights: np.ndarray | None = None):
     ls = np.log(s.astype(float))
-    x0 = np.array([ls.mean(), np.log(max(ls.std(), 0.1))])
+    m = _wmean(ls, weights)
+    x0 = np.array([m, np.log(max(np.sqrt(_wmean((ls - m) ** 2, weights)), 0.1))])
 
     def nll(th):
-        v = -loglik_lognormal(s, s_min, th[0], np.exp(th[1])).sum()
+        v = -_wsum(loglik_lognormal(s, s_min, th[0], np.exp(th[1])), weights)
         return v if np.isfinite(v) else 1e300
 
     res = optimize.minimize(nll, x0, method="Nelder-Mead",
@@ -95,15 +106,15 @@ def loglik_weibull(s: np.ndarray, s_min: int, lam: float, beta: float) -> np.nda
     return -ua + _log1mexp(-(ub - ua)) + u0
 
 
-def fit_weibull(s: np.ndarray, s_min: int, *, beta_max: float | None = None):
+def fit_weibull(s: np.ndarray, s_min: int, *, beta_max: float | None = None, weights: np.ndarray | None = None):
     """MLE of the discretised Weibull, started at beta = 1 (the fitted geometric law)."""
-    p = 1.0 / (s.mean() - s_min + 1.0)
+    p = 1.0 / (_wmean(s, weights) - s_min + 1.0)
     lam0 = -1.0 / np.log1p(-p) if p < 1 else 1e-3
     x0 = np.array([np.log(lam0), 0.0])
     ub = np.log(beta_max) if beta_max is not None else 4.0
 
     def nll(th):
-        v = -loglik_weibull(s, s_min, np.exp(th[0]), np.exp(th[1])).sum()
+        v = -_wsum(loglik_weibull(s, s_min, np.exp(th[0]), np.exp(th[1])), weights)
         return v if np.isfinite(v) else 1e300
 
     res = optimize.minimize(nll, x0, method="Nelder-Mead",

@@ -234,18 +234,19 @@ def intermittency(events: pd.DataFrame, *, t_clog: float, n_bootstrap: int = 0, 
                   n_resamples: int = 499, seed=0, min_tail: int = 10) -> dict:
     """Time lapses and bursts of the runs in ``events`` (columns ``run``, ``particle``, ``t``).
 
-    Lapses are taken within each run and pooled; :func:`comparison.stats.tail_exponent` fits the
-    power-law tail (t_min by KS); bursts are passages between lapses > ``t_clog`` per run
+    Lapses are taken within each run and pooled; :func:`comparison.stats.arrests.arrest_tail` fits the
+    power-law tail of the arrests (lapses >= ``t_clog``; t_min >= t_clog by KS); bursts are passages
+    between lapses > ``t_clog`` per run
     (censored first/last bursts dropped, :func:`comparison.stats.avalanches.avalanches_by_run`) with
     the geometric fit :func:`comparison.stats.exponential_gof` (needs >= 2 bursts).
 
-    Returns a dict: ``lapses`` (array), ``tail`` (TailExponent or None if too few lapses),
+    Returns a dict: ``lapses`` (array), ``tail`` (ArrestTail or None if too few arrests),
     ``sizes`` (array of burst sizes), ``bursts`` (GeometricFit or None), ``row`` (scalars for the
     table: n_lapses, mean/median/max lapse, alpha and interval, verdict, n_bursts, mean size and
     interval, gof p).
     """
     from comparison.stats.avalanches import avalanches_by_run, time_lapses
-    from comparison.stats import exponential_gof, tail_exponent
+    from comparison.stats import arrest_tail, exponential_gof
 
     ss = np.random.SeedSequence(int(seed)) if not isinstance(seed, np.random.SeedSequence) else seed
     s_tail, s_gof = ss.spawn(2)
@@ -255,14 +256,16 @@ def intermittency(events: pd.DataFrame, *, t_clog: float, n_bootstrap: int = 0, 
                  "lapse_median_s": float(np.median(lapses)) if lapses.size else float("nan"),
                  "lapse_max_s": float(lapses.max()) if lapses.size else float("nan")}
     tail = None
-    if np.count_nonzero(lapses > 0) >= 2 * min_tail:
-        tail = tail_exponent(lapses, min_tail=min_tail, n_bootstrap=n_bootstrap, n_gof=n_gof, seed=s_tail)
-        lo_a, hi_a = tail.ci_bootstrap if tail.ci_bootstrap is not None else tail.ci
-        row.update(alpha=tail.alpha, alpha_lo=lo_a, alpha_hi=hi_a, t_min_s=tail.t_min, n_tail=tail.n_tail,
-                   p_flowing=tail.p_flowing, tail_gof_p=tail.gof_p_value, verdict=tail.verdict)
+    n_arrests = int(np.count_nonzero(lapses >= t_clog))
+    if n_arrests >= min_tail:
+        tail = arrest_tail(lapses, t_clog=t_clog, min_tail=min_tail, n_bootstrap=n_bootstrap, n_gof=n_gof,
+                           seed=s_tail, t_clog_values=())
+        row.update(alpha=tail.alpha, alpha_lo=tail.ci[0], alpha_hi=tail.ci[1], t_min_s=tail.t_min, n_tail=tail.n_tail,
+                   n_arrests=n_arrests, p_flowing=tail.p_flowing, tail_gof_p=tail.gof_p_value, verdict=tail.verdict)
     else:
         row.update(alpha=float("nan"), alpha_lo=float("nan"), alpha_hi=float("nan"), t_min_s=float("nan"),
-                   n_tail=0, p_flowing=float("nan"), tail_gof_p=float("nan"), verdict="too few lapses")
+                   n_tail=0, n_arrests=n_arrests, p_flowing=float("nan"), tail_gof_p=float("nan"),
+                   verdict=f"too few arrests ({n_arrests} lapses >= t_clog)")
     av = avalanches_by_run(events, t_clog=t_clog)
     sizes = av["size"].to_numpy(np.int64) if len(av) else np.zeros(0, np.int64)
     fit = None

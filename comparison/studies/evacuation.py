@@ -523,7 +523,7 @@ def _markdown(*, cfg, summ, mv, inter, scan, exp_table, acc, runs, sim_wall, sca
                          f"({100 * r.flow_censored_err:+.0f} %)" for r in df.itertuples())
 
     alpha_txt = (f"alpha = {hi['alpha']:.2f} [{hi['alpha_lo']:.2f}, {hi['alpha_hi']:.2f}] "
-                 f"({int(hi['n_tail'])} lapses in the tail, t_min = {hi['t_min_s']:.2g} s): {hi['verdict']}")
+                 f"({int(hi['n_tail'])} arrests in the tail, t_min = {hi['t_min_s']:.2g} s): {hi['verdict']}")
     rec_txt = "; ".join(
         f"`{r.control}`: default {r.default:g} {'is' if r.default_ok else 'is NOT'} within {ACC_TOL:.0%} of the "
         f"finest setting; cheapest setting within it: {r.cheapest_ok:g} (wall-time ratio to the default "
@@ -550,8 +550,9 @@ a lower bound, column `censored`); {cfg['fis_members']} seeds per speed, Student
 
 ### Intermittent outflow at high desired speed
 
-Time lapses between consecutive exits (pooled over seeds, within runs), power-law tail by the
-continuous MLE with t_min chosen by KS (`comparison.stats.tail_exponent`); alpha <= 2 means a
+Time lapses between consecutive exits (pooled over seeds, within runs), power-law tail of the
+arrests (lapses >= t_clog = {T_CLOG:g} s) by the continuous MLE, t_min >= t_clog chosen by KS and
+re-chosen in every bootstrap replicate (`comparison.stats.arrest_tail`); alpha <= 2 means a
 diverging mean lapse, i.e. clogging (Zuriguel et al., Sci. Rep. 4, 7324, 2014). Bursts = exits
 between lapses > t_clog = {T_CLOG:g} s (censored first/last burst of a run dropped), geometric fit
 with a parametric-bootstrap KS p-value (`comparison.stats.exponential_gof`).

@@ -324,29 +324,37 @@ def avalanche_table(sizes: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def lapse_table(lapses: dict, *, min_tail: int = 20, n_bootstrap: int = 0, seed=None) -> pd.DataFrame:
-    """Power-law tail of the exit time lapses per case (``comparison.stats.tail_exponent``).
+def lapse_table(lapses: dict, *, t_clog: dict | None = None, min_tail: int = 20, n_bootstrap: int = 0,
+                seed=None) -> pd.DataFrame:
+    """Power-law tail of the arrests among the exit time lapses per case
+    (``comparison.stats.arrests.arrest_tail``: lapses >= t_clog only, t_min >= t_clog by KS).
 
-    ``lapses``: name -> 1-D array. Columns: ``case``, ``n``, ``t_min``, ``n_tail``, ``alpha``,
-    ``ci_lo``, ``ci_hi``, ``p_flowing``, ``verdict``, ``mean_lapse``, ``max_lapse``.
+    ``lapses``: name -> 1-D array; ``t_clog``: name -> clog threshold (a case not in it takes
+    ``choose_t_clog`` of its own lapses). Columns: ``case``, ``n`` (positive lapses), ``t_clog``,
+    ``n_arrests``, ``t_min``, ``n_tail``, ``alpha``, ``ci_lo``, ``ci_hi`` (bootstrap if
+    ``n_bootstrap``, else exact), ``p_flowing``, ``verdict``, ``mean_lapse``, ``max_lapse``.
     """
-    from comparison.stats import tail_exponent
+    from comparison.stats.arrests import arrest_tail
+    from comparison.stats.avalanches import choose_t_clog
 
     rows = []
     for j, (name, x) in enumerate(lapses.items()):
         x = np.asarray(x, float)
+        tc = (t_clog or {}).get(name)
+        base = dict(case=name, n=int((x > 0).sum()), mean_lapse=float(x.mean()) if x.size else math.nan,
+                    max_lapse=float(x.max()) if x.size else math.nan)
         try:
-            te = tail_exponent(x, min_tail=min_tail, n_bootstrap=n_bootstrap,
-                               seed=np.random.SeedSequence(0 if seed is None else seed, spawn_key=(j,)))
-            lo, hi = te.ci_bootstrap if te.ci_bootstrap is not None else te.ci
-            rows.append(dict(case=name, n=te.n, t_min=te.t_min, n_tail=te.n_tail, alpha=te.alpha, ci_lo=lo,
-                             ci_hi=hi, p_flowing=te.p_flowing, verdict=te.verdict, mean_lapse=float(x.mean()),
-                             max_lapse=float(x.max())))
+            tc = float(tc) if tc is not None and math.isfinite(tc) else choose_t_clog(x).t_clog
+            te = arrest_tail(x, t_clog=tc, min_tail=min_tail, n_bootstrap=n_bootstrap, compare=False,
+                             t_clog_values=(), seed=np.random.SeedSequence(0 if seed is None else seed, spawn_key=(j,)))
+            rows.append(dict(base, t_clog=tc, n_arrests=te.n_arrests, t_min=te.t_min, n_tail=te.n_tail,
+                             alpha=te.alpha, ci_lo=te.ci[0], ci_hi=te.ci[1], p_flowing=te.p_flowing,
+                             verdict=te.verdict))
         except ValueError as e:
-            rows.append(dict(case=name, n=int((x > 0).sum()), t_min=math.nan, n_tail=0, alpha=math.nan,
-                             ci_lo=math.nan, ci_hi=math.nan, p_flowing=math.nan, verdict=f"no fit ({e})",
-                             mean_lapse=float(x.mean()) if x.size else math.nan,
-                             max_lapse=float(x.max()) if x.size else math.nan))
+            rows.append(dict(base, t_clog=tc if tc is not None else math.nan,
+                             n_arrests=int((x >= tc).sum()) if tc is not None else 0, t_min=math.nan, n_tail=0,
+                             alpha=math.nan, ci_lo=math.nan, ci_hi=math.nan, p_flowing=math.nan,
+                             verdict=f"no fit ({e})"))
     return pd.DataFrame(rows)
 
 
@@ -921,7 +929,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     if cfg["friction_D"]:
         lap_cases[f"D = {cfg['friction_D'][0]:g}, mu = {mu:g}"] = lapses.get((mu, float(cfg["friction_D"][0])),
                                                                              np.zeros(0))
-    lap = lapse_table(lap_cases, min_tail=20)
+    lap = lapse_table(lap_cases, min_tail=20, t_clog={next(iter(lap_cases)): tc_main})
     ccdf = pd.concat([_ccdf(k, v) for k, v in lap_cases.items()], ignore_index=True)
     hist = pd.concat(hist, ignore_index=True) if hist else pd.DataFrame(
         columns=["case", "size", "count", "expected", "band_lo", "band_hi"])
@@ -1125,7 +1133,8 @@ def _markdown(*, cfg, scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo,
               "so thresholds above it see lapses lengthened by the protocol; below it, slow flow splits into "
               "more, smaller avalanches).") if len(tcl) else ""
     lap_txt = "; ".join((f"{r.case}: alpha = {r.alpha:.2f} {_fmt_ci((r.ci_lo, r.ci_hi))}, t_min = {r.t_min:.3g}, "
-                         f"{r.n_tail} of {r.n} lapses in the tail, longest {r.max_lapse:.3g}, verdict **{r.verdict}**")
+                         f"{r.n_tail} of {r.n_arrests} arrests (lapses >= {r.t_clog:.3g}) in the tail, longest {r.max_lapse:.3g}, "
+                         f"verdict **{r.verdict}**")
                         if math.isfinite(r.alpha) else f"{r.case}: {r.n} lapses, {r.verdict}"
                         for r in lap.itertuples())
     summary.update(lapse_alpha={r.case: r.alpha for r in lap.itertuples()},
@@ -1226,8 +1235,8 @@ friction; `hopper_mean_size.csv`, `hopper_avalanches.csv`, `hopper_clog_runs.csv
 
 {fr_txt}
 
-**Time lapses between exits** (`hopper_lapse_tail.csv`; power-law tail by `comparison.stats.tail_exponent`,
-t_min chosen by KS): {lap_txt}. Zuriguel et al. (2014) call a system clogging when alpha <= 2 (the mean lapse
+**Time lapses between exits** (`hopper_lapse_tail.csv`; power-law tail of the arrests, lapses >= the
+case's t_clog, by `comparison.stats.arrest_tail`, t_min >= t_clog chosen by KS): {lap_txt}. Zuriguel et al. (2014) call a system clogging when alpha <= 2 (the mean lapse
 diverges). Here every clog is broken by the model's unclogging protocol (kicks from `t_clog` on, arch
 removal after the failed kicks), which caps the lapses near t_clog + max_kicks x kick_interval plus the
 removal: the tail of a clogging D measures this protocol, not a spontaneous unclogging (frictionless
