@@ -23,10 +23,17 @@ def draw_p_check(binned: pd.DataFrame, path: str | Path, *, title: str) -> None:
     fig, ax = plt.subplots(figsize=(5.5, 4.0))
     for i, (band, g) in enumerate(binned.groupby("r_band", sort=False)):
         c = f"C{i}"
-        yerr = np.clip([g["p_obs"] - g["p_lo"], g["p_hi"] - g["p_obs"]], 0.0, None)  # rounding at p = 0, 1
-        ax.errorbar(g["fill"], g["p_obs"], yerr=yerr, fmt="o", ms=4,
-                    color=c, capsize=2, label=f"observed, r/dr {band}")
-        ax.plot(g["fill"], g["p_fit"], "-", color=c, lw=1.5, label=f"fitted P, r/dr {band}")
+        obs = g[np.isfinite(g["p_obs"])]
+        if len(obs):
+            yerr = np.clip([obs["p_obs"] - obs["p_lo"], obs["p_hi"] - obs["p_obs"]], 0.0, None)  # rounding at p = 0, 1
+            ax.errorbar(obs["fill"], obs["p_obs"], yerr=yerr, fmt="o", ms=4,
+                        color=c, capsize=2, label=f"observed, r/dr {band}")
+        fit = g[np.isfinite(g["p_fit"])].sort_values("fill")
+        if len(fit):
+            # a band with one density bin is a single point: marked, so a legend entry is never a line
+            # that is not drawn (issue 25)
+            ax.plot(fit["fill"], fit["p_fit"], "-" if len(fit) > 1 else "none", marker="_" if len(fit) > 1 else "D",
+                    ms=6, color=c, lw=1.5, label=f"fitted P, r/dr {band}")
     ax.set_xlabel(r"density $\rho/\rho_{\max}$")
     ax.set_ylabel("fraction moved per step, moved/n")
     ax.set_ylim(0, 1.02)
@@ -54,6 +61,13 @@ def draw_crossval(sizes: dict[str, np.ndarray], path: str | Path, *, title: str)
         ax.text(0.03, 0.04, "no avalanche: " + ", ".join(empty) + "\n(it never stopped for a whole step)",
                 transform=ax.transAxes, fontsize=7, color="0.3")
     ax.set_yscale("log")
+    # sources whose sizes differ by decades (a shell model's few-particle avalanches beside a record's
+    # hundreds) need a log size axis, or the smaller CCDF is a vertical line on the y axis
+    drawn = [np.asarray(v, float) for v in sizes.values() if np.size(v)]
+    if drawn and all(v.min() > 0 for v in drawn):
+        lo, hi = min(v.min() for v in drawn), max(v.max() for v in drawn)
+        if hi > 10 * lo:
+            ax.set_xscale("log")
     ax.set_xlabel("avalanche size s (particles)")
     ax.set_ylabel(r"$P(S \geq s)$")
     ax.set_title(textwrap.fill(title, 58), fontsize=10)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import SEED_MAX, SceneError
 
 __all__ = ["EXIT_USAGE", "EXIT_IO", "EXIT_UNRESOLVED", "EXIT_INTERRUPTED", "WORKERS_MAX", "REPLICATES_MAX", "Parser",
-           "check_out_dir", "int_range", "seed_arg", "progress_for"]
+           "check_out_dir", "HelpFormatter", "int_range", "seed_arg", "progress_for"]
 
 EXIT_USAGE = 2
 EXIT_IO = 1
@@ -32,11 +33,51 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
-def check_out_dir(path: str) -> Path:
+#: the files by which a command recognises a directory as its own previous output (besides the
+#: manifest of :func:`comparison.pipeline.store.staged_set`)
+OWN_OUTPUT = {
+    "run": ("run.json",),
+    "sweep": ("sweep.parquet", "runs"),
+    "reproduce": ("summary.json", "report.md", "claims.json"),
+    "calibrate": ("calibration.json", "sweep"),
+    "avalanches": ("avalanches.json",),
+}
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Prose paragraphs wrapped to the terminal, indented blocks (lists of files, examples) as written."""
+
+    def _fill_text(self, text, width, indent):
+        import textwrap
+
+        paras = []
+        for para in text.split("\n\n"):
+            lines = para.splitlines()
+            if any(ln.startswith(" ") for ln in lines):
+                paras.append("\n".join(indent + ln for ln in lines))
+            else:
+                paras.append(textwrap.fill(" ".join(para.split()), width, initial_indent=indent,
+                                           subsequent_indent=indent))
+        return "\n\n".join(paras)
+
+
+def _foreign_entries(out: Path) -> list[str]:
+    """What is in ``out`` apart from the store's own temporaries and staging directories."""
+    from comparison.pipeline.store import MANIFEST
+
+    names = sorted(os.listdir(out))
+    return [n for n in names if n != MANIFEST and not n.startswith(".egress-set-")
+            and not re.match(r"^\..+\.egress-[A-Za-z0-9_]+-[0-9]+-[A-Za-z0-9_]+\.tmp$", n)]
+
+
+def check_out_dir(path: str, *, command: str | None = None) -> Path:
     """Refuse an output directory that cannot be created, before any work starts.
 
     A path with ``..`` comes back resolved (``a/x/../../b`` -> ``$PWD/b``): created as written,
-    ``mkdir(parents=True)`` would first make the stray directories ``a/x``.
+    ``mkdir(parents=True)`` would first make the stray directories ``a/x``. With ``command``, an
+    existing directory that is not empty must be that command's own previous output (its manifest
+    or its record file, :data:`OWN_OUTPUT`): the command replaces only its own files, but a user's
+    directory holding ``report.md`` or ``sizes.csv`` of their own would lose them.
     """
     if not str(path).strip():
         raise SceneError("--out: empty; expected a directory path")
@@ -49,6 +90,8 @@ def check_out_dir(path: str) -> Path:
             raise SceneError(f"--out {out}: exists and is not a directory")
         if not os.access(out, os.W_OK | os.X_OK):
             raise SceneError(f"--out {out}: directory is not writable")
+        if command is not None:
+            _check_own_output(out, command)
         return out
     parent = out.absolute().parent
     while not parent.exists():
@@ -58,6 +101,23 @@ def check_out_dir(path: str) -> Path:
     if not os.access(parent, os.W_OK | os.X_OK):
         raise SceneError(f"--out {out}: cannot be created ({parent} is not writable)")
     return out
+
+
+def _check_own_output(out: Path, command: str) -> None:
+    from comparison.pipeline.store import read_manifest
+
+    entries = _foreign_entries(out)
+    if not entries:
+        return
+    manifest = read_manifest(out)
+    if manifest is not None and manifest["command"] == command:
+        return
+    if manifest is None and any(n in entries for n in OWN_OUTPUT.get(command, ())):
+        return
+    shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
+    whose = f" (it is the output of 'egress {manifest['command']}')" if manifest is not None else ""
+    raise SceneError(f"--out {out}: not empty and not an earlier output of 'egress {command}'{whose}; it holds "
+                     f"{shown}; allowed: a new or empty directory, or one 'egress {command}' wrote before")
 
 
 def int_range(name: str, lo: int, hi: int):

@@ -8,12 +8,34 @@ import os
 from comparison.commands.options import REPLICATES_MAX, WORKERS_MAX, check_out_dir, int_range, progress_for, seed_arg
 from comparison.runs.runner import resolve_scene
 from comparison.pipeline.scene import load_toml
+from comparison.commands import options
 
 __all__ = ["add_subparser", "run_command"]
 
 
+#: one-line help of each command this module registers (``egress --help`` lists it without importing more)
+HELP = {
+    "sweep": "run a scene over a parameter grid and replicate seeds",
+}
+
+
+SWEEP_EPILOG = """writes (into --out):
+  runs/<key>/run.json, runs/<key>/*.parquet   one run directory per point and seed (as 'egress run')
+  sweep.parquet                               one row per run: the varied values, replicate, seed, key, summary
+
+examples:
+  egress sweep fig2 --out runs/sw --vary shell.r0_over_dr=2,3,4 --replicates 4 --workers 2
+  egress sweep fig2 --out runs/sw --vary shell.r0_over_dr=2,3 --scheduler tcp://host:8786   # on Dask"""
+
+
 def add_subparser(sub) -> None:
-    sw = sub.add_parser("sweep", help="run a scene over a parameter grid and replicate seeds")
+    sw = sub.add_parser("sweep", help=HELP["sweep"],
+                        formatter_class=options.HelpFormatter,
+                        description="Run a scene at every point of a parameter grid (the product of the --vary "
+                                    "values), each with --replicates seeds spawned from --seed; every point is "
+                                    "validated before any run starts. Finished runs are kept and reused, so an "
+                                    "interrupted sweep resumes.",
+                        epilog=SWEEP_EPILOG)
     sw.add_argument("scene", help="scene TOML file or built-in scene name")
     sw.add_argument("--out", required=True, help="output directory (runs/<key>/ and sweep.parquet)")
     sw.add_argument("--vary", action="append", default=[], metavar="SECTION.KEY=V1,V2,...",
@@ -41,7 +63,7 @@ def run_command(args) -> int:
 
         check_scheduler(args.scheduler)
     raw = load_toml(resolve_scene(args.scene))
-    out = check_out_dir(args.out)
+    out = check_out_dir(args.out, command="sweep")
     tasks = plan(raw, parse_vary(args.vary), replicates=args.replicates, root_seed=args.seed,
                  overrides=args.overrides)
     # a remote cluster has its own workers; locally at most one process per run and per CPU
