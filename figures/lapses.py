@@ -46,6 +46,15 @@ def _fit_label(f) -> str:
     return text
 
 
+def _ccdf_points(n: int, top: int = 1000, rest: int = 3000) -> np.ndarray:
+    """Indices of a sorted sample drawn on a log-log CCDF: the ``top`` largest values, then log-spaced
+    ranks below them (a 1e7-lapse record draws ~4000 steps, indistinguishable at print size)."""
+    if n <= top + rest:
+        return np.arange(n)
+    ranks = np.unique(np.concatenate((np.arange(top), np.geomspace(top, n - 1, rest).astype(np.int64))))
+    return np.sort(n - 1 - ranks)
+
+
 def draw_lapse_ccdf(lapses: Mapping[str, np.ndarray], fits: Mapping[str, object], path: str | Path,
                     *, unit: str = "s") -> Path:
     """Draw P(T >= t) of each record's lapses, its fitted power-law tail and the alpha = 2 line.
@@ -58,12 +67,14 @@ def draw_lapse_ccdf(lapses: Mapping[str, np.ndarray], fits: Mapping[str, object]
     fig, ax = plt.subplots(figsize=(5.6, 5.2), constrained_layout=True)
     t_lo, t_hi = math.inf, 0.0
     for (name, t), color in zip(lapses.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"]):
-        t = np.sort(np.asarray(t, float)[np.asarray(t) > 0])
+        t = np.asarray(t, float)
+        t = t[t > 0]  # a copy, sorted in place
+        t.sort()
         if t.size == 0:
             continue
         t_lo, t_hi = min(t_lo, t[0]), max(t_hi, t[-1])
-        ccdf = 1.0 - np.arange(t.size) / t.size
-        ax.step(t, ccdf, where="post", color=color, lw=1.4, label=name)
+        keep = _ccdf_points(t.size)
+        ax.step(t[keep], 1.0 - keep / t.size, where="post", color=color, lw=1.4, label=name)
         f = fits.get(name)
         if f is not None:
             tt = np.geomspace(f.t_min, t.max(), 50)

@@ -175,6 +175,23 @@ def test_lognormal_likelihood_in_high_precision():
         assert c.log_likelihood_ratio <= 1e-9
 
 
+def test_sorted_power_law_draws():
+    """The kernels' synthetic tails (drawn already sorted, one log per value) are power-law samples:
+    ascending, >= t_min, and KS-consistent with the law (p > 0.001 for each of 5 seeds: 0.5 % false
+    failure)."""
+    from numba import njit
+
+    @njit
+    def draw(seed, m, lt, beta):
+        np.random.seed(seed)
+        return K._sorted_power_law_logs(m, lt, beta)
+
+    for seed in range(5):
+        x = np.exp(draw(seed, 20000, math.log(T_CLOG), 1.2))
+        assert np.all(np.diff(x) >= 0) and x[0] >= T_CLOG
+        assert stats.kstest(x, lambda t: 1 - (t / T_CLOG) ** -1.2).pvalue > 1e-3
+
+
 def test_log_expint_against_mpmath():
     mpmath = pytest.importorskip("mpmath")
     for a in (-3.0, 0.5, 1.0, 1.001, 1.5, 2.0, 3.0, 10.0):

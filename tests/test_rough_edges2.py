@@ -301,7 +301,8 @@ def test_the_report_gives_the_verdicts_reason_and_no_none(tmp_path):
     assert "p of 'flowing'" not in report  # a p-value of another test beside the interval's verdict
     assert "None" not in report and "nan" not in report
     verdict = json.loads((tmp_path / "o" / "avalanches.json").read_text())["tail"]["verdict"]
-    reason = {"undecided": "contains 2", "flowing": "lies above 2", "clogged": "at or below 2"}[verdict]
+    reason = {"undecided": "contains 2", "flowing": "lies above 2", "clogged": "at or below 2",
+              "no tail fit": "are needed. No verdict"}[verdict]  # t_clog = 20: too few arrests for a tail
     assert reason in report
 
 

@@ -516,3 +516,42 @@ def test_pareto_gof_size_with_chosen_t_min_slow():
     print(f"power-law GOF size, t_min chosen: {rej / r:.3f} (R={r}, n=300)")
     lo, hi = rate_bounds(r)
     assert lo <= rej / r <= hi
+
+
+# ================================================================ counts route of long records
+
+def test_counts_route_ks_equals_the_sorted_kernel():
+    """The geometric KS distance from counts equals the sorted-sample kernel's (both the supremum
+    over the integers) on random samples with ties, any s_min."""
+    from comparison.stats.inference import _ks_geometric_counts
+
+    rng = np.random.default_rng(50)
+    for _ in range(100):
+        n, p, s_min = int(rng.integers(2, 300)), rng.uniform(0.02, 0.9), int(rng.integers(0, 3))
+        s = rng.geometric(p, n) + s_min - 1
+        q = 1 - 1 / (s.mean() - s_min + 1)
+        a = ks_geometric_rows(np.sort(s)[None, :].astype(np.int64), np.array([q]), s_min)[0]
+        assert _ks_geometric_counts(np.bincount(s - s_min), s_min)[0] == pytest.approx(a, abs=1e-12)
+
+
+def test_counts_route_size_and_same_fits():
+    """At >= COUNTS_ROUTE_MIN sizes the bootstrap draws counts (a binomial chain): its rejection
+    rate under the null is 5 % within 3 binomial SDs; the likelihood ratios on distinct sizes with
+    weights equal those on the expanded sample."""
+    from comparison.stats import inference as inf
+
+    r = 200
+    n = inf.COUNTS_ROUTE_MIN
+    rej = sum(cs.exponential_gof(g.geometric(0.1, n), n_resamples=199, seed=i).p_value <= 0.05
+              for i, g in enumerate(streams(51, r)))
+    lo, hi = rate_bounds(r)
+    assert lo <= rej / r <= hi, rej / r
+    s = np.random.default_rng(52).geometric(0.08, n + 5)
+    for alt in cs.ALTERNATIVES:
+        big = cs.exponential_vs(s, alt)
+        small = cs.exponential_vs(s[: n - 1], alt)  # below the threshold: the per-value route
+        ref = cs.exponential_vs(np.r_[s[: n - 1], s[n - 1:]], alt)
+        assert big.log_likelihood_ratio == pytest.approx(ref.log_likelihood_ratio, rel=1e-9)
+        assert small.n == n - 1
+        for k, v in big.alternative_params.items():
+            assert v == pytest.approx(ref.alternative_params[k], rel=1e-5)

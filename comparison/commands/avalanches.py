@@ -91,7 +91,15 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
         raise _err(p, "empty file")
     if p.suffix.lower() == ".parquet":
         try:
-            df = pd.read_parquet(p)
+            import pyarrow.parquet as pq
+
+            names = pq.read_schema(p).names
+            # only the columns used (a long record's other columns would double the memory)
+            want = [c for c in names if c in (column, "run")] if column in names else None
+            df = pd.read_parquet(p, columns=want)
+            import pyarrow as pa
+
+            pa.default_memory_pool().release_unused()  # the decoder's buffers: ~1.5x the column, kept otherwise
         except Exception as exc:
             raise _err(p, f"not a readable Parquet file ({exc})") from None
     else:
@@ -263,18 +271,20 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     from comparison.stats.arrests import arrest_tail
     from comparison.stats.avalanches import avalanches_by_run, t_clog_scan, time_lapses
 
-    runs = rec["run"].to_numpy() if "run" in rec.columns else np.zeros(len(rec), np.int64)
+    one = "run" not in rec.columns  # one run: no per-run copies of a long record
+    runs = np.zeros(len(rec), np.int8) if one else rec["run"].to_numpy()
     t = rec["value"].to_numpy(float)
     for r in np.unique(runs):
-        tr = t[runs == r]
+        tr = t if one else t[runs == r]
         back = np.flatnonzero(np.diff(tr) < 0)
         if back.size:
             i = int(back[0])
             where = f" of run {r}" if "run" in rec.columns else ""
             raise ValueError(f"{source}: exit times are not sorted: {tr[i]:g} then {tr[i + 1]:g} (entries {i + 1} "
                              f"and {i + 2}{where}); give the times in the order of the exits")
-    events = pd.DataFrame({"run": runs, "particle": np.arange(t.size), "t": t})
-    groups = [g["t"].to_numpy() for _, g in events.groupby("run") if len(g) >= 2]
+    events = pd.DataFrame({"run": runs, "t": t}, copy=False)
+    groups = ([t] if t.size >= 2 else []) if one else \
+        [g["t"].to_numpy() for _, g in events.groupby("run") if len(g) >= 2]
     lapses = np.concatenate([time_lapses(g) for g in groups]) if groups else np.zeros(0)
     n_pos = int(np.count_nonzero(lapses > 0))
     if n_pos < MIN_LAPSES:

@@ -354,6 +354,7 @@ def _resample_counts(pos2idx: np.ndarray, n_pos: int, n_draw: int, u: int) -> np
     positions of a sorted sample (``pos2idx``: position -> distinct value)."""
     counts = np.zeros(u, dtype=np.int64)
     buf = np.empty(4096, dtype=np.int64)
+    distinct = u == n_pos  # no ties: position = value index, one random access fewer per draw
     done = 0
     while done < n_draw:
         b = min(4096, n_draw - done)
@@ -362,8 +363,12 @@ def _resample_counts(pos2idx: np.ndarray, n_pos: int, n_draw: int, u: int) -> np
         # (drawing and scattering one by one is ~7x slower)
         for j in range(b):
             buf[j] = int(np.random.random() * n_pos)
-        for j in range(b):
-            counts[pos2idx[buf[j]]] += 1
+        if distinct:
+            for j in range(b):
+                counts[buf[j]] += 1
+        else:
+            for j in range(b):
+                counts[pos2idx[buf[j]]] += 1
         done += b
     return counts
 
@@ -397,16 +402,15 @@ def tail_bootstrap_rows(logv: np.ndarray, pos2idx: np.ndarray, seeds: np.ndarray
 
 @njit(cache=True)
 def _sorted_power_law_logs(m: int, log_t_min: float, beta: float) -> np.ndarray:
-    """log of ``m`` power-law values t_min U^(-1/beta), ascending, drawn already sorted: the uniform
-    order statistics are normalised cumulative sums of m + 1 exponential spacings (O(m), no sort)."""
-    e = np.empty(m + 1)
-    acc = 0.0
-    for j in range(m + 1):
-        acc += -np.log(1.0 - np.random.random())
-        e[j] = acc
+    """log of ``m`` power-law values t_min U^(-1/beta), ascending, drawn already sorted (O(m), no
+    sort): the uniform order statistics from the top down, U_(m) = V_m^(1/m) and
+    U_(k) = U_(k+1) V_k^(1/k) for independent uniforms V (the largest uniform gives the smallest
+    value), one logarithm per value."""
     out = np.empty(m)
-    for j in range(m):  # the largest uniform gives the smallest value
-        out[j] = log_t_min - np.log(e[m - 1 - j] / e[m]) / beta
+    log_u = 0.0
+    for k in range(m, 0, -1):
+        log_u += np.log(1.0 - np.random.random()) / k  # 1 - random() is in (0, 1]: no log(0)
+        out[m - k] = log_t_min - log_u / beta
     return out
 
 

@@ -53,6 +53,8 @@ MIN_TAIL = 10
 T_MIN_GRID = 4096
 #: thresholds of the sensitivity table, relative to t_clog
 T_CLOG_FACTORS = (0.5, 1.0, 2.0, 4.0)
+#: most bootstrap replicates of a sensitivity row other than t_clog's own (by default)
+SENSITIVITY_BOOTSTRAP = 100
 #: alternatives of the likelihood-ratio tests
 ALTERNATIVES = ("lognormal", "truncated_power_law", "exponential")
 #: seconds of compiled work per call between two checks for Ctrl-C and two progress reports
@@ -116,7 +118,7 @@ class ThresholdFit:
 
     ``t_clog``; ``n_arrests`` (lapses >= t_clog); ``t_min``, ``n_tail``, ``alpha``, ``ci`` (the
     verdict's interval, bootstrap unless ``ci_kind`` says "exact"), ``verdict``; NaN / "too few
-    arrests" when fewer than ``min_tail`` arrests remain.
+    arrests" when fewer than ``min_tail`` arrests remain; ``n_bootstrap`` replicates behind ``ci``.
     """
 
     t_clog: float
@@ -127,6 +129,7 @@ class ThresholdFit:
     ci: tuple[float, float]
     ci_kind: str
     verdict: str
+    n_bootstrap: int = 0
 
 
 @dataclass(frozen=True)
@@ -324,7 +327,7 @@ def _seed_sequence(seed) -> np.random.SeedSequence:
 
 
 def _as_lapses(lapses) -> np.ndarray:
-    x = as_1d_finite(lapses, "lapses", min_len=1).astype(np.float64)
+    x = as_1d_finite(lapses, "lapses", min_len=1).astype(np.float64, copy=False)
     if np.any(x < 0):
         raise ValueError(f"lapses must be >= 0, got minimum {x.min()}")
     return x
@@ -332,7 +335,8 @@ def _as_lapses(lapses) -> np.ndarray:
 
 def arrest_tail(lapses, *, t_clog: float, t_min: float | None = None, min_tail: int = MIN_TAIL,
                 n_bootstrap: int = 200, n_gof: int = 0, compare: bool = True,
-                t_clog_values=None, seed=None, confidence_level: float = 0.95,
+                t_clog_values=None, n_bootstrap_sensitivity: int | None = None, seed=None,
+                confidence_level: float = 0.95,
                 t_min_grid: int = T_MIN_GRID, progress: Progress | None = None) -> ArrestTail:
     """Fit the power-law tail of the arrests among ``lapses`` and decide clogged / flowing.
 
@@ -351,6 +355,9 @@ def arrest_tail(lapses, *, t_clog: float, t_min: float | None = None, min_tail: 
     t_clog_values : thresholds of the sensitivity table (each > 0); default
         ``t_clog * T_CLOG_FACTORS``; ``()`` skips it. Each row is the same fit (bootstrap
         included, no goodness of fit or comparisons).
+    n_bootstrap_sensitivity : bootstrap replicates of each other row of that table (>= 0); default
+        ``min(n_bootstrap, 100)`` (a check of the threshold, at a third of the main interval's cost
+        or less for a long record).
     seed : None, int >= 0, SeedSequence or Generator; the bootstrap, the goodness of fit and each
         sensitivity row draw from their own spawned stream.
     confidence_level : level of the intervals, in (0, 1).
@@ -370,6 +377,8 @@ def arrest_tail(lapses, *, t_clog: float, t_min: float | None = None, min_tail: 
     min_tail = as_count(min_tail, "min_tail", lo=2)
     n_bootstrap = as_count(n_bootstrap, "n_bootstrap", lo=0)
     n_gof = as_count(n_gof, "n_gof", lo=0)
+    n_sens = (min(n_bootstrap, SENSITIVITY_BOOTSTRAP) if n_bootstrap_sensitivity is None else
+              as_count(n_bootstrap_sensitivity, "n_bootstrap_sensitivity", lo=0))
     grid = as_count(t_min_grid, "t_min_grid", lo=0)
     level = as_probability(confidence_level, "confidence_level")
     if t_min is not None:
@@ -386,7 +395,7 @@ def arrest_tail(lapses, *, t_clog: float, t_min: float | None = None, min_tail: 
     report = progress or (lambda f, m="": None)
     extra = [v for v in np.sort(tcv) if v != tc]
     # work units for the progress fraction: bootstrap and gof replicates, sensitivity rows
-    units = n_bootstrap + n_gof + len(extra) * max(n_bootstrap, 1)
+    units = n_bootstrap + n_gof + len(extra) * max(n_sens, 1)
     done = [0]
 
     def tick(k: int, msg: str):
@@ -403,19 +412,19 @@ def arrest_tail(lapses, *, t_clog: float, t_min: float | None = None, min_tail: 
         if v == tc:
             sens.append(ThresholdFit(t_clog=tc, n_arrests=main["n_arrests"], t_min=main["t_min"],
                                      n_tail=main["n_tail"], alpha=main["alpha"], ci=main["ci"],
-                                     ci_kind=main["ci_kind"], verdict=main["verdict"]))
+                                     ci_kind=main["ci_kind"], verdict=main["verdict"], n_bootstrap=n_bootstrap))
             continue
         tm = t_min if (t_min is not None and t_min >= v) else None
         try:
-            r = _fit(x, float(v), tm, min_tail, n_bootstrap, 0, level, grid, sq, None,
-                     lambda k, m: tick(k, m))
+            r = _fit(x, float(v), tm, min_tail, n_sens, 0, level, grid, sq, None, tick)
             sens.append(ThresholdFit(t_clog=float(v), n_arrests=r["n_arrests"], t_min=r["t_min"], n_tail=r["n_tail"],
-                                     alpha=r["alpha"], ci=r["ci"], ci_kind=r["ci_kind"], verdict=r["verdict"]))
+                                     alpha=r["alpha"], ci=r["ci"], ci_kind=r["ci_kind"], verdict=r["verdict"],
+                                     n_bootstrap=n_sens))
         except ValueError:
-            tick(max(n_bootstrap, 1), "sensitivity")
+            tick(max(n_sens, 1), "sensitivity")
             sens.append(ThresholdFit(t_clog=float(v), n_arrests=int(np.count_nonzero(x >= v)), t_min=math.nan,
                                      n_tail=0, alpha=math.nan, ci=(math.nan, math.nan), ci_kind="none",
-                                     verdict="too few arrests"))
+                                     verdict="too few arrests", n_bootstrap=0))
     report(1.0, "arrest tail fitted")
     return ArrestTail(alpha=main["alpha"], se=main["se"], ci=main["ci"], ci_kind=main["ci_kind"],
                       ci_exact=main["ci_exact"], t_clog=tc, t_min=main["t_min"], t_min_chosen=t_min is None,

@@ -66,7 +66,7 @@ def time_lapses(event_times) -> np.ndarray:
     numpy.ndarray of ``len(event_times) - 1`` non-negative floats, ``t[i+1] - t[i]`` of the sorted
     times. Simultaneous exits (ties) give lapses of exactly 0.
     """
-    t = _sorted(as_1d_finite(event_times, "event_times", min_len=2).astype(np.float64))
+    t = _sorted(as_1d_finite(event_times, "event_times", min_len=2).astype(np.float64, copy=False))
     return np.diff(t)
 
 
@@ -186,7 +186,9 @@ def avalanches_by_run(events: pd.DataFrame, *, t_clog: float,
         raise ValueError(f"events must be a pandas DataFrame with columns {list(ESCAPE_EVENT_COLUMNS)}")
     require_columns(events, (RUN, TIME), "events")
     parts = []
-    for run, grp in events.groupby(RUN, sort=True):  # one vectorised split per run
+    groups = [(events[RUN].iloc[0], events)] if len(events) and events[RUN].nunique() == 1 else \
+        events.groupby(RUN, sort=True)  # one run (a long record): no group copies
+    for run, grp in groups:  # one vectorised split per run
         df = avalanche_sizes(event_times=grp[TIME].to_numpy(), t_clog=t_clog, censored=censored)
         df.insert(0, RUN, run)
         parts.append(df)
@@ -225,13 +227,30 @@ def _from_outflow(outflow, *, threshold: float, count: str) -> pd.DataFrame:
 
 
 def _from_events(event_times, *, t_clog: float, t_start, t_end) -> pd.DataFrame:
-    t = _sorted(as_1d_finite(event_times, "event_times", min_len=1).astype(np.float64))
-    lapses = np.diff(t)
-    is_clog = lapses > t_clog
-    first = np.concatenate(([0], np.flatnonzero(is_clog) + 1))
-    last = np.concatenate((np.flatnonzero(is_clog), [t.size - 1]))
-    size = (last - first + 1).astype(np.int64)
-    clog_before = np.concatenate(([np.nan], lapses[is_clog]))
+    t = _sorted(as_1d_finite(event_times, "event_times", min_len=1).astype(np.float64, copy=False))
+    return _split_events(t, np.diff(t), t_clog=t_clog, t_start=t_start, t_end=t_end)
+
+
+def _split_events(t: np.ndarray, lapses: np.ndarray, *, t_clog: float, t_start, t_end) -> pd.DataFrame:
+    """The :data:`EVENT_COLUMNS` table of sorted times ``t`` with their ``lapses`` (np.diff(t))."""
+    first, last, cens = _split_index(t, lapses, t_clog=t_clog, t_start=t_start, t_end=t_end)
+    return pd.DataFrame({
+        SIZE: (last - first + 1).astype(np.int64),
+        START: t[first],
+        STOP: t[last],
+        DURATION: t[last] - t[first],
+        FIRST_EVENT: first.astype(np.int64),
+        CLOG_BEFORE: np.concatenate(([np.nan], lapses[first[1:] - 1])),
+        CENSORED: cens,
+    })
+
+
+def _split_index(t: np.ndarray, lapses: np.ndarray, *, t_clog: float, t_start, t_end):
+    """(first, last, censored): index of the first and last passage of every avalanche of sorted
+    times ``t`` split at lapses > ``t_clog``, and whether it touches an unobserved end."""
+    clogs = np.flatnonzero(lapses > t_clog)
+    first = np.concatenate(([0], clogs + 1))
+    last = np.concatenate((clogs, [t.size - 1]))
     cens = np.zeros(first.size, dtype=bool)
     if t_start is not None:
         t0 = float(t_start)
@@ -247,15 +266,7 @@ def _from_events(event_times, *, t_clog: float, t_start, t_end) -> pd.DataFrame:
         cens[-1] |= not (t1 - t[-1] > t_clog)
     else:
         cens[-1] = True
-    return pd.DataFrame({
-        SIZE: size,
-        START: t[first],
-        STOP: t[last],
-        DURATION: t[last] - t[first],
-        FIRST_EVENT: first.astype(np.int64),
-        CLOG_BEFORE: clog_before,
-        CENSORED: cens,
-    })
+    return first, last, cens
 
 
 #: Columns of :func:`t_clog_scan`.
@@ -282,19 +293,19 @@ def t_clog_scan(event_times, *, t_clog_values, t_start: float | None = None,
     NaN if none), ``n_clogs`` (lapses > t_clog), ``clogged_fraction`` (time in those lapses over
     the span from the first to the last exit).
     """
-    lapses = time_lapses(event_times)
+    t = _sorted(as_1d_finite(event_times, "event_times", min_len=2).astype(np.float64, copy=False))
+    lapses = np.diff(t)  # once for every threshold (a long record's lapses are its size again)
     values = as_1d_finite(t_clog_values, "t_clog_values", min_len=1).astype(np.float64)
     if np.any(values <= 0):
         raise ValueError(f"t_clog_values must all be in (0, inf), got minimum {values.min()}")
     span = lapses.sum()
     rows = []
     for tc in values:  # a handful of thresholds; each split is vectorised
-        df = avalanche_sizes(event_times=event_times, t_clog=tc, censored="flag",
-                             t_start=t_start, t_end=t_end)
-        ok = ~df[CENSORED].to_numpy()
+        first, last, cens = _split_index(t, lapses, t_clog=float(tc), t_start=t_start, t_end=t_end)
+        ok = ~cens
         clog = lapses > tc
         rows.append((tc, int(ok.sum()), int((~ok).sum()),
-                     float(df[SIZE].to_numpy()[ok].mean()) if ok.any() else float("nan"),
+                     float((last[ok] - first[ok] + 1).mean()) if ok.any() else float("nan"),
                      int(clog.sum()), float(lapses[clog].sum() / span) if span > 0 else 0.0))
     return pd.DataFrame(rows, columns=list(SCAN_COLUMNS))
 
@@ -344,11 +355,20 @@ def _log_density(x: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     step = h / 8.0
     lo, hi = x.min() - 4 * h, x.max() + 4 * h
     n_bins = int(np.ceil((hi - lo) / step)) + 1
-    counts = np.bincount(np.clip(((x - lo) / step).astype(np.int64), 0, n_bins - 1), minlength=n_bins)
+    # np.histogram bins uniform edges block by block: no index array the size of x
+    counts, _ = np.histogram(x, bins=n_bins, range=(lo, lo + n_bins * step))
     k = np.arange(-32, 33) * step
     kern = np.exp(-0.5 * (k / h) ** 2)
     dens = np.convolve(counts.astype(np.float64), kern / kern.sum(), mode="same") / (x.size * step)
     return lo + step * (np.arange(n_bins) + 0.5), dens
+
+
+def _sorted_quantile(x: np.ndarray, q: float) -> float:
+    """np.quantile(x, q) (linear interpolation) of an already sorted ``x``, without its copy."""
+    pos = q * (x.size - 1)
+    i = int(np.floor(pos))
+    j = min(i + 1, x.size - 1)
+    return float(x[i] + (pos - i) * (x[j] - x[i]))
 
 
 def choose_t_clog(lapses, *, t_max: float | None = None, bandwidth: float = 0.1, min_arrests: int = 5,
@@ -379,10 +399,11 @@ def choose_t_clog(lapses, *, t_max: float | None = None, bandwidth: float = 0.1,
     -------
     :class:`TClogChoice`.
     """
-    x = as_1d_finite(lapses, "lapses", min_len=1).astype(np.float64)
+    x = as_1d_finite(lapses, "lapses", min_len=1).astype(np.float64, copy=False)
     if np.any(x < 0):
         raise ValueError(f"lapses must be >= 0, got minimum {x.min()}")
-    x = np.sort(x[x > 0])
+    x = x[x > 0]  # a copy, sorted in place
+    x.sort()
     if x.size < 10:
         raise ValueError(f"lapses needs at least 10 positive values, got {x.size}")
     h = as_positive_float(bandwidth, "bandwidth")
@@ -426,7 +447,7 @@ def choose_t_clog(lapses, *, t_max: float | None = None, bandwidth: float = 0.1,
     n_le = int(np.searchsorted(x, t, side="right"))
     q = n_le / x.size
     levels = sorted({float(np.clip(q + d, 0.0, 1.0)) for d in (-0.01, -0.001, 0.001, 0.01)})
-    quant = tuple((lv, float(np.quantile(x, lv))) for lv in levels)
+    quant = tuple((lv, _sorted_quantile(x, lv)) for lv in levels)
     gap = (float(x[n_le - 1]) if n_le > 0 else 0.0, float(x[n_le]) if n_le < x.size else float("inf"))
     return TClogChoice(t_clog=t, method=method, clear_gap=bool(clear), gap=gap, valley_ratio=ratio, quantile=q,
                        quantiles=quant, n_lapses=int(x.size), n_above=int(x.size - n_le), t_max=cap,
