@@ -256,6 +256,11 @@ def test_interval_coverage_and_verdicts_slow():
     body of 3000 short lapses each: coverage >= 90 % (45 of 50) and no wrong verdict."""
     for alpha, (cover, decided, wrong) in _study((1.6, 1.8, 2.2, 2.6), 50, 300).items():
         assert cover >= 45 and wrong == 0, alpha
+    # the hard case, measured (docs/statistics.md): a flowing body of mean 0.5 puts ~18 % of the
+    # lapses >= t_clog just above it; the verdict must still never be wrong
+    print("flowing body of mean 0.5:")
+    for alpha, (cover, decided, wrong) in _study((1.6, 1.8, 2.2, 2.6), 50, 300, body_mean=0.5).items():
+        assert wrong == 0, alpha
 
 
 def test_bootstrap_replicate_is_the_fit_on_a_resample():
