@@ -201,3 +201,143 @@ def simulate(cells: RecordCells, p_of, *, lam: float, steps: int, members: int, 
                       record_transitions=record_transitions)
             for i in range(members)]
     return runs, clipped
+
+
+# ---------------------------------------------------------------------------------------------
+# a record prepared for the cells' shell model: one place where a Record becomes cells and BCs
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class CellsRecord:
+    """A record on its sampling clock, ready for the shell model on its own cells.
+
+    ``name`` (e.g. ``hopper D=6 seed 1``), ``group`` (what a leave-one-out holds out together: a
+    width, a room), ``kind`` (``grains``/``pedestrians``); ``transitions`` (the extraction's columns
+    plus ``rho_meas``, ``r0``, ``dr``: :func:`comparison.calibrate.units_fit.units_table`),
+    ``shells`` (t, shell, r, n, area), ``passages`` (exit-line crossing times), the units ``dt``
+    (sampling interval), ``dr``, ``r0``, ``rho_max`` (measured), ``v_exit`` (measured exit speed,
+    eq. ``eleven``), ``time_unit`` (``s`` or ``sqrt(d/g)``), ``n_cells`` (the cells the model gets:
+    shell 0 to the outermost shell below the free surface, :func:`dense_cells`), ``window`` (t_a, t_b)
+    on the sample clock (:func:`passage_window`), ``drains`` (decided from the data)."""
+
+    name: str
+    group: str
+    kind: str
+    transitions: pd.DataFrame
+    shells: pd.DataFrame
+    passages: np.ndarray
+    dt: float
+    dr: float
+    r0: float
+    rho_max: float
+    v_exit: float
+    n_cells: int
+    window: tuple
+    drains: bool
+    time_unit: str = "s"
+    notes: list = field(default_factory=list)
+
+    def cells(self, rho_fac: float = 1.0) -> RecordCells:
+        """The model's cells with rho_max = rho_fac x the measured one."""
+        sh = self.shells[(self.shells[TIME] >= self.window[0]) & (self.shells[TIME] <= self.window[1])]
+        return record_cells(sh, r0=self.r0, dr=self.dr, rho_max=self.rho_max * rho_fac, v_exit=self.v_exit,
+                            dt=self.dt, n_cells=self.n_cells)
+
+    def boundary(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """(initial occupancy at the window's start, arrivals per interval in the window, negative
+        arrivals set to 0)."""
+        sh = self.shells[(self.shells[TIME] >= self.window[0] - 1e-9) & (self.shells[TIME] <= self.window[1] + 1e-9)]
+        t, arr, neg = arrivals(sh, self.passages, n_cells=self.n_cells)
+        return occupancy_at(sh, t[0], n_cells=self.n_cells), arr, neg
+
+    def observed(self) -> np.ndarray:
+        """Passages per interval over the window (the record on the model's clock)."""
+        ts = np.unique(self.shells[TIME].to_numpy(float))
+        ts = ts[(ts >= self.window[0] - 1e-9) & (ts <= self.window[1] + 1e-9)]
+        e = np.sort(self.passages)
+        return (np.searchsorted(e, ts[1:], side="right") - np.searchsorted(e, ts[:-1], side="right")).astype(float)
+
+    def table(self) -> pd.DataFrame:
+        """The transitions of the window's cells (shells 1 .. n_cells - 1) with the units columns."""
+        tr = self.transitions
+        tr = tr[(tr[TIME] >= self.window[0] - 1e-9) & (tr[TIME] < self.window[1] - 1e-9) & (tr["shell"] < self.n_cells)]
+        return tr.assign(record=self.name, group=self.group)
+
+
+def dense_cells(shells: pd.DataFrame, rho_max: float, *, fill: float = 0.9, min_cells: int = 3) -> int:
+    """Cells of a silo below its free surface: shell 0 up to (not including) the first shell >= 2 whose
+    time-mean density is below ``fill`` rho_max (the pile's top; above it grains fall freely and the
+    shells are cut by the side walls), at least ``min_cells``; all recorded shells when none is."""
+    g = shells.groupby("shell").agg(n=("n", "sum"), a=("area", "sum"))
+    m = (g["n"] / g["a"]) / rho_max
+    low = [int(k) for k in m.index if k >= 2 and m[k] < fill]
+    n = min(low) if low else int(m.index.max()) + 1
+    return max(min_cells, n)
+
+
+def from_hopper(run: dict, *, name: str, group: str, transient: float | None = None) -> CellsRecord:
+    """A hopper run (:func:`comparison.calibrate.pipeline.hopper_record_run`'s dict: params, events,
+    shells, transitions, flow_rate, diagnostics) as a :class:`CellsRecord`: dt = its sampling
+    interval, dr = d, rho_max = the pile's bulk Voronoi density (else the densest shell, noted),
+    v_exit = W / (D rho_0) (eq. ``eleven``'s exit flow), passages at the orifice line, after the
+    transient."""
+    from comparison.calibrate.pipeline import hopper_bulk, hopper_units
+
+    p = run["params"]
+    D, dr, dt = float(p["orifice_width"]), float(p["dr"]), float(p["dt_s"])
+    t0 = float(p["transient"] if transient is None else transient)
+    sh = run["shells"][run["shells"][TIME] >= t0 - 1e-9]
+    tr = run["transitions"][run["transitions"][TIME] >= t0 - 1e-9]
+    u, info = hopper_units(sh, flow_rate=float(run["flow_rate"]), orifice_width=D, dr=dr, dt_s=dt,
+                           bulk=hopper_bulk([run]))
+    notes = [f"{name}: rho_max {u.rho_max:.4g} ({u.method['rho_max']}), v_exit {u.v_free:.4g} = W/(D rho_0)"]
+    if not (math.isfinite(u.v_free) and u.v_free > 0):
+        raise ValueError(f"{name}: no outflow after the transient (W = {run['flow_rate']:g}); v_exit cannot be measured")
+    pas = passage_times(run["events"])
+    pas = pas[pas >= t0]
+    nc = dense_cells(sh, u.rho_max)
+    ts = np.unique(sh[TIME].to_numpy(float))
+    win = passage_window(pas, ts)
+    from comparison.calibrate.units_fit import units_table
+
+    return CellsRecord(name=name, group=group, kind="grains", transitions=units_table(tr, rho_max=u.rho_max, r0=D / 2,
+                                                                                        dr=dr),
+                       shells=sh, passages=pas, dt=dt, dr=dr, r0=D / 2, rho_max=float(u.rho_max), v_exit=float(u.v_free),
+                       n_cells=nc, window=win, drains=drains(sh, n_cells=nc), time_unit="sqrt(d/g)", notes=notes)
+
+
+def from_positions_record(record, *, name: str | None = None, group: str | None = None, units=None,
+                          use_domain: bool = True) -> CellsRecord:
+    """A position :class:`comparison.records.record.Record` (a crowd, a real room, a user's file) as a
+    :class:`CellsRecord`: units measured (body size dr, free speed v_exit past the exit line, rho_max
+    from interior Voronoi cells, dt = dr / v_exit: :func:`comparison.calibrate.pipeline.measure_crowd_units`)
+    unless given; shells of the record's geometry out to its extent; positions sampled every dt."""
+    from comparison.calibrate.pipeline import measure_crowd_units, sampling
+    from comparison.calibrate.units_fit import units_table
+    from discrete.extraction import shell_occupancies, shell_transitions
+
+    g = record.geometry
+    pos, ev = record.positions, record.events
+    if pos is None or len(pos) == 0:
+        raise ValueError(f"{record.source}: no positions; a position record is needed here")
+    dom = g.domain if use_domain else None
+    r_ext = record.extent()
+    if units is None:
+        units = measure_crowd_units(pos, center=g.center, inward=g.inward, r0=g.r0, r_extent=r_ext, domain=dom)
+    geo = g.shells(units.dr, r_extent=r_ext, use_domain=use_domain)
+    times, dt_eff = sampling(pos, units.dt)
+    if times.size < 3:
+        raise ValueError(f"{record.source}: {times.size} samples at dt = {units.dt:.3g}; need at least 3")
+    tr = shell_transitions(pos, geo, events=ev, dt_sample=units.dt)
+    sh = shell_occupancies(pos[pos[TIME].isin(times)], geo)
+    pas = ev[TIME].to_numpy(float)
+    win = passage_window(pas, times)
+    nc = geo.n_shells + 1
+    name = name or record.source
+    return CellsRecord(name=name, group=group or name, kind=record.kind,
+                       transitions=units_table(tr, rho_max=units.rho_max, r0=g.r0, dr=units.dr), shells=sh, passages=pas,
+                       dt=float(dt_eff), dr=float(units.dr), r0=float(g.r0), rho_max=float(units.rho_max),
+                       v_exit=float(units.v_free), n_cells=nc, window=win, drains=drains(sh, n_cells=nc),
+                       time_unit="s" if record.kind == "pedestrians" else "time unit",
+                       notes=[f"{name}: dr {units.dr:.3g}, dt {dt_eff:.3g}, v_exit {units.v_free:.3g}, rho_max "
+                              f"{units.rho_max:.3g} ({units.method.get('rho_max', '')})"])

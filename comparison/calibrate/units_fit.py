@@ -289,8 +289,25 @@ class _Power(_Law):
         return lx, d, np.zeros(fill.size)
 
 
+class _Radial(_Law):
+    """X = e^a (r/r0)^c: p depends on the radius in the exit's own scale only (no density term; the
+    receiving shell's free fraction q_inner is eq. ``min``'s density dependence)."""
+
+    name = "radial_r0"
+    names = ("a", "c")
+    lo = (-30.0, -10.0)
+    hi = (30.0, 10.0)
+    starts = ((-2.0, -1.0), (0.0, 0.0))
+
+    def logx(self, th, fill, g):
+        a, c = th
+        lxr = np.log(g.xr0)
+        d = np.column_stack([np.ones(fill.size), lxr])
+        return a + c * lxr, d, np.zeros(fill.size)
+
+
 LAWS: dict[str, _Law] = {"free": _Free(), "paper": _Paper(), "logistic": _Logistic("logistic", "dr"),
-                         "logistic_r0": _Logistic("logistic_r0", "r0"), "power_r0": _Power()}
+                         "logistic_r0": _Logistic("logistic_r0", "r0"), "power_r0": _Power(), "radial_r0": _Radial()}
 
 
 def law_p(law: str, params: dict, fill, r_over_dr, r_over_r0, *, xdr_min: float | None = None) -> np.ndarray:
@@ -454,6 +471,8 @@ class UnitsFit:
     coords: np.ndarray = field(repr=False, default=None)
     xdr_min: float = 1.0
     notes: list = field(default_factory=list)
+    #: the units not fitted and their values (1 = measured)
+    held: dict = field(default_factory=dict)
 
     @property
     def all_identified(self) -> bool:
@@ -471,7 +490,7 @@ class UnitsFit:
         v = self.parameters[name]
         ci = self.ci.get(name)
         if name not in self.ci:
-            return f"{v:.4g} (fixed: measured)"
+            return f"{v:.4g} (held: {'measured' if v == 1.0 else 'not fitted'})"
         side = lambda x: "open" if x is None else f"{x:.4g}"  # noqa: E731
         txt = f"{v:.4g} [{side(ci[0]) if ci else 'open'}, {side(ci[1]) if ci else 'open'}]"
         if name in self.on_bound:
@@ -506,12 +525,14 @@ def _natural_one(law, name, coord, g):
 
 
 def fit_units(table: pd.DataFrame | _Groups, *, law: str = "logistic_r0", free_units=UNIT_PARAMS,
-              profile: bool | tuple = True, starts=None) -> UnitsFit:
+              profile: bool | tuple = True, starts=None, held: dict | None = None) -> UnitsFit:
     """Fit ``law`` and the units in ``free_units`` (a subset of ``("lam", "rho_fac")``; the others held
     at their measured value 1) by maximum likelihood on a pooled table (:func:`units_table`) or its
     groups (:func:`prepare_units`). ``profile``: 95 % profile-likelihood intervals for every fitted
     parameter (True), for the named ones (a tuple; the others get no interval and are not identified),
-    or none (False)."""
+    or none (False). ``held``: values for units that are not fitted (default 1, the measured ones),
+    e.g. ``{"lam": 50}``: many substeps, the continuous-time limit of eq. ``min`` where the data
+    determine the rate lam p, not lam and p apart."""
     if law not in LAWS:
         raise ValueError(f"law: {law!r}; allowed: one of {', '.join(LAWS)}")
     free_units = tuple(free_units)
@@ -520,7 +541,12 @@ def fit_units(table: pd.DataFrame | _Groups, *, law: str = "logistic_r0", free_u
             raise ValueError(f"free_units: {u!r}; allowed: a subset of {UNIT_PARAMS}")
     L = LAWS[law]
     g = table if isinstance(table, _Groups) else prepare_units(table)
-    fixed = {nm: 1.0 for nm in UNIT_PARAMS if nm not in free_units}
+    fixed = {nm: float((held or {}).get(nm, 1.0)) for nm in UNIT_PARAMS if nm not in free_units}
+    for nm, v in fixed.items():
+        a, b = LAM_BOUNDS if nm == "lam" else RHO_FAC_BOUNDS
+        if not a <= v <= b:
+            raise ValueError(f"held[{nm!r}]: {v!r}; allowed: [{a:g}, {b:g}]"
+                             + (" (the model's step may not exceed the sampling interval)" if nm == "lam" else ""))
     lo, hi = _bounds(L, fixed)
     if starts is None:
         law_starts = L.starts or ((),)
@@ -554,7 +580,7 @@ def fit_units(table: pd.DataFrame | _Groups, *, law: str = "logistic_r0", free_u
         notes.append(f"on a bound of the box: {', '.join(on_bound)} (not identified)")
     return UnitsFit(law=law, free_units=tuple(nm for nm in UNIT_PARAMS if nm not in fixed), parameters=prm, ci=ci,
                     identified=ident, on_bound=on_bound, loglik=ll, n_rows=g.rows, n_params=k, aic=2 * k - 2 * ll,
-                    coords=z, xdr_min=g.xdr_min, notes=notes)
+                    coords=z, xdr_min=g.xdr_min, notes=notes, held=fixed)
 
 
 def _profile(L, g, fixed, z_hat, ll_hat, i, lo, hi):
@@ -614,11 +640,12 @@ def _profile(L, g, fixed, z_hat, ll_hat, i, lo, hi):
     return ends[0], ends[1]
 
 
-def heldout_units(train: pd.DataFrame, held: pd.DataFrame, *, law: str, free_units=UNIT_PARAMS) -> dict:
+def heldout_units(train: pd.DataFrame, held: pd.DataFrame, *, law: str, free_units=UNIT_PARAMS,
+                  held_units: dict | None = None) -> dict:
     """Fit on ``train`` (MLE only), score ``held``: held-out log-likelihood per row (constants included)."""
-    f = fit_units(train, law=law, free_units=free_units, profile=False)
+    f = fit_units(train, law=law, free_units=free_units, profile=False, held=held_units)
     gh = prepare_units(held)
     L = LAWS[law]
-    fixed = {nm: 1.0 for nm in UNIT_PARAMS if nm not in f.free_units}
+    fixed = f.held
     ll, _ = _loglik_grad(_unpack(f.coords, L, fixed), L, gh, gh.K, gh.N, want_grad=False)
     return {"loglik": ll, "rows": gh.rows, "per_row": ll / gh.rows, "fit": f}
