@@ -14,7 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-__all__ = ["draw_p_check", "draw_crossval", "draw_accuracy_cost", "draw_profiles", "draw_regimes", "draw_heldout"]
+__all__ = ["draw_p_check", "draw_crossval", "draw_accuracy_cost", "draw_profiles", "draw_regimes", "draw_heldout",
+           "draw_gap_profile", "draw_transfer"]
 
 
 def draw_p_check(binned: pd.DataFrame, path: str | Path, *, title: str) -> None:
@@ -125,7 +126,7 @@ def draw_profiles(df: pd.DataFrame, path: str | Path, *, title: str) -> None:
 def draw_regimes(df: pd.DataFrame, path: str | Path, *, thresholds: dict, title: str) -> None:
     """Stopped fraction against D/dr (Fig. 2c): the hopper on the shell clock (steps without exit) and
     its clog time fraction, the shell model with each fitted p, and each fit's threshold 2/gamma
-    with its 95 % band. ``df``: :data:`comparison.studies._calibration_hopper.REGIME_COLUMNS`;
+    with its 95 % band. ``df``: :data:`comparison.calibrate.part_hopper.REGIME_COLUMNS`;
     ``thresholds``: label -> (D/dr, lo, hi) (hi None = open)."""
     fig, ax = plt.subplots(figsize=(5.6, 4.0))
     hop = df.drop_duplicates("D_over_dr").sort_values("D_over_dr")
@@ -190,4 +191,66 @@ def draw_heldout(table: pd.DataFrame, path: str | Path, *, title: str, goal: flo
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def draw_gap_profile(per_shell: pd.DataFrame, path: str | Path, *, title: str) -> None:
+    """Observed moves over the most eq. ``min`` passes at p = 1, shell by shell (log scale), one line per
+    record with its 95 % band; the line 1 is the bound no law p <= 1 exceeds. ``per_shell``: columns
+    ``record, shell, ratio, lo, hi`` (:class:`comparison.calibrate.crossval.GapCapacityTest`.per_shell
+    with a ``record`` column)."""
+    fig, ax = plt.subplots(figsize=(5.6, 4.0))
+    for i, (rec, g) in enumerate(per_shell.groupby("record", sort=False)):
+        g = g.sort_values("shell")
+        c = f"C{i % 10}"
+        ax.plot(g["shell"], g["ratio"], "-o", ms=3, lw=1.3, color=c, label=str(rec))
+        ax.fill_between(g["shell"], g["lo"], g["hi"], color=c, alpha=0.18, lw=0)
+    ax.axhline(1.0, color="k", lw=1.0, ls="--", label="p = 1 (the most any law p <= 1 passes)")
+    ax.set_yscale("log")
+    ax.set_xlabel("shell j (1 = next to the exit half-disc)")
+    ax.set_ylabel("observed moves / allowed at p = 1")
+    ax.set_title(textwrap.fill(title, 58), fontsize=10)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def draw_transfer(table: pd.DataFrame, path: str | Path, *, title: str, goal: float = 0.10) -> None:
+    """Held-out mean outflow error per record, one marker per law specification, with the 95 %
+    interval and the goal's +-``goal`` band (``table``: rows of
+    :func:`comparison.calibrate.transfer.leave_one_out` with quantity ``mean outflow per step``).
+    A specification whose parameters were not all identified in that fold is drawn hollow."""
+    t = table[table["quantity"] == "mean outflow per step"]
+    records = list(dict.fromkeys(t["record"]))
+    specs = list(dict.fromkeys(t["spec"]))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(records) + 3), 4.4))
+    ax.axhspan(-100 * goal, 100 * goal, color="0.88", label=f"goal: within {goal:.0%}")
+    ax.axhline(0.0, color="0.4", lw=0.8)
+    w = 0.7 / max(1, len(specs))
+    markers = "osD^vP*X"
+    for j, spec in enumerate(specs):
+        g = t[t["spec"] == spec]
+        x = np.array([records.index(r) for r in g["record"]], float) - 0.35 + (j + 0.5) * w
+        y = 100 * g["effect"].to_numpy(float)
+        err = np.clip([y - 100 * g["effect_lo"].to_numpy(float), 100 * g["effect_hi"].to_numpy(float) - y], 0, None)
+        ident = g["identified"].to_numpy(bool)
+        c = f"C{j % 10}"
+        for filled in (True, False):
+            m = ident == filled
+            if not m.any():
+                continue
+            ax.errorbar(x[m], y[m], yerr=err[:, m], fmt=markers[j % len(markers)], ms=5, capsize=2, color=c,
+                        mfc=c if filled else "white",
+                        label=spec + ("" if filled else " (not identified)"))
+    ax.set_xticks(range(len(records)))
+    ax.set_xticklabels([str(r).replace("wuppertal2018_", "W").replace("hopper ", "") for r in records], rotation=35,
+                       ha="right", fontsize=7)
+    ax.set_ylabel("held-out mean outflow error (%)")
+    lim = np.nanmax(np.abs(100 * t["effect"].to_numpy(float))) if len(t) else 20.0
+    ax.set_ylim(-min(max(30.0, 1.15 * lim), 250.0), min(max(30.0, 1.15 * lim), 250.0))
+    ax.set_title(textwrap.fill(title, 70), fontsize=10)
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)

@@ -11,7 +11,7 @@ import pytest
 
 from comparison.calibrate.pipeline import (calibrate_hopper, hopper_dt_measured, hopper_records_at_measured_dt,
                                            hopper_sampling_interval)
-from comparison.studies._calibration_hopper import (REGIME_COLUMNS, clogging_threshold, hopper_outflow,
+from comparison.calibrate.part_hopper import (REGIME_COLUMNS, clogging_threshold, hopper_outflow,
                                                     hopper_regimes, jam_coverage, shell_regimes)
 
 PAPER = {"beta": 3.0, "gamma": 0.4, "epsilon": 0.01}
@@ -155,7 +155,7 @@ def test_threshold_from_pooled_shell_model_transitions_covers_the_truth():
 
 
 def test_threshold_verdict_compares_the_widest_stopped_width_with_the_interval():
-    from comparison.studies._calibration_hopper import threshold_verdict
+    from comparison.calibrate.part_hopper import threshold_verdict
 
     t = clogging_threshold(_fit(0.4, (0.32, 0.5)))                  # 2/gamma = 5 [4, 6.25]
     assert threshold_verdict(t, 5.5)[0] == "consistent"
@@ -166,7 +166,7 @@ def test_threshold_verdict_compares_the_widest_stopped_width_with_the_interval()
 
 
 def test_hopper_side_pools_the_records_of_one_width():
-    from comparison.studies._calibration_hopper import hopper_side
+    from comparison.calibrate.part_hopper import hopper_side
 
     a = _fake_record(2.0, np.array([0.5, 1.5]), duration=4.0)        # steps: 1, 1, 0, 0
     b = _fake_record(2.0, np.array([0.5, 1.5, 2.5, 3.5]), duration=4.0)
@@ -182,7 +182,7 @@ def test_hopper_part_quick_scale_end_to_end(tmp_path):
     re-extracted, the regime scan. Clogging known from the hopper study (granular notes, Zuriguel):
     the narrowest orifice stops most of the time, D = 6 d never; the fitted shell model has that trend."""
     from comparison.studies import calibration as c
-    from comparison.studies._calibration_hopper import hopper_part
+    from comparison.calibrate.part_hopper import hopper_part
 
     files: list[str] = []
     md, summ, widths = hopper_part(tmp_path, c.SCALES["quick"], 2006, files, lambda f, m: None)

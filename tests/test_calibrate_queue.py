@@ -134,7 +134,7 @@ def test_crowd_queue_front_follows_the_shock_law_within_25_percent(tmp_path):
     3 seeds): measured 1.03-1.05 (docs/calibration.md §7); the claim tested is the cross-validation's
     equivalence margin [0.8, 1.25] for the crowd against the law (whole interval), and for the shell
     model with the crowd's fitted p against the law and against the crowd (point estimates)."""
-    from comparison.studies._calibration_crowd import crowd_part
+    from comparison.calibrate.part_crowd import crowd_part
     from comparison.studies.calibration import SCALES
 
     files = []

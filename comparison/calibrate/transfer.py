@@ -207,3 +207,102 @@ def transfer_table(table: pd.DataFrame, *, goal: float = TRANSFER_GOAL) -> pd.Da
                     "unidentified": "; ".join(sorted(set(x for x in g["unidentified"] if x))),
                     "transfers": ok_all and ident})
     return pd.DataFrame(out)
+
+
+# ---------------------------------------------------------------------------------------------
+# records and per-record diagnostics
+# ---------------------------------------------------------------------------------------------
+
+def hopper_cells_records(widths, *, seeds: int, duration: float, n: int, width: float, seed: int,
+                         pilot: float = 15.0, workers: int | None = None, progress=None) -> tuple[list, list]:
+    """Hopper runs at each orifice width D (``seeds`` runs each, spawned seeds), sampled at the measured
+    dt = dr / v_exit of a ``pilot``-time-unit run per D, as :class:`CellsRecord` (group ``D=...``).
+    Returns (records, the runs' dicts)."""
+    from comparison.calibrate.cells import from_hopper
+    from comparison.calibrate.pipeline import (MEASURED_DT_CHECK_EVERY, hopper_dt_measured, hopper_runs,
+                                               hopper_sampling_interval)
+
+    base = dict(n_particles=n, width=width, check_every=MEASURED_DT_CHECK_EVERY)
+    ss = np.random.SeedSequence(seed)
+    per = seeds + 1
+    st = [int(s.generate_state(1)[0]) for s in ss.spawn(len(widths) * per)]
+    pil = hopper_runs([dict(base, orifice_width=float(D), duration=pilot, seed=st[i * per]) for i, D in enumerate(widths)],
+                      workers=workers, progress=progress, label="hopper pilots (dr / v_exit)")
+    tasks = []
+    for i, (D, p) in enumerate(zip(widths, pil)):
+        dt_p, _ = hopper_dt_measured(p["shells"], flow_rate=p["flow_rate"], orifice_width=float(D),
+                                     dr=float(p["params"]["dr"]))
+        if not (math.isfinite(dt_p) and dt_p > 0):
+            dt_p = 1.0  # the pilot clogged for good: sampled every time unit (its record says why)
+        dt_s = hopper_sampling_interval(dt_p, dt=float(p["params"]["dt"]), check_every=MEASURED_DT_CHECK_EVERY)
+        tasks += [dict(base, orifice_width=float(D), duration=duration, dt_s=dt_s, seed=st[i * per + 1 + j])
+                  for j in range(seeds)]
+    runs = hopper_runs(tasks, workers=workers, progress=progress, label="hopper runs")
+    recs = []
+    for k, r in enumerate(runs):
+        D = float(r["params"]["orifice_width"])
+        recs.append(from_hopper(r, name=f"hopper D={D:g} seed {k % seeds}", group=f"D={D:g}"))
+    return recs, runs
+
+
+def diagnose_record(rec: CellsRecord, *, events=None, seed: int = 0, n_resamples: int = 499) -> dict:
+    """The diagnostics of one record (issue 23, item 1), as a flat dict:
+
+    - eq. ``eleven`` with exits counted at the exit line (``exit_*``) and, given the hopper's ``events``,
+      at its exit depth as well (``depth_*``): slope of exits per interval on the exit cell's occupancy
+      against eq. eleven's 4 dr / (pi r0);
+    - eq. ``min``'s free fraction shell by shell (``gap_*``: shell 1's ratio, the largest and where,
+      how many shells exceed 1);
+    - the measured-units law fits: the table law's bound (``table_*``: saturated share, ratio to the
+      bound, rejected) and the status sentence;
+    - the units fitted per record (``free_lam``: p = 1 with the free speed fitted)."""
+    from comparison.calibrate.crossval import exit_rule_from_samples, gap_capacity_test
+    from comparison.calibrate.laws import fit_law
+    from comparison.calibrate.report import calibration_status
+
+    out = {"record": rec.name, "group": rec.group, "dt": rec.dt, "rho_max": rec.rho_max, "v_exit": rec.v_exit,
+           "n_cells": rec.n_cells}
+    sh = rec.shells[(rec.shells["t"] >= rec.window[0] - 1e-9) & (rec.shells["t"] <= rec.window[1] + 1e-9)]
+
+    def samples(times):
+        occ = sh[sh["shell"] == 0].sort_values("t")
+        t = occ["t"].to_numpy(float)
+        e = np.sort(np.asarray(times, float))
+        ex = np.searchsorted(e, t + rec.dt * (1 - 1e-9)) - np.searchsorted(e, t)
+        return pd.DataFrame({"n0": occ["n"].to_numpy(float), "exits": ex.astype(float)})
+
+    for tag, times in (("exit", rec.passages), ("depth", None if events is None else events["t"].to_numpy(float))):
+        if times is None:
+            continue
+        try:
+            er = exit_rule_from_samples(samples(times), r0_over_dr=rec.r0 / rec.dr, seed=seed, n_resamples=n_resamples)
+        except ValueError as exc:
+            out[f"{tag}_note"] = str(exc)
+            continue
+        out.update({f"{tag}_kappa_eleven": er.kappa_eleven, f"{tag}_kappa": er.kappa, f"{tag}_slope": er.slope,
+                    f"{tag}_slope_lo": er.slope_ci[0], f"{tag}_slope_hi": er.slope_ci[1],
+                    f"{tag}_slope_consistent": bool(er.slope_ci[0] <= er.kappa_eleven <= er.slope_ci[1])})
+    tr = rec.table()
+    gc = gap_capacity_test(tr, rho_max=rec.rho_max, seed=seed, n_resamples=n_resamples)
+    ps = gc.per_shell.set_index("shell")
+    first = int(ps.index.min())
+    out.update(gap_shell1=float(ps.loc[first, "ratio"]), gap_shell1_lo=float(ps.loc[first, "lo"]),
+               gap_shell1_hi=float(ps.loc[first, "hi"]), gap_worst_shell=gc.worst,
+               gap_worst=float(ps.loc[gc.worst, "ratio"]), gap_failing_shells=len(gc.fails), gap_shells=len(ps),
+               gap_text=gc.text())
+    out["_per_shell"] = gc.per_shell.assign(record=rec.name)
+    try:
+        tab = fit_law("table", tr, dr=rec.dr, rho_max=rec.rho_max, observation="gap")
+        b = tab.bound
+        out.update(table_saturated=b.get("saturated_share"), table_ratio=b.get("ratio_to_bound"),
+                   table_ratio_lo=(b.get("ratio_ci") or [math.nan])[0], table_ratio_hi=(b.get("ratio_ci") or [0, math.nan])[1],
+                   table_rejected=bool(b.get("rejected")), table_status=calibration_status(tab)[1])
+    except ValueError as exc:
+        out["table_status"] = f"not fitted: {exc}"
+    try:
+        f = fit_units(tr, law="free", free_units=("lam",))
+        lo, hi = f.ci["lam"]
+        out.update(free_lam=f.parameters["lam"], free_lam_lo=lo, free_lam_hi=hi, free_lam_identified=f.identified["lam"])
+    except ValueError as exc:
+        out["free_lam_note"] = str(exc)
+    return out

@@ -1,174 +1,223 @@
-"""Study: calibration of p(rho, r) and cross-validation of the shell model (issue 10).
+"""Study: the shell model calibrated on the records it predicts (issue 23; issues 10, 14 before it).
 
-Parts (each a table + figure next to it, CSV for every number; parts 3 and 4 live in
-``_calibration_hopper.py`` and ``_calibration_crowd.py``):
+Orchestration only: the records, fits, simulations and tests are in :mod:`comparison.calibrate`
+(``cells``, ``units_fit``, ``transfer``, ``crossval``, ``laws``), the figures in
+:mod:`figures.calibration`. Parts (quick scale: 1-4; full scale adds 5-6):
 
-1. Round trip on the shell model's own binomial draws (known beta, gamma, epsilon).
-2. A real experiment (Wuppertal 2018, 0.5 m bottleneck): units measured from the trajectories,
-   p fitted through ``discrete.extraction``, the shell model with the fit against the exits.
-3. The hopper (pymunk silo) at D = 6 d, sampled at the measured dr/v0, and a scan of orifice widths
-   D/dr = 1.5-6 (with and without unclogging kicks) with p fitted on the pooled scan; regimes next
-   to the shell model with the fitted p: does the hopper clog where 1/gamma-hat says?
-4. The social-force crowd: a draining room (fit, cross-validation, density profiles against
-   rho_+-) and a room fed above its door's capacity (queue front R(t) against the shock law).
-5. Accuracy versus cost: 95 % interval widths against simulated time (prefixes of the records).
-6. Held-out cross-validation (issue 14, ``_calibration_heldout.py``): fit on some seeds or time
-   blocks, validate on others, selected law and ``paper``, hopper D = 2-8 d, the crowd, the real
-   rooms; the Markov, observation-model and exit-rule (eq. ``eleven``) tests per record.
+1. Hopper records at several orifice widths D (a pilot per D measures dr / v_exit, the runs are
+   sampled at it): the diagnostics per record (:func:`comparison.calibrate.transfer.diagnose_record`):
+   exits counted at the orifice line and at the exit depth against eq. ``eleven``, eq. ``min``'s free
+   fraction shell by shell, the measured-units law at its bound (the observation model rejected), the
+   free speed fitted with p = 1.
+2. Leave-one-width-out: each law specification (:data:`comparison.calibrate.transfer.LAW_SPECS`) fitted
+   on the other widths, the shell model on the held-out width's own cells and boundary conditions.
+3. Leave-one-room-out on the real rooms (two Wuppertal 2018 runs, AO_300; full scale: and a
+   social-force crowd).
+4. The transfer table: which law specification transfers (every held-out record within 10 %, every
+   parameter identified).
+5. (full) Avalanches and lapses at clogging widths, the calibrated model against the hopper.
+6. (full) The earlier parts (issues 10/14): the shipped experiment's classic fit, the hopper regimes,
+   the crowd's queue front, accuracy against cost (:mod:`comparison.calibrate.part_hopper`,
+   :mod:`comparison.calibrate.part_crowd`).
 """
 from __future__ import annotations
 
+import re
+import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from comparison.calibrate import PARAMS, fit_p
-from comparison.calibrate.crossval import binned_p
+from comparison.calibrate.part_common import SCALES, widths_vs_time  # noqa: F401  (re-exported)
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.report import ReportSection, markdown_table
-from comparison.studies._calibration_common import SCALES, widths_vs_time  # noqa: F401  (re-exported)
-from comparison.studies._calibration_common import comp_md as _comp_md, fit_md as _fit_md  # noqa: F401
-from comparison.studies._calibration_common import summ as _summ, write_cal as _write_cal
 
-__all__ = ["reproduce", "SCALES", "round_trip", "widths_vs_time"]
+__all__ = ["reproduce", "SCALES", "TRANSFER", "REAL_ROOMS", "QUICK_SPECS", "widths_vs_time"]
 
-TRUE = {"beta": 3.0, "gamma": 0.4, "epsilon": 0.01}
+#: the three real rooms fitted and predicted (comparison/records/datasets.py)
+REAL_ROOMS = ("wuppertal2018_040_c_56_h-", "wuppertal2018_030_c_56_h0", "ao_300")
 
+#: law specifications of the quick scale: the paper's law at the measured units (today's calibration),
+#: p = 1 with the free speed fitted, and a radius-only law in r/r0 in the continuous-time limit
+QUICK_SPECS = (("paper", ()), ("free", ("lam",)), ("radial_r0", (), {"lam": 30.0}))
 
-def round_trip(*, steps: int, members: int, seed: int) -> tuple[pd.DataFrame, object, pd.DataFrame]:
-    """Fit the shell model's own transitions (r0 = 3 dr, 12 shells, jammed start): one row per
-    member and parameter with the estimate, interval and whether it covers the truth."""
-    from continuum import shell_model as sm
-
-    rows, last, tr_last = [], None, None
-    for i in range(members):
-        res = sm.run(r0_over_dr=3.0, steps=steps, seed=np.random.SeedSequence(seed, spawn_key=(i,)),
-                     record_transitions=True, n_shells=12, initial="jammed", burn_in=100)
-        tr = res.transitions_frame()
-        f = fit_p(tr, dr=1.0, rho_max=1.0)
-        for k in PARAMS:
-            lo, hi = f.ci[k] if f.ci[k] is not None else (None, None)
-            rows.append({"member": i, "parameter": k, "true": TRUE[k], "mle": f.mle[k], "lo": lo, "hi": hi,
-                         "identified": f.identified[k],
-                         "covers": (lo is None or lo <= TRUE[k]) and (hi is None or TRUE[k] <= hi),
-                         "dispersion": f.dispersion, "n_obs": f.n_obs})
-        last, tr_last = f, tr
-    return pd.DataFrame(rows), last, tr_last
+#: record sets per scale: hopper widths ``D`` (d), ``seeds`` runs per D of ``duration`` time units after a
+#: ``pilot``, silo of ``n`` disks and ``width`` d; ``members`` shell-model runs per held-out record;
+#: ``specs`` the law specifications; ``crowd`` adds the social-force room; ``clogging`` part 5's widths
+TRANSFER = {
+    "quick": dict(D=(3.0, 4.0, 6.0, 8.0), seeds=2, duration=45.0, pilot=15.0, n=600, width=30.0, members=4,
+                  specs=QUICK_SPECS, rooms=REAL_ROOMS, crowd=False, clogging=None, old_parts=False),
+    "full": dict(D=(2.0, 3.0, 4.0, 6.0, 8.0), seeds=3, duration=150.0, pilot=25.0, n=1200, width=40.0, members=10,
+                 specs=None, rooms=REAL_ROOMS, crowd=True, clogging=(1.5, 2.0, 2.5, 3.0), old_parts=True),
+}
 
 
-def _slope(df: pd.DataFrame) -> dict:
-    out = {}
-    for (src, k), g in df.dropna(subset=["rel_width"]).groupby(["source", "parameter"]):
-        if len(g) >= 3:
-            out[f"{src}:{k}"] = float(np.polyfit(np.log(g["T"]), np.log(g["rel_width"]), 1)[0])
+def _pct(x) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{100 * x:+.1f} %"
+
+
+def _diagnostics_md(diag: pd.DataFrame) -> str:
+    cols = {"record": "record", "exit_slope": "slope at the line", "depth_slope": "slope at the depth",
+            "exit_kappa_eleven": "eq. eleven", "gap_shell1": "shell 1 / bound", "gap_worst": "largest / bound",
+            "gap_worst_shell": "at shell", "gap_failing_shells": "shells > 1", "table_ratio": "table law: data / bound",
+            "free_lam": "lam (p = 1)"}
+    d = diag[[c for c in cols if c in diag.columns]].rename(columns=cols)
+    return markdown_table(d)
+
+
+def _transfer_md(tt: pd.DataFrame) -> str:
+    t = tt.copy()
+    t["max_abs_error"] = [f"{100 * x:.1f} %" for x in t["max_abs_error"]]
+    return markdown_table(t[["spec", "records", "records_within_goal", "max_abs_error", "worst_record",
+                             "identified_every_fold", "unidentified", "transfers"]])
+
+
+def _claims(tt: pd.DataFrame, group: str, scale: str, seed: int):
+    from comparison.pipeline.claims import Claim
+
+    out = []
+    for r in tt.to_dict("records"):
+        key = re.sub(r"[^a-z0-9]+", "_", r["spec"].lower()).strip("_")
+        out.append(Claim(id=f"calibration.transfer_{group}.{key}",
+                         text=f"{group}: held-out mean outflow of '{r['spec']}', the largest error over "
+                              f"{r['records']} records {{value}} ({r['records_within_goal']} within 10 %)",
+                         value=float(r["max_abs_error"]), interval=None, method="leave-one-out (comparison.calibrate.transfer)",
+                         seeds=[seed], verdict="transfers" if r["transfers"] else "does not transfer",
+                         command=f"egress reproduce --only calibration --scale {scale}", scale=scale))
     return out
 
 
+def _rooms(names, crowd_records=()):
+    from comparison.calibrate.cells import from_positions_record
+    from comparison.records.record import from_dataset
+
+    recs, notes = [], []
+    for name in names:
+        try:
+            recs.append(from_positions_record(from_dataset(name), name=name, group=name))
+        except ValueError as exc:
+            notes.append(f"{name}: not used: {exc}")
+    for rec in crowd_records:
+        try:
+            recs.append(from_positions_record(rec, name="crowd (social force)", group="crowd"))
+        except ValueError as exc:
+            notes.append(f"crowd: not used: {exc}")
+    return recs, notes
+
+
 def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> ReportSection:
-    """Report section: fit of p(rho, r), round trip, cross-validation (experiment, hopper, crowd), cost."""
-    from comparison.calibrate.pipeline import calibrate_experiment
-    from figures.calibration import draw_accuracy_cost, draw_p_check
+    """Report section (module docstring)."""
+    from comparison.calibrate import transfer as tf
+    from figures.calibration import draw_gap_profile, draw_transfer
 
-    cfg = SCALES[scale]
+    cfg = TRANSFER[scale]
+    specs = cfg["specs"] or tf.LAW_SPECS + (("radial_r0", (), {"lam": 30.0}),)
     out = Path(out_dir)
-    files: list[str] = []
-    summary: dict = {}
-    ss = np.random.SeedSequence(seed)
-    s_rt, s_exp, s_hop, s_crowd = (int(s.generate_state(1)[0]) for s in ss.spawn(4))
-    s_ho = int(np.random.SeedSequence(seed, spawn_key=(14,)).generate_state(1)[0])  # new part: own stream
-    md = []
+    files, md, summary, claims = [], [], {}, []
+    s_hop, s_rooms, s_clog, s_old = (int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(4))
+    t0 = time.perf_counter()
 
-    # 1. round trip ---------------------------------------------------------------------------
-    progress(0.0, "calibration: round trip on the shell model")
-    rt, f_rt, tr_rt = round_trip(steps=cfg["rt_steps"], members=cfg["rt_members"], seed=s_rt)
-    rt.to_csv(out / "calibration_roundtrip.csv", index=False)
-    b_rt = binned_p(tr_rt, f_rt)
-    b_rt.to_csv(out / "calibration_roundtrip_p.csv", index=False)
-    draw_p_check(b_rt, out / "calibration_roundtrip_p.png", title="shell model (beta=3, gamma=0.4, eps=0.01): fit")
-    files += ["calibration_roundtrip.csv", "calibration_roundtrip_p.csv", "calibration_roundtrip_p.png"]
-    cov = rt.groupby("parameter")["covers"].mean().to_dict()
-    summary["round_trip"] = {"coverage": cov, "members": cfg["rt_members"],
-                             "identified": rt.groupby("parameter")["identified"].mean().to_dict(),
-                             "dispersion_mean": float(rt["dispersion"].mean())}
+    # 1. hopper records and their diagnostics ------------------------------------------------------
+    progress(0.0, "calibration: hopper records")
+    hop, runs = tf.hopper_cells_records(cfg["D"], seeds=cfg["seeds"], duration=cfg["duration"], n=cfg["n"],
+                                        width=cfg["width"], seed=s_hop, pilot=cfg["pilot"],
+                                        progress=progress.sub(0.0, 0.35) if hasattr(progress, "sub") else None)
+    progress(0.35, "calibration: diagnostics")
+    diags = [tf.diagnose_record(r, events=run["events"], seed=seed, n_resamples=299) for r, run in zip(hop, runs)]
+    per_shell = pd.concat([d.pop("_per_shell") for d in diags], ignore_index=True)
+    diag = pd.DataFrame(diags)
+    diag.to_csv(out / "calibration_diagnostics.csv", index=False)
+    per_shell.to_csv(out / "calibration_gap_per_shell.csv", index=False)
+    draw_gap_profile(per_shell[per_shell["record"].str.endswith("seed 0")], out / "calibration_gap_per_shell.png",
+                     title="hopper: moves out of each shell / what eq. min passes at p = 1 (measured units)")
+    files += ["calibration_diagnostics.csv", "calibration_gap_per_shell.csv", "calibration_gap_per_shell.png"]
+    n_ok = int(diag["exit_slope_consistent"].sum())
+    n_depth = int(diag.get("depth_slope_consistent", pd.Series(dtype=bool)).sum())
+    rej = int(diag["table_rejected"].sum())
+    summary["diagnostics"] = {"records": len(diag), "exit_line_consistent": n_ok, "exit_depth_consistent": n_depth,
+                              "table_rejected": rej, "gap_worst_median": float(diag["gap_worst"].median()),
+                              "free_lam": diag[["record", "free_lam", "free_lam_lo", "free_lam_hi"]].to_dict("records")}
     md.append(
-        "**Round trip.** The shell model (r0 = 3 dr, 12 shells, jammed start, "
-        f"{cfg['rt_steps']} steps) records its binomial draws (`record_transitions=True`); `fit_p` "
-        "(binomial ML, direct observation model) recovers the parameters it was run with. Per member, "
-        "estimate and 95 % profile interval:\n\n"
-        + markdown_table(rt[["member", "parameter", "true", "mle", "lo", "hi", "identified", "covers", "dispersion"]])
-        + "\nThe slow test `tests/test_calibrate_coverage.py` measures the intervals' coverage over many "
-        "replicates (see docs/calibration.md for the numbers).\n\n![p check](calibration_roundtrip_p.png)\n")
+        "**1. Diagnostics** (hopper, D = " + ", ".join(f"{d:g}" for d in cfg["D"]) + f" d, {cfg['seeds']} runs each, "
+        f"{cfg['n']} disks, sampled at the measured dr / v_exit). Exits per interval against the exit half-disc's "
+        f"occupancy: the slope's 95 % interval contains eq. eleven's 4 dr / (pi r0) in {n_ok} of {len(diag)} records "
+        f"when exits are counted at the orifice line, in {n_depth} when counted at the exit depth 1.5 d below it "
+        "(where the hopper removes them, about one sampling interval later). Eq. min's free fraction: the moves out "
+        f"of each shell over the most p = 1 allows (median of the records' largest: {diag['gap_worst'].median():.3g}, "
+        "figure below); the table law at the measured units sits at p = 1 with its observation model rejected in "
+        f"{rej} of {len(diag)} records. With p = 1 and the model's free speed fitted, lam = v0 / v_exit per record is "
+        "in the last column.\n\n" + _diagnostics_md(diag)
+        + "\n![moves over the bound per shell](calibration_gap_per_shell.png)\n")
 
-    # 2. real experiment ----------------------------------------------------------------------
-    progress(0.15, "calibration: real experiment")
-    name = "wuppertal2018_040_c_56_h-"
-    cal_e = calibrate_experiment(name, seed=s_exp, members=cfg["exp_members"], n_bootstrap=cfg["n_boot"])
-    _write_cal(out, "experiment", cal_e, files)
-    summary["experiment"] = _summ(cal_e)
-    md.append(
-        f"**Real experiment ({name}).** Units measured from the trajectories: body size dr = "
-        f"{cal_e.units.dr:.3g} m (median nearest-neighbour distance near the exit, densest frames), "
-        f"free exit speed v0 = {cal_e.units.v_free:.3g} m/s, dt = dr/v0 = {cal_e.units.dt:.3g} s, rho_max = "
-        f"{cal_e.units.rho_max:.3g} /m^2 ({cal_e.units.method.get('rho_max', 'see units.method')}). Gap observation model "
-        f"(P = p q_inner m). Over-dispersion chi2/df = {cal_e.fit.dispersion:.2f}.\n\n" + _fit_md(cal_e)
-        + "\nCross-validation, shell model with the fitted p draining the measured initial occupancies "
-        f"({cal_e.shell['members']} runs):\n\n" + _comp_md(cal_e)
-        + "\nSensitivity of the fit to the units (+-20 %):\n\n" + markdown_table(cal_e.sensitivity)
-        + "\nCaveats: " + "; ".join(cal_e.caveats) + ".\n\n"
-        "![p check](calibration_experiment_p.png) ![avalanches](calibration_experiment_avalanches.png)\n")
-    from comparison.calibrate.pipeline import experiment_record
-    from comparison.studies._calibration_crowd import draining_profiles, profile_md, write_profile
+    # 2. leave one width out ---------------------------------------------------------------------
+    progress(0.45, "calibration: leave one width out")
+    hop_use = [r for r in hop if r.group != "D=2"] if scale == "quick" else hop
+    tab_h, fits_h = tf.leave_one_out(hop_use, specs=specs, members=cfg["members"], seed=seed, n_resamples=299)
+    tt_h = tf.transfer_table(tab_h)
+    tab_h.to_csv(out / "calibration_transfer_hopper.csv", index=False)
+    tt_h.to_csv(out / "calibration_transfer_hopper_summary.csv", index=False)
+    draw_transfer(tab_h, out / "calibration_transfer_hopper.png",
+                  title="hopper, leave one width out: held-out mean outflow error per record and law")
+    files += ["calibration_transfer_hopper.csv", "calibration_transfer_hopper_summary.csv",
+              "calibration_transfer_hopper.png"]
+    claims += _claims(tt_h, "hopper", scale, seed)
+    params_h = pd.DataFrame([{"spec": k[0], "held out": k[1], "parameters": tf._fmt_params(f)} for k, f in fits_h.items()])
+    md.append("**2. Leave one width out** (each law specification fitted on the other widths' pooled transitions, "
+              "the shell model run on the held-out width's own cells, initial occupancies, arrivals through its "
+              "outermost cell and eq. eleven at the measured exit speed):\n\n" + _transfer_md(tt_h)
+              + "\nFitted parameters per held-out width (95 % profile intervals):\n\n" + markdown_table(params_h)
+              + "\n![held-out outflow](calibration_transfer_hopper.png)\n")
+    summary["transfer_hopper"] = tt_h.to_dict("records")
 
-    pos_e, ev_e, c_e, in_e, r0_e = experiment_record(name)
-    prof_e, info_e = draining_profiles(cal_e, pos_e, ev_e, center=c_e, inward=in_e, r0=r0_e,
-                                       members=cfg["shell_members"] * 2, seed=s_exp)
-    write_profile(out, "experiment", prof_e, info_e,
-                  f"{name}: time-averaged density, rho_max = {cal_e.units.rho_max:.3g} /m^2", files)
-    summary["experiment"]["profile"] = info_e
-    md.append(profile_md("experiment", prof_e, info_e, f"Real experiment ({name})"))
+    # 3. leave one room out ------------------------------------------------------------------------
+    progress(0.75, "calibration: leave one room out")
+    crowd = []
+    if cfg["crowd"]:
+        from comparison.calibrate.part_crowd import crowd_part
 
-    # 3. hopper -------------------------------------------------------------------------------
-    progress(0.35, "calibration: hopper")
-    from comparison.studies._calibration_hopper import hopper_part
+        crowd_md, crowd_sum, _ = crowd_part(out, SCALES[scale], s_rooms, files, scale=scale, records=crowd)
+    rooms, notes = _rooms(cfg["rooms"], crowd)
+    tab_r, fits_r = tf.leave_one_out(rooms, specs=specs, members=cfg["members"] * 2, seed=seed + 1, n_resamples=299)
+    tt_r = tf.transfer_table(tab_r)
+    tab_r.to_csv(out / "calibration_transfer_rooms.csv", index=False)
+    tt_r.to_csv(out / "calibration_transfer_rooms_summary.csv", index=False)
+    draw_transfer(tab_r, out / "calibration_transfer_rooms.png",
+                  title="rooms, leave one room out: held-out mean outflow error per room and law")
+    files += ["calibration_transfer_rooms.csv", "calibration_transfer_rooms_summary.csv", "calibration_transfer_rooms.png"]
+    claims += _claims(tt_r, "rooms", scale, seed)
+    params_r = pd.DataFrame([{"spec": k[0], "held out": k[1], "parameters": tf._fmt_params(f)} for k, f in fits_r.items()])
+    md.append("**3. Leave one room out** (" + ", ".join(r.name for r in rooms) + "; units measured per room: body "
+              "size dr, free speed past the exit line, rho_max from interior Voronoi cells, dt = dr / v_exit):\n\n"
+              + _transfer_md(tt_r) + "\n" + markdown_table(params_r)
+              + ("\nNotes: " + "; ".join(notes) + ".\n" if notes else "")
+              + "\n![held-out outflow](calibration_transfer_rooms.png)\n")
+    summary["transfer_rooms"] = tt_r.to_dict("records")
 
-    hop_md, hop_summary, widths = hopper_part(out, cfg, s_hop, files, progress)
-    md.append(hop_md)
-    summary["hopper"] = hop_summary
+    # 4. which law transfers -----------------------------------------------------------------------
+    both = pd.concat([tt_h.assign(records_of="hopper"), tt_r.assign(records_of="rooms")], ignore_index=True)
+    both.to_csv(out / "calibration_transfer.csv", index=False)
+    files.append("calibration_transfer.csv")
+    ok = both[both["transfers"]]
+    md.append("**4. Which law transfers.** " + (
+        "; ".join(f"{r['spec']} on the {r['records_of']} (largest held-out error {100 * r['max_abs_error']:.1f} %)"
+                  for r in ok.to_dict("records")) + "." if len(ok) else
+        "None: no law specification has every held-out record within 10 % with every parameter identified.")
+        + " Records and reasons where a specification fails are in the tables above.\n")
+    summary["transfers"] = ok[["records_of", "spec", "max_abs_error"]].to_dict("records")
 
-    # 4. crowd --------------------------------------------------------------------------------
-    progress(0.7, "calibration: crowd")
-    from comparison.studies._calibration_crowd import crowd_part
+    # 5./6. full scale only ---------------------------------------------------------------------------
+    if cfg["old_parts"]:
+        progress(0.85, "calibration: earlier parts")
+        from comparison.calibrate.part_hopper import hopper_part
 
-    crowd_recs: list = []
-    crowd_md, crowd_summary, w_crowd = crowd_part(out, cfg, s_crowd, files, scale=scale, records=crowd_recs)
-    md.append(crowd_md)
-    summary["crowd"] = crowd_summary
-
-    # 6. held-out cross-validation and diagnostics (issue 14) ---------------------------------
-    progress(0.8, "calibration: held-out cross-validation")
-    from comparison.studies._calibration_heldout import heldout_part
-
-    ho_md, ho_summary = heldout_part(out, scale, s_ho, files, lambda f, m: progress(0.8 + 0.1 * f, m),
-                                     extra_records=crowd_recs)
-    md.append(ho_md)
-    summary["heldout"] = ho_summary
-
-    # 5. accuracy vs cost ---------------------------------------------------------------------
-    progress(0.9, "calibration: accuracy vs cost")
-    w = pd.concat([x for x in (widths, w_crowd) if x is not None and not x.empty], ignore_index=True) \
-        if (widths is not None or w_crowd is not None) else pd.DataFrame()
-    if not w.empty:
-        w.to_csv(out / "calibration_cost.csv", index=False)
-        draw_accuracy_cost(w, out / "calibration_cost.png", title="interval width vs simulated time")
-        files += ["calibration_cost.csv", "calibration_cost.png"]
-        slopes = _slope(w)
-        summary["cost_slopes"] = slopes
-        md.append("**Accuracy versus cost.** Relative 95 % profile-interval widths when fitting the first part "
-                  "of each record (wall time = that fraction of the run's wall time):\n\n"
-                  + markdown_table(w[["source", "T", "wall_s", "parameter", "mle", "rel_width", "identified"]])
-                  + "\nLog-log slopes of width against T (the sqrt(T) law is -0.5): "
-                  + ", ".join(f"{k} {v:.2f}" for k, v in slopes.items()) + ".\n\n![cost](calibration_cost.png)\n")
+        hop_md, hop_sum, _ = hopper_part(out, SCALES[scale], s_old, files, progress)
+        md.append(hop_md)
+        summary["hopper_regimes"] = hop_sum
+        if cfg["crowd"]:
+            md.append(crowd_md)
+            summary["crowd"] = crowd_sum
+    summary["wall_s"] = time.perf_counter() - t0
     progress(1.0, "calibration done")
-    return ReportSection(title="Calibration of p(rho, r) and cross-validation of the shell model",
-                         markdown="\n".join(md), key="calibration", summary=summary, files=files)
+    return ReportSection(title="Calibration: a shell model that predicts the records it was calibrated on",
+                         markdown="\n".join(md), key="calibration", summary=summary, files=files, claims=claims)

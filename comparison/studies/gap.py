@@ -476,8 +476,8 @@ def _data_threshold(shells: pd.DataFrame) -> float:
 
 def crowd_fronts(*, runs: int, seed: int, dr: float = 0.6, progress: Progress | None = None) -> tuple[list, dict]:
     """R(t) of the social-force crowd fed above its door's capacity (the calibration study's set-up,
-    :data:`comparison.studies._calibration_crowd.QUEUE`), t in s, R in m, over the inflow period."""
-    from comparison.studies._calibration_crowd import QUEUE, queue_starts
+    :data:`comparison.calibrate.part_crowd.QUEUE`), t in s, R in m, over the inflow period."""
+    from comparison.calibrate.part_crowd import QUEUE, queue_starts
     from discrete import social_force as sf
 
     progress = progress or silent()

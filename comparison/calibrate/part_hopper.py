@@ -27,8 +27,8 @@ import pandas as pd
 from comparison.calibrate.cells import passage_times
 from comparison.calibrate import PARAMS, fit_p
 from comparison.pipeline.report import markdown_table
-from comparison.studies._calibration_common import widths_vs_time
-from comparison.studies._calibration_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
+from comparison.calibrate.part_common import widths_vs_time
+from comparison.calibrate.part_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
 
 __all__ = ["hopper_part", "hopper_record", "SCAN", "SCAN_KEYS", "clogging_threshold", "shell_regimes",
            "hopper_outflow", "hopper_regimes", "hopper_side", "NO_KICK_EFFECTS", "scan_tasks", "jam_coverage",
@@ -306,7 +306,7 @@ def ratio_widths_vs_time(source: str, record: dict, *, dt: float, rho_max: float
 def _scan_cfg(cfg: dict) -> dict:
     if "hop_scan" in cfg:
         return cfg["hop_scan"]
-    from comparison.studies._calibration_common import SCALES
+    from comparison.calibrate.part_common import SCALES
 
     return SCAN["full" if cfg == SCALES.get("full") else "quick"]
 

@@ -1,7 +1,7 @@
 """Shared pieces of the calibration study: its scales and the report helpers that every part uses.
 
 :mod:`comparison.studies.calibration` (the section) and its parts
-:mod:`comparison.studies._calibration_hopper` and :mod:`comparison.studies._calibration_crowd`
+:mod:`comparison.calibrate.part_hopper` and :mod:`comparison.calibrate.part_crowd`
 import these from here, so the parts do not import the section that calls them (no import circle).
 """
 from __future__ import annotations

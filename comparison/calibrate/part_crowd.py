@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.report import markdown_table
-from comparison.studies._calibration_common import SCALES, widths_vs_time
-from comparison.studies._calibration_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
+from comparison.calibrate.part_common import SCALES, widths_vs_time
+from comparison.calibrate.part_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
 
 __all__ = ["crowd_part", "QUEUE", "queue_starts", "queue_part", "draining_profiles", "avalanche_widths"]
 
@@ -334,8 +334,8 @@ def avalanche_widths(source: str, exit_times: np.ndarray, runs_outflow, *, dt: f
 def crowd_part(out: Path, cfg: dict, seed: int, files: list[str], scale: str | None = None,
                records: list | None = None):
     """Part 4 (module docstring); returns (markdown, summary, widths). ``records``: a list to which
-    the draining room is appended as a :class:`comparison.calibrate.crossval.CrossRecord` (its
-    measured units, two time blocks) for the held-out cross-validation of part 6."""
+    the draining room is appended as a :class:`comparison.records.record.Record` (for the
+    leave-one-room-out transfer)."""
     from comparison.calibrate.crossval import shell_with_fit
     from comparison.calibrate.pipeline import calibrate_positions
 
@@ -359,13 +359,11 @@ def crowd_part(out: Path, cfg: dict, seed: int, files: list[str], scale: str | N
                               r0=0.5, seed=seed, members=cfg["exp_members"], n_bootstrap=cfg["n_boot"])
     _write_cal(out, "crowd", cal, files)
     if records is not None:
-        from comparison.studies._calibration_heldout import positions_crossrecord
+        # the draining room as a Record, for the leave-one-room-out transfer
+        from comparison.records.record import from_positions
 
-        try:
-            records.append(positions_crossrecord("crowd", res.trajectories, res.events, center=center, inward=inward,
-                                                 r0=0.5, units=cal.units))
-        except ValueError:
-            pass  # too few exits to split: the held-out part notes the crowd's absence
+        records.append(from_positions("crowd", res.trajectories, res.params["door"], inward=inward, exit_width=1.0,
+                                      events=res.events[["particle", "t"]]))
     md = (f"**Crowd (social force, {cfg['crowd_n']} people, {room:g} m room, 1 m door, v0 = 2 m/s).** Units "
           f"measured from its trajectories like the experiment's: dr = {cal.units.dr:.3g} m, v0 = "
           f"{cal.units.v_free:.3g} m/s, dt = {cal.units.dt:.3g} s, rho_max = {cal.units.rho_max:.3g} /m^2. "
