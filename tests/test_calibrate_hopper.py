@@ -218,7 +218,7 @@ def test_exits_are_counted_at_the_orifice_line_and_follow_eq_eleven(flowing_d6):
     # jitter), exits per step did not grow with the exit half-disc's occupancy ("slope ~ 0: the orifice
     # passes a fixed number per step"); counted where the disks cross the orifice they do, at eq.
     # eleven's rate 4 dr / (pi r0) = 0.42
-    from comparison.calibrate.cells import passage_times
+    from comparison.calibrate.crossval import passage_times
     from comparison.calibrate.crossval import exit_rule_test
     from comparison.columns import ORIFICE_TIME
 

@@ -27,22 +27,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from comparison.columns import ORIFICE_TIME, TIME
+from comparison.calibrate.crossval import passage_times
+from comparison.columns import TIME
 
 __all__ = ["RecordCells", "record_cells", "passage_times", "arrivals", "occupancy_at", "passage_window",
            "drains", "law_tables", "simulate", "DRAINED_FRACTION"]
 
 #: a record drains when its cells hold at most this fraction of their largest content at the end
 DRAINED_FRACTION = 0.05
-
-
-def passage_times(events: pd.DataFrame) -> np.ndarray:
-    """Exit times counted at the exit line: the hopper's orifice-line crossings (``t_orifice``) where
-    the events carry them, else ``t`` (a crowd's and a real record's passages are at the line)."""
-    if ORIFICE_TIME in events.columns:
-        t = events[ORIFICE_TIME].to_numpy(float)
-        return np.where(np.isfinite(t), t, events[TIME].to_numpy(float))
-    return events[TIME].to_numpy(float)
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,9 @@ import pandas as pd
 from scipy import stats
 
 from comparison.calibrate.fit import PFit, _gap_factor, time_blocks
+from comparison.columns import ORIFICE_TIME, TIME
 
-__all__ = ["predicted_P", "binned_p", "density_profiles", "outflow_steps", "flowing_runs", "stopped_runs",
+__all__ = ["passage_times", "predicted_P", "binned_p", "density_profiles", "outflow_steps", "flowing_runs", "stopped_runs",
            "compare_outflows", "verdict_ratio",
            "verdict_difference", "shell_with_fit", "quasi_stationary_window",
            "quasi_stationary_profiles", "RATIO_MARGIN", "DIFF_MARGIN", "Comparison",
@@ -88,6 +89,15 @@ def binned_p(transitions: pd.DataFrame, fit: PFit, *, n_density_bins: int = 10, 
         "p_lo": centre - half, "p_hi": centre + half, "p_fit": g["nP"] / g["n"],
         "z": (g["moved"] - g["nP"]) / np.sqrt(np.maximum(g["nPQ"], 1e-300)),
     })
+
+
+def passage_times(events: pd.DataFrame) -> np.ndarray:
+    """Exit times counted at the exit line: the hopper's orifice-line crossings (``t_orifice``) where
+    the events carry them, else ``t`` (a crowd's and a real record's passages are at the line)."""
+    if ORIFICE_TIME in events.columns:
+        t = events[ORIFICE_TIME].to_numpy(float)
+        return np.where(np.isfinite(t), t, events[TIME].to_numpy(float))
+    return events[TIME].to_numpy(float)
 
 
 def outflow_steps(exit_times: np.ndarray, *, dt: float, t_start: float, t_end: float) -> np.ndarray:

@@ -24,7 +24,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from comparison.calibrate.cells import passage_times
+from comparison.calibrate.crossval import passage_times
 from comparison.calibrate import PARAMS, fit_p
 from comparison.pipeline.report import markdown_table
 from comparison.calibrate.part_common import widths_vs_time
@@ -250,8 +250,10 @@ def jam_coverage(transitions: pd.DataFrame, *, rho_max: float, dr: float = 1.0, 
 def scan_tasks(seed: int, D_list: Sequence[float], *, duration: float, replicates: int, dt_s: float,
                check_every: int, keys: Mapping | None = None, group: int = 1) -> list[dict]:
     """Hopper keyword dicts of the orifice scan: seeds spawned per (D index, replicate)
-    (:func:`comparison.studies.hopper.task_seed` in ``group``), transitions sampled every ``dt_s``."""
-    from comparison.studies.hopper import task_seed
+    (the hopper study's task seeds: spawned SeedSequence streams keyed (group, i)), transitions sampled
+    every ``dt_s``."""
+    def task_seed(seed, group, i):
+        return int(np.random.SeedSequence(int(seed), spawn_key=(int(group), int(i))).generate_state(1, np.uint64)[0] >> 1)
 
     base = dict(SCAN_KEYS, **(keys or {}))
     return [dict(base, orifice_width=float(D), duration=float(duration), dt_s=float(dt_s), check_every=int(check_every),

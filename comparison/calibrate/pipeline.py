@@ -13,8 +13,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from comparison.calibrate.cells import passage_times
-from comparison.calibrate.crossval import Comparison, binned_p, compare_outflows, outflow_steps, shell_with_fit
+from comparison.calibrate.crossval import Comparison, passage_times, binned_p, compare_outflows, outflow_steps, shell_with_fit
 from comparison.calibrate.fit import PARAMS, PFit, fit_p
 from comparison.calibrate.measure import Units, measure_units
 

@@ -1,0 +1,94 @@
+"""The record's own cells and boundary conditions, and the leave-one-out transfer (issue 23, items 2, 4),
+on records made by the shell model itself on known cells (a different route than the fit's closure)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from comparison.calibrate import cells as cl
+from comparison.calibrate import transfer as tf
+from comparison.calibrate.units_fit import units_table
+from continuum.shell_model import run_cells
+
+
+def _record(r0, *, lam=5.0, seed=0, steps=500, arrive=4, name=None):
+    """A record of the cells model with p = 1 and lam substeps per interval on half-annuli around an exit
+    of half-width r0 (dr = 1, rho_max = 1), fed at ``arrive`` per interval, exits at kappa = 2 r0 dt / A0."""
+    nc = 12
+    radius = np.r_[r0, r0 + np.arange(nc - 1)]
+    area = np.r_[math.pi * r0 ** 2 / 2, math.pi * (radius[1:] + 0.5)]
+    cap = np.maximum(1, np.round(area)).astype(int)
+    kappa = 2 * r0 / area[0]
+    x0 = cap * 3 // 4
+    run = run_cells(capacity=cap, p_table=[np.ones(c + 1) for c in cap], exit_fraction_per_substep=min(1, kappa / lam),
+                    substeps=lam, steps=steps, seed=seed, initial_occupancy=x0, arrivals=np.full(steps, arrive),
+                    record_transitions=True)
+    tr = run.transitions_frame(radius=radius, area=area)
+    occ = np.vstack([x0, run.occupancy])
+    t = np.arange(steps + 1, dtype=float)
+    sh = pd.DataFrame({"t": np.repeat(t, nc), "shell": np.tile(np.arange(nc), steps + 1), "r": np.tile(radius, steps + 1),
+                       "n": occ.ravel(), "area": np.tile(area, steps + 1)})
+    # the run's exits, each at a time inside its interval
+    pas = np.repeat(np.arange(steps) + 0.5, run.outflow)
+    name = name or f"r0={r0:g} seed {seed}"
+    # the first 100 intervals are the start-up from x0: the record is taken after them
+    keep = sh["t"] >= 100
+    return cl.CellsRecord(name=name, group=f"r0={r0:g}", kind="grains",
+                          transitions=units_table(tr[tr["t"] >= 100], rho_max=1.0, r0=r0, dr=1.0), shells=sh[keep],
+                          passages=pas[pas >= 100], dt=1.0, dr=1.0, r0=r0, rho_max=1.0, v_exit=1.0, n_cells=nc,
+                          window=(100.0, float(steps)), drains=False)
+
+
+def test_arrivals_are_the_change_of_content_plus_the_passages():
+    rec = _record(3.0)
+    t, arr, neg = cl.arrivals(rec.shells, rec.passages, n_cells=rec.n_cells)
+    assert neg == 0 and t[0] == 100.0
+    assert arr.sum() == 4 * (t.size - 1)  # the model was fed 4 per interval and nothing else came in
+
+
+def test_window_without_a_passage_is_refused_by_name():
+    with pytest.raises(ValueError, match="window: no passage"):
+        cl.passage_window(np.array([50.0]), np.array([0.0, 1.0, 2.0]))
+    a, b = cl.passage_window(np.array([1.5, 2.2, 7.9]), np.arange(10.0))
+    assert (a, b) == (1.0, 8.0)
+
+
+def test_drained_or_not_is_decided_from_the_data():
+    sh = pd.DataFrame({"t": np.repeat([0.0, 1.0, 2.0], 2), "shell": [0, 1] * 3, "n": [3, 9, 1, 4, 0, 0],
+                       "r": 1.0, "area": 1.0})
+    assert cl.drains(sh, n_cells=2)
+    assert not cl.drains(sh[sh["t"] < 2], n_cells=2)
+
+
+@pytest.fixture(scope="module")
+def two_widths():
+    return [_record(3.0, seed=1), _record(3.0, seed=2), _record(4.0, seed=3), _record(4.0, seed=4)]
+
+
+def test_leave_one_width_out_predicts_a_width_the_fit_never_saw(two_widths):
+    table, fits = tf.leave_one_out(two_widths, specs=(("free", ("lam",)), ("free", ())), members=4, seed=0,
+                                   n_resamples=199)
+    out = table[table["quantity"] == "mean outflow per step"].set_index(["spec", "record"])["effect"]
+    content = table[table["quantity"] == "cells' content"].set_index(["spec", "record"])["effect"]
+    fitted = out.loc["free + lam"]
+    assert (fitted.abs() < 0.10).all(), fitted
+    assert (content.loc["free + lam"].abs() < 0.10).all()
+    lam = [f.parameters["lam"] for (s, _), f in fits.items() if s == "free + lam"]
+    # the one-interval closure (state held at the interval's start) under-reads the free speed of this record
+    # made with lam = 5 (measured 3.9-4.1): the prediction is what is tested, lam is identified
+    assert all(2.5 < v < 5.5 for v in lam) and all(f.identified["lam"] for (s, _), f in fits.items() if s == "free + lam")
+    # the measured units (lam = 1, one shell per interval) cannot pass the flow at r0 = 3: the held-out outflow
+    # falls short there (at r0 = 4 the slow model's capacity is about the feed), and never exceeds the fitted one's
+    slow = out.loc["free (measured units)"]
+    assert (slow[[r for r in slow.index if r.startswith("r0=3")]] < -0.15).all()
+    assert (slow < fitted + 0.01).all()
+    tt = tf.transfer_table(table).set_index("spec")
+    assert tt.loc["free + lam", "transfers"] and not tt.loc["free (measured units)", "transfers"]
+
+
+def test_leave_one_out_needs_two_groups(two_widths):
+    with pytest.raises(ValueError, match="at least 2"):
+        tf.leave_one_out(two_widths[:2], specs=(("free", ("lam",)),))
