@@ -104,3 +104,46 @@ def test_reproduce_flags_a_section_with_a_raw_nan(monkeypatch, tmp_path):
     assert summary["raw_missing_values"] == {"bad": {"lines": 1, "first": "| a | nan |"}}
     assert "section bad shows a raw nan/None" in stream.getvalue()
     assert summary["study_cost"]["bad"]["cpu_s"] >= 0 and "## Cost budget" in (tmp_path / "out" / "report.md").read_text()
+
+
+# --- worker pools: spawned workers kept, their CPU counted ------------------------------------
+
+def _pid_task(task):
+    import os
+
+    if task.get("fail"):
+        raise RuntimeError("task failed on purpose")
+    return {"pid": os.getpid(), "i": task["i"]}
+
+
+def test_spawned_workers_are_reused_and_an_error_ends_them():
+    from comparison.runs import tasks as T
+
+    T.shutdown_pools()
+    try:
+        a = T.map_tasks(_pid_task, [{"i": i} for i in range(4)], workers=2, start_method="spawn")
+        b = T.map_tasks(_pid_task, [{"i": i} for i in range(4)], workers=2, start_method="spawn")
+        assert [r["i"] for r in a] == [0, 1, 2, 3]  # task order
+        assert {r["pid"] for r in b} <= {r["pid"] for r in a}  # the same workers, no new spawn
+        with pytest.raises(RuntimeError, match="on purpose"):
+            T.map_tasks(_pid_task, [{"i": 0, "fail": True}, {"i": 1}], workers=2, start_method="spawn")
+        assert T._POOLS == {}  # the failed pool is gone
+        c = T.map_tasks(_pid_task, [{"i": i} for i in range(2)], workers=2, start_method="spawn")
+        assert not {r["pid"] for r in c} & {r["pid"] for r in a}
+    finally:
+        T.shutdown_pools()
+
+
+def test_cost_meter_counts_a_running_child():
+    # the child burns ~0.3 CPU-s, then waits on stdin: it is still running when the meter reads
+    child = subprocess.Popen([sys.executable, "-c", "import sys, time\nt = time.process_time()\n"
+                              "while time.process_time() - t < 0.3: pass\nprint('done', flush=True)\n"
+                              "sys.stdin.read()"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        with CostMeter() as cost:
+            assert child.stdout.readline().strip() == "done"
+        assert child.poll() is None  # not reaped: only /proc saw its CPU
+    finally:
+        child.communicate("")
+    if sys.platform.startswith("linux"):
+        assert cost.cpu_s >= 0.25

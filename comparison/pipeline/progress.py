@@ -14,6 +14,7 @@ A root made with ``total`` (e.g. the number of runs of a sweep) counts units; wi
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -184,15 +185,39 @@ def silent() -> Progress:
     return Progress(enabled=False)
 
 
+def _live_children_cpu() -> float:
+    """CPU seconds of this process's running children (and of the children they reaped), Linux only:
+    a worker pool kept between calls is not reaped, so ``RUSAGE_CHILDREN`` does not see it yet."""
+    me = os.getpid()
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    total = 0
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return 0.0
+    for pid in entries:
+        if not pid.isdigit():
+            continue
+        try:
+            with open(f"/proc/{pid}/stat", "rb") as fh:
+                stat = fh.read()
+        except OSError:  # gone, or not readable
+            continue
+        fields = stat[stat.rfind(b")") + 2:].split()  # after "pid (comm) "
+        if len(fields) > 14 and int(fields[1]) == me:  # ppid
+            total += sum(int(f) for f in fields[11:15])  # utime, stime, cutime, cstime
+    return total / tick
+
+
 def _cpu_seconds() -> float:
-    """User + system CPU seconds of this process and of its reaped children (worker pools)."""
+    """User + system CPU seconds of this process, of its reaped children and of its running ones."""
     try:
         import resource
     except ImportError:  # not POSIX: this process only
         return time.process_time()
     own = resource.getrusage(resource.RUSAGE_SELF)
     kids = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime + _live_children_cpu()
 
 
 @dataclass
@@ -209,7 +234,8 @@ class Cost:
 class CostMeter:
     """``with CostMeter() as cost: ...`` fills ``cost`` (a :class:`Cost`) when the block ends.
 
-    CPU of worker processes counts once they are reaped (a pool shut down inside the block).
+    CPU of worker processes counts whether they are still running (a kept pool) or were reaped;
+    a worker that ends between the two readings without being reaped is missed (none here do).
     """
 
     def __enter__(self) -> Cost:
