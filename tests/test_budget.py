@@ -147,3 +147,20 @@ def test_cost_meter_counts_a_running_child():
         child.communicate("")
     if sys.platform.startswith("linux"):
         assert cost.cpu_s >= 0.25
+
+
+def test_progress_shares_follow_the_previous_run(tmp_path):
+    import json
+
+    names = ["continuum", "shell", "gap"]
+    (tmp_path / "summary.json").write_text(json.dumps(
+        {"scale": "quick", "study_cost": {"continuum": {"wall_s": 10.0}, "shell": {"wall_s": 30.0}}}))
+    measured = rp._measured_costs(tmp_path, "quick")
+    assert measured == {"continuum": 10.0, "shell": 30.0}
+    assert rp._measured_costs(tmp_path, "full") == {}  # another scale says nothing
+    shares = rp._progress_shares(names, "quick", measured)
+    gap = rp.STUDY_COST_S["quick"]["gap"]  # not measured: its budget
+    total = 40.0 + gap
+    assert [hi - lo for lo, hi in shares] == pytest.approx([10 / total, 30 / total, gap / total])
+    (tmp_path / "summary.json").write_text("{broken")
+    assert rp._measured_costs(tmp_path, "quick") == {}

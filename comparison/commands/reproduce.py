@@ -89,15 +89,33 @@ def budget_lines(summary: dict) -> list[str]:
     return lines
 
 
-def _progress_shares(names: Sequence[str], scale: str) -> list[tuple[float, float]]:
-    """(lo, hi) of the overall progress for each study, proportional to its expected cost."""
-    cost = [float(STUDY_COST_S.get(scale, {}).get(n, 30.0)) for n in names]
+def _progress_shares(names: Sequence[str], scale: str,
+                     measured: dict[str, float] | None = None) -> list[tuple[float, float]]:
+    """(lo, hi) of the overall progress for each study, proportional to its expected cost: the wall
+    seconds ``measured`` by the previous run into the same directory where there are some, else the
+    budget :data:`STUDY_COST_S` (unlisted: 30 s). The ETA then follows from the time taken so far."""
+    measured = measured or {}
+    budget = STUDY_COST_S.get(scale, {})
+    cost = [max(float(measured.get(n, budget.get(n, 30.0))), 0.1) for n in names]
     total = sum(cost) or 1.0
     edges = [0.0]
     for c in cost:
         edges.append(edges[-1] + c / total)
     edges[-1] = 1.0
     return list(zip(edges[:-1], edges[1:]))
+
+
+def _measured_costs(out: Path, scale: str) -> dict[str, float]:
+    """Wall seconds per study of the previous run at this scale in ``out`` (its summary.json), if any."""
+    import json
+
+    try:
+        prev = json.loads((out / "summary.json").read_text())
+        if prev.get("scale") != scale:
+            return {}
+        return {k: float(v["wall_s"]) for k, v in prev.get("study_cost", {}).items()}
+    except (OSError, ValueError, TypeError, KeyError, AttributeError):
+        return {}
 
 
 class KernelCompiles:
@@ -206,7 +224,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
     costs: dict[str, dict[str, float]] = {}
     raw: dict[str, dict] = {}
     try:
-        shares = _progress_shares(names, scale)
+        shares = _progress_shares(names, scale, _measured_costs(out, scale))
         for i, name in enumerate(names):
             sub = progress.sub(*shares[i])
             sub(0.0, f"study {name}")
