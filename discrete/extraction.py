@@ -61,6 +61,7 @@ __all__ = [
     "shell_occupancies",
     "shell_transitions",
     "exit_crossings",
+    "line_crossings",
     "sample_times",
 ]
 
@@ -719,14 +720,11 @@ def _cross(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
-def exit_crossings(positions: pd.DataFrame, line: Sequence[Sequence[float]]) -> pd.DataFrame:
-    """First passage of each particle through the segment ``line`` = ((x1, y1), (x2, y2)).
-
-    ``positions`` has columns ``particle, frame, t, x, y``. As PedPy's crossing frames define it,
-    a movement from frame f-1 to frame f that crosses the line counts at frame f; a movement that
-    ends on the line does not cross it, one that starts on it does. Only the first passage of each
-    particle counts (as PedPy's ``compute_n_t``). Returns ``particle, frame, t`` sorted by time.
-    """
+def line_crossings(positions: pd.DataFrame, line: Sequence[Sequence[float]]) -> pd.DataFrame:
+    """Every passage of each particle through the segment ``line`` = ((x1, y1), (x2, y2)), by
+    PedPy's rule (:func:`exit_crossings`): columns ``particle, frame, t`` and ``side`` (+1 if the
+    movement ends left of the line's direction (x2 - x1, y2 - y1), -1 right), in particle then
+    frame order."""
     (x1, y1), (x2, y2) = line
     if (x1, y1) == (x2, y2):
         raise ValueError("line: the two end points must differ")
@@ -744,6 +742,19 @@ def exit_crossings(positions: pd.DataFrame, line: Sequence[Sequence[float]]) -> 
     b_side = _cross(mx, my, x2 - px, y2 - py)
     crossed = consecutive & (s_end != 0) & (s_start * s_end <= 0) & (a_side * b_side <= 0)
     idx = np.flatnonzero(crossed) + 1  # the crossing counts at the movement's end frame
-    ev = traj.iloc[idx][[PARTICLE, "frame", TIME]]
+    ev = traj.iloc[idx][[PARTICLE, "frame", TIME]].copy()
+    ev["side"] = np.sign(s_end[idx - 1]).astype(np.int8)
+    return ev.reset_index(drop=True)
+
+
+def exit_crossings(positions: pd.DataFrame, line: Sequence[Sequence[float]]) -> pd.DataFrame:
+    """First passage of each particle through the segment ``line`` = ((x1, y1), (x2, y2)).
+
+    ``positions`` has columns ``particle, frame, t, x, y``. As PedPy's crossing frames define it,
+    a movement from frame f-1 to frame f that crosses the line counts at frame f; a movement that
+    ends on the line does not cross it, one that starts on it does. Only the first passage of each
+    particle counts (as PedPy's ``compute_n_t``). Returns ``particle, frame, t`` sorted by time.
+    """
+    ev = line_crossings(positions, line).drop(columns="side")
     ev = ev.groupby(PARTICLE, sort=False).head(1)
     return ev.sort_values([TIME, PARTICLE], kind="stable").reset_index(drop=True)

@@ -12,7 +12,7 @@ from comparison.commands.main import main
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 # the documented commands with shorter statistics, so the examples run in minutes
 FAST = {"calibrate": ["--members", "3", "--bootstrap", "0", "--no-sensitivity", "--quiet"],
-        "avalanches": ["--resamples", "99", "--bootstrap", "10"], "run": ["--quiet"], "export": []}
+        "avalanches": ["--resamples", "99", "--bootstrap", "10"], "run": ["--quiet"], "export": [], "replay": ["--quiet"]}
 
 
 def blocks(doc: str) -> list[tuple[str, str]]:

@@ -12,6 +12,7 @@
     egress calibrate SCENE|--data NAME|--trajectories FILE --out DIR ...
     egress avalanches FILE --out DIR       # avalanche and lapse statistics of a record
     egress export RUN_DIR --out FILE       # a run for PedPy / JuPedSim
+    egress replay FILE --exit-line X1,Y1,X2,Y2 --out DIR   # the fitted crowd replays your record
 
 SCENE is a path to a TOML file or the name of a built-in scene (``fig1a``, ``fig1b``, ``fig2``).
 A bad scene or bad arguments give one line on stderr naming the key and the allowed range, exit
@@ -94,6 +95,7 @@ COMMANDS: dict[str, Callable[[argparse.Namespace], int]] = {
     "calibrate": calibrate.run_command,
     "avalanches": avalanches.run_command,
     "export": export.run_command,
+    "replay": replay.run_command,
 }
 
 

@@ -168,13 +168,15 @@ def run_kwargs(config: dict, seed: int) -> dict:
     return kw
 
 
-def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
-    """Run a validated ``social_force`` scene; summary numbers and the tables."""
+def run(config: dict, *, seed: int, progress: Progress, setup=None) -> RunResult:
+    """Run a validated ``social_force`` scene; summary numbers and the tables. ``setup``: a replay
+    of any record (:class:`comparison.records.replay.ExperimentSetup`, ``egress replay``) instead
+    of the scene's ``crowd.replay`` experiment."""
     from discrete import social_force as sf
 
     kw = run_kwargs(config, seed)
-    replay = config["crowd"]["replay"]
-    setup = _replay(kw, replay, seed) if replay else None
+    replay = config["crowd"]["replay"] if setup is None else setup.name
+    setup = _replay(kw, replay, seed, setup=setup) if replay else None
     engine = config["crowd"]["engine"]
     progress(0.0, "social force" if engine == "egress" else engine)
     if engine == "egress":
@@ -253,14 +255,14 @@ def unresolved(config: dict, summary: dict) -> list[str]:
     return []
 
 
-def _replay(kw: dict, name: str, seed: int):
+def _replay(kw: dict, name: str, seed: int, setup=None):
     """Turn the keywords of a replay scene into a replay of experiment ``name``: its walls, exit
     line, entry times and positions, bodies uniform in [diameter_min, diameter_max] but never larger
     than half the recorded entry distance (:func:`comparison.records.replay.experiment_radii`), trajectories
     at the data's frame rate (the passages are measured on the data's line). Returns the setup."""
     from comparison.records import replay as rp
 
-    setup = rp.experiment_setup(REPLAYS[name])
+    setup = rp.experiment_setup(REPLAYS[name]) if setup is None else setup
     task = rp.experiment_task(setup, seed=seed, params={"diameter_min": kw["diameter_min"],
                                                           "diameter_max": kw["diameter_max"]})
     for key in ("room_width", "room_depth", "corridor_length", "diameter_min", "diameter_max", "geometry_xml"):

@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 __all__ = ["FORMATS", "LOADERS", "Loaded", "Format", "UNITS", "KINDS", "OwnRecord", "detect_format", "load_record",
-           "read_walkable_area"]
+           "read_walkable_area", "walkable_area_from_wkt"]
 
 #: metres per file unit
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
@@ -786,12 +786,33 @@ def read_walkable_area(path: str | Path, *, scale: float = 1.0):
             except Exception as exc:
                 msg = " ".join(str(exc).split())[:120]
                 raise ValueError(f"--walkable-area {p}: not a WKT geometry ({msg})") from None
+    return _checked_polygon(geom, str(p), scale * xml_scale)
+
+
+def _checked_polygon(geom, label: str, f: float):
+    """One valid polygon of positive area, scaled by ``f`` (else one line naming ``label``)."""
+    import shapely
+    import shapely.affinity
+
     if geom is None or geom.geom_type != "Polygon":
         kind = "nothing" if geom is None else geom.geom_type
-        raise ValueError(f"--walkable-area {p}: is a {kind}; allowed: one polygon (WKT POLYGON or the closed "
+        raise ValueError(f"--walkable-area {label}: is a {kind}; allowed: one polygon (WKT POLYGON or the closed "
                          "subrooms of a geometry XML)")
     if not geom.is_valid or geom.area <= 0:
-        raise ValueError(f"--walkable-area {p}: the polygon is invalid or has no area "
+        raise ValueError(f"--walkable-area {label}: the polygon is invalid or has no area "
                          f"({shapely.is_valid_reason(geom)})")
-    f = scale * xml_scale
     return shapely.affinity.scale(geom, xfact=f, yfact=f, origin=(0.0, 0.0)) if f != 1.0 else geom
+
+
+def walkable_area_from_wkt(text: str, *, scale: float = 1.0):
+    """A walkable area given as WKT text on the command line (``POLYGON ((...))``), checked as
+    :func:`read_walkable_area` checks a file's, scaled by ``scale``."""
+    import shapely
+
+    shown = text if len(text) <= 40 else text[:37] + "..."
+    try:
+        geom = shapely.from_wkt(text)
+    except Exception as exc:
+        msg = " ".join(str(exc).split())[:120]
+        raise ValueError(f"--walkable-area {shown!r}: not a WKT geometry and no such file ({msg})") from None
+    return _checked_polygon(geom, repr(shown), scale)
