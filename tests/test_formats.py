@@ -344,3 +344,18 @@ def test_avalanches_trajectory_options_refused(extra, match, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert match in err and "\n" not in err, err
     assert not (tmp_path / "o").exists()
+
+
+def test_pedpy_demo_files_load():
+    """PedPy's own demo files (tests/data/pedpy_demo, MIT): its Vadere bottleneck with the scenario
+    beside it (read with PedPy's 1 mm margin) and its crowd:it building with its floor."""
+    from pathlib import Path
+
+    demo = Path(__file__).resolve().parent / "data" / "pedpy_demo"
+    v = load_record(demo / "vadere_bottleneck" / "postvis.traj", fps=10.0)
+    assert v.format == "vadere" and v.positions["particle"].nunique() == 20
+    assert v.walkable_area.bounds == pytest.approx((0.499, 0.499, 7.501, 9.501)) and len(v.walkable_area.interiors) == 2
+    c = load_record(demo / "crowdit" / "crowdit.csv.gz")
+    assert c.format == "crowdit" and c.fps == 2.0 and c.positions["particle"].nunique() == 20
+    assert c.walkable_source.startswith(str(demo / "crowdit" / "crowdit.floor"))
+    assert c.walkable_area.is_valid and len(c.walkable_area.interiors) > 10

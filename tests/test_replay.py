@@ -52,6 +52,20 @@ def test_opening_where_the_line_lies_on_the_area_edge():
     assert room.door == room.measure_line == line and room.width_m == pytest.approx(0.8)
 
 
+def test_a_line_wider_than_the_door_opens_the_door_only():
+    """The whole Wuppertal room (corridor and the 0.5 m bottleneck, data README) with PedPy's 0.8 m
+    measurement line across the bottleneck's entrance: the model's exit is the line's part inside
+    the room (the 0.5 m entrance), the front wall beside it stays whole; the passages are still
+    counted on the whole line."""
+    area = shapely.Polygon([(-2.8, 0), (-0.25, 0), (-0.25, -1.1), (0.25, -1.1), (0.25, 0), (2.8, 0), (2.8, 7),
+                            (-2.8, 7)])
+    line = ((0.4, 0.0), (-0.4, 0.0))
+    room = room_from_area(area, line, (0.0, -1.0))
+    np.testing.assert_allclose(room.door, ((0.25, 0.0), (-0.25, 0.0)), atol=1e-6)
+    assert room.measure_line == line and room.width_m == pytest.approx(0.5, abs=1e-6)
+    assert _length(room.walls) == pytest.approx(area.length, abs=1e-9)  # nothing opened: the door is open already
+
+
 def test_walls_across_the_way_out_open_within_the_depth_side_walls_stay():
     """A corridor beyond the line: its side walls stay; its end wall 0.3 m past the line is
     opened (nobody could walk the removal distance), one 2 m past stays."""

@@ -209,7 +209,9 @@ def _record_config(config: dict, rec, room, path) -> dict:
     s = rec.units.scale
     out["record"] = {"file": str(Path(path).resolve()), "sha256": sha256_file(path),
                      "format": rec.provenance["format"], "fps": rec.units.fps, "unit": rec.units.file_unit,
-                     "exit_line": [v / s for v in (x1, y1, x2, y2)], "direction_of_passage": list(rec.geometry.inward),
+                     "exit_line": [v / s for v in (x1, y1, x2, y2)],
+                     "exit_opening": [v / s for v in (*room.door[0], *room.door[1])],
+                     "direction_of_passage": list(rec.geometry.inward),
                      "walkable_area": shapely.to_wkt(room.area, rounding_precision=-1),
                      "walkable_area_from": rec.geometry.method.get("walkable_area", ""), "room": room.method}
     return out

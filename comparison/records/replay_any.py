@@ -25,9 +25,10 @@ Rules, each checked before any simulation and refused with one line (a ``ValueEr
   waits until its spot is free, :func:`discrete.social_force.run`).
 
 Walls from a walkable area (:func:`room_from_area`): the edges of its outline and of its holes,
-opened where the people leave: the part of each edge inside the box that the exit line sweeps
-:data:`OPEN_DEPTH` downstream, if the edge runs more along the line than across it (the edge the
-line lies on, a wall across the way out just behind it); walls along the way out stay.
+opened where the people leave: the part of each edge inside the box that the exit line's part in
+the area (:func:`exit_opening`, the model's exit) sweeps :data:`OPEN_DEPTH` downstream, if the
+edge runs more along the line than across it (the edge the line lies on, a wall across the way
+out just behind it); walls along the way out stay. The whole exit line measures the passages.
 
 Units: metres, seconds.
 """
@@ -43,7 +44,7 @@ import pandas as pd
 from comparison.columns import PARTICLE, TIME
 
 __all__ = ["Segment", "Room", "ReplayInputs", "OPEN_DEPTH", "ENTRY_TOLERANCE", "CLEARANCE", "TAIL_S",
-           "area_walls", "open_exit", "room_from_area", "first_sightings", "entry_gaps", "push_from_walls",
+           "area_walls", "open_exit", "exit_opening", "room_from_area", "first_sightings", "entry_gaps", "push_from_walls",
            "move_into_area", "line_passages", "replay_inputs", "to_record_clock"]
 
 Segment = tuple[tuple[float, float], tuple[float, float]]
@@ -165,24 +166,55 @@ def open_exit(walls: Sequence[Segment], line: Segment, outward, *, depth: float 
     return out
 
 
-def room_from_area(area, exit_line: Segment, outward, *, width: float | None = None,
-                   depth: float = OPEN_DEPTH, source: str = "") -> Room:
-    """The room of a walkable area (a shapely Polygon, holes = obstacles): its edges as walls,
-    opened at the exit (:func:`open_exit`); the exit line is both the model's exit and the
-    measurement line. Refused if the line does not touch the area."""
+def exit_opening(area, line: Segment) -> Segment:
+    """The part of ``line`` where the people leave the walkable area: the stretch where the area
+    lies on both sides of the line (from the first to the last such point), else, a line drawn
+    on the area's edge, the stretch on the edge. A measurement line drawn wider than the door
+    (Wuppertal: 0.8 m in front of a 0.5 m bottleneck) reaches along the front wall; its part
+    inside the room is the opening. Refused if the line does not meet the area along a stretch."""
     import shapely
 
-    line = ((float(exit_line[0][0]), float(exit_line[0][1])), (float(exit_line[1][0]), float(exit_line[1][1])))
-    if not area.buffer(_TOL).intersects(shapely.LineString(line)):
+    (x1, y1), (x2, y2) = line
+    seg = shapely.LineString(line)
+    length = math.dist(*line)
+    u = np.array([x2 - x1, y2 - y1]) / length
+
+    def span(geom) -> tuple[float, float]:
+        pts = np.asarray(shapely.get_coordinates(geom), float)
+        if geom.is_empty or len(pts) == 0:
+            return 0.0, 0.0
+        a = (pts - np.array([x1, y1])) @ u
+        return float(np.clip(a.min(), 0, length)), float(np.clip(a.max(), 0, length))
+
+    eps = 1e-7
+    a_lo, a_hi = span(area.buffer(-eps).intersection(seg))  # inside, off the edges
+    if a_hi - a_lo >= _TOL:
+        a_lo, a_hi = max(0.0, a_lo - eps), min(length, a_hi + eps)
+    else:
+        a_lo, a_hi = span(area.buffer(eps).intersection(seg))  # along the edge
+    if a_hi - a_lo < _TOL:
         b = area.bounds
-        (x1, y1), (x2, y2) = line
-        raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: lies outside the walkable area{' ' + source if source else ''} "
+        raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: lies outside the walkable area "
                          f"(x in [{b[0]:.4g}, {b[2]:.4g}], y in [{b[1]:.4g}, {b[3]:.4g}])")
-    walls = open_exit(area_walls(area), line, outward, depth=depth)
-    w = float(math.dist(*line)) if width is None else float(width)
-    return Room(walls=tuple(walls), door=line, measure_line=line, outward=tuple(map(float, outward)), width_m=w,
-                area=area, method=f"the walkable area's edges{' (' + source + ')' if source else ''}, opened "
-                                  f"{depth:g} m behind the exit line")
+    if a_lo <= 2 * eps and a_hi >= length - 2 * eps:
+        return line
+    p_lo, p_hi = np.array([x1, y1]) + a_lo * u, np.array([x1, y1]) + a_hi * u
+    return (float(p_lo[0]), float(p_lo[1])), (float(p_hi[0]), float(p_hi[1]))
+
+
+def room_from_area(area, exit_line: Segment, outward, *, depth: float = OPEN_DEPTH, source: str = "") -> Room:
+    """The room of a walkable area (a shapely Polygon, holes = obstacles): its edges as walls,
+    opened at the exit (:func:`open_exit`) along the part of the exit line inside the area
+    (:func:`exit_opening`), which is the model's exit (people aim at it and are removed past
+    it); the whole exit line is the measurement line (the record's passages are its crossings)."""
+    line = ((float(exit_line[0][0]), float(exit_line[0][1])), (float(exit_line[1][0]), float(exit_line[1][1])))
+    door = exit_opening(area, line)
+    walls = open_exit(area_walls(area), door, outward, depth=depth)
+    clipped = "" if door == line else f", the exit line's part inside the area ({math.dist(*door):.3g} m) its exit"
+    return Room(walls=tuple(walls), door=door, measure_line=line, outward=tuple(map(float, outward)),
+                width_m=float(math.dist(*door)), area=area,
+                method=f"the walkable area's edges{' (' + source + ')' if source else ''}, opened {depth:g} m behind "
+                       f"the exit line{clipped}")
 
 
 # ---------------------------------------------------------------------------------------------
