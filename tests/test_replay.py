@@ -340,3 +340,18 @@ def test_vadere_demo_replayed_in_its_own_scenario(tmp_path, capsys):
                                                                    "beside the trajectories)")
     assert s["replay_t0_s"] == pytest.approx(0.4) and tables["events"]["t"].min() > 0.4
     assert s["wall_crossings"] == 0 and printed["people"] == 20
+
+
+@pytest.mark.parametrize("engine", ["jupedsim-sfm", "jupedsim-cfsm"])
+def test_jupedsim_engines_replay_the_same_record(engine, tmp_path, capsys):
+    """--engine runs a JuPedSim model at its defaults on the same room, entries and line."""
+    pytest.importorskip("jupedsim")
+    from comparison.pipeline.store import read_run
+
+    _petrack(_walks(n=12), tmp_path / "w.txt")
+    assert main(["replay", str(tmp_path / "w.txt"), "--exit-line=-0.5,0,0.5,0", "--walkable-area", ROOM_WKT,
+                 "--out", str(tmp_path / "o"), "--engine", engine, "--quiet", "--seed", "3"]) == 0
+    record, tables = read_run(tmp_path / "o")
+    s = record["summary"]
+    assert s["engine"] == engine and record["config"]["crowd"]["engine"] == engine
+    assert s["replay_n_exp"] == 12 and 0 < s["replay_n_sim"] <= 12 and len(tables["events"]) == s["replay_n_sim"]
