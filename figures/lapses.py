@@ -20,13 +20,16 @@ GOF_REJECT = 0.1
 def verdict_interval(fit) -> tuple[tuple[float, float], str]:
     """The interval of alpha that the fit's verdict uses, and its kind.
 
-    The estimator's result may name it (``ci_verdict``); otherwise it is the bootstrap interval
-    when one was computed, else the exact one given t_min (``comparison.stats.TailExponent``).
+    The estimator's result may name it (``ci_verdict``) or give its kind (``ci_kind``, then ``ci`` is it:
+    ``comparison.stats.arrests.ArrestTail``); otherwise it is the bootstrap interval when one was
+    computed, else the exact one given t_min (``comparison.stats.TailExponent``).
     Figures, reports and JSON show this one interval, so a figure never draws another.
     """
     named = getattr(fit, "ci_verdict", None)
     if named is not None:
         return tuple(named), str(getattr(fit, "ci_verdict_kind", "verdict"))
+    if getattr(fit, "ci_kind", None):  # comparison.stats.arrests.ArrestTail: ``ci`` is the verdict's
+        return tuple(fit.ci), str(fit.ci_kind)
     boot = getattr(fit, "ci_bootstrap", None)
     if boot is not None:
         return tuple(boot), "bootstrap"

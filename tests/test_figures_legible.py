@@ -253,3 +253,15 @@ def test_crossval_sizes_decades_apart_get_a_log_size_axis(drawn, tmp_path):
     draw_crossval({"discrete": np.arange(1, 400), "shell model (fitted p)": np.array([1.0, 1, 2, 1, 3])},
                   tmp_path / "av.png", title="t")
     assert drawn[-1].axes[0].get_xscale() == "log"
+
+
+def test_the_arrest_tail_estimators_interval_is_the_one_drawn(drawn, tmp_path):
+    # comparison.stats.arrests.ArrestTail: ``ci`` is the verdict's interval, ``ci_exact`` the other
+    from figures.lapses import draw_lapse_ccdf, verdict_interval
+
+    fit = _tail(ci=(1.93, 2.80), ci_kind="bootstrap", ci_exact=(2.1, 2.7), verdict="undecided")
+    assert verdict_interval(fit) == ((1.93, 2.80), "bootstrap")
+    rng = np.random.default_rng(2)
+    draw_lapse_ccdf({"a": 0.1 * (1 - rng.random(300)) ** (-1 / 1.4)}, {"a": fit}, tmp_path / "l.png")
+    labels = [ln.get_label() for ln in drawn[-1].axes[0].get_lines()]
+    assert any("[1.93, 2.80]" in lab for lab in labels) and not any("2.10" in lab for lab in labels)
