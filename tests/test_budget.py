@@ -164,3 +164,12 @@ def test_progress_shares_follow_the_previous_run(tmp_path):
     assert [hi - lo for lo, hi in shares] == pytest.approx([10 / total, 30 / total, gap / total])
     (tmp_path / "summary.json").write_text("{broken")
     assert rp._measured_costs(tmp_path, "quick") == {}
+
+
+def test_no_eta_before_the_first_percent():
+    stream = io.StringIO()
+    p = Progress("r", stream=stream, tty=False, min_interval=0.0)
+    p(0.004, "compiling")
+    p(0.5, "half")
+    first, second = stream.getvalue().splitlines()
+    assert "ETA" not in first and "ETA" in second

@@ -20,7 +20,10 @@ import time
 from dataclasses import dataclass
 from typing import TextIO
 
-__all__ = ["Progress", "silent", "Cost", "CostMeter", "format_duration"]
+__all__ = ["Progress", "silent", "Cost", "CostMeter", "format_duration", "ETA_FROM"]
+
+#: Fraction done from which a plain progress line shows an ETA.
+ETA_FROM = 0.01
 
 
 def format_duration(seconds: float) -> str:
@@ -152,7 +155,7 @@ class Progress:
                 head += f", {done / el:.3g}{unit}/s"
         else:
             head = f"{100 * frac:5.1f} %"
-        if 0 < frac < 1:
+        if ETA_FROM <= frac < 1:  # below, the first chunk (often kernels compiling) says little about the rest
             head += f", ETA {_duration(el * (1 - frac) / frac)}"
         msg = f": {message}" if message else ""
         print(f"[{el:7.1f} s] {label}{head}{msg}", file=self.stream, flush=True)
