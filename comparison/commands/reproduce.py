@@ -57,6 +57,10 @@ STUDY_COST_S: dict[str, dict[str, float]] = {
 }
 
 
+#: The whole quick run's CPU budget (issue 28: <= 10 CPU-minutes with the kernels compiling).
+CPU_BUDGET_S: dict[str, float] = {"quick": 600.0}
+
+
 #: one-line help of each command this module registers (``egress --help`` lists it without importing more)
 HELP = {
     "reproduce": "reproduce the paper's figures, the accuracy-cost studies and the report",
@@ -82,10 +86,12 @@ def budget_lines(summary: dict) -> list[str]:
         b = "not budgeted" if r["budget_wall_s"] is None else f"{r['budget_wall_s']:.0f}"
         lines.append(f"| {r['study']} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | "
                      f"{r['compile_cpu_s']:.1f} ({r['kernels_compiled']}) | {b} |")
-    total_b = sum(r["budget_wall_s"] or 0.0 for r in rows)
+    total_b = f"{sum(r['budget_wall_s'] or 0.0 for r in rows):.0f}"
+    if summary["scale"] in CPU_BUDGET_S and set(summary["study_cost"]) == set(STUDIES):
+        total_b += f" (and {CPU_BUDGET_S[summary['scale']]:.0f} CPU-s)"
     lines.append(f"| all (incl. start-up and report) | {summary['wall_time_s']:.1f} | {summary['cpu_time_s']:.1f} | "
                  f"{sum(r['compile_cpu_s'] for r in rows):.1f} ({sum(r['kernels_compiled'] for r in rows)}) | "
-                 f"{total_b:.0f} |")
+                 f"{total_b} |")
     return lines
 
 
