@@ -13,6 +13,7 @@ start-up commands (``--help``, ``scenes``, ``describe``, ``validate``).
     python3 benchmarks/reproduce_budget.py --only gap --only continuum
     python3 benchmarks/reproduce_budget.py --runs cold      # one run only
     python3 benchmarks/reproduce_budget.py --cli-only       # the start-up table alone (seconds)
+    python3 benchmarks/reproduce_budget.py --tests          # also the default test run, fresh numba cache
 
 The last line printed is the README's sentence on the main job's cost (generated, not typed).
 Wall times are only comparable on an otherwise idle machine; CPU seconds are comparable anywhere.
@@ -120,6 +121,22 @@ def time_cli(repeat: int) -> list[tuple[str, float, float]]:
     return rows
 
 
+def time_tests(work: Path) -> tuple[float, float, str]:
+    """The default ``python3 -m pytest`` of this checkout with a fresh numba cache: wall, CPU, last line."""
+    env = _env(work / "numba-cache-tests")
+    log = work / "tests.log"
+    print(f"tests: python3 -m pytest (progress in {log})", flush=True)
+    c0, w0 = _children_cpu(), time.perf_counter()
+    with open(log, "w") as fh:
+        res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"], cwd=ROOT, env=env,
+                             stdout=fh, stderr=subprocess.STDOUT)
+    wall, cpu = time.perf_counter() - w0, _children_cpu() - c0
+    last = [ln for ln in log.read_text().splitlines() if ln.strip()][-1]
+    if res.returncode != 0:
+        sys.exit(f"tests failed (exit status {res.returncode}): {last}; see {log}")
+    return wall, cpu, last.strip("= ")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--scale", choices=("quick", "full"), default="quick")
@@ -128,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", default=None, help="directory for outputs, logs and the numba cache (default: a temp dir)")
     ap.add_argument("--cli-only", action="store_true", help="time only the CLI's start-up commands")
     ap.add_argument("--repeat", type=int, default=5, help="repeats of each start-up command (best is shown)")
+    ap.add_argument("--tests", action="store_true", help="also time the default test run (fresh numba cache)")
     a = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
 
@@ -146,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     labels = [x.strip() for x in a.runs.split(",") if x.strip()]
     if not set(labels) <= {"cold", "warm"}:
         sys.exit("--runs: allowed: cold, warm or cold,warm")
+    tests = time_tests(work) if a.tests else None
     runs: dict[str, dict] = {}
     for label in labels:
         runs[label] = run_reproduce(label, work / f"out-{label}", cache, a.scale, a.only, work / f"{label}.log")
@@ -160,6 +179,9 @@ def main(argv: list[str] | None = None) -> int:
           "`python3 benchmarks/reproduce_budget.py`)"
           + (f"; {runs['warm']['process']['wall_s'] / 60:.1f} min wall, "
              f"{runs['warm']['process']['cpu_s'] / 60:.1f} CPU-min with them cached." if "warm" in runs and "cold" in runs else "."))
+    if tests:
+        print(f"README: the default test run (`python3 -m pytest`, {tests[2]}) took {tests[0] / 60:.1f} min wall and "
+              f"{tests[1] / 60:.1f} CPU-min on {os.cpu_count()} cores from a fresh numba cache.")
     return 0
 
 
