@@ -31,7 +31,7 @@ from comparison.calibrate.cells import CellsRecord, simulate
 from comparison.calibrate.crossval import compare_outflows, verdict_difference
 from comparison.calibrate.units_fit import UnitsFit, fit_units
 
-__all__ = ["LAW_SPECS", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
+__all__ = ["clogging_comparison", "CLOGGING_SPECS", "LAW_SPECS", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
            "leave_one_out", "transfer_table", "PREDICTION_COLUMNS", "spec_name"]
 
 #: issue 23's goal: the held-out mean outflow within 10 % (5 % the stretch)
@@ -78,6 +78,9 @@ class Prediction:
     content: pd.DataFrame
     runs: list = field(default_factory=list, repr=False)
     notes: list = field(default_factory=list)
+    #: avalanche sizes on the record's clock (maximal runs of intervals with a passage), both sides
+    sizes_discrete: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    sizes_model: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
 
 def _content_difference(obs_occ: np.ndarray, runs, *, seed, n_blocks: int = 10, n_resamples: int = 499):
@@ -144,7 +147,8 @@ def predict(rec: CellsRecord, fit: UnitsFit, *, members: int = 4, seed: int = 0,
     backlog = [r.backlog for r in runs]
     if max(backlog) > 0:
         notes.append(f"{rec.name}: arrivals still waiting at the end in the model (the outermost cell full): {backlog}")
-    return Prediction(record=rec.name, table=t, content=content, runs=runs, notes=notes)
+    return Prediction(record=rec.name, table=t, content=content, runs=runs, notes=notes,
+                      sizes_discrete=comp.sizes_discrete, sizes_model=comp.sizes_model)
 
 
 def _fmt_params(f: UnitsFit) -> str:
@@ -214,7 +218,8 @@ def transfer_table(table: pd.DataFrame, *, goal: float = TRANSFER_GOAL) -> pd.Da
 # ---------------------------------------------------------------------------------------------
 
 def hopper_cells_records(widths, *, seeds: int, duration: float, n: int, width: float, seed: int,
-                         pilot: float = 15.0, workers: int | None = None, progress=None) -> tuple[list, list]:
+                         pilot: float = 15.0, workers: int | None = None, progress=None, extra: dict | None = None,
+                         name: str = "hopper") -> tuple[list, list]:
     """Hopper runs at each orifice width D (``seeds`` runs each, spawned seeds), sampled at the measured
     dt = dr / v_exit of a ``pilot``-time-unit run per D, as :class:`CellsRecord` (group ``D=...``).
     Returns (records, the runs' dicts)."""
@@ -222,7 +227,7 @@ def hopper_cells_records(widths, *, seeds: int, duration: float, n: int, width: 
     from comparison.calibrate.pipeline import (MEASURED_DT_CHECK_EVERY, hopper_dt_measured, hopper_runs,
                                                hopper_sampling_interval)
 
-    base = dict(n_particles=n, width=width, check_every=MEASURED_DT_CHECK_EVERY)
+    base = dict(n_particles=n, width=width, check_every=MEASURED_DT_CHECK_EVERY, **(extra or {}))
     ss = np.random.SeedSequence(seed)
     per = seeds + 1
     st = [int(s.generate_state(1)[0]) for s in ss.spawn(len(widths) * per)]
@@ -241,7 +246,11 @@ def hopper_cells_records(widths, *, seeds: int, duration: float, n: int, width: 
     recs = []
     for k, r in enumerate(runs):
         D = float(r["params"]["orifice_width"])
-        recs.append(from_hopper(r, name=f"hopper D={D:g} seed {k % seeds}", group=f"D={D:g}"))
+        try:
+            recs.append(from_hopper(r, name=f"{name} D={D:g} seed {k % seeds}", group=f"D={D:g}"))
+        except ValueError:
+            continue  # no outflow after the transient (a clog that never broke): nothing to calibrate on
+
     return recs, runs
 
 
@@ -306,3 +315,78 @@ def diagnose_record(rec: CellsRecord, *, events=None, seed: int = 0, n_resamples
     except ValueError as exc:
         out["free_lam_note"] = str(exc)
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# avalanches at clogging widths (issue 23, item 5)
+# ---------------------------------------------------------------------------------------------
+
+#: laws compared at clogging widths: the paper's (its jam limit eps (gamma - dr/r) can clog the exit for
+#: r0 < dr / gamma) with the free speed fitted or held at many substeps, and p = 1 (cannot clog)
+CLOGGING_SPECS = (("paper", ("lam",)), ("paper", (), {"lam": 30.0}), ("free", ("lam",)))
+
+
+def _geom(sizes, seed, n_resamples):
+    from comparison.stats import exponential_gof
+
+    s = np.round(np.asarray(sizes, float)).astype(int)
+    s = s[s >= 1]
+    if s.size < 10:
+        return {"n": int(s.size), "mean": float(s.mean()) if s.size else math.nan, "ks_p": math.nan}
+    g = exponential_gof(s, n_resamples=n_resamples, seed=seed, s_min=1)
+    return {"n": int(g.n), "mean": float(g.mean), "ks_p": float(g.p_value), "ks": float(g.statistic)}
+
+
+def clogging_comparison(records, *, specs=CLOGGING_SPECS, members: int = 8, seed: int = 0, n_resamples: int = 499,
+                        no_kicks: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
+    """The calibrated model at clogging widths against the hopper: each law specification fitted on the
+    pooled records (the clogging widths; in-sample: the model calibrated where it is compared), then
+    every record predicted on its own cells and boundary conditions (:func:`predict`). Per record and
+    specification: avalanche sizes and lapses on the record's clock (means, the model/hopper ratio
+    with two_sample's interval, the geometric law's parametric-bootstrap KS p on both sides: the
+    paper's "exponentially distributed avalanche sizes"), the stopped fraction. The threshold: for the
+    paper's law, complete clogging for r0/dr < 1/gamma, i.e. D < 2 dr / gamma, with gamma's profile
+    interval, beside the hopper's: the widest width whose run without the unclogging kicks
+    (``no_kicks`` {D: stopped fraction}) stays stopped at least half the time.
+
+    Returns (per-record table, threshold table, {spec: UnitsFit})."""
+    rows, thr, fits = [], [], {}
+    for spec in specs:
+        law, fu = spec[0], tuple(spec[1])
+        held = spec[2] if len(spec) > 2 else None
+        name = spec_name(law, fu, held)
+        try:
+            f = fit_pooled(records, law=law, free_units=fu, held=held)
+        except ValueError as exc:
+            rows.append({"spec": name, "record": "", "note": f"not fitted: {exc}"})
+            continue
+        fits[name] = f
+        for i, rec in enumerate(records):
+            pr = predict(rec, f, members=members, seed=seed + 104729 * i, n_resamples=n_resamples)
+            t = pr.table.set_index("quantity")
+            gd = _geom(pr.sizes_discrete, seed, n_resamples)
+            gm = _geom(pr.sizes_model, seed + 1, n_resamples)
+            av = t.loc["avalanche mean size"]
+            lp = t.loc["lapse length (steps)"]
+            st = t.loc["stopped fraction"]
+            rows.append({"spec": name, "record": rec.name, "group": rec.group,
+                         "avalanche_hopper": av["discrete"], "avalanche_model": av["model"], "avalanche_ratio": av["effect"],
+                         "avalanche_ratio_lo": av["effect_lo"], "avalanche_ratio_hi": av["effect_hi"],
+                         "avalanche_verdict": av["verdict"], "n_hopper": gd["n"], "n_model": gm["n"],
+                         "geometric_p_hopper": gd["ks_p"], "geometric_p_model": gm["ks_p"],
+                         "lapse_hopper": lp["discrete"], "lapse_model": lp["model"], "lapse_ratio": lp["effect"],
+                         "lapse_ratio_lo": lp["effect_lo"], "lapse_ratio_hi": lp["effect_hi"], "lapse_verdict": lp["verdict"],
+                         "stopped_hopper": st["discrete"], "stopped_model": st["model"],
+                         "outflow_error": t.loc["mean outflow per step", "effect"],
+                         "identified": f.all_identified, "parameters": _fmt_params(f)})
+        if law == "paper":
+            g = f.parameters["gamma"]
+            lo, hi = f.ci.get("gamma", (None, None))
+            widest = None
+            if no_kicks:
+                stopped = [D for D, sf in sorted(no_kicks.items()) if sf >= 0.5]
+                widest = max(stopped) if stopped else None
+            thr.append({"spec": name, "gamma": g, "gamma_lo": lo, "gamma_hi": hi, "D_c_model": 2.0 / g,
+                        "D_c_lo": None if hi is None else 2.0 / hi, "D_c_hi": None if lo is None else 2.0 / lo,
+                        "gamma_identified": bool(f.identified.get("gamma")), "D_stopped_hopper_no_kicks": widest})
+    return pd.DataFrame(rows), pd.DataFrame(thr), fits

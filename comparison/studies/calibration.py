@@ -106,6 +106,49 @@ def _rooms(names, crowd_records=()):
     return recs, notes
 
 
+#: part 5's silo: the clogging scan's small silo (comparison.calibrate.part_hopper.SCAN_KEYS)
+CLOG_SILO = dict(n=257, width=15.0, duration=300.0, seeds=3, extra=dict(t_clog=2.0, n_shells=12))
+
+
+def _clogging_part(out: Path, cfg: dict, seed: int, files: list, claims: list, scale: str) -> tuple[str, dict]:
+    from comparison.calibrate import transfer as tf
+    from comparison.calibrate.part_hopper import NO_KICK_EFFECTS
+    from comparison.pipeline.claims import Claim
+
+    c = CLOG_SILO
+    recs, runs = tf.hopper_cells_records(cfg["clogging"], seeds=c["seeds"], duration=c["duration"], n=c["n"],
+                                         width=c["width"], seed=seed, extra=c["extra"], name="clogging hopper")
+    _, nk = tf.hopper_cells_records(cfg["clogging"], seeds=1, duration=c["duration"], n=c["n"], width=c["width"],
+                                    seed=seed + 1, extra=dict(c["extra"], effects=NO_KICK_EFFECTS),
+                                    name="hopper without kicks")
+    no_kicks = {float(r["params"]["orifice_width"]): float(r["diagnostics"]["stopped_fraction"]) for r in nk}
+    table, thr, fits = tf.clogging_comparison(recs, members=cfg["members"], seed=seed, n_resamples=299,
+                                              no_kicks=no_kicks)
+    table.to_csv(out / "calibration_clogging.csv", index=False)
+    thr.to_csv(out / "calibration_clogging_threshold.csv", index=False)
+    files += ["calibration_clogging.csv", "calibration_clogging_threshold.csv"]
+    cols = ["spec", "record", "avalanche_hopper", "avalanche_model", "avalanche_ratio", "avalanche_verdict",
+            "geometric_p_hopper", "geometric_p_model", "lapse_ratio", "lapse_verdict", "stopped_hopper", "stopped_model",
+            "outflow_error", "identified"]
+    for r in thr.to_dict("records"):
+        claims.append(Claim(id="calibration.clogging_threshold_" + re.sub(r"[^a-z0-9]+", "_", r["spec"].lower()).strip("_"),
+                            text=f"clogging threshold D_c = 2 dr / gamma of '{r['spec']}' fitted at clogging widths "
+                                 "{value} {interval} d (the hopper without kicks stays stopped up to D = "
+                                 f"{r['D_stopped_hopper_no_kicks']})", value=float(r["D_c_model"]),
+                            interval=(r["D_c_lo"], r["D_c_hi"]), method="profile likelihood of gamma (units_fit)",
+                            seeds=[seed], verdict="identified" if r["gamma_identified"] else "not identified",
+                            command=f"egress reproduce --only calibration --scale {scale}", scale=scale))
+    md = ("**5. Avalanches at clogging widths** (the clogging scan's silo, " + ", ".join(f"{d:g}" for d in cfg["clogging"])
+          + f" d, {c['seeds']} runs of {c['duration']:g} time units with the unclogging kicks; each law fitted on all "
+          "of them, the model run on each record's cells and boundary conditions). Avalanche = a maximal run of "
+          "sampling intervals with a passage; geometric p = the parametric-bootstrap KS test of the geometric law "
+          "(the paper's exponential avalanche sizes) on each side:\n\n" + markdown_table(table[[x for x in cols if x in table]])
+          + "\nClogging threshold (the paper's law: complete clogging for r0/dr < 1/gamma), against the widest width "
+          "the hopper without kicks leaves stopped at least half the time (stopped fractions "
+          + ", ".join(f"D = {d:g}: {v:.2f}" for d, v in sorted(no_kicks.items())) + "):\n\n" + markdown_table(thr) + "\n")
+    return md, {"table": table.to_dict("records"), "threshold": thr.to_dict("records"), "no_kicks": no_kicks}
+
+
 def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> ReportSection:
     """Report section (module docstring)."""
     from comparison.calibrate import transfer as tf
@@ -206,7 +249,14 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
         + " Records and reasons where a specification fails are in the tables above.\n")
     summary["transfers"] = ok[["records_of", "spec", "max_abs_error"]].to_dict("records")
 
-    # 5./6. full scale only ---------------------------------------------------------------------------
+    # 5. avalanches at clogging widths (full scale) ------------------------------------------------------
+    if cfg["clogging"]:
+        progress(0.8, "calibration: avalanches at clogging widths")
+        clog_md, clog_sum = _clogging_part(out, cfg, s_clog, files, claims, scale)
+        md.append(clog_md)
+        summary["clogging"] = clog_sum
+
+    # 6. full scale only ---------------------------------------------------------------------------
     if cfg["old_parts"]:
         progress(0.85, "calibration: earlier parts")
         from comparison.calibrate.part_hopper import hopper_part
