@@ -42,7 +42,12 @@ def test_calibrate_data_writes_documented_outputs(tmp_path, capsys):
         assert all("identified" in p for p in v["parameters"].values())
     assert j["law"] in j["laws"] and j["law_selected"] in (None, j["law"])
     assert set(j["parameters"]) == set(j["laws"][j["law"]]["parameters"])
-    assert printed["law"] == j["law"] and set(printed["parameters"]) == set(j["parameters"])
+    # the shell model runs the specification chosen for the record's own cells (issue 23); stdout names it
+    rp = j["record_prediction"]
+    assert printed["law"] == rp["used"] and set(printed["parameters"]) == set(rp["fit"]["parameters"])
+    assert printed["status"] == j["calibration_status"]
+    q = {r["quantity"] for r in j["comparison"]}
+    assert {"mean outflow per step", "mean outflow per s", "cells' content"} <= q
     assert set(j["fit_paper"]["mle"]) == {"beta", "gamma", "epsilon"}  # the paper's fit is kept
     assert j["fit"]["law"] == j["law"]  # fit is the used law's (issue 25)
     assert "statistic" in j["markov"] and j["shell_model"]["law"] == j["law"]
@@ -60,8 +65,10 @@ def test_calibrate_law_and_observation_options(tmp_path, capsys):
     printed = json.loads(capsys.readouterr().out)
     report = (out / "report.md").read_text()
     assert report.splitlines()[2] == j["calibration_status"] == printed["status"]
-    assert "the paper law" in j["calibration_status"] or j["calibrated"]
-    assert "The paper law (observation model direct" in report
+    # the headline speaks about the specification that ran the shell model on the record's cells, the
+    # measured-units law (here --law paper) has its own sentence beside its own table
+    assert j["record_prediction"]["used"] in j["calibration_status"]
+    assert "The measured-units law (paper, observation model direct" in report
     assert not re.search(r"\d\.\d{9,}", report)  # e.g. odds ratios were printed with 16 digits
     with pytest.raises(SystemExit) as e:  # argparse: the allowed choices named, before any work
         main(["calibrate", "--data", "wuppertal2018_030_c_56_h0", "--out", str(tmp_path / "x"), "--law", "cubic"])

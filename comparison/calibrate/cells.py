@@ -273,7 +273,7 @@ def from_hopper(run: dict, *, name: str, group: str, transient: float | None = N
     interval, dr = d, rho_max = the pile's bulk Voronoi density (else the densest shell, noted),
     v_exit = W / (D rho_0) (eq. ``eleven``'s exit flow), passages at the orifice line, after the
     transient."""
-    from comparison.calibrate.pipeline import hopper_bulk, hopper_units
+    from comparison.calibrate.measure import hopper_bulk, hopper_units
 
     p = run["params"]
     D, dr, dt = float(p["orifice_width"]), float(p["dr"]), float(p["dt_s"])
@@ -301,35 +301,46 @@ def from_hopper(run: dict, *, name: str, group: str, transient: float | None = N
 def from_positions_record(record, *, name: str | None = None, group: str | None = None, units=None,
                           use_domain: bool = True) -> CellsRecord:
     """A position :class:`comparison.records.record.Record` (a crowd, a real room, a user's file) as a
+    :class:`CellsRecord` (:func:`from_positions`, with the Record's geometry)."""
+    g = record.geometry
+    if record.positions is None or len(record.positions) == 0:
+        raise ValueError(f"{record.source}: no positions; a position record is needed here")
+    return from_positions(name or record.source, record.positions, record.events, center=g.center, inward=g.inward,
+                          r0=g.r0, domain=g.domain if use_domain else None, units=units, group=group,
+                          kind=record.kind, r_extent=record.extent())
+
+
+def from_positions(name: str, pos: pd.DataFrame, ev: pd.DataFrame, *, center, inward, r0: float, domain=None,
+                   units=None, group: str | None = None, kind: str = "pedestrians",
+                   r_extent: float | None = None) -> CellsRecord:
+    """Positions (t, particle, x, y) and exit-line passages (particle, t) of one record as a
     :class:`CellsRecord`: units measured (body size dr, free speed v_exit past the exit line, rho_max
     from interior Voronoi cells, dt = dr / v_exit: :func:`comparison.calibrate.pipeline.measure_crowd_units`)
-    unless given; shells of the record's geometry out to its extent; positions sampled every dt."""
-    from comparison.calibrate.pipeline import measure_crowd_units, sampling
+    unless given; shells out to the crowd's extent, cut by ``domain``; positions sampled every dt.
+    ValueError naming what is missing: too few samples, or a window without a passage."""
+    from comparison.calibrate.measure import measure_crowd_units, sampling
     from comparison.calibrate.units_fit import units_table
+    from comparison.records.record import CROWD_DENSITY, crowd_extent, shell_geometry
     from discrete.extraction import shell_occupancies, shell_transitions
 
-    g = record.geometry
-    pos, ev = record.positions, record.events
-    if pos is None or len(pos) == 0:
-        raise ValueError(f"{record.source}: no positions; a position record is needed here")
-    dom = g.domain if use_domain else None
-    r_ext = record.extent()
+    if r_extent is None:
+        r_extent = crowd_extent(pos, center=center, inward=inward)
     if units is None:
-        units = measure_crowd_units(pos, center=g.center, inward=g.inward, r0=g.r0, r_extent=r_ext, domain=dom)
-    geo = g.shells(units.dr, r_extent=r_ext, use_domain=use_domain)
+        units = measure_crowd_units(pos, center=center, inward=inward, r0=r0, r_extent=r_extent, domain=domain)
+    geo = shell_geometry(center, inward, r0, units.dr, r_extent=r_extent, domain=domain, density=CROWD_DENSITY)
     times, dt_eff = sampling(pos, units.dt)
     if times.size < 3:
-        raise ValueError(f"{record.source}: {times.size} samples at dt = {units.dt:.3g}; need at least 3")
+        raise ValueError(f"inflow: {name}: {times.size} samples at dt = {units.dt:.3g}; the arrivals through the "
+                         "outermost shell need at least 3")
     tr = shell_transitions(pos, geo, events=ev, dt_sample=units.dt)
     sh = shell_occupancies(pos[pos[TIME].isin(times)], geo)
     pas = ev[TIME].to_numpy(float)
     win = passage_window(pas, times)
     nc = geo.n_shells + 1
-    name = name or record.source
-    return CellsRecord(name=name, group=group or name, kind=record.kind,
-                       transitions=units_table(tr, rho_max=units.rho_max, r0=g.r0, dr=units.dr), shells=sh, passages=pas,
-                       dt=float(dt_eff), dr=float(units.dr), r0=float(g.r0), rho_max=float(units.rho_max),
+    return CellsRecord(name=name, group=group or name, kind=kind,
+                       transitions=units_table(tr, rho_max=units.rho_max, r0=r0, dr=units.dr), shells=sh, passages=pas,
+                       dt=float(dt_eff), dr=float(units.dr), r0=float(r0), rho_max=float(units.rho_max),
                        v_exit=float(units.v_free), n_cells=nc, window=win, drains=drains(sh, n_cells=nc),
-                       time_unit="s" if record.kind == "pedestrians" else "time unit",
+                       time_unit="s" if kind == "pedestrians" else "time unit",
                        notes=[f"{name}: dr {units.dr:.3g}, dt {dt_eff:.3g}, v_exit {units.v_free:.3g}, rho_max "
                               f"{units.rho_max:.3g} ({units.method.get('rho_max', '')})"])

@@ -31,7 +31,8 @@ import numpy as np
 import pandas as pd
 from scipy.spatial import cKDTree
 
-__all__ = ["Units", "BulkDensity", "body_size", "free_speed", "rho_max_from_shells", "rho_max_static_pile",
+__all__ = ["hopper_dt_measured", "hopper_bulk", "hopper_units", "crowd_rho_max", "measure_crowd_units", "sampling",
+           "Units", "BulkDensity", "body_size", "free_speed", "rho_max_from_shells", "rho_max_static_pile",
            "rho_max_bulk_voronoi", "bulk_from_frames", "measure_units"]
 
 
@@ -253,3 +254,124 @@ def measure_units(positions: pd.DataFrame, shells: pd.DataFrame, *, center, inwa
         raise ValueError(f"measure_units: non-positive scale (dr={dr}, v_free={v}, rho_max={rho_max})")
     return Units(dr=float(dr), v_free=float(v), dt=float(dr / v), rho_max=float(rho_max), n_pairs=n_pairs,
                  n_speeds=n_v, n_shell_rows=n_s, method=method)
+
+
+# ---------------------------------------------------------------------------------------------
+# units of a record (moved from pipeline.py: the cells data path needs them below the pipelines)
+# ---------------------------------------------------------------------------------------------
+
+def hopper_dt_measured(shells: pd.DataFrame, *, flow_rate: float, orifice_width: float, dr: float) -> tuple[float, float]:
+    """Measured Delta t = dr / v0 of a hopper record and rho_0: v0 = W / (D rho_0) from eq. ``eleven``'s
+    exit flow Q = 2 r0 rho_0 v0, rho_0 the time-mean density of the exit half-disc (shell 0)."""
+    s0 = shells[shells["shell"] == 0]
+    rho0 = float(s0["n"].sum() / s0["area"].sum()) if len(s0) and s0["area"].sum() > 0 else 0.0
+    v0 = flow_rate / (orifice_width * rho0) if rho0 > 0 else math.nan
+    return (float(dr / v0) if v0 > 0 else math.nan), rho0
+
+
+
+
+def hopper_bulk(records: list[dict]):
+    """The pile's bulk density pooled over hopper records (their diagnostics ``rho_bulk*``, interior
+    Voronoi cells >= 3 d from every wall, :meth:`discrete.extraction.ShellRecorder.bulk_summary`):
+    :class:`comparison.calibrate.measure.BulkDensity`, or None when no record measured one."""
+    rows = [r["diagnostics"] for r in records if r.get("diagnostics", {}).get("rho_bulk_frames", 0) > 0
+            and math.isfinite(r["diagnostics"].get("rho_bulk", math.nan))]
+    if not rows:
+        return None
+    f = np.array([d["rho_bulk_frames"] for d in rows], float)
+    m = np.array([d["rho_bulk"] for d in rows], float)
+    sd = np.array([d["rho_bulk_sd"] if math.isfinite(d.get("rho_bulk_sd", math.nan)) else 0.0 for d in rows])
+    mean = float(np.average(m, weights=f))
+    # pooled spread over every measured frame: within-record variance plus the records' scatter
+    var = float(np.sum((f - 1) * sd ** 2 + f * (m - mean) ** 2) / max(f.sum() - 1, 1))
+    half = 1.96 * math.sqrt(var)
+    return BulkDensity(value=mean, spread=math.sqrt(var), n=int(sum(d["rho_bulk_cells"] for d in rows)),
+                       interval=(mean - half, mean + half), n_frames=int(f.sum()),
+                       method="interior Voronoi cells >= 3 d from walls and the free surface, every 8th sample")
+
+
+
+
+def hopper_units(shells: pd.DataFrame, *, flow_rate: float, orifice_width: float, dr: float, dt_s: float,
+                 bulk=None) -> tuple[Units, dict]:
+    """Units of a hopper record: dr = the shells' thickness (the disks' mean diameter, d = 1 by
+    construction), rho_max = the pile's bulk density from interior Voronoi cells (``bulk``, from
+    :func:`hopper_bulk`; issue 14: a layer at a wall or a thin shell's counting peak cannot set it),
+    else, with a note, the densest time-averaged shell (:func:`rho_max_static_pile`); the free
+    exit speed from eq. ``eleven``'s outflow Q = 2 r0 rho_0 v0, v0 = W / (D rho_0) with rho_0 the
+    time-mean density of the exit half-disc, and Delta t = the sampling interval ``dt_s`` of the
+    transitions (the shell model's step must be the interval the moves were counted over;
+    :func:`hopper_records_at_measured_dt` makes ``dt_s`` the measured dr / v0); the measured dr / v0
+    is returned in the dict to compare with it."""
+    rho_pile, shell_at = rho_max_static_pile(shells)
+    if bulk is not None and math.isfinite(bulk.value) and bulk.value > 0:
+        rho_max = float(bulk.value)
+        how = (f"bulk density of the pile: interior Voronoi cells >= 3 d from every wall ({bulk.n_frames} frames, "
+               f"{bulk.n} cells, sd {bulk.spread:.2g})")
+    else:
+        rho_max = rho_pile
+        how = (f"densest time-averaged shell ({shell_at}): fallback, no interior Voronoi cells measured "
+               "(record_shells off or a pile thinner than 6 d)")
+    dt_meas, rho0 = hopper_dt_measured(shells, flow_rate=flow_rate, orifice_width=orifice_width, dr=dr)
+    v0 = dr / dt_meas if dt_meas > 0 else math.nan
+    s0 = shells[shells["shell"] == 0]
+    u = Units(dr=float(dr), v_free=float(v0), dt=float(dt_s), rho_max=rho_max, n_pairs=0, n_speeds=int(len(s0)),
+              n_shell_rows=int(len(shells)),
+              method={"dr": "shell thickness = mean disk diameter (construction)",
+                      "v_free": "W / (D rho_0), eq. eleven's exit flow", "rho_max": how,
+                      "dt": "sampling interval dt_s of the transitions"})
+    info = {"dt_measured": dt_meas, "rho_0": rho0, "pile_shell": shell_at, "rho_max_densest_shell": rho_pile}
+    if bulk is not None:
+        info.update(rho_max_bulk=bulk.value, rho_max_bulk_sd=bulk.spread, rho_max_bulk_interval=list(bulk.interval),
+                    rho_max_bulk_frames=bulk.n_frames)
+    return u, info
+
+
+
+
+def crowd_rho_max(pos: pd.DataFrame, *, dr: float, domain=None):
+    """rho_max of a crowd or real record: the densest 10 % of the frames' interior Voronoi density,
+    cells 2 dr from walls and the crowd's border (:func:`comparison.calibrate.measure.rho_max_bulk_voronoi`);
+    None when too few interior cells exist (the caller falls back to the shell percentile)."""
+    try:
+        return rho_max_bulk_voronoi(pos, domain=domain, margin=2.0 * dr, top=0.1, min_cells=10, max_frames=100)
+    except ValueError:
+        return None
+
+
+
+
+def measure_crowd_units(pos: pd.DataFrame, *, center, inward, r0: float, r_extent: float, r_near: float = 2.0,
+                        exit_window: float = 1.0, domain=None) -> Units:
+    """Units of a crowd record: Delta r first (body size), then rho_max on shells of that thickness
+    (the shells the fit uses), v0 and Delta t (:func:`comparison.calibrate.measure.measure_units`)."""
+    from discrete.extraction import shell_occupancies
+
+    dr, _ = body_size(pos, center=center, inward=inward, r_near=r_near)
+    bulk = crowd_rho_max(pos, dr=dr, domain=domain)
+    if bulk is not None:
+        u = measure_units(pos, pd.DataFrame(), center=center, inward=inward, r_near=r_near, exit_window=exit_window,
+                          rho_max=bulk.value)
+        u.method["rho_max"] = (f"densest 10 % of the frames ({bulk.n_frames}) by interior Voronoi density (cells >= "
+                               f"2 dr from walls and the crowd's border): sd {bulk.spread:.3g}, 95 % range "
+                               f"[{bulk.interval[0]:.3g}, {bulk.interval[1]:.3g}], {bulk.n} cells")
+        return u
+    from comparison.records.record import CROWD_DENSITY, shell_geometry
+
+    probe = shell_geometry(center, inward, r0, dr, r_extent=r_extent, domain=domain, density=CROWD_DENSITY)
+    u = measure_units(pos, shell_occupancies(pos, probe), center=center, inward=inward, r_near=r_near,
+                      exit_window=exit_window)
+    u.method["rho_max"] += " (fallback: fewer than 10 interior Voronoi cells 2 dr from walls in every frame)"
+    return u
+
+
+
+
+def sampling(pos: pd.DataFrame, dt: float) -> tuple[np.ndarray, float]:
+    """Sample times of a positions table with spacing >= ``dt`` (:func:`discrete.extraction.sample_times`)
+    and the effective step, their median spacing (``dt`` with a single sample)."""
+    from discrete.extraction import sample_times
+
+    times = sample_times(pos["t"].to_numpy(), dt)
+    return times, (float(np.median(np.diff(times))) if times.size > 1 else dt)

@@ -15,9 +15,10 @@ import pandas as pd
 
 from comparison.calibrate.crossval import Comparison, passage_times, binned_p, compare_outflows, outflow_steps, shell_with_fit
 from comparison.calibrate.fit import PARAMS, PFit, fit_p
-from comparison.calibrate.measure import Units, measure_units
+from comparison.calibrate.measure import (Units, crowd_rho_max, hopper_bulk, hopper_dt_measured,  # noqa: F401
+                                          hopper_units, measure_crowd_units, measure_units, sampling)
 
-__all__ = ["Calibration", "fit_laws", "LAW_CHOICES", "LawInDataUnits", "law_p_table", "law_caveats", "experiment_record", "crossing_direction", "calibrate_experiment", "calibrate_crowd_record", "calibrate_positions", "calibrate_record",
+__all__ = ["hopper_cells_records", "with_prediction", "Calibration", "fit_laws", "LAW_CHOICES", "LawInDataUnits", "law_p_table", "law_caveats", "experiment_record", "crossing_direction", "calibrate_experiment", "calibrate_crowd_record", "calibrate_positions", "calibrate_record",
            "calibrate_hopper", "sensitivity_table", "hopper_units", "hopper_bulk", "hopper_dt_measured", "hopper_record_run",
            "hopper_runs", "hopper_sampling_interval", "hopper_records_at_measured_dt", "hopper_sensitivity",
            "MEASURED_DT_CHECK_EVERY", "DT_MATCH_REL", "crowd_extent", "draining_geometry", "measure_crowd_units", "crowd_rho_max",
@@ -47,6 +48,11 @@ class Calibration:
     selection: Any = None
     law_fit: Any = None
     markov: dict | None = None
+    #: issue 23: the record predicted on its own cells and boundary conditions by the law specification
+    #: chosen held out (:class:`comparison.calibrate.transfer.RecordPrediction`); ``comparison`` is then its
+    #: table and the measured-units law's own comparison stays in ``comparison_classic``
+    prediction: Any = None
+    comparison_classic: Any = None
 
     def to_json(self) -> dict[str, Any]:
         """``calibration.json`` content (docs/calibration.md)."""
@@ -66,6 +72,9 @@ class Calibration:
             **self._laws_json(),
             "shell_model": self.shell,
             "comparison": comp,
+            "record_prediction": None if self.prediction is None else self.prediction.to_dict(),
+            "comparison_classic": None if self.comparison_classic is None else
+            self.comparison_classic.table.replace({np.nan: None}).to_dict("records"),
             "sensitivity": self.sensitivity.replace({np.nan: None}).to_dict("records"),
             "caveats": list(self.caveats),
             "extra": self.extra,
@@ -242,50 +251,6 @@ def draining_geometry(*, center, inward, r0: float, dr: float, r_extent: float, 
                           density=density or CROWD_DENSITY)
 
 
-def crowd_rho_max(pos: pd.DataFrame, *, dr: float, domain=None):
-    """rho_max of a crowd or real record: the densest 10 % of the frames' interior Voronoi density,
-    cells 2 dr from walls and the crowd's border (:func:`comparison.calibrate.measure.rho_max_bulk_voronoi`);
-    None when too few interior cells exist (the caller falls back to the shell percentile)."""
-    from comparison.calibrate.measure import rho_max_bulk_voronoi
-
-    try:
-        return rho_max_bulk_voronoi(pos, domain=domain, margin=2.0 * dr, top=0.1, min_cells=10, max_frames=100)
-    except ValueError:
-        return None
-
-
-def measure_crowd_units(pos: pd.DataFrame, *, center, inward, r0: float, r_extent: float, r_near: float = 2.0,
-                        exit_window: float = 1.0, domain=None) -> Units:
-    """Units of a crowd record: Delta r first (body size), then rho_max on shells of that thickness
-    (the shells the fit uses), v0 and Delta t (:func:`comparison.calibrate.measure.measure_units`)."""
-    from comparison.calibrate.measure import body_size
-    from discrete.extraction import shell_occupancies
-
-    dr, _ = body_size(pos, center=center, inward=inward, r_near=r_near)
-    bulk = crowd_rho_max(pos, dr=dr, domain=domain)
-    if bulk is not None:
-        u = measure_units(pos, pd.DataFrame(), center=center, inward=inward, r_near=r_near, exit_window=exit_window,
-                          rho_max=bulk.value)
-        u.method["rho_max"] = (f"densest 10 % of the frames ({bulk.n_frames}) by interior Voronoi density (cells >= "
-                               f"2 dr from walls and the crowd's border): sd {bulk.spread:.3g}, 95 % range "
-                               f"[{bulk.interval[0]:.3g}, {bulk.interval[1]:.3g}], {bulk.n} cells")
-        return u
-    probe = draining_geometry(center=center, inward=inward, r0=r0, dr=dr, r_extent=r_extent, domain=domain)
-    u = measure_units(pos, shell_occupancies(pos, probe), center=center, inward=inward, r_near=r_near,
-                      exit_window=exit_window)
-    u.method["rho_max"] += " (fallback: fewer than 10 interior Voronoi cells 2 dr from walls in every frame)"
-    return u
-
-
-def sampling(pos: pd.DataFrame, dt: float) -> tuple[np.ndarray, float]:
-    """Sample times of a positions table with spacing >= ``dt`` (:func:`discrete.extraction.sample_times`)
-    and the effective step, their median spacing (``dt`` with a single sample)."""
-    from discrete.extraction import sample_times
-
-    times = sample_times(pos["t"].to_numpy(), dt)
-    return times, (float(np.median(np.diff(times))) if times.size > 1 else dt)
-
-
 def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, center, inward, r0: float,
                         seed: int = 0, members: int = 200, n_bootstrap: int = 200, sensitivity: bool = True,
                         observation: str = "gap", progress=None, r_near: float = 2.0, exit_window: float = 1.0,
@@ -375,13 +340,34 @@ def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, cen
     shell = {"r0_over_dr": r0 / units.dr, "n_shells": geo.n_shells, "f": 1.0, "dt": dt_eff, "q_in": 0.0,
              "members": members, "initial_particles": n_start, "clipped_fraction": runs[0].params["clipped"],
              "variant": "particles", "law": law_fit.law}
-    return Calibration(source=source, units=units, fit=fit,
-                       binned=binned_p(tr, LawInDataUnits(law_fit, dr=units.dr, rho_max=units.rho_max)),
-                       selection=selection, law_fit=law_fit, markov=markov,
-                       comparison=comp, sensitivity=sens, shell=shell, caveats=caveats,
-                       extra={"observed_steps": int(obs.size), "passages": int(len(ev)), "transitions": int(len(tr)),
-                              "model_evacuation_steps_median": float(np.median(t_evac))},
-                       transitions=tr)
+    cal = Calibration(source=source, units=units, fit=fit,
+                      binned=binned_p(tr, LawInDataUnits(law_fit, dr=units.dr, rho_max=units.rho_max)),
+                      selection=selection, law_fit=law_fit, markov=markov,
+                      comparison=comp, sensitivity=sens, shell=shell, caveats=caveats,
+                      extra={"observed_steps": int(obs.size), "passages": int(len(ev)), "transitions": int(len(tr)),
+                             "model_evacuation_steps_median": float(np.median(t_evac))},
+                      transitions=tr)
+    progress(0.8, f"{source}: the record predicted on its own cells")
+    from comparison.calibrate.cells import from_positions
+
+    rec = from_positions(source, pos, ev, center=center, inward=inward, r0=r0, domain=domain, units=units,
+                         r_extent=r_extent)
+    return with_prediction(cal, [rec], members=members, seed=seed)
+
+
+def with_prediction(cal: Calibration, records, *, members: int, seed: int) -> Calibration:
+    """``cal`` with the record predicted on its own cells and boundary conditions (issue 23): the law
+    specification chosen held out (:func:`comparison.calibrate.transfer.record_prediction`); its table
+    becomes ``comparison`` (the measured-units law's moves to ``comparison_classic``)."""
+    from comparison.calibrate.transfer import record_prediction
+
+    rp = record_prediction(records, members=max(2, min(members, 20)), seed=seed)
+    cal.prediction = rp
+    cal.comparison_classic = cal.comparison
+    cal.comparison = Comparison(table=rp.prediction.table, sizes_discrete=rp.prediction.sizes_discrete,
+                                sizes_model=rp.prediction.sizes_model)
+    cal.caveats = list(cal.caveats) + list(rp.prediction.notes)
+    return cal
 
 
 # ---------------------------------------------------------------------------------------------
@@ -429,74 +415,6 @@ def calibrate_record(source: str, *, events: pd.DataFrame, shells: pd.DataFrame,
 # ---------------------------------------------------------------------------------------------
 # the hopper (no positions stored: units from its shells and flow rate)
 # ---------------------------------------------------------------------------------------------
-
-def hopper_dt_measured(shells: pd.DataFrame, *, flow_rate: float, orifice_width: float, dr: float) -> tuple[float, float]:
-    """Measured Delta t = dr / v0 of a hopper record and rho_0: v0 = W / (D rho_0) from eq. ``eleven``'s
-    exit flow Q = 2 r0 rho_0 v0, rho_0 the time-mean density of the exit half-disc (shell 0)."""
-    s0 = shells[shells["shell"] == 0]
-    rho0 = float(s0["n"].sum() / s0["area"].sum()) if len(s0) and s0["area"].sum() > 0 else 0.0
-    v0 = flow_rate / (orifice_width * rho0) if rho0 > 0 else math.nan
-    return (float(dr / v0) if v0 > 0 else math.nan), rho0
-
-
-def hopper_bulk(records: list[dict]):
-    """The pile's bulk density pooled over hopper records (their diagnostics ``rho_bulk*``, interior
-    Voronoi cells >= 3 d from every wall, :meth:`discrete.extraction.ShellRecorder.bulk_summary`):
-    :class:`comparison.calibrate.measure.BulkDensity`, or None when no record measured one."""
-    from comparison.calibrate.measure import BulkDensity
-
-    rows = [r["diagnostics"] for r in records if r.get("diagnostics", {}).get("rho_bulk_frames", 0) > 0
-            and math.isfinite(r["diagnostics"].get("rho_bulk", math.nan))]
-    if not rows:
-        return None
-    f = np.array([d["rho_bulk_frames"] for d in rows], float)
-    m = np.array([d["rho_bulk"] for d in rows], float)
-    sd = np.array([d["rho_bulk_sd"] if math.isfinite(d.get("rho_bulk_sd", math.nan)) else 0.0 for d in rows])
-    mean = float(np.average(m, weights=f))
-    # pooled spread over every measured frame: within-record variance plus the records' scatter
-    var = float(np.sum((f - 1) * sd ** 2 + f * (m - mean) ** 2) / max(f.sum() - 1, 1))
-    half = 1.96 * math.sqrt(var)
-    return BulkDensity(value=mean, spread=math.sqrt(var), n=int(sum(d["rho_bulk_cells"] for d in rows)),
-                       interval=(mean - half, mean + half), n_frames=int(f.sum()),
-                       method="interior Voronoi cells >= 3 d from walls and the free surface, every 8th sample")
-
-
-def hopper_units(shells: pd.DataFrame, *, flow_rate: float, orifice_width: float, dr: float, dt_s: float,
-                 bulk=None) -> tuple[Units, dict]:
-    """Units of a hopper record: dr = the shells' thickness (the disks' mean diameter, d = 1 by
-    construction), rho_max = the pile's bulk density from interior Voronoi cells (``bulk``, from
-    :func:`hopper_bulk`; issue 14: a layer at a wall or a thin shell's counting peak cannot set it),
-    else, with a note, the densest time-averaged shell (:func:`rho_max_static_pile`); the free
-    exit speed from eq. ``eleven``'s outflow Q = 2 r0 rho_0 v0, v0 = W / (D rho_0) with rho_0 the
-    time-mean density of the exit half-disc, and Delta t = the sampling interval ``dt_s`` of the
-    transitions (the shell model's step must be the interval the moves were counted over;
-    :func:`hopper_records_at_measured_dt` makes ``dt_s`` the measured dr / v0); the measured dr / v0
-    is returned in the dict to compare with it."""
-    from comparison.calibrate.measure import rho_max_static_pile
-
-    rho_pile, shell_at = rho_max_static_pile(shells)
-    if bulk is not None and math.isfinite(bulk.value) and bulk.value > 0:
-        rho_max = float(bulk.value)
-        how = (f"bulk density of the pile: interior Voronoi cells >= 3 d from every wall ({bulk.n_frames} frames, "
-               f"{bulk.n} cells, sd {bulk.spread:.2g})")
-    else:
-        rho_max = rho_pile
-        how = (f"densest time-averaged shell ({shell_at}): fallback, no interior Voronoi cells measured "
-               "(record_shells off or a pile thinner than 6 d)")
-    dt_meas, rho0 = hopper_dt_measured(shells, flow_rate=flow_rate, orifice_width=orifice_width, dr=dr)
-    v0 = dr / dt_meas if dt_meas > 0 else math.nan
-    s0 = shells[shells["shell"] == 0]
-    u = Units(dr=float(dr), v_free=float(v0), dt=float(dt_s), rho_max=rho_max, n_pairs=0, n_speeds=int(len(s0)),
-              n_shell_rows=int(len(shells)),
-              method={"dr": "shell thickness = mean disk diameter (construction)",
-                      "v_free": "W / (D rho_0), eq. eleven's exit flow", "rho_max": how,
-                      "dt": "sampling interval dt_s of the transitions"})
-    info = {"dt_measured": dt_meas, "rho_0": rho0, "pile_shell": shell_at, "rho_max_densest_shell": rho_pile}
-    if bulk is not None:
-        info.update(rho_max_bulk=bulk.value, rho_max_bulk_sd=bulk.spread, rho_max_bulk_interval=list(bulk.interval),
-                    rho_max_bulk_frames=bulk.n_frames)
-    return u, info
-
 
 def hopper_record_run(kwargs: dict) -> dict:
     """One :func:`discrete.hopper.run` reduced to the record :func:`calibrate_hopper` takes (picklable,
@@ -656,4 +574,42 @@ def calibrate_hopper(records: list[dict], *, seed: int = 0, members: int = 10, n
                                          base=cal.fit)
     cal.transitions = tr
     cal.extra.update(info, flow_rate=W, replicates=len(records), dt_matches_measured=matched, readout=readout)
-    return cal
+    from comparison.calibrate.cells import from_hopper
+
+    recs = [from_hopper(r, name=f"hopper:D={D:g} run {i}", group=f"run {i}") for i, r in enumerate(records)]
+    return with_prediction(cal, recs, members=members, seed=seed)
+
+
+def hopper_cells_records(widths, *, seeds: int, duration: float, n: int, width: float, seed: int,
+                         pilot: float = 15.0, workers: int | None = None, progress=None, extra: dict | None = None,
+                         name: str = "hopper") -> tuple[list, list]:
+    """Hopper runs at each orifice width D (``seeds`` runs each, spawned seeds), sampled at the measured
+    dt = dr / v_exit of a ``pilot``-time-unit run per D, as :class:`CellsRecord` (group ``D=...``).
+    Returns (records, the runs' dicts)."""
+    from comparison.calibrate.cells import from_hopper
+
+    base = dict(n_particles=n, width=width, check_every=MEASURED_DT_CHECK_EVERY, **(extra or {}))
+    ss = np.random.SeedSequence(seed)
+    per = seeds + 1
+    st = [int(s.generate_state(1)[0]) for s in ss.spawn(len(widths) * per)]
+    pil = hopper_runs([dict(base, orifice_width=float(D), duration=pilot, seed=st[i * per]) for i, D in enumerate(widths)],
+                      workers=workers, progress=progress, label="hopper pilots (dr / v_exit)")
+    tasks = []
+    for i, (D, p) in enumerate(zip(widths, pil)):
+        dt_p, _ = hopper_dt_measured(p["shells"], flow_rate=p["flow_rate"], orifice_width=float(D),
+                                     dr=float(p["params"]["dr"]))
+        if not (math.isfinite(dt_p) and dt_p > 0):
+            dt_p = 1.0  # the pilot clogged for good: sampled every time unit (its record says why)
+        dt_s = hopper_sampling_interval(dt_p, dt=float(p["params"]["dt"]), check_every=MEASURED_DT_CHECK_EVERY)
+        tasks += [dict(base, orifice_width=float(D), duration=duration, dt_s=dt_s, seed=st[i * per + 1 + j])
+                  for j in range(seeds)]
+    runs = hopper_runs(tasks, workers=workers, progress=progress, label="hopper runs")
+    recs = []
+    for k, r in enumerate(runs):
+        D = float(r["params"]["orifice_width"])
+        try:
+            recs.append(from_hopper(r, name=f"{name} D={D:g} seed {k % seeds}", group=f"D={D:g}"))
+        except ValueError:
+            continue  # no outflow after the transient (a clog that never broke): nothing to calibrate on
+
+    return recs, runs

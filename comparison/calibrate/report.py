@@ -19,7 +19,7 @@ import math
 
 import pandas as pd
 
-__all__ = ["calibration_status", "law_md", "comparison_md", "markov_text", "fmt", "report_markdown", "stdout_summary"]
+__all__ = ["status_of", "prediction_status", "calibration_status", "law_md", "comparison_md", "markov_text", "fmt", "report_markdown", "stdout_summary"]
 
 
 def fmt(x, digits: int = 3) -> str:
@@ -66,6 +66,30 @@ def calibration_status(law_fit) -> tuple[bool, str]:
                   "intervals closed, within a factor 100, none on a bound).")
 
 
+def prediction_status(rp) -> tuple[bool, str]:
+    """``(calibrated, sentence)`` for the law specification that ran the shell model on the record's own
+    cells (:class:`comparison.calibrate.transfer.RecordPrediction`)."""
+    f = rp.fit
+    if rp.spec is not None:
+        return True, (f"Calibrated: every parameter of '{rp.spec}' (the law and the units it fits) is identified by "
+                      "the data (95 % profile intervals closed, within a factor 100, none on a bound); it was chosen "
+                      "by held-out log-likelihood and runs the shell model on the record's own cells below.")
+    loose = [k for k, ok in f.identified.items() if not ok]
+    on = [k for k in loose if k in f.on_bound]
+    return False, (f"**Not a calibration:** no law specification has every parameter identified; the shell model "
+                   f"below runs the best held-out one, '{rp.used}', whose {_names(loose)} "
+                   + ("are" if len(loose) > 1 else "is") + " not identified"
+                   + (f" ({_names(on)} on a bound of the box)" if on else "") + ".")
+
+
+def status_of(cal) -> tuple[bool, str]:
+    """The headline of a calibration: about the specification that ran the shell model (the record's
+    prediction when there is one, else the measured-units law)."""
+    if getattr(cal, "prediction", None) is not None:
+        return prediction_status(cal.prediction)
+    return calibration_status(getattr(cal, "law_fit", None))
+
+
 def _names(keys, n: int = 6) -> str:
     return ", ".join(keys[:n]) + (f", ... ({len(keys)} in all)" if len(keys) > n else "")
 
@@ -106,26 +130,49 @@ def markov_text(m: dict | None) -> str:
             f"{fmt(m.get('odds_ratio'))} [{fmt(ci[0])}, {fmt(ci[1])}].")
 
 
+def _units_md(f) -> str:
+    from comparison.pipeline.report import markdown_table
+
+    rows = [{"parameter": k, "estimate [95 % profile]": f.describe(k),
+             "identified": "yes" if f.identified.get(k) else ("held" if k not in f.ci else "no")}
+            for k in f.parameters]
+    return markdown_table(pd.DataFrame(rows))
+
+
 def report_markdown(cal, *, status: str, laws_table: pd.DataFrame | None = None) -> str:
     """report.md of ``egress calibrate`` for a :class:`comparison.calibrate.pipeline.Calibration`."""
     from comparison.pipeline.report import markdown_table
 
     lf = getattr(cal, "law_fit", None)
+    rp = getattr(cal, "prediction", None)
     u = cal.units
     md = [f"# Calibration: {cal.source}", "", status, "",
           f"Units: dr = {fmt(u.dr, 4)}, v0 = {fmt(u.v_free, 4)}, dt = {fmt(u.dt, 4)}, rho_max = {fmt(u.rho_max, 4)} "
           f"({'; '.join(f'{k}: {v}' for k, v in u.method.items())}).", ""]
+    if rp is not None:
+        md += [f"The record predicted on its own cells (capacities rho_max x its shells' areas), its initial occupancies "
+               "and arrivals through its outermost cell, eq. eleven at its exit speed, over its window from the first "
+               f"passage to the last ({'the record drains' if _drains(rp) else 'the record does not drain: no evacuation time'}). "
+               f"Specification used: '{rp.used}'. {rp.reason}.", "",
+               "Law specifications scored held out (log-likelihood per row):", "",
+               markdown_table(rp.scores), "", f"'{rp.used}' fitted on the whole record:", "", _units_md(rp.fit), ""]
+    md += ["Comparison with the record (mean outflow per sampling interval and per time unit, std/mean, stopped "
+           "fraction, avalanches, lapses, the cells' content):", "", comparison_md(cal.comparison.table), ""]
     if lf is not None:
-        md += [f"The {lf.law} law (observation model {lf.observation}, over-dispersion chi2/df = "
-               f"{fmt(lf.dispersion)}):", "", law_md(lf), ""]
+        cs = calibration_status(lf)[1]
+        md += [f"The measured-units law ({lf.law}, observation model {lf.observation}, over-dispersion chi2/df = "
+               f"{fmt(lf.dispersion)}): {cs}", "", law_md(lf), ""]
         if lf.bound.get("text"):
             md += [f"At the bound: {lf.bound['text']}.", ""]
-    md += ["Cross-validation against the shell model with this law:", "", comparison_md(cal.comparison.table), ""]
+        if getattr(cal, "comparison_classic", None) is not None:
+            md += ["The shell model with it in the paper's cells (the measured units):", "",
+                   comparison_md(cal.comparison_classic.table), ""]
     if getattr(cal, "selection", None) is not None:
-        md += ["Escape laws (held-out log-likelihood per row over folds, docs/calibration.md \"Escape laws\"):", ""]
+        md += ["Escape laws at the measured units (held-out log-likelihood per row over folds, docs/calibration.md "
+               "\"Escape laws\"):", ""]
         if laws_table is not None:
             md += [markdown_table(laws_table), ""]
-        md += [f"Law used: {lf.law}. {cal.selection.reason}.", ""]
+        md += [f"Law used there: {lf.law}. {cal.selection.reason}.", ""]
         if cal.markov:
             md += [markov_text(cal.markov), ""]
     if not cal.sensitivity.empty:
@@ -134,11 +181,20 @@ def report_markdown(cal, *, status: str, laws_table: pd.DataFrame | None = None)
     return "\n".join(md)
 
 
+def _drains(rp) -> bool:
+    return bool((rp.prediction.table["quantity"] == "evacuation time (steps)").any())
+
+
 def stdout_summary(cal, *, out, files, calibrated: bool, status: str) -> dict:
     """The JSON ``egress calibrate`` prints: the same status sentence and the used law's parameters."""
     lf = getattr(cal, "law_fit", None)
+    rp = getattr(cal, "prediction", None)
+    if rp is not None:
+        law, params = rp.used, {k: rp.fit.describe(k) for k in rp.fit.parameters}
+    elif lf is not None:
+        law, params = lf.law, {k: lf.describe(k) for k in lf.parameters}
+    else:
+        law, params = "paper", {k: cal.fit.describe(k) for k in ("beta", "gamma", "epsilon")}
     return {"out": str(out), "calibration": str(out / "calibration.json"), "files": files,
-            "law": getattr(lf, "law", "paper"), "calibrated": calibrated, "status": status,
-            "parameters": ({k: lf.describe(k) for k in lf.parameters} if lf is not None else
-                           {k: cal.fit.describe(k) for k in ("beta", "gamma", "epsilon")}),
+            "law": law, "calibrated": calibrated, "status": status, "parameters": params,
             "verdicts": {r["quantity"]: r["verdict"] for r in cal.comparison.table.to_dict("records")}}

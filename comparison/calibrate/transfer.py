@@ -217,43 +217,6 @@ def transfer_table(table: pd.DataFrame, *, goal: float = TRANSFER_GOAL) -> pd.Da
 # records and per-record diagnostics
 # ---------------------------------------------------------------------------------------------
 
-def hopper_cells_records(widths, *, seeds: int, duration: float, n: int, width: float, seed: int,
-                         pilot: float = 15.0, workers: int | None = None, progress=None, extra: dict | None = None,
-                         name: str = "hopper") -> tuple[list, list]:
-    """Hopper runs at each orifice width D (``seeds`` runs each, spawned seeds), sampled at the measured
-    dt = dr / v_exit of a ``pilot``-time-unit run per D, as :class:`CellsRecord` (group ``D=...``).
-    Returns (records, the runs' dicts)."""
-    from comparison.calibrate.cells import from_hopper
-    from comparison.calibrate.pipeline import (MEASURED_DT_CHECK_EVERY, hopper_dt_measured, hopper_runs,
-                                               hopper_sampling_interval)
-
-    base = dict(n_particles=n, width=width, check_every=MEASURED_DT_CHECK_EVERY, **(extra or {}))
-    ss = np.random.SeedSequence(seed)
-    per = seeds + 1
-    st = [int(s.generate_state(1)[0]) for s in ss.spawn(len(widths) * per)]
-    pil = hopper_runs([dict(base, orifice_width=float(D), duration=pilot, seed=st[i * per]) for i, D in enumerate(widths)],
-                      workers=workers, progress=progress, label="hopper pilots (dr / v_exit)")
-    tasks = []
-    for i, (D, p) in enumerate(zip(widths, pil)):
-        dt_p, _ = hopper_dt_measured(p["shells"], flow_rate=p["flow_rate"], orifice_width=float(D),
-                                     dr=float(p["params"]["dr"]))
-        if not (math.isfinite(dt_p) and dt_p > 0):
-            dt_p = 1.0  # the pilot clogged for good: sampled every time unit (its record says why)
-        dt_s = hopper_sampling_interval(dt_p, dt=float(p["params"]["dt"]), check_every=MEASURED_DT_CHECK_EVERY)
-        tasks += [dict(base, orifice_width=float(D), duration=duration, dt_s=dt_s, seed=st[i * per + 1 + j])
-                  for j in range(seeds)]
-    runs = hopper_runs(tasks, workers=workers, progress=progress, label="hopper runs")
-    recs = []
-    for k, r in enumerate(runs):
-        D = float(r["params"]["orifice_width"])
-        try:
-            recs.append(from_hopper(r, name=f"{name} D={D:g} seed {k % seeds}", group=f"D={D:g}"))
-        except ValueError:
-            continue  # no outflow after the transient (a clog that never broke): nothing to calibrate on
-
-    return recs, runs
-
-
 def diagnose_record(rec: CellsRecord, *, events=None, seed: int = 0, n_resamples: int = 499) -> dict:
     """The diagnostics of one record (issue 23, item 1), as a flat dict:
 
@@ -390,3 +353,94 @@ def clogging_comparison(records, *, specs=CLOGGING_SPECS, members: int = 8, seed
                         "D_c_lo": None if hi is None else 2.0 / hi, "D_c_hi": None if lo is None else 2.0 / lo,
                         "gamma_identified": bool(f.identified.get("gamma")), "D_stopped_hopper_no_kicks": widest})
     return pd.DataFrame(rows), pd.DataFrame(thr), fits
+
+
+# ---------------------------------------------------------------------------------------------
+# one record (egress calibrate): the law specification chosen held out, the record predicted
+# ---------------------------------------------------------------------------------------------
+
+#: the specifications ``egress calibrate`` chooses among
+COMMAND_SPECS = (("paper", ()), ("paper", ("lam",)), ("free", ("lam",)), ("radial_r0", (), {"lam": 30.0}))
+
+
+@dataclass
+class RecordPrediction:
+    """``egress calibrate``'s prediction of its record: ``spec`` the chosen law specification (the best
+    held-out log-likelihood per row among those with every parameter identified; None when none is,
+    then ``used`` is the best held-out one), ``reason``, ``scores`` per spec (held-out log-likelihood
+    per row, identified), ``fit`` the used spec's fit on the whole record, ``prediction``."""
+
+    spec: str | None
+    used: str
+    reason: str
+    scores: pd.DataFrame
+    fit: UnitsFit
+    prediction: Prediction
+
+    def to_dict(self) -> dict:
+        return {"spec": self.spec, "used": self.used, "reason": self.reason,
+                "scores": self.scores.replace({np.nan: None}).to_dict("records"), "fit": self.fit.to_dict(),
+                "comparison": self.prediction.table.replace({np.nan: None}).to_dict("records"),
+                "content": self.prediction.content.to_dict("records"), "notes": list(self.prediction.notes)}
+
+
+def _halves(rec: CellsRecord) -> list[CellsRecord]:
+    """Two contiguous time blocks of a record's window (for held-out scoring within one record)."""
+    from dataclasses import replace
+
+    a, b = rec.window
+    ts = np.unique(rec.shells["t"].to_numpy(float))
+    ts = ts[(ts >= a) & (ts <= b)]
+    mid = float(ts[ts.size // 2])
+    return [replace(rec, name=rec.name + " (1st half)", window=(a, mid)),
+            replace(rec, name=rec.name + " (2nd half)", window=(mid, b))]
+
+
+def record_prediction(records, *, specs=COMMAND_SPECS, members: int = 10, seed: int = 0,
+                      n_resamples: int = 499) -> RecordPrediction:
+    """Choose a law specification for ``records`` (one record, or several runs of one scene) by held-out
+    log-likelihood (folds: the runs, else the two halves of the record's window), fit it on everything
+    with profile intervals, and predict the record on its own cells and boundary conditions
+    (:func:`predict`; several runs: the first)."""
+    from comparison.calibrate.units_fit import LAWS, _loglik_grad, _unpack, prepare_units
+
+    records = list(records) if isinstance(records, (list, tuple)) else [records]
+    folds = records if len(records) >= 2 else _halves(records[0])
+    rows = []
+    for spec in specs:
+        law, fu = spec[0], tuple(spec[1])
+        held = spec[2] if len(spec) > 2 else None
+        name = spec_name(law, fu, held)
+        ll, n = 0.0, 0
+        try:
+            for i, test in enumerate(folds):
+                train = [f for j, f in enumerate(folds) if j != i]
+                f = fit_pooled(train, law=law, free_units=fu, profile=False, held=held)
+                g = prepare_units(test.table())
+                ll += _loglik_grad(_unpack(f.coords, LAWS[law], f.held), LAWS[law], g, g.K, g.N, want_grad=False)[0]
+                n += g.rows
+            full = fit_pooled(records, law=law, free_units=fu, profile=True, held=held)
+        except ValueError as exc:
+            rows.append({"spec": name, "heldout_loglik_per_row": math.nan, "identified": False, "note": str(exc)})
+            continue
+        rows.append({"spec": name, "heldout_loglik_per_row": ll / max(n, 1), "identified": full.all_identified,
+                     "unidentified": ", ".join(k for k, v in full.identified.items() if not v), "_fit": full})
+    scores = pd.DataFrame(rows)
+    ok = scores[scores["identified"] & np.isfinite(scores["heldout_loglik_per_row"])]
+    best_all = scores.loc[scores["heldout_loglik_per_row"].idxmax()]
+    if len(ok):
+        best = ok.loc[ok["heldout_loglik_per_row"].idxmax()]
+        chosen = best["spec"]
+        reason = (f"{chosen}: the best held-out log-likelihood per row ({best['heldout_loglik_per_row']:.4g}) among the "
+                  f"specifications with every parameter identified ({', '.join(ok['spec'])})")
+        if best_all["spec"] != chosen:
+            reason += f"; {best_all['spec']} is better held out but not identified ({best_all['unidentified']})"
+    else:
+        best, chosen = best_all, None
+        reason = ("no law specification has every parameter identified ("
+                  + "; ".join(f"{r['spec']}: {r.get('unidentified') or r.get('note', '')}" for r in rows)
+                  + f"); the best held-out one, {best_all['spec']}, ran the shell model")
+    fit = best["_fit"]
+    pred = predict(records[0], fit, members=members, seed=seed, n_resamples=n_resamples)
+    return RecordPrediction(spec=chosen, used=str(best["spec"]), reason=reason, scores=scores.drop(columns="_fit", errors="ignore"),
+                            fit=fit, prediction=pred)

@@ -136,7 +136,7 @@ def run_command(args: argparse.Namespace) -> int:
                               members=args.members or 10, n_bootstrap=args.bootstrap, progress=progress,
                               sampling_dt=args.sampling_dt, law=args.law, observation=args.observation)
     files = write_outputs(cal, out)
-    calibrated, status = calibration_status(getattr(cal, "law_fit", None))
+    calibrated, status = status_of(cal)
     from comparison.calibrate.report import stdout_summary
 
     print(json.dumps(stdout_summary(cal, out=out, files=files, calibrated=calibrated, status=status), indent=2))
@@ -156,6 +156,13 @@ def laws_table(selection) -> pd.DataFrame:
                      "heldout_lo": lo, "heldout_hi": hi, "aic": v["aic"], "n_params": v["n_params"],
                      "identified": f"{nid}/{len(v['parameters'])}", "selected": name == selection.law})
     return pd.DataFrame(rows)
+
+
+def status_of(cal) -> tuple[bool, str]:
+    """The headline of a calibration (:func:`comparison.calibrate.report.status_of`)."""
+    from comparison.calibrate.report import status_of as status
+
+    return status(cal)
 
 
 def calibration_status(law_fit) -> tuple[bool, str]:
@@ -190,7 +197,7 @@ def _write_files(cal, out: Path) -> list[str]:
 
     out.mkdir(parents=True, exist_ok=True)
     files = ["calibration.json", "p_check.csv", "crossval.csv", "p_check.png", "avalanches.png", "report.md"]
-    calibrated, status = calibration_status(getattr(cal, "law_fit", None))
+    calibrated, status = status_of(cal)
     write_json(out / "calibration.json", dict(cal.to_json(), calibrated=calibrated, calibration_status=status))
     with atomic_path(out / "p_check.csv") as tmp:
         cal.binned.to_csv(tmp, index=False)

@@ -113,12 +113,13 @@ CLOG_SILO = dict(n=257, width=15.0, duration=300.0, seeds=3, extra=dict(t_clog=2
 def _clogging_part(out: Path, cfg: dict, seed: int, files: list, claims: list, scale: str) -> tuple[str, dict]:
     from comparison.calibrate import transfer as tf
     from comparison.calibrate.part_hopper import NO_KICK_EFFECTS
+    from comparison.calibrate.pipeline import hopper_cells_records
     from comparison.pipeline.claims import Claim
 
     c = CLOG_SILO
-    recs, runs = tf.hopper_cells_records(cfg["clogging"], seeds=c["seeds"], duration=c["duration"], n=c["n"],
+    recs, runs = hopper_cells_records(cfg["clogging"], seeds=c["seeds"], duration=c["duration"], n=c["n"],
                                          width=c["width"], seed=seed, extra=c["extra"], name="clogging hopper")
-    _, nk = tf.hopper_cells_records(cfg["clogging"], seeds=1, duration=c["duration"], n=c["n"], width=c["width"],
+    _, nk = hopper_cells_records(cfg["clogging"], seeds=1, duration=c["duration"], n=c["n"], width=c["width"],
                                     seed=seed + 1, extra=dict(c["extra"], effects=NO_KICK_EFFECTS),
                                     name="hopper without kicks")
     no_kicks = {float(r["params"]["orifice_width"]): float(r["diagnostics"]["stopped_fraction"]) for r in nk}
@@ -152,6 +153,7 @@ def _clogging_part(out: Path, cfg: dict, seed: int, files: list, claims: list, s
 def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> ReportSection:
     """Report section (module docstring)."""
     from comparison.calibrate import transfer as tf
+    from comparison.calibrate.pipeline import hopper_cells_records
     from figures.calibration import draw_gap_profile, draw_transfer
 
     cfg = TRANSFER[scale]
@@ -163,7 +165,7 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
 
     # 1. hopper records and their diagnostics ------------------------------------------------------
     progress(0.0, "calibration: hopper records")
-    hop, runs = tf.hopper_cells_records(cfg["D"], seeds=cfg["seeds"], duration=cfg["duration"], n=cfg["n"],
+    hop, runs = hopper_cells_records(cfg["D"], seeds=cfg["seeds"], duration=cfg["duration"], n=cfg["n"],
                                         width=cfg["width"], seed=s_hop, pilot=cfg["pilot"],
                                         progress=progress.sub(0.0, 0.35) if hasattr(progress, "sub") else None)
     progress(0.35, "calibration: diagnostics")
