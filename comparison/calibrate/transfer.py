@@ -31,7 +31,7 @@ from comparison.calibrate.cells import CellsRecord, simulate
 from comparison.calibrate.crossval import compare_outflows, verdict_difference
 from comparison.calibrate.units_fit import UnitsFit, fit_units
 
-__all__ = ["LAW_SPECS", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
+__all__ = ["clogging_comparison", "CLOGGING_SPECS", "LAW_SPECS", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
            "leave_one_out", "transfer_table", "PREDICTION_COLUMNS", "spec_name"]
 
 #: issue 23's goal: the held-out mean outflow within 10 % (5 % the stretch)
@@ -78,6 +78,9 @@ class Prediction:
     content: pd.DataFrame
     runs: list = field(default_factory=list, repr=False)
     notes: list = field(default_factory=list)
+    #: avalanche sizes on the record's clock (maximal runs of intervals with a passage), both sides
+    sizes_discrete: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    sizes_model: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
 
 def _content_difference(obs_occ: np.ndarray, runs, *, seed, n_blocks: int = 10, n_resamples: int = 499):
@@ -144,7 +147,8 @@ def predict(rec: CellsRecord, fit: UnitsFit, *, members: int = 4, seed: int = 0,
     backlog = [r.backlog for r in runs]
     if max(backlog) > 0:
         notes.append(f"{rec.name}: arrivals still waiting at the end in the model (the outermost cell full): {backlog}")
-    return Prediction(record=rec.name, table=t, content=content, runs=runs, notes=notes)
+    return Prediction(record=rec.name, table=t, content=content, runs=runs, notes=notes,
+                      sizes_discrete=comp.sizes_discrete, sizes_model=comp.sizes_model)
 
 
 def _fmt_params(f: UnitsFit) -> str:
@@ -213,38 +217,6 @@ def transfer_table(table: pd.DataFrame, *, goal: float = TRANSFER_GOAL) -> pd.Da
 # records and per-record diagnostics
 # ---------------------------------------------------------------------------------------------
 
-def hopper_cells_records(widths, *, seeds: int, duration: float, n: int, width: float, seed: int,
-                         pilot: float = 15.0, workers: int | None = None, progress=None) -> tuple[list, list]:
-    """Hopper runs at each orifice width D (``seeds`` runs each, spawned seeds), sampled at the measured
-    dt = dr / v_exit of a ``pilot``-time-unit run per D, as :class:`CellsRecord` (group ``D=...``).
-    Returns (records, the runs' dicts)."""
-    from comparison.calibrate.cells import from_hopper
-    from comparison.calibrate.pipeline import (MEASURED_DT_CHECK_EVERY, hopper_dt_measured, hopper_runs,
-                                               hopper_sampling_interval)
-
-    base = dict(n_particles=n, width=width, check_every=MEASURED_DT_CHECK_EVERY)
-    ss = np.random.SeedSequence(seed)
-    per = seeds + 1
-    st = [int(s.generate_state(1)[0]) for s in ss.spawn(len(widths) * per)]
-    pil = hopper_runs([dict(base, orifice_width=float(D), duration=pilot, seed=st[i * per]) for i, D in enumerate(widths)],
-                      workers=workers, progress=progress, label="hopper pilots (dr / v_exit)")
-    tasks = []
-    for i, (D, p) in enumerate(zip(widths, pil)):
-        dt_p, _ = hopper_dt_measured(p["shells"], flow_rate=p["flow_rate"], orifice_width=float(D),
-                                     dr=float(p["params"]["dr"]))
-        if not (math.isfinite(dt_p) and dt_p > 0):
-            dt_p = 1.0  # the pilot clogged for good: sampled every time unit (its record says why)
-        dt_s = hopper_sampling_interval(dt_p, dt=float(p["params"]["dt"]), check_every=MEASURED_DT_CHECK_EVERY)
-        tasks += [dict(base, orifice_width=float(D), duration=duration, dt_s=dt_s, seed=st[i * per + 1 + j])
-                  for j in range(seeds)]
-    runs = hopper_runs(tasks, workers=workers, progress=progress, label="hopper runs")
-    recs = []
-    for k, r in enumerate(runs):
-        D = float(r["params"]["orifice_width"])
-        recs.append(from_hopper(r, name=f"hopper D={D:g} seed {k % seeds}", group=f"D={D:g}"))
-    return recs, runs
-
-
 def diagnose_record(rec: CellsRecord, *, events=None, seed: int = 0, n_resamples: int = 499) -> dict:
     """The diagnostics of one record (issue 23, item 1), as a flat dict:
 
@@ -306,3 +278,169 @@ def diagnose_record(rec: CellsRecord, *, events=None, seed: int = 0, n_resamples
     except ValueError as exc:
         out["free_lam_note"] = str(exc)
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# avalanches at clogging widths (issue 23, item 5)
+# ---------------------------------------------------------------------------------------------
+
+#: laws compared at clogging widths: the paper's (its jam limit eps (gamma - dr/r) can clog the exit for
+#: r0 < dr / gamma) with the free speed fitted or held at many substeps, and p = 1 (cannot clog)
+CLOGGING_SPECS = (("paper", ("lam",)), ("paper", (), {"lam": 30.0}), ("free", ("lam",)))
+
+
+def _geom(sizes, seed, n_resamples):
+    from comparison.stats import exponential_gof
+
+    s = np.round(np.asarray(sizes, float)).astype(int)
+    s = s[s >= 1]
+    if s.size < 10:
+        return {"n": int(s.size), "mean": float(s.mean()) if s.size else math.nan, "ks_p": math.nan}
+    g = exponential_gof(s, n_resamples=n_resamples, seed=seed, s_min=1)
+    return {"n": int(g.n), "mean": float(g.mean), "ks_p": float(g.p_value), "ks": float(g.statistic)}
+
+
+def clogging_comparison(records, *, specs=CLOGGING_SPECS, members: int = 8, seed: int = 0, n_resamples: int = 499,
+                        no_kicks: dict | None = None) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
+    """The calibrated model at clogging widths against the hopper: each law specification fitted on the
+    pooled records (the clogging widths; in-sample: the model calibrated where it is compared), then
+    every record predicted on its own cells and boundary conditions (:func:`predict`). Per record and
+    specification: avalanche sizes and lapses on the record's clock (means, the model/hopper ratio
+    with two_sample's interval, the geometric law's parametric-bootstrap KS p on both sides: the
+    paper's "exponentially distributed avalanche sizes"), the stopped fraction. The threshold: for the
+    paper's law, complete clogging for r0/dr < 1/gamma, i.e. D < 2 dr / gamma, with gamma's profile
+    interval, beside the hopper's: the widest width whose run without the unclogging kicks
+    (``no_kicks`` {D: stopped fraction}) stays stopped at least half the time.
+
+    Returns (per-record table, threshold table, {spec: UnitsFit})."""
+    rows, thr, fits = [], [], {}
+    for spec in specs:
+        law, fu = spec[0], tuple(spec[1])
+        held = spec[2] if len(spec) > 2 else None
+        name = spec_name(law, fu, held)
+        try:
+            f = fit_pooled(records, law=law, free_units=fu, held=held)
+        except ValueError as exc:
+            rows.append({"spec": name, "record": "", "note": f"not fitted: {exc}"})
+            continue
+        fits[name] = f
+        for i, rec in enumerate(records):
+            pr = predict(rec, f, members=members, seed=seed + 104729 * i, n_resamples=n_resamples)
+            t = pr.table.set_index("quantity")
+            gd = _geom(pr.sizes_discrete, seed, n_resamples)
+            gm = _geom(pr.sizes_model, seed + 1, n_resamples)
+            av = t.loc["avalanche mean size"]
+            lp = t.loc["lapse length (steps)"]
+            st = t.loc["stopped fraction"]
+            rows.append({"spec": name, "record": rec.name, "group": rec.group,
+                         "avalanche_hopper": av["discrete"], "avalanche_model": av["model"], "avalanche_ratio": av["effect"],
+                         "avalanche_ratio_lo": av["effect_lo"], "avalanche_ratio_hi": av["effect_hi"],
+                         "avalanche_verdict": av["verdict"], "n_hopper": gd["n"], "n_model": gm["n"],
+                         "geometric_p_hopper": gd["ks_p"], "geometric_p_model": gm["ks_p"],
+                         "lapse_hopper": lp["discrete"], "lapse_model": lp["model"], "lapse_ratio": lp["effect"],
+                         "lapse_ratio_lo": lp["effect_lo"], "lapse_ratio_hi": lp["effect_hi"], "lapse_verdict": lp["verdict"],
+                         "stopped_hopper": st["discrete"], "stopped_model": st["model"],
+                         "outflow_error": t.loc["mean outflow per step", "effect"],
+                         "identified": f.all_identified, "parameters": _fmt_params(f)})
+        if law == "paper":
+            g = f.parameters["gamma"]
+            lo, hi = f.ci.get("gamma", (None, None))
+            widest = None
+            if no_kicks:
+                stopped = [D for D, sf in sorted(no_kicks.items()) if sf >= 0.5]
+                widest = max(stopped) if stopped else None
+            thr.append({"spec": name, "gamma": g, "gamma_lo": lo, "gamma_hi": hi, "D_c_model": 2.0 / g,
+                        "D_c_lo": None if hi is None else 2.0 / hi, "D_c_hi": None if lo is None else 2.0 / lo,
+                        "gamma_identified": bool(f.identified.get("gamma")), "D_stopped_hopper_no_kicks": widest})
+    return pd.DataFrame(rows), pd.DataFrame(thr), fits
+
+
+# ---------------------------------------------------------------------------------------------
+# one record (egress calibrate): the law specification chosen held out, the record predicted
+# ---------------------------------------------------------------------------------------------
+
+#: the specifications ``egress calibrate`` chooses among
+COMMAND_SPECS = (("paper", ()), ("paper", ("lam",)), ("free", ("lam",)), ("radial_r0", (), {"lam": 30.0}))
+
+
+@dataclass
+class RecordPrediction:
+    """``egress calibrate``'s prediction of its record: ``spec`` the chosen law specification (the best
+    held-out log-likelihood per row among those with every parameter identified; None when none is,
+    then ``used`` is the best held-out one), ``reason``, ``scores`` per spec (held-out log-likelihood
+    per row, identified), ``fit`` the used spec's fit on the whole record, ``prediction``."""
+
+    spec: str | None
+    used: str
+    reason: str
+    scores: pd.DataFrame
+    fit: UnitsFit
+    prediction: Prediction
+
+    def to_dict(self) -> dict:
+        return {"spec": self.spec, "used": self.used, "reason": self.reason,
+                "scores": self.scores.replace({np.nan: None}).to_dict("records"), "fit": self.fit.to_dict(),
+                "comparison": self.prediction.table.replace({np.nan: None}).to_dict("records"),
+                "content": self.prediction.content.to_dict("records"), "notes": list(self.prediction.notes)}
+
+
+def _halves(rec: CellsRecord) -> list[CellsRecord]:
+    """Two contiguous time blocks of a record's window (for held-out scoring within one record)."""
+    from dataclasses import replace
+
+    a, b = rec.window
+    ts = np.unique(rec.shells["t"].to_numpy(float))
+    ts = ts[(ts >= a) & (ts <= b)]
+    mid = float(ts[ts.size // 2])
+    return [replace(rec, name=rec.name + " (1st half)", window=(a, mid)),
+            replace(rec, name=rec.name + " (2nd half)", window=(mid, b))]
+
+
+def record_prediction(records, *, specs=COMMAND_SPECS, members: int = 10, seed: int = 0,
+                      n_resamples: int = 499) -> RecordPrediction:
+    """Choose a law specification for ``records`` (one record, or several runs of one scene) by held-out
+    log-likelihood (folds: the runs, else the two halves of the record's window), fit it on everything
+    with profile intervals, and predict the record on its own cells and boundary conditions
+    (:func:`predict`; several runs: the first)."""
+    from comparison.calibrate.units_fit import LAWS, _loglik_grad, _unpack, prepare_units
+
+    records = list(records) if isinstance(records, (list, tuple)) else [records]
+    folds = records if len(records) >= 2 else _halves(records[0])
+    rows = []
+    for spec in specs:
+        law, fu = spec[0], tuple(spec[1])
+        held = spec[2] if len(spec) > 2 else None
+        name = spec_name(law, fu, held)
+        ll, n = 0.0, 0
+        try:
+            for i, test in enumerate(folds):
+                train = [f for j, f in enumerate(folds) if j != i]
+                f = fit_pooled(train, law=law, free_units=fu, profile=False, held=held)
+                g = prepare_units(test.table())
+                ll += _loglik_grad(_unpack(f.coords, LAWS[law], f.held), LAWS[law], g, g.K, g.N, want_grad=False)[0]
+                n += g.rows
+            full = fit_pooled(records, law=law, free_units=fu, profile=True, held=held)
+        except ValueError as exc:
+            rows.append({"spec": name, "heldout_loglik_per_row": math.nan, "identified": False, "note": str(exc)})
+            continue
+        rows.append({"spec": name, "heldout_loglik_per_row": ll / max(n, 1), "identified": full.all_identified,
+                     "unidentified": ", ".join(k for k, v in full.identified.items() if not v), "_fit": full})
+    scores = pd.DataFrame(rows)
+    ok = scores[scores["identified"] & np.isfinite(scores["heldout_loglik_per_row"])]
+    best_all = scores.loc[scores["heldout_loglik_per_row"].idxmax()]
+    if len(ok):
+        best = ok.loc[ok["heldout_loglik_per_row"].idxmax()]
+        chosen = best["spec"]
+        reason = (f"{chosen}: the best held-out log-likelihood per row ({best['heldout_loglik_per_row']:.4g}) among the "
+                  f"specifications with every parameter identified ({', '.join(ok['spec'])})")
+        if best_all["spec"] != chosen:
+            reason += f"; {best_all['spec']} is better held out but not identified ({best_all['unidentified']})"
+    else:
+        best, chosen = best_all, None
+        reason = ("no law specification has every parameter identified ("
+                  + "; ".join(f"{r['spec']}: {r.get('unidentified') or r.get('note', '')}" for r in rows)
+                  + f"); the best held-out one, {best_all['spec']}, ran the shell model")
+    fit = best["_fit"]
+    pred = predict(records[0], fit, members=members, seed=seed, n_resamples=n_resamples)
+    return RecordPrediction(spec=chosen, used=str(best["spec"]), reason=reason, scores=scores.drop(columns="_fit", errors="ignore"),
+                            fit=fit, prediction=pred)
