@@ -264,7 +264,8 @@ def _nearest_on_segments(p: np.ndarray, walls: np.ndarray) -> tuple[np.ndarray, 
     return best, nrm
 
 
-def separate_bodies(xy, radii, walls, *, gap: float = 0.0, tol: float = 1e-4, max_sweeps: int = 2000) -> np.ndarray:
+def separate_bodies(xy, radii, walls, *, gap: float = 0.0, tol: float = 1e-4, max_sweeps: int = 2000,
+                    pairs: bool = True) -> np.ndarray:
     """Positions (N, 2) moved apart until no two discs (``radii``) overlap and none overlaps a wall
     segment (``walls`` (M, 4)), each within ``tol`` (m), with ``gap`` (m) of room to spare.
 
@@ -274,8 +275,8 @@ def separate_bodies(xy, radii, walls, *, gap: float = 0.0, tol: float = 1e-4, ma
     overlapping pair apart along its centre line by half the overlap each (Jacobi, halved again
     for stability), then pushes discs off walls along the normal from the nearest wall point (a
     centre never changes its side of a wall). The displacements are the smallest that resolve
-    the contacts locally. Raises ValueError if ``max_sweeps`` do not resolve them (too many
-    bodies for the room)."""
+    the contacts locally; ``pairs=False`` only moves discs off the walls. Raises ValueError if
+    ``max_sweeps`` do not resolve them (too many bodies for the room)."""
     from scipy.spatial import cKDTree
 
     p = np.array(xy, float, copy=True).reshape(-1, 2)
@@ -288,10 +289,10 @@ def separate_bodies(xy, radii, walls, *, gap: float = 0.0, tol: float = 1e-4, ma
     reach = 2 * float(r.max()) + gap
     for _ in range(int(max_sweeps)):
         worst = 0.0
-        if len(p) > 1:
-            pairs = cKDTree(p).query_pairs(reach, output_type="ndarray")
-            if len(pairs):
-                i, j = pairs[:, 0], pairs[:, 1]
+        if pairs and len(p) > 1:
+            pp = cKDTree(p).query_pairs(reach, output_type="ndarray")
+            if len(pp):
+                i, j = pp[:, 0], pp[:, 1]
                 d = p[i] - p[j]
                 dist = np.hypot(d[:, 0], d[:, 1])
                 ov = r[i] + r[j] + gap - dist

@@ -62,3 +62,29 @@ def test_replay_scene_writes_the_passages_of_the_data_line(tmp_path):
     assert list(ev.columns) == ["run", "particle", "t"] and ev["t"].is_monotonic_increasing
     assert 60 <= len(ev) <= 75  # 75 people in the room; nearly all pass in the recorded time + 20 s
     assert s["replay_n_sim"] == len(ev)
+
+
+@pytest.mark.parametrize("key, value", [("crowd.n_pedestrians", "5"), ("crowd.door_width", "0.8"),
+                                        ("crowd.room_width", "20"), ("crowd.room_depth", "20"),
+                                        ("crowd.corridor_length", "2"), ("crowd.diameter_min", "0.3"),
+                                        ("crowd.duration", "30"), ("geometry.geometry_xml", "'x.xml'"),
+                                        ("output.sample_dt", "0.5"), ("crowd.bodies", "'uniform'")])
+def test_replay_scenes_refuse_every_key_they_replace(tmp_path, capsys, key, value):
+    # issue 27: `egress run ao_300 --set crowd.n_pedestrians=5` simulated 348 people and recorded 5
+    out = tmp_path / "r"
+    assert cli.main(["run", "ao_300", "--out", str(out), "--quiet", "--set", f"{key}={value}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"egress: error: {key}: a replay scene")
+    assert not out.exists()
+
+
+def test_a_replay_reports_its_lost_people_and_physical_bounds(tmp_path):
+    out = tmp_path / "w"
+    assert cli.main(["run", "wuppertal_040", "--out", str(out), "--quiet", "--seed", "101"]) == 0
+    s = read_run(out)[0]["summary"]
+    for k in ("replay_n_missing", "max_overlap_pair_m", "max_force_N", "max_contact_load_N", "time_above_1kN_s",
+              "person_time_above_1kN_s"):
+        assert k in s
+    # the issue's seed: four people stood at the jamb corners for good and a 0.15 m start overlap gave 20 kN
+    assert s["replay_n_missing"] == 0 and s["replay_n_sim"] == 75
+    assert s["max_overlap_pair_m"] <= 0.05

@@ -139,18 +139,27 @@ def _fake_evaluate(calls, best=None):
     return evaluate
 
 
-KW = dict(seed=3, n_global=24, n_local=8, top_local=1, top=2, refine_members=3, validate_members=2, workers=1)
+KW = dict(seed=3, n_global=24, n_local=4, top_local=1, top=2, refine_members=3, max_refine_members=3,
+          validate_members=2, workers=1)
 
 
-def test_a_held_out_room_cannot_move_its_leave_one_out_fit(monkeypatch):
-    held = C.ROOMS[2]
-    fits = []
-    for optimum in ((2000.0, 0.2), (300.0, 0.03)):
-        best = {C.ROOMS[0]: (500.0, 0.05), C.ROOMS[1]: (900.0, 0.08), held: optimum}
+@pytest.mark.parametrize("held", C.ROOMS)
+def test_a_held_out_room_cannot_move_its_leave_one_out_fit_at_the_studys_sizes(monkeypatch, held):
+    # the study's own design sizes (fit_search's defaults), the refine seeds growing while tied:
+    # moving only the held-out room's optimum leaves its leave-one-out fit, candidates and seeds alone
+    others = {C.ROOMS[0]: (500.0, 0.05), C.ROOMS[1]: (900.0, 0.08), C.ROOMS[2]: (2000.0, 0.2)}
+    res = []
+    for optimum in (others[held], (300.0, 0.03), (4000.0, 0.25)):
+        best = dict(others, **{held: optimum})
         monkeypatch.setattr(C, "evaluate", _fake_evaluate([], best))
-        fits.append(C.fit_search(**KW)["fits"])
-    assert fits[0][f"loo:{held}"] == fits[1][f"loo:{held}"]
-    assert fits[0]["joint"] != fits[1]["joint"]
+        res.append(C.fit_search(seed=3, workers=1))
+    f = f"loo:{held}"
+    for r in res[1:]:
+        assert r["fits"][f] == res[0]["fits"][f]
+        assert r["candidates"][f] == res[0]["candidates"][f] and r["members"][f] == res[0]["members"][f]
+    assert res[0]["fits"]["joint"] != res[1]["fits"]["joint"]
+    # the study's sizes were used: 48 global points, 6 local points per own centre
+    assert len(res[0]["tables"]["global"]) == 48 * 3
 
 
 def test_fit_search_resumes_every_stage_point_by_point(monkeypatch, tmp_path):
@@ -183,19 +192,19 @@ def test_resuming_with_more_refine_seeds_runs_only_the_new_members(monkeypatch, 
                                   check_dtype=False)
 
 
-@pytest.mark.parametrize("scene,room", [("wuppertal_040", "wuppertal2018_040_c_56_h-"),
-                                        ("wuppertal_030", "wuppertal2018_030_c_56_h0"), ("ao_300", "ao_300")])
-def test_replay_scenes_carry_the_stored_joint_fit_and_the_series_bodies(scene, room):
+@pytest.mark.parametrize("scene", ["wuppertal_040", "wuppertal_030", "ao_300"])
+def test_replay_scenes_carry_the_stored_joint_fit_and_no_body_keys(scene):
     import tomllib
     from importlib import resources
 
     cfg = tomllib.loads((resources.files("scenes") / f"{scene}.toml").read_text())
     j = C.FITTED["joint"]
+    keys = [k for k in C.FIT_RANGES if k != "desired_speed"]
     assert cfg["crowd"]["desired_speed"] == j["desired_speed"]
-    assert {k: cfg["forces"][k] for k in ("tau", "A", "B", "A_wall", "B_wall", "kappa", "lambda_aniso")} == \
-        {k: j[k] for k in ("tau", "A", "B", "A_wall", "B_wall", "kappa", "lambda_aniso")}
-    assert (cfg["crowd"]["diameter_min"], cfg["crowd"]["diameter_max"]) == C.series_bodies(room)
-    assert sorted(cfg["effects"]) == sorted(C.EFFECTS)
+    assert {k: cfg["forces"][k] for k in keys} == {k: j[k] for k in keys}
+    # the bodies are the published shoulder breadths: a replay refuses body keys
+    assert not {"diameter_min", "diameter_max", "bodies", "duration"} & set(cfg["crowd"])
+    assert sorted(cfg["effects"]) == sorted(j.get("effects", C.EFFECTS))
 
 
 def test_a_point_with_an_unresolved_run_is_not_ranked():

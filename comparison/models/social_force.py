@@ -44,16 +44,20 @@ _CROWD = {
     "diameter_min": _f("diameter_min"),
     "diameter_max": _f("diameter_max"),
     "wall_clearance": _f("wall_clearance"),
+    "bodies": Field(str, "uniform", choices=("uniform", "shoulders"),
+                    doc="body sizes: 'uniform' diameters in [diameter_min, diameter_max] (the paper's 0.5-0.7 m), "
+                        "'shoulders' the published adult shoulder breadths (discrete.social_force.SHOULDER_BREADTH)"),
     "replay": Field(str, "", choices=("",) + tuple(REPLAYS),
-                    doc="replay a shipped experiment: its walls, measurement line, entry times and positions "
-                        "(events = passages of the data's line; the room keys and n_pedestrians are ignored)"),
+                    doc="replay a shipped experiment: its walls, measurement line, entry times and positions, "
+                        "published shoulder breadths (events = passages of the data's line; the keys a replay "
+                        "replaces are refused)"),
     "engine": Field(str, "egress", choices=("egress", "jupedsim-sfm", "jupedsim-cfsm", "jupedsim-avm"),
                     doc="'egress' (our kernel) or a JuPedSim model (optional extra egress[peers]; issue 16)"),
 }
 _FORCES = {name: _f(name) for name in ("mass", "tau", "A", "B", "A_wall", "B_wall", "k", "kappa", "noise", "cutoff",
                                         "lambda_aniso", "dt_ellipse")}
 _NUMERICS = {name: _f(name) for name in ("dt_max", "dt_safety", "max_displacement", "dt_fixed",
-                                        "removal_distance", "door_lookahead")}
+                                        "removal_distance", "door_lookahead", "route_spacing", "route_clearance")}
 _GEOMETRY = {
     "geometry_xml": Field(str, "", doc="JuPedSim/JPSreport geometry XML whose walls replace the default room ('' = default room)"),
     "walls": Field(list, [], doc="extra wall segments as a flat list x1, y1, x2, y2, ... (m); replaces the default room"),
@@ -70,9 +74,40 @@ _OUTPUT = {
 }
 
 
+#: Keys a replay scene replaces by the recording's (people, room, bodies, duration, sampling): given
+#: with ``crowd.replay`` they are refused (issue 27), not silently overridden.
+REPLAY_REPLACES = {
+    "crowd.n_pedestrians": "its people and their entry times and places come from the recording",
+    "crowd.door_width": "its walls and exit line come from the recording's room",
+    "crowd.room_width": "its walls come from the recording's room",
+    "crowd.room_depth": "its walls come from the recording's room",
+    "crowd.corridor_length": "its walls come from the recording's room",
+    "crowd.diameter_min": "its bodies are the published shoulder breadths",
+    "crowd.diameter_max": "its bodies are the published shoulder breadths",
+    "crowd.bodies": "its bodies are the published shoulder breadths",
+    "crowd.wall_clearance": "its starts are the recorded positions (random starts only)",
+    "crowd.duration": "it runs the recording's length plus 20 s",
+    "geometry.geometry_xml": "its walls come from the recording's room",
+    "geometry.walls": "its walls come from the recording's room",
+    "geometry.door": "its exit line comes from the recording's room",
+    "geometry.outward": "its direction of passage comes from the recording's room",
+    "output.sample_dt": "its trajectories are sampled at the recording's frame rate",
+}
+
+
 def _check(cfg: dict, given: frozenset[str] = frozenset()) -> list[str]:
     out = []
     c, g = cfg["crowd"], cfg["geometry"]
+    if c["replay"]:
+        for key in sorted(given):
+            if key in REPLAY_REPLACES:
+                out.append(f"{key}: a replay scene (crowd.replay = '{c['replay']}') does not take it: "
+                           f"{REPLAY_REPLACES[key]}; allowed: leave it out")
+        if out:
+            return out
+    if c["bodies"] != "uniform" and c["engine"] != "egress" and not c["replay"]:
+        out.append(f"crowd.bodies: '{c['bodies']}' is drawn by crowd.engine = 'egress' only; allowed: 'uniform' "
+                   f"with crowd.engine = '{c['engine']}'")
     if c["diameter_min"] > c["diameter_max"]:
         out.append(f"crowd.diameter_min ({c['diameter_min']}) > crowd.diameter_max ({c['diameter_max']}); allowed: min <= max")
     if c["door_width"] < c["diameter_min"] and not (g["walls"] or g["geometry_xml"]):
@@ -122,13 +157,16 @@ SCHEMA = Schema(
                       "desired direction and j (Helbing & Molnar 1995; forces.lambda_aniso)",
         "elliptical": "the repulsion on the semi-minor axis of an ellipse stretched along the relative velocity "
                       "times forces.dt_ellipse (elliptical specification II, Johansson, Helbing & Shukla 2007)",
+        "geodesic": "the desired direction along the shortest path to the exit line round walls and jambs "
+                    "(-grad of a fast-marching distance field, discrete/routing.py; off: aim at the exit line)",
     },
     default_effects=("repulsion", "body_force", "friction", "walls"),
     # A and B also set the walls' repulsion when A_wall/B_wall are not given, so they are not tied to one effect
     effect_keys={"forces.k": "body_force",
                  "forces.kappa": "friction", "forces.A_wall": "walls", "forces.B_wall": "walls",
                  "forces.noise": "fluctuations", "forces.lambda_aniso": "anisotropy",
-                 "forces.dt_ellipse": "elliptical"},
+                 "forces.dt_ellipse": "elliptical", "numerics.route_spacing": "geodesic",
+                 "numerics.route_clearance": "geodesic"},
     check=_check,
     doc="Social-force evacuation (Helbing, Farkas & Vicsek, Nature 407, 487, 2000), SI units (m, s, kg).",
 )
@@ -152,6 +190,8 @@ def run_kwargs(config: dict, seed: int) -> dict:
     """Keyword arguments of :func:`discrete.social_force.run` for a validated configuration."""
     c, f, nu, g, o = (config[s] for s in ("crowd", "forces", "numerics", "geometry", "output"))
     kw = {k: v for k, v in c.items() if k not in ("engine", "replay")}  # scene choices, not model keywords
+    if c["engine"] != "egress":
+        kw.pop("bodies")  # uniform (checked): the JuPedSim adapter draws them from diameter_min/max
     kw.update(f)
     kw.update(nu)
     kw.update(o)
@@ -207,8 +247,9 @@ def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
         from comparison.records.replay import record_metrics
 
         summary["replay"] = replay
-        summary.update({f"replay_{k}": v for k, v in record_metrics(t, setup.exp_times,
-                                                                     n_people=int(setup.ids.size)).items()})
+        summary.update({f"replay_{k}": v for k, v in record_metrics(
+            t, setup.exp_times, n_people=int(setup.ids.size), sim_ids=res.events["particle"].to_numpy(),
+            exp_ids=setup.exp_passers).items()})
     if engine != "egress":
         summary["jupedsim_version"] = res.diagnostics["jupedsim_version"]
         summary["engine_error"] = res.diagnostics["engine_error"]
@@ -228,20 +269,21 @@ def unresolved(config: dict, summary: dict) -> list[str]:
 
 def _replay(kw: dict, name: str, seed: int):
     """Turn the keywords of a replay scene into a replay of experiment ``name``: its walls, exit
-    line, entry times and positions, bodies uniform in [diameter_min, diameter_max] but never larger
-    than half the recorded entry distance (:func:`comparison.records.replay.experiment_radii`), trajectories
-    at the data's frame rate (the passages are measured on the data's line). Returns the setup."""
+    line, entry times and positions (the people present at the start moved apart), the published
+    shoulder breadths (:func:`comparison.records.replay.crowd_task`), the recording's length plus
+    20 s, trajectories at the data's frame rate (the passages are measured on the data's line).
+    The keys it replaces are refused by the scene check (:data:`REPLAY_REPLACES`). Returns the setup."""
     from comparison.records import replay as rp
 
     setup = rp.experiment_setup(REPLAYS[name])
-    task = rp.experiment_task(setup, seed=seed, params={"diameter_min": kw["diameter_min"],
-                                                          "diameter_max": kw["diameter_max"]})
-    for key in ("room_width", "room_depth", "corridor_length", "diameter_min", "diameter_max", "geometry_xml"):
+    task = rp.crowd_task(setup, seed=seed)
+    for key in ("room_width", "room_depth", "corridor_length", "diameter_min", "diameter_max", "geometry_xml",
+                "bodies", "wall_clearance"):
         kw.pop(key, None)
     fps = task.pop("_sample_fps")
     kw.update(n_pedestrians=None, door_width=None, starts=task["starts"], walls=task["walls"], door=task["door"],
-              outward=task["outward"], radii=task["radii"], duration=min(kw["duration"], setup.duration),
-              trajectories=True, sample_dt=1.0 / fps)
+              outward=task["outward"], radii=task["radii"], duration=setup.duration, trajectories=True,
+              sample_dt=1.0 / fps)
     return setup
 
 

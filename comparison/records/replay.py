@@ -22,7 +22,8 @@ from comparison.columns import PARTICLE, TIME
 
 __all__ = ["Segment", "ExperimentSetup", "EXP_DIAMETERS", "EXP_DESIRED_SPEED", "REPLAYS", "experiment_setup",
            "experiment_task", "experiment_radii", "measured_passages", "passages", "push_from_walls", "capacity",
-           "nt_distance", "record_metrics", "CAP_Q", "NT_DT"]
+           "nt_distance", "record_metrics", "CAP_Q", "NT_DT", "CROWD_EFFECTS", "crowd_radii", "crowd_starts",
+           "crowd_task", "segment_rows"]
 
 #: Replay scene name -> shipped experiment.
 REPLAYS = {"wuppertal_040": "wuppertal2018_040_c_56_h-", "wuppertal_030": "wuppertal2018_030_c_56_h0",
@@ -45,6 +46,7 @@ class ExperimentSetup:
     ids, start_xy (N, 2), entry_t (N,) : each person where and when the recording first sees
         them. entry_nn (N,) : distance to the nearest recorded person in that frame (m). fps : frame rate of the recording (the simulation records at the same rate).
     exp_times : measured crossing times (s) of ``measure_line``; duration : simulated time (s).
+    exp_passers : indices (into ``ids``) of the people who crossed ``measure_line`` in the recording.
     """
 
     name: str
@@ -60,6 +62,7 @@ class ExperimentSetup:
     fps: float
     exp_times: np.ndarray
     duration: float
+    exp_passers: np.ndarray | None = None
 
 
 def _wuppertal_walls() -> tuple[Segment, ...]:
@@ -144,11 +147,13 @@ def experiment_setup(name: str, *, clearance: float = 0.25, tail_s: float = 20.0
         t_in = np.where(left | right, np.maximum(t_in - side_shift / EXP_DESIRED_SPEED, 0.0), t_in)
     xy = push_from_walls(xy, walls, clearance)
     entry_nn = _entry_gaps(tr, first)
-    exp_t = crossing_times(tr, ds.line)[TIME].to_numpy(float)
+    cr = crossing_times(tr, ds.line)
+    exp_t = cr[TIME].to_numpy(float)
+    passers = np.flatnonzero(np.isin(first.index.to_numpy(), cr[PARTICLE].to_numpy()))
     return ExperimentSetup(name=name, width_m=ds.width_m, walls=tuple(walls), geometry_xml=xml,
                            measure_line=ds.line, exit_line=exit_line, ids=first.index.to_numpy(np.int64),
                            start_xy=xy, entry_t=t_in, entry_nn=entry_nn, fps=fps,
-                           exp_times=exp_t,
+                           exp_times=exp_t, exp_passers=passers,
                            duration=float(tr[TIME].max()) + tail_s)
 
 
@@ -295,11 +300,82 @@ def nt_distance(sim, exp, *, dt: float = NT_DT) -> float:
     return float(np.mean(np.abs(ns - ne)))
 
 
-def record_metrics(sim, exp, *, n_people: int) -> dict:
-    """Measures of one simulated record against the measured one (see the module docstring)."""
+def record_metrics(sim, exp, *, n_people: int, sim_ids=None, exp_ids=None) -> dict:
+    """Measures of one simulated record against the measured one (see the module docstring).
+    With the passers' ids of both records (``sim_ids``, ``exp_ids``, the same numbering),
+    ``n_missing`` counts the people who passed in the recording and not in the simulation."""
     c_s, c_e = capacity(sim), capacity(exp)
     if len(sim) < 5 <= n_people:
         c_s = 0.0  # a crowd that clogged (fewer than five passages) has no capacity, not an unknown one
     mad = nt_distance(sim, exp)
-    return dict(n_sim=int(len(sim)), n_exp=int(len(exp)), capacity_sim=c_s, capacity_exp=c_e,
-                cap_err=c_s / c_e - 1.0 if c_e > 0 else float("nan"), nt_mad=mad, nt_rel=mad / n_people)
+    out = dict(n_sim=int(len(sim)), n_exp=int(len(exp)), capacity_sim=c_s, capacity_exp=c_e,
+               cap_err=c_s / c_e - 1.0 if c_e > 0 else float("nan"), nt_mad=mad, nt_rel=mad / n_people)
+    if sim_ids is not None and exp_ids is not None:
+        out["n_missing"] = int(np.sum(~np.isin(np.asarray(exp_ids), np.asarray(sim_ids))))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# The crowd of issue 27: published bodies, separated starts, geodesic routes
+# --------------------------------------------------------------------------------------------
+
+#: Effects of the crowd's replays: the paper's forces, the anisotropy (Helbing & Molnar 1995) and
+#: the geodesic desired direction (:mod:`discrete.routing`).
+CROWD_EFFECTS = ("repulsion", "body_force", "friction", "walls", "anisotropy", "geodesic")
+#: Gap (m) left between bodies and walls when a start configuration is separated.
+START_GAP = 0.002
+
+
+def segment_rows(walls) -> np.ndarray:
+    """Wall segments ``((x1, y1), (x2, y2))`` (or rows) as a float array (M, 4)."""
+    return np.asarray(walls, float).reshape(-1, 4)
+
+
+def crowd_radii(n: int, *, seed: int, exit_width: float) -> np.ndarray:
+    """Body radii (m) of ``n`` people: the published shoulder breadths
+    (:func:`discrete.social_force.shoulder_diameters`), at most ``exit_width``, drawn from the
+    run's seed. Reads no recording, so a held-out room lends nothing to its own prediction."""
+    from discrete.social_force import shoulder_diameters
+
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(99,)))
+    return 0.5 * shoulder_diameters(int(n), rng, max_diameter=float(exit_width))
+
+
+def crowd_starts(entry_t, start_xy, radii, walls, *, gap: float = START_GAP) -> np.ndarray:
+    """Start positions (N, 2): the people present at t = 0 moved apart until no two bodies and no
+    body and wall overlap (:func:`discrete.geometry.separate_bodies`: recorded heads stand closer
+    than two published bodies); the later entrants moved off the walls only (each waits until its
+    spot is free when it is due)."""
+    from discrete.geometry import separate_bodies
+
+    t = np.asarray(entry_t, float)
+    xy = np.array(start_xy, float, copy=True)
+    r = np.asarray(radii, float)
+    w = segment_rows(walls)
+    first = t <= 0
+    if first.any():
+        xy[first] = separate_bodies(xy[first], r[first], w, gap=gap)
+    late = np.flatnonzero(~first)
+    if late.size:
+        xy[late] = separate_bodies(xy[late], r[late], w, gap=gap, pairs=False)
+    return xy
+
+
+def crowd_task(setup: ExperimentSetup, *, seed: int, params: dict | None = None,
+               effects=CROWD_EFFECTS) -> dict:
+    """Keywords of :func:`discrete.social_force.run` (plus ``_sample_fps``) for one run of the
+    issue-27 crowd in ``setup``: published shoulder breadths (:func:`crowd_radii`), starts separated
+    (:func:`crowd_starts`), ``effects`` (default :data:`CROWD_EFFECTS`). ``params`` set the
+    model's parameters (A, B, tau, desired_speed, ...)."""
+    (x1, y1), (x2, y2) = setup.exit_line
+    rad = crowd_radii(setup.ids.size, seed=seed, exit_width=float(np.hypot(x2 - x1, y2 - y1)))
+    xy = crowd_starts(setup.entry_t, setup.start_xy, rad, setup.walls)
+    kw = dict(n_pedestrians=None, door_width=None, desired_speed=EXP_DESIRED_SPEED, duration=setup.duration,
+              seed=int(seed), starts=np.column_stack([setup.entry_t, xy]), radii=rad,
+              walls=segment_rows(setup.walls), door=setup.exit_line, outward=_outward(setup), shells=False,
+              effects=list(effects), _sample_fps=setup.fps)
+    p = dict(params or {})
+    if "effects" in p:
+        kw["effects"] = list(p.pop("effects"))
+    kw.update(p)
+    return kw

@@ -54,7 +54,8 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.studies._evacuation_core import task_seed
 from comparison.studies._evacuation_fit import design as _design
-from comparison.records.replay import (REPLAYS, capacity, experiment_setup, experiment_task, measured_passages,
+from comparison.records.replay import (CROWD_EFFECTS, REPLAYS, capacity, crowd_radii, crowd_task, experiment_setup,
+                                      measured_passages,
                               nt_distance, record_metrics)
 
 __all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
@@ -64,8 +65,8 @@ __all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTE
 
 #: The three shipped rooms (replay names -> datasets).
 ROOMS: tuple[str, ...] = tuple(REPLAYS.values())
-#: Effects of every run here: the paper's plus the anisotropy.
-EFFECTS = ("repulsion", "body_force", "friction", "walls", "anisotropy")
+#: Effects of every run here: the paper's, the anisotropy and the geodesic route (issue 27).
+EFFECTS = CROWD_EFFECTS
 
 #: Parameters searched and their ranges (low, high, scale).
 FIT_RANGES: dict[str, tuple[float, float, str]] = {
@@ -199,11 +200,15 @@ def _run(task: dict) -> dict:
     exits of a straight bottleneck)."""
     from comparison.studies._evacuation_core import _one_run
 
+    from comparison.records.replay import passages
+
     kw = dict(task)
     name = kw.pop("_room", None)
     r = _one_run(kw)
-    times = r["t"] if name is None else measured_passages(r, _setup(name))
-    return dict(times=np.sort(times), diagnostics=r["diagnostics"])
+    if name is None:
+        return dict(times=np.sort(r["t"]), ids=r["particle"], diagnostics=r["diagnostics"])
+    cr = passages(r["trajectories"], _setup(name))
+    return dict(times=cr["t"].to_numpy(float), ids=cr["particle"].to_numpy(np.int64), diagnostics=r["diagnostics"])
 
 
 _SETUPS: dict = {}
@@ -225,12 +230,17 @@ def _bodies(name: str) -> tuple[float, float]:
 
 
 def room_task(name: str, params: dict, *, seed: int, body_scale: float = 1.0) -> dict:
-    """Keywords of one replay of room ``name`` with model ``params`` (bodies from the data, their
-    diameters times ``body_scale``)."""
-    lo, hi = (body_scale * x for x in _bodies(name))
+    """Keywords of one replay of room ``name`` with model ``params`` (:func:`crowd_task`: the
+    published shoulder breadths, times ``body_scale``; starts separated; geodesic routes)."""
     p = {k: v for k, v in params.items() if k != "effects"}
-    kw = experiment_task(_setup(name), seed=seed, params=dict(p, diameter_min=lo, diameter_max=hi))
-    kw["effects"] = list(params.get("effects", EFFECTS))
+    kw = crowd_task(_setup(name), seed=seed, params=p, effects=params.get("effects", EFFECTS))
+    if body_scale != 1.0:
+        s = _setup(name)
+        rad = kw["radii"] * float(body_scale)
+        from comparison.records.replay import crowd_starts
+
+        kw["radii"] = rad
+        kw["starts"] = np.column_stack([s.entry_t, crowd_starts(s.entry_t, s.start_xy, rad, s.walls)])
     kw["_room"] = name
     return kw
 
@@ -255,11 +265,19 @@ def evaluate(points: Sequence[dict], members: int, *, seed: int, group: int, roo
     return pd.DataFrame(rows)
 
 
+#: Physical diagnostics of a run kept in the run tables (docs/social_force.md, "contact forces").
+PHYSICAL = ("max_overlap_pair_m", "max_force_N", "max_contact_load_N", "time_above_1kN_s")
+
+
 def _record(name: str, result: dict) -> dict:
-    """The measures of one replay of room ``name`` (:func:`record_metrics`) and its wall crossings."""
+    """The measures of one replay of room ``name`` (:func:`record_metrics`, with ``n_missing``:
+    people who passed in the recording but not in the run), its wall crossings and its
+    physical diagnostics (:data:`PHYSICAL`)."""
     s = _setup(name)
-    return dict(record_metrics(result["times"], s.exp_times, n_people=int(s.ids.size)),
-                wall_crossings=int(result["diagnostics"].get("wall_crossings", 0)))
+    d = result["diagnostics"]
+    m = record_metrics(result["times"], s.exp_times, n_people=int(s.ids.size), sim_ids=result.get("ids"),
+                       exp_ids=s.exp_passers)
+    return dict(m, wall_crossings=int(d.get("wall_crossings", 0)), **{k: float(d.get(k, float("nan"))) for k in PHYSICAL})
 
 
 def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
@@ -320,12 +338,13 @@ def ranking_noise(runs: pd.DataFrame, rooms: Sequence[str], *, z: float = 2.0) -
                 members=int(runs[runs.room.isin(rooms)].member.nunique()))
 
 
-def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0,
-                     candidates: dict[str, Sequence[int]] | None = None) -> pd.DataFrame:
+def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0, candidates: dict[str, Sequence[int]] | None = None,
+                     members: dict[str, int] | None = None) -> pd.DataFrame:
     """For each leave-one-room-out fit of a refine table: every candidate the seeds cannot separate
     from the chosen one on the fitted rooms (paired gap <= ``z`` SE, as :func:`ranking_noise`),
     and its prediction of the held-out room (seed mean and SE of ``cap_err``, mean ``nt_rel``).
-    ``candidates``: ``{"loo:<room>": points}`` the fit chose among (default every point).
+    ``candidates``: ``{"loo:<room>": points}`` the fit chose among (default every point);
+    ``members``: ``{"loo:<room>": m}`` the members it ranked (default all).
     Rows ``held_out``, ``point``, ``chosen``, ``cap_err``, ``cap_err_se``, ``nt_rel``, ``members``."""
     rows = []
     for r in ROOMS:
@@ -333,10 +352,12 @@ def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0,
         if not set(rooms) <= set(runs.room):
             continue
         sub = runs if candidates is None else runs[runs.point.isin(candidates[f"loo:{r}"])]
+        if members is not None:
+            sub = sub[sub.member < members[f"loo:{r}"]]
         tab, pg = _paired_gaps(sub, rooms)
         b = int(tab.point.iloc[0])
         for pi in [b] + [q for q, g, e in pg if g <= z * e]:
-            h = runs[(runs.point == pi) & (runs.room == r)]
+            h = sub[(sub.point == pi) & (sub.room == r)]
             rows.append(dict(held_out=r, point=int(pi), chosen=bool(pi == b), cap_err=float(h.cap_err.mean()),
                              cap_err_se=float(h.cap_err.std(ddof=1) / math.sqrt(len(h))),
                              nt_rel=float(h.nt_rel.mean()), members=int(len(h))))
@@ -370,98 +391,156 @@ def _round(p: dict, digits: int = 4) -> dict:
     return {k: (0.0 if v == 0 else float(f"{v:.{digits}g}")) for k, v in p.items()}
 
 
-def fit_search(*, seed: int = 2018, n_global: int = 72, n_local: int = 24, top_local: int = 2,
-               global_members: int = 1, top: int = 4, refine_members: int = 4, validate_members: int = 6,
-               workers: int | None = None, progress: Progress | None = None, resume: Path | None = None,
-               form: str = "circular") -> dict:
-    """Global + local design, refine, validate, for the joint and each leave-one-room-out fit, of
-    the model ``form`` (:data:`FORMS`: "circular", today's force, or "elliptical").
+def _write_stage(path: Path, table: pd.DataFrame, stored: Path | None) -> None:
+    """A stage's runs so far, written atomically; the previously stored runs of points not asked
+    for again are kept (a resumed fit never loses runs)."""
+    from comparison.pipeline.store import atomic_path
 
-    Returns ``{"tables": {name: DataFrame}, "fits": {"joint": params, "loo:<room>": params},
-    "validation": DataFrame (every fit and the reference sets on every room, fresh seeds),
-    "noise": DataFrame (per fit: the best objective, its seed SE, the gap to the runner-up)}``.
+    t = table
+    if stored is not None and stored.exists() and stored == path:
+        old = pd.read_csv(stored)
+        cols = [c for c in old.columns if c not in ("point",)]
+        t = pd.concat([table, old], ignore_index=True).drop_duplicates(
+            subset=[c for c in cols if c in table.columns and c in ("room", "member", *_ALL_KEYS)], keep="first")
+    with atomic_path(path) as tmp:
+        t.to_csv(tmp, index=False)
+
+
+#: The fits: name -> the rooms it sees (joint: all three; "loo:<room>": the other two).
+FITS: dict[str, tuple[str, ...]] = {"joint": ROOMS, **{f"loo:{r}": tuple(x for x in ROOMS if x != r) for r in ROOMS}}
+
+
+def _key(p: dict, keys: Sequence[str]) -> tuple:
+    # np.round as for the stored rows (Python's round differs in the last bit)
+    return tuple(np.round(np.array([p[k] for k in keys], float), 12))
+
+
+def fit_search(*, seed: int = 2018, n_global: int = 48, n_local: int = 6, top_local: int = 2,
+               global_members: int = 1, top: int = 3, refine_members: int = 8, max_refine_members: int = 32,
+               z_resolve: float = 3.0, validate_members: int = 8, workers: int | None = None,
+               progress: Progress | None = None, resume: Path | None = None, form: str = "circular",
+               checkpoint: Path | None = None, chunk: int = 16) -> dict:
+    """Global + local design, refine, validate, for the joint and each leave-one-room-out fit
+    (:data:`FITS`) of the model ``form`` (:data:`FORMS`).
+
+    Nothing a leave-one-out fit chooses depends on its held-out room (issue 26): the global
+    design is one Latin hypercube for all; each fit's local design is ``n_local`` points around
+    each of its own ``top_local`` best global points (ranked on its own rooms), drawn from a seed
+    of the fit and the centre's rank alone; its refine candidates are its own ``top`` best design
+    points; its seeds are added (``refine_members`` doubling up to ``max_refine_members``) while
+    a runner-up is within ``z_resolve`` paired SE of its best on its own rooms, and it ranks only
+    the members it asked for. A run is a function of (point, room, member) (common random
+    numbers), so a point shared by several fits runs once. Bodies come from the published
+    shoulder breadths (no recording is read). Returns ``{"tables": {name: DataFrame},
+    "fits": {name: params}, "validation": DataFrame, "noise": DataFrame, "candidates": {name:
+    points}, "members": {name: refine members}, "ties": DataFrame}``. ``checkpoint``: a directory
+    where each stage's run table is written (atomically) after every ``chunk`` points, so an
+    interrupted fit resumes from there (``resume``).
     """
     progress = progress or silent()
     if form not in FORMS:
         raise ValueError(f"form: {form!r}; allowed: {', '.join(FORMS)}")
     ranges, effects, fixed = FORMS[form]
-    fits_rooms = {"joint": ROOMS, **{f"loo:{r}": tuple(x for x in ROOMS if x != r) for r in ROOMS}}
+    keys = list(ranges)
 
     def with_form(points):
         return [dict(p, **fixed, effects=list(effects)) for p in points]
 
-    pts = with_form(_design(n_global, seed, ranges))
-
     def stage(name, points, members, group, prog):
         # resume: a run is a pure function of (point, member, room, seed, group) (common random
         # numbers: the seeds do not depend on the point), so the stored runs of the points asked for
-        # again are reused, point by point (measures re-derived from the stored passages' counts)
-        # (a point stored with fewer seeds gets only its missing members)
-        keys = list(ranges)
+        # again are reused, point by point; a point stored with fewer seeds gets only its missing
+        # members; identical points (two fits' local designs) run once
         have: dict = {}
         f = None if resume is None else Path(resume) / f"capacity_fit_{name}.csv"
         if f is not None and f.exists():
             t = _remeasure(pd.read_csv(f))
-            for _, g in t.groupby("point"):
+            t = t.drop_duplicates(subset=["room", "member", *keys])
+            for _, g in t.groupby([t[k].round(12) for k in keys]):  # a point is its parameters
                 g = g[g.member < int(members)]
                 m = int(g.member.max()) + 1 if len(g) else 0
                 if m and len(g) == m * len(ROOMS) and set(g.member) == set(range(m)):
                     have[tuple(np.round(g[keys].iloc[0].to_numpy(float), 12))] = (g, m)
-        parts, todo = [], {}
+        parts, todo, first_of = [], {}, {}
         for i, p in enumerate(points):
-            g, m = have.get(tuple(np.round(np.array([p[k] for k in keys], float), 12)), (None, 0))
+            k = _key(p, keys)
+            g, m = have.get(k, (None, 0))
             if g is not None:
                 parts.append(g.assign(point=i))
             if m < int(members):
+                if k in first_of:  # the same point asked for twice: copied below
+                    continue
+                first_of[k] = i
                 todo.setdefault(m, []).append(i)
         for m, idx in todo.items():
-            new = evaluate([points[i] for i in idx], members, seed=seed, group=group, workers=workers, progress=prog,
-                           first_member=m)
-            parts.append(new.assign(point=[idx[q] for q in new.point]))
-        return pd.concat(parts, ignore_index=True).sort_values(["point", "room", "member"]).reset_index(drop=True)
+            for c0 in range(0, len(idx), int(chunk)):
+                sl = idx[c0:c0 + int(chunk)]
+                new = evaluate([points[i] for i in sl], members, seed=seed, group=group, workers=workers,
+                               progress=prog, first_member=m)
+                parts.append(new.assign(point=[sl[q] for q in new.point]))
+                if checkpoint is not None:
+                    _write_stage(Path(checkpoint) / f"capacity_fit_{name}.csv", pd.concat(parts, ignore_index=True),
+                                 f)
+        out = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+        for i, p in enumerate(points):  # duplicates get the runs of their first occurrence
+            j = first_of.get(_key(p, keys))
+            if j is not None and j != i and not (out.point == i).any():
+                out = pd.concat([out, out[out.point == j].assign(point=i)], ignore_index=True)
+        return out.sort_values(["point", "room", "member"]).reset_index(drop=True)
 
-    glob = stage("global", pts, global_members, 1, progress.sub(0.0, 0.45))
-    # local: around the best global points of every objective; a fit may only choose among the
-    # global points and the local points around its own centres (a leave-one-out fit never sees
-    # a point that the held-out room put forward)
-    own_centres: dict[str, list[int]] = {}
-    centres: list[int] = []
-    for fname, rooms in fits_rooms.items():
-        own_centres[fname] = [int(pi) for pi in point_table(glob, rooms).point.iloc[:top_local]]
-        centres += [pi for pi in own_centres[fname] if pi not in centres]
-    loc_pts, origin = [], []
-    for c, pi in enumerate(centres):
-        block = with_form(_design(max(1, n_local // len(centres)), seed + 1000 + c, _local_box(pts[pi], ranges=ranges)))
-        loc_pts += block
-        origin += [pi] * len(block)
-    loc = stage("local", loc_pts, global_members, 2, progress.sub(0.45, 0.7))
+    pts = with_form(_design(n_global, seed, ranges))
+    glob = stage("global", pts, global_members, 1, progress.sub(0.0, 0.35))
+    # local: per fit, around its own best global points, seeded by the fit and the centre's rank
+    loc_pts, loc_owner = [], []
+    for fi, (fname, rooms) in enumerate(FITS.items()):
+        for rank, pi in enumerate(point_table(glob, rooms).point.iloc[:top_local]):
+            block = with_form(_design(n_local, task_seed(seed, 1000, fi, rank),
+                                      _local_box(pts[int(pi)], ranges=ranges)))
+            loc_pts += block
+            loc_owner += [fname] * len(block)
+    loc = stage("local", loc_pts, global_members, 2, progress.sub(0.35, 0.6))
     allp = pts + loc_pts
     both = pd.concat([glob, loc.assign(point=loc.point + len(pts))], ignore_index=True)
-    eligible = {fname: set(range(len(pts))) | {len(pts) + q for q, c in enumerate(origin) if c in own}
-                for fname, own in own_centres.items()}
-    # refine: each objective's best eligible points again with more (fresh) seeds
+    eligible = {f: set(range(len(pts))) | {len(pts) + q for q, o in enumerate(loc_owner) if o == f} for f in FITS}
     own_cand: dict[str, list[int]] = {}
-    cand: list[int] = []
-    for fname, rooms in fits_rooms.items():
+    for fname, rooms in FITS.items():
         tab = point_table(both[both.point.isin(eligible[fname])], rooms)
         own_cand[fname] = [int(pi) for pi in tab.point.iloc[:top]]
-        cand += [pi for pi in own_cand[fname] if pi not in cand]
-    ref = stage("refine", [allp[i] for i in cand], refine_members, 3, progress.sub(0.7, 0.9))
-    ref["point"] = [cand[i] for i in ref.point]
+    cand = list(dict.fromkeys(pi for f in FITS for pi in own_cand[f]))
+    # refine: each fit's candidates with seeds added until its best is resolved on its own rooms
+    members = {f: int(refine_members) for f in FITS}
+    ref = pd.DataFrame()
+    prog_r = progress.sub(0.6, 0.9)
+    while True:
+        need = max(members.values())
+        ref = stage("refine", [allp[i] for i in cand], need, 3, prog_r)
+        ref["point"] = [cand[i] for i in ref.point]
+        grow = []
+        for fname, rooms in FITS.items():
+            sub = ref[ref.point.isin(own_cand[fname]) & (ref.member < members[fname])]
+            rn = ranking_noise(sub, rooms, z=z_resolve)
+            if rn["n_tied"] > 0 and members[fname] < max_refine_members:
+                grow.append(fname)
+        if not grow:
+            break
+        for fname in grow:
+            members[fname] = min(2 * members[fname], int(max_refine_members))
     fits, noise = {}, []
-    for name, rooms in fits_rooms.items():
-        tab = point_table(ref[ref.point.isin(own_cand[name])], rooms)
-        best = tab.iloc[0]
+    for name, rooms in FITS.items():
+        sub = ref[ref.point.isin(own_cand[name]) & (ref.member < members[name])]
+        best = point_table(sub, rooms).iloc[0]
         fits[name] = _round({k: float(best[k]) for k in ranges})
-        if form != "circular":
-            fits[name].update(fixed, effects=list(effects))
-        noise.append(dict(fit=name, **ranking_noise(ref[ref.point.isin(own_cand[name])], rooms)))
-    sets = {**fits, **REFERENCES}
+        if form != "circular" or fixed:
+            fits[name].update(fixed)
+        fits[name]["effects"] = list(effects)
+        noise.append(dict(fit=name, point=int(best.point), **ranking_noise(sub, rooms, z=z_resolve)))
+    ties = tied_predictions(ref, candidates=own_cand, members=members, z=z_resolve)
+    sets = {**fits, **{k: dict(v, effects=list(v.get("effects", effects))) for k, v in REFERENCES.items()}}
     val = evaluate(list(sets.values()), validate_members, seed=seed, group=4, workers=workers,
                    progress=progress.sub(0.9, 1.0))
     val["set"] = [list(sets)[i] for i in val.point]
     return {"tables": {"global": glob, "local": loc, "refine": ref}, "fits": fits, "validation": val,
-            "noise": pd.DataFrame(noise), "centres": centres, "candidates": own_cand}
+            "noise": pd.DataFrame(noise), "candidates": own_cand, "members": members, "ties": ties}
 
 
 # --------------------------------------------------------------------------------------------
@@ -617,11 +696,11 @@ PUBLISHED_SPECIFIC_FLOW = (1.6, 2.0)
 
 def straight_task(width: float, params: dict, *, n: int, seed: int) -> dict:
     """A straight bottleneck: door of ``width`` m with a 2 m corridor in a 10 m x 8 m room, ``n``
-    people at random starts, bodies from the Wuppertal data."""
-    lo, hi = _bodies(ROOMS[0])
+    people at random starts, the published shoulder breadths (the crowd of the replays)."""
     p = {k: v for k, v in params.items() if k != "effects"}
+    rad = crowd_radii(int(n), seed=int(seed), exit_width=float(width))
     return dict(n_pedestrians=int(n), door_width=float(width), duration=400.0, seed=int(seed), shells=False,
-                room_width=8.0, room_depth=10.0, corridor_length=2.0, diameter_min=lo, diameter_max=hi,
+                room_width=8.0, room_depth=10.0, corridor_length=2.0, radii=rad,
                 effects=list(params.get("effects", EFFECTS)), **p)
 
 
@@ -689,14 +768,30 @@ def peer_evaluate(members: int, *, seed: int, rooms: Sequence[str] = ROOMS, work
 
 
 def _summarise(val: pd.DataFrame) -> pd.DataFrame:
-    g = val.groupby(["set", "room"]).agg(capacity_sim=("capacity_sim", "mean"), capacity_sd=("capacity_sim", "std"),
-                                         capacity_exp=("capacity_exp", "first"), cap_err=("cap_err", "mean"),
-                                         nt_mad=("nt_mad", "mean"), nt_rel=("nt_rel", "mean"),
-                                         n_sim=("n_sim", "mean"), n_exp=("n_exp", "first"),
-                                         members=("member", "count"), wall_crossings=("wall_crossings", "sum"))
-    g = g.reset_index()
+    """Per set and room: seed means, and the per-seed spread next to them (issue 26): ``cap_err_sd``
+    (SD over seeds), ``seeds_out_10`` / ``seeds_out_15`` (seeds with |cap_err| above 10 % / 15 %),
+    ``n_missing_max`` (most recorded passers a seed lost), the physical maxima over seeds.
+    ``within_goal``: |mean cap_err| <= 10 %, mean nt_rel <= 5 %, no wall crossing; ``issue27_goal``
+    adds no seed outside 15 %, nobody lost, pair overlap <= 0.05 m and no force above 5 kN."""
+    v = val.assign(_o10=val.cap_err.abs() > 0.10, _o15=val.cap_err.abs() > 0.15)
+    agg = dict(capacity_sim=("capacity_sim", "mean"), capacity_sd=("capacity_sim", "std"),
+               capacity_exp=("capacity_exp", "first"), cap_err=("cap_err", "mean"), cap_err_sd=("cap_err", "std"),
+               seeds_out_10=("_o10", "sum"), seeds_out_15=("_o15", "sum"),
+               nt_mad=("nt_mad", "mean"), nt_rel=("nt_rel", "mean"),
+               n_sim=("n_sim", "mean"), n_exp=("n_exp", "first"),
+               members=("member", "count"), wall_crossings=("wall_crossings", "sum"))
+    for col, name in (("n_missing", "n_missing_max"), ("max_overlap_pair_m", "max_overlap_pair_m"),
+                      ("max_force_N", "max_force_N"), ("max_contact_load_N", "max_contact_load_N"),
+                      ("time_above_1kN_s", "time_above_1kN_s")):
+        if col in v:
+            agg[name] = (col, "max")
+    g = v.groupby(["set", "room"]).agg(**agg).reset_index()
+    g["cap_err_se"] = g.cap_err_sd / np.sqrt(g.members)
     # an unresolved run (a wall crossing) is not a result: such a set cannot meet the goal
     g["within_goal"] = (g.cap_err.abs() <= 0.10) & (g.nt_rel <= 0.05) & (g.wall_crossings == 0)
+    if {"n_missing_max", "max_overlap_pair_m", "max_force_N"} <= set(g):
+        g["issue27_goal"] = (g.within_goal & (g.seeds_out_15 == 0) & (g.n_missing_max == 0)
+                             & (g.max_overlap_pair_m <= 0.05) & (g.max_force_N <= 5000.0))
     return g
 
 
@@ -879,20 +974,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument("--seed", type=int, default=2018, help="root seed (default 2018)")
     f.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     f.add_argument("--small", action="store_true", help="a tiny design (a smoke test, not a fit)")
-    f.add_argument("--n-global", type=int, default=None, help="global design points (default 72)")
-    f.add_argument("--n-local", type=int, default=None, help="local design points (default 24)")
-    f.add_argument("--top", type=int, default=None, help="refine candidates per fit (default 4)")
-    f.add_argument("--refine-members", type=int, default=None, help="refine seeds (default 4)")
-    f.add_argument("--validate-members", type=int, default=None, help="validation seeds (default 6)")
+    f.add_argument("--n-global", type=int, default=None, help="global design points (default 48)")
+    f.add_argument("--n-local", type=int, default=None, help="local points per centre of each fit (default 6)")
+    f.add_argument("--top", type=int, default=None, help="refine candidates per fit (default 3)")
+    f.add_argument("--refine-members", type=int, default=None, help="first refine seeds (default 8)")
+    f.add_argument("--max-refine-members", type=int, default=None,
+                   help="refine seeds are doubled up to this while a runner-up is within 3 paired SE (default 32)")
+    f.add_argument("--validate-members", type=int, default=None, help="validation seeds (default 8)")
     f.add_argument("--form", choices=tuple(FORMS), default="circular",
                    help="the force searched: circular (today's) or elliptical (Johansson et al. 2007)")
     f.add_argument("--resume", action="store_true",
                    help="reuse the runs already in --out (same seed; point by point, a point stored with "
                         "fewer seeds gets only the missing ones)")
     a = ap.parse_args(argv)
-    kw = dict(n_global=12, n_local=6, top_local=1, global_members=1, top=2, refine_members=2,
+    kw = dict(n_global=12, n_local=3, top_local=1, global_members=1, top=2, refine_members=2, max_refine_members=2,
               validate_members=2) if a.small else {}
-    for k in ("n_global", "n_local", "top", "refine_members", "validate_members"):
+    for k in ("n_global", "n_local", "top", "refine_members", "max_refine_members", "validate_members"):
         if getattr(a, k) is not None:
             if getattr(a, k) < 1:  # before anything is written
                 f.error(f"--{k.replace('_', '-')}: {getattr(a, k)}; allowed: an integer >= 1")
@@ -901,7 +998,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with Progress("capacity fit") as prog:
         res = fit_search(seed=a.seed, workers=a.workers, progress=prog, resume=out if a.resume else None,
-                         form=a.form, **kw)
+                         form=a.form, checkpoint=out, **kw)
     for name, t in res["tables"].items():
         t.to_csv(out / f"capacity_fit_{name}.csv", index=False)
     res["validation"].to_csv(out / "capacity_fit_validate.csv", index=False)
@@ -909,10 +1006,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     summ = _summarise(res["validation"])
     summ.to_csv(out / "capacity_fit_summary.csv", index=False)
     design_summary(res["tables"], form=a.form).to_csv(out / "design.csv", index=False)
-    tied_predictions(res["tables"]["refine"], candidates=res["candidates"]).to_csv(out / "ties.csv", index=False)
+    res["ties"].to_csv(out / "ties.csv", index=False)
     from comparison.pipeline.store import write_json
 
-    write_json(out / "fit.json", {"fits": res["fits"], "candidates": res["candidates"],
+    write_json(out / "fit.json", {"fits": res["fits"], "candidates": res["candidates"], "members": res["members"],
                                   "noise": res["noise"].to_dict("records"), "summary": summ.to_dict("records")})
     print(json.dumps(res["fits"], indent=2))
     print(summ.to_string())
