@@ -11,7 +11,11 @@ Prints, for N = 200, 1000, 5000 people in a square room at about 1 person/m^2 (s
 4. the step time with each effect switched off, relative to all on (N = 1000);
 5. JuPedSim's SocialForceModel on the same room when ``jupedsim`` is importable (optional).
 
-Usage: ``python3 benchmarks/social_force.py [--quick]``. The machine may be shared: read ratios,
+``--route``: the geodesic route field (effect ``geodesic``, discrete/routing.py) on the Wuppertal
+entrance: its cost and its direction error against a 1.25 cm reference grid per grid spacing,
+and the kernel's step time with the effect on relative to off (same room, same people).
+
+Usage: ``python3 benchmarks/social_force.py [--quick | --accuracy | --route]``. The machine may be shared: read ratios,
 not absolute numbers.
 """
 from __future__ import annotations
@@ -173,12 +177,64 @@ def accuracy_table(v0: float, seeds: int, configs: list[dict]) -> None:
         print(f"{name:<44} {T:>10.1f} {sd:>6.1f} {T / ref[1] - 1:>+7.1%} {J:>8.3f} {J / ref[3] - 1:>+7.1%} {dt:>8.4f} {W:>8.1f}")
 
 
+def route_table(spacings=(0.2, 0.1, 0.05, 0.025), reference: float = 0.0125, repeats: int = 3) -> None:
+    """Cost and accuracy of the route field per grid spacing (Wuppertal entrance, clearance 0.15 m):
+    best-of-``repeats`` build time, the median and 99th percentile angle between its directions
+    and the reference grid's on a 2 cm sample of the walkable area, and the kernel with the
+    effect on against off (a 400-person random crowd in the same room, 3 s)."""
+    from discrete import routing
+
+    w, b, L, back = 2.8, 0.25, 1.1, 7.0
+    walls = np.array([[-w, back, w, back], [-w, 0, -w, back], [w, 0, w, back], [-w, 0, -b, 0], [b, 0, w, 0],
+                      [-b, 0, -b, -L], [b, 0, b, -L]], float)
+    door, out, clear = ((-b, -L), (b, -L)), (0.0, -1.0), 0.15
+    ref = routing.geodesic_field(walls, door, out, clearance=clear, spacing=reference)
+    g = np.arange(-2.6, 2.6, 0.02)
+    X, Y = np.meshgrid(g, np.arange(-1.05, 6.8, 0.02))
+    p = np.column_stack([X.ravel(), Y.ravel()])
+    p = p[((p[:, 1] >= 0) | (np.abs(p[:, 0]) < b)) & (routing.wall_distance(p[:, 0], p[:, 1], walls) >= clear + 0.03)]
+    e_ref = ref.direction_at(p)
+    print(f"\n# route field, Wuppertal entrance (clearance {clear} m), against a {reference} m grid, {len(p)} points")
+    print(f"{'spacing (m)':>11} {'cells':>8} {'build (s)':>10} {'median angle':>13} {'p99 angle':>10} {'max |dT| (m)':>12}")
+    for h in spacings:
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            f = routing.geodesic_field(walls, door, out, clearance=clear, spacing=h)
+            best = min(best, time.perf_counter() - t0)
+        e = f.direction_at(p)
+        ang = np.degrees(np.arccos(np.clip(np.sum(e * e_ref, axis=1), -1, 1)))
+        dT = np.abs(f.distance_at(p) - ref.distance_at(p))
+        print(f"{h:>11.4g} {f.T.size:>8d} {best:>10.3f} {np.median(ang):>12.2f}° {np.quantile(ang, 0.99):>9.1f}° "
+              f"{dT.max():>12.3f}")
+    # the kernel's cost of the effect: same people, same room, on against off
+    walls_l = [list(r) for r in walls]
+    rates = {}
+    for geo_on in (False, True):
+        eff = list(sf.DEFAULT_EFFECTS) + (["geodesic"] if geo_on else [])
+        kw = dict(n_pedestrians=90, walls=walls_l, door=door, desired_speed=1.3, duration=3.0, shells=False,
+                  effects=eff, spawn=[(-2.6, 0.3), (2.6, 0.3), (2.6, 6.8), (-2.6, 6.8)], diameter_min=0.36,
+                  diameter_max=0.5, seed=1)
+        sf.run(**dict(kw, duration=0.1))  # compile
+        best = np.inf
+        for _ in range(repeats):
+            r = sf.run(**kw)
+            best = min(best, r.diagnostics["kernel_time_s"] / max(r.diagnostics["agent_steps"], 1))
+        rates[geo_on] = best
+    print(f"kernel time per agent-step with geodesic / without (90 people, best of {repeats}): "
+          f"{rates[True] / rates[False]:.2f}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--accuracy", action="store_true", help="print the accuracy-versus-cost tables instead")
     ap.add_argument("--seeds", type=int, default=3, help="seeds per setting of --accuracy")
+    ap.add_argument("--route", action="store_true", help="the geodesic route field's cost and accuracy per spacing")
     args = ap.parse_args(argv)
+    if args.route:
+        route_table()
+        return 0
     if args.accuracy:
         fine = dict(dt_max=0.005, dt_safety=0.25, max_displacement=0.01)
         configs = [fine, dict(dt_max=0.01, dt_safety=0.5, max_displacement=0.02), {},

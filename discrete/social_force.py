@@ -106,6 +106,8 @@ DEFAULTS: dict[str, tuple[Any, float | None, float | None, bool, str]] = {
     "shell_dt": (None, 0.0, 1e4, True, "time between shell samples (s); default shell_dr / desired_speed"),
     "sample_dt": (0.1, 0.0, 1e4, True, "time between trajectory samples (s)"),
     "route_spacing": (0.05, 0.0, 10.0, True, "geodesic: grid spacing of the route field (m)"),
+    "step_budget": (None, 1.0, 1e12, False, "most time steps a run may take; a run that needs more stops there and "
+                    "reports step_budget_exhausted (a stiffness the step control cannot afford: not a result)"),
     "route_clearance": (None, 0.0, 5.0, False, "geodesic: the route field's distance from the walls (m); default the "
                         "median body radius rounded down to the grid, at most half the door width minus 1.5 cells"),
 }
@@ -581,6 +583,8 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     max_steps = max(20, int(150_000 / n))  # ~0.1-0.2 s of wall time per chunk: Ctrl-C and progress
     kernel_s = 0.0
     progress = progress or (lambda f, m="": None)
+    budget = p["step_budget"]
+    exhausted = False
     while t < t_final:
         next_sh = k_sh * sdt if rec is not None else np.inf
         next_tr = k_tr * tdt if trajectories else np.inf
@@ -604,6 +608,9 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
             record(t)
         # between chunks (<= max_steps steps, ~0.1-0.2 s of wall time): Ctrl-C lands here
         progress(t / duration, f"t = {t:.1f} s, {int(np.isfinite(exit_t).sum())}/{n} out")
+        if budget is not None and diag[_k.D_STEPS] >= budget:
+            exhausted = True
+            break
         nobody_due = wait_ptr[0] >= n and wait_ptr[1] == 0  # none to enter, none held back
         if stop_when_empty and t_final == duration and nobody_due and not np.any(status == 1):
             # nobody left to simulate: run on to the next sample of each clock (so the last
@@ -644,7 +651,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         "steps_limited_by_stiffness": int(diag[_k.D_LIM_STIFF]),
         "steps_limited_by_displacement": int(diag[_k.D_LIM_DISP]),
         "steps_at_dt_max": int(diag[_k.D_LIM_MAX]),
-        "wall_crossings": int(diag[_k.D_CROSS]),
+        "wall_crossings": int(diag[_k.D_CROSS]), "step_budget_exhausted": bool(exhausted),
         "entries_delayed": int(diag[_k.D_DELAYED]), "entry_delay_total_s": float(diag[_k.D_DELAY_SUM]),
         "entry_delay_max_s": float(diag[_k.D_DELAY_MAX]), "entries_held_at_end": int(wait_ptr[1]),
         "n_evacuated": int(left.sum()), "n_present": n_present, "n_waiting": n_wait,

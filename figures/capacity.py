@@ -11,7 +11,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-__all__ = ["draw_capacity", "draw_specific_flow", "draw_frontier"]
+__all__ = ["draw_capacity", "draw_specific_flow", "draw_frontier", "draw_room_frontier"]
 
 _SHORT = {"wuppertal2018_040_c_56_h-": "Wuppertal 040\n(0.5 m)", "wuppertal2018_030_c_56_h0": "Wuppertal 030\n(0.5 m)",
           "ao_300": "AO_300\n(3 m)"}
@@ -39,7 +39,7 @@ def draw_capacity(summary: pd.DataFrame, path) -> Path:
         ratio = d["capacity_sim"] / d["capacity_exp"]
         err = d["capacity_sd"].fillna(0) / d["capacity_exp"]
         label = {"held out": "fitted on the other two rooms (prediction)", "joint": "fitted on all three rooms",
-                 "paper": "Helbing et al. 2000 (data bodies)", "issue9": "issue-9 flow fit"}.get(s, s)
+                 "paper": "Helbing et al. 2000 (published bodies)", "issue9": "issue-9 flow fit"}.get(s, s)
         a.bar(x + (k - (len(sets) - 1) / 2) * w, ratio, w, yerr=err, capsize=2, label=label, color=f"C{k}")
         b.bar(x + (k - (len(sets) - 1) / 2) * w, 100 * d["nt_rel"], w, color=f"C{k}")
     a.axhspan(0.9, 1.1, color="0.85", zorder=0, label="goal: within 10 %")
@@ -153,5 +153,45 @@ def draw_frontier(design: pd.DataFrame, marks: pd.DataFrame, path, *, goal=(0.10
     fig.suptitle("What the social force can reach in each room: capacity error against N(t) error")
     path = Path(path)
     fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def draw_room_frontier(design: pd.DataFrame, path, *, narrow: tuple[str, ...], wide: str, goal: float = 0.10,
+                       marks: pd.DataFrame | None = None) -> Path:
+    """The tension between a narrow and a wide bottleneck: every design point's capacity error in
+    the ``narrow`` rooms (mean over them) against its error in the ``wide`` room, the goal box
+    (both within ``goal``), the Pareto front of |errors| and the marked sets; colour = the point's
+    desired speed (m/s) when the design has it.
+
+    design : rows ``point``, ``room``, ``cap_err`` (seed means; one form). marks : rows ``label``,
+    ``narrow``, ``wide`` (capacity errors)."""
+    piv = design.pivot_table(index="point", columns="room", values="cap_err", aggfunc="mean")
+    piv = piv.dropna(subset=[*narrow, wide])
+    x = piv[list(narrow)].mean(axis=1).to_numpy(float)
+    y = piv[wide].to_numpy(float)
+    fig, ax = plt.subplots(figsize=(6.4, 5.2), constrained_layout=True)
+    c = None
+    if "desired_speed" in design:
+        c = design.groupby("point").desired_speed.first().reindex(piv.index).to_numpy(float)
+    sc = ax.scatter(x, y, c=c, s=18, cmap="viridis", alpha=0.8, label=f"design points ({len(x)})")
+    if c is not None:
+        fig.colorbar(sc, ax=ax, label="desired speed v0 (m/s)")
+    f = pareto_front(np.abs(x), np.abs(y))
+    ax.plot(x[f], y[f], "k-", lw=1, alpha=0.6, label="front of |errors|")
+    ax.add_patch(plt.Rectangle((-goal, -goal), 2 * goal, 2 * goal, color="tab:green", alpha=0.2, lw=0,
+                               label=f"goal: both within {goal:.0%}"))
+    if marks is not None:
+        for k, r in enumerate(marks.itertuples()):
+            ax.scatter([r.narrow], [r.wide], marker="*DsPX"[k % 5], s=90, color="black", zorder=5, label=r.label)
+    ax.axhline(0, color="0.5", lw=0.6)
+    ax.axvline(0, color="0.5", lw=0.6)
+    ax.set_xlabel("capacity error, 0.5 m bottleneck (Wuppertal runs, mean)")
+    ax.set_ylabel("capacity error, 3 m bottleneck (AO_300)")
+    ax.set_title("One crowd in a narrow and a wide bottleneck")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    path = Path(path)
+    fig.savefig(path, dpi=140)
     plt.close(fig)
     return path

@@ -187,3 +187,33 @@ def test_shoulder_diameters_follow_the_published_breadths():
     assert sf.shoulder_diameters(2000, np.random.default_rng(0), max_diameter=0.5).max() <= 0.5
     with pytest.raises(ValueError, match="door_width"):
         sf.shoulder_diameters(3, np.random.default_rng(0), max_diameter=0.3)
+
+
+def test_directions_converge_at_first_order_in_the_spacing():
+    # accuracy against cost: the route field's directions on the Wuppertal entrance against a
+    # 1.25 cm reference grid; halving the spacing halves the median angle (measured 4.9, 2.6,
+    # 1.3, 0.5 degrees at 0.2, 0.1, 0.05, 0.025 m; benchmarks/social_force.py --route)
+    walls, door, outward = _wuppertal()
+    ref = routing.geodesic_field(walls, door, outward, clearance=0.15, spacing=0.0125)
+    g = np.arange(-2.6, 2.6, 0.04)
+    X, Y = np.meshgrid(g, np.arange(-1.05, 6.8, 0.04))
+    p = np.column_stack([X.ravel(), Y.ravel()])
+    p = p[((p[:, 1] >= 0) | (np.abs(p[:, 0]) < 0.25)) & (routing.wall_distance(p[:, 0], p[:, 1], walls) >= 0.18)]
+    e_ref = ref.direction_at(p)
+    med = []
+    for h in (0.2, 0.1, 0.05):
+        e = routing.geodesic_field(walls, door, outward, clearance=0.15, spacing=h).direction_at(p)
+        med.append(np.median(np.degrees(np.arccos(np.clip(np.sum(e * e_ref, axis=1), -1, 1)))))
+    assert med[0] > med[1] > med[2]
+    assert 1.4 < med[0] / med[1] < 2.8 and 1.4 < med[1] / med[2] < 2.8
+    assert med[2] < 2.0  # the default spacing: within 2 degrees at the median
+
+
+def test_a_person_against_the_front_wall_heads_along_it_not_into_it():
+    # the stuck people stood at (+-0.87, 0.13): in contact with the front wall (y = 0), inside
+    # the band the field does not cover; they take the direction of the nearest walkable node
+    walls, door, outward = _wuppertal()
+    f = routing.geodesic_field(walls, door, outward, clearance=0.175, spacing=0.05)
+    e = f.direction_at(np.array([[0.87, 0.13], [-0.87, 0.13]]))
+    assert e[0, 0] < -0.95 and e[1, 0] > 0.95  # along the wall towards the entrance
+    assert np.all(e[:, 1] > -0.2)  # at most 12 degrees into the wall (the grid's error near the corner)

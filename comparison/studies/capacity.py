@@ -68,11 +68,15 @@ ROOMS: tuple[str, ...] = tuple(REPLAYS.values())
 #: Effects of every run here: the paper's, the anisotropy and the geodesic route (issue 27).
 EFFECTS = CROWD_EFFECTS
 
-#: Parameters searched and their ranges (low, high, scale).
+#: Parameters searched and their ranges (low, high, scale). Bodies are fixed by measurement (the
+#: published shoulder breadths), k by the paper. Probes at Wuppertal 040 with 0.43 m bodies
+#: (seed 101): sliding friction clogs the 0.5 m door (kappa 2e4: 32 of 75 pass; kappa 0: 53), so
+#: kappa's range stops at 5e4; v0 up to 1.9 m/s and contact repulsion down to 10 N keep the pushing
+#: crowds the 0.5 m door needs inside the box.
 FIT_RANGES: dict[str, tuple[float, float, str]] = {
-    "A": (200.0, 5000.0, "log"), "B": (0.02, 0.3, "log"),
-    "A_wall": (30.0, 3000.0, "log"), "B_wall": (0.01, 0.1, "log"),
-    "desired_speed": (0.6, 1.8, "lin"), "tau": (0.3, 1.0, "lin"), "kappa": (0.0, 2.4e5, "lin"),
+    "A": (30.0, 2000.0, "log"), "B": (0.03, 0.4, "log"),
+    "A_wall": (10.0, 1000.0, "log"), "B_wall": (0.005, 0.05, "log"),
+    "desired_speed": (1.1, 1.9, "lin"), "tau": (0.2, 0.8, "lin"), "kappa": (0.0, 5e4, "lin"),
     "lambda_aniso": (0.0, 1.0, "lin"),
 }
 #: The elliptical form's search (effect ``elliptical``, Johansson et al. 2007): its soft, long-ranged
@@ -132,12 +136,10 @@ FITTED: dict[str, dict[str, float]] = {
 SCALES = {
     # quick: the fits' own validation is the shipped one (comparison/data/capacity); fresh seeds
     # here replay the joint sets and two references once
-    "quick": dict(members=1, widths=(0.8, 1.6, 3.0), width_members=1, width_n=120, acc_members=1,
-                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=1, width_forms=("circular",),
-                  sets=("joint", "paper", "johansson2007"), peer_rooms=()),
-    "full": dict(members=8, widths=(0.8, 1.0, 1.2, 1.6, 2.0, 2.5, 3.0), width_members=4, width_n=200,
-                 acc_members=3, acc_rooms=ROOMS, body_members=6, width_forms=("circular", "elliptical"), sets=None,
-                 peer_rooms=ROOMS),
+    "quick": dict(members=1, widths=(1.0, 1.6, 2.4), width_members=1, width_n=120, acc_members=1,
+                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=1, sets=("joint", "paper"), peer_rooms=()),
+    "full": dict(members=8, widths=(0.8, 1.0, 1.6, 2.4, 3.0), width_members=3, width_n=200,
+                 acc_members=3, acc_rooms=ROOMS, body_members=6, sets=None, peer_rooms=ROOMS),
 }
 
 
@@ -229,10 +231,17 @@ def _bodies(name: str) -> tuple[float, float]:
     return _BODIES[name]
 
 
+#: Step budget of a replay (about 90 s at 0.3 ms steps): a set whose contacts are so stiff that the
+#: step control needs more is unresolved (not ranked), and its run stops instead of costing minutes.
+STEP_BUDGET = 300_000
+
+
 def room_task(name: str, params: dict, *, seed: int, body_scale: float = 1.0) -> dict:
     """Keywords of one replay of room ``name`` with model ``params`` (:func:`crowd_task`: the
-    published shoulder breadths, times ``body_scale``; starts separated; geodesic routes)."""
-    p = {k: v for k, v in params.items() if k != "effects"}
+    published shoulder breadths, times ``body_scale``; starts separated; geodesic routes; the
+    step budget :data:`STEP_BUDGET`)."""
+    p = dict({k: v for k, v in params.items() if k != "effects"})
+    p.setdefault("step_budget", STEP_BUDGET)
     kw = crowd_task(_setup(name), seed=seed, params=p, effects=params.get("effects", EFFECTS))
     if body_scale != 1.0:
         s = _setup(name)
@@ -265,6 +274,9 @@ def evaluate(points: Sequence[dict], members: int, *, seed: int, group: int, roo
     return pd.DataFrame(rows)
 
 
+#: The physical bounds of a normal replay (issue 27): largest pair overlap (m), largest net force on
+#: a person (N; the crowd pressures that bend steel barriers are ~4.5 kN/m).
+MAX_OVERLAP_M, MAX_FORCE_N = 0.05, 5000.0
 #: Physical diagnostics of a run kept in the run tables (docs/social_force.md, "contact forces").
 PHYSICAL = ("max_overlap_pair_m", "max_force_N", "max_contact_load_N", "time_above_1kN_s")
 
@@ -277,7 +289,10 @@ def _record(name: str, result: dict) -> dict:
     d = result["diagnostics"]
     m = record_metrics(result["times"], s.exp_times, n_people=int(s.ids.size), sim_ids=result.get("ids"),
                        exp_ids=s.exp_passers)
-    return dict(m, wall_crossings=int(d.get("wall_crossings", 0)), **{k: float(d.get(k, float("nan"))) for k in PHYSICAL})
+    # a run that exhausted its step budget is unresolved like one that crossed a wall (not ranked)
+    unres = int(d.get("wall_crossings", 0)) + int(bool(d.get("step_budget_exhausted", False)))
+    return dict(m, wall_crossings=unres, step_budget_exhausted=bool(d.get("step_budget_exhausted", False)),
+                **{k: float(d.get(k, float("nan"))) for k in PHYSICAL})
 
 
 def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
@@ -301,7 +316,14 @@ def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
     t["objective"] = t[[f"obj:{r}" for r in rooms]].sum(axis=1)
     t["objective_se"] = _per_seed_objective(runs, rooms).apply(
         lambda x: float(np.std(x.dropna(), ddof=1) / math.sqrt(x.count())) if x.count() > 1 else float("nan"), axis=1)
-    return t.sort_values("objective").reset_index()
+    # the physical bounds of issue 27 in the ranked rooms: a point within them ranks before any outside
+    r = runs[runs.room.isin(rooms)]
+    if {"max_overlap_pair_m", "max_force_N"} <= set(r):
+        ok = ((r.max_overlap_pair_m <= MAX_OVERLAP_M) & (r.max_force_N <= MAX_FORCE_N)).groupby(r.point).all()
+        t["within_bounds"] = ok.reindex(t.index).fillna(False).astype(bool)
+    else:
+        t["within_bounds"] = True
+    return t.assign(_o=~t.within_bounds).sort_values(["_o", "objective"], kind="stable").drop(columns="_o").reset_index()
 
 
 def _per_seed_objective(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
@@ -692,6 +714,24 @@ def elasticity(table: pd.DataFrame) -> tuple[float, float]:
 #: 395 (2009) and Liao et al., Transp. Res. Procedia 2, 26 (2014) give flow about linear in width
 #: at a nearly constant specific flow; the issue's range. The shipped rooms measure 2.2-2.3.
 PUBLISHED_SPECIFIC_FLOW = (1.6, 2.0)
+#: Issue 27's goal for straight bottlenecks of :data:`GOAL_WIDTHS` m: specific flow inside this band
+#: (the published range widened to the shipped rooms' own 2.24-2.39) and flat in width
+#: (:data:`FLAT_SPREAD`: (max - min) / mean of the widths' specific flows at most this).
+GOAL_SPECIFIC_FLOW = (1.6, 2.4)
+GOAL_WIDTHS = (1.0, 1.6, 2.4)
+FLAT_SPREAD = 0.15
+
+
+def specific_flow_verdict(widths: pd.DataFrame) -> dict:
+    """Seed means per width of :func:`specific_flow_scan`, how many lie in
+    :data:`GOAL_SPECIFIC_FLOW`, the relative spread (max - min)/mean and the verdict (all inside
+    and spread <= :data:`FLAT_SPREAD`)."""
+    m = widths.groupby("width_m").specific_flow.mean()
+    lo, hi = GOAL_SPECIFIC_FLOW
+    inside = int(((m >= lo) & (m <= hi)).sum())
+    spread = float((m.max() - m.min()) / m.mean()) if len(m) else float("nan")
+    return dict(means={float(k): float(v) for k, v in m.items()}, inside=inside, widths=int(len(m)), spread=spread,
+                goal=bool(inside == len(m) and spread <= FLAT_SPREAD))
 
 
 def straight_task(width: float, params: dict, *, n: int, seed: int) -> dict:
@@ -791,7 +831,7 @@ def _summarise(val: pd.DataFrame) -> pd.DataFrame:
     g["within_goal"] = (g.cap_err.abs() <= 0.10) & (g.nt_rel <= 0.05) & (g.wall_crossings == 0)
     if {"n_missing_max", "max_overlap_pair_m", "max_force_N"} <= set(g):
         g["issue27_goal"] = (g.within_goal & (g.seeds_out_15 == 0) & (g.n_missing_max == 0)
-                             & (g.max_overlap_pair_m <= 0.05) & (g.max_force_N <= 5000.0))
+                             & (g.max_overlap_pair_m <= MAX_OVERLAP_M) & (g.max_force_N <= MAX_FORCE_N))
     return g
 
 
@@ -807,13 +847,17 @@ def _stored_fit_markdown() -> list[str]:
     v = v[keep].assign(set=np.where(held[keep], "held out", v.set[keep]))
     v = v.drop_duplicates(["form", "set", "room"])
     v = v[~((v.form == "elliptical") & v.set.isin(list(REFERENCES)))]  # the references do not depend on the form
+    cols = [c for c in ["form", "set", "room", "capacity_sim", "capacity_exp", "cap_err", "cap_err_se", "cap_err_sd",
+                        "seeds_out_10", "seeds_out_15", "nt_rel", "n_missing_max", "max_overlap_pair_m", "max_force_N",
+                        "within_goal", "issue27_goal"] if c in v]
     out = ["", f"**The stored fits' validation** ({int(v.members.max())} fresh seeds per set and room; "
-           "`held out` = the fit that did not see that room):", "",
-           markdown_table(v[["form", "set", "room", "capacity_sim", "capacity_exp", "cap_err", "cap_err_se", "nt_rel",
-                             "within_goal"]], ".3g")]
+           "`held out` = the fit that did not see that room; per seed: `cap_err_sd`, the seeds outside 10 % and "
+           "15 %, the most recorded passers one seed lost; the largest overlap and force over the seeds; "
+           "`issue27_goal` = every goal of issue 27 in that room):", "",
+           markdown_table(v[cols], ".3g")]
     if noise is not None:
-        out += ["", "Ranking noise of the refine stage (paired seeds; `n_tied` = candidates within 2 SE of the "
-                    "chosen one):", "",
+        out += ["", "Ranking noise of the refine stage (paired seeds; `n_tied` = candidates within 3 SE of the "
+                    "chosen one after the seeds were grown; each fit ranks only the seeds it asked for):", "",
                 markdown_table(noise[["form", "fit", "best_objective", "best_se", "gap_to_runner_up", "gap_se",
                                       "n_candidates", "n_tied", "members"]], ".3g")]
     if ties is not None:
@@ -828,10 +872,10 @@ def _stored_fit_markdown() -> list[str]:
 
 def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress: Progress | None = None,
               workers: int | None = None) -> ReportSection:
-    """Report section "The crowd's capacity": the stored fits, the paper's and issue 9's sets
-    replayed in the three rooms on fresh seeds, leave-one-room-out predictions, specific flow
-    against width."""
-    from figures.capacity import draw_capacity, draw_frontier, draw_specific_flow
+    """Report section "The crowd's capacity": the stored fits and the reference sets replayed in the
+    three rooms on fresh seeds, leave-one-room-out predictions, specific flow against width, the
+    stored fits' validation, ties and frontier (``comparison/data/capacity/``)."""
+    from figures.capacity import draw_capacity, draw_frontier, draw_room_frontier, draw_specific_flow
 
     if scale not in SCALES:
         raise ValueError(f"scale: {scale!r}; allowed: {', '.join(SCALES)}")
@@ -839,7 +883,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     progress = progress or silent()
     out = Path(out_dir)
     t0 = time.perf_counter()
-    sets = {**FITTED, **{f"elliptical:{k}": v for k, v in FITTED_ELLIPTICAL.items()}, **REFERENCES}
+    sets = {**FITTED, **REFERENCES}
     if cfg["sets"] is not None:
         sets = {k: v for k, v in sets.items() if k in cfg["sets"]}
     # a set shared by several fits (a leave-one-out fit that chose the joint set) runs once
@@ -847,119 +891,141 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     for p in sets.values():
         uniq.setdefault(json.dumps(p, sort_keys=True), len(uniq))
     pts = [json.loads(k) for k in uniq]
-    runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.0, 0.7))
+    runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.0, 0.65))
     val = pd.concat([runs[runs.point == uniq[json.dumps(p, sort_keys=True)]].assign(set=name)
                      for name, p in sets.items()], ignore_index=True)
     # JuPedSim (23 s for the three rooms): full scale; the quick peers section runs it at Wuppertal 040
-    peers = peer_evaluate(1, seed=seed, rooms=cfg["peer_rooms"], workers=workers, progress=progress.sub(0.7, 0.75)) \
+    peers = peer_evaluate(1, seed=seed, rooms=cfg["peer_rooms"], workers=workers, progress=progress.sub(0.65, 0.7)) \
         if cfg["peer_rooms"] else pd.DataFrame()
     if len(peers):
         val = pd.concat([val, peers], ignore_index=True)
     summ = _summarise(val)
-    best = FITTED.get("joint", ISSUE9)
-    joints = {"circular": best, **({"elliptical": FITTED_ELLIPTICAL["joint"]} if "joint" in FITTED_ELLIPTICAL else {})}
-    joints = {f: p for f, p in joints.items() if f in cfg["width_forms"]}
-    widths = pd.concat([specific_flow_scan(p, cfg["widths"], members=cfg["width_members"], n=cfg["width_n"],
-                                           seed=seed, workers=workers,
-                                           progress=progress.sub(0.75 + 0.15 * k / len(joints),
-                                                                 0.75 + 0.15 * (k + 1) / len(joints))).assign(form=f)
-                        for k, (f, p) in enumerate(joints.items())], ignore_index=True)
+    best = FITTED["joint"]
+    widths = specific_flow_scan(best, cfg["widths"], members=cfg["width_members"], n=cfg["width_n"], seed=seed,
+                                workers=workers, progress=progress.sub(0.7, 0.88)).assign(form="circular joint")
+    verdict = specific_flow_verdict(widths)
     acc = step_accuracy(best, members=cfg["acc_members"], seed=seed, rooms=cfg["acc_rooms"], workers=workers,
-                        progress=progress.sub(0.9, 0.99))
-    body = body_sensitivity(best, room=ROOMS[0], members=cfg["body_members"], seed=seed, workers=workers)
+                        progress=progress.sub(0.88, 0.96))
+    body = body_sensitivity(best, room=ROOMS[0], members=cfg["body_members"], seed=seed, workers=workers,
+                            progress=progress.sub(0.96, 0.99))
     body.to_csv(out / "capacity_body_sizes.csv", index=False)
     el, el_se = elasticity(body)
-    # the two Wuppertal runs (one participant series): their own nearest-neighbour bodies and capacities
-    w = [r for r in ROOMS if SERIES.get(r) == "wuppertal2018"]
-    own = {r: body_diameters(r) for r in w}
-    cap_m = {r: capacity(_setup(r).exp_times) for r in w}
-    implied = (math.log(cap_m[w[1]] / cap_m[w[0]]) / math.log(sum(own[w[1]]) / sum(own[w[0]]))
-               if len(w) == 2 else float("nan"))
     acc.to_csv(out / "capacity_step_accuracy.csv", index=False)
     val.to_csv(out / "capacity_runs.csv", index=False)
     summ.to_csv(out / "capacity.csv", index=False)
     widths.to_csv(out / "capacity_widths.csv", index=False)
-    bodies = {r: _bodies(r) for r in ROOMS}
     measured = pd.DataFrame([dict(room=r, width_m=_setup(r).width_m, capacity=capacity(_setup(r).exp_times))
                              for r in ROOMS])
     draw_capacity(summ, out / "capacity.png")
-    draw_specific_flow(widths, measured, out / "capacity_specific_flow.png", band=PUBLISHED_SPECIFIC_FLOW)
-    # the frontier of the stored designs, with this run's held-out predictions and references
+    draw_specific_flow(widths, measured, out / "capacity_specific_flow.png", band=GOAL_SPECIFIC_FLOW)
+    # the frontier of the stored design, with this run's held-out predictions and references
     design = load_design()
-    marks = []
+    marks, front = [], None
     for r in ROOMS:
-        for s_, lab in ((f"loo:{r}", "held-out fit"), ("joint", "joint fit"),
-                        (f"elliptical:loo:{r}", "held-out fit, elliptical"), ("elliptical:joint", "joint fit, elliptical"), ("paper", "Helbing 2000"),
+        for s_, lab in ((f"loo:{r}", "held-out fit"), ("joint", "joint fit"), ("paper", "Helbing 2000"),
                         ("johansson2007", "Johansson 2007"), ("jupedsim-cfsm", "JuPedSim CFSM")):
             row = summ[(summ.set == s_) & (summ.room == r)]
             if len(row):
                 marks.append(dict(label=lab, room=r, cap_err=float(row.cap_err.iloc[0]), nt_rel=float(row.nt_rel.iloc[0])))
-    front = None
+    files = []
     if design is not None:
         draw_frontier(_resolved(design), pd.DataFrame(marks), out / "capacity_frontier.png")
         front = frontier_table(design)
         front.to_csv(out / "capacity_frontier.csv", index=False)
+        narrow = tuple(r for r in ROOMS if r != "ao_300")
+        jm = summ[summ.set == "joint"].set_index("room").cap_err
+        rm = [dict(label="joint fit (this run)", narrow=float(jm.reindex(list(narrow)).mean()), wide=float(jm.get("ao_300")))] \
+            if len(jm) == len(ROOMS) else []
+        draw_room_frontier(_resolved(design[design.form == "circular"]), out / "capacity_room_frontier.png",
+                           narrow=narrow, wide="ao_300", marks=pd.DataFrame(rm) if rm else None)
+        files += ["capacity_frontier.png", "capacity_frontier.csv", "capacity_room_frontier.png"]
     progress(1.0, "capacity done")
     wall = time.perf_counter() - t0
 
     # predictions: each loo fit on its held-out room, next to the joint fit there
     pred = []
     for r in ROOMS:
-        for s in (f"loo:{r}", "joint", f"elliptical:loo:{r}", "elliptical:joint", *REFERENCES, *PEER_REFERENCES):
+        for s in (f"loo:{r}", "joint", *REFERENCES, *PEER_REFERENCES):
             row = summ[(summ.set == s) & (summ.room == r)]
             if len(row):
-                pred.append(dict(room=r, set=s, capacity_sim=float(row.capacity_sim.iloc[0]),
-                                 capacity_exp=float(row.capacity_exp.iloc[0]), cap_err=float(row.cap_err.iloc[0]),
-                                 nt_rel=float(row.nt_rel.iloc[0]), goal=bool(row.within_goal.iloc[0])))
+                x = row.iloc[0]
+                pred.append(dict(room=r, set=s, capacity_sim=float(x.capacity_sim), capacity_exp=float(x.capacity_exp),
+                                 cap_err=float(x.cap_err), cap_err_sd=float(x.cap_err_sd),
+                                 seeds_out_15=int(x.seeds_out_15), nt_rel=float(x.nt_rel),
+                                 n_missing_max=int(x.get("n_missing_max", 0)),
+                                 max_overlap_pair_m=float(x.get("max_overlap_pair_m", float("nan"))),
+                                 max_force_N=float(x.get("max_force_N", float("nan"))), goal=bool(x.within_goal)))
     pred = pd.DataFrame(pred)
     wsum = widths.groupby(["form", "width_m"], sort=False).agg(
-        specific_flow=("specific_flow", "mean"), capacity=("capacity", "mean"), members=("member", "count")).reset_index()
-    lo, hi = PUBLISHED_SPECIFIC_FLOW
-    band_txt = []
-    for f, g in wsum.groupby("form", sort=False):
-        inb = int(((g.specific_flow >= lo) & (g.specific_flow <= hi)).sum())
-        sl = float(np.polyfit(g.width_m, g.capacity, 1)[0]) if len(g) >= 2 else float("nan")
-        band_txt.append(f"{f}: {inb} of {len(g)} widths inside the band, capacity slope {sl:.2f} /(m s)")
+        specific_flow=("specific_flow", "mean"), specific_flow_sd=("specific_flow", "std"),
+        capacity=("capacity", "mean"), members=("member", "count")).reset_index()
+    lo, hi = GOAL_SPECIFIC_FLOW
+    sd_note = (f"{cfg['members']} fresh seed per set and room: a single seed's capacity error has an SD of "
+               "several per cent at the 0.5 m door (the stored validation below gives the per-seed spread)"
+               if cfg["members"] == 1 else f"{cfg['members']} fresh seeds per set and room (cap_err_sd: per-seed SD)")
     md = "\n".join([
-        f"Objective: the whole measured N(t) (mean |ΔN(t)| / people) and the capacity (flow between the "
-        f"20 % and 80 % passages), in the three rooms replayed with their entry times and positions; "
-        f"bodies from the data (diameters between the 5 % and 25 % nearest-neighbour distance near the "
-        f"line, pooled over the runs of one participant series: " + ", ".join(f"{r}: {a:.2f}-{b:.2f} m" for r, (a, b) in bodies.items()) + "). "
-        f"Goal: capacity within 10 % and mean |ΔN| below 5 % of the people, from a set not fitted to that "
-        f"room. {cfg['members']} fresh seeds per set and room ({scale} scale, {wall:.0f} s)"
-        + ("; the leave-one-out predictions, with 8 seeds, are in the stored fits' validation below." if scale == "quick"
-           else "."), "",
-        markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "nt_rel", "goal"]], ".3g"), "",
-        f"Specific flow of the joint fits in straight bottlenecks against the published {lo:g}-{hi:g} /(m s): "
-        + "; ".join(band_txt) + ".", "",
+        "Objective: the whole measured N(t) (mean |ΔN(t)| / people) and the capacity (flow between the 20 % and "
+        "80 % passages), in the three rooms replayed with their entry times and positions. Bodies: the published "
+        "adult shoulder breadths (mean 0.43 m; no rule reads a room's recording), the people present at the start "
+        "moved apart until no two bodies overlap, desired directions along the geodesic to the exit line. Goal "
+        "(issue 27): capacity within 10 % and mean |ΔN| below 5 % from a set not fitted to that room, no seed "
+        "outside 15 %, nobody who passed in the recording lost, pair overlaps <= 0.05 m, no force above 5 kN. "
+        f"{sd_note} ({scale} scale, {wall:.0f} s).", "",
+        markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "cap_err_sd", "seeds_out_15",
+                             "nt_rel", "n_missing_max", "max_overlap_pair_m", "max_force_N", "goal"]], ".3g"), "",
+        f"Specific flow of the joint fit in straight bottlenecks (a 2 m corridor behind a door in a 10 m x 8 m "
+        f"room, {cfg['width_n']} people, the same bodies) against the goal {lo:g}-{hi:g} /(m s), flat in width "
+        f"(spread <= {FLAT_SPREAD:.0%}): {verdict['inside']} of {verdict['widths']} widths inside, spread "
+        f"{verdict['spread']:.0%}: **{'met' if verdict['goal'] else 'not met'}**.", "",
         markdown_table(wsum, ".3g"), "",
         f"The step's accuracy (same seeds, default control against the fixed {REFERENCE_DT:g} s step): capacity "
         + ", ".join(f"{r.room}: {r.capacity_default:.3g} vs {r.capacity_reference:.3g} /s" for r in acc.itertuples())
         + f"; mean |N_default(t) - N_reference(t)| = {acc.nt_mad_between.mean():.2f} persons "
         f"(the measured-vs-simulated distance is {summ[summ.set == 'joint'].nt_mad.mean():.2f}).", "",
-        f"**Body size at the 0.5 m door.** The joint set's capacity at {ROOMS[0]} against the bodies' "
-        f"scale (0.9-1.1, same seeds): elasticity d ln C / d ln d = {el:.2f} ± {el_se:.2f}. The two Wuppertal "
-        f"runs' own nearest-neighbour bodies differ by "
-        f"{100 * (sum(own[w[1]]) / sum(own[w[0]]) - 1):+.0f} % while their capacities differ by "
-        f"{100 * (cap_m[w[1]] / cap_m[w[0]] - 1):+.1f} % (ratio of logs {implied:.2f}): per run, the "
-        f"nearest-neighbour distance measures how hard a crowd presses, not its people, so the runs of one "
-        f"series share one body range (pooled quantiles).", "",
+        f"**Body size at the 0.5 m door.** The joint set's capacity at {ROOMS[0]} against the bodies' scale "
+        f"(0.9-1.1, same seeds): elasticity d ln C / d ln d = {el:.2f} ± {el_se:.2f}.", "",
         "![capacity](capacity.png)", "", "![specific flow](capacity_specific_flow.png)",
     ] + _stored_fit_markdown() + ([] if front is None else [
-        "", "What each form reaches on the stored designs (docs/social_force.md, \"capacity\"): per room the "
-        "smallest N(t) error among the design points whose capacity is within 10 %:", "",
-        markdown_table(front, ".3g"), "", "![frontier](capacity_frontier.png)"]))
+        "", "What the circular form reaches on the stored design (docs/social_force.md, \"capacity\"): per room the "
+        "smallest N(t) error among the design points whose capacity is within 10 %, and one crowd in the narrow "
+        "and the wide bottleneck:", "",
+        markdown_table(front, ".3g"), "", "![frontier](capacity_frontier.png)", "",
+        "![room frontier](capacity_room_frontier.png)"]))
     summary = {"fitted": FITTED, "predictions": pred.to_dict("records"),
                "frontier": None if front is None else front.to_dict("records"), "specific_flow": wsum.to_dict("records"),
-               "step_accuracy": acc.to_dict("records"),
-               "body_elasticity": {"slope": el, "se": el_se, "measured_ratio_of_logs": implied},
-               "bodies": {r: list(b) for r, b in bodies.items()}, "wall_s": wall}
+               "specific_flow_verdict": verdict, "step_accuracy": acc.to_dict("records"),
+               "body_elasticity": {"slope": el, "se": el_se}, "wall_s": wall}
     return ReportSection(title="The crowd's capacity (social force, three rooms)", markdown=md, key="capacity",
-                         summary=summary, files=["capacity.png", "capacity_specific_flow.png", "capacity.csv",
-                                                 *([] if front is None else ["capacity_frontier.png",
-                                                                             "capacity_frontier.csv"]),
+                         summary=summary, files=["capacity.png", "capacity_specific_flow.png", "capacity.csv", *files,
                                                  "capacity_runs.csv", "capacity_widths.csv",
                                                  "capacity_step_accuracy.csv", "capacity_body_sizes.csv"])
+
+
+def ship(fit_dir: Path, to: Path | None = None, *, form: str = "circular") -> int:
+    """Write ``design.csv``, ``validation.csv``, ``noise.csv`` and ``ties.csv`` (each with a ``form``
+    column) of the shipped fit from the output directory of ``fit`` (atomically)."""
+    from importlib import resources
+
+    from comparison.pipeline.store import atomic_path
+
+    fit_dir = Path(fit_dir)
+    need = [fit_dir / f"capacity_fit_{n}.csv" for n in ("global", "local", "refine", "validate", "noise")]
+    need.append(fit_dir / "ties.csv")
+    missing = [str(f) for f in need if not f.exists()]
+    if missing:
+        print(f"--fit: {missing[0]} is missing; allowed: the --out directory of a finished fit", file=sys.stderr)
+        return 2
+    to = Path(to) if to is not None else Path(str(resources.files("comparison") / "data" / "capacity"))
+    tables = {n: pd.read_csv(fit_dir / f"capacity_fit_{n}.csv") for n in ("global", "local", "refine")}
+    out = {"design.csv": design_summary(tables, form=form),
+           "validation.csv": _summarise(pd.read_csv(fit_dir / "capacity_fit_validate.csv")).assign(form=form),
+           "noise.csv": pd.read_csv(fit_dir / "capacity_fit_noise.csv").assign(form=form),
+           "ties.csv": pd.read_csv(fit_dir / "ties.csv").assign(form=form)}
+    for name, t in out.items():
+        with atomic_path(to / name) as tmp:
+            t.to_csv(tmp, index=False, float_format="%.6g")
+    print(f"wrote {', '.join(out)} to {to}")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -986,7 +1052,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument("--resume", action="store_true",
                    help="reuse the runs already in --out (same seed; point by point, a point stored with "
                         "fewer seeds gets only the missing ones)")
+    sh = sub.add_parser("ship", help="write the shipped tables (comparison/data/capacity) from a fit's --out")
+    sh.add_argument("--fit", required=True, help="the --out directory of a finished fit")
+    sh.add_argument("--to", default=None, help="target directory (default: the package's comparison/data/capacity)")
+    sh.add_argument("--form", choices=tuple(FORMS), default="circular")
     a = ap.parse_args(argv)
+    if a.cmd == "ship":
+        return ship(Path(a.fit), Path(a.to) if a.to else None, form=a.form)
     kw = dict(n_global=12, n_local=3, top_local=1, global_members=1, top=2, refine_members=2, max_refine_members=2,
               validate_members=2) if a.small else {}
     for k in ("n_global", "n_local", "top", "refine_members", "max_refine_members", "validate_members"):
