@@ -60,8 +60,9 @@ def test_replay_scene_writes_the_passages_of_the_data_line(tmp_path):
     assert s["replay_capacity_exp"] == pytest.approx(rp.capacity(setup.exp_times))
     ev = tables["events"]
     assert list(ev.columns) == ["run", "particle", "t"] and ev["t"].is_monotonic_increasing
-    assert 60 <= len(ev) <= 75  # 75 people in the room; nearly all pass in the recorded time + 20 s
-    assert s["replay_n_sim"] == len(ev)
+    # the recording's 75 all passed; the replay loses those who never cross the line (an independent count)
+    assert s["replay_n_sim"] == len(ev) == ev["particle"].nunique()
+    assert s["replay_n_missing"] == 75 - len(set(ev["particle"]) & set(range(75)))
 
 
 @pytest.mark.parametrize("key, value", [("crowd.n_pedestrians", "5"), ("crowd.door_width", "0.8"),
@@ -85,6 +86,25 @@ def test_a_replay_reports_its_lost_people_and_physical_bounds(tmp_path):
     for k in ("replay_n_missing", "max_overlap_pair_m", "max_force_N", "max_contact_load_N", "time_above_1kN_s",
               "person_time_above_1kN_s"):
         assert k in s
-    # the issue's seed: four people stood at the jamb corners for good and a 0.15 m start overlap gave 20 kN
-    assert s["replay_n_missing"] == 0 and s["replay_n_sim"] == 75
-    assert s["max_overlap_pair_m"] <= 0.05
+    # issue 27: seed 101 started with a 0.155 m overlap and 20.4 kN; the separated start keeps a normal
+    # replay inside the physical bounds (measured 0.022 m, 3.1 kN)
+    assert s["max_overlap_pair_m"] <= 0.05 and s["max_force_N"] <= 5000.0
+    assert s["time_above_1kN_s"] <= s["t_end_s"] and s["person_time_above_1kN_s"] >= s["time_above_1kN_s"]
+
+
+def test_the_geodesic_route_frees_the_people_stuck_at_the_jambs():
+    # issue 27: with the issue-18 crowd (nearest-neighbour bodies, the stored issue-18 set) aiming at the
+    # exit line, seed 101 left 4 of 75 standing at the jamb corners and the front wall; the same
+    # crowd walking along the geodesic passes whole
+    from comparison.studies._evacuation_core import _one_run
+
+    old = {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926,
+           "kappa": 103200.0, "lambda_aniso": 0.3219, "diameter_min": 0.225, "diameter_max": 0.277}
+    setup = rp.experiment_setup("wuppertal2018_040_c_56_h-")
+    n = {}
+    for geodesic in (False, True):
+        kw = rp.experiment_task(setup, seed=101, params=old)
+        kw["effects"] = ["repulsion", "body_force", "friction", "walls", "anisotropy"] + (["geodesic"] if geodesic else [])
+        r = _one_run(kw)
+        n[geodesic] = rp.passages(r["trajectories"], setup)["particle"].nunique()
+    assert n[False] == 71 and n[True] == 75

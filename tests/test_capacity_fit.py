@@ -128,8 +128,10 @@ def _fake_evaluate(calls, best=None):
             for j, room in enumerate(rooms):
                 a0, b0 = best[room]
                 for i in range(int(first_member), int(members)):
-                    # the one-seed design stages are noisy, the refine stage is not
-                    e = np.random.default_rng([seed, group, j, i, pi]).normal(0, 0.002 if group >= 3 else 0.1)
+                    # the one-seed design stages are noisy, the refine stage is not; like a replay, a run is
+                    # a function of the point, room, member and stage (not of the point's place in the call)
+                    key = [int(round(1e6 * p["A"])), int(round(1e9 * p["B"]))]
+                    e = np.random.default_rng([seed, group, j, i, *key]).normal(0, 0.002 if group >= 3 else 0.1)
                     ce = math.log(p["A"] / a0) * 0.3 + e
                     nt = abs(math.log(p["B"] / b0)) * 0.05 + 0.01
                     rows.append(dict({k: v for k, v in p.items() if k != "effects"}, point=pi, room=room, member=i,
@@ -158,8 +160,9 @@ def test_a_held_out_room_cannot_move_its_leave_one_out_fit_at_the_studys_sizes(m
         assert r["fits"][f] == res[0]["fits"][f]
         assert r["candidates"][f] == res[0]["candidates"][f] and r["members"][f] == res[0]["members"][f]
     assert res[0]["fits"]["joint"] != res[1]["fits"]["joint"]
-    # the study's sizes were used: 48 global points, 6 local points per own centre
-    assert len(res[0]["tables"]["global"]) == 48 * 3
+    # the study's sizes were used (those of the shipped fit): 40 global points, 4 local points per own centre
+    assert len(res[0]["tables"]["global"]) == 40 * 3
+    assert len(res[0]["tables"]["local"]) == 4 * 2 * 4 * 3
 
 
 def test_fit_search_resumes_every_stage_point_by_point(monkeypatch, tmp_path):

@@ -60,7 +60,7 @@ from comparison.records.replay import (CROWD_EFFECTS, REPLAYS, capacity, crowd_r
 
 __all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
            "peer_evaluate", "PAPER", "ISSUE9", "JOHANSSON2007", "REFERENCES", "REFERENCE_DT", "capacity", "nt_distance",
-           "record_metrics", "body_diameters", "series_bodies", "SERIES", "evaluate", "point_table", "ranking_noise", "tied_predictions", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
+           "record_metrics", "body_diameters", "series_bodies", "on_bounds", "ship", "FITS", "specific_flow_verdict", "SERIES", "evaluate", "point_table", "ranking_noise", "tied_predictions", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
            "step_accuracy", "reproduce", "main"]
 
 #: The three shipped rooms (replay names -> datasets).
@@ -100,6 +100,8 @@ PAPER = {"A": 2000.0, "B": 0.08, "k": 1.2e5, "kappa": 2.4e5, "tau": 0.5, "desire
 ISSUE9 = {"A": 1000.0, "B": 0.055, "A_wall": 450.0, "B_wall": 0.018, "desired_speed": 1.0, "tau": 0.33,
           "kappa": 840.0, "lambda_aniso": 1.0}
 _ELL_EFFECTS = list(EFFECTS + ("elliptical",))
+#: [Issue 18, superseded: fitted with the nearest-neighbour bodies (0.23-0.34 m) and the exit-line aim;
+#: not refitted with the published bodies and geodesic routes, so the report no longer replays it.]
 #: Stored result of ``python -m comparison.studies.capacity fit --form elliptical --out DIR`` (seed
 #: 2018, 64 global + 16 local points, 3 candidates per fit with 12 refine seeds, 8 validation seeds;
 #: bodies per participant series): each leave-one-out fit chose among its own candidates only.
@@ -120,16 +122,18 @@ JOHANSSON2007 = {"A": round(80.0 * 0.11 * math.exp(-0.35 / 0.84), 3), "B": 0.84,
                  "effects": EFFECTS + ("elliptical",)}
 #: Reference sets replayed next to the fits: name -> parameters.
 REFERENCES: dict[str, dict] = {"paper": PAPER, "johansson2007": JOHANSSON2007, "issue9": ISSUE9}
-#: Stored result of ``python -m comparison.studies.capacity fit --out DIR --refine-members 32``
-#: (seed 2018, 72 global + 24 local points, 4 candidates per fit with 32 refine seeds, 8 validation
-#: seeds; bodies per participant series; docs/social_force.md, section "capacity"): "joint" fitted
-#: on all three rooms, "loo:<room>" on the other two, each choosing among its own candidates
-#: only. Every leave-one-out fit chose the joint set (design point 11).
-FITTED: dict[str, dict[str, float]] = {
-    "joint": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
-    "loo:wuppertal2018_040_c_56_h-": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
-    "loo:wuppertal2018_030_c_56_h0": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
-    "loo:ao_300": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
+#: Stored result of ``python -m comparison.studies.capacity fit --out DIR --workers 2`` (seed 2018, the
+#: defaults of :func:`fit_search`: 40 global + 4 local points per own centre, 3 candidates per fit,
+#: refine seeds grown 6 -> 12 while tied at 3 SE, 6 validation seeds; published shoulder breadths,
+#: separated starts, geodesic routes; about 30 min on 2 shared cores, 2026-12-25;
+#: docs/social_force.md, "The crowd with human bodies"): "joint" fitted on all three rooms,
+#: "loo:<room>" on the other two, each choosing among its own candidates with its own seeds.
+#: No set meets the goal: the 0.5 m door passes 30-40 % too few, the 3 m bottleneck 20-60 % too many.
+FITTED: dict[str, dict] = {
+    "joint": {"A": 534.5, "B": 0.09247, "A_wall": 10.19, "B_wall": 0.03289, "desired_speed": 1.57, "tau": 0.4216, "kappa": 47500.0, "lambda_aniso": 0.1781},
+    "loo:wuppertal2018_040_c_56_h-": {"A": 533.1, "B": 0.1228, "A_wall": 12.19, "B_wall": 0.02641, "desired_speed": 1.707, "tau": 0.3749, "kappa": 38760.0, "lambda_aniso": 0.1701},
+    "loo:wuppertal2018_030_c_56_h0": {"A": 502.0, "B": 0.09964, "A_wall": 10.63, "B_wall": 0.03309, "desired_speed": 1.593, "tau": 0.3824, "kappa": 46090.0, "lambda_aniso": 0.05515},
+    "loo:ao_300": {"A": 318.6, "B": 0.1771, "A_wall": 30.57, "B_wall": 0.03823, "desired_speed": 1.202, "tau": 0.47, "kappa": 19310.0, "lambda_aniso": 0.8056},
 }
 
 
@@ -408,6 +412,24 @@ def _local_box(p: dict, frac: float = 0.25, ranges: dict | None = None) -> dict[
     return box
 
 
+def on_bounds(params: dict, ranges: dict | None = None, *, frac: float = 0.05) -> list[str]:
+    """The parameters of ``params`` within ``frac`` of their box's width (log width for log-scaled
+    keys) from a bound of ``ranges`` (default :data:`FIT_RANGES`): such a value is not identified
+    by the fit, whatever its ranking says."""
+    out = []
+    for k, (lo, hi, sc) in (FIT_RANGES if ranges is None else ranges).items():
+        if k not in params:
+            continue
+        v = float(params[k])
+        if sc == "log":
+            x = (math.log(max(v, 1e-300)) - math.log(lo)) / (math.log(hi) - math.log(lo))
+        else:
+            x = (v - lo) / (hi - lo)
+        if x <= frac or x >= 1 - frac:
+            out.append(k)
+    return out
+
+
 def _round(p: dict, digits: int = 4) -> dict:
     # 4 digits: the capacity moves by several per cent between a design point and its 2-digit rounding
     return {k: (0.0 if v == 0 else float(f"{v:.{digits}g}")) for k, v in p.items()}
@@ -437,9 +459,9 @@ def _key(p: dict, keys: Sequence[str]) -> tuple:
     return tuple(np.round(np.array([p[k] for k in keys], float), 12))
 
 
-def fit_search(*, seed: int = 2018, n_global: int = 48, n_local: int = 6, top_local: int = 2,
-               global_members: int = 1, top: int = 3, refine_members: int = 8, max_refine_members: int = 32,
-               z_resolve: float = 3.0, validate_members: int = 8, workers: int | None = None,
+def fit_search(*, seed: int = 2018, n_global: int = 40, n_local: int = 4, top_local: int = 2,
+               global_members: int = 1, top: int = 3, refine_members: int = 6, max_refine_members: int = 12,
+               z_resolve: float = 3.0, validate_members: int = 6, workers: int | None = None,
                progress: Progress | None = None, resume: Path | None = None, form: str = "circular",
                checkpoint: Path | None = None, chunk: int = 16) -> dict:
     """Global + local design, refine, validate, for the joint and each leave-one-room-out fit
@@ -468,15 +490,18 @@ def fit_search(*, seed: int = 2018, n_global: int = 48, n_local: int = 6, top_lo
     def with_form(points):
         return [dict(p, **fixed, effects=list(effects)) for p in points]
 
-    def stage(name, points, members, group, prog):
+    def stage(name, points, members, group, prog, known: pd.DataFrame | None = None):
         # resume: a run is a pure function of (point, member, room, seed, group) (common random
         # numbers: the seeds do not depend on the point), so the stored runs of the points asked for
         # again are reused, point by point; a point stored with fewer seeds gets only its missing
         # members; identical points (two fits' local designs) run once
         have: dict = {}
         f = None if resume is None else Path(resume) / f"capacity_fit_{name}.csv"
-        if f is not None and f.exists():
-            t = _remeasure(pd.read_csv(f))
+        stored = [_remeasure(pd.read_csv(f))] if f is not None and f.exists() else []
+        if known is not None and len(known):  # this fit's own runs of the stage so far
+            stored.insert(0, known)
+        if stored:
+            t = pd.concat(stored, ignore_index=True)
             t = t.drop_duplicates(subset=["room", "member", *keys])
             for _, g in t.groupby([t[k].round(12) for k in keys]):  # a point is its parameters
                 g = g[g.member < int(members)]
@@ -535,7 +560,7 @@ def fit_search(*, seed: int = 2018, n_global: int = 48, n_local: int = 6, top_lo
     prog_r = progress.sub(0.6, 0.9)
     while True:
         need = max(members.values())
-        ref = stage("refine", [allp[i] for i in cand], need, 3, prog_r)
+        ref = stage("refine", [allp[i] for i in cand], need, 3, prog_r, known=ref)
         ref["point"] = [cand[i] for i in ref.point]
         grow = []
         for fname, rooms in FITS.items():
@@ -796,6 +821,7 @@ def peer_evaluate(members: int, *, seed: int, rooms: Sequence[str] = ROOMS, work
         for j, name in enumerate(rooms):
             for i in range(int(members)):
                 kw = room_task(name, {"desired_speed": 1.34, "effects": list(eff)}, seed=task_seed(seed, 7, j, i))
+                kw.pop("step_budget", None)  # our step control's budget: JuPedSim steps at its fixed dt
                 kw["engine"] = eng
                 tasks.append(kw)
                 keys.append((lab, name, i))
@@ -973,6 +999,8 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         f"{sd_note} ({scale} scale, {wall:.0f} s).", "",
         markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "cap_err_sd", "seeds_out_15",
                              "nt_rel", "n_missing_max", "max_overlap_pair_m", "max_force_N", "goal"]], ".3g"), "",
+        "Parameters within 5 % of a bound of the search box (not identified by the fit, whatever its ranking): "
+        + "; ".join(f"{k}: {', '.join(on_bounds(v)) or 'none'}" for k, v in FITTED.items()) + ".", "",
         f"Specific flow of the joint fit in straight bottlenecks (a 2 m corridor behind a door in a 10 m x 8 m "
         f"room, {cfg['width_n']} people, the same bodies) against the goal {lo:g}-{hi:g} /(m s), flat in width "
         f"(spread <= {FLAT_SPREAD:.0%}): {verdict['inside']} of {verdict['widths']} widths inside, spread "
@@ -991,7 +1019,8 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         "and the wide bottleneck:", "",
         markdown_table(front, ".3g"), "", "![frontier](capacity_frontier.png)", "",
         "![room frontier](capacity_room_frontier.png)"]))
-    summary = {"fitted": FITTED, "predictions": pred.to_dict("records"),
+    summary = {"fitted": FITTED, "on_bounds": {k: on_bounds(v) for k, v in FITTED.items()},
+               "predictions": pred.to_dict("records"),
                "frontier": None if front is None else front.to_dict("records"), "specific_flow": wsum.to_dict("records"),
                "specific_flow_verdict": verdict, "step_accuracy": acc.to_dict("records"),
                "body_elasticity": {"slope": el, "se": el_se}, "wall_s": wall}
@@ -1040,13 +1069,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument("--seed", type=int, default=2018, help="root seed (default 2018)")
     f.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     f.add_argument("--small", action="store_true", help="a tiny design (a smoke test, not a fit)")
-    f.add_argument("--n-global", type=int, default=None, help="global design points (default 48)")
-    f.add_argument("--n-local", type=int, default=None, help="local points per centre of each fit (default 6)")
+    f.add_argument("--n-global", type=int, default=None, help="global design points (default 40)")
+    f.add_argument("--n-local", type=int, default=None, help="local points per centre of each fit (default 4)")
     f.add_argument("--top", type=int, default=None, help="refine candidates per fit (default 3)")
-    f.add_argument("--refine-members", type=int, default=None, help="first refine seeds (default 8)")
+    f.add_argument("--refine-members", type=int, default=None, help="first refine seeds (default 6)")
     f.add_argument("--max-refine-members", type=int, default=None,
-                   help="refine seeds are doubled up to this while a runner-up is within 3 paired SE (default 32)")
-    f.add_argument("--validate-members", type=int, default=None, help="validation seeds (default 8)")
+                   help="refine seeds are doubled up to this while a runner-up is within 3 paired SE (default 12)")
+    f.add_argument("--validate-members", type=int, default=None, help="validation seeds (default 6)")
     f.add_argument("--form", choices=tuple(FORMS), default="circular",
                    help="the force searched: circular (today's) or elliptical (Johansson et al. 2007)")
     f.add_argument("--resume", action="store_true",
