@@ -67,7 +67,8 @@ def draw_capacity(summary: pd.DataFrame, path) -> Path:
     return path
 
 
-def draw_specific_flow(widths: pd.DataFrame, measured: pd.DataFrame, path, *, band=(1.6, 2.0)) -> Path:
+def draw_specific_flow(widths: pd.DataFrame, measured: pd.DataFrame, path, *, band=(1.6, 2.0),
+                       band_label: str = "published") -> Path:
     """(a) capacity against bottleneck width (runs and mean) with the published band of specific
     flow drawn as capacity = J_s b; (b) specific flow capacity / width, the band and the measured
     rooms.
@@ -78,9 +79,9 @@ def draw_specific_flow(widths: pd.DataFrame, measured: pd.DataFrame, path, *, ba
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.0), constrained_layout=True)
     widths = widths if "form" in widths else widths.assign(form="simulated")
     bb = np.linspace(0.0, max(3.2, float(widths.width_m.max()) * 1.05), 50)
-    a.fill_between(bb, band[0] * bb, band[1] * bb, color="0.85", label=f"published {band[0]:g}-{band[1]:g} /(m s)")
+    a.fill_between(bb, band[0] * bb, band[1] * bb, color="0.85", label=f"{band_label} {band[0]:g}-{band[1]:g} /(m s)")
     a.plot(widths.width_m, widths.capacity, ".", color="0.5", ms=4, label="single runs")
-    b.axhspan(*band, color="0.85", label="published range")
+    b.axhspan(*band, color="0.85", label=f"{band_label} range")
     b.plot(widths.width_m, widths.specific_flow, ".", color="0.5", ms=4)
     for k, (form, g) in enumerate(widths.groupby("form", sort=False)):
         m = g.groupby("width_m").mean(numeric_only=True).reset_index()

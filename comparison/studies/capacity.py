@@ -140,8 +140,9 @@ FITTED: dict[str, dict] = {
 SCALES = {
     # quick: the fits' own validation is the shipped one (comparison/data/capacity); fresh seeds
     # here replay the joint sets and two references once
-    "quick": dict(members=1, widths=(1.0, 1.6, 2.4), width_members=1, width_n=120, acc_members=1,
-                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=1, sets=("joint", "paper"), peer_rooms=()),
+    # quick (the main job's budget, issue 28): no step-accuracy and body-size replays (full scale has them)
+    "quick": dict(members=1, widths=(1.0, 1.6, 2.4), width_members=1, width_n=120, acc_members=0,
+                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=0, sets=("joint", "paper"), peer_rooms=()),
     "full": dict(members=8, widths=(0.8, 1.0, 1.6, 2.4, 3.0), width_members=3, width_n=200,
                  acc_members=3, acc_rooms=ROOMS, body_members=6, sets=None, peer_rooms=ROOMS),
 }
@@ -930,20 +931,28 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     widths = specific_flow_scan(best, cfg["widths"], members=cfg["width_members"], n=cfg["width_n"], seed=seed,
                                 workers=workers, progress=progress.sub(0.7, 0.88)).assign(form="circular joint")
     verdict = specific_flow_verdict(widths)
-    acc = step_accuracy(best, members=cfg["acc_members"], seed=seed, rooms=cfg["acc_rooms"], workers=workers,
-                        progress=progress.sub(0.88, 0.96))
-    body = body_sensitivity(best, room=ROOMS[0], members=cfg["body_members"], seed=seed, workers=workers,
-                            progress=progress.sub(0.96, 0.99))
-    body.to_csv(out / "capacity_body_sizes.csv", index=False)
-    el, el_se = elasticity(body)
-    acc.to_csv(out / "capacity_step_accuracy.csv", index=False)
+    extra_files = []
+    el, el_se = float("nan"), float("nan")
+    acc = pd.DataFrame()
+    if cfg["acc_members"]:
+        acc = step_accuracy(best, members=cfg["acc_members"], seed=seed, rooms=cfg["acc_rooms"], workers=workers,
+                            progress=progress.sub(0.88, 0.96))
+        acc.to_csv(out / "capacity_step_accuracy.csv", index=False)
+        extra_files.append("capacity_step_accuracy.csv")
+    if cfg["body_members"]:
+        body = body_sensitivity(best, room=ROOMS[0], members=cfg["body_members"], seed=seed, workers=workers,
+                                progress=progress.sub(0.96, 0.99))
+        body.to_csv(out / "capacity_body_sizes.csv", index=False)
+        extra_files.append("capacity_body_sizes.csv")
+        el, el_se = elasticity(body)
     val.to_csv(out / "capacity_runs.csv", index=False)
     summ.to_csv(out / "capacity.csv", index=False)
     widths.to_csv(out / "capacity_widths.csv", index=False)
     measured = pd.DataFrame([dict(room=r, width_m=_setup(r).width_m, capacity=capacity(_setup(r).exp_times))
                              for r in ROOMS])
     draw_capacity(summ, out / "capacity.png")
-    draw_specific_flow(widths, measured, out / "capacity_specific_flow.png", band=GOAL_SPECIFIC_FLOW)
+    draw_specific_flow(widths, measured, out / "capacity_specific_flow.png", band=GOAL_SPECIFIC_FLOW,
+                       band_label="goal (published 1.6-2.0, the rooms' 2.2-2.4)")
     # the frontier of the stored design, with this run's held-out predictions and references
     design = load_design()
     marks, front = [], None
@@ -1006,12 +1015,15 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         f"(spread <= {FLAT_SPREAD:.0%}): {verdict['inside']} of {verdict['widths']} widths inside, spread "
         f"{verdict['spread']:.0%}: **{'met' if verdict['goal'] else 'not met'}**.", "",
         markdown_table(wsum, ".3g"), "",
-        f"The step's accuracy (same seeds, default control against the fixed {REFERENCE_DT:g} s step): capacity "
-        + ", ".join(f"{r.room}: {r.capacity_default:.3g} vs {r.capacity_reference:.3g} /s" for r in acc.itertuples())
-        + f"; mean |N_default(t) - N_reference(t)| = {acc.nt_mad_between.mean():.2f} persons "
-        f"(the measured-vs-simulated distance is {summ[summ.set == 'joint'].nt_mad.mean():.2f}).", "",
-        f"**Body size at the 0.5 m door.** The joint set's capacity at {ROOMS[0]} against the bodies' scale "
-        f"(0.9-1.1, same seeds): elasticity d ln C / d ln d = {el:.2f} ± {el_se:.2f}.", "",
+        *(["The step's accuracy (same seeds, default control against the fixed "
+           f"{REFERENCE_DT:g} s step): capacity "
+           + ", ".join(f"{r.room}: {r.capacity_default:.3g} vs {r.capacity_reference:.3g} /s" for r in acc.itertuples())
+           + f"; mean |N_default(t) - N_reference(t)| = {acc.nt_mad_between.mean():.2f} persons (the "
+           f"measured-vs-simulated distance is {summ[summ.set == 'joint'].nt_mad.mean():.2f}).", ""] if len(acc) else
+          ["The step's accuracy and the body-size elasticity: `--scale full`.", ""]),
+        *([f"**Body size at the 0.5 m door.** The joint set's capacity at {ROOMS[0]} against the bodies' scale "
+           f"(0.9-1.1, same seeds): elasticity d ln C / d ln d = {el:.2f} ± {el_se:.2f}.", ""]
+          if cfg["body_members"] else []),
         "![capacity](capacity.png)", "", "![specific flow](capacity_specific_flow.png)",
     ] + _stored_fit_markdown() + ([] if front is None else [
         "", "What the circular form reaches on the stored design (docs/social_force.md, \"capacity\"): per room the "
@@ -1022,12 +1034,11 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     summary = {"fitted": FITTED, "on_bounds": {k: on_bounds(v) for k, v in FITTED.items()},
                "predictions": pred.to_dict("records"),
                "frontier": None if front is None else front.to_dict("records"), "specific_flow": wsum.to_dict("records"),
-               "specific_flow_verdict": verdict, "step_accuracy": acc.to_dict("records"),
+               "specific_flow_verdict": verdict, "step_accuracy": acc.to_dict("records") if len(acc) else [],
                "body_elasticity": {"slope": el, "se": el_se}, "wall_s": wall}
     return ReportSection(title="The crowd's capacity (social force, three rooms)", markdown=md, key="capacity",
                          summary=summary, files=["capacity.png", "capacity_specific_flow.png", "capacity.csv", *files,
-                                                 "capacity_runs.csv", "capacity_widths.csv",
-                                                 "capacity_step_accuracy.csv", "capacity_body_sizes.csv"])
+                                                 "capacity_runs.csv", "capacity_widths.csv", *extra_files])
 
 
 def ship(fit_dir: Path, to: Path | None = None, *, form: str = "circular") -> int:
