@@ -14,7 +14,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-__all__ = ["draw_p_check", "draw_crossval", "draw_accuracy_cost", "draw_profiles", "draw_regimes", "draw_heldout"]
+__all__ = ["draw_p_check", "draw_crossval", "draw_accuracy_cost", "draw_profiles", "draw_regimes", "draw_heldout",
+           "draw_gap_profile", "draw_transfer"]
 
 
 def draw_p_check(binned: pd.DataFrame, path: str | Path, *, title: str) -> None:
@@ -23,10 +24,17 @@ def draw_p_check(binned: pd.DataFrame, path: str | Path, *, title: str) -> None:
     fig, ax = plt.subplots(figsize=(5.5, 4.0))
     for i, (band, g) in enumerate(binned.groupby("r_band", sort=False)):
         c = f"C{i}"
-        yerr = np.clip([g["p_obs"] - g["p_lo"], g["p_hi"] - g["p_obs"]], 0.0, None)  # rounding at p = 0, 1
-        ax.errorbar(g["fill"], g["p_obs"], yerr=yerr, fmt="o", ms=4,
-                    color=c, capsize=2, label=f"observed, r/dr {band}")
-        ax.plot(g["fill"], g["p_fit"], "-", color=c, lw=1.5, label=f"fitted P, r/dr {band}")
+        obs = g[np.isfinite(g["p_obs"])]
+        if len(obs):
+            yerr = np.clip([obs["p_obs"] - obs["p_lo"], obs["p_hi"] - obs["p_obs"]], 0.0, None)  # rounding at p = 0, 1
+            ax.errorbar(obs["fill"], obs["p_obs"], yerr=yerr, fmt="o", ms=4,
+                        color=c, capsize=2, label=f"observed, r/dr {band}")
+        fit = g[np.isfinite(g["p_fit"])].sort_values("fill")
+        if len(fit):
+            # a band with one density bin is a single point: marked, so a legend entry is never a line
+            # that is not drawn (issue 25)
+            ax.plot(fit["fill"], fit["p_fit"], "-" if len(fit) > 1 else "none", marker="_" if len(fit) > 1 else "D",
+                    ms=6, color=c, lw=1.5, label=f"fitted P, r/dr {band}")
     ax.set_xlabel(r"density $\rho/\rho_{\max}$")
     ax.set_ylabel("fraction moved per step, moved/n")
     ax.set_ylim(0, 1.02)
@@ -54,6 +62,13 @@ def draw_crossval(sizes: dict[str, np.ndarray], path: str | Path, *, title: str)
         ax.text(0.03, 0.04, "no avalanche: " + ", ".join(empty) + "\n(it never stopped for a whole step)",
                 transform=ax.transAxes, fontsize=7, color="0.3")
     ax.set_yscale("log")
+    # sources whose sizes differ by decades (a shell model's few-particle avalanches beside a record's
+    # hundreds) need a log size axis, or the smaller CCDF is a vertical line on the y axis
+    drawn = [np.asarray(v, float) for v in sizes.values() if np.size(v)]
+    if drawn and all(v.min() > 0 for v in drawn):
+        lo, hi = min(v.min() for v in drawn), max(v.max() for v in drawn)
+        if hi > 10 * lo:
+            ax.set_xscale("log")
     ax.set_xlabel("avalanche size s (particles)")
     ax.set_ylabel(r"$P(S \geq s)$")
     ax.set_title(textwrap.fill(title, 58), fontsize=10)
@@ -111,7 +126,7 @@ def draw_profiles(df: pd.DataFrame, path: str | Path, *, title: str) -> None:
 def draw_regimes(df: pd.DataFrame, path: str | Path, *, thresholds: dict, title: str) -> None:
     """Stopped fraction against D/dr (Fig. 2c): the hopper on the shell clock (steps without exit) and
     its clog time fraction, the shell model with each fitted p, and each fit's threshold 2/gamma
-    with its 95 % band. ``df``: :data:`comparison.studies._calibration_hopper.REGIME_COLUMNS`;
+    with its 95 % band. ``df``: :data:`comparison.calibrate.part_hopper.REGIME_COLUMNS`;
     ``thresholds``: label -> (D/dr, lo, hi) (hi None = open)."""
     fig, ax = plt.subplots(figsize=(5.6, 4.0))
     hop = df.drop_duplicates("D_over_dr").sort_values("D_over_dr")
@@ -176,4 +191,66 @@ def draw_heldout(table: pd.DataFrame, path: str | Path, *, title: str, goal: flo
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def draw_gap_profile(per_shell: pd.DataFrame, path: str | Path, *, title: str) -> None:
+    """Observed moves over the most eq. ``min`` passes at p = 1, shell by shell (log scale), one line per
+    record with its 95 % band; the line 1 is the bound no law p <= 1 exceeds. ``per_shell``: columns
+    ``record, shell, ratio, lo, hi`` (:class:`comparison.calibrate.crossval.GapCapacityTest`.per_shell
+    with a ``record`` column)."""
+    fig, ax = plt.subplots(figsize=(5.6, 4.0))
+    for i, (rec, g) in enumerate(per_shell.groupby("record", sort=False)):
+        g = g.sort_values("shell")
+        c = f"C{i % 10}"
+        ax.plot(g["shell"], g["ratio"], "-o", ms=3, lw=1.3, color=c, label=str(rec))
+        ax.fill_between(g["shell"], g["lo"], g["hi"], color=c, alpha=0.18, lw=0)
+    ax.axhline(1.0, color="k", lw=1.0, ls="--", label="p = 1 (the most any law p <= 1 passes)")
+    ax.set_yscale("log")
+    ax.set_xlabel("shell j (1 = next to the exit half-disc)")
+    ax.set_ylabel("observed moves / allowed at p = 1")
+    ax.set_title(textwrap.fill(title, 58), fontsize=10)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def draw_transfer(table: pd.DataFrame, path: str | Path, *, title: str, goal: float = 0.10) -> None:
+    """Held-out mean outflow error per record, one marker per law specification, with the 95 %
+    interval and the goal's +-``goal`` band (``table``: rows of
+    :func:`comparison.calibrate.transfer.leave_one_out` with quantity ``mean outflow per step``).
+    A specification whose parameters were not all identified in that fold is drawn hollow."""
+    t = table[table["quantity"] == "mean outflow per step"]
+    records = list(dict.fromkeys(t["record"]))
+    specs = list(dict.fromkeys(t["spec"]))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(records) + 3), 4.4))
+    ax.axhspan(-100 * goal, 100 * goal, color="0.88", label=f"goal: within {goal:.0%}")
+    ax.axhline(0.0, color="0.4", lw=0.8)
+    w = 0.7 / max(1, len(specs))
+    markers = "osD^vP*X"
+    for j, spec in enumerate(specs):
+        g = t[t["spec"] == spec]
+        x = np.array([records.index(r) for r in g["record"]], float) - 0.35 + (j + 0.5) * w
+        y = 100 * g["effect"].to_numpy(float)
+        err = np.clip([y - 100 * g["effect_lo"].to_numpy(float), 100 * g["effect_hi"].to_numpy(float) - y], 0, None)
+        ident = g["identified"].to_numpy(bool)
+        c = f"C{j % 10}"
+        for filled in (True, False):
+            m = ident == filled
+            if not m.any():
+                continue
+            ax.errorbar(x[m], y[m], yerr=err[:, m], fmt=markers[j % len(markers)], ms=5, capsize=2, color=c,
+                        mfc=c if filled else "white",
+                        label=spec + ("" if filled else " (not identified)"))
+    ax.set_xticks(range(len(records)))
+    ax.set_xticklabels([str(r).replace("wuppertal2018_", "W").replace("hopper ", "") for r in records], rotation=35,
+                       ha="right", fontsize=7)
+    ax.set_ylabel("held-out mean outflow error (%)")
+    lim = np.nanmax(np.abs(100 * t["effect"].to_numpy(float))) if len(t) else 20.0
+    ax.set_ylim(-min(max(30.0, 1.15 * lim), 250.0), min(max(30.0, 1.15 * lim), 250.0))
+    ax.set_title(textwrap.fill(title, 70), fontsize=10)
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)

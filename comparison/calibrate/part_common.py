@@ -1,7 +1,7 @@
 """Shared pieces of the calibration study: its scales and the report helpers that every part uses.
 
 :mod:`comparison.studies.calibration` (the section) and its parts
-:mod:`comparison.studies._calibration_hopper` and :mod:`comparison.studies._calibration_crowd`
+:mod:`comparison.calibrate.part_hopper` and :mod:`comparison.calibrate.part_crowd`
 import these from here, so the parts do not import the section that calls them (no import circle).
 """
 from __future__ import annotations
@@ -51,6 +51,11 @@ def comp_md(cal) -> str:
 
 
 def fit_md(cal) -> str:
+    """The parameters of the law that ran the shell model (the paper's when no other was fitted)."""
+    if getattr(cal, "law_fit", None) is not None:
+        from comparison.calibrate.report import law_md
+
+        return law_md(cal.law_fit)
     rows = [{"parameter": k, "estimate": cal.fit.describe(k),
              "bootstrap 95 %": ("-" if cal.fit.ci_bootstrap[k] is None else
                                 f"[{cal.fit.ci_bootstrap[k][0]:.3g}, {cal.fit.ci_bootstrap[k][1]:.3g}]")}

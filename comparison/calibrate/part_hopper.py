@@ -24,10 +24,11 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from comparison.calibrate.crossval import passage_times
 from comparison.calibrate import PARAMS, fit_p
 from comparison.pipeline.report import markdown_table
-from comparison.studies._calibration_common import widths_vs_time
-from comparison.studies._calibration_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
+from comparison.calibrate.part_common import widths_vs_time
+from comparison.calibrate.part_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
 
 __all__ = ["hopper_part", "hopper_record", "SCAN", "SCAN_KEYS", "clogging_threshold", "shell_regimes",
            "hopper_outflow", "hopper_regimes", "hopper_side", "NO_KICK_EFFECTS", "scan_tasks", "jam_coverage",
@@ -158,7 +159,7 @@ def hopper_outflow(record: dict, *, dt: float) -> np.ndarray:
     from comparison.calibrate.crossval import outflow_steps
 
     p = record["params"]
-    return outflow_steps(record["events"]["t"].to_numpy(), dt=dt, t_start=float(p["transient"]),
+    return outflow_steps(passage_times(record["events"]), dt=dt, t_start=float(p["transient"]),
                          t_end=float(p["duration"]))
 
 
@@ -249,8 +250,10 @@ def jam_coverage(transitions: pd.DataFrame, *, rho_max: float, dr: float = 1.0, 
 def scan_tasks(seed: int, D_list: Sequence[float], *, duration: float, replicates: int, dt_s: float,
                check_every: int, keys: Mapping | None = None, group: int = 1) -> list[dict]:
     """Hopper keyword dicts of the orifice scan: seeds spawned per (D index, replicate)
-    (:func:`comparison.studies.hopper.task_seed` in ``group``), transitions sampled every ``dt_s``."""
-    from comparison.studies.hopper import task_seed
+    (the hopper study's task seeds: spawned SeedSequence streams keyed (group, i)), transitions sampled
+    every ``dt_s``."""
+    def task_seed(seed, group, i):
+        return int(np.random.SeedSequence(int(seed), spawn_key=(int(group), int(i))).generate_state(1, np.uint64)[0] >> 1)
 
     base = dict(SCAN_KEYS, **(keys or {}))
     return [dict(base, orifice_width=float(D), duration=float(duration), dt_s=float(dt_s), check_every=int(check_every),
@@ -278,7 +281,7 @@ def ratio_widths_vs_time(source: str, record: dict, *, dt: float, rho_max: float
 
     p = record["params"]
     D = float(p["orifice_width"])
-    tr, ev = record["transitions"], record["events"]["t"].to_numpy()
+    tr, ev = record["transitions"], passage_times(record["events"])
     # the prefixes of widths_vs_time: fractions of the sampled span
     t0, t_end = float(tr["t"].min()), float(tr["t"].max())
     rows = []
@@ -305,7 +308,7 @@ def ratio_widths_vs_time(source: str, record: dict, *, dt: float, rho_max: float
 def _scan_cfg(cfg: dict) -> dict:
     if "hop_scan" in cfg:
         return cfg["hop_scan"]
-    from comparison.studies._calibration_common import SCALES
+    from comparison.calibrate.part_common import SCALES
 
     return SCAN["full" if cfg == SCALES.get("full") else "quick"]
 
