@@ -11,9 +11,11 @@ a Parquet table (e.g. a run's ``events.parquet``) or a run directory (its ``even
 with ``--exit-line`` FILE is a trajectory file in any format of :mod:`comparison.records.loaders`
 (``--format`` forces one) and the exit times are the first crossings of that line (PedPy's rule,
 :func:`comparison.records.record.from_file`). With exit times (``--column NAME``) the lapses
-between consecutive exits give the lapse-tail exponent alpha (:func:`comparison.stats.tail_exponent`,
-Zuriguel et al., Sci. Rep. 4, 7324 (2014): alpha <= 2 clogged, else flowing) and, split at lapses
-``> t_clog``, the avalanche sizes (censored first and last avalanche dropped); a ``run`` column
+between consecutive exits give the arrest-time tail exponent alpha, fitted on the arrests (lapses
+``>= t_clog``) only (:func:`comparison.stats.arrests.arrest_tail`: t_min by KS re-chosen in every
+bootstrap replicate, the Clauset-Shalizi-Newman goodness of fit, likelihood ratios; Zuriguel et al.,
+Sci. Rep. 4, 7324 (2014): alpha <= 2 clogged, else flowing) and, split at lapses ``> t_clog``, the
+avalanche sizes (censored first and last avalanche dropped); a ``run`` column
 splits the record into independent runs (lapses and avalanches within each run, pooled).
 ``--t-clog auto`` takes the gap in the lapse distribution (:func:`comparison.stats.avalanches.choose_t_clog`).
 The sizes are tested against the geometric (discrete exponential) law with a parametric-bootstrap
@@ -83,7 +85,7 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
             raise _err(p, str(exc)) from None
         if "events" not in tables:
             raise _err(p, "the run has no events table")
-        df = tables["events"].astype(str)
+        df = tables["events"]
         column = column or "t"
         if column not in df.columns:
             raise ValueError(f"--column {column!r}: not in {p}/events; allowed: one of {', '.join(df.columns)}")
@@ -94,7 +96,15 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
         raise _err(p, "empty file")
     if p.suffix.lower() == ".parquet":
         try:
-            df = pd.read_parquet(p)
+            import pyarrow.parquet as pq
+
+            names = pq.read_schema(p).names
+            # only the columns used (a long record's other columns would double the memory)
+            want = [c for c in names if c in (column, "run")] if column in names else None
+            df = pd.read_parquet(p, columns=want)
+            import pyarrow as pa
+
+            pa.default_memory_pool().release_unused()  # the decoder's buffers: ~1.5x the column, kept otherwise
         except Exception as exc:
             raise _err(p, f"not a readable Parquet file ({exc})") from None
     else:
@@ -114,11 +124,15 @@ def read_column(path: str | Path, column: str | None) -> pd.DataFrame:
             header = None  # numbers from the first line: no header
         except ValueError:
             pass
-        try:
-            df = pd.read_csv(p, sep=sep, comment="#", header=header, dtype=str, keep_default_na=False,
-                             skipinitialspace=True)
-        except Exception as exc:
-            raise _err(p, f"not a readable table ({' '.join(str(exc).split())})") from None
+        try:  # all numbers (the common, large case): parsed as floats directly
+            df = pd.read_csv(p, sep=sep, comment="#", header=header, dtype="float64", keep_default_na=False,
+                             na_values=["nan", "NaN", ""], skipinitialspace=True)
+        except Exception:  # anything else as text, so that the first bad entry can be named
+            try:
+                df = pd.read_csv(p, sep=sep, comment="#", header=header, dtype=str, keep_default_na=False,
+                                 skipinitialspace=True)
+            except Exception as exc:
+                raise _err(p, f"not a readable table ({' '.join(str(exc).split())})") from None
         if header is None:
             df.columns = [f"column {k + 1}" for k in range(df.shape[1])]
     df.columns = [str(c).strip() for c in df.columns]
@@ -184,19 +198,23 @@ def _numeric(p: Path, df: pd.DataFrame, column: str | None) -> pd.DataFrame:
         column = df.columns[0]
     if column not in df.columns:
         raise ValueError(f"--column {column!r}: not in {p}; allowed: one of {', '.join(df.columns)}")
-    text = df[column].astype(str).str.strip()
-    num = pd.to_numeric(text, errors="coerce")
-    bad = num.isna() & ~text.str.lower().isin(("nan", ""))
-    if bad.any():
-        i = int(np.flatnonzero(bad.to_numpy())[0])
-        raise _err(p, f"column {column!r}: {text.iloc[i]!r} in row {i + 1} is not a number")
-    v = num.to_numpy(float)
+    if _is_number_column(df[column]):  # no text to parse (a Parquet table, a CSV of numbers)
+        v = df[column].to_numpy(float)
+    else:
+        text = df[column].astype(str).str.strip()
+        num = pd.to_numeric(text, errors="coerce")
+        bad = num.isna() & ~text.str.lower().isin(("nan", ""))
+        if bad.any():
+            i = int(np.flatnonzero(bad.to_numpy())[0])
+            raise _err(p, f"column {column!r}: {text.iloc[i]!r} in row {i + 1} is not a number")
+        v = num.to_numpy(float)
     if not np.all(np.isfinite(v)):
         i = int(np.flatnonzero(~np.isfinite(v))[0])
         raise _err(p, f"column {column!r}: NaN, empty or infinite value in row {i + 1}")
     out = pd.DataFrame({"value": v})
     if "run" in df.columns and column != "run":
-        r = pd.to_numeric(df["run"].astype(str).str.strip(), errors="coerce")
+        r = df["run"] if _is_number_column(df["run"]) else pd.to_numeric(df["run"].astype(str).str.strip(),
+                                                                         errors="coerce")
         if r.isna().any():
             raise _err(p, "column 'run': not a number in every row")
         rv = r.to_numpy(float)
@@ -208,6 +226,12 @@ def _numeric(p: Path, df: pd.DataFrame, column: str | None) -> pd.DataFrame:
         out["run"] = rv.astype(np.int64)
     out.attrs["column"] = column
     return out
+
+
+def _is_number_column(col) -> bool:
+    import pandas as pd
+
+    return pd.api.types.is_numeric_dtype(col) and not pd.api.types.is_bool_dtype(col)
 
 
 def _t_clog_value(text) -> float | None:
@@ -269,27 +293,29 @@ def _summary(sizes: np.ndarray) -> dict:
 
 
 def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples: int = 999,
-                  n_bootstrap: int = 200, source: str = "", progress=None) -> dict:
+                  n_bootstrap: int = 200, n_gof: int = 200, source: str = "", progress=None) -> dict:
     """Statistics of exit times (``rec``: ``value`` = exit time, optional ``run``); see the module
     docstring. Seeds as :func:`comparison.studies.evacuation.intermittency`: SeedSequence(seed)
-    spawns (tail bootstrap, size bootstrap)."""
+    spawns (tail fit, size bootstrap)."""
     import numpy as np
     import pandas as pd
-    from comparison.stats import tail_exponent
+    from comparison.stats.arrests import arrest_tail
     from comparison.stats.avalanches import avalanches_by_run, t_clog_scan, time_lapses
 
-    runs = rec["run"].to_numpy() if "run" in rec.columns else np.zeros(len(rec), np.int64)
+    one = "run" not in rec.columns  # one run: no per-run copies of a long record
+    runs = np.zeros(len(rec), np.int8) if one else rec["run"].to_numpy()
     t = rec["value"].to_numpy(float)
     for r in np.unique(runs):
-        tr = t[runs == r]
+        tr = t if one else t[runs == r]
         back = np.flatnonzero(np.diff(tr) < 0)
         if back.size:
             i = int(back[0])
             where = f" of run {r}" if "run" in rec.columns else ""
             raise ValueError(f"{source}: exit times are not sorted: {tr[i]:g} then {tr[i + 1]:g} (entries {i + 1} "
                              f"and {i + 2}{where}); give the times in the order of the exits")
-    events = pd.DataFrame({"run": runs, "particle": np.arange(t.size), "t": t})
-    groups = [g["t"].to_numpy() for _, g in events.groupby("run") if len(g) >= 2]
+    events = pd.DataFrame({"run": runs, "t": t}, copy=False)
+    groups = ([t] if t.size >= 2 else []) if one else \
+        [g["t"].to_numpy() for _, g in events.groupby("run") if len(g) >= 2]
     lapses = np.concatenate([time_lapses(g) for g in groups]) if groups else np.zeros(0)
     n_pos = int(np.count_nonzero(lapses > 0))
     if n_pos < MIN_LAPSES:
@@ -311,11 +337,22 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     if sizes.size < MIN_SIZES:
         raise ValueError(f"--t-clog {tc:.4g}: gives {sizes.size} uncensored avalanche(s); need at least {MIN_SIZES} "
                          "(a smaller t_clog splits the record into more avalanches)")
+    n_arrests = int(np.count_nonzero(lapses >= tc))
     if progress is not None:
-        progress(0.1, f"lapse tail of {n_pos} lapses ({n_bootstrap} bootstrap replicates)")
-    tail = tail_exponent(lapses, min_tail=MIN_TAIL, n_bootstrap=n_bootstrap, seed=s_tail)
+        progress(0.1, f"arrest tail of {n_arrests} arrests ({n_bootstrap} bootstrap replicates, {n_gof} GoF sets)")
+    try:
+        tail = arrest_tail(lapses, t_clog=tc, min_tail=MIN_TAIL, n_bootstrap=n_bootstrap, n_gof=n_gof, seed=s_tail,
+                           progress=progress.sub(0.1, 0.7) if hasattr(progress, "sub") else None)
+        tail_info = dict(tail.to_dict(), fitted=True)
+    except ValueError as exc:  # too few arrests for a tail: no alpha, and no claim either way
+        tail = None
+        tail_info = {"fitted": False, "reason": str(exc), "t_clog": tc, "n_arrests": n_arrests,
+                     "verdict": "no tail fit"}
+    tail_info["criterion"] = ("Zuriguel et al. 2014: alpha <= 2 (diverging mean lapse) is clogged, alpha > 2 flowing; "
+                              "fitted on the arrests (lapses >= t_clog) only; the verdict needs the whole interval "
+                              "on one side")
     if progress is not None:
-        progress(0.5, f"{sizes.size} avalanche sizes ({n_resamples} resamples)")
+        progress(0.7, f"{sizes.size} avalanche sizes ({n_resamples} resamples)")
     fit = _size_fit(sizes, n_resamples=n_resamples, seed_gof=s_gof)
     scans = [t_clog_scan(g, t_clog_values=[tc * f for f in SCAN_FACTORS]) for g in groups]
     sc = pd.concat(scans, ignore_index=True)
@@ -327,7 +364,6 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     scan["mean_size"] = np.where(scan["n_avalanches"] > 0, scan["size_sum"] / scan["n_avalanches"].clip(lower=1),
                                  np.nan)
     scan = scan[["t_clog", "n_avalanches", "n_censored", "mean_size", "n_clogs", "clogged_fraction"]]
-    lo, hi = tail.ci_bootstrap if tail.ci_bootstrap is not None else tail.ci
     return {
         "mode": "times", "runs": int(len(np.unique(runs))), "n_events": int(t.size),
         "t_clog": dict(value=tc, **tc_info),
@@ -335,14 +371,9 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
         "geometric": fit["geometric"], "likelihood_ratios": fit["likelihood_ratios"],
         "lapses": {"n": int(lapses.size), "positive": n_pos, "mean": float(lapses.mean()),
                    "median": float(np.median(lapses)), "max": float(lapses.max())},
-        "tail": {"alpha": tail.alpha, "ci": [lo, hi],
-                 "ci_kind": "bootstrap" if tail.ci_bootstrap is not None else "exact",
-                 "ci_exact": list(tail.ci), "t_min": tail.t_min, "n_tail": tail.n_tail, "ks": tail.ks,
-                 "p_flowing": tail.p_flowing, "verdict": tail.verdict, "clogged": tail.clogged,
-                 "criterion": "Zuriguel et al. 2014: alpha <= 2 (diverging mean lapse) is clogged, alpha > 2 flowing; "
-                              "the verdict needs the whole interval on one side"},
+        "tail": tail_info,
         "t_clog_scan": scan.replace({np.nan: None}).to_dict("records"),
-        "seed": int(seed), "n_resamples": int(n_resamples), "n_bootstrap": int(n_bootstrap),
+        "seed": int(seed), "n_resamples": int(n_resamples), "n_bootstrap": int(n_bootstrap), "n_gof": int(n_gof),
         "_sizes": sizes, "_hist": fit["hist"], "_lapses": lapses, "_tail": tail, "_scan": scan,
     }
 
@@ -375,6 +406,27 @@ def analyse_sizes(rec: pd.DataFrame, *, seed: int = 0, n_resamples: int = 999, s
             "zeros_left_out": int(np.count_nonzero(sizes == 0)),
             "geometric": fit["geometric"], "likelihood_ratios": fit["likelihood_ratios"], "seed": int(seed),
             "n_resamples": int(n_resamples), "_sizes": sizes[sizes >= 1], "_hist": fit["hist"]}
+
+
+def _tail_text(tail: dict, unit: str) -> str:
+    """The report's paragraph on the arrest-time tail (``tail``: the JSON block)."""
+    if not tail["fitted"]:
+        return (f"**Arrest-time tail** (Zuriguel et al. 2014): no fit, {tail['n_arrests']} arrest(s) (lapses >= "
+                f"t_clog = {tail['t_clog']:.4g} {unit}); at least {MIN_TAIL} are needed. No verdict.")
+    lr = "; ".join(f"{c['alternative'].replace('_', ' ')}: R = {c['log_likelihood_ratio']:.3g}, p = {c['p_value']:.2g} "
+                   f"({c['favoured'].replace('_', ' ')}{', its fit on a bound of its box' if c['at_bound'] else ''})"
+                   for c in tail["comparisons"])
+    gof = (f"Clauset-Shalizi-Newman goodness of fit p = {tail['gof_p_value']:.3g} ({tail['n_gof']} synthetic sets; "
+           "p <= 0.1 rules the power law out)" if tail["n_gof"] else "no goodness-of-fit test (--gof 0)")
+    sens = ", ".join(f"{r['t_clog']:.3g}: {r['alpha']:.3g} [{r['ci'][0]:.3g}, {r['ci'][1]:.3g}] ({r['n_arrests']})"
+                     if r["n_tail"] else f"{r['t_clog']:.3g}: {r['verdict']} ({r['n_arrests']})"
+                     for r in tail["sensitivity"])
+    return (f"**Arrest-time tail** (Zuriguel et al. 2014, fitted on the {tail['n_arrests']} arrests, lapses >= "
+            f"t_clog = {tail['t_clog']:.4g} {unit}): alpha = {tail['alpha']:.3g} [{tail['ci'][0]:.3g}, "
+            f"{tail['ci'][1]:.3g}] ({tail['ci_kind']} 95 % interval, t_min re-chosen in each of "
+            f"{tail['n_bootstrap']} replicates) above t_min = {tail['t_min']:.4g} {unit} ({tail['n_tail']} arrests): "
+            f"**{tail['verdict']}** ({_verdict_reason(tail)}). {gof}. Likelihood ratios on the tail (R > 0 "
+            f"favours the power law): {lr}. alpha [interval] (arrests) at other t_clog: {sens}.")
 
 
 def _verdict_reason(tail: dict) -> str:
@@ -432,7 +484,8 @@ def _write_files(res: dict, out: Path, *, source: str, unit: str) -> list[str]:
         with atomic_path(out / "t_clog_scan.csv") as tmp:
             res["_scan"].to_csv(tmp, index=False)
         with atomic_path(out / "lapse_ccdf.png") as tmp:
-            draw_lapse_ccdf({source: res["_lapses"]}, {source: res["_tail"]}, tmp.with_suffix(".png"), unit=unit)
+            fits = {source: res["_tail"]} if res["_tail"] is not None else {}
+            draw_lapse_ccdf({source: res["_lapses"]}, fits, tmp.with_suffix(".png"), unit=unit)
             tmp.with_suffix(".png").replace(tmp)
         with atomic_path(out / "t_clog_scan.png") as tmp:
             draw_t_clog_scan(res["_scan"], tmp.with_suffix(".png"), t_clog=tc["value"], unit=unit,
@@ -442,9 +495,7 @@ def _write_files(res: dict, out: Path, *, source: str, unit: str) -> list[str]:
                if tc["chosen"] == "auto" else "given")
         md += [f"{res['n_events']} exit times in {res['runs']} run(s); {res['lapses']['positive']} positive lapses "
                f"(mean {res['lapses']['mean']:.4g} {unit}, max {res['lapses']['max']:.4g} {unit}).", "",
-               f"**Lapse tail** (Zuriguel et al. 2014): alpha = {tail['alpha']:.3g} [{tail['ci'][0]:.3g}, "
-               f"{tail['ci'][1]:.3g}] ({tail['ci_kind']} 95 % interval) above t_min = {tail['t_min']:.4g} {unit} "
-               f"({tail['n_tail']} lapses): **{tail['verdict']}** ({_verdict_reason(tail)}).", "",
+               _tail_text(tail, unit), "",
                f"**Avalanches**: split at lapses > t_clog = {tc['value']:.4g} {unit} ({how}); censored first and "
                f"last avalanche of each run dropped.", ""]
     md += [f"{res['sizes']['n']} avalanches, mean size {res['sizes']['mean']:.4g}, max {res['sizes']['max']}.", "",
@@ -469,7 +520,8 @@ def _write_files(res: dict, out: Path, *, source: str, unit: str) -> list[str]:
 
 AVALANCHES_EPILOG = """writes (into --out, as one set):
   avalanches.json   every number: sizes, geometric fit and KS p, likelihood ratios; with exit times also
-                    the lapse tail (alpha, its interval, the verdict), t_clog and its scan
+                    the arrest tail (alpha, its interval, the verdict, goodness of fit, likelihood
+                    ratios, alpha at other t_clog), t_clog and its scan
   report.md         the same in words, with the figures
   sizes.csv         observed and fitted counts per size
   avalanche_sizes.png
@@ -490,8 +542,9 @@ def add_subparser(sub) -> None:
     a = sub.add_parser("avalanches", help=HELP["avalanches"],
                        formatter_class=options.HelpFormatter,
                        description="Test the avalanche sizes of a record against the geometric (exponential) law "
-                                   "of the paper's Fig. 2a and, from exit times, the lapse tail against Zuriguel "
-                                   "et al.'s alpha <= 2 (clogged), with t_clog from the gap in the lapses and its "
+                                   "of the paper's Fig. 2a and, from exit times, the arrest-time tail (lapses >= "
+                                   "t_clog) against Zuriguel et al.'s alpha <= 2 (clogged), with t_clog from the gap "
+                                   "in the lapses and its "
                                    "sensitivity scan. Everything is computed before the first file is written; "
                                    "the files are written as one set.",
                        epilog=AVALANCHES_EPILOG)
@@ -511,7 +564,9 @@ def add_subparser(sub) -> None:
     a.add_argument("--resamples", type=int_range("resamples", 0, 100_000), default=999,
                    help="bootstrap replicates of the geometric KS test (default 999)")
     a.add_argument("--bootstrap", type=int_range("bootstrap", 0, 100_000), default=200,
-                   help="bootstrap replicates of the tail exponent's interval (default 200)")
+                   help="bootstrap replicates of the tail exponent's interval, t_min re-chosen in each (default 200)")
+    a.add_argument("--gof", type=int_range("gof", 0, 100_000), default=200,
+                   help="synthetic sets of the arrest tail's goodness-of-fit test (default 200; 0 skips it)")
     a.add_argument("--quiet", action="store_true", help="no progress output")
     from comparison.records.loaders import FORMATS
 
@@ -554,7 +609,7 @@ def run_command(args) -> int:
             res = analyse_sizes(rec, seed=args.seed, n_resamples=args.resamples, source=source, progress=progress)
         else:
             res = analyse_times(rec, t_clog=args.t_clog, seed=args.seed, n_resamples=args.resamples,
-                                n_bootstrap=args.bootstrap, source=source, progress=progress)
+                                n_bootstrap=args.bootstrap, n_gof=args.gof, source=source, progress=progress)
         progress(0.9, "writing")
         files = write_outputs(res, out, source=source, unit=unit)
         progress(1.0, "done")
@@ -562,7 +617,7 @@ def run_command(args) -> int:
     printed = {"out": str(out), "files": files, "avalanches": res["sizes"]["n"], "mean_size": g["mean"],
                "geometric_p": g["p_value"]}
     if res["mode"] == "times":
-        printed.update(t_clog=res["t_clog"]["value"], alpha=res["tail"]["alpha"], alpha_ci=res["tail"]["ci"],
+        printed.update(t_clog=res["t_clog"]["value"], alpha=res["tail"].get("alpha"), alpha_ci=res["tail"].get("ci"),
                        verdict=res["tail"]["verdict"])
     print(json.dumps(printed, indent=2))
     return 0

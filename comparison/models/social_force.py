@@ -208,13 +208,15 @@ def run_kwargs(config: dict, seed: int) -> dict:
     return kw
 
 
-def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
-    """Run a validated ``social_force`` scene; summary numbers and the tables."""
+def run(config: dict, *, seed: int, progress: Progress, setup=None) -> RunResult:
+    """Run a validated ``social_force`` scene; summary numbers and the tables. ``setup``: a replay
+    of any record (:class:`comparison.records.replay.ExperimentSetup`, ``egress replay``) instead
+    of the scene's ``crowd.replay`` experiment."""
     from discrete import social_force as sf
 
     kw = run_kwargs(config, seed)
-    replay = config["crowd"]["replay"]
-    setup = _replay(kw, replay, seed) if replay else None
+    replay = config["crowd"]["replay"] if setup is None else setup.name
+    setup = _replay(kw, replay, seed, setup=setup) if replay else None
     engine = config["crowd"]["engine"]
     progress(0.0, "social force" if engine == "egress" else engine)
     if engine == "egress":
@@ -250,7 +252,7 @@ def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
         summary["replay"] = replay
         summary.update({f"replay_{k}": v for k, v in record_metrics(
             t, setup.exp_times, n_people=int(setup.ids.size), sim_ids=res.events["particle"].to_numpy(),
-            exp_ids=setup.exp_passers).items()})
+            exp_ids=getattr(setup, "exp_passers", None)).items()})
     if engine != "egress":
         summary["jupedsim_version"] = res.diagnostics["jupedsim_version"]
         summary["engine_error"] = res.diagnostics["engine_error"]
@@ -294,7 +296,7 @@ def unresolved(config: dict, summary: dict) -> list[str]:
     return []
 
 
-def _replay(kw: dict, name: str, seed: int):
+def _replay(kw: dict, name: str, seed: int, setup=None):
     """Turn the keywords of a replay scene into a replay of experiment ``name``: its walls, exit
     line, entry times and positions (the people present at the start moved apart), the published
     shoulder breadths (:func:`comparison.records.replay.crowd_task`), the recording's length plus
@@ -302,7 +304,7 @@ def _replay(kw: dict, name: str, seed: int):
     The keys it replaces are refused by the scene check (:data:`REPLAY_REPLACES`). Returns the setup."""
     from comparison.records import replay as rp
 
-    setup = rp.experiment_setup(REPLAYS[name])
+    setup = rp.experiment_setup(REPLAYS[name]) if setup is None else setup
     task = rp.crowd_task(setup, seed=seed)
     for key in ("room_width", "room_depth", "corridor_length", "diameter_min", "diameter_max", "geometry_xml",
                 "bodies", "wall_clearance"):

@@ -28,7 +28,7 @@ from scipy import special, stats
 
 from . import laws
 from ._checks import as_1d_finite, as_count, as_probability, as_rng, as_sizes
-from ._kernels import cvm_from_codes, ks_geometric_rows, pareto_scan
+from ._kernels import _tail_scan_one, cvm_from_codes, ks_geometric_rows, tail_fixed_ragged
 
 __all__ = [
     "GeometricFit", "exponential_gof",
@@ -40,6 +40,9 @@ __all__ = [
 
 #: Fewest sizes (at or above s_min) accepted by the fits and tests.
 MIN_SIZES = 2
+#: From this many sizes on, the fits work on the distinct sizes and their counts and the geometric
+#: bootstrap draws counts (the same statistics; O(distinct sizes) instead of O(n log n) per replicate).
+COUNTS_ROUTE_MIN = 20_000
 
 
 def _tail_sizes(sizes, s_min, name: str = "sizes", min_len: int = MIN_SIZES):
@@ -169,6 +172,41 @@ def _ks_geom_refit(s_min: int):
     return statistic
 
 
+def _ks_geometric_counts(counts: np.ndarray, s_min: int) -> np.ndarray:
+    """KS distance of samples given as counts over s_min, s_min + 1, ... (rows) to the geometric law
+    refitted to each row: max over the integers k of |F_n(k) - F(k)|. F_n and F are both step
+    functions on the integers, so this is the supremum that the sorted-sample kernel takes."""
+    counts = np.atleast_2d(counts).astype(np.float64)
+    n = counts.sum(axis=1, keepdims=True)
+    k = np.arange(counts.shape[1], dtype=np.float64)  # value - s_min
+    mean_excess = (counts @ k)[:, None] / n
+    q = 1.0 - 1.0 / (mean_excess + 1.0)
+    f = 1.0 - q ** (k + 1.0)
+    return np.abs(np.cumsum(counts, axis=1) / n - f).max(axis=1)
+
+
+def _geometric_gof_counts(s: np.ndarray, s_min: int, p: float, d_obs: float, n_resamples: int,
+                          rng: np.random.Generator) -> float:
+    """Parametric-bootstrap p of the KS statistic with p refitted, the samples drawn as counts: a
+    geometric law is memoryless, so the count at s_min + j is Binomial(values left, p) -- a chain of
+    binomials over the support, O(support) per replicate instead of n draws and a sort."""
+    count_ge = 0
+    batch = max(1, min(n_resamples, 4096))
+    done = 0
+    while done < n_resamples:
+        m = min(batch, n_resamples - done)
+        left = np.full(m, s.size, dtype=np.int64)
+        cols = []
+        while left.any():
+            c = rng.binomial(left, p)
+            cols.append(c)
+            left -= c
+        counts = np.stack(cols, axis=1)
+        count_ge += int(np.sum(_ks_geometric_counts(counts, s_min) >= d_obs * (1 - 1e-12)))
+        done += m
+    return (1 + count_ge) / (n_resamples + 1)
+
+
 def exponential_gof(sizes, *, n_resamples: int = 999, seed=None, s_min: int | None = None,
                     confidence_level: float = 0.95) -> GeometricFit:
     """Fit a geometric law to avalanche sizes and test the fit.
@@ -203,7 +241,9 @@ def exponential_gof(sizes, *, n_resamples: int = 999, seed=None, s_min: int | No
     p_ci = _geom_p_ci(n, total, 1 - level)
     statistic = _ks_geom_refit(s_min)
     d_obs = float(statistic(s))
-    if n_resamples > 0:
+    if n_resamples > 0 and n >= COUNTS_ROUTE_MIN:
+        p_value = _geometric_gof_counts(s, s_min, p, d_obs, n_resamples, rng)
+    elif n_resamples > 0:
         def rvs(size):
             return rng.geometric(p, size=size) + (s_min - 1)
         res = stats.monte_carlo_test(s, rvs, statistic, vectorized=True, n_resamples=n_resamples,
@@ -309,18 +349,27 @@ def exponential_vs(sizes, alternative: Literal["power_law", "lognormal", "stretc
                          f"{alternative} (all equal {s[0]})")
     if alternative == "power_law" and s_min < 1:
         raise ValueError(f"s_min must be >= 1 for alternative='power_law', got {s_min}")
-    exp_params, l_exp = laws.fit_geometric(s, s_min)
+    n = s.size
+    w = None
+    if n >= COUNTS_ROUTE_MIN:  # many sizes, few distinct values: fit on the distinct values, weighted
+        s, w = np.unique(s, return_counts=True)
+        w = w.astype(np.float64)
+    exp_params, l_exp = laws.fit_geometric(s, s_min, weights=w)
     nested = alternative == "stretched_exponential"
     if alternative == "power_law":
-        alt_params, l_alt = laws.fit_power_law(s, s_min)
+        alt_params, l_alt = laws.fit_power_law(s, s_min, weights=w)
     elif alternative == "lognormal":
-        alt_params, l_alt = laws.fit_lognormal(s, s_min)
+        alt_params, l_alt = laws.fit_lognormal(s, s_min, weights=w)
     else:
-        alt_params, l_alt = laws.fit_weibull(s, s_min, beta_max=1.0 if stretched_beta == "stretched" else None)
+        alt_params, l_alt = laws.fit_weibull(s, s_min, beta_max=1.0 if stretched_beta == "stretched" else None,
+                                             weights=w)
     d = l_exp - l_alt
-    n = s.size
-    r = float(d.sum())
-    sigma = float(d.std())
+    if w is None:
+        r = float(d.sum())
+        sigma = float(d.std())
+    else:
+        r = float(d @ w)
+        sigma = float(np.sqrt(((d - r / n) ** 2) @ w / n))
     z = r / (np.sqrt(n) * sigma) if sigma > 0 else 0.0
     if nested:
         g = max(-2.0 * r, 0.0)  # the alternative contains the exponential: R <= 0 up to rounding
@@ -514,17 +563,32 @@ def _pareto_fit_given(x_tail: np.ndarray, t_min: float) -> float:
 
 
 def _choose_t_min(x_sorted: np.ndarray, min_tail: int):
-    idx, alphas, kss = pareto_scan(x_sorted, min_tail)
-    if idx.size == 0 or not np.any(np.isfinite(kss)):
+    """KS choice of t_min over every distinct value of ``x_sorted`` (``comparison.stats.arrests``'
+    O(n log n) scan, every value a candidate): (t_min, alpha, D)."""
+    v, c = np.unique(x_sorted, return_counts=True)
+    k, alpha, d, _ = _tail_scan_one(np.log(v), c.astype(np.int64), min_tail, 0, 0, v.size)
+    if k < 0 or not np.isfinite(alpha):
         raise ValueError(f"lapses: no t_min candidate leaves at least min_tail={min_tail} distinct "
                          "positive lapses in the tail")
-    j = int(np.argmin(kss))
-    return float(x_sorted[idx[j]]), float(alphas[j]), float(kss[j])
+    return float(v[k]), float(alpha), float(d)
+
+
+def _ks_given(tail_sorted: np.ndarray, t0: float) -> float:
+    """KS distance of a tail (all >= t0) to the power law fitted with t_min = t0."""
+    v, c = np.unique(tail_sorted, return_counts=True)
+    lv = np.concatenate(([np.log(t0)], np.log(v)))
+    cc = np.concatenate(([0], c)).astype(np.int64)
+    _, d = tail_fixed_ragged(lv, cc, np.array([0, lv.size], dtype=np.int64))
+    return float(d[0])
 
 
 def tail_exponent(lapses, *, t_min: float | None = None, min_tail: int = 10, n_bootstrap: int = 0,
                   seed=None, confidence_level: float = 0.95, n_gof: int = 0) -> TailExponent:
-    """Power-law tail exponent of time lapses and the clogging criterion alpha <= 2.
+    """Power-law tail exponent of *all* positive time lapses and the clogging criterion alpha <= 2.
+
+    Superseded by :func:`comparison.stats.arrests.arrest_tail`, which fits the arrests only
+    (lapses >= t_clog): a tail fitted to every lapse can sit in the flowing body (issue 26). Kept,
+    with the same numbers, until its callers have moved to ``arrest_tail``.
 
     Parameters
     ----------
@@ -538,7 +602,7 @@ def tail_exponent(lapses, *, t_min: float | None = None, min_tail: int = 10, n_b
     seed : None, int >= 0, SeedSequence or Generator for the bootstrap and the GOF test.
     confidence_level : level of the intervals, in (0, 1).
     n_gof : replicates of the power-law goodness-of-fit test (>= 0; 0 skips it; Clauset et al.
-        use 2500 for p to +-0.01). With t_min chosen each replicate costs one O(n^2) scan.
+        use 2500 for p to +-0.01).
 
     Returns
     -------
@@ -571,8 +635,7 @@ def tail_exponent(lapses, *, t_min: float | None = None, min_tail: int = 10, n_b
         raise ValueError(f"lapses: all tail values equal t_min={t0:g}; the exponent is undefined")
     alpha = 1.0 + m / sum_log
     if not chosen:
-        _, _, ks_arr = pareto_scan(tail, m)  # single candidate: the tail itself
-        ks = float(ks_arr[0])
+        ks = _ks_given(tail, t0)
     a_lvl = 1 - level
     ci = (1.0 + float(stats.chi2.ppf(a_lvl / 2, 2 * m)) / (2 * sum_log),
           1.0 + float(stats.chi2.ppf(1 - a_lvl / 2, 2 * m)) / (2 * sum_log))
@@ -614,7 +677,7 @@ def _pareto_gof(pos: np.ndarray, t0: float, alpha: float, ks: float, *, chosen: 
     n = pos.size
     n_tail = n - body.size
     count = 0
-    for _ in range(n_gof):  # each replicate is one compiled scan
+    for _ in range(n_gof):
         m = int(rng.binomial(n, n_tail / n)) if chosen else n_tail
         tail = t0 * rng.random(m) ** (-1.0 / (alpha - 1.0))
         xb = np.sort(np.concatenate((rng.choice(body, n - m), tail))) if chosen and body.size else np.sort(tail)
@@ -622,8 +685,7 @@ def _pareto_gof(pos: np.ndarray, t0: float, alpha: float, ks: float, *, chosen: 
             if chosen:
                 _, _, d = _choose_t_min(xb, min_tail)
             else:
-                _, _, d_arr = pareto_scan(xb, xb.size)
-                d = float(d_arr[0]) if d_arr.size else np.inf
+                d = _ks_given(xb, t0) if xb.size else np.inf
         except ValueError:
             d = np.inf  # a degenerate replicate counts as D* >= D: conservative
         count += d >= ks * (1 - 1e-12)
