@@ -54,24 +54,29 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.studies._evacuation_core import task_seed
 from comparison.studies._evacuation_fit import design as _design
-from comparison.records.replay import (REPLAYS, capacity, experiment_setup, experiment_task, measured_passages,
+from comparison.records.replay import (CROWD_EFFECTS, REPLAYS, capacity, crowd_radii, crowd_task, experiment_setup,
+                                      measured_passages,
                               nt_distance, record_metrics)
 
 __all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
            "peer_evaluate", "PAPER", "ISSUE9", "JOHANSSON2007", "REFERENCES", "REFERENCE_DT", "capacity", "nt_distance",
-           "record_metrics", "body_diameters", "series_bodies", "SERIES", "evaluate", "point_table", "ranking_noise", "tied_predictions", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
+           "record_metrics", "body_diameters", "series_bodies", "on_bounds", "ship", "FITS", "specific_flow_verdict", "SERIES", "evaluate", "point_table", "ranking_noise", "tied_predictions", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
            "step_accuracy", "reproduce", "main"]
 
 #: The three shipped rooms (replay names -> datasets).
 ROOMS: tuple[str, ...] = tuple(REPLAYS.values())
-#: Effects of every run here: the paper's plus the anisotropy.
-EFFECTS = ("repulsion", "body_force", "friction", "walls", "anisotropy")
+#: Effects of every run here: the paper's, the anisotropy and the geodesic route (issue 27).
+EFFECTS = CROWD_EFFECTS
 
-#: Parameters searched and their ranges (low, high, scale).
+#: Parameters searched and their ranges (low, high, scale). Bodies are fixed by measurement (the
+#: published shoulder breadths), k by the paper. Probes at Wuppertal 040 with 0.43 m bodies
+#: (seed 101): sliding friction clogs the 0.5 m door (kappa 2e4: 32 of 75 pass; kappa 0: 53), so
+#: kappa's range stops at 5e4; v0 up to 1.9 m/s and contact repulsion down to 10 N keep the pushing
+#: crowds the 0.5 m door needs inside the box.
 FIT_RANGES: dict[str, tuple[float, float, str]] = {
-    "A": (200.0, 5000.0, "log"), "B": (0.02, 0.3, "log"),
-    "A_wall": (30.0, 3000.0, "log"), "B_wall": (0.01, 0.1, "log"),
-    "desired_speed": (0.6, 1.8, "lin"), "tau": (0.3, 1.0, "lin"), "kappa": (0.0, 2.4e5, "lin"),
+    "A": (30.0, 2000.0, "log"), "B": (0.03, 0.4, "log"),
+    "A_wall": (10.0, 1000.0, "log"), "B_wall": (0.005, 0.05, "log"),
+    "desired_speed": (1.1, 1.9, "lin"), "tau": (0.2, 0.8, "lin"), "kappa": (0.0, 5e4, "lin"),
     "lambda_aniso": (0.0, 1.0, "lin"),
 }
 #: The elliptical form's search (effect ``elliptical``, Johansson et al. 2007): its soft, long-ranged
@@ -95,6 +100,8 @@ PAPER = {"A": 2000.0, "B": 0.08, "k": 1.2e5, "kappa": 2.4e5, "tau": 0.5, "desire
 ISSUE9 = {"A": 1000.0, "B": 0.055, "A_wall": 450.0, "B_wall": 0.018, "desired_speed": 1.0, "tau": 0.33,
           "kappa": 840.0, "lambda_aniso": 1.0}
 _ELL_EFFECTS = list(EFFECTS + ("elliptical",))
+#: [Issue 18, superseded: fitted with the nearest-neighbour bodies (0.23-0.34 m) and the exit-line aim;
+#: not refitted with the published bodies and geodesic routes, so the report no longer replays it.]
 #: Stored result of ``python -m comparison.studies.capacity fit --form elliptical --out DIR`` (seed
 #: 2018, 64 global + 16 local points, 3 candidates per fit with 12 refine seeds, 8 validation seeds;
 #: bodies per participant series): each leave-one-out fit chose among its own candidates only.
@@ -115,28 +122,29 @@ JOHANSSON2007 = {"A": round(80.0 * 0.11 * math.exp(-0.35 / 0.84), 3), "B": 0.84,
                  "effects": EFFECTS + ("elliptical",)}
 #: Reference sets replayed next to the fits: name -> parameters.
 REFERENCES: dict[str, dict] = {"paper": PAPER, "johansson2007": JOHANSSON2007, "issue9": ISSUE9}
-#: Stored result of ``python -m comparison.studies.capacity fit --out DIR --refine-members 32``
-#: (seed 2018, 72 global + 24 local points, 4 candidates per fit with 32 refine seeds, 8 validation
-#: seeds; bodies per participant series; docs/social_force.md, section "capacity"): "joint" fitted
-#: on all three rooms, "loo:<room>" on the other two, each choosing among its own candidates
-#: only. Every leave-one-out fit chose the joint set (design point 11).
-FITTED: dict[str, dict[str, float]] = {
-    "joint": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
-    "loo:wuppertal2018_040_c_56_h-": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
-    "loo:wuppertal2018_030_c_56_h0": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
-    "loo:ao_300": {"A": 826.0, "B": 0.1842, "A_wall": 262.6, "B_wall": 0.01401, "desired_speed": 1.456, "tau": 0.3926, "kappa": 103200.0, "lambda_aniso": 0.3219},
+#: Stored result of ``python -m comparison.studies.capacity fit --out DIR --workers 2`` (seed 2018, the
+#: defaults of :func:`fit_search`: 40 global + 4 local points per own centre, 3 candidates per fit,
+#: refine seeds grown 6 -> 12 while tied at 3 SE, 6 validation seeds; published shoulder breadths,
+#: separated starts, geodesic routes; about 30 min on 2 shared cores, 2026-12-25;
+#: docs/social_force.md, "The crowd with human bodies"): "joint" fitted on all three rooms,
+#: "loo:<room>" on the other two, each choosing among its own candidates with its own seeds.
+#: No set meets the goal: the 0.5 m door passes 30-40 % too few, the 3 m bottleneck 20-60 % too many.
+FITTED: dict[str, dict] = {
+    "joint": {"A": 534.5, "B": 0.09247, "A_wall": 10.19, "B_wall": 0.03289, "desired_speed": 1.57, "tau": 0.4216, "kappa": 47500.0, "lambda_aniso": 0.1781},
+    "loo:wuppertal2018_040_c_56_h-": {"A": 533.1, "B": 0.1228, "A_wall": 12.19, "B_wall": 0.02641, "desired_speed": 1.707, "tau": 0.3749, "kappa": 38760.0, "lambda_aniso": 0.1701},
+    "loo:wuppertal2018_030_c_56_h0": {"A": 502.0, "B": 0.09964, "A_wall": 10.63, "B_wall": 0.03309, "desired_speed": 1.593, "tau": 0.3824, "kappa": 46090.0, "lambda_aniso": 0.05515},
+    "loo:ao_300": {"A": 318.6, "B": 0.1771, "A_wall": 30.57, "B_wall": 0.03823, "desired_speed": 1.202, "tau": 0.47, "kappa": 19310.0, "lambda_aniso": 0.8056},
 }
 
 
 SCALES = {
     # quick: the fits' own validation is the shipped one (comparison/data/capacity); fresh seeds
     # here replay the joint sets and two references once
-    "quick": dict(members=1, widths=(0.8, 1.6, 3.0), width_members=1, width_n=120, acc_members=1,
-                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=1, width_forms=("circular",),
-                  sets=("joint", "paper", "johansson2007"), peer_rooms=()),
-    "full": dict(members=8, widths=(0.8, 1.0, 1.2, 1.6, 2.0, 2.5, 3.0), width_members=4, width_n=200,
-                 acc_members=3, acc_rooms=ROOMS, body_members=6, width_forms=("circular", "elliptical"), sets=None,
-                 peer_rooms=ROOMS),
+    # quick (the main job's budget, issue 28): no step-accuracy and body-size replays (full scale has them)
+    "quick": dict(members=1, widths=(1.0, 1.6, 2.4), width_members=1, width_n=120, acc_members=0,
+                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=0, sets=("joint", "paper"), peer_rooms=()),
+    "full": dict(members=8, widths=(0.8, 1.0, 1.6, 2.4, 3.0), width_members=3, width_n=200,
+                 acc_members=3, acc_rooms=ROOMS, body_members=6, sets=None, peer_rooms=ROOMS),
 }
 
 
@@ -199,11 +207,15 @@ def _run(task: dict) -> dict:
     exits of a straight bottleneck)."""
     from comparison.studies._evacuation_core import _one_run
 
+    from comparison.records.replay import passages
+
     kw = dict(task)
     name = kw.pop("_room", None)
     r = _one_run(kw)
-    times = r["t"] if name is None else measured_passages(r, _setup(name))
-    return dict(times=np.sort(times), diagnostics=r["diagnostics"])
+    if name is None:
+        return dict(times=np.sort(r["t"]), ids=r["particle"], diagnostics=r["diagnostics"])
+    cr = passages(r["trajectories"], _setup(name))
+    return dict(times=cr["t"].to_numpy(float), ids=cr["particle"].to_numpy(np.int64), diagnostics=r["diagnostics"])
 
 
 _SETUPS: dict = {}
@@ -224,13 +236,25 @@ def _bodies(name: str) -> tuple[float, float]:
     return _BODIES[name]
 
 
+#: Step budget of a replay (about 90 s at 0.3 ms steps): a set whose contacts are so stiff that the
+#: step control needs more is unresolved (not ranked), and its run stops instead of costing minutes.
+STEP_BUDGET = 300_000
+
+
 def room_task(name: str, params: dict, *, seed: int, body_scale: float = 1.0) -> dict:
-    """Keywords of one replay of room ``name`` with model ``params`` (bodies from the data, their
-    diameters times ``body_scale``)."""
-    lo, hi = (body_scale * x for x in _bodies(name))
-    p = {k: v for k, v in params.items() if k != "effects"}
-    kw = experiment_task(_setup(name), seed=seed, params=dict(p, diameter_min=lo, diameter_max=hi))
-    kw["effects"] = list(params.get("effects", EFFECTS))
+    """Keywords of one replay of room ``name`` with model ``params`` (:func:`crowd_task`: the
+    published shoulder breadths, times ``body_scale``; starts separated; geodesic routes; the
+    step budget :data:`STEP_BUDGET`)."""
+    p = dict({k: v for k, v in params.items() if k != "effects"})
+    p.setdefault("step_budget", STEP_BUDGET)
+    kw = crowd_task(_setup(name), seed=seed, params=p, effects=params.get("effects", EFFECTS))
+    if body_scale != 1.0:
+        s = _setup(name)
+        rad = kw["radii"] * float(body_scale)
+        from comparison.records.replay import crowd_starts
+
+        kw["radii"] = rad
+        kw["starts"] = np.column_stack([s.entry_t, crowd_starts(s.entry_t, s.start_xy, rad, s.walls)])
     kw["_room"] = name
     return kw
 
@@ -255,11 +279,25 @@ def evaluate(points: Sequence[dict], members: int, *, seed: int, group: int, roo
     return pd.DataFrame(rows)
 
 
+#: The physical bounds of a normal replay (issue 27): largest pair overlap (m), largest net force on
+#: a person (N; the crowd pressures that bend steel barriers are ~4.5 kN/m).
+MAX_OVERLAP_M, MAX_FORCE_N = 0.05, 5000.0
+#: Physical diagnostics of a run kept in the run tables (docs/social_force.md, "contact forces").
+PHYSICAL = ("max_overlap_pair_m", "max_force_N", "max_contact_load_N", "time_above_1kN_s")
+
+
 def _record(name: str, result: dict) -> dict:
-    """The measures of one replay of room ``name`` (:func:`record_metrics`) and its wall crossings."""
+    """The measures of one replay of room ``name`` (:func:`record_metrics`, with ``n_missing``:
+    people who passed in the recording but not in the run), its wall crossings and its
+    physical diagnostics (:data:`PHYSICAL`)."""
     s = _setup(name)
-    return dict(record_metrics(result["times"], s.exp_times, n_people=int(s.ids.size)),
-                wall_crossings=int(result["diagnostics"].get("wall_crossings", 0)))
+    d = result["diagnostics"]
+    m = record_metrics(result["times"], s.exp_times, n_people=int(s.ids.size), sim_ids=result.get("ids"),
+                       exp_ids=s.exp_passers)
+    # a run that exhausted its step budget is unresolved like one that crossed a wall (not ranked)
+    unres = int(d.get("wall_crossings", 0)) + int(bool(d.get("step_budget_exhausted", False)))
+    return dict(m, wall_crossings=unres, step_budget_exhausted=bool(d.get("step_budget_exhausted", False)),
+                **{k: float(d.get(k, float("nan"))) for k in PHYSICAL})
 
 
 def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
@@ -283,7 +321,14 @@ def point_table(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
     t["objective"] = t[[f"obj:{r}" for r in rooms]].sum(axis=1)
     t["objective_se"] = _per_seed_objective(runs, rooms).apply(
         lambda x: float(np.std(x.dropna(), ddof=1) / math.sqrt(x.count())) if x.count() > 1 else float("nan"), axis=1)
-    return t.sort_values("objective").reset_index()
+    # the physical bounds of issue 27 in the ranked rooms: a point within them ranks before any outside
+    r = runs[runs.room.isin(rooms)]
+    if {"max_overlap_pair_m", "max_force_N"} <= set(r):
+        ok = ((r.max_overlap_pair_m <= MAX_OVERLAP_M) & (r.max_force_N <= MAX_FORCE_N)).groupby(r.point).all()
+        t["within_bounds"] = ok.reindex(t.index).fillna(False).astype(bool)
+    else:
+        t["within_bounds"] = True
+    return t.assign(_o=~t.within_bounds).sort_values(["_o", "objective"], kind="stable").drop(columns="_o").reset_index()
 
 
 def _per_seed_objective(runs: pd.DataFrame, rooms: Sequence[str]) -> pd.DataFrame:
@@ -320,12 +365,13 @@ def ranking_noise(runs: pd.DataFrame, rooms: Sequence[str], *, z: float = 2.0) -
                 members=int(runs[runs.room.isin(rooms)].member.nunique()))
 
 
-def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0,
-                     candidates: dict[str, Sequence[int]] | None = None) -> pd.DataFrame:
+def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0, candidates: dict[str, Sequence[int]] | None = None,
+                     members: dict[str, int] | None = None) -> pd.DataFrame:
     """For each leave-one-room-out fit of a refine table: every candidate the seeds cannot separate
     from the chosen one on the fitted rooms (paired gap <= ``z`` SE, as :func:`ranking_noise`),
     and its prediction of the held-out room (seed mean and SE of ``cap_err``, mean ``nt_rel``).
-    ``candidates``: ``{"loo:<room>": points}`` the fit chose among (default every point).
+    ``candidates``: ``{"loo:<room>": points}`` the fit chose among (default every point);
+    ``members``: ``{"loo:<room>": m}`` the members it ranked (default all).
     Rows ``held_out``, ``point``, ``chosen``, ``cap_err``, ``cap_err_se``, ``nt_rel``, ``members``."""
     rows = []
     for r in ROOMS:
@@ -333,10 +379,12 @@ def tied_predictions(runs: pd.DataFrame, *, z: float = 2.0,
         if not set(rooms) <= set(runs.room):
             continue
         sub = runs if candidates is None else runs[runs.point.isin(candidates[f"loo:{r}"])]
+        if members is not None:
+            sub = sub[sub.member < members[f"loo:{r}"]]
         tab, pg = _paired_gaps(sub, rooms)
         b = int(tab.point.iloc[0])
         for pi in [b] + [q for q, g, e in pg if g <= z * e]:
-            h = runs[(runs.point == pi) & (runs.room == r)]
+            h = sub[(sub.point == pi) & (sub.room == r)]
             rows.append(dict(held_out=r, point=int(pi), chosen=bool(pi == b), cap_err=float(h.cap_err.mean()),
                              cap_err_se=float(h.cap_err.std(ddof=1) / math.sqrt(len(h))),
                              nt_rel=float(h.nt_rel.mean()), members=int(len(h))))
@@ -365,103 +413,182 @@ def _local_box(p: dict, frac: float = 0.25, ranges: dict | None = None) -> dict[
     return box
 
 
+def on_bounds(params: dict, ranges: dict | None = None, *, frac: float = 0.05) -> list[str]:
+    """The parameters of ``params`` within ``frac`` of their box's width (log width for log-scaled
+    keys) from a bound of ``ranges`` (default :data:`FIT_RANGES`): such a value is not identified
+    by the fit, whatever its ranking says."""
+    out = []
+    for k, (lo, hi, sc) in (FIT_RANGES if ranges is None else ranges).items():
+        if k not in params:
+            continue
+        v = float(params[k])
+        if sc == "log":
+            x = (math.log(max(v, 1e-300)) - math.log(lo)) / (math.log(hi) - math.log(lo))
+        else:
+            x = (v - lo) / (hi - lo)
+        if x <= frac or x >= 1 - frac:
+            out.append(k)
+    return out
+
+
 def _round(p: dict, digits: int = 4) -> dict:
     # 4 digits: the capacity moves by several per cent between a design point and its 2-digit rounding
     return {k: (0.0 if v == 0 else float(f"{v:.{digits}g}")) for k, v in p.items()}
 
 
-def fit_search(*, seed: int = 2018, n_global: int = 72, n_local: int = 24, top_local: int = 2,
-               global_members: int = 1, top: int = 4, refine_members: int = 4, validate_members: int = 6,
-               workers: int | None = None, progress: Progress | None = None, resume: Path | None = None,
-               form: str = "circular") -> dict:
-    """Global + local design, refine, validate, for the joint and each leave-one-room-out fit, of
-    the model ``form`` (:data:`FORMS`: "circular", today's force, or "elliptical").
+def _write_stage(path: Path, table: pd.DataFrame, stored: Path | None) -> None:
+    """A stage's runs so far, written atomically; the previously stored runs of points not asked
+    for again are kept (a resumed fit never loses runs)."""
+    from comparison.pipeline.store import atomic_path
 
-    Returns ``{"tables": {name: DataFrame}, "fits": {"joint": params, "loo:<room>": params},
-    "validation": DataFrame (every fit and the reference sets on every room, fresh seeds),
-    "noise": DataFrame (per fit: the best objective, its seed SE, the gap to the runner-up)}``.
+    t = table
+    if stored is not None and stored.exists() and stored == path:
+        old = pd.read_csv(stored)
+        cols = [c for c in old.columns if c not in ("point",)]
+        t = pd.concat([table, old], ignore_index=True).drop_duplicates(
+            subset=[c for c in cols if c in table.columns and c in ("room", "member", *_ALL_KEYS)], keep="first")
+    with atomic_path(path) as tmp:
+        t.to_csv(tmp, index=False)
+
+
+#: The fits: name -> the rooms it sees (joint: all three; "loo:<room>": the other two).
+FITS: dict[str, tuple[str, ...]] = {"joint": ROOMS, **{f"loo:{r}": tuple(x for x in ROOMS if x != r) for r in ROOMS}}
+
+
+def _key(p: dict, keys: Sequence[str]) -> tuple:
+    # np.round as for the stored rows (Python's round differs in the last bit)
+    return tuple(np.round(np.array([p[k] for k in keys], float), 12))
+
+
+def fit_search(*, seed: int = 2018, n_global: int = 40, n_local: int = 4, top_local: int = 2,
+               global_members: int = 1, top: int = 3, refine_members: int = 6, max_refine_members: int = 12,
+               z_resolve: float = 3.0, validate_members: int = 6, workers: int | None = None,
+               progress: Progress | None = None, resume: Path | None = None, form: str = "circular",
+               checkpoint: Path | None = None, chunk: int = 16) -> dict:
+    """Global + local design, refine, validate, for the joint and each leave-one-room-out fit
+    (:data:`FITS`) of the model ``form`` (:data:`FORMS`).
+
+    Nothing a leave-one-out fit chooses depends on its held-out room (issue 26): the global
+    design is one Latin hypercube for all; each fit's local design is ``n_local`` points around
+    each of its own ``top_local`` best global points (ranked on its own rooms), drawn from a seed
+    of the fit and the centre's rank alone; its refine candidates are its own ``top`` best design
+    points; its seeds are added (``refine_members`` doubling up to ``max_refine_members``) while
+    a runner-up is within ``z_resolve`` paired SE of its best on its own rooms, and it ranks only
+    the members it asked for. A run is a function of (point, room, member) (common random
+    numbers), so a point shared by several fits runs once. Bodies come from the published
+    shoulder breadths (no recording is read). Returns ``{"tables": {name: DataFrame},
+    "fits": {name: params}, "validation": DataFrame, "noise": DataFrame, "candidates": {name:
+    points}, "members": {name: refine members}, "ties": DataFrame}``. ``checkpoint``: a directory
+    where each stage's run table is written (atomically) after every ``chunk`` points, so an
+    interrupted fit resumes from there (``resume``).
     """
     progress = progress or silent()
     if form not in FORMS:
         raise ValueError(f"form: {form!r}; allowed: {', '.join(FORMS)}")
     ranges, effects, fixed = FORMS[form]
-    fits_rooms = {"joint": ROOMS, **{f"loo:{r}": tuple(x for x in ROOMS if x != r) for r in ROOMS}}
+    keys = list(ranges)
 
     def with_form(points):
         return [dict(p, **fixed, effects=list(effects)) for p in points]
 
-    pts = with_form(_design(n_global, seed, ranges))
-
-    def stage(name, points, members, group, prog):
+    def stage(name, points, members, group, prog, known: pd.DataFrame | None = None):
         # resume: a run is a pure function of (point, member, room, seed, group) (common random
         # numbers: the seeds do not depend on the point), so the stored runs of the points asked for
-        # again are reused, point by point (measures re-derived from the stored passages' counts)
-        # (a point stored with fewer seeds gets only its missing members)
-        keys = list(ranges)
+        # again are reused, point by point; a point stored with fewer seeds gets only its missing
+        # members; identical points (two fits' local designs) run once
         have: dict = {}
         f = None if resume is None else Path(resume) / f"capacity_fit_{name}.csv"
-        if f is not None and f.exists():
-            t = _remeasure(pd.read_csv(f))
-            for _, g in t.groupby("point"):
+        stored = [_remeasure(pd.read_csv(f))] if f is not None and f.exists() else []
+        if known is not None and len(known):  # this fit's own runs of the stage so far
+            stored.insert(0, known)
+        if stored:
+            t = pd.concat(stored, ignore_index=True)
+            t = t.drop_duplicates(subset=["room", "member", *keys])
+            for _, g in t.groupby([t[k].round(12) for k in keys]):  # a point is its parameters
                 g = g[g.member < int(members)]
                 m = int(g.member.max()) + 1 if len(g) else 0
                 if m and len(g) == m * len(ROOMS) and set(g.member) == set(range(m)):
                     have[tuple(np.round(g[keys].iloc[0].to_numpy(float), 12))] = (g, m)
-        parts, todo = [], {}
+        parts, todo, first_of = [], {}, {}
         for i, p in enumerate(points):
-            g, m = have.get(tuple(np.round(np.array([p[k] for k in keys], float), 12)), (None, 0))
+            k = _key(p, keys)
+            g, m = have.get(k, (None, 0))
             if g is not None:
                 parts.append(g.assign(point=i))
             if m < int(members):
+                if k in first_of:  # the same point asked for twice: copied below
+                    continue
+                first_of[k] = i
                 todo.setdefault(m, []).append(i)
         for m, idx in todo.items():
-            new = evaluate([points[i] for i in idx], members, seed=seed, group=group, workers=workers, progress=prog,
-                           first_member=m)
-            parts.append(new.assign(point=[idx[q] for q in new.point]))
-        return pd.concat(parts, ignore_index=True).sort_values(["point", "room", "member"]).reset_index(drop=True)
+            for c0 in range(0, len(idx), int(chunk)):
+                sl = idx[c0:c0 + int(chunk)]
+                new = evaluate([points[i] for i in sl], members, seed=seed, group=group, workers=workers,
+                               progress=prog, first_member=m)
+                parts.append(new.assign(point=[sl[q] for q in new.point]))
+                if checkpoint is not None:
+                    _write_stage(Path(checkpoint) / f"capacity_fit_{name}.csv", pd.concat(parts, ignore_index=True),
+                                 f)
+        out = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+        for i, p in enumerate(points):  # duplicates get the runs of their first occurrence
+            j = first_of.get(_key(p, keys))
+            if j is not None and j != i and not (out.point == i).any():
+                out = pd.concat([out, out[out.point == j].assign(point=i)], ignore_index=True)
+        return out.sort_values(["point", "room", "member"]).reset_index(drop=True)
 
-    glob = stage("global", pts, global_members, 1, progress.sub(0.0, 0.45))
-    # local: around the best global points of every objective; a fit may only choose among the
-    # global points and the local points around its own centres (a leave-one-out fit never sees
-    # a point that the held-out room put forward)
-    own_centres: dict[str, list[int]] = {}
-    centres: list[int] = []
-    for fname, rooms in fits_rooms.items():
-        own_centres[fname] = [int(pi) for pi in point_table(glob, rooms).point.iloc[:top_local]]
-        centres += [pi for pi in own_centres[fname] if pi not in centres]
-    loc_pts, origin = [], []
-    for c, pi in enumerate(centres):
-        block = with_form(_design(max(1, n_local // len(centres)), seed + 1000 + c, _local_box(pts[pi], ranges=ranges)))
-        loc_pts += block
-        origin += [pi] * len(block)
-    loc = stage("local", loc_pts, global_members, 2, progress.sub(0.45, 0.7))
+    pts = with_form(_design(n_global, seed, ranges))
+    glob = stage("global", pts, global_members, 1, progress.sub(0.0, 0.35))
+    # local: per fit, around its own best global points, seeded by the fit and the centre's rank
+    loc_pts, loc_owner = [], []
+    for fi, (fname, rooms) in enumerate(FITS.items()):
+        for rank, pi in enumerate(point_table(glob, rooms).point.iloc[:top_local]):
+            block = with_form(_design(n_local, task_seed(seed, 1000, fi, rank),
+                                      _local_box(pts[int(pi)], ranges=ranges)))
+            loc_pts += block
+            loc_owner += [fname] * len(block)
+    loc = stage("local", loc_pts, global_members, 2, progress.sub(0.35, 0.6))
     allp = pts + loc_pts
     both = pd.concat([glob, loc.assign(point=loc.point + len(pts))], ignore_index=True)
-    eligible = {fname: set(range(len(pts))) | {len(pts) + q for q, c in enumerate(origin) if c in own}
-                for fname, own in own_centres.items()}
-    # refine: each objective's best eligible points again with more (fresh) seeds
+    eligible = {f: set(range(len(pts))) | {len(pts) + q for q, o in enumerate(loc_owner) if o == f} for f in FITS}
     own_cand: dict[str, list[int]] = {}
-    cand: list[int] = []
-    for fname, rooms in fits_rooms.items():
+    for fname, rooms in FITS.items():
         tab = point_table(both[both.point.isin(eligible[fname])], rooms)
         own_cand[fname] = [int(pi) for pi in tab.point.iloc[:top]]
-        cand += [pi for pi in own_cand[fname] if pi not in cand]
-    ref = stage("refine", [allp[i] for i in cand], refine_members, 3, progress.sub(0.7, 0.9))
-    ref["point"] = [cand[i] for i in ref.point]
+    cand = list(dict.fromkeys(pi for f in FITS for pi in own_cand[f]))
+    # refine: each fit's candidates with seeds added until its best is resolved on its own rooms
+    members = {f: int(refine_members) for f in FITS}
+    ref = pd.DataFrame()
+    prog_r = progress.sub(0.6, 0.9)
+    while True:
+        need = max(members.values())
+        ref = stage("refine", [allp[i] for i in cand], need, 3, prog_r, known=ref)
+        ref["point"] = [cand[i] for i in ref.point]
+        grow = []
+        for fname, rooms in FITS.items():
+            sub = ref[ref.point.isin(own_cand[fname]) & (ref.member < members[fname])]
+            rn = ranking_noise(sub, rooms, z=z_resolve)
+            if rn["n_tied"] > 0 and members[fname] < max_refine_members:
+                grow.append(fname)
+        if not grow:
+            break
+        for fname in grow:
+            members[fname] = min(2 * members[fname], int(max_refine_members))
     fits, noise = {}, []
-    for name, rooms in fits_rooms.items():
-        tab = point_table(ref[ref.point.isin(own_cand[name])], rooms)
-        best = tab.iloc[0]
+    for name, rooms in FITS.items():
+        sub = ref[ref.point.isin(own_cand[name]) & (ref.member < members[name])]
+        best = point_table(sub, rooms).iloc[0]
         fits[name] = _round({k: float(best[k]) for k in ranges})
-        if form != "circular":
-            fits[name].update(fixed, effects=list(effects))
-        noise.append(dict(fit=name, **ranking_noise(ref[ref.point.isin(own_cand[name])], rooms)))
-    sets = {**fits, **REFERENCES}
+        if form != "circular" or fixed:
+            fits[name].update(fixed)
+        fits[name]["effects"] = list(effects)
+        noise.append(dict(fit=name, point=int(best.point), **ranking_noise(sub, rooms, z=z_resolve)))
+    ties = tied_predictions(ref, candidates=own_cand, members=members, z=z_resolve)
+    sets = {**fits, **{k: dict(v, effects=list(v.get("effects", effects))) for k, v in REFERENCES.items()}}
     val = evaluate(list(sets.values()), validate_members, seed=seed, group=4, workers=workers,
                    progress=progress.sub(0.9, 1.0))
     val["set"] = [list(sets)[i] for i in val.point]
     return {"tables": {"global": glob, "local": loc, "refine": ref}, "fits": fits, "validation": val,
-            "noise": pd.DataFrame(noise), "centres": centres, "candidates": own_cand}
+            "noise": pd.DataFrame(noise), "candidates": own_cand, "members": members, "ties": ties}
 
 
 # --------------------------------------------------------------------------------------------
@@ -613,15 +740,33 @@ def elasticity(table: pd.DataFrame) -> tuple[float, float]:
 #: 395 (2009) and Liao et al., Transp. Res. Procedia 2, 26 (2014) give flow about linear in width
 #: at a nearly constant specific flow; the issue's range. The shipped rooms measure 2.2-2.3.
 PUBLISHED_SPECIFIC_FLOW = (1.6, 2.0)
+#: Issue 27's goal for straight bottlenecks of :data:`GOAL_WIDTHS` m: specific flow inside this band
+#: (the published range widened to the shipped rooms' own 2.24-2.39) and flat in width
+#: (:data:`FLAT_SPREAD`: (max - min) / mean of the widths' specific flows at most this).
+GOAL_SPECIFIC_FLOW = (1.6, 2.4)
+GOAL_WIDTHS = (1.0, 1.6, 2.4)
+FLAT_SPREAD = 0.15
+
+
+def specific_flow_verdict(widths: pd.DataFrame) -> dict:
+    """Seed means per width of :func:`specific_flow_scan`, how many lie in
+    :data:`GOAL_SPECIFIC_FLOW`, the relative spread (max - min)/mean and the verdict (all inside
+    and spread <= :data:`FLAT_SPREAD`)."""
+    m = widths.groupby("width_m").specific_flow.mean()
+    lo, hi = GOAL_SPECIFIC_FLOW
+    inside = int(((m >= lo) & (m <= hi)).sum())
+    spread = float((m.max() - m.min()) / m.mean()) if len(m) else float("nan")
+    return dict(means={float(k): float(v) for k, v in m.items()}, inside=inside, widths=int(len(m)), spread=spread,
+                goal=bool(inside == len(m) and spread <= FLAT_SPREAD))
 
 
 def straight_task(width: float, params: dict, *, n: int, seed: int) -> dict:
     """A straight bottleneck: door of ``width`` m with a 2 m corridor in a 10 m x 8 m room, ``n``
-    people at random starts, bodies from the Wuppertal data."""
-    lo, hi = _bodies(ROOMS[0])
+    people at random starts, the published shoulder breadths (the crowd of the replays)."""
     p = {k: v for k, v in params.items() if k != "effects"}
+    rad = crowd_radii(int(n), seed=int(seed), exit_width=float(width))
     return dict(n_pedestrians=int(n), door_width=float(width), duration=400.0, seed=int(seed), shells=False,
-                room_width=8.0, room_depth=10.0, corridor_length=2.0, diameter_min=lo, diameter_max=hi,
+                room_width=8.0, room_depth=10.0, corridor_length=2.0, radii=rad,
                 effects=list(params.get("effects", EFFECTS)), **p)
 
 
@@ -677,6 +822,7 @@ def peer_evaluate(members: int, *, seed: int, rooms: Sequence[str] = ROOMS, work
         for j, name in enumerate(rooms):
             for i in range(int(members)):
                 kw = room_task(name, {"desired_speed": 1.34, "effects": list(eff)}, seed=task_seed(seed, 7, j, i))
+                kw.pop("step_budget", None)  # our step control's budget: JuPedSim steps at its fixed dt
                 kw["engine"] = eng
                 tasks.append(kw)
                 keys.append((lab, name, i))
@@ -689,14 +835,30 @@ def peer_evaluate(members: int, *, seed: int, rooms: Sequence[str] = ROOMS, work
 
 
 def _summarise(val: pd.DataFrame) -> pd.DataFrame:
-    g = val.groupby(["set", "room"]).agg(capacity_sim=("capacity_sim", "mean"), capacity_sd=("capacity_sim", "std"),
-                                         capacity_exp=("capacity_exp", "first"), cap_err=("cap_err", "mean"),
-                                         nt_mad=("nt_mad", "mean"), nt_rel=("nt_rel", "mean"),
-                                         n_sim=("n_sim", "mean"), n_exp=("n_exp", "first"),
-                                         members=("member", "count"), wall_crossings=("wall_crossings", "sum"))
-    g = g.reset_index()
+    """Per set and room: seed means, and the per-seed spread next to them (issue 26): ``cap_err_sd``
+    (SD over seeds), ``seeds_out_10`` / ``seeds_out_15`` (seeds with |cap_err| above 10 % / 15 %),
+    ``n_missing_max`` (most recorded passers a seed lost), the physical maxima over seeds.
+    ``within_goal``: |mean cap_err| <= 10 %, mean nt_rel <= 5 %, no wall crossing; ``issue27_goal``
+    adds no seed outside 15 %, nobody lost, pair overlap <= 0.05 m and no force above 5 kN."""
+    v = val.assign(_o10=val.cap_err.abs() > 0.10, _o15=val.cap_err.abs() > 0.15)
+    agg = dict(capacity_sim=("capacity_sim", "mean"), capacity_sd=("capacity_sim", "std"),
+               capacity_exp=("capacity_exp", "first"), cap_err=("cap_err", "mean"), cap_err_sd=("cap_err", "std"),
+               seeds_out_10=("_o10", "sum"), seeds_out_15=("_o15", "sum"),
+               nt_mad=("nt_mad", "mean"), nt_rel=("nt_rel", "mean"),
+               n_sim=("n_sim", "mean"), n_exp=("n_exp", "first"),
+               members=("member", "count"), wall_crossings=("wall_crossings", "sum"))
+    for col, name in (("n_missing", "n_missing_max"), ("max_overlap_pair_m", "max_overlap_pair_m"),
+                      ("max_force_N", "max_force_N"), ("max_contact_load_N", "max_contact_load_N"),
+                      ("time_above_1kN_s", "time_above_1kN_s")):
+        if col in v:
+            agg[name] = (col, "max")
+    g = v.groupby(["set", "room"]).agg(**agg).reset_index()
+    g["cap_err_se"] = g.cap_err_sd / np.sqrt(g.members)
     # an unresolved run (a wall crossing) is not a result: such a set cannot meet the goal
     g["within_goal"] = (g.cap_err.abs() <= 0.10) & (g.nt_rel <= 0.05) & (g.wall_crossings == 0)
+    if {"n_missing_max", "max_overlap_pair_m", "max_force_N"} <= set(g):
+        g["issue27_goal"] = (g.within_goal & (g.seeds_out_15 == 0) & (g.n_missing_max == 0)
+                             & (g.max_overlap_pair_m <= MAX_OVERLAP_M) & (g.max_force_N <= MAX_FORCE_N))
     return g
 
 
@@ -712,13 +874,17 @@ def _stored_fit_markdown() -> list[str]:
     v = v[keep].assign(set=np.where(held[keep], "held out", v.set[keep]))
     v = v.drop_duplicates(["form", "set", "room"])
     v = v[~((v.form == "elliptical") & v.set.isin(list(REFERENCES)))]  # the references do not depend on the form
+    cols = [c for c in ["form", "set", "room", "capacity_sim", "capacity_exp", "cap_err", "cap_err_se", "cap_err_sd",
+                        "seeds_out_10", "seeds_out_15", "nt_rel", "n_missing_max", "max_overlap_pair_m", "max_force_N",
+                        "within_goal", "issue27_goal"] if c in v]
     out = ["", f"**The stored fits' validation** ({int(v.members.max())} fresh seeds per set and room; "
-           "`held out` = the fit that did not see that room):", "",
-           markdown_table(v[["form", "set", "room", "capacity_sim", "capacity_exp", "cap_err", "cap_err_se", "nt_rel",
-                             "within_goal"]], ".3g")]
+           "`held out` = the fit that did not see that room; per seed: `cap_err_sd`, the seeds outside 10 % and "
+           "15 %, the most recorded passers one seed lost; the largest overlap and force over the seeds; "
+           "`issue27_goal` = every goal of issue 27 in that room):", "",
+           markdown_table(v[cols], ".3g")]
     if noise is not None:
-        out += ["", "Ranking noise of the refine stage (paired seeds; `n_tied` = candidates within 2 SE of the "
-                    "chosen one):", "",
+        out += ["", "Ranking noise of the refine stage (paired seeds; `n_tied` = candidates within 3 SE of the "
+                    "chosen one after the seeds were grown; each fit ranks only the seeds it asked for):", "",
                 markdown_table(noise[["form", "fit", "best_objective", "best_se", "gap_to_runner_up", "gap_se",
                                       "n_candidates", "n_tied", "members"]], ".3g")]
     if ties is not None:
@@ -733,10 +899,10 @@ def _stored_fit_markdown() -> list[str]:
 
 def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress: Progress | None = None,
               workers: int | None = None) -> ReportSection:
-    """Report section "The crowd's capacity": the stored fits, the paper's and issue 9's sets
-    replayed in the three rooms on fresh seeds, leave-one-room-out predictions, specific flow
-    against width."""
-    from figures.capacity import draw_capacity, draw_frontier, draw_specific_flow
+    """Report section "The crowd's capacity": the stored fits and the reference sets replayed in the
+    three rooms on fresh seeds, leave-one-room-out predictions, specific flow against width, the
+    stored fits' validation, ties and frontier (``comparison/data/capacity/``)."""
+    from figures.capacity import draw_capacity, draw_frontier, draw_room_frontier, draw_specific_flow
 
     if scale not in SCALES:
         raise ValueError(f"scale: {scale!r}; allowed: {', '.join(SCALES)}")
@@ -744,7 +910,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     progress = progress or silent()
     out = Path(out_dir)
     t0 = time.perf_counter()
-    sets = {**FITTED, **{f"elliptical:{k}": v for k, v in FITTED_ELLIPTICAL.items()}, **REFERENCES}
+    sets = {**FITTED, **REFERENCES}
     if cfg["sets"] is not None:
         sets = {k: v for k, v in sets.items() if k in cfg["sets"]}
     # a set shared by several fits (a leave-one-out fit that chose the joint set) runs once
@@ -752,119 +918,154 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     for p in sets.values():
         uniq.setdefault(json.dumps(p, sort_keys=True), len(uniq))
     pts = [json.loads(k) for k in uniq]
-    runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.0, 0.7))
+    runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.0, 0.65))
     val = pd.concat([runs[runs.point == uniq[json.dumps(p, sort_keys=True)]].assign(set=name)
                      for name, p in sets.items()], ignore_index=True)
     # JuPedSim (23 s for the three rooms): full scale; the quick peers section runs it at Wuppertal 040
-    peers = peer_evaluate(1, seed=seed, rooms=cfg["peer_rooms"], workers=workers, progress=progress.sub(0.7, 0.75)) \
+    peers = peer_evaluate(1, seed=seed, rooms=cfg["peer_rooms"], workers=workers, progress=progress.sub(0.65, 0.7)) \
         if cfg["peer_rooms"] else pd.DataFrame()
     if len(peers):
         val = pd.concat([val, peers], ignore_index=True)
     summ = _summarise(val)
-    best = FITTED.get("joint", ISSUE9)
-    joints = {"circular": best, **({"elliptical": FITTED_ELLIPTICAL["joint"]} if "joint" in FITTED_ELLIPTICAL else {})}
-    joints = {f: p for f, p in joints.items() if f in cfg["width_forms"]}
-    widths = pd.concat([specific_flow_scan(p, cfg["widths"], members=cfg["width_members"], n=cfg["width_n"],
-                                           seed=seed, workers=workers,
-                                           progress=progress.sub(0.75 + 0.15 * k / len(joints),
-                                                                 0.75 + 0.15 * (k + 1) / len(joints))).assign(form=f)
-                        for k, (f, p) in enumerate(joints.items())], ignore_index=True)
-    acc = step_accuracy(best, members=cfg["acc_members"], seed=seed, rooms=cfg["acc_rooms"], workers=workers,
-                        progress=progress.sub(0.9, 0.99))
-    body = body_sensitivity(best, room=ROOMS[0], members=cfg["body_members"], seed=seed, workers=workers)
-    body.to_csv(out / "capacity_body_sizes.csv", index=False)
-    el, el_se = elasticity(body)
-    # the two Wuppertal runs (one participant series): their own nearest-neighbour bodies and capacities
-    w = [r for r in ROOMS if SERIES.get(r) == "wuppertal2018"]
-    own = {r: body_diameters(r) for r in w}
-    cap_m = {r: capacity(_setup(r).exp_times) for r in w}
-    implied = (math.log(cap_m[w[1]] / cap_m[w[0]]) / math.log(sum(own[w[1]]) / sum(own[w[0]]))
-               if len(w) == 2 else float("nan"))
-    acc.to_csv(out / "capacity_step_accuracy.csv", index=False)
+    best = FITTED["joint"]
+    widths = specific_flow_scan(best, cfg["widths"], members=cfg["width_members"], n=cfg["width_n"], seed=seed,
+                                workers=workers, progress=progress.sub(0.7, 0.88)).assign(form="circular joint")
+    verdict = specific_flow_verdict(widths)
+    extra_files = []
+    el, el_se = float("nan"), float("nan")
+    acc = pd.DataFrame()
+    if cfg["acc_members"]:
+        acc = step_accuracy(best, members=cfg["acc_members"], seed=seed, rooms=cfg["acc_rooms"], workers=workers,
+                            progress=progress.sub(0.88, 0.96))
+        acc.to_csv(out / "capacity_step_accuracy.csv", index=False)
+        extra_files.append("capacity_step_accuracy.csv")
+    if cfg["body_members"]:
+        body = body_sensitivity(best, room=ROOMS[0], members=cfg["body_members"], seed=seed, workers=workers,
+                                progress=progress.sub(0.96, 0.99))
+        body.to_csv(out / "capacity_body_sizes.csv", index=False)
+        extra_files.append("capacity_body_sizes.csv")
+        el, el_se = elasticity(body)
     val.to_csv(out / "capacity_runs.csv", index=False)
     summ.to_csv(out / "capacity.csv", index=False)
     widths.to_csv(out / "capacity_widths.csv", index=False)
-    bodies = {r: _bodies(r) for r in ROOMS}
     measured = pd.DataFrame([dict(room=r, width_m=_setup(r).width_m, capacity=capacity(_setup(r).exp_times))
                              for r in ROOMS])
     draw_capacity(summ, out / "capacity.png")
-    draw_specific_flow(widths, measured, out / "capacity_specific_flow.png", band=PUBLISHED_SPECIFIC_FLOW)
-    # the frontier of the stored designs, with this run's held-out predictions and references
+    draw_specific_flow(widths, measured, out / "capacity_specific_flow.png", band=GOAL_SPECIFIC_FLOW,
+                       band_label="goal (published 1.6-2.0, the rooms' 2.2-2.4)")
+    # the frontier of the stored design, with this run's held-out predictions and references
     design = load_design()
-    marks = []
+    marks, front = [], None
     for r in ROOMS:
-        for s_, lab in ((f"loo:{r}", "held-out fit"), ("joint", "joint fit"),
-                        (f"elliptical:loo:{r}", "held-out fit, elliptical"), ("elliptical:joint", "joint fit, elliptical"), ("paper", "Helbing 2000"),
+        for s_, lab in ((f"loo:{r}", "held-out fit"), ("joint", "joint fit"), ("paper", "Helbing 2000"),
                         ("johansson2007", "Johansson 2007"), ("jupedsim-cfsm", "JuPedSim CFSM")):
             row = summ[(summ.set == s_) & (summ.room == r)]
             if len(row):
                 marks.append(dict(label=lab, room=r, cap_err=float(row.cap_err.iloc[0]), nt_rel=float(row.nt_rel.iloc[0])))
-    front = None
+    files = []
     if design is not None:
         draw_frontier(_resolved(design), pd.DataFrame(marks), out / "capacity_frontier.png")
         front = frontier_table(design)
         front.to_csv(out / "capacity_frontier.csv", index=False)
+        narrow = tuple(r for r in ROOMS if r != "ao_300")
+        jm = summ[summ.set == "joint"].set_index("room").cap_err
+        rm = [dict(label="joint fit (this run)", narrow=float(jm.reindex(list(narrow)).mean()), wide=float(jm.get("ao_300")))] \
+            if len(jm) == len(ROOMS) else []
+        draw_room_frontier(_resolved(design[design.form == "circular"]), out / "capacity_room_frontier.png",
+                           narrow=narrow, wide="ao_300", marks=pd.DataFrame(rm) if rm else None)
+        files += ["capacity_frontier.png", "capacity_frontier.csv", "capacity_room_frontier.png"]
     progress(1.0, "capacity done")
     wall = time.perf_counter() - t0
 
     # predictions: each loo fit on its held-out room, next to the joint fit there
     pred = []
     for r in ROOMS:
-        for s in (f"loo:{r}", "joint", f"elliptical:loo:{r}", "elliptical:joint", *REFERENCES, *PEER_REFERENCES):
+        for s in (f"loo:{r}", "joint", *REFERENCES, *PEER_REFERENCES):
             row = summ[(summ.set == s) & (summ.room == r)]
             if len(row):
-                pred.append(dict(room=r, set=s, capacity_sim=float(row.capacity_sim.iloc[0]),
-                                 capacity_exp=float(row.capacity_exp.iloc[0]), cap_err=float(row.cap_err.iloc[0]),
-                                 nt_rel=float(row.nt_rel.iloc[0]), goal=bool(row.within_goal.iloc[0])))
+                x = row.iloc[0]
+                pred.append(dict(room=r, set=s, capacity_sim=float(x.capacity_sim), capacity_exp=float(x.capacity_exp),
+                                 cap_err=float(x.cap_err), cap_err_sd=float(x.cap_err_sd),
+                                 seeds_out_15=int(x.seeds_out_15), nt_rel=float(x.nt_rel),
+                                 n_missing_max=int(x.get("n_missing_max", 0)),
+                                 max_overlap_pair_m=float(x.get("max_overlap_pair_m", float("nan"))),
+                                 max_force_N=float(x.get("max_force_N", float("nan"))), goal=bool(x.within_goal)))
     pred = pd.DataFrame(pred)
     wsum = widths.groupby(["form", "width_m"], sort=False).agg(
-        specific_flow=("specific_flow", "mean"), capacity=("capacity", "mean"), members=("member", "count")).reset_index()
-    lo, hi = PUBLISHED_SPECIFIC_FLOW
-    band_txt = []
-    for f, g in wsum.groupby("form", sort=False):
-        inb = int(((g.specific_flow >= lo) & (g.specific_flow <= hi)).sum())
-        sl = float(np.polyfit(g.width_m, g.capacity, 1)[0]) if len(g) >= 2 else float("nan")
-        band_txt.append(f"{f}: {inb} of {len(g)} widths inside the band, capacity slope {sl:.2f} /(m s)")
+        specific_flow=("specific_flow", "mean"), specific_flow_sd=("specific_flow", "std"),
+        capacity=("capacity", "mean"), members=("member", "count")).reset_index()
+    lo, hi = GOAL_SPECIFIC_FLOW
+    sd_note = (f"{cfg['members']} fresh seed per set and room: a single seed's capacity error has an SD of "
+               "several per cent at the 0.5 m door (the stored validation below gives the per-seed spread)"
+               if cfg["members"] == 1 else f"{cfg['members']} fresh seeds per set and room (cap_err_sd: per-seed SD)")
     md = "\n".join([
-        f"Objective: the whole measured N(t) (mean |ΔN(t)| / people) and the capacity (flow between the "
-        f"20 % and 80 % passages), in the three rooms replayed with their entry times and positions; "
-        f"bodies from the data (diameters between the 5 % and 25 % nearest-neighbour distance near the "
-        f"line, pooled over the runs of one participant series: " + ", ".join(f"{r}: {a:.2f}-{b:.2f} m" for r, (a, b) in bodies.items()) + "). "
-        f"Goal: capacity within 10 % and mean |ΔN| below 5 % of the people, from a set not fitted to that "
-        f"room. {cfg['members']} fresh seeds per set and room ({scale} scale, {wall:.0f} s)"
-        + ("; the leave-one-out predictions, with 8 seeds, are in the stored fits' validation below." if scale == "quick"
-           else "."), "",
-        markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "nt_rel", "goal"]], ".3g"), "",
-        f"Specific flow of the joint fits in straight bottlenecks against the published {lo:g}-{hi:g} /(m s): "
-        + "; ".join(band_txt) + ".", "",
+        "Objective: the whole measured N(t) (mean |ΔN(t)| / people) and the capacity (flow between the 20 % and "
+        "80 % passages), in the three rooms replayed with their entry times and positions. Bodies: the published "
+        "adult shoulder breadths (mean 0.43 m; no rule reads a room's recording), the people present at the start "
+        "moved apart until no two bodies overlap, desired directions along the geodesic to the exit line. Goal "
+        "(issue 27): capacity within 10 % and mean |ΔN| below 5 % from a set not fitted to that room, no seed "
+        "outside 15 %, nobody who passed in the recording lost, pair overlaps <= 0.05 m, no force above 5 kN. "
+        f"{sd_note} ({scale} scale, {wall:.0f} s).", "",
+        markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "cap_err_sd", "seeds_out_15",
+                             "nt_rel", "n_missing_max", "max_overlap_pair_m", "max_force_N", "goal"]], ".3g"), "",
+        "Parameters within 5 % of a bound of the search box (not identified by the fit, whatever its ranking): "
+        + "; ".join(f"{k}: {', '.join(on_bounds(v)) or 'none'}" for k, v in FITTED.items()) + ".", "",
+        f"Specific flow of the joint fit in straight bottlenecks (a 2 m corridor behind a door in a 10 m x 8 m "
+        f"room, {cfg['width_n']} people, the same bodies) against the goal {lo:g}-{hi:g} /(m s), flat in width "
+        f"(spread <= {FLAT_SPREAD:.0%}): {verdict['inside']} of {verdict['widths']} widths inside, spread "
+        f"{verdict['spread']:.0%}: **{'met' if verdict['goal'] else 'not met'}**.", "",
         markdown_table(wsum, ".3g"), "",
-        f"The step's accuracy (same seeds, default control against the fixed {REFERENCE_DT:g} s step): capacity "
-        + ", ".join(f"{r.room}: {r.capacity_default:.3g} vs {r.capacity_reference:.3g} /s" for r in acc.itertuples())
-        + f"; mean |N_default(t) - N_reference(t)| = {acc.nt_mad_between.mean():.2f} persons "
-        f"(the measured-vs-simulated distance is {summ[summ.set == 'joint'].nt_mad.mean():.2f}).", "",
-        f"**Body size at the 0.5 m door.** The joint set's capacity at {ROOMS[0]} against the bodies' "
-        f"scale (0.9-1.1, same seeds): elasticity d ln C / d ln d = {el:.2f} ± {el_se:.2f}. The two Wuppertal "
-        f"runs' own nearest-neighbour bodies differ by "
-        f"{100 * (sum(own[w[1]]) / sum(own[w[0]]) - 1):+.0f} % while their capacities differ by "
-        f"{100 * (cap_m[w[1]] / cap_m[w[0]] - 1):+.1f} % (ratio of logs {implied:.2f}): per run, the "
-        f"nearest-neighbour distance measures how hard a crowd presses, not its people, so the runs of one "
-        f"series share one body range (pooled quantiles).", "",
+        *(["The step's accuracy (same seeds, default control against the fixed "
+           f"{REFERENCE_DT:g} s step): capacity "
+           + ", ".join(f"{r.room}: {r.capacity_default:.3g} vs {r.capacity_reference:.3g} /s" for r in acc.itertuples())
+           + f"; mean |N_default(t) - N_reference(t)| = {acc.nt_mad_between.mean():.2f} persons (the "
+           f"measured-vs-simulated distance is {summ[summ.set == 'joint'].nt_mad.mean():.2f}).", ""] if len(acc) else
+          ["The step's accuracy and the body-size elasticity: `--scale full`.", ""]),
+        *([f"**Body size at the 0.5 m door.** The joint set's capacity at {ROOMS[0]} against the bodies' scale "
+           f"(0.9-1.1, same seeds): elasticity d ln C / d ln d = {el:.2f} ± {el_se:.2f}.", ""]
+          if cfg["body_members"] else []),
         "![capacity](capacity.png)", "", "![specific flow](capacity_specific_flow.png)",
     ] + _stored_fit_markdown() + ([] if front is None else [
-        "", "What each form reaches on the stored designs (docs/social_force.md, \"capacity\"): per room the "
-        "smallest N(t) error among the design points whose capacity is within 10 %:", "",
-        markdown_table(front, ".3g"), "", "![frontier](capacity_frontier.png)"]))
-    summary = {"fitted": FITTED, "predictions": pred.to_dict("records"),
+        "", "What the circular form reaches on the stored design (docs/social_force.md, \"capacity\"): per room the "
+        "smallest N(t) error among the design points whose capacity is within 10 %, and one crowd in the narrow "
+        "and the wide bottleneck:", "",
+        markdown_table(front, ".3g"), "", "![frontier](capacity_frontier.png)", "",
+        "![room frontier](capacity_room_frontier.png)"]))
+    summary = {"fitted": FITTED, "on_bounds": {k: on_bounds(v) for k, v in FITTED.items()},
+               "predictions": pred.to_dict("records"),
                "frontier": None if front is None else front.to_dict("records"), "specific_flow": wsum.to_dict("records"),
-               "step_accuracy": acc.to_dict("records"),
-               "body_elasticity": {"slope": el, "se": el_se, "measured_ratio_of_logs": implied},
-               "bodies": {r: list(b) for r, b in bodies.items()}, "wall_s": wall}
+               "specific_flow_verdict": verdict, "step_accuracy": acc.to_dict("records") if len(acc) else [],
+               "body_elasticity": {"slope": el, "se": el_se}, "wall_s": wall}
     return ReportSection(title="The crowd's capacity (social force, three rooms)", markdown=md, key="capacity",
-                         summary=summary, files=["capacity.png", "capacity_specific_flow.png", "capacity.csv",
-                                                 *([] if front is None else ["capacity_frontier.png",
-                                                                             "capacity_frontier.csv"]),
-                                                 "capacity_runs.csv", "capacity_widths.csv",
-                                                 "capacity_step_accuracy.csv", "capacity_body_sizes.csv"])
+                         summary=summary, files=["capacity.png", "capacity_specific_flow.png", "capacity.csv", *files,
+                                                 "capacity_runs.csv", "capacity_widths.csv", *extra_files])
+
+
+def ship(fit_dir: Path, to: Path | None = None, *, form: str = "circular") -> int:
+    """Write ``design.csv``, ``validation.csv``, ``noise.csv`` and ``ties.csv`` (each with a ``form``
+    column) of the shipped fit from the output directory of ``fit`` (atomically)."""
+    from importlib import resources
+
+    from comparison.pipeline.store import atomic_path
+
+    fit_dir = Path(fit_dir)
+    need = [fit_dir / f"capacity_fit_{n}.csv" for n in ("global", "local", "refine", "validate", "noise")]
+    need.append(fit_dir / "ties.csv")
+    missing = [str(f) for f in need if not f.exists()]
+    if missing:
+        print(f"--fit: {missing[0]} is missing; allowed: the --out directory of a finished fit", file=sys.stderr)
+        return 2
+    to = Path(to) if to is not None else Path(str(resources.files("comparison") / "data" / "capacity"))
+    tables = {n: pd.read_csv(fit_dir / f"capacity_fit_{n}.csv") for n in ("global", "local", "refine")}
+    out = {"design.csv": design_summary(tables, form=form),
+           "validation.csv": _summarise(pd.read_csv(fit_dir / "capacity_fit_validate.csv")).assign(form=form),
+           "noise.csv": pd.read_csv(fit_dir / "capacity_fit_noise.csv").assign(form=form),
+           "ties.csv": pd.read_csv(fit_dir / "ties.csv").assign(form=form)}
+    for name, t in out.items():
+        with atomic_path(to / name) as tmp:
+            t.to_csv(tmp, index=False, float_format="%.6g")
+    print(f"wrote {', '.join(out)} to {to}")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -879,20 +1080,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     f.add_argument("--seed", type=int, default=2018, help="root seed (default 2018)")
     f.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     f.add_argument("--small", action="store_true", help="a tiny design (a smoke test, not a fit)")
-    f.add_argument("--n-global", type=int, default=None, help="global design points (default 72)")
-    f.add_argument("--n-local", type=int, default=None, help="local design points (default 24)")
-    f.add_argument("--top", type=int, default=None, help="refine candidates per fit (default 4)")
-    f.add_argument("--refine-members", type=int, default=None, help="refine seeds (default 4)")
+    f.add_argument("--n-global", type=int, default=None, help="global design points (default 40)")
+    f.add_argument("--n-local", type=int, default=None, help="local points per centre of each fit (default 4)")
+    f.add_argument("--top", type=int, default=None, help="refine candidates per fit (default 3)")
+    f.add_argument("--refine-members", type=int, default=None, help="first refine seeds (default 6)")
+    f.add_argument("--max-refine-members", type=int, default=None,
+                   help="refine seeds are doubled up to this while a runner-up is within 3 paired SE (default 12)")
     f.add_argument("--validate-members", type=int, default=None, help="validation seeds (default 6)")
     f.add_argument("--form", choices=tuple(FORMS), default="circular",
                    help="the force searched: circular (today's) or elliptical (Johansson et al. 2007)")
     f.add_argument("--resume", action="store_true",
                    help="reuse the runs already in --out (same seed; point by point, a point stored with "
                         "fewer seeds gets only the missing ones)")
+    sh = sub.add_parser("ship", help="write the shipped tables (comparison/data/capacity) from a fit's --out")
+    sh.add_argument("--fit", required=True, help="the --out directory of a finished fit")
+    sh.add_argument("--to", default=None, help="target directory (default: the package's comparison/data/capacity)")
+    sh.add_argument("--form", choices=tuple(FORMS), default="circular")
     a = ap.parse_args(argv)
-    kw = dict(n_global=12, n_local=6, top_local=1, global_members=1, top=2, refine_members=2,
+    if a.cmd == "ship":
+        return ship(Path(a.fit), Path(a.to) if a.to else None, form=a.form)
+    kw = dict(n_global=12, n_local=3, top_local=1, global_members=1, top=2, refine_members=2, max_refine_members=2,
               validate_members=2) if a.small else {}
-    for k in ("n_global", "n_local", "top", "refine_members", "validate_members"):
+    for k in ("n_global", "n_local", "top", "refine_members", "max_refine_members", "validate_members"):
         if getattr(a, k) is not None:
             if getattr(a, k) < 1:  # before anything is written
                 f.error(f"--{k.replace('_', '-')}: {getattr(a, k)}; allowed: an integer >= 1")
@@ -901,7 +1110,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with Progress("capacity fit") as prog:
         res = fit_search(seed=a.seed, workers=a.workers, progress=prog, resume=out if a.resume else None,
-                         form=a.form, **kw)
+                         form=a.form, checkpoint=out, **kw)
     for name, t in res["tables"].items():
         t.to_csv(out / f"capacity_fit_{name}.csv", index=False)
     res["validation"].to_csv(out / "capacity_fit_validate.csv", index=False)
@@ -909,10 +1118,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     summ = _summarise(res["validation"])
     summ.to_csv(out / "capacity_fit_summary.csv", index=False)
     design_summary(res["tables"], form=a.form).to_csv(out / "design.csv", index=False)
-    tied_predictions(res["tables"]["refine"], candidates=res["candidates"]).to_csv(out / "ties.csv", index=False)
+    res["ties"].to_csv(out / "ties.csv", index=False)
     from comparison.pipeline.store import write_json
 
-    write_json(out / "fit.json", {"fits": res["fits"], "candidates": res["candidates"],
+    write_json(out / "fit.json", {"fits": res["fits"], "candidates": res["candidates"], "members": res["members"],
                                   "noise": res["noise"].to_dict("records"), "summary": summ.to_dict("records")})
     print(json.dumps(res["fits"], indent=2))
     print(summ.to_string())
