@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from comparison.stats import tail_exponent
-from comparison.studies.hopper import block_rates, block_se
+from comparison.analysis.granular import block_rates, block_se
 from comparison.studies.vibrated import VIB_EFFECTS, amplitude
 from discrete import hopper as hp
 

@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("continuum", "discrete", "comparison", "figures", "scenes")
 
 STUDY_LEVEL = ("comparison.models", "comparison.stats", "comparison.columns", "comparison.records",
-               "comparison.pipeline", "comparison.runs", "comparison.calibrate", "continuum", "discrete", "figures")
+               "comparison.pipeline", "comparison.runs", "comparison.calibrate", "comparison.analysis",
+               "comparison.reports", "continuum", "discrete", "figures")
 
 # (module prefix, the egress modules it may import besides its own package); the longest prefix
 # that matches a module decides. "comparison.columns" is a leaf of column-name constants that every
@@ -37,6 +38,12 @@ RULES: dict[str, tuple[str, ...]] = {
     "comparison.pipeline": ("continuum.validate",),
     # records: shipped datasets, loaders, exporters (atomic writes through the store), replays
     "comparison.records": ("comparison.columns", "comparison.stats", "comparison.pipeline.store", "discrete"),
+    # analyses of records and runs: numbers from tables (no simulation)
+    "comparison.analysis": ("comparison.columns", "comparison.stats", "comparison.records", "comparison.pipeline",
+                            "continuum", "discrete"),
+    # the report sections' text (Markdown from a study's tables and fits)
+    "comparison.reports": ("comparison.columns", "comparison.stats", "comparison.analysis", "comparison.pipeline",
+                           "continuum", "figures"),
     "comparison.models": ("comparison.pipeline.scene", "comparison.pipeline.progress", "comparison.columns",
                           "comparison.stats", "comparison.records", "continuum", "discrete"),
     # running scenes: one run, sweeps, executors, a study's task pool (above the models)
@@ -55,8 +62,8 @@ FLOORS: dict[str, int] = {
     "continuum": 0, "figures": 0, "scenes": 0, "comparison.columns": 0,
     "discrete": 1, "comparison.stats": 1, "comparison.pipeline": 1, "comparison": 1,
     "comparison.records": 2,
-    "comparison.models": 3,
-    "comparison.runs": 4,
+    "comparison.models": 3, "comparison.analysis": 3,
+    "comparison.runs": 4, "comparison.reports": 4,
     "comparison.calibrate": 5,
     "comparison.studies": 6,
     "comparison.commands": 7,

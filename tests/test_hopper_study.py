@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from comparison.analysis import granular as ga
 from comparison.studies import hopper as st
 
 
@@ -25,7 +26,7 @@ def test_beverloo_fit_recovers_parameters_within_intervals():
         blocks = _synthetic_blocks(rng, D)
         W = np.array([b.mean() for b in blocks])
         se = np.array([b.std(ddof=1) / math.sqrt(b.size) for b in blocks])
-        fit = st.beverloo_fit(D, W, se)
+        fit = ga.beverloo_fit(D, W, se)
         for name, true in (("C", 1.2), ("k", 0.8), ("a", 1.5)):
             est = getattr(fit, name)
             hits[name] += abs(est - true) <= 1.96 * fit.se[name]
@@ -40,13 +41,13 @@ def test_beverloo_fit_bootstrap_and_fixed_exponent():
     blocks = _synthetic_blocks(rng, D, C=1.0, k=1.0, a=1.5, rel=0.02)
     W = np.array([b.mean() for b in blocks])
     se = np.array([b.std(ddof=1) / math.sqrt(b.size) for b in blocks])
-    fit = st.beverloo_fit(D, W, se, blocks=blocks, n_boot=200, seed=1)
+    fit = ga.beverloo_fit(D, W, se, blocks=blocks, n_boot=200, seed=1)
     assert fit.n_boot >= 190
     for name, true in (("C", 1.0), ("k", 1.0), ("a", 1.5)):
         lo, hi = fit.ci[name]
         assert lo <= true <= hi, (name, lo, hi)
         assert hi - lo < 0.2 * abs(true) + 0.2
-    fixed = st.beverloo_fit(D, W, se, a_fixed=1.5)
+    fixed = ga.beverloo_fit(D, W, se, a_fixed=1.5)
     assert fixed.a == 1.5 and abs(fixed.k - 1.0) < 0.1 and fixed.dof == D.size - 2
     assert fixed.p_value > 0.001
 
@@ -58,24 +59,24 @@ def test_beverloo_fit_flags_a_wrong_law():
     blocks = _synthetic_blocks(rng, D, C=0.5, k=0.5, a=2.0, rel=0.01)
     W = np.array([b.mean() for b in blocks])
     se = np.array([b.std(ddof=1) / math.sqrt(b.size) for b in blocks])
-    assert st.beverloo_fit(D, W, se, a_fixed=1.5).p_value < 1e-3
-    free = st.beverloo_fit(D, W, se)
+    assert ga.beverloo_fit(D, W, se, a_fixed=1.5).p_value < 1e-3
+    free = ga.beverloo_fit(D, W, se)
     assert abs(free.a - 2.0) < 4 * free.se["a"] and free.se["a"] < 0.1
 
 
 def test_beverloo_fit_rejects_bad_input():
     with pytest.raises(ValueError, match="W_se"):
-        st.beverloo_fit([3, 4, 5, 6], [1, 2, 3, 4], [0.1, 0.0, 0.1, 0.1])
+        ga.beverloo_fit([3, 4, 5, 6], [1, 2, 3, 4], [0.1, 0.0, 0.1, 0.1])
     with pytest.raises(ValueError, match="lengths"):
-        st.beverloo_fit([3, 4, 5], [1, 2, 3], [0.1, 0.1, 0.1])
+        ga.beverloo_fit([3, 4, 5], [1, 2, 3], [0.1, 0.1, 0.1])
 
 
 def test_block_rates():
     t = np.arange(0.05, 20.0, 0.1)  # 10 exits per time unit
-    r = st.block_rates(t, t_start=0.0, t_end=20.0, block=5.0)
+    r = ga.block_rates(t, t_start=0.0, t_end=20.0, block=5.0)
     assert r.shape == (4,) and np.allclose(r, 10.0)
     with pytest.raises(ValueError, match="block"):
-        st.block_rates(t, t_start=0.0, t_end=2.0, block=5.0)
+        ga.block_rates(t, t_start=0.0, t_end=2.0, block=5.0)
 
 
 def _geometric_sizes(rng, mean, n):
@@ -92,8 +93,8 @@ def test_mean_size_fit_recovers_slope_in_D_squared():
         rng = np.random.default_rng(50 + t)
         rows = [pd.DataFrame({"friction": 0.0, "D": D, "run": 0,
                               "size": _geometric_sizes(rng, math.exp(b + c * D * D), 2000)}) for D in Ds]
-        tab = st.avalanche_table(pd.concat(rows))
-        fit = st.mean_size_fit(tab.D, tab.mean_size, tab.se_log)
+        tab = ga.avalanche_table(pd.concat(rows))
+        fit = ga.mean_size_fit(tab.D, tab.mean_size, tab.se_log)
         hits += fit.ci_c[0] <= c <= fit.ci_c[1]
     assert hits >= 25  # 95 % nominal; Binomial(30, .95) >= 25 with probability > 0.98
     # a sharp divergence at D_c = 2.7 (<s> ~ (D_c - D)^-3) is not a straight line in D^2
@@ -101,19 +102,19 @@ def test_mean_size_fit_recovers_slope_in_D_squared():
     Dd = np.array([1.5, 1.8, 2.1, 2.4, 2.55, 2.6])
     rows = [pd.DataFrame({"friction": 0.0, "D": D, "run": 0,
                           "size": _geometric_sizes(rng, min(2.0 * (2.7 - D) ** -3.0, 5e4), 3000)}) for D in Dd]
-    tab = st.avalanche_table(pd.concat(rows))
-    assert st.mean_size_fit(tab.D, tab.mean_size, tab.se_log).p_value < 1e-3
+    tab = ga.avalanche_table(pd.concat(rows))
+    assert ga.mean_size_fit(tab.D, tab.mean_size, tab.se_log).p_value < 1e-3
 
 
 def test_clogging_width_and_shift():
-    f0 = st.MeanSizeFit(b=-1.0, c=1.0, se_b=0.05, se_c=0.02, cov_bc=0.0, ci_c=(0.96, 1.04), chi2=1.0, dof=3,
+    f0 = ga.MeanSizeFit(b=-1.0, c=1.0, se_b=0.05, se_c=0.02, cov_bc=0.0, ci_c=(0.96, 1.04), chi2=1.0, dof=3,
                         p_value=0.8, n_points=5)
-    d, (lo, hi) = st.clogging_width(f0, s_star=math.exp(3.0))
+    d, (lo, hi) = ga.clogging_width(f0, s_star=math.exp(3.0))
     assert d == pytest.approx(2.0)
     assert lo < 2.0 < hi and hi - lo < 0.1
-    flat = st.MeanSizeFit(b=1.0, c=-0.1, se_b=0.1, se_c=0.1, cov_bc=0.0, ci_c=(-0.3, 0.1), chi2=1.0, dof=3,
+    flat = ga.MeanSizeFit(b=1.0, c=-0.1, se_b=0.1, se_c=0.1, cov_bc=0.0, ci_c=(-0.3, 0.1), chi2=1.0, dof=3,
                           p_value=0.8, n_points=5)
-    assert math.isnan(st.clogging_width(flat)[0])
+    assert math.isnan(ga.clogging_width(flat)[0])
 
 
 def test_task_seed_independent_streams():
@@ -126,7 +127,7 @@ def test_lapse_table_separates_heavy_and_light_tails():
     rng = np.random.default_rng(4)
     heavy = (1.0 - rng.random(3000)) ** (-1.0 / 0.6)  # Pareto alpha = 1.6 < 2: clogging
     light = rng.exponential(0.1, 3000)
-    tab = st.lapse_table({"heavy": heavy, "light": light}, min_tail=50)
+    tab = ga.lapse_table({"heavy": heavy, "light": light}, min_tail=50)
     h = tab.set_index("case")
     assert h.loc["heavy", "verdict"] == "clogged"
     assert abs(h.loc["heavy", "alpha"] - 1.6) < 0.15
@@ -188,13 +189,13 @@ def test_bad_run_arguments_refused_before_any_run():
                              dict(orifice_width=5.0, width=25.0, fill_height=10.0, dt=0.5)], 1, 10.0)
     with pytest.raises(HopperError, match="dt"):
         st.run_tasks(tasks, workers=1)
-    assert tasks[0]["n_particles"] == st.n_for_fill(25.0, 10.0) == 268
+    assert tasks[0]["n_particles"] == ga.n_for_fill(25.0, 10.0) == 268
 
 
 def test_noise_never_makes_a_setting_accurate():
     acc = pd.DataFrame({"setting": ["reference", "default", "noisy", "biased"],
                         "W_rel_err": [0.0, 0.01, 0.0, 0.08], "W_rel_err_se": [0.005, 0.005, 0.05, 0.005]})
-    ok = st.acceptable_settings(acc).tolist()
+    ok = ga.acceptable_settings(acc).tolist()
     assert ok == [True, True, False, False]
 
 
@@ -225,7 +226,7 @@ def test_exponential_avalanches_at_the_clogging_width():
         print(alt, r.log_likelihood_ratio, r.p_value, r.favoured())
         assert r.favoured() in ("exponential", "inconclusive")
     assert exponential_vs(s, "power_law").favoured() == "exponential"
-    te = st.lapse_table({"D=1.75": lapses[(0.0, 1.75)]}, min_tail=20).iloc[0]
+    te = ga.lapse_table({"D=1.75": lapses[(0.0, 1.75)]}, min_tail=20).iloc[0]
     print("lapse tail", te.to_dict())
 
 
@@ -236,7 +237,7 @@ def test_beverloo_exponent_three_halves():
     runs, summ, blocks, _ = st.flow_rate_data(seed=11, D_list=[3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0],
                                               replicates=2, duration=100.0, transient=10.0,
                                               keys=dict(width=25.0, fill_height=30.0), workers=2)
-    fit = st.beverloo_fit(summ.D, summ.W, summ.W_se)
+    fit = ga.beverloo_fit(summ.D, summ.W, summ.W_se)
     print(f"\nC = {fit.C:.3f} +- {fit.se['C']:.3f}, k = {fit.k:.3f} +- {fit.se['k']:.3f}, "
           f"a = {fit.a:.3f} +- {fit.se['a']:.3f}, chi2/dof = {fit.chi2:.1f}/{fit.dof}")
     assert abs(fit.a - 1.5) < 3 * fit.se["a"]
@@ -255,4 +256,4 @@ def test_same_seed_same_numbers_on_one_or_two_workers():
 def test_deep_overlaps_are_not_accurate():
     acc = pd.DataFrame({"setting": ["reference", "coarse"], "W_rel_err": [0.0, 0.0],
                         "W_rel_err_se": [0.005, 0.005], "diag_max_penetration": [0.01, 0.2]})
-    assert st.acceptable_settings(acc).tolist() == [True, False]
+    assert ga.acceptable_settings(acc).tolist() == [True, False]

@@ -273,7 +273,7 @@ def test_jupedsim_refuses_what_egress_refuses(extra, pattern):
 def test_lammps_flow_rate_matches_pymunk_at_D6():
     # notes/lammps.md (N = 1200, width 40, one seed, t = 15-80): pymunk 14.69 +- 0.10, LAMMPS 14.40 +- 0.24,
     # i.e. -2.0 % +- 1.8 %. Allowed: the 5 % goal plus two combined standard errors of this run.
-    from comparison.studies.hopper import block_rates, block_se
+    from comparison.analysis.granular import block_rates, block_se
     from discrete import hopper as hp
 
     kw = dict(orifice_width=6.0, duration=60.0, seed=16, n_particles=1200, width=40.0, transient=10.0,

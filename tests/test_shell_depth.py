@@ -50,11 +50,12 @@ def test_depth_convergence_to_the_open_limit():
     # ~1-2 min. r0 = 4 and 5 (where 30 shells are inlet-limited): the default depth agrees with a
     # system twice as deep within the combined batch-means CI of the mean outflow and the stopped
     # fraction; 30 shells are off by many CIs (the inlet-leak law). 3 seeds x 4e4 steps.
+    from comparison.analysis.shell import summarize_convergence
     from comparison.studies import shell as st
 
     batches, cost, runs = st.depth_convergence(seed=4, r0_grid=[4.0, 5.0], depths=[30, None, 640], members=3,
                                                steps=40_000)
-    summ = st.summarize_convergence(batches, cost, limit="640").set_index(["depth", "r0_over_dr"])
+    summ = summarize_convergence(batches, cost, limit="640").set_index(["depth", "r0_over_dr"])
     for r0 in (4.0, 5.0):
         o, d, s = summ.loc[("open", r0)], summ.loc[("640", r0)], summ.loc[("30", r0)]
         for col in ("mean_outflow", "stopped_fraction"):

@@ -8,6 +8,8 @@ import pandas as pd
 import pytest
 from scipy.signal import lfilter
 
+from comparison.analysis import shell as an
+from comparison.reports.shell import regime_text
 from comparison.studies import shell as st
 from continuum import shell_model as sm
 
@@ -19,7 +21,7 @@ def test_batch_means_matches_ar1_variance():
     e = rng.normal(size=n)
     e[0] /= math.sqrt(1 - phi**2)  # stationary start
     x = lfilter([1.0], [1.0, -phi], e)
-    mean, half = st.batch_means_ci(x, n_batches=20)
+    mean, half = an.batch_means_ci(x, n_batches=20)
     sd_mean = math.sqrt(1 / (1 - phi**2) * (1 + phi) / (1 - phi) / n)
     # 20 batches estimate sd to ~16 % (1/sqrt(2*19)); t_19 = 2.09 vs 1.96: bracket is ~3 sigma.
     assert 0.6 < half / (1.96 * sd_mean) < 1.6
@@ -30,7 +32,7 @@ def test_batch_means_matches_ar1_variance():
 
 def test_batch_means_rejects_short_input():
     with pytest.raises(ValueError, match="x"):
-        st.batch_means_ci(np.ones(5), n_batches=20)
+        an.batch_means_ci(np.ones(5), n_batches=20)
 
 
 def test_continuum_limit_table():
@@ -80,7 +82,7 @@ def test_three_regimes_long_runs():
     # 6 seeds x 100000 steps per outlet (~8 s). Regimes per the paper's Fig. 2b/c, boundaries from
     # 1/gamma = 2.5 and r_crit(Q_in) = 16/pi = 5.09 (see docs/shell_model.md for why 5.25 may still jam).
     grid = [2.0, 2.5, 2.55, 3.0, 4.0, 5.0, 5.5, 8.0]
-    df = st.summarize_regimes(st.regime_data(seed=11, r0_grid=grid, members=6, steps=100_000,
+    df = an.summarize_regimes(st.regime_data(seed=11, r0_grid=grid, members=6, steps=100_000,
                                              variants=("paper", "particles")))
     for v in ("paper", "particles"):
         d = df[df.variant == v].set_index("r0_over_dr")
@@ -127,22 +129,22 @@ def test_regime_boundaries_and_text_from_the_table():
     s = _summ("particles", [(2.0, 4, 0, 0, 0, 0.0, math.nan, 1.0), (4.0, 4, 4, 0, 4, 0.38, 1.9, 0.72),
                             (6.0, 4, 4, 1, 3, 1.2, 1.5, 0.5), (7.0, 4, 4, 4, 0, 4.0, 0.48, 0.016),
                             (8.0, 4, 4, 4, 0, 4.0, 0.49, 0.015)])
-    b = st.regime_boundaries(s, "particles")
+    b = an.regime_boundaries(s, "particles")
     assert b == dict(none_max=2.0, free_min=7.0, jammed=[4.0], mixed=[6.0])
-    txt = st._regime_text(s, "particles", "Integer variant")
+    txt = regime_text(s, "particles", "Integer variant")
     assert "r0/dr <= 2" in txt and "4 <= r0/dr <= 6" in txt and "r0/dr >= 7" in txt
     assert "3 of 4 runs jammed at 6" in txt and "30 shells" in txt
     # a free point below a jammed one does not start the free regime
     s2 = _summ("paper", [(5.0, 2, 2, 2, 0, 4.0, 0.02, 0.0), (6.0, 2, 2, 0, 2, 0.4, 1.5, 0.7),
                          (7.0, 2, 2, 2, 0, 4.0, 0.01, 0.0)])
-    assert st.regime_boundaries(s2, "paper")["free_min"] == 7.0
+    assert an.regime_boundaries(s2, "paper")["free_min"] == 7.0
 
 
 def test_summarize_regimes_counts_free_and_jammed_runs():
     runs = pd.DataFrame(dict(variant="particles", default_depth=True, n_shells=30, r0_over_dr=6.0,
                              member=[0, 1, 2], mean_outflow=[0.39, 3.9, 0.0],
                              relative_std=[1.6, 0.5, math.nan], stopped_fraction=[0.67, 0.02, 1.0]))
-    s = st.summarize_regimes(runs)
+    s = an.summarize_regimes(runs)
     row = s.iloc[0]
     # 3.9 is within 5 % of Q_in = 4 (free), 0.39 flows but is throttled (jammed), 0 does not flow
     assert (row.members, row.members_flowing, row.members_free, row.members_jammed) == (3, 2, 1, 1)
@@ -155,7 +157,7 @@ def test_likelihood_ratio_table_can_tell_the_laws_apart():
     # discrete power law alpha = 2.2 by inversion of the continuous Pareto (floor), s >= 1
     pl = np.floor(rng.pareto(1.2, size=5000) + 1).astype(int)
     sizes = pd.concat([pd.DataFrame({"variant": "geo", "size": geo}), pd.DataFrame({"variant": "pl", "size": pl})])
-    t = st.likelihood_ratio_table(sizes, s_mins=(1,))
+    t = an.likelihood_ratio_table(sizes, s_mins=(1,))
     assert list(t.columns) == ["variant", "s_min", "n", "alternative", "log_likelihood_ratio", "normalized_ratio",
                                "p_value", "favoured", "alternative_params", "stretched_beta"]
     f = t.set_index(["variant", "alternative"]).favoured

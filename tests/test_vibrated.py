@@ -83,7 +83,7 @@ def test_strong_vibration_throws_grains_off_the_floor_and_stays_sound():
 def test_weak_vibration_keeps_the_flow_rate():
     # Gamma = 0.05 << 1 at f = 1 (A = 0.0013 d): the pile rides the container; W of a free-flowing
     # silo stays within its error of the unvibrated W (block means of 5 time units, 3 SE combined)
-    from comparison.studies.hopper import block_rates, block_se
+    from comparison.analysis.granular import block_rates, block_se
     kw = dict(orifice_width=3.5, duration=21.0, seed=6, n_particles=160, width=12.0, transient=1.0,
               record_shells=False)
     rates = {}

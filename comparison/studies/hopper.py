@@ -1,7 +1,8 @@
 """Granular hopper (pymunk): Beverloo flow rate, clogging statistics, accuracy versus cost.
 
 Validation of the discrete hopper (:mod:`discrete.hopper`, units d = g = 1, time sqrt(d/g))
-against published laws, never against itself:
+against published laws, never against itself. This section runs the simulations; the analyses
+of their events are :mod:`comparison.analysis.granular` and its text :mod:`comparison.reports.hopper`:
 
 - :func:`flow_rate_data` / :func:`beverloo_fit` -- flow rate W(D) over D = 3...10 d fitted by the
   2D Beverloo law W = C (D - k d)^a with the exponent a free (a = 3/2 expected: Beverloo et al.
@@ -28,30 +29,27 @@ from __future__ import annotations
 import math
 import os
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
 import pandas as pd
-from scipy import optimize
-from scipy import stats as sstats
 
 from comparison.runs.tasks import map_tasks
 from comparison.pipeline.progress import Progress, silent
-from comparison.pipeline.report import ReportSection, markdown_table
+from comparison.pipeline.report import ReportSection
+from comparison.analysis.granular import (BLOCK, S_STAR, T_CLOG_CHOICE_COLUMNS, avalanche_table, beverloo_fit,
+                                          block_rates, block_se, ccdf_table, choose_case_t_clog, clogging_width,
+                                          flow_summary_table, lapse_table, mean_size_fit, n_for_fill, run_avalanches,
+                                          size_histogram, t_clog_choice_row, t_clog_sensitivity, t_clog_table,
+                                          with_sensitivity)
+from comparison.reports.hopper import hopper_markdown, silo_text
 
-__all__ = ["SCALES", "BLOCK", "S_STAR", "task_seed", "run_tasks", "validate_tasks", "n_for_fill", "block_rates",
-           "block_se", "t_clog_table", "acceptable_settings", "BeverlooFit", "beverloo_fit",
-           "MeanSizeFit", "mean_size_fit", "clogging_width", "flow_rate_data", "silo_size_data",
-           "clogging_data", "avalanche_table", "lapse_table", "accuracy_data", "reproduce", "choose_case_t_clog",
-           "t_clog_sensitivity", "with_sensitivity", "T_CLOG_CHOICE_COLUMNS"]
+# the vibrated section reads these under their old names (issue 26 moves it to the new homes)
+_ccdf, _silo_txt = ccdf_table, silo_text
 
-#: Block length (time units sqrt(d/g)) of the flow-rate block means.
-BLOCK = 5.0
-#: Mean avalanche size that defines the clogging width D* (with and without friction).
-S_STAR = 10.0
-
+__all__ = ["SCALES", "task_seed", "run_tasks", "validate_tasks", "flow_rate_data", "silo_size_data", "clogging_data",
+           "accuracy_data", "scale_work", "reproduce"]
 
 # --------------------------------------------------------------------------------------------
 # Running many hopper runs
@@ -99,271 +97,16 @@ def run_tasks(tasks: Sequence[dict], *, workers: int | None = None, progress: Pr
 # Flow rate and the Beverloo law
 # --------------------------------------------------------------------------------------------
 
-def block_rates(exit_times, *, t_start: float, t_end: float, block: float = BLOCK) -> np.ndarray:
-    """Flow rates (exits per time unit) in consecutive blocks of length ``block`` in [t_start, t_end)."""
-    t = np.asarray(exit_times, float)
-    nb = int(math.floor((t_end - t_start) / block + 1e-9))
-    if nb < 1:
-        raise ValueError(f"t_end - t_start = {t_end - t_start:g} is shorter than one block ({block:g})")
-    edges = t_start + block * np.arange(nb + 1)
-    return np.histogram(t, bins=edges)[0] / block
-
-
-def block_se(b: np.ndarray) -> float:
-    """Standard error of the mean of block rates: sd / sqrt(n_blocks), the sd floored at half an exit
-    per block (the counts' resolution), so equal block counts or a single block give no zero error."""
-    b = np.asarray(b, float)
-    sd = float(b.std(ddof=1)) if b.size > 1 else 0.0
-    return max(sd, 0.5 / BLOCK) / math.sqrt(b.size)
-
-
-@dataclass(frozen=True)
-class BeverlooFit:
-    """2D Beverloo law W = C (D - k)^a (lengths in d, W in grains per sqrt(d/g)) fitted by weighted
-    nonlinear least squares.
-
-    C, k, a : estimates; se : their standard errors from the covariance (scaled by sqrt(chi2/dof)
-    when that exceeds 1, i.e. when the law misfits beyond the statistical errors); ci : 95 %
-    percentile bootstrap intervals (blocks resampled within each D, refit), ``None`` without
-    bootstrap; chi2, dof, p_value : goodness of fit with the block-mean errors; rms : rms residual;
-    a_fixed : the exponent held fixed (``None`` if free); n_boot : bootstrap refits that converged.
-    """
-
-    C: float
-    k: float
-    a: float
-    se: dict
-    ci: dict | None
-    chi2: float
-    dof: int
-    p_value: float
-    rms: float
-    a_fixed: float | None
-    n_boot: int
-
-    def __call__(self, D) -> np.ndarray:
-        return self.C * np.clip(np.asarray(D, float) - self.k, 0.0, None) ** self.a
-
-
-def _fit_once(D, W, sig, a_fixed, p0):
-    if a_fixed is None:
-        f = lambda x, C, k, a: C * np.clip(x - k, 1e-9, None) ** a  # noqa: E731
-        lo, hi = [0.0, -5.0, 0.3], [np.inf, float(D.min()) - 1e-3, 4.0]
-        start = p0
-    else:
-        f = lambda x, C, k: C * np.clip(x - k, 1e-9, None) ** a_fixed  # noqa: E731
-        lo, hi = [0.0, -5.0], [np.inf, float(D.min()) - 1e-3]
-        start = p0[:2]
-    popt, pcov = optimize.curve_fit(f, D, W, p0=start, sigma=sig, absolute_sigma=True, bounds=(lo, hi),
-                                    maxfev=20000)
-    return popt, pcov, f
-
-
-def beverloo_fit(D, W, W_se, *, a_fixed: float | None = None, blocks: Sequence[np.ndarray] | None = None,
-                 n_boot: int = 0, seed=None) -> BeverlooFit:
-    """Fit W = C (D - k)^a to flow rates ``W`` (+- ``W_se``) at orifice widths ``D``.
-
-    ``blocks`` (one array of block rates per D, as from :func:`block_rates`) enable a bootstrap of
-    ``n_boot`` refits, each from block means resampled with replacement within every D.
-    """
-    D = np.asarray(D, float)
-    W = np.asarray(W, float)
-    sig = np.asarray(W_se, float)
-    npar = 3 if a_fixed is None else 2
-    if D.size != W.size or D.size != sig.size or D.size < npar + 1:
-        raise ValueError(f"D, W, W_se: need equal lengths >= {npar + 1}, got {D.size}, {W.size}, {sig.size}")
-    if np.any(~np.isfinite(sig)) or np.any(sig <= 0):
-        raise ValueError("W_se: every standard error must be finite and > 0")
-    # start: a = 3/2, linear fit of W^(2/3) against D
-    slope, icpt = np.polyfit(D, np.clip(W, 1e-12, None) ** (2 / 3), 1)
-    p0 = [max(slope, 1e-3) ** 1.5, float(np.clip(-icpt / slope, -4.0, D.min() - 0.1)), 1.5]
-    popt, pcov, f = _fit_once(D, W, sig, a_fixed, p0)
-    res = W - f(D, *popt)
-    chi2 = float(np.sum((res / sig) ** 2))
-    dof = D.size - npar
-    scale = math.sqrt(max(chi2 / dof, 1.0))
-    perr = np.sqrt(np.diag(pcov)) * scale
-    names = ["C", "k", "a"][:npar]
-    ci = None
-    nb_ok = 0
-    if blocks is not None and n_boot > 0:
-        rng = np.random.default_rng(seed)
-        boots = []
-        for _ in range(n_boot):
-            Wb = np.array([rng.choice(b, b.size).mean() for b in blocks])
-            try:
-                pb_, _, _ = _fit_once(D, Wb, sig, a_fixed, popt if npar == 3 else list(popt) + [a_fixed])
-                boots.append(pb_)
-            except (RuntimeError, ValueError):
-                continue
-        if boots:
-            arr = np.array(boots)
-            nb_ok = len(arr)
-            ci = {nm: (float(np.quantile(arr[:, j], 0.025)), float(np.quantile(arr[:, j], 0.975)))
-                  for j, nm in enumerate(names)}
-    a = float(popt[2]) if npar == 3 else float(a_fixed)
-    return BeverlooFit(C=float(popt[0]), k=float(popt[1]), a=a, se=dict(zip(names, map(float, perr))), ci=ci,
-                       chi2=chi2, dof=dof, p_value=float(sstats.chi2.sf(chi2, dof)),
-                       rms=float(np.sqrt(np.mean(res ** 2))), a_fixed=a_fixed, n_boot=nb_ok)
-
-
-def _flow_summary(runs: pd.DataFrame, blocks: dict) -> pd.DataFrame:
-    """Per group: W (mean of all block rates), W_se (sd of block means / sqrt(n_blocks), the sd floored
-    at half an exit per block), runs, blocks."""
-    rows = []
-    for key, g in runs.groupby("group", sort=False):
-        b = blocks[key]
-        rows.append(dict(group=key, W=float(b.mean()), W_se=block_se(b),
-                         replicate_sd=float(g.W.std(ddof=1)) if len(g) > 1 else math.nan,
-                         runs=len(g), blocks=int(b.size), exits=int(g.exits.sum()),
-                         wall_s=float(g.wall_s.sum())))
-    return pd.DataFrame(rows)
-
-
 # --------------------------------------------------------------------------------------------
 # Clogging: avalanches, ln<s> against D^2, time lapses
 # --------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class MeanSizeFit:
-    """ln<s> = b + c D^2 (Thomas & Durian 2015, 2D) by weighted least squares.
-
-    b, c : intercept and slope; se_b, se_c, cov_bc : their (co)variance from the errors of
-    ln<s> (scaled by sqrt(chi2/dof) when that exceeds 1); ci_c : 95 % interval of c (t with dof
-    degrees of freedom if scaled, else normal); chi2, dof, p_value : goodness of the straight line
-    in D^2 (dof 0: no test); n_points.
-    """
-
-    b: float
-    c: float
-    se_b: float
-    se_c: float
-    cov_bc: float
-    ci_c: tuple[float, float]
-    chi2: float
-    dof: int
-    p_value: float
-    n_points: int
-
-    def __call__(self, D) -> np.ndarray:
-        return np.exp(self.b + self.c * np.asarray(D, float) ** 2)
-
-
-def mean_size_fit(D, mean_size, se_log) -> MeanSizeFit:
-    """Weighted straight-line fit of ln<s> against D^2; ``se_log`` = standard error of ln<s>
-    (for n avalanches of standard deviation sd: sd / (<s> sqrt(n)))."""
-    D = np.asarray(D, float)
-    y = np.log(np.asarray(mean_size, float))
-    s = np.asarray(se_log, float)
-    if D.size < 2 or D.size != y.size or D.size != s.size:
-        raise ValueError(f"D, mean_size, se_log: need equal lengths >= 2, got {D.size}, {y.size}, {s.size}")
-    if np.any(~np.isfinite(s)) or np.any(s <= 0) or np.any(~np.isfinite(y)):
-        raise ValueError("mean_size must be > 0 and se_log finite and > 0")
-    X = np.column_stack([np.ones_like(D), D ** 2])
-    w = 1.0 / s ** 2
-    A = X.T @ (X * w[:, None])
-    cov = np.linalg.inv(A)
-    beta = cov @ (X.T @ (w * y))
-    res = y - X @ beta
-    chi2 = float(np.sum(w * res ** 2))
-    dof = D.size - 2
-    scaled = dof > 0 and chi2 / dof > 1
-    if scaled:
-        cov = cov * chi2 / dof
-    se_c = math.sqrt(cov[1, 1])
-    q = sstats.t.ppf(0.975, dof) if scaled else sstats.norm.ppf(0.975)
-    return MeanSizeFit(b=float(beta[0]), c=float(beta[1]), se_b=math.sqrt(cov[0, 0]), se_c=se_c,
-                       cov_bc=float(cov[0, 1]), ci_c=(float(beta[1] - q * se_c), float(beta[1] + q * se_c)),
-                       chi2=chi2, dof=dof, p_value=float(sstats.chi2.sf(chi2, dof)) if dof > 0 else math.nan,
-                       n_points=int(D.size))
-
-
-def clogging_width(fit: MeanSizeFit, s_star: float = S_STAR, *, n_draws: int = 4000, seed=0):
-    """Width D* where the fitted <s>(D) reaches ``s_star``: sqrt((ln s* - b)/c).
-
-    Returns ``(D*, (lo, hi))`` with a 95 % interval from normal draws of (b, c) with the fit's
-    covariance; NaN when c <= 0 (no growth of <s> with D)."""
-    if not fit.c > 0:
-        return math.nan, (math.nan, math.nan)
-    d0 = math.sqrt(max((math.log(s_star) - fit.b) / fit.c, 0.0))
-    rng = np.random.default_rng(seed)
-    draws = rng.multivariate_normal([fit.b, fit.c], [[fit.se_b ** 2, fit.cov_bc], [fit.cov_bc, fit.se_c ** 2]],
-                                    n_draws)
-    ok = draws[:, 1] > 0
-    v = (math.log(s_star) - draws[ok, 0]) / draws[ok, 1]
-    dd = np.sqrt(np.clip(v, 0.0, None))
-    return d0, (float(np.quantile(dd, 0.025)), float(np.quantile(dd, 0.975)))
-
-
-def _run_avalanches(exit_times: np.ndarray, *, t_clog: float, t_start: float, t_end: float) -> np.ndarray:
-    """Uncensored avalanche sizes of one run (exits between two lapses > t_clog)."""
-    from comparison.stats.avalanches import avalanche_sizes
-
-    if exit_times.size < 2:
-        return np.zeros(0, np.int64)
-    av = avalanche_sizes(event_times=exit_times, t_clog=t_clog, t_start=t_start, t_end=t_end)
-    return av["size"].to_numpy(np.int64)
-
-
-def avalanche_table(sizes: pd.DataFrame) -> pd.DataFrame:
-    """Per (friction, D): avalanches, <s> with its standard error and se of ln<s>.
-
-    ``sizes`` has columns ``friction``, ``D``, ``run``, ``size``. Output columns: ``friction``,
-    ``D``, ``n_avalanches``, ``mean_size``, ``sd_size``, ``se_mean``, ``se_log``, ``max_size``.
-    """
-    rows = []
-    for (mu, D), g in sizes.groupby(["friction", "D"], sort=True):
-        s = g["size"].to_numpy(float)
-        n = s.size
-        m = float(s.mean()) if n else math.nan
-        sd = float(s.std(ddof=1)) if n > 1 else math.nan
-        rows.append(dict(friction=mu, D=D, n_avalanches=n, mean_size=m, sd_size=sd,
-                         se_mean=sd / math.sqrt(n) if n > 1 else math.nan,
-                         se_log=sd / (m * math.sqrt(n)) if n > 1 and m > 0 else math.nan,
-                         max_size=int(s.max()) if n else 0))
-    return pd.DataFrame(rows)
-
-
-def lapse_table(lapses: dict, *, min_tail: int = 20, n_bootstrap: int = 0, seed=None) -> pd.DataFrame:
-    """Power-law tail of the exit time lapses per case (``comparison.stats.tail_exponent``).
-
-    ``lapses``: name -> 1-D array. Columns: ``case``, ``n``, ``t_min``, ``n_tail``, ``alpha``,
-    ``ci_lo``, ``ci_hi``, ``p_flowing``, ``verdict``, ``mean_lapse``, ``max_lapse``.
-    """
-    from comparison.stats import tail_exponent
-
-    rows = []
-    for j, (name, x) in enumerate(lapses.items()):
-        x = np.asarray(x, float)
-        try:
-            te = tail_exponent(x, min_tail=min_tail, n_bootstrap=n_bootstrap,
-                               seed=np.random.SeedSequence(0 if seed is None else seed, spawn_key=(j,)))
-            lo, hi = te.ci_bootstrap if te.ci_bootstrap is not None else te.ci
-            rows.append(dict(case=name, n=te.n, t_min=te.t_min, n_tail=te.n_tail, alpha=te.alpha, ci_lo=lo,
-                             ci_hi=hi, p_flowing=te.p_flowing, verdict=te.verdict, mean_lapse=float(x.mean()),
-                             max_lapse=float(x.max())))
-        except ValueError as e:
-            rows.append(dict(case=name, n=int((x > 0).sum()), t_min=math.nan, n_tail=0, alpha=math.nan,
-                             ci_lo=math.nan, ci_hi=math.nan, p_flowing=math.nan, verdict=f"no fit ({e})",
-                             mean_lapse=float(x.mean()) if x.size else math.nan,
-                             max_lapse=float(x.max()) if x.size else math.nan))
-    return pd.DataFrame(rows)
-
 
 # --------------------------------------------------------------------------------------------
 # Data: one function per part of the study
 # --------------------------------------------------------------------------------------------
 
-#: Bulk number density of the settled pile (d^-2, notes/granular.md: packing fraction ~0.84); a
-#: nominal fill height H of a silo of width L means N = round(N_BULK L H) disks.
-N_BULK = 1.07
 #: Keys every study run sets: the study needs no shell tables.
 STUDY_KEYS = dict(record_shells=False)
-
-
-def n_for_fill(width: float, fill_height: float) -> int:
-    """Disks that fill a flat silo of ``width`` to the nominal height ``fill_height`` (N_BULK L H)."""
-    return int(round(N_BULK * float(width) * float(fill_height)))
 
 
 def _tasks(seed: int, group: int, cases: Sequence[dict], replicates: int, duration: float,
@@ -424,7 +167,7 @@ def flow_rate_data(*, seed: int, D_list, replicates: int, duration: float, trans
     tasks = _tasks(seed, group, cases, replicates, duration, transient)
     res = run_tasks(tasks, workers=workers, progress=progress, label="W(D)")
     runs, blocks = _flow_runs(tasks, res, transient=transient, group_of=lambda kw: kw["orifice_width"])
-    summ = _flow_summary(runs, blocks).rename(columns={"group": "D"})
+    summ = flow_summary_table(runs, blocks).rename(columns={"group": "D"})
     lapses: dict = {}
     for kw, r in zip(tasks, res):
         lapses.setdefault(kw["orifice_width"], []).append(r["lapses"])
@@ -448,7 +191,7 @@ def silo_size_data(*, seed: int, D: float, widths, heights, base_width: float, b
     for i, kw in enumerate(tasks):
         kw["_case"] = i // replicates
     runs, blocks = _flow_runs(tasks, res, transient=transient, group_of=lambda kw: kw["_case"])
-    summ = _flow_summary(runs, blocks)
+    summ = flow_summary_table(runs, blocks)
     summ.insert(0, "vary", [geo[g][0] for g in summ.group])
     summ.insert(1, "width", [geo[g][1] for g in summ.group])
     summ.insert(2, "fill_height", [geo[g][2] for g in summ.group])
@@ -456,36 +199,6 @@ def silo_size_data(*, seed: int, D: float, widths, heights, base_width: float, b
     summ.insert(4, "L_over_D", summ.width / D)
     summ.insert(5, "H_over_L", summ.fill_height / summ.width)
     return summ.drop(columns=["group", "replicate_sd", "blocks"])
-
-
-def choose_case_t_clog(runs: Sequence[tuple]):
-    """Data-chosen clog threshold of one case: :func:`comparison.stats.avalanches.choose_t_clog` on the
-    pooled lapses of its runs (``runs``: (exit times after the transient, protocol t_clog, t_end)),
-    capped at the protocol's own stop detector (lapses above it are lengthened by the kicks). Returns
-    a :class:`~comparison.stats.avalanches.TClogChoice`, or None when fewer than 10 positive lapses
-    exist (then the protocol's t_clog is used)."""
-    from comparison.stats.avalanches import choose_t_clog
-
-    lap = np.concatenate([np.diff(t) for t, _, _ in runs]) if runs else np.zeros(0)
-    if np.count_nonzero(lap > 0) < 10:
-        return None
-    return choose_t_clog(lap, t_max=float(runs[0][1]))
-
-
-#: Columns of the t_clog choice table of :func:`clogging_data`.
-T_CLOG_CHOICE_COLUMNS = ("friction", "D", "t_clog", "method", "clear_gap", "gap_lo", "gap_hi", "valley_ratio",
-                         "quantile", "n_lapses", "n_above", "protocol_t_clog", "capped")
-
-
-def _choice_row(key, ch, protocol: float) -> dict:
-    mu, D = key
-    if ch is None:
-        return dict(friction=mu, D=D, t_clog=protocol, method="protocol (too few lapses)", clear_gap=False,
-                    gap_lo=math.nan, gap_hi=math.nan, valley_ratio=math.nan, quantile=math.nan, n_lapses=0,
-                    n_above=0, protocol_t_clog=protocol, capped=False)
-    return dict(friction=mu, D=D, t_clog=ch.t_clog, method=ch.method, clear_gap=ch.clear_gap, gap_lo=ch.gap[0],
-                gap_hi=ch.gap[1], valley_ratio=ch.valley_ratio, quantile=ch.quantile, n_lapses=ch.n_lapses,
-                n_above=ch.n_above, protocol_t_clog=protocol, capped=ch.capped)
 
 
 def clogging_data(*, seed: int, cases: Sequence[dict], replicates: int, duration: float, transient: float,
@@ -520,7 +233,7 @@ def clogging_data(*, seed: int, cases: Sequence[dict], replicates: int, duration
     chosen = {k: (c.t_clog if c is not None else times[k][0][1]) for k, c in choice.items()}
     rows, sizes = [], []
     for j, kw, r, mu, D, t, t_clog in meta:
-        s = _run_avalanches(t, t_clog=chosen[(mu, D)], t_start=transient, t_end=kw["duration"])
+        s = run_avalanches(t, t_clog=chosen[(mu, D)], t_start=transient, t_end=kw["duration"])
         sizes.append(pd.DataFrame({"friction": mu, "D": D, "run": j, "size": s}))
         cl = r["clogs"]
         rows.append(dict(friction=mu, D=D, seed=kw["seed"], exits=int(t.size), avalanches=int(s.size),
@@ -528,58 +241,10 @@ def clogging_data(*, seed: int, cases: Sequence[dict], replicates: int, duration
                          stopped_time=float(cl["duration"].sum()) if len(cl) and "duration" in cl else 0.0,
                          mean_attempts=float(cl["attempts"].mean()) if len(cl) and "attempts" in cl else math.nan,
                          wall_s=r["wall_s"]))
-    choices = pd.DataFrame([_choice_row(k, choice[k], times[k][0][1]) for k in times],
+    choices = pd.DataFrame([t_clog_choice_row(k, choice[k], times[k][0][1]) for k in times],
                            columns=list(T_CLOG_CHOICE_COLUMNS))
     return (pd.concat(sizes, ignore_index=True), {k: np.concatenate(v) for k, v in lapses.items()},
             pd.DataFrame(rows), times, choices)
-
-
-#: Factors of the data-chosen t_clog in the sensitivity columns beside every avalanche result.
-T_CLOG_FACTORS = (0.5, 2.0)
-
-
-def t_clog_sensitivity(times: dict, choices: pd.DataFrame, *, t_start: float,
-                       factors: Sequence[float] = T_CLOG_FACTORS) -> pd.DataFrame:
-    """Mean avalanche size of every case at the chosen t_clog, at ``factors`` x it, and at the
-    protocol's t_clog. Columns: ``friction``, ``D``, ``rule`` ('chosen', 'x0.5', 'x2', 'protocol'),
-    ``t_clog``, ``n_avalanches``, ``mean_size``."""
-    rows = []
-    for c in choices.itertuples():
-        runs = times[(c.friction, c.D)]
-        rules = [("chosen", c.t_clog)] + [(f"x{f:g}", c.t_clog * f) for f in factors] + \
-                [("protocol", c.protocol_t_clog)]
-        for rule, tc in rules:
-            sz = np.concatenate([_run_avalanches(t, t_clog=float(tc), t_start=t_start, t_end=t_end)
-                                 for t, _, t_end in runs])
-            rows.append(dict(friction=c.friction, D=c.D, rule=rule, t_clog=float(tc), n_avalanches=int(sz.size),
-                             mean_size=float(sz.mean()) if sz.size else math.nan))
-    return pd.DataFrame(rows, columns=["friction", "D", "rule", "t_clog", "n_avalanches", "mean_size"])
-
-
-def with_sensitivity(avt: pd.DataFrame, sens: pd.DataFrame) -> pd.DataFrame:
-    """The avalanche table with its t_clog sensitivity beside it: ``t_clog`` (chosen) and
-    ``mean_size_<rule>`` for every other rule of :func:`t_clog_sensitivity`."""
-    wide = sens.pivot_table(index=["friction", "D"], columns="rule", values="mean_size", aggfunc="first")
-    tc = sens[sens.rule == "chosen"].set_index(["friction", "D"]).t_clog.rename("t_clog")
-    wide = wide.drop(columns=["chosen"], errors="ignore")
-    wide.columns = [f"mean_size_{c}" for c in wide.columns]
-    out = avt.set_index(["friction", "D"]).join(tc).join(wide).reset_index()
-    return out
-
-
-def t_clog_table(runs: Sequence[tuple], t_clog_values, *, t_start: float) -> pd.DataFrame:
-    """Avalanche statistics of the same runs split at other clog thresholds (the choice of t_clog
-    changes them; Laurson et al. 2009). ``runs``: (exit_times, model t_clog, t_end) per run.
-
-    Columns: ``t_clog``, ``n_avalanches`` (uncensored), ``mean_size``, ``model_t_clog``.
-    """
-    rows = []
-    for tc in t_clog_values:
-        s = np.concatenate([_run_avalanches(t, t_clog=float(tc), t_start=t_start, t_end=t_end)
-                            for t, _, t_end in runs]) if runs else np.zeros(0)
-        rows.append(dict(t_clog=float(tc), n_avalanches=int(s.size), mean_size=float(s.mean()) if s.size else math.nan,
-                         model_t_clog=float(runs[0][1]) if runs else math.nan))
-    return pd.DataFrame(rows)
 
 
 #: Solver knobs of the accuracy study and the scene keys they set.
@@ -658,8 +323,8 @@ def accuracy_data(*, seed: int, reference: dict, default: dict, variations: dict
                 t = t[t >= transient]
                 tc = float(r["params"].get("t_clog", kw.get("t_clog", math.nan)))
                 use = tc_common if math.isfinite(tc_common) else tc
-                ss.append(_run_avalanches(t, t_clog=use, t_start=transient, t_end=kw["duration"]))
-                sp.append(_run_avalanches(t, t_clog=tc, t_start=transient, t_end=kw["duration"]))
+                ss.append(run_avalanches(t, t_clog=use, t_start=transient, t_end=kw["duration"]))
+                sp.append(run_avalanches(t, t_clog=tc, t_start=transient, t_end=kw["duration"]))
             ss = np.concatenate(ss) if ss else np.zeros(0)
             sp = np.concatenate(sp) if sp else np.zeros(0)
             row.update(n_avalanches=int(ss.size), mean_size=float(ss.mean()) if ss.size else math.nan,
@@ -751,45 +416,6 @@ def scale_work(cfg: dict) -> dict:
     return {"flow": flow, "clogging": clog, "accuracy": acc}
 
 
-def _silo_txt(keys: dict) -> str:
-    extra = "".join(f", {k} = {v:g}" for k, v in keys.items() if k not in ("width", "fill_height"))
-    return (f"width {keys['width']:g} d, nominal fill height {keys['fill_height']:g} d, "
-            f"N = {n_for_fill(keys['width'], keys['fill_height'])}{extra}")
-
-
-def _fmt_ci(ci) -> str:
-    return f"[{ci[0]:.3g}, {ci[1]:.3g}]"
-
-
-def _size_hist(case: str, s: np.ndarray, fit) -> pd.DataFrame:
-    k = np.arange(1, int(s.max()) + 1)
-    counts = np.bincount(s, minlength=int(s.max()) + 1)[1:]
-    lo, hi = fit.pmf_band(k)
-    return pd.DataFrame({"case": case, "size": k, "count": counts, "expected": fit.n * fit.pmf(k),
-                         "band_lo": fit.n * lo, "band_hi": fit.n * hi})
-
-
-def _ccdf(case: str, x: np.ndarray, n_points: int = 200) -> pd.DataFrame:
-    x = np.sort(x[x > 0])
-    if x.size == 0:
-        return pd.DataFrame({"case": [], "lapse": [], "ccdf": []})
-    idx = np.unique(np.geomspace(1, x.size, min(n_points, x.size)).astype(int) - 1)
-    return pd.DataFrame({"case": case, "lapse": x[idx], "ccdf": 1.0 - idx / x.size})
-
-
-def _saturation(df: pd.DataFrame, col: str) -> float:
-    """Smallest value of ``col`` from which every W agrees with the largest-``col`` W within 2 combined
-    standard errors (NaN if none but the last)."""
-    d = df.sort_values(col)
-    ref = d.iloc[-1]
-    ok = (d.W - ref.W).abs() <= 2 * np.sqrt(d.W_se ** 2 + ref.W_se ** 2)
-    ok = ok.to_numpy()
-    for i in range(len(d)):
-        if ok[i:].all():
-            return float(d[col].iloc[i])
-    return math.nan
-
-
 def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress: Progress | None = None,
               workers: int | None = None) -> ReportSection:
     """Write the hopper figures and CSV tables; return the report section "Granular hopper (pymunk)"."""
@@ -869,7 +495,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     sens = t_clog_sensitivity(ctimes, choices, t_start=cfg["transient"])
     avt = with_sensitivity(avalanche_table(sizes), sens)
     # the same sizes split at the protocol's stop detector, for the sensitivity of the D* fits
-    psizes = pd.concat([pd.DataFrame({"friction": k[0], "D": k[1], "run": i, "size": _run_avalanches(
+    psizes = pd.concat([pd.DataFrame({"friction": k[0], "D": k[1], "run": i, "size": run_avalanches(
         t, t_clog=tc, t_start=cfg["transient"], t_end=te)}) for k, v in ctimes.items() for i, (t, tc, te) in enumerate(v)],
         ignore_index=True)
     avt_p = avalanche_table(psizes)
@@ -903,7 +529,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         if rule == "protocol":
             continue
         if s_min == 1:
-            hist.append(_size_hist(f"D = {cfg['clog_main_D']:g}, mu = 0", main, g))
+            hist.append(size_histogram(f"D = {cfg['clog_main_D']:g}, mu = 0", main, g))
         for alt in ("power_law", "lognormal", "stretched_exponential"):
             try:
                 r = exponential_vs(main, alt, s_min=s_min)
@@ -922,7 +548,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         lap_cases[f"D = {cfg['friction_D'][0]:g}, mu = {mu:g}"] = lapses.get((mu, float(cfg["friction_D"][0])),
                                                                              np.zeros(0))
     lap = lapse_table(lap_cases, min_tail=20)
-    ccdf = pd.concat([_ccdf(k, v) for k, v in lap_cases.items()], ignore_index=True)
+    ccdf = pd.concat([ccdf_table(k, v) for k, v in lap_cases.items()], ignore_index=True)
     hist = pd.concat(hist, ignore_index=True) if hist else pd.DataFrame(
         columns=["case", "size", "count", "expected", "band_lo", "band_hi"])
     scan_vals = sorted(set(cfg["t_clog_scan"]) | ({tc_main} if math.isfinite(tc_main) else set()))
@@ -963,285 +589,12 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     progress(1.0, "hopper study done")
 
     walls.update({f"cpu_{k}_s": v for k, v in cpus.items()})
-    md, summary = _markdown(cfg=cfg, scale=scale, seed=seed, wall=wall, walls=walls, wsum=wsum, fit=fit, fit32=fit32,
+    other = "full" if scale != "full" else "quick"
+    other_scale = (other, (scale_work(cfg), scale_work(SCALES[other])) if other in SCALES else None)
+    md, summary = hopper_markdown(cfg=cfg, scale=scale, other_scale=other_scale, seed=seed, wall=wall, walls=walls, wsum=wsum, fit=fit, fit32=fit32,
                             fit_tab=fit_tab, silo=silo, avt=avt, mean_fits=mean_fits, dstar=dstar, gof=gof, lrt=lrt,
                             lap=lap, crun=crun, acc=acc, mu=mu, runs=runs, tcl=tcl, choices=choices,
                             dstar_p=dstar_p)
     return ReportSection(title="Granular hopper (pymunk)", markdown=md, key="hopper", summary=summary, files=files)
 
 
-#: Accuracy targets of the recommendation, relative to the fine reference: a setting is *shown
-#: accurate* when |error| + 2 standard errors <= W_TOL for W (and <= S_TOL for <s> if measured),
-#: i.e. the data exclude errors larger than the target; noise alone never makes a setting pass.
-#: The largest contact penetration must also stay below P_TOL (a tenth of a diameter).
-W_TOL = 0.05
-S_TOL = 0.25
-P_TOL = 0.1
-
-
-def acceptable_settings(acc: pd.DataFrame) -> pd.Series:
-    """Which rows of :func:`accuracy_data` are shown accurate (:data:`W_TOL`, :data:`S_TOL`, :data:`P_TOL`)."""
-    ok = acc.W_rel_err.abs() + 2 * acc.W_rel_err_se <= W_TOL
-    if "diag_max_penetration" in acc.columns:
-        ok &= acc.diag_max_penetration.fillna(0.0) <= P_TOL
-    if "s_rel_err" in acc.columns:
-        ok &= (acc.s_rel_err.abs() + 2 * acc.s_rel_err_se <= S_TOL) | acc.s_rel_err.isna()
-    return ok
-
-
-def _markdown(*, cfg, scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo, avt, mean_fits, dstar, gof, lrt, lap,
-              crun, acc, mu, runs, tcl, choices=None, dstar_p=None):
-    summary: dict[str, Any] = {"scale": scale, "wall_time_s": wall, "part_wall_time_s": walls}
-    # --- Beverloo verdict
-    a_ci = fit.ci["a"] if fit.ci else (fit.a - 1.96 * fit.se["a"], fit.a + 1.96 * fit.se["a"])
-    inside = a_ci[0] <= 1.5 <= a_ci[1]
-    z = (fit.a - 1.5) / fit.se["a"] if fit.se["a"] > 0 else math.inf
-    a_txt = (f"The free exponent is a = {fit.a:.3f} +- {fit.se['a']:.3f} (bootstrap 95 % CI {_fmt_ci(a_ci)}): "
-             + ("**consistent with the 2D Beverloo exponent 3/2**" if inside else
-                f"**3/2 lies outside the interval** ({z:+.1f} standard errors)") + ".")
-    chi_txt = (f"The free fit has chi2/dof = {fit.chi2:.1f}/{fit.dof} (p = {fit.p_value:.2g}), the a = 3/2 fit "
-               f"{fit32.chi2:.1f}/{fit32.dof} (p = {fit32.p_value:.2g}) with the block-mean errors; ")
-    if fit32.p_value < 0.01 and fit.p_value >= 0.01:
-        chi_txt += "the data resolve a departure from 3/2 that a free exponent absorbs."
-    elif fit.p_value < 0.01:
-        chi_txt += ("even the free law misfits beyond the statistical errors: W = C (D - k)^a holds only "
-                    "approximately over D = 3...10 (Mankoc et al. 2007: the (D - kd) correction holds over a limited "
-                    "range; their law adds a factor (1 - e^{-b(D/d-1)}/2)).")
-    else:
-        chi_txt += "both describe the data within their errors."
-    summary.update(beverloo_C=fit.C, beverloo_k=fit.k, beverloo_a=fit.a, beverloo_se=fit.se, beverloo_ci=fit.ci,
-                   beverloo_chi2=fit.chi2, beverloo_dof=fit.dof, beverloo_a32_C=fit32.C, beverloo_a32_k=fit32.k,
-                   beverloo_a32_p=fit32.p_value, a_consistent_with_3_2=bool(inside))
-    sw = silo[silo.vary == "width"]
-    sh = silo[silo.vary == "height"]
-    L_sat = _saturation(sw, "width") if len(sw) > 1 else math.nan
-    H_sat = _saturation(sh, "fill_height") if len(sh) > 1 else math.nan
-    D_s = cfg["silo_D"]
-    def sat_txt(x_sat, d, col, what, unit_txt):
-        xs = sorted(d[col])
-        if not math.isfinite(x_sat) or x_sat >= xs[-1]:
-            lo, hi = d.sort_values(col).W.iloc[[0, -1]]
-            return (f"W does **not** saturate in {what} on the tested grid ({col} {xs[0]:g}...{xs[-1]:g} d: "
-                    f"W = {lo:.2f} ... {hi:.2f})")
-        return f"W agrees (within 2 standard errors) with the largest {what}'s from {col} = {x_sat:g} d ({unit_txt(x_sat)})"
-    silo_txt = (f"At D = {D_s:g}: " + sat_txt(L_sat, sw, "width", "width", lambda x: f"L/D = {x / D_s:.1f}")
-                + "; Mankoc et al.: L > 2.5 D. " + sat_txt(H_sat, sh, "fill_height", "fill height",
-                                                            lambda x: f"H/L = {x / cfg['silo_base_width']:.2f}")
-                + "; Mankoc et al.: H > ~1.2 L (Janssen screening by wall friction; these walls and disks are "
-                  "frictionless, so the pressure at the orifice keeps growing with the fill, as in a liquid). "
-                  "Widths and heights are nominal (N = 1.07 L H) and resolved only to the tested grid.")
-    summary.update(silo_width_saturation=L_sat, fill_height_saturation=H_sat)
-
-    # --- clogging verdicts
-    gsel = gof[(gof.s_min == 1) & (gof.t_clog_rule == "chosen")] if len(gof) else gof
-    g1 = gsel.iloc[0] if len(gsel) else None
-    gp = gof[gof.t_clog_rule == "protocol"] if len(gof) else gof
-    if g1 is not None:
-        fav = lrt[lrt.s_min == 1].set_index("alternative").favoured.to_dict() if len(lrt) else {}
-        exp_txt = (f"At D = {cfg['clog_main_D']:g} (frictionless) {int(g1.n)} avalanches, <s> = {g1['mean']:.2f} "
-                   f"(exact 95 % CI {_fmt_ci((g1.ci_lo, g1.ci_hi))}), KS distance {g1.ks:.3f}: the exponential "
-                   f"(geometric) law is **{'not rejected' if g1.p_value > 0.05 else 'rejected'}** (parametric-bootstrap "
-                   f"p = {g1.p_value:.3g}, {cfg['n_resamples']} resamples). Likelihood ratios (s >= 1): "
-                   + ", ".join(f"vs {k.replace('_', ' ')}: {v}" for k, v in fav.items()) + ".")
-        exp_txt = exp_txt.replace(f"At D = {cfg['clog_main_D']:g} (frictionless) ",
-                                  f"At D = {cfg['clog_main_D']:g} (frictionless, t_clog = {g1.t_clog:.3g} chosen from "
-                                  "the lapses) ", 1)
-        if len(gp):
-            r = gp.iloc[0]
-            exp_txt += (f" Split at the protocol's t_clog = {r.t_clog:g} instead: {int(r.n)} avalanches, <s> = "
-                        f"{r['mean']:.2f} {_fmt_ci((r.ci_lo, r.ci_hi))}, geometric law "
-                        f"{'not rejected' if r.p_value > 0.05 else 'rejected'} (p = {r.p_value:.3g}).")
-        if int(g1.n) < 1000:
-            exp_txt += f" ({int(g1.n)} < 10^3 avalanches at this scale: a weak test; `--scale full` for more.)"
-        summary.update(clog_D=cfg["clog_main_D"], clog_n_avalanches=int(g1.n), clog_mean_size=float(g1["mean"]),
-                       clog_exponential_p=float(g1.p_value), clog_lrt=fav)
-    else:
-        exp_txt = f"Too few avalanches at D = {cfg['clog_main_D']:g} for the exponential test."
-    f0 = mean_fits.get(0.0)
-    if f0 is not None:
-        line_ok = not (f0.dof > 0 and f0.p_value < 0.05)
-        g0 = avt[(avt.friction == 0.0) & (avt.n_avalanches >= 5)].sort_values("D")
-        last_res = float(np.log(g0.mean_size.iloc[-1]) - (f0.b + f0.c * g0.D.iloc[-1] ** 2))
-        ms_txt = (f"Frictionless: ln<s> = {f0.b:.2f} + c D^2 with c = {f0.c:.3f} +- {f0.se_c:.3f} "
-                  f"(95 % CI {_fmt_ci(f0.ci_c)}) over D = {avt[avt.friction == 0].D.min():g}...{cfg['clog_D'][-1]:g}"
-                  + (f", chi2/dof = {f0.chi2:.1f}/{f0.dof} (p = {f0.p_value:.2g}): " if f0.dof > 0 else ": ")
-                  + ("a straight line in D^2 describes <s>(D), as Thomas & Durian's exp(c D^2) without a sharp critical "
-                     "width." if line_ok else
-                     "**not** a straight line in D^2 within these errors: at the largest D, <s> lies "
-                     + ("above the line (a growth steeper than exp(c D^2), as a divergence at a finite D_c would give)"
-                        if last_res > 0 else "below the line (a growth slower than exp(c D^2))")
-                     + f", with {int(g0.n_avalanches.iloc[-1])} avalanches there."))
-        summary.update(ln_s_slope_c=f0.c, ln_s_slope_ci=list(f0.ci_c), ln_s_line_p=f0.p_value)
-    else:
-        ms_txt = "Too few clogging widths with avalanches for the ln<s> vs D^2 fit."
-    fm = mean_fits.get(mu)
-    d0, dm = dstar.get(0.0, (math.nan, (math.nan, math.nan))), dstar.get(mu, (math.nan, (math.nan, math.nan)))
-    if fm is not None and math.isfinite(d0[0]) and math.isfinite(dm[0]):
-        shift = dm[0] - d0[0]
-        half = math.hypot((d0[1][1] - d0[1][0]) / 2, (dm[1][1] - dm[1][0]) / 2)
-        fr_txt = (f"With friction mu = {mu:g}: ln<s> = {fm.b:.2f} + {fm.c:.3f} D^2 (slope 95 % CI {_fmt_ci(fm.ci_c)}). "
-                  f"The width where <s> reaches {S_STAR:g} grains moves from D* = {d0[0]:.2f} d "
-                  f"{_fmt_ci(d0[1])} without friction to D* = {dm[0]:.2f} d {_fmt_ci(dm[1])} with friction: "
-                  f"**a shift of {shift:+.2f} +- {half:.2f} d** (95 %, intervals combined in quadrature).")
-        for m, f in ((0.0, f0), (mu, fm)):
-            Dm = avt[avt.friction == m].D
-            if f is not None and not (Dm.min() <= dstar[m][0] <= Dm.max()):
-                fr_txt += f" (mu = {m:g}: D* is extrapolated outside the measured D = {Dm.min():g}...{Dm.max():g}.)"
-        summary.update(D_star_frictionless=d0[0], D_star_friction=dm[0], D_star_shift=shift, D_star_shift_95=half)
-        # the slopes differ, so the shift depends on the criterion: the same at 10x the threshold
-        e0, em = clogging_width(f0, 10 * S_STAR), clogging_width(fm, 10 * S_STAR)
-        if math.isfinite(e0[0]) and math.isfinite(em[0]):
-            fr_txt += (f" The slopes differ (friction: {fm.c / f0.c:.2f}x the frictionless slope), so the shift grows "
-                       f"with the criterion: at <s> = {10 * S_STAR:g}, D* = {e0[0]:.2f} {_fmt_ci(e0[1])} vs "
-                       f"{em[0]:.2f} {_fmt_ci(em[1])}, a shift of {em[0] - e0[0]:+.2f} d"
-                       + (" (extrapolated beyond the measured widths)" if em[0] > avt[avt.friction == mu].D.max()
-                          or e0[0] > avt[avt.friction == 0].D.max() else "") + ".")
-            summary.update(D_star10_frictionless=e0[0], D_star10_friction=em[0])
-    else:
-        fr_txt = f"Friction mu = {mu:g}: not enough avalanches on both sides for D* (table above)."
-    if dstar_p:
-        fr_txt += (" t_clog sensitivity: split at the protocol's t_clog instead, D* = "
-                   + ", ".join(f"{v[0]:.2f} {_fmt_ci(v[1])} (mu = {m:g})" for m, v in dstar_p.items()
-                               if math.isfinite(v[0])) + " (`hopper_mean_size_fit.csv`, rule 'protocol').")
-        summary.update(D_star_protocol_t_clog={float(m): v[0] for m, v in dstar_p.items()})
-    ch_txt = ""
-    if choices is not None and len(choices):
-        ch_txt = ("**t_clog from the data** (`hopper_t_clog_choice.csv`; `comparison.stats.avalanches.choose_t_clog`: "
-                  "the widest empty interval of log lapses between the flowing mode and the arrests, capped at the "
-                  "protocol's stop detector): "
-                  + "; ".join(f"mu = {r.friction:g}, D = {r.D:g}: t_clog = {r.t_clog:.3g} ({r.method}"
-                              + (f", gap {_fmt_ci((r.gap_lo, r.gap_hi))}, valley ratio {r.valley_ratio:.2g}"
-                                 if r.method == "gap" else "")
-                              + (", clear" if r.clear_gap else ", **no clear gap**")
-                              + (", capped at the protocol's" if r.capped else "") + ")"
-                              for r in choices.itertuples())
-                  + ". The table above gives <s> at that t_clog and, beside it, at half and twice it and at the "
-                  "protocol's t_clog (`hopper_t_clog_sensitivity.csv`).")
-        summary.update(t_clog_chosen={f"mu={r.friction:g},D={r.D:g}": r.t_clog for r in choices.itertuples()},
-                       t_clog_clear={f"mu={r.friction:g},D={r.D:g}": bool(r.clear_gap) for r in choices.itertuples()})
-    tc_txt = (f"Split at other thresholds (D = {cfg['clog_main_D']:g}, same runs, `hopper_t_clog_scan.csv`): "
-              + ", ".join(f"t_clog = {r.t_clog:g}: {r.n_avalanches} avalanches, <s> = {r.mean_size:.2f}"
-                          for r in tcl.itertuples()) + f" (the model kicks after t_clog = {tcl.model_t_clog.iloc[0]:g}, "
-              "so thresholds above it see lapses lengthened by the protocol; below it, slow flow splits into "
-              "more, smaller avalanches).") if len(tcl) else ""
-    lap_txt = "; ".join((f"{r.case}: alpha = {r.alpha:.2f} {_fmt_ci((r.ci_lo, r.ci_hi))}, t_min = {r.t_min:.3g}, "
-                         f"{r.n_tail} of {r.n} lapses in the tail, longest {r.max_lapse:.3g}, verdict **{r.verdict}**")
-                        if math.isfinite(r.alpha) else f"{r.case}: {r.n} lapses, {r.verdict}"
-                        for r in lap.itertuples())
-    summary.update(lapse_alpha={r.case: r.alpha for r in lap.itertuples()},
-                   lapse_verdict={r.case: r.verdict for r in lap.itertuples()})
-
-    # --- accuracy verdict
-    ok = acceptable_settings(acc)
-    acc = acc.assign(acceptable=ok)
-    dflt = acc[acc.setting == "default"].iloc[0]
-    cand = acc[ok & (acc.setting != "reference")].sort_values("cost_ratio")
-    rec = cand.iloc[0] if len(cand) else None
-    acc_txt = (f"Default (dt = {dflt['dt']:g}, iterations = {int(dflt.iterations)}, slop = {dflt.collision_slop:g}): "
-               f"W error {100 * dflt.W_rel_err:+.2f} +- {196 * dflt.W_rel_err_se:.2f} % (95 %) against the reference "
-               f"(dt = {cfg['acc_reference']['dt']:g}, iterations = {cfg['acc_reference']['iterations']}, slop = "
-               f"{cfg['acc_reference']['collision_slop']:g}), which costs {acc.cost_ratio.iloc[0]:.1f}x the default.")
-    if "s_rel_err" in acc.columns and math.isfinite(dflt.get("s_rel_err", math.nan)):
-        acc_txt += f" <s> error at D = {cfg['acc_D_clog']:g}: {100 * dflt.s_rel_err:+.1f} +- {196 * dflt.s_rel_err_se:.1f} %."
-    target = (f"|W error| + 2 SE <= {100 * W_TOL:g} %, max penetration <= {P_TOL:g} d"
-              + (f" and |<s> error| + 2 SE <= {100 * S_TOL:g} %" if "s_rel_err" in acc.columns else ""))
-    resolution = float(2 * acc.W_rel_err_se.median())
-    if rec is not None:
-        acc_txt += (f" The cheapest setting shown accurate ({target}) is **{rec.setting}** (dt = {rec['dt']:g}, "
-                    f"iterations = {int(rec.iterations)}, slop = {rec.collision_slop:g}) at {rec.cost_ratio:.2f}x the "
-                    f"default's CPU time per simulated time unit.")
-        if rec.setting != "default" and bool(ok[acc.setting == "default"].iloc[0]):
-            acc_txt += " The default is shown accurate too."
-        summary.update(recommended_setting=rec.setting, recommended_solver=dict(dt=float(rec["dt"]),
-                       iterations=int(rec.iterations), collision_slop=float(rec.collision_slop)))
-    else:
-        acc_txt += (f" No setting is shown accurate ({target}): the statistical resolution at this scale is "
-                    f"about +-{100 * resolution:.1f} % (2 SE of W), so the table bounds the solver errors only at "
-                    f"that level; `--scale full` resolves them better.")
-        summary.update(recommended_setting=None)
-    bad = acc[~ok].setting.tolist()
-    if bad and rec is not None:
-        acc_txt += " Not shown accurate: " + ", ".join(bad) + "."
-    pen = [c for c in acc.columns if c == "diag_max_penetration"]
-    if pen:
-        acc_txt += (" Largest contact penetration: " + ", ".join(f"{r.setting} {getattr(r, pen[0]):.3f} d"
-                                                           for r in acc.itertuples()) + ".")
-    summary.update(default_W_rel_err=float(dflt.W_rel_err), default_W_rel_err_se=float(dflt.W_rel_err_se),
-                   accuracy=acc[["setting", "W_rel_err", "W_rel_err_se", "cost_ratio"]].to_dict("records"))
-
-    other = "full" if scale != "full" else "quick"
-    est_txt = ""
-    if other in SCALES and all(f"cpu_{k}_s" in walls for k in ("flow", "clogging", "accuracy")):
-        w_here, w_other = scale_work(cfg), scale_work(SCALES[other])
-        est = sum(walls[f"cpu_{k}_s"] * w_other[k] / w_here[k] for k in w_here)
-        est_txt = (f"Expected cost of `--scale {other}`: about {est / 3600:.1f} CPU hours ({est / 7200:.1f} h on two "
-                   f"idle cores), scaled from this run's CPU time per particle-step of each part.")
-        summary[f"expected_{other}_cpu_hours"] = est / 3600
-    show_acc = acc[[c for c in ("setting", "dt", "iterations", "collision_slop", "W", "W_rel_err", "W_rel_err_se",
-                                "mean_size", "t_clog", "mean_size_protocol", "s_rel_err", "s_rel_err_se", "cpu_per_time",
-                                "cost_ratio", "acceptable")
-                    if c in acc.columns] + [c for c in acc.columns if c.startswith("diag_") and "penetration" in c]]
-    md = f"""
-Flat-bottom silo of frictionless, slightly polydisperse disks (`discrete.hopper`, pymunk; units d = g = 1,
-time sqrt(d/g)); exits re-injected above the pile, so runs are stationary. Flow rates from block means of
-{BLOCK:g} time units after a {cfg['transient']:g}-unit transient; avalanches = exits between two lapses
-longer than a t_clog chosen from each case's lapse distribution, at most the protocol's stop detector
-(censored ends dropped). Scale `{scale}`, seed {seed}, {wall:.0f} s wall
-(flow {walls['flow']:.0f} s, clogging {walls['clogging']:.0f} s, accuracy {walls['accuracy']:.0f} s;
-{walls['cpu_s']:.0f} CPU seconds in all processes, i.e. about {walls['cpu_s'] / 2:.0f} s on two idle cores).
-{est_txt}
-
-![Beverloo](hopper_beverloo.png)
-
-**Flow rate and the 2D Beverloo law** (D = {', '.join(f'{d:g}' for d in cfg['D_list'])};
-{cfg['replicates']} runs x {cfg['duration'] - cfg['transient']:g} time units per D; silo
-{_silo_txt(cfg['flow_keys'])}; `hopper_beverloo.csv`, `hopper_beverloo_fit.csv`):
-
-{markdown_table(fit_tab)}
-{a_txt} {chi_txt} With a = 3/2 fixed: C = {fit32.C:.3f} +- {fit32.se['C']:.3f}, k = {fit32.k:.2f} +- {fit32.se['k']:.2f}
-(an earlier 100-unit pymunk run of the notes gave C = 1.23, k = 0.83: a consistency check, not a validation).
-k is well below the 1.5-2.5 d quoted for frictional disks, plausible for frictionless disks.
-
-**Silo width and fill height** (D = {D_s:g}; `hopper_silo_size.csv`):
-
-{markdown_table(silo)}
-{silo_txt}
-
-![clogging](hopper_clogging.png)
-
-**Clogging** (silo {_silo_txt(cfg['clog_keys'])}; {cfg['clog_replicates']} runs x {cfg['clog_duration'] - cfg['transient']:g}
-time units per frictionless D, {cfg['friction_replicates']} x {cfg['friction_duration'] - cfg['transient']:g} with
-friction; `hopper_mean_size.csv`, `hopper_avalanches.csv`, `hopper_clog_runs.csv`):
-
-{markdown_table(avt)}
-{ch_txt}
-
-{exp_txt}
-
-{markdown_table(gof) if len(gof) else ''}
-{markdown_table(lrt) if len(lrt) else ''}
-{tc_txt}
-
-{ms_txt}
-
-{fr_txt}
-
-**Time lapses between exits** (`hopper_lapse_tail.csv`; power-law tail by `comparison.stats.tail_exponent`,
-t_min chosen by KS): {lap_txt}. Zuriguel et al. (2014) call a system clogging when alpha <= 2 (the mean lapse
-diverges). Here every clog is broken by the model's unclogging protocol (kicks from `t_clog` on, arch
-removal after the failed kicks), which caps the lapses near t_clog + max_kicks x kick_interval plus the
-removal: the tail of a clogging D measures this protocol, not a spontaneous unclogging (frictionless
-pymunk arches do not break by themselves), so alpha near 2 there is no evidence either way; the flowing
-D shows the light tail (alpha well above 2) of a continuous flow.
-
-![accuracy](hopper_accuracy.png)
-
-**What accuracy costs** (W at D = {cfg['acc_D_flow']:g}, {cfg['acc_replicates_flow']} x
-{cfg['acc_duration_flow'] - cfg['transient']:g} time units per setting{'' if not cfg['acc_replicates_clog'] else f"; <s> at D = {cfg['acc_D_clog']:g}, {cfg['acc_replicates_clog']} x {cfg['acc_duration_clog'] - cfg['transient']:g} time units"};
-one knob varied at a time from the default; cost = CPU seconds per simulated time unit (the machine was
-shared with other jobs, which inflates wall times more than CPU times); `hopper_accuracy.csv`):
-
-{markdown_table(show_acc)}
-{acc_txt}
-"""
-    return md, summary

@@ -32,6 +32,8 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.progress import Progress, silent
+from comparison.analysis.granular import (avalanche_table, beverloo_fit, ccdf_table, clogging_width, lapse_table,
+                                          mean_size_fit, n_for_fill)
 from comparison.pipeline.report import ReportSection, markdown_table
 
 __all__ = ["SCALES", "GRANULAR_ENGINES", "CROWD_ENGINES", "engine_available", "granular_data",
@@ -119,8 +121,8 @@ def granular_data(cfg: dict, *, seed: int, engines: Sequence[str] = GRANULAR_ENG
                                                progress=sub)
         bl = [blocks[D] for D in wsum.D]
         ss = np.random.SeedSequence(seed, spawn_key=(21, j))
-        fit = hs.beverloo_fit(wsum.D, wsum.W, wsum.W_se, blocks=bl, n_boot=0, seed=ss)
-        fit32 = hs.beverloo_fit(wsum.D, wsum.W, wsum.W_se, a_fixed=1.5, blocks=bl, n_boot=0, seed=ss)
+        fit = beverloo_fit(wsum.D, wsum.W, wsum.W_se, blocks=bl, n_boot=0, seed=ss)
+        fit32 = beverloo_fit(wsum.D, wsum.W, wsum.W_se, a_fixed=1.5, blocks=bl, n_boot=0, seed=ss)
         fits[eng] = (fit, fit32)
         flows.append(wsum[["D", "W", "W_se", "runs", "exits", "wall_s"]].assign(engine=eng))
         cases = [dict(orifice_width=float(D)) for D in cfg["clog_D"]]
@@ -129,11 +131,11 @@ def granular_data(cfg: dict, *, seed: int, engines: Sequence[str] = GRANULAR_ENG
                                keys=dict(cfg["clog_keys"], engine=eng), workers=workers,
                                progress=progress.sub((j + 0.6) / ne, (j + 1) / ne))
         sizes, lapses = out[0], out[1]
-        avs.append(hs.avalanche_table(sizes).assign(engine=eng))
+        avs.append(avalanche_table(sizes).assign(engine=eng))
         named = {f"D={D:g}": x for (_mu, D), x in lapses.items()}
-        laps.append(hs.lapse_table(named, min_tail=10, seed=seed).assign(engine=eng))
+        laps.append(lapse_table(named, min_tail=10, seed=seed).assign(engine=eng))
         for (_mu, D), x in lapses.items():
-            c = hs._ccdf(f"D={D:g}", np.asarray(x, float))
+            c = ccdf_table(f"D={D:g}", np.asarray(x, float))
             ccdfs.append(c.assign(engine=eng, D=D))
     flow = pd.concat(flows, ignore_index=True)
     return dict(flow=flow[["engine"] + [c for c in flow.columns if c != "engine"]], fits=fits,
@@ -160,11 +162,9 @@ def beverloo_difference(fits: dict, a: str = "pymunk", b: str = "lammps") -> pd.
 
 
 def clogging_width_table(avalanches: pd.DataFrame, *, seed: int = 0) -> pd.DataFrame:
-    """Per engine: ln<s> = b + c D^2 (:func:`comparison.studies.hopper.mean_size_fit`) and the width D*
-    where <s> = S_STAR (:func:`~comparison.studies.hopper.clogging_width`). Columns ``engine``, ``b``,
+    """Per engine: ln<s> = b + c D^2 (:func:`comparison.analysis.granular.mean_size_fit`) and the width D*
+    where <s> = S_STAR (:func:`~comparison.analysis.granular.clogging_width`). Columns ``engine``, ``b``,
     ``c``, ``se_c``, ``D_star``, ``D_star_lo``, ``D_star_hi``, ``p_value``."""
-    from comparison.studies import hopper as hs
-
     rows = []
     for e, a in avalanches.groupby("engine", sort=False):
         a = a[np.isfinite(a.se_log) & (a.se_log > 0)]
@@ -172,8 +172,8 @@ def clogging_width_table(avalanches: pd.DataFrame, *, seed: int = 0) -> pd.DataF
             rows.append(dict(engine=e, b=math.nan, c=math.nan, se_c=math.nan, D_star=math.nan, D_star_lo=math.nan,
                              D_star_hi=math.nan, p_value=math.nan))
             continue
-        f = hs.mean_size_fit(a.D, a.mean_size, a.se_log)
-        d, (lo, hi) = hs.clogging_width(f, seed=seed)
+        f = mean_size_fit(a.D, a.mean_size, a.se_log)
+        d, (lo, hi) = clogging_width(f, seed=seed)
         rows.append(dict(engine=e, b=f.b, c=f.c, se_c=f.se_c, D_star=d, D_star_lo=lo, D_star_hi=hi,
                          p_value=f.p_value))
     return pd.DataFrame(rows)
@@ -276,7 +276,6 @@ def throughput_data(cfg: dict, *, seed: int, granular: Sequence[str], crowd: Seq
     (this process's CPU seconds, all its threads), ``particle_steps_per_s`` (per wall s),
     ``simulated_per_wall_s``, ``simulated_per_cpu_s``, ``ratio`` (simulated per CPU s over the first
     engine's of its system)."""
-    from comparison.studies.hopper import n_for_fill
     from discrete import hopper
 
     rows = []
@@ -350,7 +349,7 @@ def lammps_accuracy_data(*, seed: int, targets: Sequence[float] = (0.04, 0.02, 0
                                replicates=clog["replicates"], duration=clog["duration"], transient=clog["transient"],
                                keys=dict(ck, **keys), workers=workers,
                                progress=progress.sub((j + 0.5) / len(runs), (j + 1) / len(runs)))
-        av = hs.avalanche_table(out[0])
+        av = avalanche_table(out[0])
         crun = out[2]
         ovl = [c for c in fruns.columns if c == "diag_max_penetration"]
         rows.append(dict(engine=eng, overlap_target=tgt if tgt is not None else math.nan,
