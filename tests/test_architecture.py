@@ -42,8 +42,8 @@ RULES: dict[str, tuple[str, ...]] = {
     "comparison.analysis": ("comparison.columns", "comparison.stats", "comparison.records", "comparison.pipeline",
                             "continuum", "discrete"),
     # the report sections' text (Markdown from a study's tables and fits)
-    "comparison.reports": ("comparison.columns", "comparison.stats", "comparison.analysis", "comparison.pipeline",
-                           "continuum", "figures"),
+    "comparison.reports": ("comparison.columns", "comparison.stats", "comparison.records", "comparison.analysis",
+                           "comparison.pipeline", "continuum", "figures"),
     "comparison.models": ("comparison.pipeline.scene", "comparison.pipeline.progress", "comparison.columns",
                           "comparison.stats", "comparison.records", "continuum", "discrete"),
     # running scenes: one run, sweeps, executors, a study's task pool (above the models)

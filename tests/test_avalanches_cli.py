@@ -39,7 +39,7 @@ def test_same_numbers_as_the_study(tmp_path, capsys):
     evacuation study's intermittency() with the same seed, and the likelihood ratios the hopper
     study's exponential_vs calls."""
     from comparison.stats import exponential_vs
-    from comparison.studies.evacuation import intermittency
+    from comparison.analysis.evacuation import intermittency
 
     ev = pd.concat([pd.DataFrame({"run": r, "particle": np.arange(len(t)), "t": t})
                     for r, t in enumerate((bursty(5), bursty(6)))], ignore_index=True)

@@ -21,7 +21,8 @@ import pandas as pd
 
 from comparison.pipeline.report import markdown_table
 from comparison.studies._calibration_common import SCALES, widths_vs_time
-from comparison.studies._calibration_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
+from comparison.studies._calibration_common import (comp_md as _comp_md, fit_md as _fit_md, summ as _summ,
+                                                    write_cal as _write_cal)
 
 __all__ = ["crowd_part", "QUEUE", "queue_starts", "queue_part", "draining_profiles", "avalanche_widths"]
 

@@ -27,7 +27,8 @@ import pandas as pd
 from comparison.calibrate import PARAMS, fit_p
 from comparison.pipeline.report import markdown_table
 from comparison.studies._calibration_common import widths_vs_time
-from comparison.studies._calibration_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
+from comparison.studies._calibration_common import (comp_md as _comp_md, fit_md as _fit_md, summ as _summ,
+                                                    write_cal as _write_cal)
 
 __all__ = ["hopper_part", "hopper_record", "SCAN", "SCAN_KEYS", "clogging_threshold", "shell_regimes",
            "hopper_outflow", "hopper_regimes", "hopper_side", "NO_KICK_EFFECTS", "scan_tasks", "jam_coverage",

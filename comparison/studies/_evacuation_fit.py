@@ -33,6 +33,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.progress import Progress, silent
+from comparison.analysis.evacuation import flow_censored, flow_of
 from comparison.studies import _evacuation_core as ev
 
 __all__ = ["FIT_RANGES", "FIT_STAGES", "HOLDOUT", "FitSearch", "design", "evaluate", "point_table",
@@ -94,9 +95,9 @@ def evaluate(points: Sequence[dict], members: int, *, seed: int, group: int, exp
     for (pi, name, i), r in zip(keys, res):
         s = setups[name]
         x = np.sort(ev.measured_passages(r, s))
-        j_half = ev.flow_of(x[: x.size // 2])  # as compare_with_experiment's J_half
+        j_half = flow_of(x[: x.size // 2])  # as compare_with_experiment's J_half
         rows.append(dict(points[pi], point=pi, experiment=name, member=i, n_out=int(x.size),
-                         J=ev.flow_censored(x, n=s.ids.size, t_end=s.duration), J_exp=ev.flow_of(s.exp_times),
+                         J=flow_censored(x, n=s.ids.size, t_end=s.duration), J_exp=flow_of(s.exp_times),
                          J_half=float(j_half), wall_crossings=int(r["diagnostics"].get("wall_crossings", 0))))
     return pd.DataFrame(rows)
 
@@ -189,7 +190,7 @@ def fit_search(*, seed: int = 2006, n_design: int = FIT_STAGES["n_design"],
     wide = "ao_300" if "ao_300" in experiments else experiments[-1]
     narrow = next(n for n in experiments if n != wide)
     t_exp = np.sort(setups[wide].exp_times)
-    half_exp = ev.flow_of(t_exp[: t_exp.size // 2])
+    half_exp = flow_of(t_exp[: t_exp.size // 2])
     cap = capacity_tradeoff(d_pts, narrow=narrow, wide=wide, wide_half_exp=float(half_exp))
     return FitSearch(best=best, design_runs=d_runs, refine_runs=r_runs, validate_runs=v_runs, design_points=d_pts,
                      refine_points=r_pts, validation=val, capacity=cap)

@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.progress import Progress, silent
+from comparison.analysis.evacuation import compare_with_experiment, n_of_t
 from comparison.analysis.granular import (avalanche_table, beverloo_fit, ccdf_table, clogging_width, lapse_table,
                                           mean_size_fit, n_for_fill)
 from comparison.pipeline.report import ReportSection, markdown_table
@@ -251,18 +252,18 @@ def crowd_data(cfg: dict, *, seed: int, engines: Sequence[str], workers: int | N
     rows, nts = [], []
     for name, setup in setups.items():
         grid = np.linspace(0.0, setup.duration, 400)
-        nts.append(pd.DataFrame({"room": name, "engine": "measured", "t": grid, "N": ec.n_of_t(setup.exp_times, grid)}))
+        nts.append(pd.DataFrame({"room": name, "engine": "measured", "t": grid, "N": n_of_t(setup.exp_times, grid)}))
         for label in engines:
             idx = [i for i, mt in enumerate(meta) if mt[0] == name and mt[1] == label]
             passes = [ec.measured_passages(res[i], setup) for i in idx]
-            cmp_ = ec.compare_with_experiment(passes, setup.exp_times, fps=setup.fps, width=setup.width_m, seed=seed,
+            cmp_ = compare_with_experiment(passes, setup.exp_times, fps=setup.fps, width=setup.width_m, seed=seed,
                                               n_resamples=cfg["n_resamples"])
             errs = sorted({res[i]["diagnostics"].get("engine_error", "") for i in idx} - {""})
             rows.append({"room": name, "engine": label, "members": len(idx), **{k: cmp_[k] for k in (
                 "n_exp", "n_sim", "J_exp", "J_sim", "J_half_exp", "J_half_sim", "gap_ratio", "gap_ratio_lo",
                 "gap_ratio_hi", "nt_max_dev")}, "capacity_ratio": cmp_["J_half_sim"] / cmp_["J_half_exp"],
                 "engine_error": "; ".join(errs)[:120], "wall_s": float(sum(res[i]["wall_s"] for i in idx))})
-            nts.append(pd.DataFrame({"room": name, "engine": label, "t": grid, "N": ec.n_of_t(passes[0], grid)}))
+            nts.append(pd.DataFrame({"room": name, "engine": label, "t": grid, "N": n_of_t(passes[0], grid)}))
     return dict(table=pd.DataFrame(rows), nt=pd.concat(nts, ignore_index=True))
 
 
