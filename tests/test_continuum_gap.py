@@ -217,7 +217,7 @@ def test_channel_scene_switching_condition():
 
 # --- reversals of the front ---------------------------------------------------------------------------
 def test_front_reversals_counts_turning_points_with_hysteresis():
-    from comparison.studies.gap import front_reversals, reversal_stats
+    from comparison.analysis.fronts import front_reversals, reversal_stats
     t = np.arange(400.0)
     R = 5 + 3 * np.sin(2 * np.pi * t / 100)  # 4 periods: 8 turning points, 7 swings between them
     out = front_reversals(t, R, hysteresis=1.0)

@@ -15,7 +15,7 @@ def test_registered():
 
 
 def test_reversal_table_and_figure(tmp_path):
-    from comparison.studies.gap import reversal_table
+    from comparison.analysis.fronts import reversal_table
     from figures.gap import draw_gap
 
     t = np.arange(0.0, 200.0)

@@ -28,14 +28,18 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.progress import Progress, silent
-from comparison.pipeline.report import ReportSection, markdown_table
+from comparison.pipeline.report import ReportSection
 from continuum import gap as G
 from continuum import mean_field as MF
 from continuum import shell_model as S
 from continuum.grid import Grid
+from comparison.reports.gap import gap_section
+from comparison.analysis.fronts import (FRONT_R0, FRONT_SMOOTH, FRONT_THRESHOLD, centroid_crossings,
+                                        data_threshold, gap_centroid,
+                                        reversal_table)
 
-__all__ = ["SCALES", "gap_speed", "regime_comparison", "convergence_table", "channel_check", "front_reversals",
-           "reversal_stats", "front_from_counts", "model_fronts", "crowd_fronts", "wuppertal_fronts", "reversal_table", "reproduce"]
+__all__ = ["SCALES", "gap_speed", "regime_comparison", "convergence_table", "channel_check", "model_fronts",
+           "crowd_fronts", "wuppertal_fronts", "reproduce"]
 
 SCALES = {
     "quick": dict(speed_members=16, speed_steps=12_000, regime_members=6, regime_steps=6_000,
@@ -48,11 +52,6 @@ SCALES = {
 REGIMES = {"jammed": 2.0, "intermittent": 4.0, "free": 12.0}
 #: Bins (r/dr) of the gap-speed measurement; the gap starts in the shell at r = 2 dr.
 SPEED_BINS = [3.0, 4.0, 6.0, 9.0, 14.0, 20.0, 28.0]
-#: Front analysis: density threshold (fraction of rho_max), hysteresis (dr) and smoothing (dr/v0).
-FRONT_THRESHOLD = 0.5
-FRONT_HYSTERESIS = 2.0
-FRONT_SMOOTH = 3.0
-FRONT_R0 = 4.0  # the intermittent regime
 
 
 # --- gap speed ---------------------------------------------------------------------------------
@@ -62,24 +61,6 @@ def _gap_start(r0: float, n_shells: int, gap: float) -> np.ndarray:
     x0[0] = 0.0  # the exit half-disc empty: its outflow is then zero, the queue stays packed
     x0[1] *= 1.0 - gap
     return x0
-
-
-def _centroid(gap_content: np.ndarray, r_mid: np.ndarray) -> np.ndarray:
-    return (gap_content * r_mid).sum(axis=1) / gap_content.sum(axis=1)
-
-
-def _crossings(t: np.ndarray, R: np.ndarray, bins) -> np.ndarray:
-    """First time the centroid R(t) reaches each bin edge (NaN if never)."""
-    out = np.full(len(bins), np.nan)
-    for i, b in enumerate(bins):
-        k = np.flatnonzero(R >= b)
-        if k.size:
-            j = k[0]
-            if j == 0:
-                out[i] = t[0]
-            else:  # linear interpolation between the samples around the crossing
-                out[i] = t[j - 1] + (b - R[j - 1]) * (t[j] - t[j - 1]) / (R[j] - R[j - 1])
-    return out
 
 
 def gap_speed(*, members: int = 16, steps: int = 12_000, seed: int = 0, r0: float = 2.0, n_shells: int = 60,
@@ -113,21 +94,21 @@ def gap_speed(*, members: int = 16, steps: int = 12_000, seed: int = 0, r0: floa
         run = S.run(r0_over_dr=r0, steps=steps, seed=S.member_seed(seed, r0, i), n_shells=n_shells, burn_in=0,
                     inflow=False, initial_occupancy=x0, record_occupancy=True)
         occ = run.occupancy[every - 1::every]
-        R = _centroid(area[None, 1:] - occ[:, 1:], r_mid)
-        cross.append(_crossings(t_rec, R, bins))
+        R = gap_centroid(area[None, 1:] - occ[:, 1:], r_mid)
+        cross.append(centroid_crossings(t_rec, R, bins))
         curves.append(R)
         progress((i + 1) / (members + 2), f"gap speed: member {i + 1} of {members}")
     cross = np.array(cross)
     mf = MF.run(r0_over_dr=r0, steps=steps, n_shells=n_shells, burn_in=0, inflow=False, initial_occupancy=x0,
                 record_every=every)
-    R_mf = _centroid(area[None, 1:] - mf.occupancy[:, 1:], r_mid)
+    R_mf = gap_centroid(area[None, 1:] - mf.occupancy[:, 1:], r_mid)
     g = Grid.polar(r0, r0 + n_shells, n_shells)
     rho0 = x0[1:] / area[1:]
     sol = G.solve_switched(g, rho0, t_rec.astype(float), step=1.0, particle="mean_field", exit="eleven",
                            rho_exit0=0.0)
-    R_sw = _centroid(g.areas[None, :] * (1.0 - sol.rho), g.centres)
-    c_mf = _crossings(t_rec, R_mf, bins)
-    c_sw = _crossings(t_rec.astype(float), R_sw, bins)
+    R_sw = gap_centroid(g.areas[None, :] * (1.0 - sol.rho), g.centres)
+    c_mf = centroid_crossings(t_rec, R_mf, bins)
+    c_sw = centroid_crossings(t_rec.astype(float), R_sw, bins)
     rng = np.random.default_rng(seed)
     rows = []
     law = G.GapLaw()
@@ -319,123 +300,6 @@ def channel_check(step: float | None = None) -> dict:
 
 
 # --- alternating jam front ------------------------------------------------------------------------
-def front_reversals(t: np.ndarray, R: np.ndarray, hysteresis: float) -> dict:
-    """Turning points of R(t) with a hysteresis: a reversal is counted when R has moved back by at least
-    ``hysteresis`` from its last extreme (zig-zag filter; moves smaller than that are noise).
-
-    Returns reversals (count of turning points), duration, rate (reversals per unit time), amplitudes
-    (|R| swings between successive turning points, array), extremes (times of the turning points).
-    """
-    t = np.asarray(t, float)
-    R = np.asarray(R, float)
-    if t.size < 2:
-        return dict(reversals=0, duration=0.0, rate=math.nan, amplitudes=np.zeros(0), extremes=np.zeros(0))
-    direction = 0
-    hi_v = lo_v = R[0]
-    hi_i = lo_i = 0
-    ext = []
-    for i in range(1, R.size):
-        x = R[i]
-        if direction == 0:
-            if x > hi_v:
-                hi_v, hi_i = x, i
-            if x < lo_v:
-                lo_v, lo_i = x, i
-            if x - lo_v >= hysteresis:
-                direction, ext = 1, [lo_i]
-                hi_v, hi_i = x, i
-            elif hi_v - x >= hysteresis:
-                direction, ext = -1, [hi_i]
-                lo_v, lo_i = x, i
-        elif direction == 1:
-            if x > hi_v:
-                hi_v, hi_i = x, i
-            elif hi_v - x >= hysteresis:
-                ext.append(hi_i)
-                direction, lo_v, lo_i = -1, x, i
-        else:
-            if x < lo_v:
-                lo_v, lo_i = x, i
-            elif x - lo_v >= hysteresis:
-                ext.append(lo_i)
-                direction, hi_v, hi_i = 1, x, i
-    ext = np.array(ext, dtype=int)
-    n_rev = max(0, ext.size - 1)  # ext[0] is where the first move began, not a turning point
-    turns = ext[1:]
-    amps = np.abs(np.diff(R[turns])) if turns.size > 1 else np.zeros(0)
-    dur = float(t[-1] - t[0])
-    return dict(reversals=n_rev, duration=dur, rate=n_rev / dur if dur > 0 else math.nan, amplitudes=amps,
-                extremes=t[turns] if turns.size else np.zeros(0))
-
-
-def reversal_stats(fronts: list[pd.DataFrame], *, hysteresis: float, n_boot: int = 499, seed: int = 0,
-                   n_blocks: int = 8) -> dict:
-    """Rate and mean amplitude of front reversals over records (DataFrames t, R) with 95 % intervals:
-    percentile bootstrap over records (>= 5 records), else over about ``n_blocks`` contiguous time
-    blocks cut from the records (turning points found on the whole record, each counted in its block).
-    Returns rate, rate_lo, rate_hi, amplitude, amplitude_lo, amplitude_hi, reversals, duration,
-    records, method."""
-    rng = np.random.default_rng(seed)
-    whole = [front_reversals(fr["t"].to_numpy(), fr["R"].to_numpy(), hysteresis) for fr in fronts]
-    n, d, a_sum, a_n = [], [], [], []
-    if len(fronts) >= 5:
-        method = f"bootstrap over {len(fronts)} records"
-        for u in whole:
-            n.append(u["reversals"])
-            d.append(u["duration"])
-            a_sum.append(u["amplitudes"].sum())
-            a_n.append(u["amplitudes"].size)
-    else:
-        # fewer records have too few distinct resamples: contiguous time blocks of each record, each
-        # turning point (found on the whole record) counted in the block of its time, each swing in the
-        # block of the turning point that ends it, so the blocks add up to the records
-        per = max(2, int(math.ceil(n_blocks / len(fronts))))
-        method = f"bootstrap over {per * len(fronts)} time blocks ({len(fronts)} record(s))"
-        for fr, u in zip(fronts, whole):
-            t = fr["t"].to_numpy(float)
-            edges = np.linspace(t[0], t[-1], per + 1)
-            blk = np.clip(np.searchsorted(edges, u["extremes"], side="right") - 1, 0, per - 1)
-            ablk = blk[1:]
-            for b in range(per):
-                n.append(int(np.sum(blk == b)))
-                d.append(edges[b + 1] - edges[b])
-                a_sum.append(float(u["amplitudes"][ablk == b].sum()))
-                a_n.append(int(np.sum(ablk == b)))
-    n, d, a_sum, a_n = (np.asarray(x, float) for x in (n, d, a_sum, a_n))
-
-    def stat(i):
-        rate = n[i].sum() / d[i].sum() if d[i].sum() > 0 else math.nan
-        amp = a_sum[i].sum() / a_n[i].sum() if a_n[i].sum() > 0 else math.nan
-        return rate, amp
-
-    rate, amp = stat(np.arange(n.size))
-    d_all = float(d.sum())
-    bs = np.array([stat(rng.integers(0, n.size, n.size)) for _ in range(n_boot)])
-    with np.errstate(all="ignore"):
-        r_lo, r_hi = np.nanquantile(bs[:, 0], [0.025, 0.975]) if np.isfinite(bs[:, 0]).any() else (math.nan,) * 2
-        a_lo, a_hi = np.nanquantile(bs[:, 1], [0.025, 0.975]) if np.isfinite(bs[:, 1]).any() else (math.nan,) * 2
-    return dict(rate=rate, rate_lo=float(r_lo), rate_hi=float(r_hi), amplitude=amp, amplitude_lo=float(a_lo),
-                amplitude_hi=float(a_hi), reversals=int(sum(u["reversals"] for u in whole)), duration=float(d_all),
-                records=len(fronts), method=method)
-
-
-def _front(shells: pd.DataFrame, threshold: float, smooth: int) -> pd.DataFrame:
-    from comparison.calibrate.queue import queue_front
-    return queue_front(shells, rho_threshold=threshold, max_gap=1, smooth=max(1, smooth))
-
-
-def front_from_counts(t: np.ndarray, counts: np.ndarray, area: np.ndarray, r_in: np.ndarray, *, threshold: float,
-                      max_gap: int = 1, smooth: int = 1) -> pd.DataFrame:
-    """:func:`comparison.calibrate.queue.queue_front` on arrays (same definition, tested equal; no long
-    table): counts (T, K) of shells 1..K, their areas and inner radii (uniform spacing), times t."""
-    n = np.asarray(counts, float)
-    if smooth > 1:
-        n = pd.DataFrame(n).rolling(smooth, center=True, min_periods=1).mean().to_numpy()
-    from comparison.calibrate.queue import front_radius
-    dr = float(r_in[1] - r_in[0]) if r_in.size > 1 else 1.0
-    return pd.DataFrame({"t": np.asarray(t, float), "R": front_radius(n / area[None, :] >= threshold, r_in, dr, max_gap)})
-
-
 def model_fronts(*, members: int, steps: int, seed: int, r0: float = FRONT_R0,
                  progress: Progress | None = None) -> dict[str, list[pd.DataFrame]]:
     """R(t) (shell units, t in dr/v0, every step) of the stochastic shell model (``members`` runs), the
@@ -468,12 +332,6 @@ def model_fronts(*, members: int, steps: int, seed: int, r0: float = FRONT_R0,
     return out
 
 
-def _data_threshold(shells: pd.DataFrame) -> float:
-    """rho_max/2 with rho_max estimated as the 95th percentile of the densities of shells 1-3."""
-    s = shells[(shells["shell"] >= 1) & (shells["shell"] <= 3)]
-    return 0.5 * float(np.quantile(s["n"] / s["area"], 0.95))
-
-
 def crowd_fronts(*, runs: int, seed: int, dr: float = 0.6, progress: Progress | None = None) -> tuple[list, dict]:
     """R(t) of the social-force crowd fed above its door's capacity (the calibration study's set-up,
     :data:`comparison.studies._calibration_crowd.QUEUE`), t in s, R in m, over the inflow period."""
@@ -490,9 +348,9 @@ def crowd_fronts(*, runs: int, seed: int, dr: float = 0.6, progress: Progress | 
                      room_width=q["width"], room_depth=q["depth"], door_width=1.0, shell_dr=dr, stop_when_empty=False)
         sh = res.shells
         dt_sh = float(np.median(np.diff(np.unique(sh["t"]))))
-        thr = _data_threshold(sh)
+        thr = data_threshold(sh)
         dens.append(2 * thr)
-        out.append(_front(sh, thr, int(round(FRONT_SMOOTH * dr / q["v0"] / dt_sh))))
+        out.append(front_of_shells(sh, thr, int(round(FRONT_SMOOTH * dr / q["v0"] / dt_sh))))
         progress((i + 1) / runs, f"fronts: crowd run {i + 1} of {runs}")
     return out, dict(v0=q["v0"], dr=dr, rho_max=float(np.mean(dens)))
 
@@ -510,25 +368,8 @@ def wuppertal_fronts(*, dr: float = 0.5, v0: float = 1.3) -> tuple[list, dict]:
         rec = from_dataset(name)
         sh = shell_occupancies(rec.positions, rec.geometry.shells(dr, n_shells=12, particle_radius=0.0))
         dt_sh = float(np.median(np.diff(np.unique(sh["t"]))))
-        out.append(_front(sh, _data_threshold(sh), int(round(FRONT_SMOOTH * dr / v0 / dt_sh))))
+        out.append(front_of_shells(sh, data_threshold(sh), int(round(FRONT_SMOOTH * dr / v0 / dt_sh))))
     return out, dict(v0=v0, dr=dr)
-
-
-def reversal_table(fronts: dict[str, tuple[list, float, float]], *, n_boot: int, seed: int) -> pd.DataFrame:
-    """One row per system: fronts[name] = (records, dr, v0). Hysteresis FRONT_HYSTERESIS dr. Columns:
-    system, records, duration, reversals, rate (per unit time of the record), rate_lo, rate_hi,
-    rate_per_shell_time (rate dr/v0), amplitude_over_dr, amplitude_lo, amplitude_hi, mean_R_over_dr, method."""
-    rows = []
-    for name, (recs, dr, v0) in fronts.items():
-        st = reversal_stats(recs, hysteresis=FRONT_HYSTERESIS * dr, n_boot=n_boot, seed=seed)
-        mean_R = float(np.mean([fr["R"].mean() for fr in recs]))
-        rows.append(dict(system=name, records=st["records"], duration=st["duration"], reversals=st["reversals"],
-                         rate=st["rate"], rate_lo=st["rate_lo"], rate_hi=st["rate_hi"],
-                         rate_per_shell_time=st["rate"] * dr / v0, rate_per_shell_time_lo=st["rate_lo"] * dr / v0,
-                         rate_per_shell_time_hi=st["rate_hi"] * dr / v0, amplitude_over_dr=st["amplitude"] / dr,
-                         amplitude_lo=st["amplitude_lo"] / dr, amplitude_hi=st["amplitude_hi"] / dr,
-                         mean_R_over_dr=mean_R / dr, method=st["method"]))
-    return pd.DataFrame(rows)
 
 
 # --- the report section ----------------------------------------------------------------------------
@@ -587,47 +428,21 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 0, progress: P
     wall = time.perf_counter() - t_all
     cpu = time.process_time() - cpu_all
 
-    far = speed.iloc[-3:]
-    near = speed.iloc[:2]
-    md = f"""The paper's second continuum regime: where eq. `min`'s second terms bind, the gap density
-rho-hat = rho_max - rho obeys d rho-hat/dt + d(rho-hat V-hat)/dr = -rho-hat V-hat/r with V-hat = v0 xi-bar, in queues
-V-hat = v0 eps (gamma - dr/r). `continuum.gap.solve_switched` solves it switched with particle propagation
-(eq. `cont`), `continuum.mean_field` is eq. `min`/`eleven` with xi -> p (docs/gap_regime.md).
+    return gap_section(cfg=cfg, ch=ch, conv=conv, cpu=cpu, files=files, reg=reg, rev=rev, speed=speed, wall=wall, walls=walls)
 
-![gap regime](gap.png)
 
-**Gap speed in a queue** (stochastic shell model, {cfg['speed_members']} members; a gap of 2 % of the shell at
-r0 = 2 dr behind a clogged exit, its centroid followed; bootstrap over members):
+def front_of_shells(shells: pd.DataFrame, threshold: float, smooth: int) -> pd.DataFrame:
+    from comparison.calibrate.queue import queue_front
+    return queue_front(shells, rho_threshold=threshold, max_gap=1, smooth=max(1, smooth))
 
-{markdown_table(speed[['r_lo', 'r_hi', 'V_paper', 'V_p_max', 'V_stochastic', 'lo', 'hi', 'V_mean_field', 'V_switched', 'ratio', 'ratio_lo', 'ratio_hi']])}
-Stochastic / paper: {near['ratio'].iloc[0]:.3g} [{near['ratio_lo'].iloc[0]:.3g}, {near['ratio_hi'].iloc[0]:.3g}] at
-3-4 dr, {far['ratio'].iloc[-1]:.3g} [{far['ratio_lo'].iloc[-1]:.3g}, {far['ratio_hi'].iloc[-1]:.3g}] at 20-28 dr: the paper's V-hat
-holds far from the exit; near it the discrete shells' O(dr/r) terms matter (a gap in shell k jumps at
-p(rho_max, r_k + dr), column V_p_max, an upper envelope). Stochastic against mean-field: the noise does not change the
-mean gap speed. The switched solver's gap content moves at V-hat (1 - dr/r) (eq. `min`'s A(r - dr)/A(r)).
 
-**Fig. 2 regimes** (Q_in = 4, open-system depth, {cfg['regime_members']} members x {cfg['regime_steps']} steps):
-
-{markdown_table(reg[['regime', 'r0_over_dr', 'model', 'mean_outflow', 'lo', 'hi', 'outflow_ratio', 'profile_L1', 'gap_share']])}
-What the noise xi adds = stochastic against mean-field (same p, same geometry).
-
-**Mean-field shell model against the switched solver as dr -> 0** (r0 = 1, a jam on [1, 2.5] draining, T = 4):
-
-{markdown_table(conv)}
-**Channel scene** (scenes/channel.toml, step = {ch['step']:.3g} m): the solver's regime map agrees with the paper's
-condition w rho > [w + dx dw/dx] rho_max at {ch['agree']} of {ch['faces']} face samples ({ch['disagree']} disagree);
-the printed form rho-hat < -rho_max dx dw/dx (no 1/w) would decide {ch['printed_form_differs']} samples differently;
-{ch['gap_faces']} samples are gap faces; the queue's largest density is {ch['max_fill']:.3g} rho_max against a
-threshold of {ch['threshold_fill_there']:.3g} rho_max there; max |rho - rho_godunov| = {ch['max_diff_godunov']:.3g}.
-
-**Alternating jam front** (R(t) of `comparison.calibrate.queue.queue_front`, threshold rho_max/2, a reversal = a move back
-by >= {FRONT_HYSTERESIS:g} dr; models at r0 = {FRONT_R0:g} dr; crowd: the calibration's fed room; Wuppertal 2018 entrance records):
-
-{markdown_table(rev[['system', 'records', 'duration', 'reversals', 'rate_per_shell_time', 'rate_per_shell_time_lo', 'rate_per_shell_time_hi', 'amplitude_over_dr', 'amplitude_lo', 'amplitude_hi', 'mean_R_over_dr']])}
-Wall time {wall:.1f} s, CPU time {cpu:.1f} s ({', '.join(f'{k} {v:.1f} s' for k, v in walls.items())} wall).
-"""
-    summary = {"gap_speed": speed.to_dict("records"), "regimes": reg.to_dict("records"),
-               "convergence": conv.to_dict("records"), "channel": ch, "front_reversals": rev.to_dict("records"),
-               "wall_s": wall, "cpu_s": cpu, "wall_parts_s": walls}
-    return ReportSection(title="Gap propagation and the alternating jam front", markdown=md, key="gap",
-                         summary=summary, files=files)
+def front_from_counts(t: np.ndarray, counts: np.ndarray, area: np.ndarray, r_in: np.ndarray, *, threshold: float,
+                      max_gap: int = 1, smooth: int = 1) -> pd.DataFrame:
+    """:func:`comparison.calibrate.queue.queue_front` on arrays (same definition, tested equal; no long
+    table): counts (T, K) of shells 1..K, their areas and inner radii (uniform spacing), times t."""
+    n = np.asarray(counts, float)
+    if smooth > 1:
+        n = pd.DataFrame(n).rolling(smooth, center=True, min_periods=1).mean().to_numpy()
+    from comparison.calibrate.queue import front_radius
+    dr = float(r_in[1] - r_in[0]) if r_in.size > 1 else 1.0
+    return pd.DataFrame({"t": np.asarray(t, float), "R": front_radius(n / area[None, :] >= threshold, r_in, dr, max_gap)})
