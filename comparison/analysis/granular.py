@@ -15,7 +15,9 @@ Analyses of hopper records (units d = g = 1, time sqrt(d/g)); the hopper section
   threshold chosen from the data and what other thresholds change;
 - :func:`lapse_table` / :func:`ccdf_table` -- the tail of the time lapses between exits (Zuriguel et al., Sci. Rep. 4,
   7324 (2014): alpha <= 2 = clogging);
-- :func:`acceptable_settings` -- the solver settings within the accuracy tolerances.
+- :func:`acceptable_settings` -- the solver settings within the accuracy tolerances;
+- :func:`w_ratio_table` / :func:`beverloo_difference` / :func:`clogging_width_table` -- two engines
+  (pymunk and LAMMPS) against each other on the same scenes.
 """
 from __future__ import annotations
 
@@ -421,3 +423,61 @@ N_BULK = 1.07
 def n_for_fill(width: float, fill_height: float) -> int:
     """Disks that fill a flat silo of ``width`` to the nominal height ``fill_height`` (N_BULK L H)."""
     return int(round(N_BULK * float(width) * float(fill_height)))
+
+
+#: The agreement goal of issue 16: |W_lammps / W_pymunk - 1| <= W_AGREE at every D >= D_AGREE.
+W_AGREE = 0.05
+D_AGREE = 4.0
+
+
+def beverloo_difference(fits: dict, a: str = "pymunk", b: str = "lammps") -> pd.DataFrame:
+    """Parameters of both engines' fits and their difference b - a with a 95 % normal interval.
+
+    Columns: ``fit``, ``parameter``, ``<a>``, ``<a>_se``, ``<b>``, ``<b>_se``, ``diff``, ``diff_lo``, ``diff_hi``."""
+    rows = []
+    for i, name in enumerate(("free a", "a = 3/2")):
+        fa, fb = fits[a][i], fits[b][i]
+        for p in ("C", "k", "a"):
+            if p == "a" and fa.a_fixed is not None:
+                continue
+            va, vb = getattr(fa, p), getattr(fb, p)
+            sa, sb = fa.se.get(p, 0.0), fb.se.get(p, 0.0)
+            h = 1.96 * math.hypot(sa, sb)
+            rows.append({"fit": name, "parameter": p, a: va, f"{a}_se": sa, b: vb, f"{b}_se": sb,
+                         "diff": vb - va, "diff_lo": vb - va - h, "diff_hi": vb - va + h})
+    return pd.DataFrame(rows)
+
+
+def clogging_width_table(avalanches: pd.DataFrame, *, seed: int = 0) -> pd.DataFrame:
+    """Per engine: ln<s> = b + c D^2 (:func:`comparison.analysis.granular.mean_size_fit`) and the width D*
+    where <s> = S_STAR (:func:`~comparison.analysis.granular.clogging_width`). Columns ``engine``, ``b``,
+    ``c``, ``se_c``, ``D_star``, ``D_star_lo``, ``D_star_hi``, ``p_value``."""
+    rows = []
+    for e, a in avalanches.groupby("engine", sort=False):
+        a = a[np.isfinite(a.se_log) & (a.se_log > 0)]
+        if len(a) < 2:
+            rows.append(dict(engine=e, b=math.nan, c=math.nan, se_c=math.nan, D_star=math.nan, D_star_lo=math.nan,
+                             D_star_hi=math.nan, p_value=math.nan))
+            continue
+        f = mean_size_fit(a.D, a.mean_size, a.se_log)
+        d, (lo, hi) = clogging_width(f, seed=seed)
+        rows.append(dict(engine=e, b=f.b, c=f.c, se_c=f.se_c, D_star=d, D_star_lo=lo, D_star_hi=hi,
+                         p_value=f.p_value))
+    return pd.DataFrame(rows)
+
+
+def w_ratio_table(flow: pd.DataFrame, a: str = "pymunk", b: str = "lammps") -> pd.DataFrame:
+    """Per D: both W, the relative difference W_b / W_a - 1 with a 95 % interval (delta method from the
+    block standard errors) and whether it meets the issue's 5 % goal."""
+    pa = flow[flow.engine == a].set_index("D")
+    pb = flow[flow.engine == b].set_index("D")
+    D = sorted(set(pa.index) & set(pb.index))
+    rows = []
+    for d in D:
+        wa, sa, wb, sb = pa.W[d], pa.W_se[d], pb.W[d], pb.W_se[d]
+        r = wb / wa - 1.0
+        se = (wb / wa) * math.hypot(sa / wa, sb / wb)
+        rows.append({"D": d, f"W_{a}": wa, f"W_{a}_se": sa, f"W_{b}": wb, f"W_{b}_se": sb, "rel_diff": r,
+                     "rel_lo": r - 1.96 * se, "rel_hi": r + 1.96 * se,
+                     "within_5pct": bool(abs(r) <= W_AGREE) if d >= D_AGREE else None})
+    return pd.DataFrame(rows)

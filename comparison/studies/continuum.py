@@ -29,6 +29,8 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.runs.runner import builtin_scenes
 from comparison.pipeline.scene import apply_overrides, load_toml, validate
+from comparison.analysis.accuracy import cheapest, observed_orders
+from comparison.reports.continuum import continuum_section
 
 __all__ = ["SCHEME_SET", "accuracy_table", "observed_orders", "cheapest", "run_scene", "reproduce"]
 
@@ -159,57 +161,6 @@ def accuracy_table(scale: str = "quick", *, progress: Progress | None = None,
     return pd.DataFrame(rows)
 
 
-def observed_orders(table: pd.DataFrame) -> pd.DataFrame:
-    """Least-squares slope p of log error = c - p log N, per scheme and case (columns scheme,
-    case, order, n_min, n_max). Shock errors are O(dr) but not monotone (numerics §2.4)."""
-    out = []
-    for (scheme, case), g in table.groupby(["scheme", "case"], sort=True):
-        g = g[g["error"] > 0]
-        p = -np.polyfit(np.log(g["n_cells"]), np.log(g["error"]), 1)[0] if len(g) >= 2 else np.nan
-        out.append(dict(scheme=scheme, case=case, order=float(p), n_min=int(g["n_cells"].min()),
-                        n_max=int(g["n_cells"].max())))
-    return pd.DataFrame(out)
-
-
-def cheapest(table: pd.DataFrame, case: str, targets: list[float]) -> pd.DataFrame:
-    """Per target error: estimated seconds of each scheme and the cheapest one.
-
-    Within the measured range: log-log interpolation of (error, seconds) sorted by N; beyond the
-    finest grid: error ~ N^-p with the fitted order p and cost ~ N^2 (explicit scheme, fixed CFL
-    and end time) from the finest point (``extrapolated`` True).
-    """
-    rows = []
-    t = table[table["case"] == case]
-    for target in targets:
-        est = {}
-        flags = {}
-        for scheme, g in t.groupby("scheme"):
-            g = g.sort_values("n_cells")
-            e, s = np.log(g["error"].to_numpy()), np.log(g["seconds"].to_numpy())
-            hit = np.nonzero(g["error"].to_numpy() <= target)[0]
-            if hit.size and hit[0] > 0:
-                i = hit[0]
-                w = (np.log(target) - e[i - 1]) / (e[i] - e[i - 1])
-                est[scheme] = float(np.exp(s[i - 1] + w * (s[i] - s[i - 1])))
-                flags[scheme] = False
-            elif hit.size:  # already below target at the coarsest grid
-                est[scheme] = float(np.exp(s[0]))
-                flags[scheme] = False
-            else:
-                # beyond the finest grid: error ~ N^-p (fitted order) and cost ~ N^2 (explicit
-                # scheme, fixed CFL and end time), so seconds ~ s_last (e_last / target)^(2/p)
-                p = -np.polyfit(np.log(g["n_cells"].to_numpy()), e, 1)[0]
-                est[scheme] = float(np.exp(s[-1]) * (np.exp(e[-1]) / target) ** (2.0 / p)) if p > 0 else np.inf
-                flags[scheme] = True
-        best = min(est, key=est.get)
-        row = dict(case=case, target=target, cheapest=best)
-        for k in sorted(est):
-            row[f"{k} [s]"] = est[k]
-            row[f"{k} extrapolated"] = flags[k]
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
 def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 0,
               progress: Progress | None = None) -> ReportSection:
     """Fig. 1a/1b, their agreement with rho_-, rho_+ and the shock law, and the accuracy study."""
@@ -255,76 +206,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 0,
     files += ["accuracy_continuum.csv", "accuracy_orders_continuum.csv", "accuracy_cheapest_continuum.csv",
               "accuracy_continuum.md", "accuracy_continuum.png"]
 
-    sa, sb, sc = res_a.summary, res_b.summary, res_c.summary
-    fin = table[(table["case"] == "shock")].sort_values("n_cells").groupby("scheme").tail(1)
-    shock_dr = ", ".join(f"{r.scheme} {r.error_over_dr:.3g} dr (N={r.n_cells})" for r in fin.itertuples())
-    ordd = {f"{r.scheme}/{r.case}": round(r.order, 3) for r in orders.itertuples()}
-    cheap_txt = "\n".join(
-        f"- {r['case']}, error {r['target']:g}: **{r['cheapest']}** ({r[r['cheapest'] + ' [s]']:.3g} s"
-        + (", extrapolated" if r[r["cheapest"] + " extrapolated"] else "") + ")"
-        for r in cheap.to_dict("records"))
-    md = f"""Continuum model (eq. `cont` with eq. `velocity`), finite volumes on the area-weighted form,
-scene files `scenes/fig1a.toml` and `scenes/fig1b.toml` with `grid.n_cells={n_fig}`, first-order Godunov
-as in the paper.
-
-![Fig. 1](fig1_continuum.png)
-
-**Fig. 1a** (lengths in units of r_crit(Q_in), Q_in = pi/4, r0 = 2, inflow rho_-(12, Q_in) = {sa['rho_in']:.4f},
-free exit, a Gaussian hump of height 0.2 at r = 8): the hump moves to the exit, steepens and leaves; at t = 40
-the profile is stationary (residual {sa['residual']:.1e}) and its L1 distance to the exact cell averages of
-rho_-(r, Q_in) is {sa['L1_error_free']:.2e} (first order, O(dr)). Particle balance {sa['mass_balance']:.1e}.
-
-**Fig. 1b** (rho(2.8) = 0.1, r0 = 0.5, Q_out = 2 r0 q_max = 0.25, step at R0 = 1.2): a queue on
-rho_+(r, Q_out) behind the exit; the shock moves upstream and follows the shock equation: R(8) =
-{sb['R_final_numerical']:.4f} against {sb['R_final_theory']:.4f}, max error {sb['shock_error_max_over_dr']:.2f} dr over
-t in [0, 8] (table `fig1b_shock.csv`). Particle balance {sb['mass_balance']:.1e}.
-
-**Channel** (`scenes/channel.toml`: the width-varying form d rho/dt + d(rho V)/dx = -(rho V/w) dw/dx of the
-paper's closing section; a corridor narrowing linearly from 8 m to a 1.2 m door over 20 m, Weidmann diagram,
-Q_in = 3 persons/s against the door capacity Q_out = {sc['Q_out']:.3f} persons/s): a queue on the jammed branch
-w(x) q(rho) = Q_out grows upstream; its front follows the shock equation with f pi R replaced by w(R) and the
-diagram's numerical branches: R(60 s) = {sc['R_final_numerical']:.3f} m against {sc['R_final_theory']:.3f} m,
-max error {sc['shock_error_max_over_dr']:.2f} dr (table `channel_shock.csv`). Particle balance {sc['mass_balance']:.1e}.
-
-![channel](channel_continuum.png)
-
-**What accuracy costs.** Error against wall time for each scheme ({scale} scale, N = {', '.join(map(str, SIZES[scale]))};
-numba warmed up). Steady: L1 against exact cell averages of rho_- (Fig. 1a set-up without hump, to t = 60).
-Shock: max |R_num - R(t)| over 17 times in [0, 8] (Fig. 1b). Transient: L1 error of the smooth Fig. 1a hump
-at t = 2 against a reference solution on a grid {REF_FACTOR}x finer than the finest one (wb2, MC, SSP-RK3) --
-self-convergence, the only case without a closed form.
-
-![accuracy](accuracy_continuum.png)
-
-Observed orders (fit of log error against log N):
-
-{markdown_table(orders)}
-Shock-position error in units of the cell size at the finest grid: {shock_dr}.
-The well-balanced scheme is exact at cell centres for the steady state, so its "steady" error is only the
-difference between centre values and cell averages (O(dr^2)). In the shock case the states on both sides of the
-shock are stationary, so the shock position is fixed by particle conservation and by how well each scheme
-represents rho_- and rho_+: godunov's discrete steady states are rho_+- shifted by O(dr), which moves the shock by
-a fixed fraction of a cell (first order); wb holds rho_+- exactly and MUSCL to O(dr^2), so their shock errors are
-far below one cell (the estimator is the sub-cell volume-of-fluid position of `scene_continuum.shock_location`).
-
-Cheapest scheme for a target error (seconds per run, interpolated in the measured range):
-
-{markdown_table(cheap)}
-{cheap_txt}
-
-Full table: `accuracy_continuum.csv`.
-"""
-    summary = {
-        "fig1a_L1_error_free": sa["L1_error_free"], "fig1a_residual": sa["residual"],
-        "fig1a_mass_balance": sa["mass_balance"], "fig1b_shock_error_max_over_dr": sb["shock_error_max_over_dr"],
-        "fig1b_R8_numerical": sb["R_final_numerical"], "fig1b_R8_theory": sb["R_final_theory"],
-        "fig1b_mass_balance": sb["mass_balance"], "orders": ordd,
-        "cheapest": {f"{r['case']}@{r['target']:g}": r["cheapest"] for r in cheap.to_dict("records")},
-        "n_cells_fig1": n_fig,
-        "channel_shock_error_max_over_dr": sc["shock_error_max_over_dr"],
-        "channel_R60_numerical": sc["R_final_numerical"], "channel_R60_theory": sc["R_final_theory"],
-        "channel_mass_balance": sc["mass_balance"],
-    }
+    section = continuum_section(cheap=cheap, files=files, n_fig=n_fig, orders=orders, res_a=res_a, res_b=res_b,
+                                res_c=res_c, scale=scale, table=table, sizes=SIZES[scale], ref_factor=REF_FACTOR)
     progress(1.0, "continuum done")
-    return ReportSection(title="Continuum model: Fig. 1 and accuracy versus cost", markdown=md, key="continuum",
-                         summary=summary, files=files)
+    return section

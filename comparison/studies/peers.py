@@ -33,8 +33,8 @@ import pandas as pd
 
 from comparison.pipeline.progress import Progress, silent
 from comparison.analysis.evacuation import compare_with_experiment, n_of_t
-from comparison.analysis.granular import (avalanche_table, beverloo_fit, ccdf_table, clogging_width, lapse_table,
-                                          mean_size_fit, n_for_fill)
+from comparison.analysis.granular import (D_AGREE, W_AGREE, avalanche_table, beverloo_difference, beverloo_fit,
+                                          ccdf_table, clogging_width_table, lapse_table, n_for_fill, w_ratio_table)
 from comparison.pipeline.report import ReportSection, markdown_table
 
 __all__ = ["SCALES", "GRANULAR_ENGINES", "CROWD_ENGINES", "engine_available", "granular_data",
@@ -51,10 +51,6 @@ CROWD_ENGINES: dict[str, tuple[str, tuple[str, ...]]] = {
     "jupedsim-cfsm": ("jupedsim-cfsm", ("repulsion", "body_force", "walls")),
     "jupedsim-avm": ("jupedsim-avm", ("repulsion", "body_force", "walls")),
 }
-#: The agreement goal of issue 16: |W_lammps / W_pymunk - 1| <= W_AGREE at every D >= D_AGREE.
-W_AGREE = 0.05
-D_AGREE = 4.0
-
 SCALES: dict[str, dict[str, Any]] = {
     "quick": dict(
         D_list=[3.0, 5.0, 7.0, 9.0], replicates=1, duration=22.0, transient=6.0,
@@ -142,59 +138,6 @@ def granular_data(cfg: dict, *, seed: int, engines: Sequence[str] = GRANULAR_ENG
     return dict(flow=flow[["engine"] + [c for c in flow.columns if c != "engine"]], fits=fits,
                 avalanches=pd.concat(avs, ignore_index=True), lapses=pd.concat(laps, ignore_index=True),
                 ccdf=pd.concat(ccdfs, ignore_index=True) if ccdfs else pd.DataFrame())
-
-
-def beverloo_difference(fits: dict, a: str = "pymunk", b: str = "lammps") -> pd.DataFrame:
-    """Parameters of both engines' fits and their difference b - a with a 95 % normal interval.
-
-    Columns: ``fit``, ``parameter``, ``<a>``, ``<a>_se``, ``<b>``, ``<b>_se``, ``diff``, ``diff_lo``, ``diff_hi``."""
-    rows = []
-    for i, name in enumerate(("free a", "a = 3/2")):
-        fa, fb = fits[a][i], fits[b][i]
-        for p in ("C", "k", "a"):
-            if p == "a" and fa.a_fixed is not None:
-                continue
-            va, vb = getattr(fa, p), getattr(fb, p)
-            sa, sb = fa.se.get(p, 0.0), fb.se.get(p, 0.0)
-            h = 1.96 * math.hypot(sa, sb)
-            rows.append({"fit": name, "parameter": p, a: va, f"{a}_se": sa, b: vb, f"{b}_se": sb,
-                         "diff": vb - va, "diff_lo": vb - va - h, "diff_hi": vb - va + h})
-    return pd.DataFrame(rows)
-
-
-def clogging_width_table(avalanches: pd.DataFrame, *, seed: int = 0) -> pd.DataFrame:
-    """Per engine: ln<s> = b + c D^2 (:func:`comparison.analysis.granular.mean_size_fit`) and the width D*
-    where <s> = S_STAR (:func:`~comparison.analysis.granular.clogging_width`). Columns ``engine``, ``b``,
-    ``c``, ``se_c``, ``D_star``, ``D_star_lo``, ``D_star_hi``, ``p_value``."""
-    rows = []
-    for e, a in avalanches.groupby("engine", sort=False):
-        a = a[np.isfinite(a.se_log) & (a.se_log > 0)]
-        if len(a) < 2:
-            rows.append(dict(engine=e, b=math.nan, c=math.nan, se_c=math.nan, D_star=math.nan, D_star_lo=math.nan,
-                             D_star_hi=math.nan, p_value=math.nan))
-            continue
-        f = mean_size_fit(a.D, a.mean_size, a.se_log)
-        d, (lo, hi) = clogging_width(f, seed=seed)
-        rows.append(dict(engine=e, b=f.b, c=f.c, se_c=f.se_c, D_star=d, D_star_lo=lo, D_star_hi=hi,
-                         p_value=f.p_value))
-    return pd.DataFrame(rows)
-
-
-def w_ratio_table(flow: pd.DataFrame, a: str = "pymunk", b: str = "lammps") -> pd.DataFrame:
-    """Per D: both W, the relative difference W_b / W_a - 1 with a 95 % interval (delta method from the
-    block standard errors) and whether it meets the issue's 5 % goal."""
-    pa = flow[flow.engine == a].set_index("D")
-    pb = flow[flow.engine == b].set_index("D")
-    D = sorted(set(pa.index) & set(pb.index))
-    rows = []
-    for d in D:
-        wa, sa, wb, sb = pa.W[d], pa.W_se[d], pb.W[d], pb.W_se[d]
-        r = wb / wa - 1.0
-        se = (wb / wa) * math.hypot(sa / wa, sb / wb)
-        rows.append({"D": d, f"W_{a}": wa, f"W_{a}_se": sa, f"W_{b}": wb, f"W_{b}_se": sb, "rel_diff": r,
-                     "rel_lo": r - 1.96 * se, "rel_hi": r + 1.96 * se,
-                     "within_5pct": bool(abs(r) <= W_AGREE) if d >= D_AGREE else None})
-    return pd.DataFrame(rows)
 
 
 # --------------------------------------------------------------------------------------------
