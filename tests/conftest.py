@@ -57,3 +57,21 @@ def dummy_model(monkeypatch):
     monkeypatch.setitem(sys.modules, mod.__name__, mod)
     monkeypatch.setitem(models.MODELS, "dummy", models.ModelSpec(mod.__name__))
     return mod
+
+
+#: frame rate of the shared crowd run (its output.sample_dt = 1 / CROWD_RUN_FPS)
+CROWD_RUN_FPS = 25.0
+
+
+@pytest.fixture(scope="session")
+def crowd_run(tmp_path_factory):
+    """A small default-room evacuation recorded every 1/25 s (a 4 m room, 1 m door at x = 4), stored
+    by ``egress run``; shared by the export tests."""
+    from comparison.commands.main import main
+
+    run = tmp_path_factory.mktemp("run") / "sf"
+    assert main(["run", "evacuation", "--out", str(run), "--quiet", "--set", "crowd.n_pedestrians=12",
+                 "--set", "crowd.room_width=4", "--set", "crowd.room_depth=4", "--set", "crowd.duration=12",
+                 "--set", "crowd.desired_speed=1.5", "--set", "output.trajectories=true",
+                 "--set", f"output.sample_dt={1 / CROWD_RUN_FPS!r}", "--set", "output.shells=false"]) == 0
+    return run

@@ -92,14 +92,14 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
-def _imports(name: str, path: Path, source: str | None = None) -> set[str]:
-    """Egress modules imported by a module (``from pkg import mod`` counts as ``pkg.mod``)."""
+def _import_targets(name: str, path: Path, source: str | None = None):
+    """Every (module, imported name or None) pair of ``name``'s import statements, relative imports
+    resolved (``import a.b``: ("a.b", None); ``from a import b``: ("a", "b"))."""
     tree = ast.parse(path.read_text() if source is None else source, filename=str(path))
     is_pkg = path.name == "__init__.py"
-    found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
+            yield from ((a.name, None) for a in node.names)
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = name.split(".")
@@ -107,8 +107,13 @@ def _imports(name: str, path: Path, source: str | None = None) -> set[str]:
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
-            for a in node.names:
-                found.add(f"{mod}.{a.name}" if f"{mod}.{a.name}" in MODULES else mod)
+            yield from ((mod, a.name) for a in node.names)
+
+
+def _imports(name: str, path: Path, source: str | None = None) -> set[str]:
+    """Egress modules imported by a module (``from pkg import mod`` counts as ``pkg.mod``)."""
+    found = {mod if obj is None else (f"{mod}.{obj}" if f"{mod}.{obj}" in MODULES else mod)
+             for mod, obj in _import_targets(name, path, source)}
     return {m for m in found if m.split(".")[0] in PACKAGES}
 
 
@@ -128,27 +133,14 @@ def _own_package(name: str) -> str:
 def _private_imports(name: str, path: Path, source: str | None = None) -> set[str]:
     """Private names (a module or object ``_x``; dunders aside) that ``name`` imports from
     another package, as dotted ``module.name`` strings."""
-    tree = ast.parse(path.read_text() if source is None else source, filename=str(path))
-    is_pkg = path.name == "__init__.py"
     own = _own_package(name)
     out = set()
-    for node in ast.walk(tree):
-        targets = []
-        if isinstance(node, ast.Import):
-            targets = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = name.split(".")
-                base = base[: len(base) - node.level + (1 if is_pkg else 0)]
-                mod = ".".join(base + ([node.module] if node.module else []))
-            else:
-                mod = node.module or ""
-            targets = [f"{mod}.{a.name}" for a in node.names]
-        for t in targets:
-            if t.split(".")[0] not in PACKAGES or _within(t, (own,)):
-                continue
-            if any(part.startswith("_") and not part.startswith("__") for part in t.split(".")):
-                out.add(t)
+    for mod, obj in _import_targets(name, path, source):
+        t = mod if obj is None else f"{mod}.{obj}"
+        if t.split(".")[0] not in PACKAGES or _within(t, (own,)):
+            continue
+        if any(part.startswith("_") and not part.startswith("__") for part in t.split(".")):
+            out.add(t)
     return out
 
 

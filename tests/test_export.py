@@ -18,17 +18,6 @@ FPS = 25.0
 
 
 @pytest.fixture(scope="module")
-def crowd_run(tmp_path_factory):
-    """A small default-room evacuation recorded every 1/25 s (a 4 m room, 1 m door at x = 4)."""
-    run = tmp_path_factory.mktemp("run") / "sf"
-    assert main(["run", "evacuation", "--out", str(run), "--quiet", "--set", "crowd.n_pedestrians=12",
-                 "--set", "crowd.room_width=4", "--set", "crowd.room_depth=4", "--set", "crowd.duration=12",
-                 "--set", "crowd.desired_speed=1.5", "--set", "output.trajectories=true",
-                 "--set", f"output.sample_dt={1 / FPS!r}", "--set", "output.shells=false"]) == 0
-    return run
-
-
-@pytest.fixture(scope="module")
 def exported(crowd_run, tmp_path_factory):
     out = tmp_path_factory.mktemp("exp") / "sf.txt"
     assert main(["export", str(crowd_run), "--format", "pedpy", "--out", str(out)]) == 0

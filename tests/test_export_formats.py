@@ -23,16 +23,6 @@ FPS = 25.0
 
 
 @pytest.fixture(scope="module")
-def crowd_run(tmp_path_factory):
-    run = tmp_path_factory.mktemp("run") / "sf"
-    assert main(["run", "evacuation", "--out", str(run), "--quiet", "--set", "crowd.n_pedestrians=10",
-                 "--set", "crowd.room_width=4", "--set", "crowd.room_depth=4", "--set", "crowd.duration=6",
-                 "--set", "crowd.desired_speed=1.5", "--set", "output.trajectories=true",
-                 "--set", f"output.sample_dt={1 / FPS!r}", "--set", "output.shells=false"]) == 0
-    return run
-
-
-@pytest.fixture(scope="module")
 def frames(crowd_run):
     record, tables = read_run(crowd_run)
     return run_frames(record, tables)

@@ -10,7 +10,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
-__all__ = ["ReportSection", "markdown_table", "raw_missing", "MISSING"]
+__all__ = ["ReportSection", "markdown_table", "raw_missing", "MISSING", "section_start"]
 
 #: What a table cell says for a value that is not there (NaN, None, NA), unless the table names it.
 MISSING = "not available"
@@ -90,3 +90,18 @@ def raw_missing(markdown: str) -> list[str]:
         if not fenced and _RAW.search(_CODE.sub("", line)):
             out.append(line)
     return out
+
+
+def section_start(out_dir, *, scale: str, scales: Mapping[str, Any], progress=None):
+    """What every study's ``reproduce`` begins with: ``(settings, progress, out)`` -- the settings of
+    ``scale`` (an unknown scale is one ValueError line naming the allowed ones), the progress
+    (silent when None) and the output directory (made, as a Path)."""
+    from pathlib import Path
+
+    from comparison.pipeline.progress import silent
+
+    if scale not in scales:
+        raise ValueError(f"scale: {scale!r}; allowed: one of {', '.join(map(repr, scales))}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    return scales[scale], progress or silent(), out

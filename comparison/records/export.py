@@ -422,6 +422,16 @@ def _frame_groups(frames: pd.DataFrame):
         yield int(k[a]), f.iloc[a:b]
 
 
+def _write_particles(fh, g: pd.DataFrame, has_r: bool, *, tag: str) -> None:
+    """One line per particle: ``id<tag> x y 0.0 [radius]``, floats as repr (exact round trip)."""
+    cols = [g["id"].tolist(), g["x"].astype(float).tolist(), g["y"].astype(float).tolist()]
+    if has_r:
+        cols.append(g["radius"].astype(float).tolist())
+        fh.writelines(f"{i}{tag} {px!r} {py!r} 0.0 {r!r}\n" for i, px, py, r in zip(*cols))
+    else:
+        fh.writelines(f"{i}{tag} {px!r} {py!r} 0.0\n" for i, px, py in zip(*cols))
+
+
 def write_extxyz(frames: pd.DataFrame, path, *, unit: str = "m") -> Path:
     """Extended XYZ (OVITO, ASE): per frame the particle count, a comment line with ``Lattice``
     (the positions' box), ``Properties=id:I:1:pos:R:3[:radius:R:1]``, ``Time`` (s, or the
@@ -438,12 +448,7 @@ def write_extxyz(frames: pd.DataFrame, path, *, unit: str = "m") -> Path:
             fh.write(f"{len(g)}\n")
             fh.write(f'Lattice="{x1 - x0!r} 0.0 0.0 0.0 {y1 - y0!r} 0.0 0.0 0.0 1.0" Origin="{x0!r} {y0!r} -0.5" '
                      f'Properties={props} Time={k / fr!r} frame={k} unit={unit} pbc="F F F"\n')
-            cols = [g["id"].tolist(), g["x"].astype(float).tolist(), g["y"].astype(float).tolist()]
-            if has_r:
-                cols.append(g["radius"].astype(float).tolist())
-                fh.writelines(f"{i} {px!r} {py!r} 0.0 {r!r}\n" for i, px, py, r in zip(*cols))
-            else:
-                fh.writelines(f"{i} {px!r} {py!r} 0.0\n" for i, px, py in zip(*cols))
+            _write_particles(fh, g, has_r, tag="")
     return path
 
 
@@ -461,12 +466,7 @@ def write_lammps_dump(frames: pd.DataFrame, path) -> Path:
             fh.write(f"ITEM: TIMESTEP\n{k}\nITEM: NUMBER OF ATOMS\n{len(g)}\n"
                      f"ITEM: BOX BOUNDS ff ff ff\n{x0!r} {x1!r}\n{y0!r} {y1!r}\n-0.5 0.5\n"
                      f"ITEM: ATOMS id type x y z{' radius' if has_r else ''}\n")
-            cols = [g["id"].tolist(), g["x"].astype(float).tolist(), g["y"].astype(float).tolist()]
-            if has_r:
-                cols.append(g["radius"].astype(float).tolist())
-                fh.writelines(f"{i} 1 {px!r} {py!r} 0.0 {r!r}\n" for i, px, py, r in zip(*cols))
-            else:
-                fh.writelines(f"{i} 1 {px!r} {py!r} 0.0\n" for i, px, py in zip(*cols))
+            _write_particles(fh, g, has_r, tag=" 1")
     return path
 
 

@@ -31,8 +31,8 @@ import pandas as pd
 
 from comparison.columns import RUN, TIME
 from comparison.runs.tasks import cores
-from comparison.pipeline.progress import Progress, silent
-from comparison.pipeline.report import ReportSection
+from comparison.pipeline.progress import Progress
+from comparison.pipeline.report import ReportSection, section_start
 
 from comparison.analysis.evacuation import (CONTROL_DEFAULTS, ROOM_DOOR, accuracy_table, evacuation_table, events_of,
                                             experiment_comparison, intermittency, minimum_verdict, seed_summary)
@@ -190,11 +190,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     from figures.evacuation import (draw_accuracy, draw_experiments, draw_faster_is_slower,
                                     draw_intermittency)
 
-    if scale not in SCALES:
-        raise ValueError(f"scale: {scale!r}; allowed: {', '.join(SCALES)}")
-    cfg = SCALES[scale]
-    progress = progress or silent()
-    out = Path(out_dir)
+    cfg, progress, out = section_start(out_dir, scale=scale, scales=SCALES, progress=progress)
     t0 = time.perf_counter()
 
     # every run of the section in one pool, longest first (load balance on 2 cores)

@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.progress import Progress, silent
-from comparison.pipeline.report import ReportSection
+from comparison.pipeline.report import ReportSection, section_start
 from continuum import gap as G
 from continuum import mean_field as MF
 from continuum import shell_model as S
@@ -377,12 +377,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 0, progress: P
     """Gap propagation (issue 19): gap speed, Fig. 2 regimes, dr -> 0, channel switch, front reversals."""
     from figures.gap import draw_gap
 
-    if scale not in SCALES:
-        raise ValueError(f"scale: {scale!r}; allowed: one of {tuple(SCALES)}")
-    progress = progress or silent()
-    cfg = SCALES[scale]
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    cfg, progress, out = section_start(out_dir, scale=scale, scales=SCALES, progress=progress)
     t_all = time.perf_counter()
     cpu_all = time.process_time()
     walls = {}

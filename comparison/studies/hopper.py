@@ -37,7 +37,7 @@ import pandas as pd
 
 from comparison.runs.tasks import map_tasks
 from comparison.pipeline.progress import Progress, silent
-from comparison.pipeline.report import ReportSection
+from comparison.pipeline.report import ReportSection, section_start
 from comparison.analysis.granular import (BLOCK, S_STAR, T_CLOG_CHOICE_COLUMNS, avalanche_table, beverloo_fit,
                                           block_rates, block_se, ccdf_table, choose_case_t_clog, clogging_width,
                                           flow_summary_table, lapse_table, mean_size_fit, n_for_fill, run_avalanches,
@@ -422,12 +422,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     from comparison.stats import exponential_gof, exponential_vs
     from figures.hopper import draw_accuracy, draw_beverloo, draw_clogging
 
-    if scale not in SCALES:
-        raise ValueError(f"scale: {scale!r}; allowed: one of {', '.join(map(repr, SCALES))}")
-    cfg = SCALES[scale]
-    progress = progress or silent()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    cfg, progress, out = section_start(out_dir, scale=scale, scales=SCALES, progress=progress)
     files: list[str] = []
     walls: dict[str, float] = {}
     cpus: dict[str, float] = {}

@@ -35,7 +35,7 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.analysis.evacuation import compare_with_experiment, n_of_t
 from comparison.analysis.granular import (D_AGREE, W_AGREE, avalanche_table, beverloo_difference, beverloo_fit,
                                           ccdf_table, clogging_width_table, lapse_table, n_for_fill, w_ratio_table)
-from comparison.pipeline.report import ReportSection, markdown_table
+from comparison.pipeline.report import ReportSection, markdown_table, section_start
 
 __all__ = ["SCALES", "GRANULAR_ENGINES", "CROWD_ENGINES", "engine_available", "granular_data",
            "beverloo_difference", "w_ratio_table", "clogging_width_table", "crowd_data", "throughput_data", "lammps_accuracy_data",
@@ -317,12 +317,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     """Write the peer-engine figures and CSV tables; return the report section "Peer engines"."""
     from figures.peers import draw_peer_beverloo, draw_peer_crowd
 
-    if scale not in SCALES:
-        raise ValueError(f"scale: {scale!r}; allowed: one of {', '.join(map(repr, SCALES))}")
-    cfg = SCALES[scale]
-    progress = progress or silent()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    cfg, progress, out = section_start(out_dir, scale=scale, scales=SCALES, progress=progress)
     files: list[str] = []
     summary: dict[str, Any] = {"scale": scale}
     md: list[str] = [

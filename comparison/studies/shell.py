@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.progress import Progress, silent
-from comparison.pipeline.report import ReportSection
+from comparison.pipeline.report import ReportSection, section_start
 from continuum import shell_model as sm
 from comparison.analysis.shell import (CONV_STATS, R0_FIG2A, R_CRIT_QIN, TAIL_S_MIN, batch_means_ci, batch_statistics,
                                        converged_depths, integrated_autocorr_time, leak_check, likelihood_ratio_table,
@@ -292,12 +292,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     from figures.fig2 import draw_fig2
     from figures.fig2_convergence import draw_fig2_convergence
 
-    if scale not in SCALES:
-        raise ValueError(f"scale: {scale!r}; allowed: one of {', '.join(map(repr, SCALES))}")
-    cfg = SCALES[scale]
-    progress = progress or silent()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    cfg, progress, out = section_start(out_dir, scale=scale, scales=SCALES, progress=progress)
     t_start = time.perf_counter()
     files: list[str] = []
 
