@@ -71,8 +71,6 @@ FLOORS: dict[str, int] = {
 
 # Violations known when this test was written, each to be removed by the owner of the module.
 PENDING: set[tuple[str, str]] = {
-    # the console-script target of installs made before the commands moved (issue 24); removed with them
-    ("comparison.pipeline.cli", "comparison.commands.main"),
     # the calibration report's renderers live in the study (issue 23 moves them to calibrate/report.py)
     ("comparison.commands.calibrate", "comparison.studies.calibration._comp_md"),
     ("comparison.commands.calibrate", "comparison.studies.calibration._fit_md"),
