@@ -36,8 +36,9 @@ import pandas as pd
 from comparison.columns import PARTICLE
 
 __all__ = ["Point", "Line", "Geometry", "RecordUnits", "Record", "line_center", "line_normal", "passage_direction",
-           "crowd_extent", "CROWD_DENSITY", "EXTENT_QUANTILE", "polygon_domain", "exit_geometry", "shell_geometry", "from_positions", "from_dataset",
-           "from_file", "from_crowd_run", "crowd_geometry", "from_hopper_run", "hopper_geometry"]
+           "crowd_extent", "CROWD_DENSITY", "EXTENT_QUANTILE", "polygon_domain", "exit_geometry", "shell_geometry",
+           "from_positions", "from_dataset", "from_file", "from_crowd_run", "crowd_geometry", "from_hopper_run",
+           "hopper_geometry"]
 
 Point = tuple[float, float]
 Line = tuple[Point, Point]

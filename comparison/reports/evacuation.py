@@ -21,8 +21,10 @@ def params_label(params: dict) -> str:
     return ", ".join(f"{k}={v:g}" for k, v in params.items())
 
 
-def evacuation_markdown(*, paper_params, fitted_command, fitted_params, fit_result, control_defaults, room_door, t_clog_s, fit_experiments,
-                        n_cores, cfg, summ, mv, inter, scan, exp_table, acc, runs, sim_wall, scale, n_room) -> tuple[str, dict]:
+def evacuation_markdown(*, paper_params, fitted_command, fitted_params, fit_result, control_defaults, room_door,
+                        t_clog_s, fit_experiments, n_cores, cfg, summ, mv, inter, scan, exp_table, acc, runs,
+                        sim_wall, scale, n_room) -> tuple[str, dict]:
+    """The section's Markdown and summary from the study's tables and parameters."""
     hi = inter.loc[inter["v0"].idxmax()]
     lo_row = inter[inter["v0"] == 1.0]
     lo = lo_row.iloc[0] if len(lo_row) else inter.iloc[0]

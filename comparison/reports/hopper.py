@@ -21,8 +21,10 @@ def format_ci(ci) -> str:
     return f"[{ci[0]:.3g}, {ci[1]:.3g}]"
 
 
-def hopper_markdown(*, cfg, scale, other_scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo, avt, mean_fits, dstar, gof, lrt, lap,
-              crun, acc, mu, runs, tcl, choices=None, dstar_p=None):
+def hopper_markdown(*, cfg, scale, other_scale, seed, wall, walls, wsum, fit, fit32, fit_tab, silo, avt, mean_fits,
+                    dstar, gof, lrt, lap, crun, acc, mu, runs, tcl, choices=None, dstar_p=None):
+    """The section's Markdown and summary from the study's tables and fits; ``other_scale``: (name,
+    (work here, work there) or None) for the other scale's cost estimate."""
     summary: dict[str, Any] = {"scale": scale, "wall_time_s": wall, "part_wall_time_s": walls}
     # --- Beverloo verdict
     a_ci = fit.ci["a"] if fit.ci else (fit.a - 1.96 * fit.se["a"], fit.a + 1.96 * fit.se["a"])

@@ -259,9 +259,9 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
 
     md, summary = evacuation_markdown(paper_params=PAPER, fitted_params=FITTED, fitted_command=FITTED_COMMAND,
                                       fit_result=FIT_RESULT, control_defaults=CONTROL_DEFAULTS, room_door=ROOM_DOOR,
-                                      t_clog_s=T_CLOG,
-                                      fit_experiments=FIT_EXPERIMENTS, n_cores=cores(), cfg=cfg, summ=summ, mv=mv, inter=inter, scan=scan, exp_table=exp_table, acc=acc,
-                            runs=runs, sim_wall=sim_wall, scale=scale, n_room=n_room)
+                                      t_clog_s=T_CLOG, fit_experiments=FIT_EXPERIMENTS, n_cores=cores(), cfg=cfg,
+                                      summ=summ, mv=mv, inter=inter, scan=scan, exp_table=exp_table, acc=acc,
+                                      runs=runs, sim_wall=sim_wall, scale=scale, n_room=n_room)
     files = ["evacuation_faster_is_slower.png", "evacuation_faster_is_slower.csv",
              "evacuation_faster_is_slower_runs.csv", "evacuation_intermittency.png", "evacuation_intermittency.csv",
              "evacuation_tclog_scan.csv", "evacuation_experiments.png", "evacuation_experiments.csv",

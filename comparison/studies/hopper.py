@@ -586,10 +586,10 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     walls.update({f"cpu_{k}_s": v for k, v in cpus.items()})
     other = "full" if scale != "full" else "quick"
     other_scale = (other, (scale_work(cfg), scale_work(SCALES[other])) if other in SCALES else None)
-    md, summary = hopper_markdown(cfg=cfg, scale=scale, other_scale=other_scale, seed=seed, wall=wall, walls=walls, wsum=wsum, fit=fit, fit32=fit32,
-                            fit_tab=fit_tab, silo=silo, avt=avt, mean_fits=mean_fits, dstar=dstar, gof=gof, lrt=lrt,
-                            lap=lap, crun=crun, acc=acc, mu=mu, runs=runs, tcl=tcl, choices=choices,
-                            dstar_p=dstar_p)
+    md, summary = hopper_markdown(cfg=cfg, scale=scale, other_scale=other_scale, seed=seed, wall=wall, walls=walls,
+                                  wsum=wsum, fit=fit, fit32=fit32, fit_tab=fit_tab, silo=silo, avt=avt,
+                                  mean_fits=mean_fits, dstar=dstar, gof=gof, lrt=lrt, lap=lap, crun=crun, acc=acc,
+                                  mu=mu, runs=runs, tcl=tcl, choices=choices, dstar_p=dstar_p)
     return ReportSection(title="Granular hopper (pymunk)", markdown=md, key="hopper", summary=summary, files=files)
 
 

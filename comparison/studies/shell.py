@@ -377,7 +377,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
         df.to_csv(out / name, index=False)
         files.append(name)
 
-    return shell_section(cfg=cfg, ci_summ=ci_summ, conv=conv, conv_depth=conv_depth, conv_summ=conv_summ, conv_summ_q=conv_summ_q,
-                         cost=cost, files=files, fit_tab=fit_tab, fits=fits, fits30=fits30, fluct=fluct,
-                         leak=leak, limit=limit, lrt=lrt, scale=scale, seed=seed, sizes=sizes,
-                         summ=summ, t_start=t_start, tails=tails, trans=trans)
+    return shell_section(cfg=cfg, ci_summ=ci_summ, conv=conv, conv_depth=conv_depth, conv_summ=conv_summ,
+                         conv_summ_q=conv_summ_q, cost=cost, files=files, fit_tab=fit_tab, fits=fits, fits30=fits30,
+                         fluct=fluct, leak=leak, limit=limit, lrt=lrt, scale=scale, seed=seed, sizes=sizes, summ=summ,
+                         t_start=t_start, tails=tails, trans=trans)
