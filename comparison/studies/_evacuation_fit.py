@@ -2,8 +2,8 @@
 
 The question: one parameter set with which the model passes as many people per second as the
 real crowds did, in both rooms (Wuppertal 2018, 0.5 m; AO_300, 3 m). The objective is
-:func:`comparison.studies.evacuation.fit_objective`: the sum over :data:`FIT_EXPERIMENTS` of the
-squared relative error of the clog-aware flow :func:`~comparison.studies.evacuation.flow_censored`,
+:func:`comparison.analysis.evacuation.fit_objective`: the sum over :data:`FIT_EXPERIMENTS` of the
+squared relative error of the clog-aware flow :func:`~comparison.analysis.evacuation.flow_censored`,
 mean over seeds. Runs are noisy (a clog or not), so the search is a design with few seeds, then
 more seeds for the best points, then fresh seeds for the choice:
 
