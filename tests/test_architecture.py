@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("continuum", "discrete", "comparison", "figures", "scenes")
 
 STUDY_LEVEL = ("comparison.models", "comparison.stats", "comparison.columns", "comparison.records",
-               "comparison.pipeline", "comparison.runs", "comparison.calibrate", "continuum", "discrete", "figures")
+               "comparison.pipeline", "comparison.runs", "comparison.calibrate", "comparison.analysis",
+               "comparison.reports", "continuum", "discrete", "figures")
 
 # (module prefix, the egress modules it may import besides its own package); the longest prefix
 # that matches a module decides. "comparison.columns" is a leaf of column-name constants that every
@@ -37,6 +38,12 @@ RULES: dict[str, tuple[str, ...]] = {
     "comparison.pipeline": ("continuum.validate",),
     # records: shipped datasets, loaders, exporters (atomic writes through the store), replays
     "comparison.records": ("comparison.columns", "comparison.stats", "comparison.pipeline.store", "discrete"),
+    # analyses of records and runs: numbers from tables (no simulation)
+    "comparison.analysis": ("comparison.columns", "comparison.stats", "comparison.records", "comparison.pipeline",
+                            "continuum", "discrete"),
+    # the report sections' text (Markdown from a study's tables and fits)
+    "comparison.reports": ("comparison.columns", "comparison.stats", "comparison.records", "comparison.analysis",
+                           "comparison.pipeline", "continuum", "figures"),
     "comparison.models": ("comparison.pipeline.scene", "comparison.pipeline.progress", "comparison.columns",
                           "comparison.stats", "comparison.records", "continuum", "discrete"),
     # running scenes: one run, sweeps, executors, a study's task pool (above the models)
@@ -55,8 +62,8 @@ FLOORS: dict[str, int] = {
     "continuum": 0, "figures": 0, "scenes": 0, "comparison.columns": 0,
     "discrete": 1, "comparison.stats": 1, "comparison.pipeline": 1, "comparison": 1,
     "comparison.records": 2,
-    "comparison.models": 3,
-    "comparison.runs": 4,
+    "comparison.models": 3, "comparison.analysis": 3,
+    "comparison.runs": 4, "comparison.reports": 4,
     "comparison.calibrate": 5,
     "comparison.studies": 6,
     "comparison.commands": 7,
@@ -64,8 +71,6 @@ FLOORS: dict[str, int] = {
 
 # Violations known when this test was written, each to be removed by the owner of the module.
 PENDING: set[tuple[str, str]] = {
-    # the console-script target of installs made before the commands moved (issue 24); removed with them
-    ("comparison.pipeline.cli", "comparison.commands.main"),
     # the calibration report's renderers live in the study (issue 23 moves them to calibrate/report.py)
     ("comparison.commands.calibrate", "comparison.studies.calibration._comp_md"),
     ("comparison.commands.calibrate", "comparison.studies.calibration._fit_md"),
@@ -85,14 +90,14 @@ def _modules() -> dict[str, Path]:
 MODULES = _modules()
 
 
-def _imports(name: str, path: Path, source: str | None = None) -> set[str]:
-    """Egress modules imported by a module (``from pkg import mod`` counts as ``pkg.mod``)."""
+def _import_targets(name: str, path: Path, source: str | None = None):
+    """Every (module, imported name or None) pair of ``name``'s import statements, relative imports
+    resolved (``import a.b``: ("a.b", None); ``from a import b``: ("a", "b"))."""
     tree = ast.parse(path.read_text() if source is None else source, filename=str(path))
     is_pkg = path.name == "__init__.py"
-    found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
+            yield from ((a.name, None) for a in node.names)
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = name.split(".")
@@ -100,8 +105,13 @@ def _imports(name: str, path: Path, source: str | None = None) -> set[str]:
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
-            for a in node.names:
-                found.add(f"{mod}.{a.name}" if f"{mod}.{a.name}" in MODULES else mod)
+            yield from ((mod, a.name) for a in node.names)
+
+
+def _imports(name: str, path: Path, source: str | None = None) -> set[str]:
+    """Egress modules imported by a module (``from pkg import mod`` counts as ``pkg.mod``)."""
+    found = {mod if obj is None else (f"{mod}.{obj}" if f"{mod}.{obj}" in MODULES else mod)
+             for mod, obj in _import_targets(name, path, source)}
     return {m for m in found if m.split(".")[0] in PACKAGES}
 
 
@@ -121,27 +131,14 @@ def _own_package(name: str) -> str:
 def _private_imports(name: str, path: Path, source: str | None = None) -> set[str]:
     """Private names (a module or object ``_x``; dunders aside) that ``name`` imports from
     another package, as dotted ``module.name`` strings."""
-    tree = ast.parse(path.read_text() if source is None else source, filename=str(path))
-    is_pkg = path.name == "__init__.py"
     own = _own_package(name)
     out = set()
-    for node in ast.walk(tree):
-        targets = []
-        if isinstance(node, ast.Import):
-            targets = [a.name for a in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = name.split(".")
-                base = base[: len(base) - node.level + (1 if is_pkg else 0)]
-                mod = ".".join(base + ([node.module] if node.module else []))
-            else:
-                mod = node.module or ""
-            targets = [f"{mod}.{a.name}" for a in node.names]
-        for t in targets:
-            if t.split(".")[0] not in PACKAGES or _within(t, (own,)):
-                continue
-            if any(part.startswith("_") and not part.startswith("__") for part in t.split(".")):
-                out.add(t)
+    for mod, obj in _import_targets(name, path, source):
+        t = mod if obj is None else f"{mod}.{obj}"
+        if t.split(".")[0] not in PACKAGES or _within(t, (own,)):
+            continue
+        if any(part.startswith("_") and not part.startswith("__") for part in t.split(".")):
+            out.add(t)
     return out
 
 

@@ -28,7 +28,8 @@ from comparison.calibrate.crossval import passage_times
 from comparison.calibrate import PARAMS, fit_p
 from comparison.pipeline.report import markdown_table
 from comparison.calibrate.part_common import widths_vs_time
-from comparison.calibrate.part_common import comp_md as _comp_md, fit_md as _fit_md, summ as _summ, write_cal as _write_cal
+from comparison.calibrate.part_common import (comp_md as _comp_md, fit_md as _fit_md, summ as _summ,
+                                              write_cal as _write_cal)
 
 __all__ = ["hopper_part", "hopper_record", "SCAN", "SCAN_KEYS", "clogging_threshold", "shell_regimes",
            "hopper_outflow", "hopper_regimes", "hopper_side", "NO_KICK_EFFECTS", "scan_tasks", "jam_coverage",

@@ -32,7 +32,10 @@ import numpy as np
 import pandas as pd
 
 from comparison.pipeline.progress import Progress, silent
-from comparison.pipeline.report import ReportSection, markdown_table
+from comparison.analysis.evacuation import compare_with_experiment, n_of_t
+from comparison.analysis.granular import (D_AGREE, W_AGREE, avalanche_table, beverloo_difference, beverloo_fit,
+                                          ccdf_table, clogging_width_table, lapse_table, n_for_fill, w_ratio_table)
+from comparison.pipeline.report import ReportSection, markdown_table, section_start
 
 __all__ = ["SCALES", "GRANULAR_ENGINES", "CROWD_ENGINES", "engine_available", "granular_data",
            "beverloo_difference", "w_ratio_table", "clogging_width_table", "crowd_data", "throughput_data", "lammps_accuracy_data",
@@ -48,10 +51,6 @@ CROWD_ENGINES: dict[str, tuple[str, tuple[str, ...]]] = {
     "jupedsim-cfsm": ("jupedsim-cfsm", ("repulsion", "body_force", "walls")),
     "jupedsim-avm": ("jupedsim-avm", ("repulsion", "body_force", "walls")),
 }
-#: The agreement goal of issue 16: |W_lammps / W_pymunk - 1| <= W_AGREE at every D >= D_AGREE.
-W_AGREE = 0.05
-D_AGREE = 4.0
-
 SCALES: dict[str, dict[str, Any]] = {
     "quick": dict(
         D_list=[3.0, 5.0, 7.0, 9.0], replicates=1, duration=22.0, transient=6.0,
@@ -119,8 +118,8 @@ def granular_data(cfg: dict, *, seed: int, engines: Sequence[str] = GRANULAR_ENG
                                                progress=sub)
         bl = [blocks[D] for D in wsum.D]
         ss = np.random.SeedSequence(seed, spawn_key=(21, j))
-        fit = hs.beverloo_fit(wsum.D, wsum.W, wsum.W_se, blocks=bl, n_boot=0, seed=ss)
-        fit32 = hs.beverloo_fit(wsum.D, wsum.W, wsum.W_se, a_fixed=1.5, blocks=bl, n_boot=0, seed=ss)
+        fit = beverloo_fit(wsum.D, wsum.W, wsum.W_se, blocks=bl, n_boot=0, seed=ss)
+        fit32 = beverloo_fit(wsum.D, wsum.W, wsum.W_se, a_fixed=1.5, blocks=bl, n_boot=0, seed=ss)
         fits[eng] = (fit, fit32)
         flows.append(wsum[["D", "W", "W_se", "runs", "exits", "wall_s"]].assign(engine=eng))
         cases = [dict(orifice_width=float(D)) for D in cfg["clog_D"]]
@@ -129,71 +128,16 @@ def granular_data(cfg: dict, *, seed: int, engines: Sequence[str] = GRANULAR_ENG
                                keys=dict(cfg["clog_keys"], engine=eng), workers=workers,
                                progress=progress.sub((j + 0.6) / ne, (j + 1) / ne))
         sizes, lapses = out[0], out[1]
-        avs.append(hs.avalanche_table(sizes).assign(engine=eng))
+        avs.append(avalanche_table(sizes).assign(engine=eng))
         named = {f"D={D:g}": x for (_mu, D), x in lapses.items()}
-        laps.append(hs.lapse_table(named, min_tail=10, seed=seed).assign(engine=eng))
+        laps.append(lapse_table(named, min_tail=10, seed=seed).assign(engine=eng))
         for (_mu, D), x in lapses.items():
-            c = hs._ccdf(f"D={D:g}", np.asarray(x, float))
+            c = ccdf_table(f"D={D:g}", np.asarray(x, float))
             ccdfs.append(c.assign(engine=eng, D=D))
     flow = pd.concat(flows, ignore_index=True)
     return dict(flow=flow[["engine"] + [c for c in flow.columns if c != "engine"]], fits=fits,
                 avalanches=pd.concat(avs, ignore_index=True), lapses=pd.concat(laps, ignore_index=True),
                 ccdf=pd.concat(ccdfs, ignore_index=True) if ccdfs else pd.DataFrame())
-
-
-def beverloo_difference(fits: dict, a: str = "pymunk", b: str = "lammps") -> pd.DataFrame:
-    """Parameters of both engines' fits and their difference b - a with a 95 % normal interval.
-
-    Columns: ``fit``, ``parameter``, ``<a>``, ``<a>_se``, ``<b>``, ``<b>_se``, ``diff``, ``diff_lo``, ``diff_hi``."""
-    rows = []
-    for i, name in enumerate(("free a", "a = 3/2")):
-        fa, fb = fits[a][i], fits[b][i]
-        for p in ("C", "k", "a"):
-            if p == "a" and fa.a_fixed is not None:
-                continue
-            va, vb = getattr(fa, p), getattr(fb, p)
-            sa, sb = fa.se.get(p, 0.0), fb.se.get(p, 0.0)
-            h = 1.96 * math.hypot(sa, sb)
-            rows.append({"fit": name, "parameter": p, a: va, f"{a}_se": sa, b: vb, f"{b}_se": sb,
-                         "diff": vb - va, "diff_lo": vb - va - h, "diff_hi": vb - va + h})
-    return pd.DataFrame(rows)
-
-
-def clogging_width_table(avalanches: pd.DataFrame, *, seed: int = 0) -> pd.DataFrame:
-    """Per engine: ln<s> = b + c D^2 (:func:`comparison.studies.hopper.mean_size_fit`) and the width D*
-    where <s> = S_STAR (:func:`~comparison.studies.hopper.clogging_width`). Columns ``engine``, ``b``,
-    ``c``, ``se_c``, ``D_star``, ``D_star_lo``, ``D_star_hi``, ``p_value``."""
-    from comparison.studies import hopper as hs
-
-    rows = []
-    for e, a in avalanches.groupby("engine", sort=False):
-        a = a[np.isfinite(a.se_log) & (a.se_log > 0)]
-        if len(a) < 2:
-            rows.append(dict(engine=e, b=math.nan, c=math.nan, se_c=math.nan, D_star=math.nan, D_star_lo=math.nan,
-                             D_star_hi=math.nan, p_value=math.nan))
-            continue
-        f = hs.mean_size_fit(a.D, a.mean_size, a.se_log)
-        d, (lo, hi) = hs.clogging_width(f, seed=seed)
-        rows.append(dict(engine=e, b=f.b, c=f.c, se_c=f.se_c, D_star=d, D_star_lo=lo, D_star_hi=hi,
-                         p_value=f.p_value))
-    return pd.DataFrame(rows)
-
-
-def w_ratio_table(flow: pd.DataFrame, a: str = "pymunk", b: str = "lammps") -> pd.DataFrame:
-    """Per D: both W, the relative difference W_b / W_a - 1 with a 95 % interval (delta method from the
-    block standard errors) and whether it meets the issue's 5 % goal."""
-    pa = flow[flow.engine == a].set_index("D")
-    pb = flow[flow.engine == b].set_index("D")
-    D = sorted(set(pa.index) & set(pb.index))
-    rows = []
-    for d in D:
-        wa, sa, wb, sb = pa.W[d], pa.W_se[d], pb.W[d], pb.W_se[d]
-        r = wb / wa - 1.0
-        se = (wb / wa) * math.hypot(sa / wa, sb / wb)
-        rows.append({"D": d, f"W_{a}": wa, f"W_{a}_se": sa, f"W_{b}": wb, f"W_{b}_se": sb, "rel_diff": r,
-                     "rel_lo": r - 1.96 * se, "rel_hi": r + 1.96 * se,
-                     "within_5pct": bool(abs(r) <= W_AGREE) if d >= D_AGREE else None})
-    return pd.DataFrame(rows)
 
 
 # --------------------------------------------------------------------------------------------
@@ -251,18 +195,18 @@ def crowd_data(cfg: dict, *, seed: int, engines: Sequence[str], workers: int | N
     rows, nts = [], []
     for name, setup in setups.items():
         grid = np.linspace(0.0, setup.duration, 400)
-        nts.append(pd.DataFrame({"room": name, "engine": "measured", "t": grid, "N": ec.n_of_t(setup.exp_times, grid)}))
+        nts.append(pd.DataFrame({"room": name, "engine": "measured", "t": grid, "N": n_of_t(setup.exp_times, grid)}))
         for label in engines:
             idx = [i for i, mt in enumerate(meta) if mt[0] == name and mt[1] == label]
             passes = [ec.measured_passages(res[i], setup) for i in idx]
-            cmp_ = ec.compare_with_experiment(passes, setup.exp_times, fps=setup.fps, width=setup.width_m, seed=seed,
+            cmp_ = compare_with_experiment(passes, setup.exp_times, fps=setup.fps, width=setup.width_m, seed=seed,
                                               n_resamples=cfg["n_resamples"])
             errs = sorted({res[i]["diagnostics"].get("engine_error", "") for i in idx} - {""})
             rows.append({"room": name, "engine": label, "members": len(idx), **{k: cmp_[k] for k in (
                 "n_exp", "n_sim", "J_exp", "J_sim", "J_half_exp", "J_half_sim", "gap_ratio", "gap_ratio_lo",
                 "gap_ratio_hi", "nt_max_dev")}, "capacity_ratio": cmp_["J_half_sim"] / cmp_["J_half_exp"],
                 "engine_error": "; ".join(errs)[:120], "wall_s": float(sum(res[i]["wall_s"] for i in idx))})
-            nts.append(pd.DataFrame({"room": name, "engine": label, "t": grid, "N": ec.n_of_t(passes[0], grid)}))
+            nts.append(pd.DataFrame({"room": name, "engine": label, "t": grid, "N": n_of_t(passes[0], grid)}))
     return dict(table=pd.DataFrame(rows), nt=pd.concat(nts, ignore_index=True))
 
 
@@ -276,7 +220,6 @@ def throughput_data(cfg: dict, *, seed: int, granular: Sequence[str], crowd: Seq
     (this process's CPU seconds, all its threads), ``particle_steps_per_s`` (per wall s),
     ``simulated_per_wall_s``, ``simulated_per_cpu_s``, ``ratio`` (simulated per CPU s over the first
     engine's of its system)."""
-    from comparison.studies.hopper import n_for_fill
     from discrete import hopper
 
     rows = []
@@ -350,7 +293,7 @@ def lammps_accuracy_data(*, seed: int, targets: Sequence[float] = (0.04, 0.02, 0
                                replicates=clog["replicates"], duration=clog["duration"], transient=clog["transient"],
                                keys=dict(ck, **keys), workers=workers,
                                progress=progress.sub((j + 0.5) / len(runs), (j + 1) / len(runs)))
-        av = hs.avalanche_table(out[0])
+        av = avalanche_table(out[0])
         crun = out[2]
         ovl = [c for c in fruns.columns if c == "diag_max_penetration"]
         rows.append(dict(engine=eng, overlap_target=tgt if tgt is not None else math.nan,
@@ -374,12 +317,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     """Write the peer-engine figures and CSV tables; return the report section "Peer engines"."""
     from figures.peers import draw_peer_beverloo, draw_peer_crowd
 
-    if scale not in SCALES:
-        raise ValueError(f"scale: {scale!r}; allowed: one of {', '.join(map(repr, SCALES))}")
-    cfg = SCALES[scale]
-    progress = progress or silent()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    cfg, progress, out = section_start(out_dir, scale=scale, scales=SCALES, progress=progress)
     files: list[str] = []
     summary: dict[str, Any] = {"scale": scale}
     md: list[str] = [
