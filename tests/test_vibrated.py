@@ -120,53 +120,45 @@ def test_vibrated_scene_runs_and_reports_gamma(tmp_path):
         load_scene("hopper_vibrated", ["hopper.vibration_frequency=8"])
 
 
-def test_critical_width_on_a_known_alpha_curve():
-    import pandas as pd
-
-    from comparison.studies.vibrated import critical_width
-    # alpha(D) = 1 + D with +-0.2 intervals: crosses 2 at D = 1, limits at 0.8 and 1.2
-    D = np.array([0.5, 0.75, 1.0, 1.25, 1.5])
-    a = 1 + D
-    tab = pd.DataFrame(dict(friction=0.0, gamma=2.0, D=D, alpha=a, ci_lo=a - 0.2, ci_hi=a + 0.2, n_tail=50,
-                            verdict="x"))
-    r = critical_width(tab).iloc[0]
-    assert r.D_c == pytest.approx(1.0) and r.D_c_lo == pytest.approx(0.8) and r.D_c_hi == pytest.approx(1.2)
-    assert r.goal
-    # everything flowing: no crossing, said so
-    r = critical_width(tab.assign(alpha=3.0, ci_lo=2.5, ci_hi=3.5)).iloc[0]
-    assert np.isnan(r.D_c) and "alpha > 2 at every width" in r.note and not r.goal
-    # a width too clogged to fit counts as alpha <= 2: the crossing is bracketed by it
-    t2 = tab.assign(alpha=[np.nan, 2.5, 2.6, 2.7, 2.8], ci_lo=[np.nan, 2.2, 2.3, 2.4, 2.5],
-                    ci_hi=[np.nan, 2.8, 2.9, 3.0, 3.1], verdict=["clogged (no tail fit)"] + ["flowing"] * 4)
-    r = critical_width(t2).iloc[0]
-    assert 0.5 < r.D_c < 0.75 and not r.goal and "too clogged" in r.note  # no fitted interval below D_c
-
-
 TINY_STUDY = dict(
     keys=dict(width=6.0, fill_height=6.0, t_clog=2.0), frequency=1.0, gammas=[2.0], friction=0.5,
-    D={0.0: [2.4]}, replicates=1, duration=12.0, transient=2.0,
+    D={0.0: [2.4]}, replicates=1, duration=12.0, transient=2.0, reference_replicates=1, reference_duration=8.0,
     flow_keys=dict(width=8.0, fill_height=6.0), flow_D=[3.0], flow_replicates=1, flow_duration=7.0,
-    min_tail=5, n_resamples=19,
+    min_tail=5, n_resamples=19, n_gof=0,
 )
 
 
 def test_study_tiny_scale(tmp_path, monkeypatch):
     from comparison.studies import vibrated as vs
     monkeypatch.setitem(vs.SCALES, "tiny", TINY_STUDY)
-    sec = vs.reproduce(tmp_path, scale="tiny", seed=3, workers=1)
+    sec = vs.reproduce(tmp_path, scale="tiny", seed=3, workers=1, cache=tmp_path / "cache")
     for f in sec.files:
         assert (tmp_path / f).exists(), f
     import pandas as pd
     cases = pd.read_csv(tmp_path / "vibrated_cases.csv")
     assert len(cases) == 1 and (cases.exits > 0).all()
-    assert {"alpha", "ci_lo", "ci_hi", "alpha_half_tmin", "alpha_double_tmin"} <= set(
-        pd.read_csv(tmp_path / "vibrated_alpha.csv").columns)
-    assert "Vibrated silo" in sec.title and "D_c" in sec.markdown or "no D_c" in sec.markdown
+    assert (cases.t_clog >= cases.t_perm).all() and (cases.t_clog >= 2.0).all()
+    tails = pd.read_csv(tmp_path / "vibrated_alpha.csv")
+    assert {"alpha", "ci_lo", "ci_hi", "t_clog", "t_perm", "gof_p", "alpha_data", "alpha_floor", "alpha_2x"} <= set(
+        tails.columns)
+    ref = pd.read_csv(tmp_path / "vibrated_reference.csv")
+    assert len(ref) == 1 and {"n_ended", "longest_ended", "n_open", "open_min"} <= set(ref.columns)
+    assert "Vibrated silo" in sec.title and "Unvibrated reference" in sec.markdown
+    ids = {c.id for c in sec.claims}
+    assert "vibrated.d_c_mu0_gamma2" in ids and "vibrated.unvibrated_longest_stop_mu0" in ids
+    # the cache: a second call reads every run back and gives the same tables
+    n_cached = len(list((tmp_path / "cache").glob("*.pkl")))
+    assert n_cached == 4  # 1 vibrated + 1 reference + 2 flow runs (unvibrated and Gamma = 2)
+    sec2 = vs.reproduce(tmp_path / "again", scale="tiny", seed=3, workers=1, cache=tmp_path / "cache")
+    assert pd.read_csv(tmp_path / "again" / "vibrated_cases.csv").drop(columns=["wall_s"]).equals(
+        cases.drop(columns=["wall_s"]))
+    assert [c.to_json() for c in sec2.claims] == [c.to_json() for c in sec.claims]
 
 
 def test_an_unresolved_case_is_no_result():
     import pandas as pd
 
+    from comparison.analysis.vibrated import tail_table
     from comparison.studies import vibrated as vb
 
     res = [{"diagnostics": {"max_penetration": 0.05, "n_outside": 0}},
@@ -175,6 +167,9 @@ def test_an_unresolved_case_is_no_result():
     assert r == {"max_penetration": 0.2, "n_outside": 0, "resolved": False}
     assert vb._resolution(res[:1])["resolved"]
     cases = pd.DataFrame([dict(friction=0.0, gamma=2.0, D=2.0, n_open=0, stopped_fraction=0.1, resolved=False)])
-    lapses = {(0.0, 2.0, 2.0): np.random.default_rng(0).pareto(1.5, 500) + 0.1}
-    a = vb.alpha_table(cases, lapses)
+    key = (0.0, 2.0, 2.0)
+    lapses = {key: np.random.default_rng(0).pareto(1.5, 500) + 0.1}
+    th = {key: dict(t_clog=2.0, t_data=2.0, t_floor=2.0, t_perm=0.0, rule="floor", ref_over_floor=0, ref_over_data=0,
+                    n_between=0)}
+    a = tail_table(cases, lapses, th, min_tail=10, n_bootstrap=0)
     assert a.verdict.iloc[0] == "unresolved" and np.isnan(a.alpha.iloc[0])

@@ -39,8 +39,8 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.studies import hopper as hs
 
-__all__ = ["SCALES", "VIB_EFFECTS", "amplitude", "arrest_runs", "arrest_data", "alpha_table", "critical_width",
-           "distribution_tests", "flow_data", "reproduce"]
+__all__ = ["SCALES", "VIB_EFFECTS", "amplitude", "run_cached", "arrest_runs", "arrest_data", "reference_keys",
+           "reference_runs", "reference_data", "distribution_tests", "flow_data", "reproduce"]
 
 #: Effects of the vibrated runs: no unclogging protocol, so an arrest can end only spontaneously.
 VIB_EFFECTS = ("polydispersity", "restitution", "reinjection", "vibration")
@@ -49,20 +49,23 @@ FRICTION_VIB_EFFECTS = VIB_EFFECTS + ("friction",)
 STATIC_EFFECTS = ("polydispersity", "restitution", "reinjection")
 
 SCALES: dict[str, dict[str, Any]] = {
-    # the shape: one run per case, ~60 CPU s
+    # the shape and the verdicts at a cost of ~10 CPU s: one short run per case, the unvibrated reference beside it
     "quick": dict(
-        keys=dict(width=10.0, fill_height=12.0, t_clog=2.0), frequency=1.0, gammas=[1.5, 3.0], friction=0.5,
-        D={0.0: [1.4, 1.8, 2.3], 0.5: [2.0, 2.8, 3.6]}, replicates=1, duration=65.0, transient=5.0,
+        keys=dict(width=10.0, fill_height=12.0, t_clog=2.0), frequency=1.0, gammas=[1.5, 2.0], friction=0.5,
+        D={0.0: [1.8, 2.3], 0.5: [2.8, 3.6]}, replicates=1, duration=65.0, transient=5.0,
+        reference_replicates=2, reference_duration=45.0,
         flow_keys=dict(width=15.0, fill_height=12.0), flow_D=[3.0, 4.0], flow_replicates=1, flow_duration=25.0,
-        min_tail=10, n_resamples=99,
+        min_tail=10, n_resamples=99, n_gof=0,
     ),
-    # the numbers: a few hundred arrests per case where the silo clogs
+    # the numbers (issue 26): arrests only, Gamma = 1.5 and 2, widths around alpha = 2 on arrests, runs long
+    # enough for ~200 arrests per width where that is affordable (~1 CPU s per 100 time units: 18 cases x 6 x
+    # 2000 units + the unvibrated reference ~ 40 CPU-minutes)
     "full": dict(
-        keys=dict(width=10.0, fill_height=12.0, t_clog=2.0), frequency=1.0, gammas=[1.5, 2.0, 3.0], friction=0.5,
-        D={0.0: [1.2, 1.4, 1.6, 1.8, 2.0, 2.3], 0.5: [2.0, 2.4, 2.8, 3.2, 3.6, 4.0]}, replicates=2,
-        duration=1005.0, transient=5.0,
+        keys=dict(width=10.0, fill_height=12.0, t_clog=2.0), frequency=1.0, gammas=[1.5, 2.0], friction=0.5,
+        D={0.0: [1.6, 1.8, 2.0, 2.3, 2.6], 0.5: [2.8, 3.2, 3.6, 4.0]}, replicates=6,
+        duration=2005.0, transient=5.0, reference_replicates=12, reference_duration=205.0,
         flow_keys=dict(width=15.0, fill_height=12.0), flow_D=[3.0, 4.0, 5.0, 6.0], flow_replicates=2,
-        flow_duration=105.0, min_tail=20, n_resamples=499,
+        flow_duration=105.0, min_tail=20, n_resamples=499, n_gof=200,
     ),
 }
 
@@ -85,77 +88,167 @@ def _case_keys(cfg: dict) -> list[tuple[float, float, float]]:
             for g in cfg["gammas"] for D in Ds]
 
 
+def _task_key(task: dict) -> str:
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(task, sort_keys=True, default=repr).encode()).hexdigest()[:24]
+
+
+def run_cached(tasks: list[dict], *, replicates: int, workers: int | None = None, progress: Progress | None = None,
+               label: str = "vibrated silo", cache: Path | None = None, chunk: int = 3) -> list[dict]:
+    """:func:`comparison.studies.hopper.run_tasks` over ``tasks`` (ordered case by case,
+    ``replicates`` each), run replicate by replicate (every case's first run, then every case's
+    second, ...) so a stopped run leaves every case with the same number of runs.
+
+    ``cache`` (a directory, optional): each finished run is stored there as one pickle named by
+    the hash of its keywords (written atomically), and a run already there is not run again --
+    a long measurement can be stopped and resumed with the same numbers (the seeds are in the
+    keywords). Returns the results in task order.
+    """
+    import os
+    import pickle
+
+    progress = progress or silent()
+    n = len(tasks)
+    R = max(int(replicates), 1)
+    order = sorted(range(n), key=lambda i: (i % R, i // R))
+    out: list[dict | None] = [None] * n
+    if cache is not None:
+        cache = Path(cache)
+        cache.mkdir(parents=True, exist_ok=True)
+        for i in range(n):
+            f = cache / f"{_task_key(tasks[i])}.pkl"
+            if f.exists():
+                with open(f, "rb") as fh:
+                    out[i] = pickle.load(fh)
+    todo = [i for i in order if out[i] is None]
+    if cache is None:
+        res = hs.run_tasks([tasks[i] for i in todo], workers=workers, progress=progress, label=label)
+        for i, r in zip(todo, res):
+            out[i] = r
+        return out  # type: ignore[return-value]
+    done0 = n - len(todo)
+    for j in range(0, len(todo), chunk):
+        part = todo[j:j + chunk]
+        res = hs.run_tasks([tasks[i] for i in part], workers=workers, label=label)
+        for i, r in zip(part, res):
+            out[i] = r
+            f = cache / f"{_task_key(tasks[i])}.pkl"
+            tmp = f.with_suffix(".tmp")
+            with open(tmp, "wb") as fh:
+                pickle.dump(r, fh)
+            os.replace(tmp, f)
+        progress((done0 + j + len(part)) / n, f"{label}: {done0 + j + len(part)}/{n} runs")
+    return out  # type: ignore[return-value]
+
+
 def arrest_runs(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
-                group: int = 31) -> tuple[list, list[dict], list[dict]]:
+                group: int = 31, cache: Path | None = None) -> tuple[list, list[dict], list[dict]]:
     """Run every (friction, Gamma, D) case of ``cfg`` ``cfg['replicates']`` times: ``(keys, tasks,
-    results)`` (results as :func:`comparison.studies.hopper.run_tasks` returns them, case by case)."""
+    results)`` (results as :func:`comparison.studies.hopper.run_tasks` returns them, case by case;
+    ``cache``: see :func:`run_cached`)."""
     keys = _case_keys(cfg)
     tasks = hs._tasks(seed, group, [_vib_case(D, g, mu, cfg) for mu, g, D in keys], cfg["replicates"],
                       cfg["duration"], cfg["transient"])
-    res = hs.run_tasks(tasks, workers=workers, progress=progress, label="vibrated silo")
+    res = run_cached(tasks, replicates=cfg["replicates"], workers=workers, progress=progress, label="vibrated silo",
+                     cache=cache)
+    return keys, tasks, res
+
+
+def reference_keys(cfg: dict) -> list[tuple[float, float]]:
+    """(friction, D) of every vibrated case: the unvibrated reference does not depend on Gamma."""
+    return sorted({(mu, D) for mu, _, D in _case_keys(cfg)})
+
+
+def reference_runs(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
+                   group: int = 33, cache: Path | None = None) -> tuple[list, list[dict], list[dict]]:
+    """The same silo with ``vibration_amplitude = 0`` (bit for bit the unvibrated silo, tested),
+    ``cfg['reference_replicates']`` runs of ``cfg['reference_duration']`` per (friction, D):
+    ``(keys, tasks, results)``. Its arrests that end by themselves are the transient stops a
+    vibrated arrest must outlast to count as one that only vibration breaks."""
+    keys = reference_keys(cfg)
+    cases = [dict(_vib_case(D, 0.0, mu, cfg), vibration_amplitude=0.0) for mu, D in keys]
+    R = int(cfg["reference_replicates"])
+    tasks = hs._tasks(seed, group, cases, R, cfg["reference_duration"], cfg["transient"])
+    res = run_cached(tasks, replicates=R, workers=workers, progress=progress, label="unvibrated reference",
+                     cache=cache)
     return keys, tasks, res
 
 
 def arrest_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
-                group: int = 31, runs=None):
-    """Run (or take ``runs`` = :func:`arrest_runs`' output) every case and split its exits at a
-    data-chosen t_clog.
+                group: int = 31, runs=None, ref_lapses: dict | None = None):
+    """Run (or take ``runs`` = :func:`arrest_runs`' output) every case and split its exits at its clog
+    threshold (:func:`comparison.analysis.vibrated.case_t_clog`: the silo's stop threshold, raised
+    to just above the longest stop the unvibrated silo ended by itself, ``ref_lapses`` (friction,
+    D) -> the reference's ended lapses).
 
     Returns ``(cases, lapses, sizes)``: ``cases`` one row per case (``friction``, ``gamma``, ``D``,
-    ``runs``, ``exits``, ``W`` (exits per time unit after the transient), ``t_clog`` and the choice's
-    ``method``/``clear_gap``/``gap_lo``/``gap_hi``, ``n_arrests`` (lapses > t_clog), ``n_open``
+    ``runs``, ``exits``, ``W`` (exits per time unit after the transient), the threshold's
+    ``t_clog``, ``t_data``, ``t_data_method``, ``clear_gap``, ``t_floor``, ``t_perm``, ``rule``,
+    ``ref_over_floor``, ``ref_over_data``, ``ref_over``, ``n_between``; ``n_arrests`` (lapses >= t_clog), ``n_open``
     (runs that ended inside an arrest, whose censored last lapse is not in the tail), ``open_max``
-    (longest of those), ``stopped_fraction`` (time in lapses > t_clog and open arrests / observed
-    time), ``spontaneous`` (the model's clogs that ended by themselves), ``wall_s``); ``lapses``
-    (friction, gamma, D) -> pooled lapses; ``sizes`` rows (``friction``, ``gamma``, ``D``, ``size``,
-    ``flow_time``) of the uncensored avalanches.
+    (longest of those), ``stopped_fraction`` (time in arrests and open arrests / observed time),
+    ``spontaneous`` (the model's clogs that ended by themselves), ``wall_s``, ``cpu_s``, the
+    resolution columns); ``lapses`` (friction, gamma, D) -> pooled ended lapses; ``sizes`` rows
+    (``friction``, ``gamma``, ``D``, ``size``, ``flow_time``) of the uncensored avalanches.
     """
-    from comparison.stats.avalanches import avalanche_sizes, choose_t_clog
+    from comparison.analysis.vibrated import case_t_clog, split_runs
+    from comparison.stats.avalanches import avalanche_sizes
 
     keys, tasks, res = runs if runs is not None else arrest_runs(seed=seed, cfg=cfg, workers=workers,
                                                                 progress=progress, group=group)
     R = len(tasks) // max(len(keys), 1)
+    tr = float(cfg["transient"])
     rows, lapses, sizes = [], {}, []
     for c, key in enumerate(keys):
         mu, g, D = key
-        runs_c = []
-        for kw, r in zip(tasks[c * R:(c + 1) * R], res[c * R:(c + 1) * R]):
-            t = np.sort(r["exit_times"])
-            runs_c.append((t[t >= cfg["transient"]], kw["duration"], r))
-        lap = np.concatenate([np.diff(t) for t, _, _ in runs_c if t.size >= 2] or [np.zeros(0)])
+        runs_c = [(np.sort(r["exit_times"]), kw["duration"], r)
+                  for kw, r in zip(tasks[c * R:(c + 1) * R], res[c * R:(c + 1) * R])]
+        lap, op = split_runs([(t, te) for t, te, _ in runs_c], t_start=tr)
         lapses[key] = lap
-        span = sum(te - cfg["transient"] for _, te, _ in runs_c)
-        try:
-            ch = choose_t_clog(lap)
-        except ValueError:
-            ch = None
-        tc = ch.t_clog if ch is not None else float(cfg["keys"]["t_clog"])
-        n_open, open_max, spont, stopped = 0, 0.0, 0, float(lap[lap > tc].sum())
+        span = sum(te - tr for _, te, _ in runs_c)
+        th = case_t_clog(lap, None if ref_lapses is None else ref_lapses.get((mu, D)),
+                         default=float(cfg["keys"]["t_clog"]), floor=float(cfg["keys"]["t_clog"]))
+        tc = th["t_clog"]
+        opn = op[op >= tc]
+        spont = 0
         for t, te, r in runs_c:
-            tail = te - (t[-1] if t.size else cfg["transient"])
-            if tail > tc:
-                n_open += 1
-                open_max = max(open_max, float(tail))
-                stopped += tail
             cl = r["clogs"]
             spont += int((cl["method"] == "spontaneous").sum()) if len(cl) else 0
+            t = t[t >= tr]
             if t.size >= 2:
-                av = avalanche_sizes(event_times=t, t_clog=tc, t_start=cfg["transient"], t_end=te)
+                av = avalanche_sizes(event_times=t, t_clog=tc, t_start=tr, t_end=te)
                 sizes.append(pd.DataFrame({"friction": mu, "gamma": g, "D": D, "size": av["size"].to_numpy(),
                                            "flow_time": av["duration"].to_numpy()}))
-        n_ex = int(sum(t.size for t, _, _ in runs_c))
-        rows.append(dict(friction=mu, gamma=g, D=D, runs=len(runs_c), exits=n_ex, W=float(n_ex / span), t_clog=tc,
-                         method=ch.method if ch is not None else "default (too few lapses)",
-                         clear_gap=bool(ch.clear_gap) if ch is not None else False,
-                         gap_lo=ch.gap[0] if ch is not None else math.nan,
-                         gap_hi=ch.gap[1] if ch is not None else math.nan,
-                         n_arrests=int(np.count_nonzero(lap > tc)), n_open=n_open, open_max=open_max,
+        n_ex = int(sum(np.count_nonzero(t >= tr) for t, _, _ in runs_c))
+        stopped = float(lap[lap >= tc].sum() + opn.sum())
+        rows.append(dict(friction=mu, gamma=g, D=D, runs=len(runs_c), exits=n_ex, W=float(n_ex / span), **th,
+                         n_arrests=int(np.count_nonzero(lap >= tc)), n_open=int(opn.size),
+                         open_max=float(opn.max()) if opn.size else 0.0,
                          stopped_fraction=min(1.0, stopped / span), spontaneous=spont,
                          wall_s=float(sum(r["wall_s"] for _, _, r in runs_c)),
+                         cpu_s=float(sum(r.get("cpu_s", math.nan) for _, _, r in runs_c)),
                          **_resolution([r for _, _, r in runs_c])))
     sz = pd.concat(sizes, ignore_index=True) if sizes else pd.DataFrame(
         columns=["friction", "gamma", "D", "size", "flow_time"])
     return pd.DataFrame(rows), lapses, sz
+
+
+def reference_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
+                   runs=None, cache: Path | None = None):
+    """The unvibrated reference (:func:`reference_runs`) reduced by
+    :func:`comparison.analysis.vibrated.reference_table`: ``(table, lapses)``."""
+    from comparison.analysis.vibrated import reference_table
+
+    keys, tasks, res = runs if runs is not None else reference_runs(seed=seed, cfg=cfg, workers=workers,
+                                                                    progress=progress, cache=cache)
+    R = len(tasks) // max(len(keys), 1)
+    ref = {key: [(np.asarray(r["exit_times"], float), kw["duration"])
+                 for kw, r in zip(tasks[c * R:(c + 1) * R], res[c * R:(c + 1) * R])] for c, key in enumerate(keys)}
+    tab, lap = reference_table(ref, t_start=float(cfg["transient"]), t_stop=float(cfg["keys"]["t_clog"]))
+    tab["cpu_s"] = [float(sum(r.get("cpu_s", math.nan) for r in res[c * R:(c + 1) * R])) for c in range(len(keys))]
+    return tab, lap
 
 
 def _resolution(results: Sequence[dict]) -> dict:
@@ -167,118 +260,6 @@ def _resolution(results: Sequence[dict]) -> dict:
     pen = max((float(r["diagnostics"].get("max_penetration", 0.0)) for r in results), default=0.0)
     out = int(sum(int(r["diagnostics"].get("n_outside", 0)) for r in results))
     return dict(max_penetration=pen, n_outside=out, resolved=bool(pen <= MAX_PENETRATION and out == 0))
-
-
-def alpha_table(cases: pd.DataFrame, lapses: dict, *, min_tail: int = 10, seed: int = 0) -> pd.DataFrame:
-    """Tail exponent alpha of each case's lapses, t_min chosen by KS (the data's lower cut), and its
-    sensitivity to the cut: alpha with t_min fixed at half and at twice the chosen one.
-
-    Columns: ``friction``, ``gamma``, ``D``, ``n``, ``t_min``, ``n_tail``, ``alpha``, ``ci_lo``,
-    ``ci_hi`` (exact 95 % given t_min), ``verdict`` ('clogged' alpha CI <= 2, 'flowing' > 2,
-    'undecided'; 'clogged (no tail fit)' when too few exits for a fit and the silo was stopped most of
-    the time with an arrest still open at the end), ``p_flowing``, ``alpha_half_tmin``,
-    ``n_tail_half_tmin``, ``alpha_double_tmin``, ``n_tail_double_tmin`` (NaN where the tail is shorter
-    than ``min_tail``).
-    """
-    from comparison.stats import tail_exponent
-
-    rows = []
-    for c in cases.itertuples():
-        x = lapses[(c.friction, c.gamma, c.D)]
-        row = dict(friction=c.friction, gamma=c.gamma, D=c.D, n=int((x > 0).sum()))
-        te = None
-        if not getattr(c, "resolved", True):
-            # an unresolved run is not a result: no alpha, and the case takes no part in D_c
-            row.update(t_min=math.nan, n_tail=0, alpha=math.nan, ci_lo=math.nan, ci_hi=math.nan,
-                       verdict="unresolved", p_flowing=math.nan)
-            for name in ("half_tmin", "double_tmin"):
-                row.update({f"alpha_{name}": math.nan, f"n_tail_{name}": 0})
-            rows.append(row)
-            continue
-        try:
-            te = tail_exponent(x, min_tail=min_tail)
-            row.update(t_min=te.t_min, n_tail=te.n_tail, alpha=te.alpha, ci_lo=te.ci[0], ci_hi=te.ci[1],
-                       verdict=te.verdict, p_flowing=te.p_flowing)
-        except ValueError:
-            stuck = c.n_open > 0 and c.stopped_fraction > 0.5
-            row.update(t_min=math.nan, n_tail=0, alpha=math.nan, ci_lo=math.nan, ci_hi=math.nan,
-                       verdict="clogged (no tail fit)" if stuck else f"no fit ({row['n']} lapses)", p_flowing=math.nan)
-        for name, fac in (("half_tmin", 0.5), ("double_tmin", 2.0)):
-            row.update({f"alpha_{name}": math.nan, f"n_tail_{name}": 0})
-            if te is not None:
-                cut = fac * te.t_min
-                m = int((x >= cut).sum())
-                row[f"n_tail_{name}"] = m
-                if m >= min_tail:
-                    row[f"alpha_{name}"] = tail_exponent(x, t_min=float(cut), min_tail=min_tail).alpha
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def _crossing(D: np.ndarray, y: np.ndarray, level: float = 2.0) -> float:
-    """Width where the piecewise-linear y(D) rises through ``level`` for the last time (above it, y
-    stays > level): the boundary of the flowing side. NaN if y ends at or below ``level``; -inf if y
-    > level already at the smallest D."""
-    ok = np.isfinite(y)
-    D, y = D[ok], y[ok]
-    if D.size == 0 or y[-1] <= level:
-        return math.nan
-    below = np.flatnonzero(y <= level)
-    if below.size == 0:
-        return -math.inf
-    i = int(below[-1])
-    return float(D[i] + (level - y[i]) * (D[i + 1] - D[i]) / (y[i + 1] - y[i]))
-
-
-def _n_crossings(y: np.ndarray, level: float = 2.0) -> int:
-    y = y[np.isfinite(y)]
-    return int(np.count_nonzero((y[:-1] <= level) & (y[1:] > level)))
-
-
-def critical_width(alpha: pd.DataFrame) -> pd.DataFrame:
-    """D_c where alpha(D) crosses 2, per (friction, gamma), with an interval.
-
-    D_c: linear interpolation of alpha between the scanned widths at its last upward crossing of 2
-    (above D_c every scanned width has alpha > 2; ``note`` flags a non-monotonic alpha(D));
-    ``D_c_lo``/``D_c_hi``: the same for the upper and the lower 95 % limit (where the data exclude
-    alpha <= 2 from below and alpha > 2 from above). NaN = no crossing in the scanned range
-    (``note`` says which way).
-    ``goal`` is True when some fitted width below D_c has ci_hi < 2 and some width above has
-    ci_lo > 2 (intervals that exclude 2 on both sides).
-    """
-    rows = []
-    for (mu, g), grp in alpha.groupby(["friction", "gamma"], sort=True):
-        grp = grp.sort_values("D")
-        D = grp.D.to_numpy(float)
-        a, lo, hi = (grp[c].to_numpy(float) for c in ("alpha", "ci_lo", "ci_hi"))
-        stuck = grp.verdict.str.startswith("clogged (no tail fit)").to_numpy()
-        # a width with too few exits to fit, stopped most of the time with an arrest open at the end,
-        # counts as alpha <= 2 (clogged) for the crossing
-        a = np.where(stuck, 1.0, a)
-        hi = np.where(stuck, 1.0, hi)
-        lo = np.where(stuck, 1.0, lo)
-        dc, dlo, dhi = (x if math.isfinite(x) else math.nan for x in (_crossing(D, a), _crossing(D, hi), _crossing(D, lo)))
-        fin = np.isfinite(a)
-        if not fin.any():
-            note = "no tail fit"
-        elif np.all(a[fin] > 2):
-            note = f"alpha > 2 at every width (D >= {D[fin].min():g}): flowing intermittently throughout"
-        elif np.all(a[fin] <= 2):
-            note = f"alpha <= 2 at every width (D <= {D[fin].max():g}): clogged throughout"
-        elif math.isfinite(dc) and _n_crossings(a) > 1:
-            note = (f"alpha crosses 2 upward {_n_crossings(a)} times (not monotonic in D): D_c is the last "
-                    "crossing, above which every width flows")
-        elif math.isfinite(dc):
-            note = "alpha rises through 2"
-        else:
-            note = "alpha crosses 2 but does not rise monotonically"
-        # the goal needs fitted intervals on both sides (a width too clogged to fit has none)
-        goal = bool(math.isfinite(dc) and np.any((D < dc) & (hi < 2) & ~stuck) and np.any((D > dc) & (lo > 2)))
-        if math.isfinite(dc) and not goal and np.any((D < dc) & stuck):
-            note += "; below D_c only widths too clogged for a tail fit"
-        rows.append(dict(friction=mu, gamma=g, D_c=dc, D_c_lo=dlo, D_c_hi=dhi, widths=f"{D.min():g}-{D.max():g}",
-                         n_tail_total=int(grp.n_tail.sum()), note=note, goal=goal))
-    return pd.DataFrame(rows)
 
 
 def distribution_tests(sizes: pd.DataFrame, *, n_resamples: int = 199, seed: int = 0, min_n: int = 10) -> pd.DataFrame:
@@ -317,7 +298,7 @@ def distribution_tests(sizes: pd.DataFrame, *, n_resamples: int = 199, seed: int
 
 
 def flow_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
-              group: int = 32):
+              group: int = 32, cache: Path | None = None):
     """W at the free-flowing widths ``cfg['flow_D']``, unvibrated and at every Gamma (frictionless).
 
     Returns ``(table, fit)``: ``table`` rows (``gamma`` (0 = unvibrated), ``D``, ``W``, ``W_se`` from
@@ -336,7 +317,7 @@ def flow_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Pro
             labels.append((g, float(D)))
     R = cfg["flow_replicates"]
     tasks = hs._tasks(seed, group, cases, R, cfg["flow_duration"], cfg["transient"])
-    res = hs.run_tasks(tasks, workers=workers, progress=progress, label="vibrated W(D)")
+    res = run_cached(tasks, replicates=R, workers=workers, progress=progress, label="vibrated W(D)", cache=cache)
     rows = []
     for c, (g, D) in enumerate(labels):
         b = np.concatenate([hs.block_rates(r["exit_times"], t_start=cfg["transient"], t_end=kw["duration"])
@@ -356,9 +337,23 @@ def flow_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Pro
     return tab, fit
 
 
+def _ccdf_rows(lapses: np.ndarray, t_stop: float, **labels) -> pd.DataFrame:
+    """P(T >= t | T >= t_stop) of the stops >= t_stop (one row per distinct stop length)."""
+    x = np.sort(np.asarray(lapses, float))
+    x = x[x >= t_stop]
+    if x.size == 0:
+        return pd.DataFrame(columns=["lapse", "ccdf", *labels])
+    v, idx = np.unique(x, return_index=True)
+    return pd.DataFrame(dict(lapse=v, ccdf=1.0 - idx / x.size, **labels))
+
+
 def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2017, progress: Progress | None = None,
-              workers: int | None = None) -> ReportSection:
-    """Write the vibrated-silo figures and CSV tables; return the report section "Vibrated silo"."""
+              workers: int | None = None, cache: Path | None = None) -> ReportSection:
+    """Write the vibrated-silo figures and CSV tables; return the report section "Vibrated silo"
+    with its claims. ``cache``: a directory of finished runs (:func:`run_cached`), to resume a
+    stopped full-scale measurement with the same numbers."""
+    from comparison.analysis.vibrated import THRESHOLD_KEYS, critical_width, tail_table
+    from comparison.reports.vibrated import vibrated_claims, vibrated_markdown
     from figures.vibrated import draw_vibrated
 
     if scale not in SCALES:
@@ -367,104 +362,38 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2017, progress
     progress = progress or silent()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    cases, lapses, sizes = arrest_data(seed=seed, cfg=cfg, workers=workers, progress=progress.sub(0.0, 0.8))
-    flow, fit = flow_data(seed=seed, cfg=cfg, workers=workers, progress=progress.sub(0.8, 0.97))
-    alpha = alpha_table(cases, lapses, min_tail=cfg["min_tail"], seed=seed)
-    dc = critical_width(alpha)
+    t0, c0 = time.perf_counter(), time.process_time()
+    ref, ref_lapses = reference_data(seed=seed, cfg=cfg, workers=workers, progress=progress.sub(0.0, 0.1), cache=cache)
+    runs = arrest_runs(seed=seed, cfg=cfg, workers=workers, progress=progress.sub(0.1, 0.8), cache=cache)
+    cases, lapses, sizes = arrest_data(seed=seed, cfg=cfg, runs=runs, ref_lapses=ref_lapses)
+    flow, fit = flow_data(seed=seed, cfg=cfg, workers=workers, progress=progress.sub(0.8, 0.9), cache=cache)
+    thresholds = {(r["friction"], r["gamma"], r["D"]): {k: r[k] for k in THRESHOLD_KEYS}
+                  for r in cases.to_dict("records")}
+    tails = tail_table(cases, lapses, thresholds, min_tail=cfg["min_tail"], n_bootstrap=cfg["n_resamples"],
+                       n_gof=cfg.get("n_gof", 0), seed=seed, progress=progress.sub(0.9, 0.98))
+    tails = tails.merge(cases[["friction", "gamma", "D", "W", "n_open", "stopped_fraction", "spontaneous"]],
+                        on=["friction", "gamma", "D"])
+    dc = critical_width(tails)
     dist = distribution_tests(sizes, n_resamples=cfg["n_resamples"], seed=seed)
-    ccdf = pd.concat([hs._ccdf(f"mu={k[0]:g}, Gamma={k[1]:g}, D={k[2]:g}", v).assign(friction=k[0], gamma=k[1], D=k[2])
-                      for k, v in lapses.items()], ignore_index=True)
+    t_stop = float(cfg["keys"]["t_clog"])
+    ccdf = pd.concat([_ccdf_rows(v, t_stop, friction=k[0], gamma=k[1], D=k[2]) for k, v in lapses.items()]
+                     + [_ccdf_rows(v, t_stop, friction=k[0], gamma=0.0, D=k[1]) for k, v in ref_lapses.items()],
+                     ignore_index=True)
     files = []
-    for name, df in (("vibrated_cases.csv", cases), ("vibrated_alpha.csv", alpha), ("vibrated_critical_width.csv", dc),
-                     ("vibrated_distributions.csv", dist), ("vibrated_flow.csv", flow),
-                     ("vibrated_lapse_ccdf.csv", ccdf), ("vibrated_avalanches.csv", sizes)):
+    for name, df in (("vibrated_cases.csv", cases), ("vibrated_reference.csv", ref), ("vibrated_alpha.csv", tails),
+                     ("vibrated_critical_width.csv", dc), ("vibrated_distributions.csv", dist),
+                     ("vibrated_flow.csv", flow), ("vibrated_stop_ccdf.csv", ccdf), ("vibrated_avalanches.csv", sizes)):
         df.to_csv(out / name, index=False)
         files.append(name)
-    draw_vibrated(ccdf, alpha, flow, out / "vibrated.png")
+    draw_vibrated(ccdf, tails, dc, ref, cases, flow, out / "vibrated.png", min_arrests=200 if scale == "full" else None)
     files.append("vibrated.png")
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     progress(1.0, "vibrated silo done")
-    md, summary = _markdown(cfg=cfg, scale=scale, seed=seed, wall=wall, cases=cases, alpha=alpha, dc=dc, dist=dist,
-                            flow=flow, fit=fit)
+    sim_cpu = float(cases.cpu_s.sum() + ref.cpu_s.sum())
+    md, summary = vibrated_markdown(cfg=cfg, scale=scale, seed=seed, wall=wall, sim_cpu=sim_cpu, cases=cases, ref=ref,
+                                    tails=tails, dc=dc, dist=dist, flow=flow, fit=fit,
+                                    silo=hs._silo_txt(cfg["keys"]), flow_silo=hs._silo_txt(cfg["flow_keys"]),
+                                    amplitude=amplitude)
+    claims = vibrated_claims(tails=tails, dc=dc, ref=ref, cases=cases, scale=scale, seed=seed)
     return ReportSection(title="Vibrated silo (spontaneous unclogging)", markdown=md, key="vibrated",
-                         summary=summary, files=files)
-
-
-def _g(x: float, fmt: str = ".2f") -> str:
-    return format(x, fmt) if isinstance(x, (int, float)) and math.isfinite(x) else "n/a"
-
-
-def _markdown(*, cfg, scale, seed, wall, cases, alpha, dc, dist, flow, fit):
-    summary: dict[str, Any] = {"scale": scale, "wall_time_s": wall}
-    f = cfg["frequency"]
-    g_txt = ", ".join(f"{g:g} (A = {amplitude(g, f):.3g} d)" for g in cfg["gammas"])
-    show_a = alpha[["friction", "gamma", "D", "n", "t_min", "n_tail", "alpha", "ci_lo", "ci_hi", "verdict",
-                    "alpha_half_tmin", "alpha_double_tmin"]].merge(
-        cases[["friction", "gamma", "D", "W", "t_clog", "clear_gap", "n_arrests", "n_open", "stopped_fraction",
-               "spontaneous"]],
-        on=["friction", "gamma", "D"])
-    dc_lines = []
-    for r in dc.itertuples():
-        if math.isfinite(r.D_c):
-            dc_lines.append(f"mu = {r.friction:g}, Gamma = {r.gamma:g}: **D_c = {r.D_c:.2f} d** (alpha = 2; the 95 % "
-                            f"limits cross 2 at {_g(r.D_c_lo)} and {_g(r.D_c_hi)} d; {r.n_tail_total} lapses in the "
-                            f"tails){' -- intervals exclude 2 on both sides' if r.goal else ''}")
-        else:
-            dc_lines.append(f"mu = {r.friction:g}, Gamma = {r.gamma:g}: no D_c in D = {r.widths} ({r.note})")
-    summary.update(D_c={f"mu={r.friction:g},Gamma={r.gamma:g}": (None if not math.isfinite(r.D_c) else r.D_c)
-                        for r in dc.itertuples()},
-                   goal_alpha_through_2=bool(dc.goal.any()) if len(dc) else False,
-                   alpha={f"mu={r.friction:g},Gamma={r.gamma:g},D={r.D:g}": r.alpha for r in alpha.itertuples()})
-    vib = flow[flow.gamma > 0]
-    w_txt = ("W under vibration / the unvibrated Beverloo fit (a = 3/2"
-             + (f", C = {fit.C:.3f}, k = {fit.k:.2f}" if fit is not None else ", too few widths: ratio to the unvibrated W")
-             + "): " + ", ".join(f"Gamma = {r.gamma:g}, D = {r.D:g}: {r.ratio:.3f} +- {r.ratio_se:.3f} "
-                                 f"(z = {r.z:+.1f} against the unvibrated run)" for r in vib.itertuples()) + ".")
-    summary.update(W_ratio={f"Gamma={r.gamma:g},D={r.D:g}": r.ratio for r in vib.itertuples()})
-    n_tot = int(cases.n_arrests.sum())
-    bad = cases[~cases.resolved] if "resolved" in cases else cases.iloc[:0]
-    res_txt = (f"Every case was physically resolved (largest contact penetration {cases.max_penetration.max():.3g} d "
-               f"<= 0.1 d, no disk outside the walls)." if bad.empty else
-               f"**{len(bad)} case(s) not physically resolved** (penetration > 0.1 d or disks outside the walls: "
-               + ", ".join(f"mu = {r.friction:g}, Gamma = {r.gamma:g}, D = {r.D:g}" for r in bad.itertuples())
-               + "): they are no result, have no alpha and take no part in D_c.")
-    summary.update(unresolved_cases=int(len(bad)), max_penetration=float(cases.max_penetration.max())
-                   if "max_penetration" in cases else None)
-    md = f"""
-The container of the pymunk silo moves as a kinematic body, y(t) = A sin(2 pi f t) with f = {f:g} per
-sqrt(d/g), Gamma = A (2 pi f)^2 / g = {g_txt}; the unclogging protocol is off, so every arrest ends by
-itself (`method = "spontaneous"` in the clogs table). Silo {hs._silo_txt(cfg['keys'])}; {cfg['replicates']}
-run(s) x {cfg['duration'] - cfg['transient']:g} time units per case; exits, walls and shells in the
-container's frame. An arrest is a lapse longer than a t_clog chosen from each case's lapses
-(`choose_t_clog`, the gap between flowing lapses and arrests; a fall-back where there is no clear gap).
-Scale `{scale}`, seed {seed}, {wall:.0f} s wall, {n_tot} arrests in all. {res_txt}
-
-![vibrated silo](vibrated.png)
-
-**Arrest-time tail** (`vibrated_alpha.csv`, `vibrated_cases.csv`; alpha by `comparison.stats.tail_exponent`,
-t_min chosen by KS, exact 95 % interval given t_min; beside it alpha with the cut at half and twice
-that t_min; `n_open` runs ended inside an arrest whose censored length is not in the tail, which
-biases alpha upward; a width with too few exits to fit that was stopped most of the time with an
-arrest open at the end is "clogged (no tail fit)" and counts as alpha <= 2 for D_c):
-
-{markdown_table(show_a)}
-
-**Clogging transition** (`vibrated_critical_width.csv`; Zuriguel et al. 2014: alpha <= 2 clogged, > 2
-intermittent): {'; '.join(dc_lines)}.
-
-**Avalanche sizes and flow times** (`vibrated_distributions.csv`; geometric law of the sizes by
-parametric bootstrap, exponential flow times by `scipy.stats.goodness_of_fit`, KS, refit):
-
-{markdown_table(dist)}
-
-**Flow rate under vibration** (`vibrated_flow.csv`; free-flowing widths, silo {hs._silo_txt(cfg['flow_keys'])},
-{cfg['flow_replicates']} x {cfg['flow_duration'] - cfg['transient']:g} time units): {w_txt} Janda et al. (2009): vibration
-hardly changes the flow rate.
-
-{markdown_table(flow)}
-"""
-    if scale == "quick":
-        md += ("\nAt the quick scale each case has one short run: the table shows the shape (alpha rising with D and "
-               "Gamma); `--scale full` gives the numbers.\n")
-    return md, summary
+                         summary=summary, files=files, claims=claims)
