@@ -61,7 +61,7 @@ from comparison.records.replay import (CROWD_EFFECTS, REPLAYS, capacity, crowd_r
 __all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
            "peer_evaluate", "PAPER", "ISSUE9", "JOHANSSON2007", "REFERENCES", "REFERENCE_DT", "capacity", "nt_distance",
            "record_metrics", "body_diameters", "series_bodies", "on_bounds", "ship", "FITS", "specific_flow_verdict", "SERIES", "evaluate", "point_table", "ranking_noise", "tied_predictions", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
-           "step_accuracy", "reproduce", "main"]
+           "step_accuracy", "goal_runs", "goal_claims", "GOAL_GROUP", "STALL_S", "reproduce", "main"]
 
 #: The three shipped rooms (replay names -> datasets).
 ROOMS: tuple[str, ...] = tuple(REPLAYS.values())
@@ -139,12 +139,13 @@ FITTED: dict[str, dict] = {
 
 SCALES = {
     # quick: the fits' own validation is the shipped one (comparison/data/capacity); fresh seeds
-    # here replay the joint sets and two references once
+    # here check issue 27's goals (goal_members seeds per room: the joint set everywhere, each
+    # leave-one-out set in its held-out room); no reference sets (``sets``: every room, ``members``)
     # quick (the main job's budget, issue 28): no step-accuracy and body-size replays (full scale has them)
-    "quick": dict(members=1, widths=(1.0, 1.6, 2.4), width_members=1, width_n=120, acc_members=0,
-                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=0, sets=("joint", "paper"), peer_rooms=()),
-    "full": dict(members=8, widths=(0.8, 1.0, 1.6, 2.4, 3.0), width_members=3, width_n=200,
-                 acc_members=3, acc_rooms=ROOMS, body_members=6, sets=None, peer_rooms=ROOMS),
+    "quick": dict(members=1, goal_members=5, widths=(1.0, 1.6, 2.4), width_members=2, width_n=120, acc_members=0,
+                  acc_rooms=("wuppertal2018_040_c_56_h-",), body_members=0, sets=(), peer_rooms=()),
+    "full": dict(members=8, goal_members=8, widths=(0.8, 1.0, 1.6, 2.4, 3.0), width_members=3, width_n=200,
+                 acc_members=3, acc_rooms=ROOMS, body_members=6, sets=tuple(REFERENCES), peer_rooms=ROOMS),
 }
 
 
@@ -779,12 +780,12 @@ def specific_flow_scan(params: dict, widths: Sequence[float], *, members: int, n
     for j, w in enumerate(widths):
         for i in range(members):
             tasks.append(straight_task(w, params, n=n, seed=task_seed(seed, 5, j, i)))
-            keys.append((w, i))
+            keys.append((w, i, task_seed(seed, 5, j, i)))
     res = map_tasks(_run, tasks, workers=workers, progress=progress, label="bottleneck widths")
     rows = []
-    for (w, i), r in zip(keys, res):
+    for (w, i, sd), r in zip(keys, res):
         c = capacity(r["times"])
-        rows.append(dict(width_m=w, member=i, n_out=len(r["times"]), capacity=c, specific_flow=c / w))
+        rows.append(dict(width_m=w, member=i, seed=int(sd), n_out=len(r["times"]), capacity=c, specific_flow=c / w))
     return pd.DataFrame(rows)
 
 
@@ -862,6 +863,168 @@ def _summarise(val: pd.DataFrame) -> pd.DataFrame:
     return g
 
 
+# --------------------------------------------------------------------------------------------
+# Issue 27's goals, measured per run on fresh seeds
+# --------------------------------------------------------------------------------------------
+
+#: Seed group of the goal check (fresh seeds: the fit used groups 1-4, the report 5-7 and 9).
+GOAL_GROUP = 8
+#: A replay is stalled when people are left in the room and nobody passed the line in its last
+#: this many seconds (they did not pass late: they stand, for good within the run).
+STALL_S = 10.0
+
+
+def goal_runs(members: int, *, seed: int, fits: dict | None = None, workers: int | None = None,
+              progress: Progress | None = None) -> pd.DataFrame:
+    """Issue 27's goals on ``members`` fresh seeds per room: the joint set (the replay scenes'
+    set, role ``replay``) in every room and each leave-one-room-out set in the room it did not see
+    (role ``held out``), on the same seeds (common random numbers). One row per run: ``role``,
+    ``set``, ``room``, ``member``, ``seed``, the measures of :func:`_record` (``n_missing``:
+    people who passed in the recording and not in the replay; the physical maxima), and
+    ``n_left`` (people still in the room or waiting at the end), ``idle_end_s`` (time from the
+    last passage to the end) and ``stalled`` (people left and no passage in the last
+    :data:`STALL_S` s)."""
+    from comparison.runs.tasks import map_tasks
+
+    fits = FITTED if fits is None else fits
+    tasks, keys = [], []
+    for j, r in enumerate(ROOMS):
+        for i in range(int(members)):
+            sd = task_seed(seed, GOAL_GROUP, j, i)
+            for role, name in (("replay", "joint"), ("held out", f"loo:{r}")):
+                tasks.append(room_task(r, fits[name], seed=sd))
+                keys.append((role, name, r, i, sd))
+    res = map_tasks(_run, tasks, workers=workers, progress=progress, label="goal runs")
+    rows = []
+    for (role, name, r, i, sd), out in zip(keys, res):
+        d = out["diagnostics"]
+        t_end = float(d.get("t_end_s", float("nan")))
+        last = float(np.max(out["times"])) if len(out["times"]) else 0.0
+        left = int(d.get("n_present", 0)) + int(d.get("n_waiting", 0))
+        rows.append(dict(role=role, set=name, room=r, member=i, seed=int(sd), **_record(r, out), n_left=left,
+                         idle_end_s=t_end - last, stalled=bool(left > 0 and t_end - last >= STALL_S)))
+    return pd.DataFrame(rows)
+
+
+def _short(room: str) -> str:
+    return {"wuppertal2018_040_c_56_h-": "w040", "wuppertal2018_030_c_56_h0": "w030"}.get(room, room)
+
+
+def _t_interval(x: np.ndarray, level: float = 0.95) -> tuple[float, float] | None:
+    from scipy import stats
+
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    if x.size < 2:
+        return None
+    h = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return float(x.mean() - h), float(x.mean() + h)
+
+
+def _spread(x) -> dict:
+    x = np.asarray(x, float)
+    return dict(sd=float(x.std(ddof=1)) if x.size > 1 else None, min=float(x.min()), max=float(x.max()), n=int(x.size))
+
+
+def goal_claims(goal: pd.DataFrame, widths: pd.DataFrame | None, *, scale: str,
+                ties: pd.DataFrame | None = None, width_n: int | None = None) -> list:
+    """The headline claims of issue 27's goals (:class:`comparison.pipeline.claims.Claim`) from
+    :func:`goal_runs` (and :func:`specific_flow_scan` of the joint set, the stored ``ties``):
+    per room the recorded passers the replay lost, the largest pair overlap and force over every
+    replay, per held-out room the capacity error (t interval over the seeds, per-seed spread,
+    seeds outside 15 %) and the N(t) error; per width the specific flow and its flatness; per
+    held-out room the predictions of every candidate the fit's seeds could not separate."""
+    from comparison.pipeline.claims import Claim
+
+    cmd = f"egress reproduce --only capacity --scale {scale}"
+    out = []
+    rep = goal[goal.role == "replay"]
+    for r in ROOMS:
+        g = rep[rep.room == r]
+        if not len(g):
+            continue
+        lost = g.n_missing.to_numpy(float)
+        n_exp = int(g.n_exp.iloc[0])
+        st = int(g.stalled.sum())
+        out.append(Claim(
+            id=f"capacity.replay_lost_{_short(r)}",
+            text=f"{r}: recorded passers (of {n_exp}) that one replay of the joint set lost, the worst of "
+                 f"{len(g)} fresh seeds {{value}} (per seed {', '.join(str(int(v)) for v in lost)}; {st} of "
+                 f"{len(g)} replays stalled: people left and no passage in the last {STALL_S:g} s; goal 0)",
+            value=int(lost.max()), method="fresh seeds (capacity.goal_runs)",
+            seeds=g.seed.tolist(), verdict="met" if lost.max() == 0 else "not met", command=cmd, scale=scale))
+    if len(rep):
+        per = rep.groupby("room", sort=False)
+        for col, lim, unit, key, what in (("max_overlap_pair_m", MAX_OVERLAP_M, "m", "max_overlap", "pair overlap"),
+                                          ("max_force_N", MAX_FORCE_N, "N", "max_force", "force on a person")):
+            v = rep[col].to_numpy(float)
+            out.append(Claim(
+                id=f"capacity.replay_{key}",
+                text=f"largest {what} in any of {len(rep)} replays of the joint set (every room, fresh seeds) "
+                     f"{{value}} (per room: " + ", ".join(f"{_short(r)} {x.max():.3g}" for r, x in per[col])
+                     + f" {unit}; goal <= {lim:g} {unit})",
+                value=float(v.max()), unit=unit, spread=_spread(v), method="largest over the runs' steps",
+                seeds=rep.seed.tolist(), verdict="met" if v.max() <= lim else "not met", command=cmd, scale=scale))
+    held = goal[goal.role == "held out"]
+    for r in ROOMS:
+        g = held[held.room == r]
+        if not len(g):
+            continue
+        ce, nt = 100 * g.cap_err.to_numpy(float), 100 * g.nt_rel.to_numpy(float)
+        o15 = int(np.sum(np.abs(ce) > 15))
+        ok = abs(ce.mean()) <= 10 and o15 == 0
+        out.append(Claim(
+            id=f"capacity.held_out_cap_err_{_short(r)}",
+            text=f"{r} held out (the fit on the other two rooms): capacity error {{value}} {{interval}}, {o15} of "
+                 f"{len(g)} seeds outside ±15 % (goal: mean within ±10 %, no seed outside ±15 %)",
+            value=float(ce.mean()), unit="%", interval=_t_interval(ce), spread=_spread(ce),
+            method="t interval over fresh seeds", seeds=g.seed.tolist(), verdict="met" if ok else "not met",
+            command=cmd, scale=scale))
+        out.append(Claim(
+            id=f"capacity.held_out_nt_{_short(r)}",
+            text=f"{r} held out: mean |N_sim(t) - N_exp(t)| / people {{value}} {{interval}} (goal < 5 %)",
+            value=float(nt.mean()), unit="%", interval=_t_interval(nt), spread=_spread(nt),
+            method="t interval over fresh seeds", seeds=g.seed.tolist(),
+            verdict="met" if nt.mean() < 5 else "not met", command=cmd, scale=scale))
+    if widths is not None and len(widths):
+        lo, hi = GOAL_SPECIFIC_FLOW
+        v = specific_flow_verdict(widths)
+        for w, g in widths.groupby("width_m"):
+            x = g.specific_flow.to_numpy(float)
+            m = float(x.mean())
+            out.append(Claim(
+                id=f"capacity.specific_flow_{str(float(w)).replace('.', '_')}",
+                text=f"specific flow of the joint set in a straight {w:g} m bottleneck"
+                     + (f" ({width_n} people)" if width_n else "") + " "
+                     f"{{value}} (goal {lo:g}-{hi:g})",
+                value=m, unit="/(m s)", spread=_spread(x) if len(x) > 1 else None,
+                interval=_t_interval(x), method="t interval over seeds" if len(x) > 1 else "one seed",
+                seeds=g.seed.tolist() if "seed" in g else [], verdict="inside" if lo <= m <= hi else "outside",
+                command=cmd, scale=scale))
+        out.append(Claim(
+            id="capacity.specific_flow_flat",
+            text=f"specific flow's spread over the widths {', '.join(f'{w:g}' for w in v['means'])} m, "
+                 f"(max - min) / mean {{value}} ({v['inside']} of {v['widths']} widths inside {lo:g}-{hi:g}; goal: "
+                 f"all inside and spread <= {FLAT_SPREAD:.0%})",
+            value=100 * v["spread"], unit="%", method="seed means per width", verdict="met" if v["goal"] else "not met",
+            command=cmd, scale=scale))
+    if ties is not None and len(ties):
+        fit_cmd = "python -m comparison.studies.capacity fit --out DIR --workers 2"
+        for r, g in ties.groupby("held_out", sort=False):
+            ce = 100 * g.cap_err.to_numpy(float)
+            ch = g[g.chosen]
+            out.append(Claim(
+                id=f"capacity.held_out_ties_{_short(r)}",
+                text=f"{r} held out: the chosen set's capacity error {{value}}; the {len(g)} candidates the fit's "
+                     f"{int(g.members.max())} seeds could not separate within 3 paired SE predict {ce.min():.1f} % "
+                     f"to {ce.max():.1f} % (the prediction's spread the fit leaves)",
+                value=float(100 * ch.cap_err.iloc[0]) if len(ch) else None, unit="%",
+                method="every tied candidate's seed mean (ties.csv)",
+                seeds=[2018], command=fit_cmd, scale=scale,
+                reason=None if len(ch) else "no chosen candidate in ties.csv"))
+    return out
+
+
 def _stored_fit_markdown() -> list[str]:
     """The stored fits' own validation (fresh seeds), ranking noise and the held-out predictions
     of the candidates the seeds cannot separate (``comparison/data/capacity/``)."""
@@ -910,17 +1073,17 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     progress = progress or silent()
     out = Path(out_dir)
     t0 = time.perf_counter()
-    sets = {**FITTED, **REFERENCES}
-    if cfg["sets"] is not None:
-        sets = {k: v for k, v in sets.items() if k in cfg["sets"]}
-    # a set shared by several fits (a leave-one-out fit that chose the joint set) runs once
-    uniq: dict[str, int] = {}
-    for p in sets.values():
-        uniq.setdefault(json.dumps(p, sort_keys=True), len(uniq))
-    pts = [json.loads(k) for k in uniq]
-    runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.0, 0.65))
-    val = pd.concat([runs[runs.point == uniq[json.dumps(p, sort_keys=True)]].assign(set=name)
-                     for name, p in sets.items()], ignore_index=True)
+    # issue 27's goals on fresh seeds: the joint set (the replay scenes') in every room, each
+    # leave-one-out set in its held-out room, per run
+    goal = goal_runs(cfg["goal_members"], seed=seed, workers=workers, progress=progress.sub(0.0, 0.45))
+    goal.to_csv(out / "capacity_goal_runs.csv", index=False)
+    # the reference sets in every room (full scale)
+    sets = {k: v for k, v in REFERENCES.items() if k in cfg["sets"]}
+    val = goal.drop(columns=["role", "seed", "n_left", "idle_end_s", "stalled"])
+    if sets:
+        pts = list(sets.values())
+        runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.45, 0.65))
+        val = pd.concat([val, runs.assign(set=[list(sets)[i] for i in runs.point])], ignore_index=True)
     # JuPedSim (23 s for the three rooms): full scale; the quick peers section runs it at Wuppertal 040
     peers = peer_evaluate(1, seed=seed, rooms=cfg["peer_rooms"], workers=workers, progress=progress.sub(0.65, 0.7)) \
         if cfg["peer_rooms"] else pd.DataFrame()
@@ -995,9 +1158,14 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         specific_flow=("specific_flow", "mean"), specific_flow_sd=("specific_flow", "std"),
         capacity=("capacity", "mean"), members=("member", "count")).reset_index()
     lo, hi = GOAL_SPECIFIC_FLOW
-    sd_note = (f"{cfg['members']} fresh seed per set and room: a single seed's capacity error has an SD of "
-               "several per cent at the 0.5 m door (the stored validation below gives the per-seed spread)"
-               if cfg["members"] == 1 else f"{cfg['members']} fresh seeds per set and room (cap_err_sd: per-seed SD)")
+    sd_note = (f"{cfg['goal_members']} fresh seeds per room for the joint and the held-out sets"
+               + (f", {cfg['members']} for the reference sets" if sets else "") + " (cap_err_sd: per-seed SD)")
+    gt = goal.assign(cap_err=100 * goal.cap_err, nt_rel=100 * goal.nt_rel)[
+        ["room", "role", "member", "n_exp", "n_sim", "n_missing", "n_left", "stalled", "max_overlap_pair_m",
+         "max_force_N", "time_above_1kN_s", "cap_err", "nt_rel"]].rename(
+        columns={"cap_err": "cap_err_%", "nt_rel": "nt_rel_%", "n_missing": "lost", "max_overlap_pair_m": "overlap_m",
+                 "max_force_N": "force_N", "time_above_1kN_s": "above_1kN_s"})
+    claims = goal_claims(goal, widths, scale=scale, ties=load_design("ties.csv"), width_n=cfg["width_n"])
     md = "\n".join([
         "Objective: the whole measured N(t) (mean |ΔN(t)| / people) and the capacity (flow between the 20 % and "
         "80 % passages), in the three rooms replayed with their entry times and positions. Bodies: the published "
@@ -1006,6 +1174,12 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         "(issue 27): capacity within 10 % and mean |ΔN| below 5 % from a set not fitted to that room, no seed "
         "outside 15 %, nobody who passed in the recording lost, pair overlaps <= 0.05 m, no force above 5 kN. "
         f"{sd_note} ({scale} scale, {wall:.0f} s).", "",
+        f"**Issue 27's goals per run** ({cfg['goal_members']} fresh seeds per room; `replay`: the joint set, the "
+        "replay scenes' set; `held out`: the fit on the other two rooms; `lost`: people who passed in the recording "
+        f"and not in the replay; `n_left`: in the room or waiting at the end; `stalled`: people left and no passage in "
+        f"the last {STALL_S:g} s; the largest pair overlap and force over the run's steps; the seconds with a force "
+        "above 1 kN):", "", markdown_table(gt, ".3g"), "",
+        "Per set and room (seed means):", "",
         markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "cap_err_sd", "seeds_out_15",
                              "nt_rel", "n_missing_max", "max_overlap_pair_m", "max_force_N", "goal"]], ".3g"), "",
         "Parameters within 5 % of a bound of the search box (not identified by the fit, whatever its ranking): "
@@ -1035,10 +1209,11 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
                "predictions": pred.to_dict("records"),
                "frontier": None if front is None else front.to_dict("records"), "specific_flow": wsum.to_dict("records"),
                "specific_flow_verdict": verdict, "step_accuracy": acc.to_dict("records") if len(acc) else [],
-               "body_elasticity": {"slope": el, "se": el_se}, "wall_s": wall}
+               "body_elasticity": {"slope": el, "se": el_se}, "goal_runs": goal.to_dict("records"), "wall_s": wall}
     return ReportSection(title="The crowd's capacity (social force, three rooms)", markdown=md, key="capacity",
-                         summary=summary, files=["capacity.png", "capacity_specific_flow.png", "capacity.csv", *files,
-                                                 "capacity_runs.csv", "capacity_widths.csv", *extra_files])
+                         summary=summary, claims=claims,
+                         files=["capacity.png", "capacity_specific_flow.png", "capacity.csv", *files,
+                                "capacity_runs.csv", "capacity_goal_runs.csv", "capacity_widths.csv", *extra_files])
 
 
 def ship(fit_dir: Path, to: Path | None = None, *, form: str = "circular") -> int:
