@@ -2,6 +2,8 @@
 are decided by the numbers, each goal can fail, and the per-run table holds what the claims say."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -119,3 +121,54 @@ def test_goal_runs_rows_per_room_role_and_seed(monkeypatch):
         assert {a for (rm, _, a) in seen if rm == r} == {C.FITTED["joint"]["A"], C.FITTED[f"loo:{r}"]["A"]}
     assert g.stalled.all() and (g.idle_end_s == 20.0).all() and (g.n_left == 2).all()
     assert {"n_missing", "max_overlap_pair_m", "max_force_N", "cap_err", "nt_rel"} <= set(g)
+
+
+def test_bodies_are_not_read_from_the_held_out_rooms_recording(monkeypatch):
+    """Issue 26 item 3: a replay's bodies come from the published shoulder breadths, not from a
+    recording. Moving every person of a held-out room's recording (which moves the
+    nearest-neighbour rule the issue-18 bodies came from) leaves every room's bodies the same, and
+    the fitted rooms' replays entirely the same; each room in turn."""
+    import comparison.records.datasets as ds
+
+    real, reads = ds.load_trajectories, {}
+
+    def read(path, **kw):
+        key = (str(path), tuple(sorted(kw.items())))
+        if key not in reads:
+            reads[key] = real(path, **kw)
+        return reads[key].copy()
+
+    held = [None]
+
+    def moved(path, **kw):
+        t = read(path, **kw)
+        t.attrs = dict(reads[(str(path), tuple(sorted(kw.items())))].attrs)
+        if held[0] is not None and Path(path) == Path(ds.data_path(held[0])):
+            rng = np.random.default_rng(0)
+            # people pressed closer together: every position pulled 10 % towards its frame's centroid
+            c = t.groupby("frame")[["x", "y"]].transform("mean")
+            t = t.assign(x=t.x + 0.1 * (c.x - t.x) + rng.normal(0, 0.01, len(t)),
+                         y=t.y + 0.1 * (c.y - t.y) + rng.normal(0, 0.01, len(t)))
+        return t
+
+    monkeypatch.setattr(ds, "load_trajectories", moved)
+    monkeypatch.setattr(C, "_SETUPS", {})
+    C._nn_distances.cache_clear()
+    try:
+        base = {r: C.room_task(r, C.FITTED["joint"], seed=11) for r in C.ROOMS}
+        for h in C.ROOMS:
+            nn_before = C.body_diameters(h)
+            held[0] = h
+            C._SETUPS.clear()
+            C._nn_distances.cache_clear()
+            assert C.body_diameters(h) != nn_before  # the data-derived rule would have moved
+            for r in C.ROOMS:
+                kw = C.room_task(r, C.FITTED["joint"], seed=11)
+                np.testing.assert_array_equal(kw["radii"], base[r]["radii"])
+                if r != h:
+                    np.testing.assert_array_equal(kw["starts"], base[r]["starts"])
+            held[0] = None
+            C._nn_distances.cache_clear()
+    finally:
+        C._nn_distances.cache_clear()
+        C._SETUPS.clear()
