@@ -20,7 +20,7 @@ def _goal(members=5, *, lost=0, overlap=0.03, force=3000.0, cap_err=0.02, nt=0.0
                 ce = cap_err + 0.01 * (i - members // 2)
                 if outlier is not None and role == "held out" and r == outlier and i == 0:
                     ce = 0.2
-                rows.append(dict(role=role, set=s, room=r, member=i, seed=100 * j + i, n_exp=75, n_sim=75 - lost,
+                rows.append(dict(role=role, set=s, room=r, member=i, seed=100 * j + i, n_exp=75, n_sim=75 - lost, n_never=0,
                                  n_missing=lost if (role == "replay" and i == 1) else 0, n_left=0, stalled=False,
                                  max_overlap_pair_m=overlap if i == 2 else 0.01, max_force_N=force if i == 3 else 900.0,
                                  time_above_1kN_s=0.0, cap_err=ce, nt_rel=nt, capacity_sim=1.0, capacity_exp=1.0,
@@ -104,6 +104,7 @@ def test_goal_runs_rows_per_room_role_and_seed(monkeypatch):
         out = []
         for t in tk:
             seen.append((t["_room"], t["seed"], t["A"]))
+            assert t["duration"] == pytest.approx(C._setup(t["_room"]).duration + C.GOAL_EXTRA_S)
             n = 10 if t["_room"] == "ao_300" else 8
             out.append(dict(times=np.linspace(5.0, 30.0, n), ids=np.arange(n),
                             diagnostics=dict(t_end_s=50.0, n_present=2, n_waiting=0, max_overlap_pair_m=0.02,
@@ -120,6 +121,10 @@ def test_goal_runs_rows_per_room_role_and_seed(monkeypatch):
         assert sorted(sub[sub.role == "replay"].seed) == sorted(sub[sub.role == "held out"].seed)
         assert {a for (rm, _, a) in seen if rm == r} == {C.FITTED["joint"]["A"], C.FITTED[f"loo:{r}"]["A"]}
     assert g.stalled.all() and (g.idle_end_s == 20.0).all() and (g.n_left == 2).all()
+    # the recorded passers who are not among the run's passers (ids 0 .. n-1) never passed
+    for r in C.ROOMS:
+        n = 10 if r == "ao_300" else 8
+        assert (g[g.room == r].n_never == int(np.sum(C._setup(r).exp_passers >= n))).all()
     assert {"n_missing", "max_overlap_pair_m", "max_force_N", "cap_err", "nt_rel"} <= set(g)
 
 

@@ -872,10 +872,14 @@ GOAL_GROUP = 8
 #: A replay is stalled when people are left in the room and nobody passed the line in its last
 #: this many seconds (they did not pass late: they stand, for good within the run).
 STALL_S = 10.0
+#: The goal check runs each replay this much longer than the replay scene (the recording's length
+#: + 20 s) and measures everything but ``n_never`` on the scene's own span: ``n_never`` counts
+#: the recorded passers who did not pass even then (stuck, not late).
+GOAL_EXTRA_S = 60.0
 
 
-def goal_runs(members: int, *, seed: int, fits: dict | None = None, workers: int | None = None,
-              progress: Progress | None = None) -> pd.DataFrame:
+def goal_runs(members: int, *, seed: int, fits: dict | None = None, extra_s: float = GOAL_EXTRA_S,
+              workers: int | None = None, progress: Progress | None = None) -> pd.DataFrame:
     """Issue 27's goals on ``members`` fresh seeds per room: the joint set (the replay scenes'
     set, role ``replay``) in every room and each leave-one-room-out set in the room it did not see
     (role ``held out``), on the same seeds (common random numbers). One row per run: ``role``,
@@ -883,7 +887,9 @@ def goal_runs(members: int, *, seed: int, fits: dict | None = None, workers: int
     people who passed in the recording and not in the replay; the physical maxima), and
     ``n_left`` (people still in the room or waiting at the end), ``idle_end_s`` (time from the
     last passage to the end) and ``stalled`` (people left and no passage in the last
-    :data:`STALL_S` s)."""
+    :data:`STALL_S` s). Each run goes on ``extra_s`` seconds past the replay scene's duration:
+    the measures are those of the scene's span (passages up to its end), ``n_never``, ``n_left``,
+    ``stalled`` and the physical maxima those of the whole run."""
     from comparison.runs.tasks import map_tasks
 
     fits = FITTED if fits is None else fits
@@ -892,17 +898,24 @@ def goal_runs(members: int, *, seed: int, fits: dict | None = None, workers: int
         for i in range(int(members)):
             sd = task_seed(seed, GOAL_GROUP, j, i)
             for role, name in (("replay", "joint"), ("held out", f"loo:{r}")):
-                tasks.append(room_task(r, fits[name], seed=sd))
+                kw = room_task(r, fits[name], seed=sd)
+                kw["duration"] = float(kw["duration"]) + float(extra_s)
+                tasks.append(kw)
                 keys.append((role, name, r, i, sd))
     res = map_tasks(_run, tasks, workers=workers, progress=progress, label="goal runs")
     rows = []
     for (role, name, r, i, sd), out in zip(keys, res):
         d = out["diagnostics"]
+        s = _setup(r)
         t_end = float(d.get("t_end_s", float("nan")))
-        last = float(np.max(out["times"])) if len(out["times"]) else 0.0
+        times, ids = np.asarray(out["times"], float), out.get("ids")
+        last = float(np.max(times)) if len(times) else 0.0
         left = int(d.get("n_present", 0)) + int(d.get("n_waiting", 0))
-        rows.append(dict(role=role, set=name, room=r, member=i, seed=int(sd), **_record(r, out), n_left=left,
-                         idle_end_s=t_end - last, stalled=bool(left > 0 and t_end - last >= STALL_S)))
+        span = times <= s.duration
+        scene = dict(out, times=times[span], ids=None if ids is None else np.asarray(ids)[span])
+        never = int(np.sum(~np.isin(s.exp_passers, np.asarray(ids)))) if ids is not None else -1
+        rows.append(dict(role=role, set=name, room=r, member=i, seed=int(sd), **_record(r, scene), n_never=never,
+                         n_left=left, idle_end_s=t_end - last, stalled=bool(left > 0 and t_end - last >= STALL_S)))
     return pd.DataFrame(rows)
 
 
@@ -946,11 +959,14 @@ def goal_claims(goal: pd.DataFrame, widths: pd.DataFrame | None, *, scale: str,
         lost = g.n_missing.to_numpy(float)
         n_exp = int(g.n_exp.iloc[0])
         st = int(g.stalled.sum())
+        never = g.n_never.to_numpy(int) if "n_never" in g else None
         out.append(Claim(
             id=f"capacity.replay_lost_{_short(r)}",
             text=f"{r}: recorded passers (of {n_exp}) that one replay of the joint set lost, the worst of "
-                 f"{len(g)} fresh seeds {{value}} (per seed {', '.join(str(int(v)) for v in lost)}; {st} of "
-                 f"{len(g)} replays stalled: people left and no passage in the last {STALL_S:g} s; goal 0)",
+                 f"{len(g)} fresh seeds {{value}} (per seed {', '.join(str(int(v)) for v in lost)}; goal 0"
+                 + ("" if never is None else f"; still not passed {GOAL_EXTRA_S:g} s later: "
+                    + ", ".join(str(v) for v in never)) + f"; {st} of {len(g)} runs stalled, people left and no "
+                 f"passage in their last {STALL_S:g} s)",
             value=int(lost.max()), method="fresh seeds (capacity.goal_runs)",
             seeds=g.seed.tolist(), verdict="met" if lost.max() == 0 else "not met", command=cmd, scale=scale))
     if len(rep):
@@ -1079,7 +1095,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     goal.to_csv(out / "capacity_goal_runs.csv", index=False)
     # the reference sets in every room (full scale)
     sets = {k: v for k, v in REFERENCES.items() if k in cfg["sets"]}
-    val = goal.drop(columns=["role", "seed", "n_left", "idle_end_s", "stalled"])
+    val = goal.drop(columns=["role", "seed", "n_never", "n_left", "idle_end_s", "stalled"])
     if sets:
         pts = list(sets.values())
         runs = evaluate(pts, cfg["members"], seed=seed, group=7, workers=workers, progress=progress.sub(0.45, 0.65))
@@ -1161,7 +1177,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
     sd_note = (f"{cfg['goal_members']} fresh seeds per room for the joint and the held-out sets"
                + (f", {cfg['members']} for the reference sets" if sets else "") + " (cap_err_sd: per-seed SD)")
     gt = goal.assign(cap_err=100 * goal.cap_err, nt_rel=100 * goal.nt_rel)[
-        ["room", "role", "member", "n_exp", "n_sim", "n_missing", "n_left", "stalled", "max_overlap_pair_m",
+        ["room", "role", "member", "n_exp", "n_sim", "n_missing", "n_never", "n_left", "stalled", "max_overlap_pair_m",
          "max_force_N", "time_above_1kN_s", "cap_err", "nt_rel"]].rename(
         columns={"cap_err": "cap_err_%", "nt_rel": "nt_rel_%", "n_missing": "lost", "max_overlap_pair_m": "overlap_m",
                  "max_force_N": "force_N", "time_above_1kN_s": "above_1kN_s"})
@@ -1176,9 +1192,10 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006, progress
         f"{sd_note} ({scale} scale, {wall:.0f} s).", "",
         f"**Issue 27's goals per run** ({cfg['goal_members']} fresh seeds per room; `replay`: the joint set, the "
         "replay scenes' set; `held out`: the fit on the other two rooms; `lost`: people who passed in the recording "
-        f"and not in the replay; `n_left`: in the room or waiting at the end; `stalled`: people left and no passage in "
-        f"the last {STALL_S:g} s; the largest pair overlap and force over the run's steps; the seconds with a force "
-        "above 1 kN):", "", markdown_table(gt, ".3g"), "",
+        "and not in the replay (the scene's span: the recording's length + 20 s); each run then goes on "
+        f"{GOAL_EXTRA_S:g} s: `n_never`: recorded passers who had not passed even then, `n_left`: in the room or "
+        f"waiting at its end; `stalled`: people left and no passage in its last {STALL_S:g} s; the largest pair "
+        "overlap and force over the whole run's steps; the seconds with a force above 1 kN):", "", markdown_table(gt, ".3g"), "",
         "Per set and room (seed means):", "",
         markdown_table(pred[["room", "set", "capacity_sim", "capacity_exp", "cap_err", "cap_err_sd", "seeds_out_15",
                              "nt_rel", "n_missing_max", "max_overlap_pair_m", "max_force_N", "goal"]], ".3g"), "",
