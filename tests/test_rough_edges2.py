@@ -336,6 +336,35 @@ def test_export_does_not_overwrite_a_users_file(small_crowd_run, tmp_path, capsy
         assert cli.main(["export", str(small_crowd_run), "--out", str(tmp_path / "r.txt")]) == 0
 
 
+@pytest.mark.parametrize("fmt, name", [("jupedsim", "r.sqlite"), ("xyz", "r.xyz"), ("lammps", "r.dump")])
+def test_export_in_any_format_does_not_overwrite_a_users_file(small_crowd_run, tmp_path, capsys, fmt, name):
+    mine = tmp_path / name
+    mine.write_text("my own file")
+    assert cli.main(["export", str(small_crowd_run), "--format", fmt, "--out", str(mine)]) == 2
+    assert f"{name} exist(s)" in capsys.readouterr().err and mine.read_text() == "my own file"
+    # another program's file of the same format is not ours either
+    other = tmp_path / "other" / name
+    other.parent.mkdir()
+    assert cli.main(["export", str(small_crowd_run), "--format", fmt, "--out", str(tmp_path / "x" / name)]) == 0
+    body = (tmp_path / "x" / name).read_bytes()
+    foreign = body.replace(b"generator=egress", b"generator=ase ") if fmt == "xyz" else body
+    other.write_bytes(foreign)
+    if fmt == "jupedsim":
+        import sqlite3
+
+        with sqlite3.connect(other) as con:
+            con.execute("DELETE FROM metadata WHERE key = 'generator'")
+        con.close()
+    before = other.read_bytes()
+    assert cli.main(["export", str(small_crowd_run), "--format", fmt, "--out", str(other)]) == 2
+    capsys.readouterr()
+    assert other.read_bytes() == before
+    # an earlier export of the format is replaced (a LAMMPS dump carries no mark: never)
+    assert cli.main(["export", str(small_crowd_run), "--format", fmt, "--out", str(tmp_path / "x" / name)]) == (
+        2 if fmt == "lammps" else 0)
+    assert (tmp_path / "x" / name).read_bytes() == body
+
+
 @pytest.mark.parametrize("key, value, match", [
     ("room_width", [1, 2], "crowd.room_width: expected a number"),
     ("n_pedestrians", -3, "crowd.n_pedestrians: -3 is out of range"),

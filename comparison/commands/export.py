@@ -21,8 +21,9 @@ EXPORT_EPILOG = """writes (--format pedpy, the default):
   FILE          PeTrack text: '# framerate: F' (the run's exact rate), then 'id frame x y z' in metres
   FILE.wkt      the walkable area as one WKT polygon
   FILE_geo.xml  the same area as a JuPedSim / JPSreport geometry XML
-  (replaced only if FILE is an earlier 'egress export'); --format jupedsim, xyz, lammps: FILE alone
-  Nothing is written inside the run directory.
+  --format jupedsim, xyz, lammps: FILE alone
+  Existing files are replaced only if FILE is an earlier 'egress export' of that format (a LAMMPS
+  dump carries no mark of its writer: give a new name); nothing is written inside the run directory.
 
 examples:
   egress run evacuation --out runs/evac --set output.trajectories=true
@@ -55,7 +56,10 @@ def _output_paths(out: Path, fmt: str = "pedpy") -> list[Path]:
 
 def _check_out(run_dir: Path, out: Path, *, fmt: str = "pedpy") -> None:
     """--out may not lie inside the run (it would overwrite the run's own tables or run.json), and
-    files of the same names are replaced only if they are an earlier export."""
+    files of the same names are replaced only if they are an earlier export (their mark,
+    :func:`comparison.records.export.is_earlier_export`; a LAMMPS dump has none, so never)."""
+    from comparison.records.export import is_earlier_export
+
     if out.is_dir():
         raise SceneError(f"--out {out}: is a directory; give a file name such as {out / 'run.txt'}")
     run = run_dir.resolve()
@@ -64,21 +68,17 @@ def _check_out(run_dir: Path, out: Path, *, fmt: str = "pedpy") -> None:
         if target == run or run in target.parents:
             raise SceneError(f"--out {out}: {p.name} would be written inside the run directory {run_dir} (its "
                              f"tables and run.json are the run's record); allowed: a path outside it")
-    existing = [p for p in _output_paths(out, fmt) if p.exists()]
-    if fmt == "pedpy" and existing and not _earlier_export(out):
+    existing = [p for p in _output_paths(out, fmt) if p.exists() or p.is_symlink()]
+    if existing and not (out.is_file() and not out.is_symlink() and is_earlier_export(out, fmt)):
+        why = {"pedpy": f"no '{_HEADER}' first line",
+               "jupedsim": "no metadata row generator = egress",
+               "xyz": "no generator=egress on its first comment line",
+               "lammps": "a LAMMPS dump carries no mark of the program that wrote it, so egress replaces none"}[fmt]
         raise SceneError(f"--out {out}: {', '.join(p.name for p in existing)} exist(s) and {out.name} is not an "
-                         f"earlier 'egress export' (no '{_HEADER}' first line); allowed: a new file name")
+                         f"earlier 'egress export' ({why}); allowed: a new file name")
 
 
 _HEADER = "# description: egress run"
-
-
-def _earlier_export(out: Path) -> bool:
-    try:
-        with out.open(encoding="utf-8", errors="replace") as fh:
-            return fh.readline().startswith(_HEADER)
-    except OSError:
-        return False
 
 
 def run_command(args) -> int:

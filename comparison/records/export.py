@@ -40,7 +40,7 @@ from comparison.columns import PARTICLE, TIME, require_columns
 __all__ = ["TRAJECTORY_COLUMNS", "PEDPY_COLUMNS", "to_frames", "to_trajectory_data", "write_txt",
            "frame_rate_of", "exact_rate", "run_frames", "run_walkable_area", "write_wkt", "write_geometry_xml",
            "write_jupedsim_sqlite", "write_extxyz", "write_lammps_dump", "FORMATS", "export_run", "record_frames",
-           "export_record"]
+           "export_record", "EXPORT_MARK", "is_earlier_export"]
 
 #: Columns of a simulated trajectory table.
 TRAJECTORY_COLUMNS = (PARTICLE, TIME, "x", "y")
@@ -48,6 +48,12 @@ TRAJECTORY_COLUMNS = (PARTICLE, TIME, "x", "y")
 PEDPY_COLUMNS = ("id", "frame", "x", "y")
 
 _GRID_TOL = 1e-6  # frames: sample times further than this from a frame need resample=True
+
+#: how a file says that egress wrote it, so ``egress export`` replaces only its own earlier files:
+#: PeTrack text begins with ``# description: egress ...``, a JuPedSim SQLite file has the metadata row
+#: ``generator = egress``, an extended XYZ frame's comment line ``generator=egress``. A LAMMPS dump has
+#: no place for such a mark (every line is an ``ITEM:`` or its data), so none is ever taken for ours.
+EXPORT_MARK = "egress"
 
 
 def _check_rate(frame_rate) -> float:
@@ -391,8 +397,9 @@ def write_jupedsim_sqlite(frames: pd.DataFrame, path, *, walkable_area=None) -> 
                 "CREATE UNIQUE INDEX geometry_hash on geometry(hash);"
                 "CREATE TABLE frame_data(frame INTEGER NOT NULL, geometry_hash INTEGER NOT NULL);")
             con.executemany("INSERT INTO metadata VALUES (?, ?)",
-                            [("version", "2"), ("fps", repr(fr)), ("xmin", repr(float(xmin))),
-                             ("xmax", repr(float(xmax))), ("ymin", repr(float(ymin))), ("ymax", repr(float(ymax)))])
+                            [("version", "2"), ("generator", EXPORT_MARK), ("fps", repr(fr)),
+                             ("xmin", repr(float(xmin))), ("xmax", repr(float(xmax))),
+                             ("ymin", repr(float(ymin))), ("ymax", repr(float(ymax)))])
             con.execute("INSERT INTO geometry VALUES (?, ?)", (ghash, wkt))
             con.executemany("INSERT INTO frame_data VALUES (?, ?)",
                             ((k, ghash) for k in range(int(f["frame"].max()) + 1)))
@@ -447,7 +454,8 @@ def write_extxyz(frames: pd.DataFrame, path, *, unit: str = "m") -> Path:
         for k, g in _frame_groups(frames):
             fh.write(f"{len(g)}\n")
             fh.write(f'Lattice="{x1 - x0!r} 0.0 0.0 0.0 {y1 - y0!r} 0.0 0.0 0.0 1.0" Origin="{x0!r} {y0!r} -0.5" '
-                     f'Properties={props} Time={k / fr!r} frame={k} unit={unit} pbc="F F F"\n')
+                     f'Properties={props} Time={k / fr!r} frame={k} unit={unit} pbc="F F F" '
+                     f'generator={EXPORT_MARK}\n')
             _write_particles(fh, g, has_r, tag="")
     return path
 
@@ -468,6 +476,35 @@ def write_lammps_dump(frames: pd.DataFrame, path) -> Path:
                      f"ITEM: ATOMS id type x y z{' radius' if has_r else ''}\n")
             _write_particles(fh, g, has_r, tag=" 1")
     return path
+
+
+def is_earlier_export(path, fmt: str) -> bool:
+    """Does ``path`` carry the mark (:data:`EXPORT_MARK`) of a file of format ``fmt`` that egress
+    wrote? (A LAMMPS dump never does.) Unreadable or foreign files: False."""
+    import sqlite3
+
+    path = Path(path)
+    try:
+        if fmt == "pedpy":
+            with path.open(encoding="utf-8", errors="replace") as fh:
+                return fh.readline().startswith(f"# description: {EXPORT_MARK} ")
+        if fmt == "xyz":
+            with path.open(encoding="utf-8", errors="replace") as fh:
+                fh.readline()
+                return f" generator={EXPORT_MARK}" in fh.readline()
+        if fmt == "jupedsim":
+            with path.open("rb") as fh:
+                if fh.read(16) != b"SQLite format 3\x00":
+                    return False
+            con = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+            try:
+                row = con.execute("SELECT value FROM metadata WHERE key = 'generator'").fetchone()
+            finally:
+                con.close()
+            return row is not None and row[0] == EXPORT_MARK
+    except (OSError, UnicodeError, sqlite3.Error):
+        return False
+    return False
 
 
 #: export format -> what ``egress export`` writes (the trajectory file is ``--out``)
