@@ -579,7 +579,50 @@ def test_an_interrupted_earlier_output_is_still_the_commands_own(tmp_path):
     (tmp_path / "n" / "notes.txt").write_text("x")
     with pytest.raises(SceneError, match="not empty and not an earlier output of 'egress run'"):
         check_out_dir(str(tmp_path / "n"), command="run")
+    # one file named like the command's tables does not make a directory of notes the command's own
+    (tmp_path / "n" / "profile.parquet").write_text("my table")
+    with pytest.raises(SceneError, match="not empty and not an earlier output of 'egress run'"):
+        check_out_dir(str(tmp_path / "n"), command="run")
     # only the store's own leftovers: as good as empty
     (tmp_path / "e").mkdir()
     (tmp_path / "e" / f".a.parquet.egress-{_host()}-{_dead_pid()}-k.tmp").write_bytes(b"")
     assert check_out_dir(str(tmp_path / "e"), command="calibrate") == tmp_path / "e"
+
+
+def test_egress_run_leaves_a_users_table_of_the_same_name_alone(tmp_path, capsys):
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "notes.txt").write_text("my notes")
+    (d / "profile.parquet").write_text("my table")  # fig1a writes a table of this name
+    assert cli.main(["run", "fig1a", "--out", str(d), "--quiet"]) == 2
+    assert "profile.parquet" in capsys.readouterr().err
+    assert sorted(p.name for p in d.iterdir()) == ["notes.txt", "profile.parquet"]
+    assert (d / "profile.parquet").read_text() == "my table"
+
+
+@pytest.mark.parametrize("command, record", [("reproduce", "summary.json"), ("run", "run.json"),
+                                             ("avalanches", "avalanches.json"), ("calibrate", "calibration.json")])
+def test_a_users_file_named_like_a_commands_record_is_not_its_output(tmp_path, command, record):
+    # a user's report.md (reproduce writes one) or their own summary.json/run.json is theirs
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "report.md").write_text("my report")
+    with pytest.raises(SceneError, match=f"not an earlier output of 'egress {command}'"):
+        check_out_dir(str(d), command=command)
+    (d / record).write_text(json.dumps({"my": "numbers"}))
+    with pytest.raises(SceneError, match=f"not an earlier output of 'egress {command}'"):
+        check_out_dir(str(d), command=command)
+    # egress's own record (the keys it writes) is recognised
+    own = {"egress_version": "x", "key": "k", "config": {}, "studies": {}, "schema_version": 1, "source": "s",
+           "mode": "times"}
+    (d / record).write_text(json.dumps(own))
+    assert check_out_dir(str(d), command=command) == d
+
+
+def test_an_interrupted_reproduce_move_is_still_its_own_output(tmp_path):
+    # the move of the staged files stopped before summary.json: figures and tables only
+    d = tmp_path / "d"
+    d.mkdir()
+    for name in ("fig2.png", "fig2.csv", "accuracy_orders_continuum.csv", "peers.json"):
+        (d / name).write_text("x")
+    assert check_out_dir(str(d), command="reproduce") == d

@@ -34,16 +34,23 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
-#: the files by which a command recognises a directory as its own previous output (besides the
-#: manifest of :func:`comparison.pipeline.store.staged_set`)
-#: (glob patterns: an interrupted earlier run may have left its tables but not yet its record)
+#: each command's record file: a directory holding it is the command's earlier output when it is a
+#: JSON object carrying one of :data:`RECORD_MARKS` (a user's own ``summary.json`` is not)
+OWN_RECORD = {"run": "run.json", "reproduce": "summary.json", "calibrate": "calibration.json",
+              "avalanches": "avalanches.json", "sweep": "sweep.parquet"}
+#: keys only egress writes into its records
+RECORD_MARKS = ("egress_version", "schema_version")
+#: the files a command writes before its record (glob patterns): without a record (an interrupted
+#: earlier run), a directory is the command's own only if every entry matches one of these and one
+#: of them is not a generic name (:data:`GENERIC_NAMES`: a user's lone ``report.md`` is theirs)
 OWN_OUTPUT = {
-    "run": ("run.json", "*.parquet"),
-    "sweep": ("sweep.parquet", "runs"),
-    "reproduce": ("summary.json", "report.md", "claims.json", "fig1_continuum.png", "fig2.png"),
-    "calibrate": ("calibration.json", "sweep"),
-    "avalanches": ("avalanches.json",),
+    "run": ("*.parquet",),
+    "sweep": ("runs", "*.parquet"),
+    "reproduce": ("*.png", "*.csv", "*.json", "*.parquet", "*.md"),
+    "calibrate": ("sweep", "*.csv", "*.png", "*.md", "*.parquet", "*.json"),
+    "avalanches": ("*.csv", "*.png", "*.md", "*.parquet"),
 }
+GENERIC_NAMES = ("report.md", "notes.md", "README.md")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -114,12 +121,31 @@ def _check_own_output(out: Path, command: str) -> None:
     manifest = read_manifest(out)
     if manifest is not None and manifest["command"] == command:
         return
-    if manifest is None and any(fnmatch.fnmatchcase(n, pat) for n in entries for pat in OWN_OUTPUT.get(command, ())):
+    if manifest is None and _looks_own(out, entries, command):
         return
     shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more" if len(entries) > 4 else "")
     whose = f" (it is the output of 'egress {manifest['command']}')" if manifest is not None else ""
     raise SceneError(f"--out {out}: not empty and not an earlier output of 'egress {command}'{whose}; it holds "
                      f"{shown}; allowed: a new or empty directory, or one 'egress {command}' wrote before")
+
+
+def _looks_own(out: Path, entries: list[str], command: str) -> bool:
+    """Without a manifest: the command's record carries egress's mark, or (no record: an interrupted
+    run) every entry is a file the command writes and not all of them are generic names."""
+    record = OWN_RECORD.get(command)
+    if record in entries:
+        if record.endswith(".json"):
+            import json
+
+            try:
+                doc = json.loads((out / record).read_text())
+            except (OSError, ValueError):
+                return False
+            return isinstance(doc, dict) and any(k in doc for k in RECORD_MARKS)
+        return True
+    pats = OWN_OUTPUT.get(command, ())
+    return (all(any(fnmatch.fnmatchcase(n, pat) for pat in pats) for n in entries)
+            and any(n not in GENERIC_NAMES for n in entries))
 
 
 def int_range(name: str, lo: int, hi: int):
