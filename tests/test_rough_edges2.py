@@ -336,6 +336,35 @@ def test_export_does_not_overwrite_a_users_file(small_crowd_run, tmp_path, capsy
         assert cli.main(["export", str(small_crowd_run), "--out", str(tmp_path / "r.txt")]) == 0
 
 
+@pytest.mark.parametrize("fmt, name", [("jupedsim", "r.sqlite"), ("xyz", "r.xyz"), ("lammps", "r.dump")])
+def test_export_in_any_format_does_not_overwrite_a_users_file(small_crowd_run, tmp_path, capsys, fmt, name):
+    mine = tmp_path / name
+    mine.write_text("my own file")
+    assert cli.main(["export", str(small_crowd_run), "--format", fmt, "--out", str(mine)]) == 2
+    assert f"{name} exist(s)" in capsys.readouterr().err and mine.read_text() == "my own file"
+    # another program's file of the same format is not ours either
+    other = tmp_path / "other" / name
+    other.parent.mkdir()
+    assert cli.main(["export", str(small_crowd_run), "--format", fmt, "--out", str(tmp_path / "x" / name)]) == 0
+    body = (tmp_path / "x" / name).read_bytes()
+    foreign = body.replace(b"generator=egress", b"generator=ase ") if fmt == "xyz" else body
+    other.write_bytes(foreign)
+    if fmt == "jupedsim":
+        import sqlite3
+
+        with sqlite3.connect(other) as con:
+            con.execute("DELETE FROM metadata WHERE key = 'generator'")
+        con.close()
+    before = other.read_bytes()
+    assert cli.main(["export", str(small_crowd_run), "--format", fmt, "--out", str(other)]) == 2
+    capsys.readouterr()
+    assert other.read_bytes() == before
+    # an earlier export of the format is replaced (a LAMMPS dump carries no mark: never)
+    assert cli.main(["export", str(small_crowd_run), "--format", fmt, "--out", str(tmp_path / "x" / name)]) == (
+        2 if fmt == "lammps" else 0)
+    assert (tmp_path / "x" / name).read_bytes() == body
+
+
 @pytest.mark.parametrize("key, value, match", [
     ("room_width", [1, 2], "crowd.room_width: expected a number"),
     ("n_pedestrians", -3, "crowd.n_pedestrians: -3 is out of range"),
@@ -550,7 +579,50 @@ def test_an_interrupted_earlier_output_is_still_the_commands_own(tmp_path):
     (tmp_path / "n" / "notes.txt").write_text("x")
     with pytest.raises(SceneError, match="not empty and not an earlier output of 'egress run'"):
         check_out_dir(str(tmp_path / "n"), command="run")
+    # one file named like the command's tables does not make a directory of notes the command's own
+    (tmp_path / "n" / "profile.parquet").write_text("my table")
+    with pytest.raises(SceneError, match="not empty and not an earlier output of 'egress run'"):
+        check_out_dir(str(tmp_path / "n"), command="run")
     # only the store's own leftovers: as good as empty
     (tmp_path / "e").mkdir()
     (tmp_path / "e" / f".a.parquet.egress-{_host()}-{_dead_pid()}-k.tmp").write_bytes(b"")
     assert check_out_dir(str(tmp_path / "e"), command="calibrate") == tmp_path / "e"
+
+
+def test_egress_run_leaves_a_users_table_of_the_same_name_alone(tmp_path, capsys):
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "notes.txt").write_text("my notes")
+    (d / "profile.parquet").write_text("my table")  # fig1a writes a table of this name
+    assert cli.main(["run", "fig1a", "--out", str(d), "--quiet"]) == 2
+    assert "profile.parquet" in capsys.readouterr().err
+    assert sorted(p.name for p in d.iterdir()) == ["notes.txt", "profile.parquet"]
+    assert (d / "profile.parquet").read_text() == "my table"
+
+
+@pytest.mark.parametrize("command, record", [("reproduce", "summary.json"), ("run", "run.json"),
+                                             ("avalanches", "avalanches.json"), ("calibrate", "calibration.json")])
+def test_a_users_file_named_like_a_commands_record_is_not_its_output(tmp_path, command, record):
+    # a user's report.md (reproduce writes one) or their own summary.json/run.json is theirs
+    d = tmp_path / "d"
+    d.mkdir()
+    (d / "report.md").write_text("my report")
+    with pytest.raises(SceneError, match=f"not an earlier output of 'egress {command}'"):
+        check_out_dir(str(d), command=command)
+    (d / record).write_text(json.dumps({"my": "numbers"}))
+    with pytest.raises(SceneError, match=f"not an earlier output of 'egress {command}'"):
+        check_out_dir(str(d), command=command)
+    # egress's own record (the keys it writes) is recognised
+    own = {"egress_version": "x", "key": "k", "config": {}, "studies": {}, "schema_version": 1, "source": "s",
+           "mode": "times"}
+    (d / record).write_text(json.dumps(own))
+    assert check_out_dir(str(d), command=command) == d
+
+
+def test_an_interrupted_reproduce_move_is_still_its_own_output(tmp_path):
+    # the move of the staged files stopped before summary.json: figures and tables only
+    d = tmp_path / "d"
+    d.mkdir()
+    for name in ("fig2.png", "fig2.csv", "accuracy_orders_continuum.csv", "peers.json"):
+        (d / name).write_text("x")
+    assert check_out_dir(str(d), command="reproduce") == d
