@@ -275,18 +275,26 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
         "studies": {s.key: s.summary for s in sections},
         "files": sorted({f for s in sections for f in s.files}),
     }
-    claims = _section_claims(sections, scale)
+    claims = _section_claims(sections, scale, seed)
     write_json(out / "claims.json", claims_to_json(claims))
     _write_report(out, sections, summary, claims)
     write_json(out / "summary.json", summary)
     return summary
 
 
-def _section_claims(sections: list[ReportSection], scale: str) -> list[Claim]:
-    """Every section's claims, checked: ids under the section's key, the scale that made them."""
+def _section_claims(sections: list[ReportSection], scale: str, seed: int = 2006) -> list[Claim]:
+    """Every section's claims, checked: ids under the section's key, the scale that made them.
+
+    A section's own claims come first; :func:`comparison.reports.headlines.headline_claims` adds the
+    headline numbers read off its summary under ids it has not used.
+    """
+    from comparison.reports.headlines import headline_claims
+
     out = []
     for s in sections:
-        for c in s.claims:
+        own = list(s.claims)
+        extra = headline_claims(s.key, s.summary, scale=scale, seed=seed, taken={c.id for c in own})
+        for c in own + extra:
             if not isinstance(c, Claim):
                 raise TypeError(f"section {s.key}: claims must be Claim objects, got {type(c).__name__}")
             if c.id.split(".")[0] != s.key:

@@ -106,7 +106,9 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
         "![time lapses](experiments_lapses.png)\n"
     )
     summary = {r["experiment"]: {"passages": int(r["passages"]), "flow_per_s": float(r["flow_per_s"]),
-                                 "alpha": float(r["alpha"]), "verdict": r["verdict"]}
+                                 "alpha": float(r["alpha"]), "alpha_lo": float(r["alpha_lo"]),
+                                 "alpha_hi": float(r["alpha_hi"]), "n_arrests": int(r["n_arrests"]),
+                                 "verdict": r["verdict"]}
                for r in table.to_dict("records")}
     return ReportSection(title="Real bottleneck passages: time lapses and the clogging criterion",
                          markdown=md, key="experiments", summary=summary,
