@@ -47,6 +47,7 @@ import pandas as pd
 
 from comparison.columns import (AREA, COUNT, DENSITY_INNER, DT, MOVED, COUNT_INNER, PARTICLE, RADIUS,
                                 SHELL, SHELL_DENSITY, SHELL_OCCUPANCY_COLUMNS, TIME, TRANSITION_COLUMNS)
+from discrete.geometry import points_in_polygon
 
 __all__ = [
     "DOWNSTREAM",
@@ -82,18 +83,7 @@ def _finite(name: str, v, *, positive: bool = False) -> float:
     return x
 
 
-def _points_in_polygon(px: np.ndarray, py: np.ndarray, poly: np.ndarray) -> np.ndarray:
-    """Even-odd rule, vectorised over points (poly: (m, 2), closed implicitly)."""
-    inside = np.zeros(px.shape, dtype=bool)
-    x0, y0 = poly[:, 0], poly[:, 1]
-    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
-    for ax, ay, bx, by in zip(x0, y0, x1, y1):
-        if ay == by:
-            continue
-        cond = (ay > py) != (by > py)
-        xc = ax + (py - ay) * (bx - ax) / (by - ay)
-        inside ^= cond & (px < xc)
-    return inside
+_points_in_polygon = points_in_polygon  # discrete.geometry's, one even-odd rule
 
 
 def _segments(walls, name: str = "walls") -> np.ndarray:

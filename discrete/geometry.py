@@ -29,12 +29,29 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["Geometry", "XmlGeometry", "default_room", "from_segments", "read_geometry_xml", "segments_from_xml",
+__all__ = ["points_in_polygon", "Geometry", "XmlGeometry", "default_room", "from_segments", "read_geometry_xml", "segments_from_xml",
            "polygon_segments", "polygon_area", "separate_bodies"]
 
 # Limits on geometry size, so a bad file is refused before any allocation.
 MAX_SEGMENTS = 100_000
 MAX_EXTENT_M = 10_000.0
+
+
+def points_in_polygon(px, py, poly) -> np.ndarray:
+    """Which points (px, py) lie inside ``poly`` ((m, 2), closed implicitly): the even-odd rule,
+    vectorised over the points (a horizontal edge is never crossed, so it is skipped)."""
+    poly = np.asarray(poly, dtype=float)
+    px, py = np.asarray(px, dtype=float), np.asarray(py, dtype=float)
+    inside = np.zeros(np.shape(px), dtype=bool)
+    x0, y0 = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    for ax, ay, bx, by in zip(x0, y0, x1, y1):
+        if ay == by:
+            continue
+        cond = (ay > py) != (by > py)
+        xc = ax + (py - ay) * (bx - ax) / (by - ay)
+        inside ^= cond & (px < xc)
+    return inside
 
 
 def polygon_segments(vertices: Sequence[Sequence[float]], *, closed: bool = True) -> np.ndarray:

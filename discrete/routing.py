@@ -29,6 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from discrete.geometry import points_in_polygon
+
 __all__ = ["RouteField", "geodesic_field", "wall_distance", "MAX_CELLS"]
 
 #: Largest route grid (cells); a bigger room gets a coarser grid.
@@ -93,17 +95,7 @@ def wall_distance(px: np.ndarray, py: np.ndarray, walls: np.ndarray) -> np.ndarr
     return d
 
 
-def _inside(px, py, poly) -> np.ndarray:
-    poly = np.asarray(poly, float)
-    inside = np.zeros(np.shape(px), bool)
-    x1, y1 = poly[:, 0], poly[:, 1]
-    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    for a, b, c, d in zip(x1, y1, x2, y2):
-        cond = (b > py) != (d > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xc = a + (py - b) * (c - a) / (d - b)
-        inside ^= cond & (px < xc)
-    return inside
+_inside = points_in_polygon  # discrete.geometry's even-odd rule
 
 
 def _derivative(T: np.ndarray, ok: np.ndarray, h: float, axis: int) -> np.ndarray:

@@ -251,17 +251,7 @@ def _dist_to_walls(xy: np.ndarray, walls: np.ndarray) -> np.ndarray:
     return d
 
 
-def _points_in_polygon(px, py, poly) -> np.ndarray:
-    poly = np.asarray(poly, dtype=float)
-    inside = np.zeros(px.shape, dtype=bool)
-    x1, y1 = poly[:, 0], poly[:, 1]
-    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    for a, b, c, d in zip(x1, y1, x2, y2):
-        cond = (b > py) != (d > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xc = a + (py - b) * (c - a) / (d - b)
-        inside ^= cond & (px < xc)
-    return inside
+_points_in_polygon = geo.points_in_polygon
 
 
 def random_positions(geometry: geo.Geometry, radii: np.ndarray, rng: np.random.Generator, *,

@@ -42,6 +42,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.columns import PARTICLE, TIME
+from comparison.records.replay import push_from_walls  # one wall push for both replay paths
 
 __all__ = ["Segment", "Room", "ReplayInputs", "OPEN_DEPTH", "ENTRY_TOLERANCE", "CLEARANCE", "TAIL_S",
            "area_walls", "open_exit", "exit_opening", "room_from_area", "first_sightings", "entry_gaps", "push_from_walls",
@@ -242,36 +243,6 @@ def entry_gaps(positions: pd.DataFrame, first: pd.DataFrame) -> np.ndarray:
         d, _ = tree.query(first.loc[ids[idx.to_numpy()], ["x", "y"]].to_numpy(float), k=2)
         out[idx.to_numpy()] = d[:, 1]
     return out
-
-
-def _seg_dist(p: np.ndarray, a, b) -> tuple[np.ndarray, np.ndarray]:
-    """Distance of points p (N, 2) to segment ab and the unit vector from the nearest point to p."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    ab = b - a
-    s = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
-    d = p - (a + s[:, None] * ab)
-    n = np.linalg.norm(d, axis=1)
-    return n, d / np.maximum(n, 1e-12)[:, None]
-
-
-def push_from_walls(xy: np.ndarray, walls: Sequence[Segment], clearance: float) -> np.ndarray:
-    """Move points that lie closer than ``clearance`` to a wall away from it (a few sweeps).
-
-    Recorded head positions come within a few cm of the walls (the AO_300 side entrances); a
-    body of radius r there would start inside the wall.
-    """
-    p = np.array(xy, float, copy=True)
-    for _ in range(5):
-        moved = False
-        for a, b in walls:
-            d, n = _seg_dist(p, a, b)
-            close = d < clearance
-            if close.any():
-                p[close] += (clearance - d[close])[:, None] * n[close]
-                moved = True
-        if not moved:
-            break
-    return p
 
 
 def move_into_area(xy: np.ndarray, ids: np.ndarray, area, *, tolerance: float = ENTRY_TOLERANCE,
