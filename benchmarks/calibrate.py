@@ -1,23 +1,22 @@
-"""Benchmark of the calibration (issue 10).
+"""Benchmark of the calibration (issues 10, 23). Prints CPU seconds (this process and the sweep's
+finished workers) and wall seconds; the machine is shared, so CPU-s is the number to quote.
 
-1. ``fit_p``: 1e5 and 1e6 transition rows, with and without profile intervals, and where the time
-   goes (preparation = validation + sufficient statistics, multi-start optimisation, profiles,
-   bootstrap). Prints seconds and ratios against the baseline measured in the same process: one
-   evaluation of the binomial log-likelihood over the raw rows with numpy/scipy (the cost a fit
-   without sufficient statistics would pay per evaluation).
-2. The whole ``egress calibrate scenes/hopper.toml --out DIR`` (the scene's default lengths, one
-   replicate, this process), with where the time goes: the discrete run (pymunk stepping), the
-   extraction (the streaming ShellRecorder inside the run), storing/reading the run, the fits
-   (fit_p with profiles and bootstrap, the sensitivity refits), the shell model with the fit, the
-   comparison (binned p, outflow comparison), writing (JSON, CSV, figures, report). Each part is
-   timed by wrapping the function that does it; the fractions are of the command's total.
+1. ``units`` (issue 23): :func:`comparison.calibrate.units_fit.fit_units`, the units (lam = v0/v_exit,
+   rho_fac) fitted jointly with the law with profile intervals, on 1e6 rows drawn from its observation
+   model; target <= 30 s.
+2. ``command``: the whole ``egress calibrate hopper --out DIR`` (the scene's default lengths, one
+   replicate, this process; ``--sampling-dt measured``, the default, then ``scene``), with where the
+   time goes: the discrete run (pymunk stepping), the extraction (the streaming ShellRecorder inside
+   the run), storing/reading the run, the measured-units fits (fit_p, the escape laws), the record's
+   prediction (law specifications scored held out, units fitted, the shell model on the record's own
+   cells: :func:`comparison.calibrate.transfer.record_prediction`), the classic shell model and
+   comparison, writing (JSON, CSV, figures, report). Each part is timed by wrapping the function that
+   does it; the fractions are of the command's wall total. Target (issue 23): <= 3 min.
+3. ``fit``: ``fit_p`` on 1e5 and 1e6 rows with and without profile intervals, and where the time goes,
+   against one raw numpy/scipy evaluation of the likelihood (issue 10's target: <= 20 s on 1e6 rows).
+4. ``laws``: ``laws.fit_law`` of every escape law on 1e6 rows (issue 14).
 
-3. The held-out cross-validation of the calibration study (issue 14 §3, quick scale) with where
-   the time goes (:func:`bench_heldout`).
-
-    python benchmarks/calibrate.py [--rows 100000 1000000] [--bootstrap 0] [--parts fit command heldout laws]
-
-Target (issue 10): fit_p with profile intervals on 1e6 rows <= 20 s on one core.
+    python benchmarks/calibrate.py [--rows 100000 1000000] [--bootstrap 0] [--parts units command fit laws]
 """
 from __future__ import annotations
 
@@ -75,7 +74,7 @@ class _Timers:
         self._undo.clear()
 
 
-def bench_command(scene: str = "scenes/hopper.toml", sampling_dt: str = "measured") -> None:
+def bench_command(scene: str = "hopper", sampling_dt: str = "measured") -> None:
     """The whole ``egress calibrate SCENE --out DIR --sampling-dt MODE`` in this process, with where
     the time goes (``measured``, the default, adds the pilot and the two re-sampled runs)."""
     import contextlib
@@ -96,20 +95,24 @@ def bench_command(scene: str = "scenes/hopper.toml", sampling_dt: str = "measure
     for meth in ("add", "shells", "transitions"):
         tm.wrap(extraction.ShellRecorder, meth, "extraction")
     tm.wrap(store, "read_run", "read run")
+    import comparison.calibrate.transfer as transfer
+
     tm.wrap(pipeline, "fit_p", "fit")
+    tm.wrap(pipeline, "fit_laws", "fit")
+    tm.wrap(transfer, "record_prediction", "record prediction")
     tm.wrap(pipeline, "shell_with_fit", "shell model")
     tm.wrap(pipeline, "compare_outflows", "comparison")
     tm.wrap(pipeline, "binned_p", "comparison")
     tm.wrap(command, "write_outputs", "writing")
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "cal"
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu()
         try:
             with contextlib.redirect_stdout(io.StringIO()):  # the command's JSON summary
                 rc = cli_main(["calibrate", scene, "--out", str(out), "--quiet", "--sampling-dt", sampling_dt])
         finally:
             tm.restore()
-        total = time.perf_counter() - t0
+        total, cpu = time.perf_counter() - t0, _cpu() - c0
         cal = json.loads((out / "calibration.json").read_text()) if rc == 0 else {}
     t = tm.t
     ext = t.get("extraction", 0.0)
@@ -118,13 +121,16 @@ def bench_command(scene: str = "scenes/hopper.toml", sampling_dt: str = "measure
         ("extraction (ShellRecorder: shells, transitions)", ext),
         ("storing + reading the run", t.get("run + store", 0.0) - t.get("discrete run (incl. extraction)", 0.0)
          + t.get("read run", 0.0)),
-        (f"fit (fit_p x{tm.calls.get('fit', 0)}: profiles, bootstrap, sensitivity refits)", t.get("fit", 0.0)),
+        (f"measured-units fits (x{tm.calls.get('fit', 0)}: fit_p, escape laws, sensitivity refits)", t.get("fit", 0.0)),
+        ("record prediction (specs held out, units fit, the record's cells)", t.get("record prediction", 0.0)),
         (f"shell model with the fit (x{tm.calls.get('shell model', 0)})", t.get("shell model", 0.0)),
         ("comparison (binned p, outflow comparison)", t.get("comparison", 0.0)),
         ("writing (json, csv, figures, report)", t.get("writing", 0.0)),
     ]
     parts.append(("other (scene, planning, units, json to stdout)", total - sum(v for _, v in parts)))
-    print(f"\negress calibrate {scene} --out DIR --sampling-dt {sampling_dt} (exit {rc}): {total:.1f} s wall")
+    ok = "meets" if cpu <= COMMAND_TARGET_S else "MISSES"
+    print(f"\negress calibrate {scene} --out DIR --sampling-dt {sampling_dt} (exit {rc}): {cpu:.1f} s CPU ({ok} the "
+          f"{COMMAND_TARGET_S:g} s target), {total:.1f} s wall")
     print(f"  {'part':<62s} {'s':>7s} {'fraction':>9s}")
     for name, v in parts:
         print(f"  {name:<62s} {v:7.2f} {v / total:9.1%}")
@@ -133,42 +139,47 @@ def bench_command(scene: str = "scenes/hopper.toml", sampling_dt: str = "measure
               + ", ".join(f"{k} {v['text']}" for k, v in cal["parameters"].items()))
 
 
-def bench_heldout(scale: str = "quick") -> None:
-    """The held-out cross-validation part of the calibration study (issue 14 §3,
-    ``comparison.studies._calibration_heldout.heldout_part`` at ``scale``) with where the time goes:
-    the hopper records (pilot + seeds per D), the real rooms' extraction, the law selection on each
-    training set, the law fits, the shell model with each law, the comparisons and the diagnostics.
-    Baseline, same process: one hopper run of the part's length at D = 4."""
-    import tempfile
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the sweep's workers)."""
+    import resource
 
-    import comparison.calibrate.crossval as cv
-    import comparison.studies._calibration_heldout as ho
-    from comparison.calibrate.pipeline import hopper_record_run
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
 
-    cfg = ho.HELDOUT[scale]
-    base, _ = _t(lambda: hopper_record_run(dict(orifice_width=4.0, duration=cfg["duration"], seed=1,
-                                                n_particles=cfg["n"], width=cfg["width"])))
-    tm = _Timers()
-    tm.wrap(ho, "hopper_crossrecords", "hopper records")
-    tm.wrap(ho, "experiment_crossrecord", "real rooms: extraction")
-    tm.wrap(cv, "select_law_any", "law selection")
-    tm.wrap(cv, "fit_law_any", "law fits")
-    tm.wrap(cv, "_shell_runs", "shell model")
-    tm.wrap(cv, "compare_outflows", "comparison")
-    tm.wrap(cv, "_profile_difference", "comparison")
-    tm.wrap(cv, "markov_diagnostic", "diagnostics")
-    tm.wrap(cv, "observation_test", "diagnostics")
-    tm.wrap(cv, "exit_rule_from_samples", "diagnostics")
-    tm.wrap(cv, "gap_capacity_test", "diagnostics")
-    with tempfile.TemporaryDirectory() as d:
-        try:
-            total, _ = _t(lambda: ho.heldout_part(Path(d), scale, 2006, []))
-        finally:
-            tm.restore()
-    print(f"\nheld-out cross-validation ({scale}): {total:.1f} s wall = {total / base:.1f} x one hopper run of "
-          f"{cfg['duration']:g} time units at D = 4 ({base:.2f} s)")
-    for name, v in sorted(tm.t.items(), key=lambda kv: -kv[1]):
-        print(f"  {name:<40s} {v:7.2f} s {v / total:7.1%} ({tm.calls.get(name, 0)} calls)")
+
+#: issue 23's targets: units + law fitted on 1e6 rows, ``egress calibrate hopper`` (CPU-s)
+UNITS_TARGET_S = 30.0
+COMMAND_TARGET_S = 180.0
+
+
+def bench_units(rows: int = 1_000_000) -> None:
+    """Issue 23: :func:`comparison.calibrate.units_fit.fit_units` (the units lam, rho_fac fitted jointly with
+    the law, 95 % profile intervals of every fitted parameter) on ``rows`` rows drawn from the units
+    observation model (:func:`comparison.calibrate.synthetic.units_transitions`), for the law
+    specifications the transfer compares. Prints wall and CPU seconds against the 30 s target, and
+    where the time goes (grouping the rows, the maximisation, the profiles)."""
+    from comparison.calibrate import units_fit as uf
+    from comparison.calibrate.synthetic import UNITS_TRUTH, units_transitions
+
+    df = units_transitions(rows, seed=1)
+    uf.fit_units(df.head(5000), law="logistic_r0", profile=False)  # warm up
+    print(f"\nunits_fit.fit_units on {rows} rows (units + law, profile intervals; target <= {UNITS_TARGET_S:g} s CPU)")
+    for law, fu in (("logistic_r0", ("lam", "rho_fac")), ("paper", ("lam",)), ("free", ("lam", "rho_fac")),
+                    ("power_r0", ("lam", "rho_fac"))):
+        c0, w0 = time.process_time(), time.perf_counter()
+        g = uf.prepare_units(df)
+        c1 = time.process_time()
+        f0 = uf.fit_units(g, law=law, free_units=fu, profile=False)
+        c2 = time.process_time()
+        f = uf.fit_units(g, law=law, free_units=fu, profile=True)
+        c3, w3 = time.process_time(), time.perf_counter()
+        cpu = (c1 - c0) + (c3 - c2)  # grouping + one fit with its profiles (f0 only times the maximisation)
+        ok = "meets" if cpu <= UNITS_TARGET_S else "MISSES"
+        print(f"   {law:12s} + {'+'.join(fu):12s} {cpu:6.2f} s CPU ({ok} the target; wall {w3 - w0 - (c2 - c1):6.2f} s): "
+              f"grouping {c1 - c0:5.2f} s ({g.K.size} groups), maximisation {c2 - c1:5.2f} s, with profiles "
+              f"{c3 - c2:5.2f} s; lam {f.describe('lam')} (truth {UNITS_TRUTH['lam'] if law == 'logistic_r0' else '-'}), "
+              f"{sum(f.identified.values())}/{len(f.identified)} identified")
+        del f0
 
 
 def bench_laws(rows: int = 1_000_000) -> None:
@@ -205,15 +216,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rows", type=int, nargs="+", default=[100_000, 1_000_000])
     ap.add_argument("--bootstrap", type=int, default=0)
-    ap.add_argument("--parts", nargs="+", choices=("fit", "command", "heldout", "laws"),
-                    default=["fit", "command", "heldout", "laws"])
+    ap.add_argument("--parts", nargs="+", choices=("units", "command", "fit", "laws"),
+                    default=["units", "command", "fit", "laws"])
     args = ap.parse_args()
     if "laws" in args.parts:
         bench_laws(max(args.rows))
-    if "heldout" in args.parts:
-        bench_heldout()
+    if "units" in args.parts:
+        bench_units(max(args.rows))
     if "command" in args.parts:
-        for mode in ("scene", "measured"):
+        for mode in ("measured", "scene"):
             bench_command(sampling_dt=mode)
     if "fit" not in args.parts:
         return

@@ -30,11 +30,29 @@ import pandas as pd
 from comparison.calibrate.crossval import passage_times
 from comparison.columns import TIME
 
-__all__ = ["RecordCells", "record_cells", "passage_times", "arrivals", "occupancy_at", "passage_window",
+__all__ = ["check_step", "STEP_TOLERANCE", "RecordCells", "record_cells", "passage_times", "arrivals", "occupancy_at", "passage_window",
            "drains", "law_tables", "simulate", "DRAINED_FRACTION"]
 
 #: a record drains when its cells hold at most this fraction of their largest content at the end
 DRAINED_FRACTION = 0.05
+
+#: how far the model's step at the measured units, dr / v_exit, may exceed the sampling interval (the
+#: pilot's measurement error of a hopper sampled at its measured dr / v_exit: 10 %, as
+#: ``pipeline.DT_MATCH_REL``)
+STEP_TOLERANCE = 0.10
+
+
+def check_step(name: str, *, dt: float, dr: float, v_exit: float) -> None:
+    """The shell model runs lam >= 1 substeps of dr / (lam v_exit) per sampling interval, so at the
+    measured units (lam = 1) its step dr / v_exit must not exceed the record's sampling interval dt
+    (beyond :data:`STEP_TOLERANCE`): a particle would have to move less than one shell per step at
+    the free speed the record measured, which the model cannot express. ValueError naming the units."""
+    step = dr / v_exit
+    if step > dt * (1.0 + STEP_TOLERANCE):
+        raise ValueError(f"units: {name}: the model's step dr / v_exit = {dr:.3g} / {v_exit:.3g} = {step:.3g} exceeds "
+                         f"the sampling interval dt = {dt:.3g} by {100 * (step / dt - 1):.0f} %; allowed: dr / v_exit <= "
+                         f"{1 + STEP_TOLERANCE:g} dt (sample the record every dr / v_exit or more, e.g. a hopper scene "
+                         "with --sampling-dt measured)")
 
 
 @dataclass(frozen=True)
@@ -285,6 +303,7 @@ def from_hopper(run: dict, *, name: str, group: str, transient: float | None = N
     notes = [f"{name}: rho_max {u.rho_max:.4g} ({u.method['rho_max']}), v_exit {u.v_free:.4g} = W/(D rho_0)"]
     if not (math.isfinite(u.v_free) and u.v_free > 0):
         raise ValueError(f"{name}: no outflow after the transient (W = {run['flow_rate']:g}); v_exit cannot be measured")
+    check_step(name, dt=dt, dr=dr, v_exit=float(u.v_free))
     pas = passage_times(run["events"])
     pas = pas[pas >= t0]
     nc = dense_cells(sh, u.rho_max)
@@ -329,6 +348,7 @@ def from_positions(name: str, pos: pd.DataFrame, ev: pd.DataFrame, *, center, in
         units = measure_crowd_units(pos, center=center, inward=inward, r0=r0, r_extent=r_extent, domain=domain)
     geo = shell_geometry(center, inward, r0, units.dr, r_extent=r_extent, domain=domain, density=CROWD_DENSITY)
     times, dt_eff = sampling(pos, units.dt)
+    check_step(name, dt=float(dt_eff), dr=float(units.dr), v_exit=float(units.v_free))
     if times.size < 3:
         raise ValueError(f"inflow: {name}: {times.size} samples at dt = {units.dt:.3g}; the arrivals through the "
                          "outermost shell need at least 3")

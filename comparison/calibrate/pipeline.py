@@ -270,6 +270,11 @@ def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, cen
         units = measure_crowd_units(pos, center=center, inward=inward, r0=r0, r_extent=r_extent, r_near=r_near,
                                     exit_window=exit_window, domain=domain)
     progress(0.1, f"{source}: units measured")
+    # the record on its own cells first: its window, inflow and units are checked before any fit (issue 23)
+    from comparison.calibrate.cells import from_positions
+
+    rec = from_positions(source, pos, ev, center=center, inward=inward, r0=r0, domain=domain, units=units,
+                         r_extent=r_extent)
 
     def extract(u: Units):
         geo = draining_geometry(center=center, inward=inward, r0=r0, dr=u.dr, r_extent=r_extent, domain=domain)
@@ -348,10 +353,6 @@ def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, cen
                              "model_evacuation_steps_median": float(np.median(t_evac))},
                       transitions=tr)
     progress(0.8, f"{source}: the record predicted on its own cells")
-    from comparison.calibrate.cells import from_positions
-
-    rec = from_positions(source, pos, ev, center=center, inward=inward, r0=r0, domain=domain, units=units,
-                         r_extent=r_extent)
     return with_prediction(cal, [rec], members=members, seed=seed)
 
 
@@ -361,7 +362,7 @@ def with_prediction(cal: Calibration, records, *, members: int, seed: int) -> Ca
     becomes ``comparison`` (the measured-units law's moves to ``comparison_classic``)."""
     from comparison.calibrate.transfer import record_prediction
 
-    rp = record_prediction(records, members=max(2, min(members, 20)), seed=seed)
+    rp = record_prediction(records, members=max(2, min(members, 40)), seed=seed)
     cal.prediction = rp
     cal.comparison_classic = cal.comparison
     cal.comparison = Comparison(table=rp.prediction.table, sizes_discrete=rp.prediction.sizes_discrete,
@@ -564,6 +565,10 @@ def calibrate_hopper(records: list[dict], *, seed: int = 0, members: int = 10, n
     cav = [dt_note, "dr changes enter p only (the recorded shells keep their thickness)"]
     if not dt_records:
         cav.append("dt was not varied (needs the same runs sampled at another interval)")
+    from comparison.calibrate.cells import from_hopper
+
+    # the records on their own cells first: window and units checked before any fit (issue 23)
+    recs = [from_hopper(r, name=f"hopper:D={D:g} run {i}", group=f"run {i}") for i, r in enumerate(records)]
     cal = calibrate_record(f"hopper:D={D:g}", events=ev, shells=shells, transitions=tr, units=units, r0=D / 2,
                            n_shells=int(p["n_shells"]), f=float(p["f"]), q_in_per_step=W * dt_s,
                            t_start=float(p["transient"]), t_end=float(p["duration"]), seed=seed, members=members,
@@ -574,9 +579,6 @@ def calibrate_hopper(records: list[dict], *, seed: int = 0, members: int = 10, n
                                          base=cal.fit)
     cal.transitions = tr
     cal.extra.update(info, flow_rate=W, replicates=len(records), dt_matches_measured=matched, readout=readout)
-    from comparison.calibrate.cells import from_hopper
-
-    recs = [from_hopper(r, name=f"hopper:D={D:g} run {i}", group=f"run {i}") for i, r in enumerate(records)]
     return with_prediction(cal, recs, members=members, seed=seed)
 
 

@@ -86,7 +86,19 @@ def status_of(cal) -> tuple[bool, str]:
     """The headline of a calibration: about the specification that ran the shell model (the record's
     prediction when there is one, else the measured-units law)."""
     if getattr(cal, "prediction", None) is not None:
-        return prediction_status(cal.prediction)
+        ok, text = prediction_status(cal.prediction)
+        lf = getattr(cal, "law_fit", None)
+        if lf is not None:
+            ok_lf, _ = calibration_status(lf)
+            if not ok_lf:
+                # the measured-units law is printed further down: the headline names it, never "Calibrated" alone
+                loose = [k for k, v in lf.identified.items() if not v]
+                why = ("its observation model is rejected (the data move more than p = 1 allows)"
+                       if (getattr(lf, "bound", None) or {}).get("rejected") else
+                       f"{len(loose)} of its {len(lf.identified)} parameters are not identified ({_names(loose)})")
+                text += (f" The {lf.law} law at the measured units, reported below for comparison, is not a "
+                         f"calibration: {why}.")
+        return ok, text
     return calibration_status(getattr(cal, "law_fit", None))
 
 

@@ -31,7 +31,7 @@ from comparison.calibrate.cells import CellsRecord, simulate
 from comparison.calibrate.crossval import compare_outflows, verdict_difference
 from comparison.calibrate.units_fit import UnitsFit, fit_units
 
-__all__ = ["clogging_comparison", "CLOGGING_SPECS", "LAW_SPECS", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
+__all__ = ["evacuation_verdict", "evacuation_steps", "EVAC_EXTRA", "clogging_comparison", "CLOGGING_SPECS", "LAW_SPECS", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
            "leave_one_out", "transfer_table", "PREDICTION_COLUMNS", "spec_name"]
 
 #: issue 23's goal: the held-out mean outflow within 10 % (5 % the stretch)
@@ -100,14 +100,56 @@ def _content_difference(obs_occ: np.ndarray, runs, *, seed, n_blocks: int = 10, 
     return (m_hat - d_hat) / d_hat if d_hat > 0 else math.nan, float(lo), float(hi), d_hat, m_hat
 
 
+#: a draining record's model runs continue for this many times the window (at least
+#: :data:`EVAC_MIN_EXTRA` intervals) after it, without arrivals, so that a slower model's evacuation
+#: time is measured, not cut at the observed one
+EVAC_EXTRA = 3.0
+EVAC_MIN_EXTRA = 50
+
+
+def evacuation_steps(content: np.ndarray, *, level: float, after: int = 0) -> float:
+    """The first interval (1-based) at or after ``after`` (the last arrival) at whose end ``content`` (the
+    cells' total after each interval) is at most ``level`` (the record's content at its window's end);
+    inf when it never is (censored at the run's end)."""
+    c = np.asarray(content, float)
+    idx = np.flatnonzero(c[after:] <= level + 1e-9)
+    return float(after + idx[0] + 1) if idx.size else math.inf
+
+
+def evacuation_verdict(t_obs: float, t_model, *, alpha: float = 0.05) -> tuple[float, str]:
+    """Is the observed evacuation time a draw of the model's? Rank test: two-sided p = 2 min(#(model <=
+    obs) + 1, #(model >= obs) + 1) / (n + 1) (ties counted on both sides, so conservative; inf = a run
+    not done, later than any finite time). ``differs`` when p < alpha, ``consistent`` otherwise, and
+    ``inconclusive`` when n runs cannot reach p < alpha (2 / (n + 1) >= alpha: fewer than 39 runs at 5 %)
+    or the record has no time."""
+    t = np.asarray(t_model, float)
+    n = t.size
+    if not math.isfinite(t_obs) or n == 0:
+        return math.nan, "inconclusive"
+    p = min(1.0, 2.0 * min(int((t <= t_obs).sum()) + 1, int((t >= t_obs).sum()) + 1) / (n + 1))
+    if 2.0 / (n + 1) >= alpha:
+        return p, "inconclusive"
+    return p, "differs" if p < alpha else "consistent"
+
+
 def predict(rec: CellsRecord, fit: UnitsFit, *, members: int = 4, seed: int = 0, n_resamples: int = 499) -> Prediction:
-    """Run the shell model with ``fit`` on ``rec``'s cells and boundary conditions and compare."""
+    """Run the shell model with ``fit`` on ``rec``'s cells and boundary conditions and compare over the
+    record's window. A record that drains is also compared on its evacuation time: its model runs go on
+    after the window without arrivals (:data:`EVAC_EXTRA`), so the time is not censored at the
+    observed one."""
+    from dataclasses import replace
+
     lam = float(fit.parameters["lam"])
     cells = rec.cells(float(fit.parameters["rho_fac"]))
     x0, arr, neg = rec.boundary()
     obs = rec.observed()
-    runs, clipped = simulate(cells, fit.p, lam=lam, steps=obs.size, members=members, seed=seed, initial_occupancy=x0,
-                             arrivals=arr)
+    steps = int(obs.size)
+    extra = int(max(EVAC_MIN_EXTRA, math.ceil(EVAC_EXTRA * steps))) if rec.drains else 0
+    arr_run = np.concatenate([arr, np.zeros(extra, np.int64)]) if extra else arr
+    full, clipped = simulate(cells, fit.p, lam=lam, steps=steps + extra, members=members, seed=seed,
+                             initial_occupancy=x0, arrivals=arr_run)
+    runs = [replace(r, outflow=r.outflow[:steps], delivered=r.delivered[:steps],
+                    occupancy=None if r.occupancy is None else r.occupancy[:steps]) for r in full] if extra else full
     comp = compare_outflows([obs], [r.outflow.astype(float) for r in runs], seed=seed, n_resamples=n_resamples)
     t = comp.table.copy()
     # the same mean outflow per time unit (the relative difference does not change with the unit)
@@ -125,17 +167,23 @@ def predict(rec: CellsRecord, fit: UnitsFit, *, members: int = 4, seed: int = 0,
                                      "verdict": verdict_difference(lo, hi), "p_value": math.nan,
                                      "n_discrete": int(occ.shape[0]), "n_model": len(runs)}])], ignore_index=True)
     if rec.drains:
-        # the record empties its cells: the time of its last passage against the model's
-        t_obs = float(np.flatnonzero(obs > 0)[-1] + 1) if obs.sum() > 0 else math.nan
-        t_mod = np.array([float(np.flatnonzero(r.outflow > 0)[-1] + 1) if r.outflow.sum() > 0 else math.nan
-                          for r in runs])
-        q = float(np.nanmean(t_mod <= t_obs)) if np.isfinite(t_mod).any() else math.nan
+        # the record empties its cells: the interval at whose end its cells hold no more than at the
+        # window's end (after the last arrival), against the model's, run on past the window
+        last_arr = int(np.flatnonzero(arr > 0)[-1] + 1) if arr.sum() > 0 else 0
+        level = float(occ[-1].sum()) if occ.size else 0.0
+        t_obs = evacuation_steps(occ.sum(axis=1), level=level, after=last_arr) if occ.size else math.nan
+        t_mod = np.array([evacuation_steps(np.asarray(r.occupancy, float).sum(axis=1), level=level, after=last_arr)
+                          for r in full])
+        q = float(np.mean(t_mod <= t_obs)) if math.isfinite(t_obs) else math.nan
+        p_ev, verdict_ev = evacuation_verdict(t_obs, t_mod)
+        done = np.isfinite(t_mod)
         t = pd.concat([t, pd.DataFrame([{"quantity": "evacuation time (steps)", "discrete": t_obs,
-                                         "model": float(np.nanmedian(t_mod)), "effect": q, "effect_lo": math.nan,
-                                         "effect_hi": math.nan,
-                                         "effect_kind": "fraction of model runs done by the observed time",
-                                         "verdict": ("consistent" if 0.025 <= q <= 0.975 else "differs")
-                                         if math.isfinite(q) else "inconclusive", "p_value": math.nan,
+                                         "model": float(np.median(t_mod)) if done.any() else math.inf,
+                                         "effect": q, "effect_lo": math.nan, "effect_hi": math.nan,
+                                         "effect_kind": "fraction of model runs done by the observed time (model runs "
+                                                        f"continued {extra} intervals after the window; "
+                                                        f"{int((~done).sum())} of {len(full)} not done by then)",
+                                         "verdict": verdict_ev, "p_value": p_ev,
                                          "n_discrete": 1, "n_model": len(runs)}])], ignore_index=True)
     content = pd.DataFrame({"cell": np.arange(rec.n_cells), "capacity": cells.capacity, "discrete": occ.mean(axis=0),
                             "model": np.mean([np.asarray(r.occupancy, float).mean(axis=0) for r in runs], axis=0)})

@@ -73,18 +73,53 @@ def _transfer_md(tt: pd.DataFrame) -> str:
                              "identified_every_fold", "unidentified", "transfers"]])
 
 
-def _claims(tt: pd.DataFrame, group: str, scale: str, seed: int):
+def _key(x: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "_", str(x).lower()).strip("_")
+
+
+def headline_spec(tt: pd.DataFrame) -> str:
+    """The specification the per-record claims speak about: among those identified in every fold, the
+    most held-out records within the goal, then the smallest largest error; every specification when
+    none is identified."""
+    ok = tt[tt["identified_every_fold"]]
+    pool = ok if len(ok) else tt
+    return str(pool.sort_values(["records_within_goal", "max_abs_error"], ascending=[False, True]).iloc[0]["spec"])
+
+
+def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: int):
+    """The section's headline (issue 23's goal): per law specification the largest held-out error and how
+    many records are within 10 %, and per held-out record the headline specification's
+    (:func:`headline_spec`) mean-outflow error with its interval, identified or not."""
+    from comparison.calibrate.transfer import TRANSFER_GOAL
     from comparison.pipeline.claims import Claim
 
+    cmd = f"egress reproduce --only calibration --scale {scale}"
     out = []
     for r in tt.to_dict("records"):
-        key = re.sub(r"[^a-z0-9]+", "_", r["spec"].lower()).strip("_")
-        out.append(Claim(id=f"calibration.transfer_{group}.{key}",
-                         text=f"{group}: held-out mean outflow of '{r['spec']}', the largest error over "
-                              f"{r['records']} records {{value}} ({r['records_within_goal']} within 10 %)",
-                         value=float(r["max_abs_error"]), interval=None, method="leave-one-out (comparison.calibrate.transfer)",
-                         seeds=[seed], verdict="transfers" if r["transfers"] else "does not transfer",
-                         command=f"egress reproduce --only calibration --scale {scale}", scale=scale))
+        unid = f"; not identified in every fold: {r['unidentified']}" if not r["identified_every_fold"] else ""
+        out.append(Claim(id=f"calibration.transfer_{group}.{_key(r['spec'])}",
+                         text=f"{group}, '{r['spec']}' transferred (leave one out): the largest |held-out mean outflow "
+                              f"error| over {r['records']} records is {{value}} (worst: {r['worst_record']}); "
+                              f"{r['records_within_goal']} of {r['records']} within {100 * TRANSFER_GOAL:g} %{unid}",
+                         value=100 * float(r["max_abs_error"]), unit="%", interval=None,
+                         method="leave-one-out (comparison.calibrate.transfer)", seeds=[seed],
+                         verdict="transfers" if r["transfers"] else "does not transfer", command=cmd, scale=scale))
+    spec = headline_spec(tt)
+    q = tab[(tab["quantity"] == "mean outflow per step") & (tab["spec"] == spec)]
+    for r in q.to_dict("records"):
+        e, lo, hi = (100 * float(r[k]) for k in ("effect", "effect_lo", "effect_hi"))
+        ident = bool(r["identified"])
+        within = abs(e) <= 100 * TRANSFER_GOAL
+        verdict = ("within 10 %" if within else "outside 10 %") + (", identified" if ident else
+                                                                  f", not identified ({r['unidentified']})")
+        out.append(Claim(id=f"calibration.heldout_{group}.{_key(r['record'])}",
+                         text=f"{r['record']} held out ({'its width ' + r['held_out'] if group == 'hopper' else 'the room'} "
+                              f"not in the fit), '{spec}': mean outflow "
+                              f"(model - record) / record {{value}} {{interval}} (record {r['discrete']:.3g}, model "
+                              f"{r['model']:.3g} per interval)",
+                         value=e, unit="%", interval=(lo, hi),
+                         method="block bootstrap of the record, whole model runs (crossval.compare_outflows)",
+                         seeds=[seed], verdict=verdict, command=cmd, scale=scale))
     return out
 
 
@@ -206,7 +241,7 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
                   title="hopper, leave one width out: held-out mean outflow error per record and law")
     files += ["calibration_transfer_hopper.csv", "calibration_transfer_hopper_summary.csv",
               "calibration_transfer_hopper.png"]
-    claims += _claims(tt_h, "hopper", scale, seed)
+    claims += _claims(tab_h, tt_h, "hopper", scale, seed)
     params_h = pd.DataFrame([{"spec": k[0], "held out": k[1], "parameters": tf._fmt_params(f)} for k, f in fits_h.items()])
     md.append("**2. Leave one width out** (each law specification fitted on the other widths' pooled transitions, "
               "the shell model run on the held-out width's own cells, initial occupancies, arrivals through its "
@@ -230,7 +265,7 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
     draw_transfer(tab_r, out / "calibration_transfer_rooms.png",
                   title="rooms, leave one room out: held-out mean outflow error per room and law")
     files += ["calibration_transfer_rooms.csv", "calibration_transfer_rooms_summary.csv", "calibration_transfer_rooms.png"]
-    claims += _claims(tt_r, "rooms", scale, seed)
+    claims += _claims(tab_r, tt_r, "rooms", scale, seed)
     params_r = pd.DataFrame([{"spec": k[0], "held out": k[1], "parameters": tf._fmt_params(f)} for k, f in fits_r.items()])
     md.append("**3. Leave one room out** (" + ", ".join(r.name for r in rooms) + "; units measured per room: body "
               "size dr, free speed past the exit line, rho_max from interior Voronoi cells, dt = dr / v_exit):\n\n"
