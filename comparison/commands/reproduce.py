@@ -276,6 +276,8 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
         "files": sorted({f for s in sections for f in s.files}),
     }
     claims = _section_claims(sections, scale, seed)
+    if not only:
+        claims += cost_claims(summary)
     write_json(out / "claims.json", claims_to_json(claims))
     _write_report(out, sections, summary, claims)
     write_json(out / "summary.json", summary)
@@ -303,6 +305,38 @@ def _section_claims(sections: list[ReportSection], scale: str, seed: int = 2006)
                 raise ValueError(f"section {s.key}: claim {c.id} says scale {c.scale!r}, run at {scale!r}")
             out.append(c)
     return out
+
+
+def cost_claims(summary: dict) -> list[Claim]:
+    """The whole run's cost as claims (section ``reproduce``): wall and CPU seconds, the seconds the
+    kernels compiled, against the budget (:data:`STUDY_COST_S`, :data:`CPU_BUDGET_S`). Made only by
+    a run of every section (``--only`` runs are not the main job)."""
+    scale = summary["scale"]
+    cmd = "egress reproduce" + ("" if scale == "quick" else f" --scale {scale}")
+    costs = summary.get("study_cost", {})
+    cpus = (summary.get("machine") or {}).get("cpus")
+    compile_cpu = float(sum(float(c.get("compile_cpu_s") or 0.0) for c in costs.values()))
+    n_kernels = int(sum(int(c.get("kernels_compiled") or 0) for c in costs.values()))
+    wall_budget = sum(STUDY_COST_S.get(scale, {}).values()) or None
+    cpu_budget = CPU_BUDGET_S.get(scale)
+    slowest = sorted(costs.items(), key=lambda kv: -float(kv[1].get("wall_s") or 0.0))[:3]
+    slow_txt = ", ".join(f"{k} {float(v.get('wall_s') or 0.0):.0f} s" for k, v in slowest)
+
+    def verdict(x, b):
+        return None if b is None else (f"within the {b:g} s budget" if x <= b else f"over the {b:g} s budget")
+
+    wall, cpu = float(summary["wall_time_s"]), float(summary["cpu_time_s"])
+    return [
+        Claim(id="reproduce.wall_s", text=f"the whole {scale} run took {{value}} wall on {cpus} CPUs "
+                                          f"(slowest sections: {slow_txt}; per section: the cost budget in report.md)",
+              value=wall, unit="s", digits=3, method="time.perf_counter around the run", verdict=verdict(wall, wall_budget),
+              command=cmd, scale=scale),
+        Claim(id="reproduce.cpu_s", text=f"its CPU time (this process and its worker pools) {{value}}, of which the "
+                                         f"kernels compiling in the main process {compile_cpu:.0f} s ({n_kernels} "
+                                         "compilations; 0 with a warm numba cache)",
+              value=cpu, unit="s", digits=3, method="resource.getrusage (self + children)",
+              verdict=verdict(cpu, cpu_budget), command=cmd, scale=scale),
+    ]
 
 
 def _write_report(out: Path, sections: list[ReportSection], summary: dict, claims: list[Claim] = ()) -> None:

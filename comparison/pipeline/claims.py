@@ -310,7 +310,7 @@ def _main(argv: Sequence[str]) -> int:
 
 
 #: The README's order of sections (the report's order); titles of the README block's sections.
-SECTION_ORDER = ("continuum", "shell", "gap", "experiments", "hopper", "vibrated", "peers", "evacuation",
+SECTION_ORDER = ("reproduce", "continuum", "shell", "gap", "experiments", "hopper", "vibrated", "peers", "evacuation",
                  "capacity", "calibration")
 
 
