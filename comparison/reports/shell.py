@@ -197,7 +197,7 @@ Cost per run (single core, shared machine; `fig2_depth_cost.csv`):
 Intermittent range (full table for every r0: `fig2_depth_convergence.csv`):
 
 {markdown_table(conv_tab)}
-Depth from which each statistic stays within its CI of the limit (NaN: only the limit itself;
+Depth from which each statistic stays within its CI of the limit (not available: only the limit itself;
 `fig2_converged_depth.csv`):
 
 {markdown_table(conv_depth)}

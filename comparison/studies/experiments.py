@@ -99,7 +99,7 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
         "little power. AO_300's lapses are whole frames of 1/16 s.\n\n"
         + markdown_table(show) + "\n"
         "alpha at other thresholds (the same fit at t_clog = " + ", ".join(f"{v:g}" for v in T_CLOG)
-        + " s; NaN: too few arrests):\n\n" + markdown_table(sens) + "\n"
+        + " s; not available: too few arrests):\n\n" + markdown_table(sens) + "\n"
         "Bursts (clog = lapse > t_clog) as a function of t_clog, the sensitivity the statistics "
         "notes ask for (counts include the censored first and last burst):\n\n"
         + markdown_table(bursts) + "\n"

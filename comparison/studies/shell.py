@@ -45,8 +45,9 @@ SCALES = {
     "quick": dict(
         aval_members=4, aval_steps=40_000, n_resamples=499,
         r0_grid=[1.5, 2.0, 2.5, 2.6, 2.75, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0, 10.0],
-        members=3, steps=15_000, depths=[30, 60, 120, None, 640], depths_particles=[30, None],
-        ci_steps=[1_000, 3_000, 10_000, 30_000, 100_000], ci_members=3,
+        # depth 640 and 1e5 steps are the full scale's (issue 28's budget); the limit here is the open system
+        members=3, steps=15_000, depths=[30, 60, 120, None], depths_particles=[30, None],
+        ci_steps=[1_000, 3_000, 10_000, 30_000], ci_members=3,
         dr_list=[0.2, 0.1, 0.05, 0.025, 0.0125],
     ),
     "full": dict(
