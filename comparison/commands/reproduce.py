@@ -229,6 +229,11 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
     timings: dict[str, float] = {}
     costs: dict[str, dict[str, float]] = {}
     raw: dict[str, dict] = {}
+    from comparison.pipeline import precompile
+
+    # the later studies' kernels compile in a side process while the first study runs (a fresh
+    # install's numba compilation off the critical path; results do not depend on it)
+    side = precompile.start(names)
     try:
         shares = _progress_shares(names, scale, _measured_costs(out, scale))
         for i, name in enumerate(names):
@@ -254,6 +259,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
             (out / name).unlink(missing_ok=True)
         _move_tree(staging, out)
     finally:
+        precompile.stop(side)
         shutil.rmtree(staging, ignore_errors=True)
 
     whole.__exit__(None, None, None)

@@ -1,0 +1,125 @@
+"""Kernels compiled ahead, in a side process, while the main job runs its first study (issue 28).
+
+On the first ``egress reproduce`` after an install every numba kernel compiles, about a minute of
+one core in the main process alone, in sections that otherwise run on one core (the continuum, the
+experiments, the gap regime). :func:`start` launches ``python -m comparison.pipeline.precompile``,
+which calls each later study's kernels once on tiny inputs through the same public functions the
+studies call (so with the same argument types); numba's on-disk cache (``cache=True``) then hands the
+main process and its workers a compiled kernel instead of a compilation. With a warm cache the side
+process only loads the kernels and ends within seconds.
+
+Nothing here changes a result: the warm calls use their own seeds and their outputs are discarded.
+It is best effort: a warm call that fails is skipped (the study then compiles the kernel itself), and
+``EGRESS_PRECOMPILE=0`` turns the side process off. The order of :data:`WARMERS` is the order of
+:data:`comparison.commands.reproduce.STUDIES`: the kernels needed soonest compile first.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from typing import Callable, Sequence
+
+import numpy as np
+
+__all__ = ["WARMERS", "warm", "start", "stop"]
+
+
+def _shell() -> None:
+    from comparison.stats import exponential_gof
+    from continuum import shell_model as sm
+
+    for v in ("paper", "particles"):
+        sm.run(r0_over_dr=3.0, steps=200, seed=1, variant=v)
+    sm.run(r0_over_dr=3.0, steps=200, seed=1, coordination_noise=False)
+    exponential_gof(np.arange(1, 40) % 7 + 1, n_resamples=9, seed=1)
+
+
+def _tails() -> None:
+    from comparison.stats.arrests import arrest_tail
+
+    rng = np.random.default_rng(1)
+    arrest_tail(np.concatenate([rng.exponential(0.2, 300), 2.0 * (1 + rng.pareto(1.2, 60))]), t_clog=2.0,
+                n_bootstrap=5, n_gof=2, seed=1)
+
+
+def _hopper() -> None:
+    from discrete import _hopper_kernels
+
+    _hopper_kernels.warm_up()
+
+
+def _crowd() -> None:
+    from discrete import social_force as sf
+
+    sf.run(n_pedestrians=6, duration=1.0, seed=1)
+
+
+def _two_sample() -> None:
+    from comparison.stats.inference import two_sample
+
+    two_sample(np.arange(1, 30) % 5 + 1, np.arange(1, 25) % 4 + 1, seed=1, n_resamples=9)
+
+
+def _gap() -> None:
+    from continuum import gap
+    from continuum import mean_field as mf
+
+    gap.warmup()
+    mf.run(r0_over_dr=3.0, steps=50)
+
+
+#: (study, warm call): each study's kernels, in the order the main job reaches them
+WARMERS: tuple[tuple[str, Callable[[], None]], ...] = (
+    ("shell", _shell), ("experiments", _tails), ("hopper", _hopper), ("evacuation", _crowd),
+    ("evacuation", _two_sample), ("gap", _gap),
+)
+
+
+def warm(studies: Sequence[str] | None = None) -> list[str]:
+    """Call the warm calls of ``studies`` (default: all) in order; returns the ones that failed."""
+    failed = []
+    for name, fn in WARMERS:
+        if studies is not None and name not in studies:
+            continue
+        try:
+            fn()
+        except Exception as e:  # best effort: the study compiles the kernel itself
+            failed.append(f"{name}.{fn.__name__}: {type(e).__name__}: {e}")
+    return failed
+
+
+def start(studies: Sequence[str]) -> subprocess.Popen | None:
+    """Launch the side process for ``studies`` after the first (the main process is already on that
+    one); None when off (``EGRESS_PRECOMPILE=0``) or nothing to warm."""
+    later = [s for s in studies[1:] if any(s == n for n, _ in WARMERS)]
+    if not later or os.environ.get("EGRESS_PRECOMPILE", "1") == "0":
+        return None
+    try:
+        return subprocess.Popen([sys.executable, "-m", "comparison.pipeline.precompile", *later],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return None
+
+
+def stop(proc: subprocess.Popen | None) -> None:
+    """End the side process if it is still running (the job is done or interrupted)."""
+    if proc is None or proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+if __name__ == "__main__":
+    try:
+        os.nice(10)  # an idle core is what it is for; under load the main job goes first
+    except OSError:
+        pass
+    bad = warm(sys.argv[1:] or None)
+    for line in bad:
+        print(line, file=sys.stderr)
+    sys.exit(0)

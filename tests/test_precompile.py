@@ -1,0 +1,33 @@
+"""The side process that compiles later studies' kernels ahead (issue 28): every warm call is a valid
+call of the public function it warms (a renamed argument would silently bring the compilation back
+onto the main job's path), it is started only when there is a later study to warm, can be turned
+off, and is ended when the job ends."""
+from __future__ import annotations
+
+from comparison.commands.reproduce import STUDIES
+from comparison.pipeline import precompile
+
+
+def test_every_warm_call_runs():
+    assert precompile.warm() == []
+
+
+def test_warmers_name_studies_in_the_jobs_order():
+    order = list(STUDIES)
+    names = [n for n, _ in precompile.WARMERS]
+    assert set(names) <= set(order)
+    assert [order.index(n) for n in names] == sorted(order.index(n) for n in names)
+
+
+def test_started_only_for_later_studies_and_stopped(monkeypatch):
+    monkeypatch.delenv("EGRESS_PRECOMPILE", raising=False)
+    assert precompile.start(["continuum"]) is None  # nothing after the first study
+    assert precompile.start(["shell"]) is None  # the main process is on it already
+    monkeypatch.setenv("EGRESS_PRECOMPILE", "0")
+    assert precompile.start(["continuum", "shell"]) is None
+    monkeypatch.setenv("EGRESS_PRECOMPILE", "1")
+    p = precompile.start(["continuum", "shell"])
+    assert p is not None
+    precompile.stop(p)
+    assert p.poll() is not None
+    precompile.stop(None)
