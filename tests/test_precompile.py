@@ -5,7 +5,7 @@ off, and is ended when the job ends."""
 from __future__ import annotations
 
 from comparison.commands.reproduce import STUDIES
-from comparison.pipeline import precompile
+from comparison.commands import precompile
 
 
 def test_every_warm_call_runs():

@@ -229,7 +229,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
     timings: dict[str, float] = {}
     costs: dict[str, dict[str, float]] = {}
     raw: dict[str, dict] = {}
-    from comparison.pipeline import precompile
+    from comparison.commands import precompile
 
     # the later studies' kernels compile in a side process while the first study runs (a fresh
     # install's numba compilation off the critical path; results do not depend on it)

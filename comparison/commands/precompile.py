@@ -2,7 +2,7 @@
 
 On the first ``egress reproduce`` after an install every numba kernel compiles, about a minute of
 one core in the main process alone, in sections that otherwise run on one core (the continuum, the
-experiments, the gap regime). :func:`start` launches ``python -m comparison.pipeline.precompile``,
+experiments, the gap regime). :func:`start` launches ``python -m comparison.commands.precompile``,
 which calls each later study's kernels once on tiny inputs through the same public functions the
 studies call (so with the same argument types); numba's on-disk cache (``cache=True``) then hands the
 main process and its workers a compiled kernel instead of a compilation. With a warm cache the side
@@ -43,12 +43,6 @@ def _tails() -> None:
                 n_bootstrap=5, n_gof=2, seed=1)
 
 
-def _hopper() -> None:
-    from discrete import _hopper_kernels
-
-    _hopper_kernels.warm_up()
-
-
 def _crowd() -> None:
     from discrete import social_force as sf
 
@@ -71,7 +65,7 @@ def _gap() -> None:
 
 #: (study, warm call): each study's kernels, in the order the main job reaches them
 WARMERS: tuple[tuple[str, Callable[[], None]], ...] = (
-    ("shell", _shell), ("experiments", _tails), ("hopper", _hopper), ("evacuation", _crowd),
+    ("shell", _shell), ("experiments", _tails), ("evacuation", _crowd),
     ("evacuation", _two_sample), ("gap", _gap),
 )
 
@@ -96,7 +90,7 @@ def start(studies: Sequence[str]) -> subprocess.Popen | None:
     if not later or os.environ.get("EGRESS_PRECOMPILE", "1") == "0":
         return None
     try:
-        return subprocess.Popen([sys.executable, "-m", "comparison.pipeline.precompile", *later],
+        return subprocess.Popen([sys.executable, "-m", "comparison.commands.precompile", *later],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return None
