@@ -82,7 +82,8 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
     :class:`comparison.calibrate.pipeline.Calibration` whose ``extra["own_data"]`` records the input.
     """
     from comparison.calibrate.pipeline import calibrate_crowd_record
-    from comparison.records.record import from_file
+    from comparison.records.loaders import load_record
+    from comparison.records.record import from_loaded
 
     x1, y1, x2, y2 = (float(v) for v in exit_line)
     if (x1, y1) == (x2, y2):
@@ -96,8 +97,10 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
         inward = (ix, iy)
     if exit_width is not None and not (math.isfinite(float(exit_width)) and float(exit_width) > 0):
         raise ValueError(f"--exit-width: {exit_width!r}; allowed: a number > 0 (the file's length unit)")
-    rec = from_file(path, ((x1, y1), (x2, y2)), fmt=fmt, fps=fps, unit=unit, kind=kind, diameter=diameter,
-                    walkable_area=walkable_area, inward=inward, exit_width=exit_width)
+    # read, then the record (comparison.records.record.from_file in two steps: the path passes each module once)
+    rec = from_loaded(load_record(path, fmt=fmt, fps=fps, unit=unit, kind=kind, diameter=diameter),
+                      ((x1, y1), (x2, y2)), fps=fps, kind=kind, walkable_area=walkable_area, inward=inward,
+                      exit_width=exit_width)
     if len(rec.events) < 2:
         raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: only {len(rec.events)} person crosses it; "
                          "the calibration needs at least 2 passages")

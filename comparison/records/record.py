@@ -37,7 +37,7 @@ from comparison.columns import PARTICLE
 
 __all__ = ["Point", "Line", "Geometry", "RecordUnits", "Record", "line_center", "line_normal", "passage_direction",
            "crowd_extent", "CROWD_DENSITY", "EXTENT_QUANTILE", "polygon_domain", "exit_geometry", "shell_geometry",
-           "from_positions", "from_dataset", "from_file", "from_crowd_run", "crowd_geometry", "from_hopper_run",
+           "from_positions", "from_dataset", "from_file", "from_loaded", "from_crowd_run", "crowd_geometry", "from_hopper_run",
            "hopper_geometry"]
 
 Point = tuple[float, float]
@@ -139,11 +139,11 @@ class Geometry:
     domain: tuple[Point, ...] | None = None
     walkable_area: Any = field(default=None, compare=False)
     method: Mapping[str, str] = field(default_factory=dict, compare=False)
+    #: radius of shell 0: half the exit width (set from it; a field, so reading it is not a call)
+    r0: float = field(init=False, compare=False)
 
-    @property
-    def r0(self) -> float:
-        """Radius of shell 0: half the exit width."""
-        return self.exit_width / 2
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "r0", self.exit_width / 2)
 
     def extent(self, positions: pd.DataFrame) -> float:
         """:func:`crowd_extent` of ``positions`` around this exit."""
@@ -242,12 +242,12 @@ class Record:
     shells: pd.DataFrame | None = None
     transitions: pd.DataFrame | None = None
     provenance: Mapping[str, Any] = field(default_factory=dict)
+    #: particles seen in the positions (or escaped, without positions); set at construction
+    n_particles: int = field(init=False, compare=False)
 
-    @property
-    def n_particles(self) -> int:
-        """Particles seen in the positions (or escaped, without positions)."""
+    def __post_init__(self) -> None:
         tab = self.positions if self.positions is not None else self.events
-        return int(tab[PARTICLE].nunique())
+        object.__setattr__(self, "n_particles", int(tab[PARTICLE].nunique()))
 
     def extent(self) -> float:
         """How far the crowd reaches upstream (:func:`crowd_extent`); needs positions."""
@@ -325,11 +325,23 @@ def from_file(path: str | Path, exit_line: Line, *, fmt: str = "auto", fps: floa
     length unit; the walkable area is the file's own unless ``walkable_area`` names one. Refused
     with one line: an exit line outside the data, a walkable area that misses the data, an exit
     line nobody crosses."""
-    import shapely
-
-    from comparison.records.loaders import load_record, read_walkable_area
+    from comparison.records.loaders import load_record
 
     rec = load_record(path, fmt=fmt, fps=fps, unit=unit, kind=kind, diameter=diameter)
+    return from_loaded(rec, exit_line, fps=fps, kind=kind, walkable_area=walkable_area, inward=inward,
+                       exit_width=exit_width)
+
+
+def from_loaded(rec, exit_line: Line, *, fps: float | None = None, kind: str = "pedestrians",
+                walkable_area: str | Path | None = None, inward: Point | None = None,
+                exit_width: float | None = None) -> Record:
+    """:func:`from_file` after the file is read: ``rec`` is what
+    :func:`comparison.records.loaders.load_record` returned (positions in analysis units, the file's
+    scale, walkable area and frame rate); the same checks and the same Record."""
+    import shapely
+
+    from comparison.records.loaders import read_walkable_area
+
     pos, s = rec.positions, rec.scale
     wa, wa_src = rec.walkable_area, rec.walkable_source
     if walkable_area is not None:
