@@ -90,7 +90,11 @@ def test_calibrate_hopper_scene_samples_at_the_measured_dt_and_resumes(tmp_path,
     dts = {r["change"]: r["dt"] for r in j["sensitivity"]}
     lo, hi = [v for k, v in dts.items() if k.startswith("dt x")]
     assert lo < pilot["dt_s"] < hi  # the dt rows are re-sampled records, not relabelled ones
-    capsys.readouterr()
+    # the hopper path too: never "Calibrated" beside the unidentified (here rejected) measured-units law
+    from test_calibrate_outside import assert_no_calibrated_beside_an_unidentified_law
+
+    assert_no_calibrated_beside_an_unidentified_law(json.loads(capsys.readouterr().out), j,
+                                                    (out / "report.md").read_text())
     assert main(argv) == 0  # a rerun resumes from the sweep store
     j2 = json.loads((out / "calibration.json").read_text())
     assert j2["extra"]["sweep"]["cached"] == j2["extra"]["sweep"]["runs"] == 1

@@ -3,7 +3,7 @@ walk-up, a JuPedSim SQLite file and a partially drained grain record are compare
 (from the first passage to the last) with the record's own inflow (arrivals through the outermost cell),
 an evacuation time only where the record drains; no "Calibrated" headline beside an unidentified law.
 Bad input (a window without a passage, an inflow that cannot be measured, units whose model step exceeds
-the sampling interval) is refused by name."""
+the sampling interval) is refused by name: one line, exit 2, nothing written (through the CLI)."""
 from __future__ import annotations
 
 import json
@@ -134,15 +134,34 @@ def test_calibrated_headline_names_an_unidentified_law_beside_it(tmp_path, capsy
     printed = json.loads(capsys.readouterr().out)
     j = json.loads((out / "calibration.json").read_text())
     report = (out / "report.md").read_text()
-    status = printed["status"]
-    assert j["calibration_status"] == status and status in report
-    law_ok = all(j["law_fit"]["identified"].values()) if "law_fit" in j and j["law_fit"] else None
-    if printed["calibrated"] and law_ok is False:
-        assert "is not a calibration" in status
-    if not printed["calibrated"]:
-        assert status.startswith("**Not a calibration")
+    assert_no_calibrated_beside_an_unidentified_law(printed, j, report)
+    # this record's measured-units law (the paper's) is not identified while the chosen specification is:
+    # the case the headline must name (the check above was vacuous when it read a key the json lacks)
+    assert printed["calibrated"] and not j["laws"][j["law"]]["all_identified"]
     rows = {r["quantity"]: r for r in j["record_prediction"]["comparison"]}
     assert "evacuation time (steps)" in rows and "mean outflow per s" in rows
+
+
+def assert_no_calibrated_beside_an_unidentified_law(printed: dict, j: dict, report: str) -> None:
+    """stdout, calibration.json and report.md of one `egress calibrate`: the same status sentence; when it
+    says "Calibrated" while the measured-units law printed below it (``j["law"]``) has a parameter not
+    identified, the sentence names that law as not a calibration, and so does that law's own line in
+    report.md; "Calibrated" starts no other line of report.md."""
+    status = printed["status"]
+    assert j["calibration_status"] == status and j["calibrated"] == printed["calibrated"]
+    assert report.splitlines()[2] == status
+    assert printed["calibrated"] == status.startswith("Calibrated")
+    if not printed["calibrated"]:
+        assert status.startswith("**Not a calibration")
+    law = j["law"]
+    law_ok = bool(j["laws"][law]["all_identified"]) and all(p["identified"] for p in j["parameters"].values())
+    own = [ln for ln in report.splitlines() if ln.startswith(f"The measured-units law ({law},")]
+    assert len(own) == 1, own
+    if not law_ok:
+        assert "**Not a calibration" in own[0], own[0]
+        if printed["calibrated"]:
+            assert f"The {law} law at the measured units, reported below for comparison, is not a calibration" in status
+    assert [i for i, ln in enumerate(report.splitlines()) if ln.startswith("Calibrated")] in ([], [2])
 
 
 def _jupedsim_room(path: Path, *, n: int = 16, seed: int = 1) -> Path:
@@ -231,6 +250,40 @@ def test_hopper_record_sampled_faster_than_its_model_step_is_refused():
                                  width=14.0, dt_s=0.1, check_every=2))
     with pytest.raises(ValueError, match=r"^units: fast: the model's step"):
         from_hopper(run, name="fast", group="D=5")
+
+
+HOPPER_SMALL = ["--set", "hopper.n_particles=300", "--set", "hopper.width=16", "--set", "hopper.duration=14"]
+
+
+@pytest.mark.parametrize("before", ["none", "previous set"])
+def test_hopper_scene_sampled_faster_than_its_model_step_one_line_exit_2_nothing_written(before, tmp_path, capsys):
+    """`egress calibrate hopper --sampling-dt scene`: the scene's dt_s = 0.25 is shorter than the model's step
+    dr / v_exit (~0.4) the run measures, which is known only after the run. One line naming the units,
+    exit 2, and --out as it was: no calibration set, and not the refused configuration's cached runs
+    either (before: DIR/sweep/ with the run stayed behind); a previous set in --out is left untouched."""
+    from comparison.pipeline.store import write_set
+
+    out = tmp_path / "out"
+    snapshot = {}
+    if before == "previous set":
+        write_set(out, {"calibration.json": lambda p: p.write_text('{"old": 1}'),
+                        "report.md": lambda p: p.write_text("# old\n")}, command="calibrate")
+        (out / "sweep" / "runs" / "k0").mkdir(parents=True)
+        (out / "sweep" / "runs" / "k0" / "run.json").write_text("{}")
+        (out / "sweep" / "sweep.parquet").write_bytes(b"old index")
+        snapshot = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    rc = main(["calibrate", "hopper", "--sampling-dt", "scene", "--out", str(out), "--members", "2", "--bootstrap",
+               "0", "--quiet", *HOPPER_SMALL])
+    err = [e for e in capsys.readouterr().err.strip().splitlines() if not e.startswith(("WARNING", "egress: warning"))]
+    assert rc == 2 and len(err) == 1 and "Traceback" not in err[0], err
+    assert err[0].startswith("egress: error: units: hopper:D=6 run 0: the model's step dr / v_exit") and \
+        "exceeds the sampling interval dt = 0.25" in err[0], err
+    if before == "none":
+        assert not out.exists(), sorted(str(p) for p in out.rglob("*"))
+    else:
+        assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == snapshot
+        assert sorted(p.relative_to(out) for p in out.rglob("*") if p.is_dir()) == \
+            [Path("sweep"), Path("sweep/runs"), Path("sweep/runs/k0")]
 
 
 def _block(tmp_path, *, frames: int, t_cross: float, fps=10.0, rows=6, spacing=0.5, v=1.0):

@@ -8,22 +8,70 @@ a 60-time-unit run pins beta to ~3 % and longer runs buy sqrt(T).
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-__all__ = ["MODELS", "PILOT_DURATION", "DT_FACTORS", "calibrate_scene", "calibrate_crowd_replicates"]
+__all__ = ["MODELS", "PILOT_DURATION", "DT_FACTORS", "calibrate_scene", "undo_on_refusal", "calibrate_crowd_replicates"]
 
 #: the discrete models a scene may name
 MODELS = ("hopper", "social_force")
 
 
-def calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, scheduler, seed: int, overrides,
-                    members: int, n_bootstrap: int, progress=None, sampling_dt: str = "measured", law: str = "auto",
-                    observation: str = "gap"):
+def calibrate_scene(scene: str, out: Path, **kw):
+    """Run a hopper / social_force scene's replicates via the sweep machinery and calibrate
+    (:func:`_calibrate_scene`). A record refused after its runs (the model's step beyond the sampling
+    interval, no passage in the window, an exit speed that cannot be measured: a ``ValueError``
+    naming it) leaves ``out`` as it was before the call (:func:`undo_on_refusal`): the runs of a
+    refused configuration would be refused again, so they are not kept."""
+    with undo_on_refusal(Path(out)):
+        return _calibrate_scene(scene, Path(out), **kw)
+
+
+@contextlib.contextmanager
+def undo_on_refusal(out: Path):
+    """On a ``ValueError`` (``SceneError`` included) raised inside, remove what was written under
+    ``out`` since entry: ``out`` itself when it did not exist, else every new file and directory,
+    and the files that were there are put back as they were (a sweep's ``sweep.parquet`` index is
+    rewritten by every sweep). Other exceptions (Ctrl-C) keep the finished runs for a resume."""
+    existed = out.exists()
+    before_dirs: set[Path] = set()
+    saved: dict[Path, tuple[int, bytes | None]] = {}
+    if existed:
+        for p in out.rglob("*"):
+            if p.is_dir() and not p.is_symlink():
+                before_dirs.add(p)
+            elif p.is_file():
+                st = p.stat()
+                # small files are kept in memory to be restored if rewritten; large ones (stored runs'
+                # tables) are written once per key and never rewritten
+                saved[p] = (st.st_mtime_ns, p.read_bytes() if st.st_size <= (1 << 20) else None)
+    try:
+        yield
+    except ValueError:
+        with contextlib.suppress(OSError):
+            if not existed:
+                shutil.rmtree(out, ignore_errors=True)
+            else:
+                for p in sorted(out.rglob("*"), key=lambda q: len(q.parts), reverse=True):
+                    if p.is_dir() and not p.is_symlink():
+                        if p not in before_dirs:
+                            shutil.rmtree(p, ignore_errors=True)
+                    elif p not in saved:
+                        p.unlink(missing_ok=True)
+                    elif p.stat().st_mtime_ns != saved[p][0] and saved[p][1] is not None:
+                        p.write_bytes(saved[p][1])
+        raise
+
+
+def _calibrate_scene(scene: str, out: Path, *, replicates: int, workers: int, scheduler, seed: int, overrides,
+                     members: int, n_bootstrap: int, progress=None, sampling_dt: str = "measured", law: str = "auto",
+                     observation: str = "gap"):
     """Run a hopper / social_force scene's replicates via the sweep machinery and calibrate.
 
     Hopper, ``sampling_dt="measured"``: a pilot run (:data:`PILOT_DURATION`, same seed) measures
