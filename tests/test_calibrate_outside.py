@@ -274,7 +274,7 @@ def test_hopper_scene_sampled_faster_than_its_model_step_one_line_exit_2_nothing
         snapshot = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     rc = main(["calibrate", "hopper", "--sampling-dt", "scene", "--out", str(out), "--members", "2", "--bootstrap",
                "0", "--quiet", *HOPPER_SMALL])
-    err = [e for e in capsys.readouterr().err.strip().splitlines() if not e.startswith(("WARNING", "egress: warning"))]
+    err = [e for e in capsys.readouterr().err.strip().splitlines() if not e.startswith("WARNING")]
     assert rc == 2 and len(err) == 1 and "Traceback" not in err[0], err
     assert err[0].startswith("egress: error: units: hopper:D=6 run 0: the model's step dr / v_exit") and \
         "exceeds the sampling interval dt = 0.25" in err[0], err
@@ -300,6 +300,18 @@ def _block(tmp_path, *, frames: int, t_cross: float, fps=10.0, rows=6, spacing=0
     return path
 
 
+def test_the_unbounded_shells_warning_comes_once_the_record_passed_its_checks(tmp_path, capsys):
+    """A record without a walkable area that passes the checks on its own cells gets the warning about
+    shells beyond the walls (here before the fit refuses rows in which everybody moves: a block walking
+    freely is no calibration data); a refused record gets its one line only (above)."""
+    path = _block(tmp_path, frames=90, t_cross=1.0, rows=12)
+    rc = main(["calibrate", "--trajectories", str(path), "--exit-line=-1,0,1,0", "--out", str(tmp_path / "o"), *FAST])
+    err = [e for e in capsys.readouterr().err.strip().splitlines() if not e.startswith("WARNING")]
+    assert rc == 2 and len(err) == 2, err
+    assert err[0].startswith("egress: warning: no --walkable-area given") and "every particle moved" in err[1], err
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("case, match", [("short", "inflow: "), ("at the start", "window: ")])
 def test_bad_records_one_line_exit_2_nothing_written(case, match, tmp_path, capsys):
     """An inflow that cannot be measured (the record spans fewer than 3 sampling intervals of dr / v_exit)
@@ -312,6 +324,8 @@ def test_bad_records_one_line_exit_2_nothing_written(case, match, tmp_path, caps
     out = tmp_path / "out"
     rc = main(["calibrate", "--trajectories", str(path), "--exit-line=-1,0,1,0", "--out", str(out), *FAST])
     err = capsys.readouterr().err.strip().splitlines()
-    err = [e for e in err if not e.startswith(("WARNING", "egress: warning"))]
+    # only libraries' log lines are left out: egress's own warning about the unbounded shells (this file has
+    # no walkable area) waits until the record has passed its checks (it used to come first, a second line)
+    err = [e for e in err if not e.startswith("WARNING")]
     assert rc == 2 and len(err) == 1 and match in err[0] and "Traceback" not in err[0], err
     assert not out.exists()

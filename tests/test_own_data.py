@@ -68,6 +68,7 @@ def test_shipped_file_gives_the_data_paths_inputs(name, line, width, tmp_path, m
     pd.testing.assert_frame_equal(ea, eb)
     assert ka.pop("units") is None and kb.pop("units") is None  # pedestrians: measured, as for --data
     ka.pop("progress"), kb.pop("progress")
+    ka.pop("on_checked", None)  # a callback (the unbounded-shells warning, printed after the record's checks)
     assert ka == kb
     assert not (tmp_path / "a").exists()
 

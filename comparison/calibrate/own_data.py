@@ -102,13 +102,17 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
         raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: only {len(rec.events)} person crosses it; "
                          "the calibration needs at least 2 passages")
     unbounded = shells_beyond_walls(rec) if rec.geometry.walkable_area is None else None
-    if unbounded:
-        # said now, before the calibration's minutes, and kept in the report's caveats
-        print(f"egress: warning: {unbounded}", file=sys.stderr)
+
+    def warn():
+        # said once the record passed its checks (a refused record gets its one line only), before the
+        # calibration's minutes, and kept in the report's caveats
+        if unbounded:
+            print(f"egress: warning: {unbounded}", file=sys.stderr)
+
     units = grain_units(rec) if kind == "grains" else None
     cal = calibrate_crowd_record(rec, seed=seed, members=members, n_bootstrap=n_bootstrap, sensitivity=sensitivity,
                                  observation=observation, progress=progress, r_near=R_NEAR, exit_window=EXIT_WINDOW,
-                                 units=units, law=law)
+                                 units=units, law=law, on_checked=warn)
     geo, u, pos = rec.geometry, rec.units, rec.positions
     wa = geo.walkable_area
     if unbounded:

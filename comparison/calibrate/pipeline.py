@@ -254,13 +254,16 @@ def draining_geometry(*, center, inward, r0: float, dr: float, r_extent: float, 
 def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, center, inward, r0: float,
                         seed: int = 0, members: int = 200, n_bootstrap: int = 200, sensitivity: bool = True,
                         observation: str = "gap", progress=None, r_near: float = 2.0, exit_window: float = 1.0,
-                        units: Units | None = None, domain=None, law: str = "auto") -> Calibration:
+                        units: Units | None = None, domain=None, law: str = "auto", on_checked=None) -> Calibration:
     """Calibrate from positions (t, particle, x, y) and exit events (particle, t) of a draining crowd.
 
     Units measured (:func:`comparison.calibrate.measure.measure_units`) unless given; positions
     sampled every Delta t (``discrete.extraction``, greedy spacing >= Delta t); shells out to the
     crowd's extent (99th percentile of upstream distances), cut by the walkable area ``domain`` if
-    given; the shell model drains the measured initial occupancies without inflow.
+    given; the shell model drains the measured initial occupancies without inflow. ``on_checked()``
+    is called once the record has passed its checks on its own cells (window, inflow, step), before
+    any fit (``egress calibrate --trajectories`` prints its warnings then, so a refused record gets
+    one line).
     """
     from discrete.extraction import shell_occupancies, shell_transitions
 
@@ -275,6 +278,8 @@ def calibrate_positions(source: str, pos: pd.DataFrame, ev: pd.DataFrame, *, cen
 
     rec = from_positions(source, pos, ev, center=center, inward=inward, r0=r0, domain=domain, units=units,
                          r_extent=r_extent)
+    if on_checked is not None:
+        on_checked()
 
     def extract(u: Units):
         geo = draining_geometry(center=center, inward=inward, r0=r0, dr=u.dr, r_extent=r_extent, domain=domain)
