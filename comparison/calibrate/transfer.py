@@ -120,7 +120,7 @@ def evacuation_verdict(t_obs: float, t_model, *, alpha: float = 0.05) -> tuple[f
     """Is the observed evacuation time a draw of the model's? Rank test: two-sided p = 2 min(#(model <=
     obs) + 1, #(model >= obs) + 1) / (n + 1) (ties counted on both sides, so conservative; inf = a run
     not done, later than any finite time). ``differs`` when p < alpha, ``consistent`` otherwise, and
-    ``inconclusive`` when n runs cannot reach p < alpha (2 / (n + 1) >= alpha: fewer than 39 runs at 5 %)
+    ``inconclusive`` when n runs cannot reach p < alpha (2 / (n + 1) >= alpha: fewer than 40 runs at 5 %)
     or the record has no time."""
     t = np.asarray(t_model, float)
     n = t.size
