@@ -46,6 +46,9 @@ def test_calibrate_data_writes_documented_outputs(tmp_path, capsys):
     rp = j["record_prediction"]
     assert printed["law"] == rp["used"] and set(printed["parameters"]) == set(rp["fit"]["parameters"])
     assert printed["status"] == j["calibration_status"]
+    from test_calibrate_outside import assert_no_calibrated_beside_an_unidentified_law
+
+    assert_no_calibrated_beside_an_unidentified_law(printed, j, (out / "report.md").read_text())
     q = {r["quantity"] for r in j["comparison"]}
     assert {"mean outflow per step", "mean outflow per s", "cells' content"} <= q
     assert set(j["fit_paper"]["mle"]) == {"beta", "gamma", "epsilon"}  # the paper's fit is kept
@@ -65,6 +68,9 @@ def test_calibrate_law_and_observation_options(tmp_path, capsys):
     printed = json.loads(capsys.readouterr().out)
     report = (out / "report.md").read_text()
     assert report.splitlines()[2] == j["calibration_status"] == printed["status"]
+    from test_calibrate_outside import assert_no_calibrated_beside_an_unidentified_law
+
+    assert_no_calibrated_beside_an_unidentified_law(printed, j, report)
     # the headline speaks about the specification that ran the shell model on the record's cells, the
     # measured-units law (here --law paper) has its own sentence beside its own table
     assert j["record_prediction"]["used"] in j["calibration_status"]

@@ -47,10 +47,9 @@ def undo_on_refusal(out: Path):
             if p.is_dir() and not p.is_symlink():
                 before_dirs.add(p)
             elif p.is_file():
-                st = p.stat()
-                # small files are kept in memory to be restored if rewritten; large ones (stored runs'
-                # tables) are written once per key and never rewritten
-                saved[p] = (st.st_mtime_ns, p.read_bytes() if st.st_size <= (1 << 20) else None)
+                # a sweep's index is rewritten by every sweep and is kept to be put back; a stored run
+                # (runs/<key>/) is written once per content key and never rewritten, so it is not read
+                saved[p] = (p.stat().st_mtime_ns, p.read_bytes() if p.name == "sweep.parquet" else None)
     try:
         yield
     except ValueError:
