@@ -5,7 +5,8 @@ finished workers) and wall seconds; the machine is shared, so CPU-s is the numbe
    rho_fac) fitted jointly with the law with profile intervals, on 1e6 rows drawn from its observation
    model; target <= 30 s.
 2. ``command``: the whole ``egress calibrate hopper --out DIR`` (the scene's default lengths, one
-   replicate, this process; ``--sampling-dt measured``, the default, then ``scene``), with where the
+   replicate, this process; ``--sampling-dt measured``, the default: the scene's own ``dt_s`` is
+   refused, shorter than the model's step), with where the
    time goes: the discrete run (pymunk stepping), the extraction (the streaming ShellRecorder inside
    the run), storing/reading the run, the measured-units fits (fit_p, the escape laws), the record's
    prediction (law specifications scored held out, units fitted, the shell model on the record's own
@@ -128,14 +129,18 @@ def bench_command(scene: str = "hopper", sampling_dt: str = "measured") -> None:
         ("writing (json, csv, figures, report)", t.get("writing", 0.0)),
     ]
     parts.append(("other (scene, planning, units, json to stdout)", total - sum(v for _, v in parts)))
-    ok = "meets" if cpu <= COMMAND_TARGET_S else "MISSES"
+    ok = ("meets" if cpu <= COMMAND_TARGET_S else "MISSES") if rc == 0 else "refused: no timing against"
     print(f"\negress calibrate {scene} --out DIR --sampling-dt {sampling_dt} (exit {rc}): {cpu:.1f} s CPU ({ok} the "
           f"{COMMAND_TARGET_S:g} s target), {total:.1f} s wall")
     print(f"  {'part':<62s} {'s':>7s} {'fraction':>9s}")
     for name, v in parts:
         print(f"  {name:<62s} {v:7.2f} {v / total:9.1%}")
     if cal:
-        print(f"  units dt = {cal['units']['dt']:.3g}, parameters: "
+        rp = cal.get("record_prediction") or {}
+        if rp:
+            print(f"  headline: '{rp['used']}' on the record's own cells, calibrated = {cal.get('calibrated')}: "
+                  + ", ".join(f"{k} {v}" for k, v in rp["fit"]["text"].items()))
+        print(f"  units dt = {cal['units']['dt']:.3g}; the measured-units {cal.get('law', 'paper')} law: "
               + ", ".join(f"{k} {v['text']}" for k, v in cal["parameters"].items()))
 
 
@@ -224,8 +229,9 @@ def main() -> None:
     if "units" in args.parts:
         bench_units(max(args.rows))
     if "command" in args.parts:
-        for mode in ("measured", "scene"):
-            bench_command(sampling_dt=mode)
+        # the default only: the shipped scene's own dt_s (--sampling-dt scene) is shorter than the model's
+        # step dr / v_exit, so that record is refused after its run (docs/calibration.md, "Bad input")
+        bench_command(sampling_dt="measured")
     if "fit" not in args.parts:
         return
     # warm up the compiled kernel
