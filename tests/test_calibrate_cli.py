@@ -46,6 +46,9 @@ def test_calibrate_data_writes_documented_outputs(tmp_path, capsys):
     rp = j["record_prediction"]
     assert printed["law"] == rp["used"] and set(printed["parameters"]) == set(rp["fit"]["parameters"])
     assert printed["status"] == j["calibration_status"]
+    from test_calibrate_outside import assert_no_calibrated_beside_an_unidentified_law
+
+    assert_no_calibrated_beside_an_unidentified_law(printed, j, (out / "report.md").read_text())
     q = {r["quantity"] for r in j["comparison"]}
     assert {"mean outflow per step", "mean outflow per s", "cells' content"} <= q
     assert set(j["fit_paper"]["mle"]) == {"beta", "gamma", "epsilon"}  # the paper's fit is kept
@@ -65,6 +68,9 @@ def test_calibrate_law_and_observation_options(tmp_path, capsys):
     printed = json.loads(capsys.readouterr().out)
     report = (out / "report.md").read_text()
     assert report.splitlines()[2] == j["calibration_status"] == printed["status"]
+    from test_calibrate_outside import assert_no_calibrated_beside_an_unidentified_law
+
+    assert_no_calibrated_beside_an_unidentified_law(printed, j, report)
     # the headline speaks about the specification that ran the shell model on the record's cells, the
     # measured-units law (here --law paper) has its own sentence beside its own table
     assert j["record_prediction"]["used"] in j["calibration_status"]
@@ -90,7 +96,11 @@ def test_calibrate_hopper_scene_samples_at_the_measured_dt_and_resumes(tmp_path,
     dts = {r["change"]: r["dt"] for r in j["sensitivity"]}
     lo, hi = [v for k, v in dts.items() if k.startswith("dt x")]
     assert lo < pilot["dt_s"] < hi  # the dt rows are re-sampled records, not relabelled ones
-    capsys.readouterr()
+    # the hopper path too: never "Calibrated" beside the unidentified (here rejected) measured-units law
+    from test_calibrate_outside import assert_no_calibrated_beside_an_unidentified_law
+
+    assert_no_calibrated_beside_an_unidentified_law(json.loads(capsys.readouterr().out), j,
+                                                    (out / "report.md").read_text())
     assert main(argv) == 0  # a rerun resumes from the sweep store
     j2 = json.loads((out / "calibration.json").read_text())
     assert j2["extra"]["sweep"]["cached"] == j2["extra"]["sweep"]["runs"] == 1
