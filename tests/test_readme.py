@@ -104,21 +104,21 @@ def test_every_command_in_the_readme_parses(argv):
 
 
 def test_readmes_observed_orders_are_the_ones_the_continuum_study_computes():
-    # the numbers of README's Fig. 1 paragraph, recomputed (errors are deterministic; times are not used)
+    # the orders in README's generated block (claims continuum.order_*), recomputed (errors are deterministic)
+    from comparison.pipeline.claims import read_claims
     from comparison.studies import continuum as S
 
     orders = S.observed_orders(S.accuracy_table("quick")).set_index(["scheme", "case"])["order"]
+    claims = {c.id: c for c in read_claims(ROOT / "docs" / "claims.json")}
     text = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
-
-    def span(*schemes):
-        o = orders[orders.index.get_level_values(0).isin(schemes)]
-        return f"{o.min():.2f}–{o.max():.2f}"
-
-    expected = [f"Godunov {span('godunov')}", f"MUSCL {span('muscl-mc-rk2', 'muscl-minmod-rk2')}",
-                f"wb2 {span('wb2-mc-rk2')}", f"wb {orders['wb', 'steady']:.2f} at the steady state",
-                f"{orders['wb', 'shock']:.2f} on the shock", f"{orders['wb', 'transient']:.2f} on the transient hump"]
-    missing = [e for e in expected if e not in text]
-    assert not missing, f"README's observed orders differ from the study's: expected {missing}"
+    for scheme in sorted(set(orders.index.get_level_values(0))):
+        c = claims.get(f"continuum.order_{scheme.replace('-', '_')}")
+        assert c is not None, f"docs/claims.json has no observed order of {scheme}"
+        o = orders[scheme]
+        assert abs(c.value - o.min()) < 5e-4, f"{scheme}: claim {c.value} against the study's {o.min():.3f}"
+        for case, v in o.items():
+            assert f"{case} {v:.2f}" in c.text, f"{scheme}/{case}: {v:.2f} missing from the claim"
+        assert f"the {scheme} scheme" in text
 
 
 def test_readmes_images_were_made_by_the_script_that_says_how():

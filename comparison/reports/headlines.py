@@ -85,6 +85,18 @@ def _continuum(s: dict, m: _Maker) -> None:
           method="deterministic")
     m.add("fig1a_mass_balance", "Fig. 1(a): mass balance error of the steady state {value}",
           s.get("fig1a_mass_balance"), digits=2, method="deterministic")
+    # observed orders of convergence per scheme: the smallest over the cases, every case in the text
+    by_scheme: dict[str, dict[str, float]] = {}
+    for key, v in (s.get("orders") or {}).items():
+        scheme, _, case = key.partition("/")
+        if _num(v) is not None:
+            by_scheme.setdefault(scheme, {})[case] = float(v)
+    for scheme, cases in sorted(by_scheme.items()):
+        per_case = ", ".join(f"{c} {cases[c]:.2f}" for c in sorted(cases))
+        m.add(f"order_{scheme.replace('-', '_')}", f"Observed order of convergence of the {scheme} scheme, the smallest "
+              f"over the cases {{value}} ({per_case}; L1 error against the analytic or finest solution over the "
+              "grid sizes of the accuracy table)", min(cases.values()), digits=3,
+              method="least-squares slope of log error against log N (continuum.observed_orders)")
 
 
 def _shell(s: dict, m: _Maker) -> None:
