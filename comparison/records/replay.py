@@ -21,7 +21,7 @@ import pandas as pd
 from comparison.columns import PARTICLE, TIME
 
 __all__ = ["Segment", "ExperimentSetup", "EXP_DIAMETERS", "EXP_DESIRED_SPEED", "REPLAYS", "experiment_setup",
-           "experiment_task", "experiment_radii", "measured_passages", "passages", "push_from_walls", "capacity",
+           "experiment_task", "experiment_radii", "measured_passages", "passages", "push_from_walls", "entry_gaps", "capacity",
            "nt_distance", "record_metrics", "CAP_Q", "NT_DT", "CROWD_EFFECTS", "crowd_radii", "crowd_starts",
            "crowd_task", "segment_rows"]
 
@@ -146,7 +146,7 @@ def experiment_setup(name: str, *, clearance: float = 0.25, tail_s: float = 20.0
         xy[right, 0] += side_shift
         t_in = np.where(left | right, np.maximum(t_in - side_shift / EXP_DESIRED_SPEED, 0.0), t_in)
     xy = push_from_walls(xy, walls, clearance)
-    entry_nn = _entry_gaps(tr, first)
+    entry_nn = entry_gaps(tr, first)
     cr = crossing_times(tr, ds.line)
     exp_t = cr[TIME].to_numpy(float)
     passers = np.flatnonzero(np.isin(first.index.to_numpy(), cr[PARTICLE].to_numpy()))
@@ -157,9 +157,9 @@ def experiment_setup(name: str, *, clearance: float = 0.25, tail_s: float = 20.0
                            duration=float(tr[TIME].max()) + tail_s)
 
 
-def _entry_gaps(tr: pd.DataFrame, first: pd.DataFrame) -> np.ndarray:
-    """Distance of each person, in the frame the recording first sees them, to the nearest other
-    recorded person (inf if alone)."""
+def entry_gaps(tr: pd.DataFrame, first: pd.DataFrame) -> np.ndarray:
+    """Distance of each person, in the frame the recording first sees them (``first``: each person's
+    first row, indexed by particle), to the nearest other recorded person in ``tr`` (inf if alone)."""
     from scipy.spatial import cKDTree
 
     out = np.full(len(first), np.inf)
@@ -170,7 +170,7 @@ def _entry_gaps(tr: pd.DataFrame, first: pd.DataFrame) -> np.ndarray:
         if len(g) < 2:
             continue
         tree = cKDTree(g[["x", "y"]].to_numpy(float))
-        d, j = tree.query(first.loc[ids[idx.to_numpy()], ["x", "y"]].to_numpy(float), k=2)
+        d, _ = tree.query(first.loc[ids[idx.to_numpy()], ["x", "y"]].to_numpy(float), k=2)
         out[idx.to_numpy()] = d[:, 1]
     return out
 

@@ -42,7 +42,7 @@ import numpy as np
 import pandas as pd
 
 from comparison.columns import PARTICLE, TIME
-from comparison.records.replay import push_from_walls  # one wall push for both replay paths
+from comparison.records.replay import entry_gaps, push_from_walls  # one entry-gap rule and one wall push for both replay paths
 
 __all__ = ["Segment", "Room", "ReplayInputs", "OPEN_DEPTH", "ENTRY_TOLERANCE", "CLEARANCE", "TAIL_S",
            "area_walls", "open_exit", "exit_opening", "room_from_area", "first_sightings", "entry_gaps", "push_from_walls",
@@ -225,24 +225,6 @@ def room_from_area(area, exit_line: Segment, outward, *, depth: float = OPEN_DEP
 def first_sightings(positions: pd.DataFrame) -> pd.DataFrame:
     """Each person's first row (``frame, t, x, y``), indexed by particle in ascending order."""
     return positions.groupby(PARTICLE, sort=True).first()
-
-
-def entry_gaps(positions: pd.DataFrame, first: pd.DataFrame) -> np.ndarray:
-    """Distance of each person, in the frame the record first sees them, to the nearest other
-    recorded person (inf if alone)."""
-    from scipy.spatial import cKDTree
-
-    out = np.full(len(first), np.inf)
-    pos = {f: g for f, g in positions[positions["frame"].isin(set(first["frame"]))].groupby("frame")}
-    ids = first.index.to_numpy()
-    for f, idx in pd.Series(np.arange(len(first)), index=first["frame"].to_numpy()).groupby(level=0):
-        g = pos[f]
-        if len(g) < 2:
-            continue
-        tree = cKDTree(g[["x", "y"]].to_numpy(float))
-        d, _ = tree.query(first.loc[ids[idx.to_numpy()], ["x", "y"]].to_numpy(float), k=2)
-        out[idx.to_numpy()] = d[:, 1]
-    return out
 
 
 def move_into_area(xy: np.ndarray, ids: np.ndarray, area, *, tolerance: float = ENTRY_TOLERANCE,
