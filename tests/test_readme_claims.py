@@ -62,11 +62,11 @@ def _summary(wall, cpu, compile_cpu=(10.0, 0.0)):
                                                  (1000.0, 1400.0, ("over", "over")),
                                                  (250.0, 700.0, ("within", "over"))])
 def test_the_main_jobs_cost_is_a_claim_against_its_budget(wall, cpu, verdicts):
-    from comparison.commands.reproduce import CPU_BUDGET_S, STUDY_COST_S
+    from comparison.commands.reproduce import CPU_BUDGET_S, WALL_BUDGET_S
 
     w, c = cost_claims(_summary(wall, cpu))
     assert (w.id, c.id) == ("reproduce.wall_s", "reproduce.cpu_s")
     assert w.value == wall and c.value == cpu
-    assert w.verdict.startswith(verdicts[0]) and f"{sum(STUDY_COST_S['quick'].values()):g} s" in w.verdict
+    assert w.verdict.startswith(verdicts[0]) and f"{WALL_BUDGET_S['quick']:g} s" in w.verdict
     assert c.verdict.startswith(verdicts[1]) and f"{CPU_BUDGET_S['quick']:g} s" in c.verdict
     assert "10 s (3 compilations" in c.text and "hopper" in w.text.split("slowest sections:")[1].split(",")[0]

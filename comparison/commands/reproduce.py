@@ -49,8 +49,10 @@ STUDIES: dict[str, str] = {
 #: It shares the progress bar between the studies (an equal share each said "4 min 40 s left" at
 #: 67 %) and is printed beside the measured cost at the end of a run. Unlisted: 30 s.
 STUDY_COST_S: dict[str, dict[str, float]] = {
-    "quick": {"continuum": 10, "shell": 35, "experiments": 2, "hopper": 45, "evacuation": 35, "calibration": 60,
-              "peers": 25, "vibrated": 8, "capacity": 30, "gap": 10},
+    # (measured on an idle 2-core machine, kernels compiling, the later ones in the side process of
+    # comparison.commands.precompile; 285 s in all)
+    "quick": {"continuum": 40, "shell": 50, "experiments": 5, "hopper": 56, "evacuation": 45, "calibration": 28,
+              "peers": 25, "vibrated": 7, "capacity": 17, "gap": 12},
     # full: rough (the hopper's 1778 s measured, the others scaled from their quick share)
     "full": {"continuum": 60, "shell": 2400, "experiments": 5, "hopper": 1800, "evacuation": 900,
              "calibration": 900},
@@ -59,6 +61,9 @@ STUDY_COST_S: dict[str, dict[str, float]] = {
 
 #: The whole quick run's CPU budget (issue 28: <= 10 CPU-minutes with the kernels compiling).
 CPU_BUDGET_S: dict[str, float] = {"quick": 600.0}
+#: The whole quick run's wall budget, start-up and report included (issue 28: <= 5 minutes on an idle
+#: 2-core machine with the kernels compiling).
+WALL_BUDGET_S: dict[str, float] = {"quick": 300.0}
 
 
 #: one-line help of each command this module registers (``egress --help`` lists it without importing more)
@@ -88,7 +93,8 @@ def budget_lines(summary: dict) -> list[str]:
                      f"{r['compile_cpu_s']:.1f} ({r['kernels_compiled']}) | {b} |")
     total_b = f"{sum(r['budget_wall_s'] or 0.0 for r in rows):.0f}"
     if summary["scale"] in CPU_BUDGET_S and set(summary["study_cost"]) == set(STUDIES):
-        total_b += f" (and {CPU_BUDGET_S[summary['scale']]:.0f} CPU-s)"
+        total_b = (f"{total_b} of the studies, {WALL_BUDGET_S[summary['scale']]:.0f} in all "
+                   f"(and {CPU_BUDGET_S[summary['scale']]:.0f} CPU-s)")
     lines.append(f"| all (incl. start-up and report) | {summary['wall_time_s']:.1f} | {summary['cpu_time_s']:.1f} | "
                  f"{sum(r['compile_cpu_s'] for r in rows):.1f} ({sum(r['kernels_compiled'] for r in rows)}) | "
                  f"{total_b} |")
@@ -315,7 +321,7 @@ def _section_claims(sections: list[ReportSection], scale: str, seed: int = 2006)
 
 def cost_claims(summary: dict) -> list[Claim]:
     """The whole run's cost as claims (section ``reproduce``): wall and CPU seconds, the seconds the
-    kernels compiled, against the budget (:data:`STUDY_COST_S`, :data:`CPU_BUDGET_S`). Made only by
+    kernels compiled, against the budget (:data:`WALL_BUDGET_S`, :data:`CPU_BUDGET_S`). Made only by
     a run of every section (``--only`` runs are not the main job)."""
     scale = summary["scale"]
     cmd = "egress reproduce" + ("" if scale == "quick" else f" --scale {scale}")
@@ -323,7 +329,7 @@ def cost_claims(summary: dict) -> list[Claim]:
     cpus = (summary.get("machine") or {}).get("cpus")
     compile_cpu = float(sum(float(c.get("compile_cpu_s") or 0.0) for c in costs.values()))
     n_kernels = int(sum(int(c.get("kernels_compiled") or 0) for c in costs.values()))
-    wall_budget = sum(STUDY_COST_S.get(scale, {}).values()) or None
+    wall_budget = WALL_BUDGET_S.get(scale)
     cpu_budget = CPU_BUDGET_S.get(scale)
     slowest = sorted(costs.items(), key=lambda kv: -float(kv[1].get("wall_s") or 0.0))[:3]
     slow_txt = ", ".join(f"{k} {float(v.get('wall_s') or 0.0):.0f} s" for k, v in slowest)
