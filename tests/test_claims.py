@@ -115,7 +115,9 @@ def test_reproduce_writes_claims_and_renders_them_in_the_report(monkeypatch, tmp
         monkeypatch.setitem(sys.modules, m.__name__, m)
     monkeypatch.setattr(rp, "STUDIES", {k: m.__name__ for k, m in mods.items()})
     rp.reproduce(tmp_path / "out", seed=1)
-    assert [c.id for c in cl.read_claims(tmp_path / "out" / "claims.json")] == ["one.x", "two.x"]
+    # every section's claims, and (a run of every section) the main job's cost
+    assert [c.id for c in cl.read_claims(tmp_path / "out" / "claims.json")] == ["one.x", "reproduce.cpu_s",
+                                                                                "reproduce.wall_s", "two.x"]
     report = (tmp_path / "out" / "report.md").read_text()
     assert "## Headline claims" in report and "**One**" in report and "`egress reproduce --only two`" in report
 

@@ -103,8 +103,9 @@ def test_free_fall_crossing_is_exact():
     vel = np.array([[0.0, vs[-1]]])
     prev = np.array([[0.0, ys[-1 - ce]]])
     gone, back = np.zeros(1, dtype=np.intp), np.zeros(1)
+    # (t_now, the orifice-line times per slot, their output: not under test here)
     _, bad, n = kern.scan(pos, vel, prev, np.ones(1, dtype=np.bool_), 5.0, 50.0, 3.0, 0.0, exit_y, 0.05,
-                          gone, back, dt * ce, dt, hp.GRAVITY)
+                          gone, back, dt * ce, dt, hp.GRAVITY, (len(ys) - 1) * dt, np.full(1, np.nan), np.zeros(1))
     assert n == 1 and bad == 0
     t_now = (len(ys) - 1) * dt
     assert t_now - back[0] == pytest.approx(t_cross, abs=1e-9)

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from comparison.columns import ESCAPE_EVENT_COLUMNS, SHELL_OCCUPANCY_COLUMNS, TRANSITION_COLUMNS
+from comparison.columns import ESCAPE_EVENT_COLUMNS, ORIFICE_TIME, SHELL_OCCUPANCY_COLUMNS, TRANSITION_COLUMNS
 from comparison.models import schemas
 from comparison.pipeline.scene import SceneError, validate
 from comparison.pipeline.progress import silent
@@ -59,7 +59,8 @@ def test_lammps_tables_match_pymunk_columns(hopper_pair):
     assert set(lm.tables) == set(pm.tables) == {"events", "clogs", "shells", "transitions"}
     for name in pm.tables:
         assert list(lm.tables[name].columns) == list(pm.tables[name].columns), name
-    assert tuple(lm.tables["events"].columns) == ESCAPE_EVENT_COLUMNS
+    # a hopper's events add the orifice-line crossing (comparison.columns.ORIFICE_TIME), in both engines
+    assert tuple(lm.tables["events"].columns) == ESCAPE_EVENT_COLUMNS + (ORIFICE_TIME,)
     assert tuple(lm.tables["shells"].columns) == SHELL_OCCUPANCY_COLUMNS
     assert tuple(lm.tables["transitions"].columns) == TRANSITION_COLUMNS
     assert lm.summary["engine"] == "lammps" and pm.summary["engine"] == "pymunk"
