@@ -19,8 +19,8 @@ HELP = {
 
 EXPORT_EPILOG = """writes (--format pedpy, the default):
   FILE          PeTrack text: '# framerate: F' (the run's exact rate), then 'id frame x y z' in metres
-  FILE.wkt      the walkable area as one WKT polygon
-  FILE_geo.xml  the same area as a JuPedSim / JPSreport geometry XML
+  STEM.wkt      the walkable area as one WKT polygon (STEM: FILE without its suffix, runs/evac.txt -> runs/evac.wkt)
+  STEM_geo.xml  the same area as a JuPedSim / JPSreport geometry XML (runs/evac_geo.xml)
   --format jupedsim, xyz, lammps: FILE alone
   Existing files are replaced only if FILE is an earlier 'egress export' of that format (a LAMMPS
   dump carries no mark of its writer: give a new name); nothing is written inside the run directory.
@@ -47,7 +47,7 @@ def add_subparser(sub) -> None:
                    help="; ".join(f"{k}: {v}" for k, v in FORMATS.items()) + " (default pedpy)")
     e.add_argument("--out", required=True, metavar="FILE",
                    help="trajectory file to write (e.g. run.txt, run.sqlite, run.xyz, run.dump); with pedpy, "
-                        "FILE.wkt and FILE_geo.xml go beside it")
+                        "STEM.wkt and STEM_geo.xml go beside it (run.txt: run.wkt, run_geo.xml)")
 
 
 def _output_paths(out: Path, fmt: str = "pedpy") -> list[Path]:
@@ -94,8 +94,8 @@ def run_command(args) -> int:
     except StoreError as exc:
         raise SceneError(str(exc)) from None
     check_stored(record.get("config"), models.schemas(), where=f"{run_dir / 'run.json'}: config")
-    out = Path(args.out)
+    out = options.check_out_file(args.out)
     _check_out(run_dir, out, fmt=args.export_format)
-    paths = export_run(args.run_dir, args.out, fmt=args.export_format)
+    paths = export_run(args.run_dir, out, fmt=args.export_format)
     print(json.dumps({k: str(v) for k, v in paths.items()}, indent=2))
     return 0

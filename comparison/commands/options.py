@@ -16,7 +16,7 @@ from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import SEED_MAX, SceneError
 
 __all__ = ["EXIT_USAGE", "EXIT_IO", "EXIT_UNRESOLVED", "EXIT_INTERRUPTED", "WORKERS_MAX", "REPLICATES_MAX", "Parser",
-           "check_out_dir", "HelpFormatter", "int_range", "seed_arg", "progress_for"]
+           "check_out_dir", "check_out_file", "HelpFormatter", "int_range", "seed_arg", "progress_for"]
 
 EXIT_USAGE = 2
 EXIT_IO = 1
@@ -104,6 +104,27 @@ def check_out_dir(path: str, *, command: str | None = None) -> Path:
         return out
     parent = out.absolute().parent
     while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise SceneError(f"--out {out}: cannot be created ({parent} is not a directory)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise SceneError(f"--out {out}: cannot be created ({parent} is not writable)")
+    return out
+
+
+def check_out_file(path: str, *, example: str = "run.txt") -> Path:
+    """Refuse an output file whose directory cannot be created, before anything is read: the rules
+    of :func:`check_out_dir` for the file's parent (``..`` resolved first, so that ``a/x/../../b.txt``
+    leaves no stray ``a/x``; a file where a directory must go is one line, not an OSError)."""
+    if not str(path).strip():
+        raise SceneError(f"--out: empty; expected a file path such as {example}")
+    out = Path(path)
+    if ".." in out.parts:
+        out = out.resolve()  # as check_out_dir: symlinks followed as the kernel would
+    if out.is_dir():
+        raise SceneError(f"--out {out}: is a directory; give a file name such as {out / example}")
+    parent = out.absolute().parent
+    while not parent.exists() and not parent.is_symlink():
         parent = parent.parent
     if not parent.is_dir():
         raise SceneError(f"--out {out}: cannot be created ({parent} is not a directory)")

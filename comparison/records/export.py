@@ -17,8 +17,9 @@ A stored run (``egress run`` with ``output.trajectories = true``) is exported by
 :func:`export_run` (``egress export RUN_DIR --format pedpy --out FILE``): the trajectories in the
 text format at the run's exact frame rate 1/``output.sample_dt`` on its own frame numbers, and the
 walkable area (the room, plus the region past the door that people walk through before they are
-removed) as WKT (``FILE.wkt``) and as a JuPedSim/JPSreport geometry XML (``FILE_geo.xml``), so
-``pedpy.load_trajectory_from_txt`` and ``pedpy.WalkableArea(wkt)`` read them unchanged.
+removed) as WKT (``STEM.wkt``, STEM = FILE without its suffix) and as a JuPedSim/JPSreport
+geometry XML (``STEM_geo.xml``), so ``pedpy.load_trajectory_from_txt`` and
+``pedpy.WalkableArea(wkt)`` read them unchanged.
 
 PedPy counts a passage through a measurement line at the first frame whose position lies beyond
 the line (``compute_n_t``); a person removed *at* the exit line is only seen crossing it if the
@@ -508,8 +509,8 @@ def is_earlier_export(path, fmt: str) -> bool:
 
 
 #: export format -> what ``egress export`` writes (the trajectory file is ``--out``)
-FORMATS = {"pedpy": "PeTrack text (id frame x y z, exact frame rate) + the walkable area as WKT (FILE.wkt) and "
-                    "JuPedSim geometry XML (FILE_geo.xml)",
+FORMATS = {"pedpy": "PeTrack text (id frame x y z, exact frame rate) + the walkable area as WKT (STEM.wkt) and "
+                    "JuPedSim geometry XML (STEM_geo.xml)",
            "jupedsim": "JuPedSim SQLite (trajectories + walkable area; jupedsim's visualiser and PedPy open it)",
            "xyz": "extended XYZ, one block per frame (OVITO, ASE)",
            "lammps": "LAMMPS text dump, one block per frame (OVITO)"}
