@@ -134,8 +134,10 @@ OCCUPIED_MIN = 0.8
 def shells_beyond_walls(rec, *, dr: float | None = None) -> str | None:
     """Without a walkable area the shells are whole half-annuli; where walls cut them, part of a
     shell's area holds nobody and its density comes out too low. Returns a warning naming the
-    shells (between the exit and the farthest upstream position) of which less than
-    :data:`OCCUPIED_MIN` lies within the positions' convex hull (grown by dr / 2), else None."""
+    shells the calibration builds (out to the crowd's extent, :meth:`Record.extent`) of which less
+    than :data:`OCCUPIED_MIN` lies within the convex hull (grown by dr / 2) of the positions up to
+    that extent, else None. A stray far position (one bad row at 1e6 m) neither adds shells (one
+    per dr out to it: hours of polygon work) nor stretches the hull over the walls."""
     import shapely
 
     geo, pos = rec.geometry, rec.positions
@@ -147,6 +149,10 @@ def shells_beyond_walls(rec, *, dr: float | None = None) -> str | None:
     if len(up) < 3:
         return None
     r = np.hypot(*(up - c).T)
+    r_ext = max(float(rec.extent()), geo.r0 + dr)  # the shells calibrate_crowd_record builds
+    up, r = up[r <= r_ext], r[r <= r_ext]
+    if len(up) < 3:
+        return None
     occupied = shapely.MultiPoint(up).convex_hull.buffer(dr / 2)
     # the upstream half-plane as a large box on the far side of the exit line
     t = np.array([-n[1], n[0]])
@@ -154,7 +160,7 @@ def shells_beyond_walls(rec, *, dr: float | None = None) -> str | None:
     half = shapely.Polygon([c + big * t, c + big * t - big * n, c - big * t - big * n, c - big * t])
     low = []
     k, r_out = 1, geo.r0 + dr
-    while r_out <= r.max():
+    while r_out <= r_ext:
         ring = shapely.Point(c).buffer(r_out, 256).difference(shapely.Point(c).buffer(r_out - dr, 256)).intersection(half)
         frac = ring.intersection(occupied).area / ring.area
         if frac < OCCUPIED_MIN:

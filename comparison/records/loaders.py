@@ -183,6 +183,12 @@ def _frame_table(p: Path, df: pd.DataFrame, *, time_col: str = "frame") -> pd.Da
             i = int(np.flatnonzero(bad)[0])
             raise _err(p, f"column {c!r}: {int(bad.sum())} value(s) are NaN or infinite (first: id "
                           f"{df['id'].iloc[i]}, row {i + 1} of the data); remove or fill them")
+        far = np.abs(v) > (COORD_MAX if c in ("x", "y") else TIME_MAX)
+        if far.any():
+            i = int(np.flatnonzero(far)[0])
+            limit = f"{COORD_MAX:.0e}" if c in ("x", "y") else f"{TIME_MAX:.0e} s"
+            raise _err(p, f"column {c!r}: {v[i]:g} (id {df['id'].iloc[i]}, row {i + 1} of the data) is out of "
+                          f"range; allowed: |{c}| <= {limit}")
     dup = df.duplicated(["id", time_col])
     if dup.any():
         r = df.loc[dup].iloc[0]
@@ -218,6 +224,11 @@ FPS_MAX = 1e4
 #: (ids are stored as 64-bit integers; beyond 2**53 a float id is no longer exact and splits people)
 FRAME_MAX = 1e9
 ID_MAX = 2.0 ** 53
+#: largest |x|, |y| (as read: m or the file's unit) and |t| (s): geo-referenced metres (UTM northings
+#: ~ 1e7) and Unix times (~ 2e9 s) pass; a stray 1e300 broke the Voronoi densities (qhull) long after
+#: the file was read
+COORD_MAX = 1e9
+TIME_MAX = 1e12
 
 
 def _check_fps(fps) -> float | None:
@@ -659,6 +670,9 @@ def load_record(path: str | Path, *, fmt: str = "auto", fps: float | None = None
     got = LOADERS[fmt].load(p, fps, unit)
     df, fps, unit, time_col, wa = got.table, got.fps, got.unit, got.time_col, got.walkable_area
     df = _frame_table(p, df, time_col=time_col)
+    if wa is not None and _far_vertex(wa) is not None:
+        raise _err(p, f"its walkable area's vertex {_far_vertex(wa)} is out of range; allowed: |x|, |y| <= "
+                      f"{COORD_MAX:.0e} (as for the trajectories)")
     if time_col == "frame":
         pos = _from_frames(p, df, fps)
     else:
@@ -801,7 +815,21 @@ def _checked_polygon(geom, label: str, f: float):
     if not geom.is_valid or geom.area <= 0:
         raise ValueError(f"--walkable-area {label}: the polygon is invalid or has no area "
                          f"({shapely.is_valid_reason(geom)})")
+    far = _far_vertex(geom)
+    if far is not None:
+        raise ValueError(f"--walkable-area {label}: vertex {far} is out of range; allowed: |x|, |y| <= "
+                         f"{COORD_MAX:.0e} (as for the trajectories)")
     return shapely.affinity.scale(geom, xfact=f, yfact=f, origin=(0.0, 0.0)) if f != 1.0 else geom
+
+
+def _far_vertex(geom) -> str | None:
+    """The first vertex of ``geom`` beyond :data:`COORD_MAX` (its area overflows to inf and the
+    measured rho_max to NaN), as text, else None."""
+    import shapely
+
+    xy = shapely.get_coordinates(geom)
+    far = ~(np.abs(xy) <= COORD_MAX).all(axis=1)
+    return f"({xy[far][0][0]:g}, {xy[far][0][1]:g})" if far.any() else None
 
 
 def walkable_area_from_wkt(text: str, *, scale: float = 1.0):
