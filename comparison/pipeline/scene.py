@@ -207,37 +207,38 @@ NESTING_ERROR = "arrays or inline tables nested too deeply; allowed: a [section]
                 "strings, booleans or a flat array of numbers"
 
 
-def _parse_value(text: str) -> Any:
+def _parse_value(text: str, option: str = "--set") -> Any:
     """Parse one ``--set`` value as a TOML value; bare words are strings."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
     except (RecursionError, MemoryError):
-        raise SceneError(f"--set value {_short(text)}: {NESTING_ERROR}") from None
+        raise SceneError(f"{option} value {_short(text)}: {NESTING_ERROR}") from None
 
 
-def apply_overrides(raw: dict, overrides: Sequence[str]) -> dict:
+def apply_overrides(raw: dict, overrides: Sequence[str], *, option: str = "--set") -> dict:
     """Apply ``--set section.key=value`` (or ``key=value`` for top-level keys) to a raw scene.
 
     Values are parsed as TOML (``3``, ``0.5``, ``true``, ``"free"``, ``[1, 2]``); a bare word
-    is taken as a string. Unknown keys are caught later by :func:`validate`.
+    is taken as a string. Unknown keys are caught later by :func:`validate`. ``option``: the
+    option the items came from, named in the errors (``--vary`` for a sweep's grid values).
     """
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
     for item in overrides:
         if "=" not in item:
-            raise SceneError(f"--set {item!r}: expected section.key=value")
+            raise SceneError(f"{option} {item!r}: expected section.key=value")
         path, text = item.split("=", 1)
         parts = path.strip().split(".")
         if len(parts) == 1:
-            out[parts[0]] = _parse_value(text.strip())
+            out[parts[0]] = _parse_value(text.strip(), option)
         elif len(parts) == 2:
             sec = out.setdefault(parts[0], {})
             if not isinstance(sec, dict):
-                raise SceneError(f"--set {item!r}: {parts[0]!r} is not a section")
-            sec[parts[1]] = _parse_value(text.strip())
+                raise SceneError(f"{option} {item!r}: {parts[0]!r} is not a section")
+            sec[parts[1]] = _parse_value(text.strip(), option)
         else:
-            raise SceneError(f"--set {item!r}: expected section.key=value")
+            raise SceneError(f"{option} {item!r}: expected section.key=value")
     return out
 
 

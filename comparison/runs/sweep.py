@@ -73,8 +73,9 @@ def plan(raw_scene: Mapping[str, Any], vary: Mapping[str, Sequence[str]], *, rep
     schemas = models.schemas()
     tasks = []
     for i, combo in enumerate(itertools.product(*(vary[k] for k in keys))):
-        sets = list(overrides) + [f"{k}={v}" for k, v in zip(keys, combo)]
-        config = validate(apply_overrides(dict(raw_scene), sets), schemas)
+        point = apply_overrides(apply_overrides(dict(raw_scene), overrides),
+                                [f"{k}={v}" for k, v in zip(keys, combo)], option="--vary")
+        config = validate(point, schemas)
         check_output_size(config)
         for j in range(replicates):
             seed = task_seed(root_seed, i, j)
