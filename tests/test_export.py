@@ -74,12 +74,20 @@ def test_geometry_xml_reads_back(exported):
     assert shapely.Polygon(xg.subrooms[0]).area == pytest.approx(wkt.area, rel=1e-12)
 
 
+def _stored(scene: str) -> dict:
+    """A scene's configuration as egress stores it (export checks that it is complete)."""
+    from comparison.pipeline.store import _clean
+    from comparison.runs.runner import load_scene
+
+    return json.loads(json.dumps(_clean(load_scene(scene))))
+
+
 def test_run_without_positions_is_refused(tmp_path, capsys):
     hop = tmp_path / "hop"
-    write_run(hop, config={"model": "hopper"}, seed=0, summary={},
+    write_run(hop, config=_stored("hopper"), seed=0, summary={},
               tables={"events": pd.DataFrame({"run": [0], "particle": [1], "t": [0.5]})})
     sf = tmp_path / "sf"
-    write_run(sf, config={"model": "social_force"}, seed=0, summary={},
+    write_run(sf, config=_stored("evacuation"), seed=0, summary={},
               tables={"events": pd.DataFrame({"run": [0], "particle": [1], "t": [0.5]})})
     for run, match in ((hop, "stores no positions"), (sf, "output.trajectories=true"),
                        (tmp_path / "none", "run.json missing")):

@@ -158,8 +158,12 @@ def test_a_replay_run_exports_at_its_recording_rate(tmp_path):
     traj = pd.DataFrame({"particle": np.repeat([1, 2], t.size), "frame": np.tile(np.arange(t.size), 2),
                          "t": np.tile(t, 2), "x": np.r_[np.zeros(t.size), np.ones(t.size)],
                          "y": np.tile(-t, 2)})
-    cfg = {"model": "social_force", "name": "wuppertal_040", "output": {"sample_dt": 0.1},
-           "crowd": {}, "geometry": {"door": [-0.25, -1.1, 0.25, -1.1]}}
+    from comparison.pipeline.store import _clean
+    from comparison.runs.runner import load_scene
+
+    cfg = _clean(load_scene("evacuation"))  # complete, as egress stores it (export checks that)
+    cfg["name"], cfg["output"]["sample_dt"] = "wuppertal_040", 0.1
+    cfg["geometry"]["door"] = [-0.25, -1.1, 0.25, -1.1]
     run = tmp_path / "run"
     write_run(run, config=cfg, seed=1, summary={}, tables={"trajectories": traj, "events": traj.iloc[:0]})
     assert main(["export", str(run), "--format", "pedpy", "--out", str(tmp_path / "r.txt")]) == 0

@@ -161,3 +161,65 @@ def test_a_vary_value_nested_too_deeply_names_vary(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--vary value" in err and "--set" not in err  # before: "--set value '[[[..."
     assert not (tmp_path / "sw").exists()
+
+
+# --- run.json read back by export: every key there, and a replay's record section known ----------------------------
+
+def _damaged(run, tmp_path, mutate):
+    import shutil
+
+    d = tmp_path / "run"
+    shutil.copytree(run, d)
+    rec = json.loads((d / "run.json").read_text())
+    mutate(rec["config"])
+    (d / "run.json").write_text(json.dumps(rec))
+    return d
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda c: c["crowd"].pop("room_width"), "config: crowd.room_width missing"),  # before: KeyError traceback
+    (lambda c: c["crowd"].pop("door_width"), "config: crowd.door_width missing"),
+    (lambda c: c.pop("crowd"), r"config: \[crowd\] is missing"),  # before: exported with a made-up area
+    (lambda c: c["output"].pop("sample_dt"), "config: output.sample_dt missing"),
+])
+def test_a_run_json_config_missing_a_key_is_one_line_at_export(crowd_run, tmp_path, capsys, mutate, match):
+    import re
+
+    d = _damaged(crowd_run, tmp_path, mutate)
+    assert cli.main(["export", str(d), "--out", str(tmp_path / "x.txt")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and re.search(match, err) and "run.json" in err, err
+    assert not (tmp_path / "x.txt").exists()
+
+
+@pytest.fixture(scope="module")
+def replay_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("replay")
+    rng = np.random.default_rng(4)
+    rows = []
+    for i in range(8):  # walking up through an opening at y = 0 of a 4 m x 6 m room
+        x0, y0 = rng.uniform(-1.5, 1.5), rng.uniform(-5.5, -1.0)
+        for f in range(60):
+            y = y0 + 0.1 * f
+            rows.append([i + 1, f, x0 * max(0.0, -y / -y0) if y < 0 else 0.0, y])
+            if y > 1.5:
+                break
+    _petrack(d / "w.txt", rows)
+    room = "POLYGON ((-2 -6, 2 -6, 2 0, 0.5 0, 0.5 2, -0.5 2, -0.5 0, -2 0, -2 -6))"
+    assert cli.main(["replay", str(d / "w.txt"), "--exit-line=-0.5,0,0.5,0", "--walkable-area", room,
+                     "--out", str(d / "rp"), "--quiet", "--set", "output.trajectories=true"]) == 0
+    return d / "rp", room
+
+
+def test_a_replay_run_is_exported_in_its_recorded_room(replay_run, tmp_path, capsys):
+    import shapely
+
+    run, room = replay_run
+    # before: "config.record: unknown key for model 'social_force'" -- egress refused its own record
+    assert cli.main(["export", str(run), "--out", str(tmp_path / "r.txt")]) == 0
+    area = shapely.from_wkt((tmp_path / "r.wkt").read_text())
+    assert area.buffer(1e-9).contains(shapely.from_wkt(room).intersection(shapely.box(-2, -6, 2, 0)))
+    capsys.readouterr()
+    d = _damaged(run, tmp_path, lambda c: c["record"].__setitem__("walkable_area", "POLYGON ((0 0, 1 1, 0 1, 1 0, 0 0))"))
+    assert cli.main(["export", str(d), "--out", str(tmp_path / "y.txt")]) == 2
+    assert "config.record.walkable_area" in capsys.readouterr().err and not (tmp_path / "y.txt").exists()

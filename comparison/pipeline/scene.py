@@ -18,6 +18,7 @@ any problem raises :class:`SceneError` whose message names the key and the allow
 """
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -324,6 +325,32 @@ def validate(raw: Mapping[str, Any], schemas: Mapping[str, Schema]) -> dict:
     return cfg
 
 
+#: the section ``egress replay`` adds to a run's stored configuration: the record it replayed (file, sha256,
+#: clock, exit line, walkable area as WKT; comparison.commands.replay._record_config), not a scene key
+REPLAYED_RECORD = "record"
+
+
+def _check_replayed_record(where: str, value: Any) -> None:
+    """A replay's record section: a table whose walkable area, read by ``egress export``, is one valid
+    polygon and whose exit opening is four numbers."""
+    if not isinstance(value, Mapping):
+        raise SceneError(f"{where}: expected a table, got {_kind(value)} ({_short(value)})")
+    wkt = value.get("walkable_area")
+    if wkt is not None:
+        import shapely
+
+        try:
+            geom = shapely.from_wkt(wkt) if isinstance(wkt, str) else None
+        except Exception:  # noqa: BLE001 -- shapely's parse errors: one line below
+            geom = None
+        if geom is None or geom.geom_type != "Polygon" or not geom.is_valid or geom.area <= 0:
+            raise SceneError(f"{where}.walkable_area: {_short(wkt)}; allowed: one valid polygon as WKT")
+    door = value.get("exit_opening")
+    if door is not None and not (isinstance(door, list) and len(door) == 4 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in door)):
+        raise SceneError(f"{where}.exit_opening: {_short(door)}; allowed: four finite numbers x1, y1, x2, y2")
+
+
 def check_stored(config: Any, schemas: Mapping[str, Schema], *, where: str = "config") -> None:
     """Check a configuration read back from a run's record (``run.json``): the resolved form that
     :func:`validate` returned (every key present, keys of effects that are off included), each value
@@ -344,6 +371,9 @@ def check_stored(config: Any, schemas: Mapping[str, Schema], *, where: str = "co
     for key, value in config.items():
         if key in TOP_LEVEL_KEYS:
             continue
+        if key == REPLAYED_RECORD:
+            _check_replayed_record(f"{where}.{key}", value)
+            continue
         if key not in schema.sections:
             raise SceneError(f"{where}.{_name(key)}: unknown key for model {model!r}")
         if not isinstance(value, Mapping):
@@ -356,6 +386,15 @@ def check_stored(config: Any, schemas: Mapping[str, Schema], *, where: str = "co
             if v is None and f.default in (None, REQUIRED):
                 continue
             f.check(f"{where}.{key}.{k}", v)
+    # the resolved form has every key: a missing one would be a KeyError (or a silent default) in the reader
+    for key, fields in schema.sections.items():
+        value = config.get(key)
+        missing = [k for k in fields if not isinstance(value, Mapping) or k not in value]
+        if missing:
+            what = f"[{key}] is missing" if not isinstance(value, Mapping) else \
+                f"{key}.{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''} missing"
+            raise SceneError(f"{where}: {what}; allowed: the complete configuration egress wrote (every key "
+                             f"of [{key}]: {', '.join(fields)})")
 
 
 def _run_check(schema: Schema, cfg: dict, given: frozenset[str]) -> list[str]:

@@ -257,8 +257,8 @@ def run_frames(record: dict, tables: dict, *, run_dir="run") -> pd.DataFrame:
 
 
 def run_walkable_area(record: dict, frames: pd.DataFrame):
-    """Walkable area (shapely Polygon) of a stored crowd run: its room (the default room's floor, or
-    the closed subrooms of its geometry XML) joined with the hull of the positions outside the room
+    """Walkable area (shapely Polygon) of a stored crowd run: its room (the default room's floor, the
+    closed subrooms of its geometry XML, or a replay's recorded walkable area) joined with the hull of the positions outside the room
     and the door (the region people cross before they are removed), ``AREA_MARGIN`` around it; a
     run with bare wall segments: the hull of all positions plus the margin. Every position lies
     inside (checked)."""
@@ -269,7 +269,13 @@ def run_walkable_area(record: dict, frames: pd.DataFrame):
     cfg = record.get("config", {})
     c, g = cfg.get("crowd", {}), cfg.get("geometry", {}) or {}
     base, door = None, None
-    if g.get("geometry_xml"):
+    replayed = cfg.get("record") or {}  # egress replay: the recorded room it ran in, and its opening
+    if replayed.get("walkable_area"):
+        base = shapely.from_wkt(replayed["walkable_area"])
+        if replayed.get("exit_opening"):
+            x1, y1, x2, y2 = map(float, replayed["exit_opening"])
+            door = ((x1, y1), (x2, y2))
+    elif g.get("geometry_xml"):
         try:
             xg = geo.read_geometry_xml(g["geometry_xml"])
             if xg.subrooms:
