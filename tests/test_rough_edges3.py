@@ -223,3 +223,17 @@ def test_a_replay_run_is_exported_in_its_recorded_room(replay_run, tmp_path, cap
     d = _damaged(run, tmp_path, lambda c: c["record"].__setitem__("walkable_area", "POLYGON ((0 0, 1 1, 0 1, 1 0, 0 0))"))
     assert cli.main(["export", str(d), "--out", str(tmp_path / "y.txt")]) == 2
     assert "config.record.walkable_area" in capsys.readouterr().err and not (tmp_path / "y.txt").exists()
+
+
+# --- egress avalanches --unit: a label the report can print ---------------------------------------------------------
+
+@pytest.mark.parametrize("unit", ["", "  ", "s\nx", "x" * 200])
+def test_an_avalanche_unit_label_that_breaks_the_report_is_refused(tmp_path, capsys, unit):
+    t = np.cumsum(np.random.default_rng(0).exponential(1.0, 300))
+    np.savetxt(tmp_path / "t.txt", t)
+    # before: accepted; "" printed "(mean 1 , max 6.6 )", a newline split the report's sentences
+    assert cli.main(["avalanches", str(tmp_path / "t.txt"), "--unit", unit, "--out", str(tmp_path / "o"),
+                     "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--unit" in err and "allowed: a label of 1 to 24 printable" in err
+    assert not (tmp_path / "o").exists()

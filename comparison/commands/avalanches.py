@@ -246,6 +246,20 @@ def _t_clog_value(text) -> float | None:
     return v
 
 
+#: longest --unit label (it is printed after every time in the report and on the figures' axes)
+UNIT_MAX = 24
+
+
+def _unit_label(text) -> str | None:
+    """--unit: a short label on one line (an empty or multi-line one breaks the report's sentences and tables)."""
+    if text is None:
+        return None
+    if not (0 < len(text.strip()) and len(text) <= UNIT_MAX and text.isprintable()):
+        raise ValueError(f"--unit: {text!r}; allowed: a label of 1 to {UNIT_MAX} printable characters on one line "
+                         "(e.g. s, ms, 'sqrt(d/g)')")
+    return text
+
+
 def _tclog_choice(lapses: np.ndarray):
     from comparison.stats.avalanches import choose_t_clog
 
@@ -595,6 +609,7 @@ def run_command(args) -> int:
         raise ValueError(f"--{'format' if args.traj_format != 'auto' else 'fps'}: applies only with --exit-line "
                          "(a trajectory file)")
     _t_clog_value(args.t_clog)
+    _unit_label(args.unit)
     out = check_out_dir(args.out, command="avalanches")
     if trajectories:
         unit = args.unit if args.unit is not None else "s"
