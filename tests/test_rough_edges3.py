@@ -237,3 +237,20 @@ def test_an_avalanche_unit_label_that_breaks_the_report_is_refused(tmp_path, cap
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--unit" in err and "allowed: a label of 1 to 24 printable" in err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("col, value, line, name", [(0, "1e20", 3, "id"), (1, "1e20", 6, "frame")])
+def test_a_petrack_id_or_frame_of_1e20_names_its_line_without_a_warning(tmp_path, col, value, line, name):
+    import warnings
+
+    from comparison.records.loaders import load_record
+
+    rows = [[str(r[0]), str(r[1]), f"{r[2]:.3f}", f"{r[3]:.3f}"] for r in _rows(n=4, frames=30)]
+    rows[line - 3][col] = value
+    (tmp_path / "t.txt").write_text("# framerate: 10\n# id frame x/m y/m z/m\n" + "".join(" ".join(r) + " 1.7\n"
+                                                                                        for r in rows))
+    # before: pandas' RuntimeWarning on stderr, then "PedPy could not read it ... cannot safely convert"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=rf"line {line}: column '{name}' = '1e20' is out of range"):
+            load_record(tmp_path / "t.txt")

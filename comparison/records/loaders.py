@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -166,6 +167,9 @@ def _diagnose_text(p: Path) -> str | None:
                     return f"line {k}: column {name!r} = {f[j]!r} is not a number"
                 if j < 2 and float(f[j]) != math.floor(float(f[j])):
                     return f"line {k}: column {name!r} = {f[j]!r} is not a whole number"
+                if j < 2 and abs(float(f[j])) > (ID_MAX, FRAME_MAX)[j]:
+                    return (f"line {k}: column {name!r} = {f[j]!r} is out of range; allowed: whole numbers of at "
+                            f"most {(ID_MAX, FRAME_MAX)[j]:.3g} in size")
     return None
 
 
@@ -279,8 +283,10 @@ def _load_petrack(p: Path, fps: float | None, unit: str | None) -> tuple[pd.Data
     pedpy_unit = None if h_unit in ("m", "cm") else (pedpy.TrajectoryUnit.CENTIMETER if unit == "cm"
                                                        else pedpy.TrajectoryUnit.METER)
     try:
-        traj = pedpy.load_trajectory_from_txt(trajectory_file=p, default_frame_rate=None if h_fps else fps,
-                                              default_unit=pedpy_unit)
+        with warnings.catch_warnings():  # pandas' cast warning on a huge id: the error below names the line
+            warnings.simplefilter("ignore", RuntimeWarning)
+            traj = pedpy.load_trajectory_from_txt(trajectory_file=p, default_frame_rate=None if h_fps else fps,
+                                                  default_unit=pedpy_unit)
     except Exception as exc:  # PedPy's own errors (PedPyValueError, parser errors): find the bad line
         bad = _diagnose_text(p)
         raise _err(p, bad or f"PedPy could not read it as PeTrack text: {' '.join(str(exc).split())}") from None
