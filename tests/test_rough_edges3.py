@@ -254,3 +254,17 @@ def test_a_petrack_id_or_frame_of_1e20_names_its_line_without_a_warning(tmp_path
         warnings.simplefilter("error")
         with pytest.raises(ValueError, match=rf"line {line}: column '{name}' = '1e20' is out of range"):
             load_record(tmp_path / "t.txt")
+
+
+@pytest.mark.parametrize("args, flag", [(["--exit-width", "1e300"], "--exit-width"),
+                                        (["--exit-width", "20"], "--exit-width"),
+                                        (["--exit-line=-1e300,0,1e300,0"], "--exit-line -1e+300,0,1e+300,0")])
+def test_an_exit_wider_than_the_crowd_is_one_line(tmp_path, capsys, args, flag):
+    # before: 1e300 ended in a ZeroDivisionError traceback; 20 in "transitions: no rows with n >= 1 outside ..."
+    f = _petrack(tmp_path / "t.txt", _rows())
+    line = [] if args[0].startswith("--exit-line") else ["--exit-line=-0.5,0,0.5,0"]
+    assert cli.main(["calibrate", "--trajectories", str(f), *line, *args, "--out", str(tmp_path / "o"),
+                     "--members", "2", "--bootstrap", "0", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"error: {flag}" in err and "puts the whole crowd in the exit half-disc" in err
+    assert not (tmp_path / "o").exists()

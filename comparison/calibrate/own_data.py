@@ -101,6 +101,15 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
     if len(rec.events) < 2:
         raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: only {len(rec.events)} person crosses it; "
                          "the calibration needs at least 2 passages")
+    r_ext, s = rec.extent(), rec.units.scale
+    if not rec.geometry.r0 < r_ext:
+        # the exit half-disc would hold the whole crowd: no shell outside it to fit (or a 1e300-wide one's
+        # ZeroDivisionError deep in the polygon code)
+        flag = "--exit-width" if exit_width is not None else f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g} (its length)"
+        raise ValueError(f"{flag}: an exit {2 * rec.geometry.r0 / s:.4g} wide puts the whole crowd in the exit "
+                         f"half-disc (r0 = {rec.geometry.r0 / s:.4g}; 99 % of the upstream positions lie within "
+                         f"{r_ext / s:.4g} of its centre); allowed: an exit narrower than {2 * r_ext / s:.4g} "
+                         "(the file's length unit)")
     unbounded = shells_beyond_walls(rec) if rec.geometry.walkable_area is None else None
     if unbounded:
         # said now, before the calibration's minutes, and kept in the report's caveats
