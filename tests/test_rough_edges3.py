@@ -256,15 +256,27 @@ def test_a_petrack_id_or_frame_of_1e20_names_its_line_without_a_warning(tmp_path
             load_record(tmp_path / "t.txt")
 
 
-@pytest.mark.parametrize("args, flag", [(["--exit-width", "1e300"], "--exit-width"),
-                                        (["--exit-width", "20"], "--exit-width"),
-                                        (["--exit-line=-1e300,0,1e300,0"], "--exit-line -1e+300,0,1e+300,0")])
-def test_an_exit_wider_than_the_crowd_is_one_line(tmp_path, capsys, args, flag):
+@pytest.mark.parametrize("args, match", [
+    (["--exit-width", "1e300"], "--exit-width: an exit 1e+300 wide puts the whole crowd in the exit half-disc"),
+    (["--exit-width", "20"], "--exit-width: an exit 20 wide puts the whole crowd in the exit half-disc"),
+    (["--exit-line=-10,0,10,0"], "--exit-line -10,0,10,0 (its length): an exit 20 wide puts the whole crowd"),
+    # the option's coordinates as the file's (before: an overflow RuntimeWarning, then a ZeroDivisionError)
+    (["--exit-line=-1e300,0,1e300,0"], "--exit-line: '-1e300,0,1e300,0'; allowed: 4 numbers of at most 1e+09"),
+])
+def test_an_exit_wider_than_the_crowd_is_one_line(tmp_path, capsys, args, match):
     # before: 1e300 ended in a ZeroDivisionError traceback; 20 in "transitions: no rows with n >= 1 outside ..."
     f = _petrack(tmp_path / "t.txt", _rows())
     line = [] if args[0].startswith("--exit-line") else ["--exit-line=-0.5,0,0.5,0"]
     assert cli.main(["calibrate", "--trajectories", str(f), *line, *args, "--out", str(tmp_path / "o"),
                      "--members", "2", "--bootstrap", "0", "--quiet"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"error: {flag}" in err and "puts the whole crowd in the exit half-disc" in err
+    assert err.count("\n") == 1 and match in err, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("command", [["avalanches"], ["replay"]])
+def test_an_exit_line_beyond_1e9_is_refused_by_every_command(tmp_path, capsys, command):
+    f = _petrack(tmp_path / "t.txt", _rows(n=4, frames=30))
+    assert cli.main([*command, str(f), "--exit-line=0,0,1e300,0", "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    assert "--exit-line: '0,0,1e300,0'; allowed: 4 numbers of at most 1e+09" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()

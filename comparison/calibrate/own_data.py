@@ -30,8 +30,9 @@ EXIT_WINDOW = 1.0
 # exit line, direction, units
 # ---------------------------------------------------------------------------------------------
 
-def parse_numbers(text, n: int, name: str) -> tuple[float, ...]:
-    """``n`` finite comma-separated numbers, e.g. ``"0.4,0,-0.4,0"``."""
+def parse_numbers(text, n: int, name: str, *, limit: float | None = None) -> tuple[float, ...]:
+    """``n`` finite comma-separated numbers, e.g. ``"0.4,0,-0.4,0"``, each at most ``limit`` in size
+    if given (an exit line's coordinates: :data:`comparison.records.loaders.COORD_MAX`, as the file's)."""
     parts = str(text).replace(" ", "").split(",")
     try:
         vals = tuple(float(v) for v in parts)
@@ -39,7 +40,17 @@ def parse_numbers(text, n: int, name: str) -> tuple[float, ...]:
         vals = ()
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise ValueError(f"{name}: {text!r}; allowed: {n} finite numbers separated by commas")
+    if limit is not None and any(abs(v) > limit for v in vals):
+        raise ValueError(f"{name}: {text!r}; allowed: {n} numbers of at most {limit:.0e} in size (as the file's "
+                         "coordinates)")
     return vals
+
+
+def parse_exit_line(text) -> tuple[float, float, float, float]:
+    """``--exit-line X1,Y1,X2,Y2``: four numbers within the coordinates a trajectory file may have."""
+    from comparison.records.loaders import COORD_MAX
+
+    return parse_numbers(text, 4, "--exit-line", limit=COORD_MAX)
 
 
 def grain_units(record):
@@ -240,7 +251,7 @@ def calibrate_from_args(args, progress=None):
     """``egress calibrate --trajectories``: check the options, then :func:`calibrate_trajectories`."""
     if args.exit_line is None:
         raise ValueError("--exit-line X1,Y1,X2,Y2: required with --trajectories")
-    line = parse_numbers(args.exit_line, 4, "--exit-line")
+    line = parse_exit_line(args.exit_line)
     inward = parse_numbers(args.inward, 2, "--inward") if args.inward is not None else None
     return calibrate_trajectories(args.trajectories, exit_line=line, fmt=args.traj_format, fps=args.fps,
                                   unit=args.unit, kind=args.kind, diameter=args.diameter,

@@ -147,11 +147,11 @@ def read_trajectory_exits(path: str | Path, exit_line: str, *, fmt: str = "auto"
     import numpy as np
     import pandas as pd
 
-    from comparison.calibrate.own_data import parse_numbers
+    from comparison.calibrate.own_data import parse_exit_line
     from comparison.records.loaders import FORMATS, LOADERS, detect_format
     from comparison.records.record import from_file
 
-    x1, y1, x2, y2 = parse_numbers(exit_line, 4, "--exit-line")
+    x1, y1, x2, y2 = parse_exit_line(exit_line)
     if (x1, y1) == (x2, y2):
         raise ValueError(f"--exit-line {exit_line}: the two end points must differ")
     if fmt not in FORMATS:

@@ -283,9 +283,9 @@ def run_command(args) -> int:
     """``egress replay``: check everything, run the crowd, write the set."""
     import json
 
-    from comparison.calibrate.own_data import parse_numbers
+    from comparison.calibrate.own_data import parse_exit_line
 
-    line = parse_numbers(args.exit_line, 4, "--exit-line")
+    line = parse_exit_line(args.exit_line)
     config = replay_config(args.engine, args.overrides)
     out = options.check_out_dir(args.out, command="replay")
     with options.progress_for(args, "replay") as progress:
