@@ -36,10 +36,10 @@ def add_subparser(sub) -> None:
     from comparison.records.export import FORMATS
 
     e = sub.add_parser("export", help=HELP["export"], formatter_class=options.HelpFormatter,
-                       description="Write the positions of a stored run (a crowd run with output.trajectories = "
-                                   "true, or a grain run) and, for PedPy, its walkable area in the files PedPy, "
-                                   "JuPedSim's visualiser or OVITO open. The run's record is checked first; "
-                                   "nothing is written inside the run.",
+                       description="Write the positions of a stored run (a crowd run of 'egress run' or 'egress "
+                                   "replay' with output.trajectories = true; a hopper run stores none) and, for "
+                                   "PedPy, its walkable area in the files PedPy, JuPedSim's visualiser or OVITO "
+                                   "open. The run's record is checked first; nothing is written inside the run.",
                        epilog=EXPORT_EPILOG)
     e.add_argument("run_dir", help="a run directory of 'egress run' with positions (a crowd run with "
                                    "output.trajectories = true)")
