@@ -280,3 +280,17 @@ def test_an_exit_line_beyond_1e9_is_refused_by_every_command(tmp_path, capsys, c
     assert cli.main([*command, str(f), "--exit-line=0,0,1e300,0", "--out", str(tmp_path / "o"), "--quiet"]) == 2
     assert "--exit-line: '0,0,1e300,0'; allowed: 4 numbers of at most 1e+09" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("where, value", [(-1, 1e300), (None, 1e17)])
+def test_an_exit_time_beyond_1e12_is_refused_with_a_line(tmp_path, capsys, where, value):
+    t = np.cumsum(np.random.default_rng(0).exponential(1.0, 300))
+    if where is None:
+        t = t + value  # an absolute clock: the lapses round to multiples of 16
+    else:
+        t[where] = value  # before: accepted, the figures overflowed
+    np.savetxt(tmp_path / "t.txt", t, fmt="%.17g")
+    assert cli.main(["avalanches", str(tmp_path / "t.txt"), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is out of range; allowed: |t| <= 1e+12" in err
+    assert not (tmp_path / "o").exists()

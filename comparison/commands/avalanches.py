@@ -25,8 +25,8 @@ functions and seed streams as the studies (:func:`comparison.studies.evacuation.
 
 Writes ``avalanches.json``, ``report.md``, ``sizes.csv``, ``t_clog_scan.csv`` and the figures
 ``avalanche_sizes.png``, ``lapse_ccdf.png`` (times), ``t_clog_scan.png`` (times). Bad input
-(unsorted times, NaN, negative or fractional sizes, too few values) is one line, exit status 2,
-nothing written.
+(unsorted times, NaN, times beyond 1e12, negative, fractional or huge sizes, too few values) is one
+line, exit status 2, nothing written.
 """
 from __future__ import annotations
 
@@ -316,9 +316,18 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     from comparison.stats.arrests import arrest_tail
     from comparison.stats.avalanches import avalanches_by_run, t_clog_scan, time_lapses
 
+    from comparison.records.loaders import TIME_MAX
+
     one = "run" not in rec.columns  # one run: no per-run copies of a long record
     runs = np.zeros(len(rec), np.int8) if one else rec["run"].to_numpy()
     t = rec["value"].to_numpy(float)
+    far = np.abs(t) > TIME_MAX
+    if far.any():
+        # as a trajectory file's times: beyond, a 1e300 lapse overflowed the figures and 1e17 s rounded the
+        # lapses to multiples of 16
+        i = int(np.flatnonzero(far)[0])
+        raise ValueError(f"{source}: exit time {t[i]:g} in entry {i + 1} is out of range; allowed: |t| <= "
+                         f"{TIME_MAX:.0e} (subtract the record's start)")
     for r in np.unique(runs):
         tr = t if one else t[runs == r]
         back = np.flatnonzero(np.diff(tr) < 0)
