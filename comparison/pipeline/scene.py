@@ -354,8 +354,9 @@ def _check_replayed_record(where: str, value: Any) -> None:
 def check_stored(config: Any, schemas: Mapping[str, Schema], *, where: str = "config") -> None:
     """Check a configuration read back from a run's record (``run.json``): the resolved form that
     :func:`validate` returned (every key present, keys of effects that are off included), each value
-    of the type and range its :class:`Field` allows. A record edited or damaged after it was written
-    raises :class:`SceneError` naming the key, rather than a TypeError deep in whatever reads it."""
+    of the type and range its :class:`Field` allows, every key of every section there (plus a replay's
+    :data:`REPLAYED_RECORD` section). A record edited or damaged after it was written raises
+    :class:`SceneError` naming the key, rather than a TypeError or KeyError deep in whatever reads it."""
     if not isinstance(config, Mapping):
         raise SceneError(f"{where}: expected a table of keys, got {_kind(config)}")
     model = config.get("model")
