@@ -294,3 +294,22 @@ def test_an_exit_time_beyond_1e12_is_refused_with_a_line(tmp_path, capsys, where
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is out of range; allowed: |t| <= 1e+12" in err
     assert not (tmp_path / "o").exists()
+
+
+# --- egress calibrate: options of one source refused with another ---------------------------------------------------
+
+@pytest.mark.parametrize("source, extra, flag", [
+    (["--data", "ao_300"], ["--set", "hopper.width=5"], "--set"),  # before: accepted and ignored
+    (["--data", "ao_300"], ["--replicates", "3"], "--replicates"),
+    (["--data", "ao_300"], ["--workers", "2"], "--workers"),
+    (["--data", "ao_300"], ["--sampling-dt", "scene"], "--sampling-dt"),
+    (["--trajectories", "t.txt", "--exit-line=-0.5,0,0.5,0"], ["--scheduler", "local"], "--scheduler"),
+    (["hopper"], ["--no-sensitivity"], "--no-sensitivity"),
+])
+def test_an_option_of_another_source_is_refused(tmp_path, monkeypatch, capsys, source, extra, flag):
+    monkeypatch.chdir(tmp_path)
+    _petrack(tmp_path / "t.txt", _rows())
+    assert cli.main(["calibrate", *source, *extra, "--out", "o", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"error: {flag}: applies only with" in err, err
+    assert not (tmp_path / "o").exists()

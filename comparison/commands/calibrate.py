@@ -84,8 +84,8 @@ def add_subparser(sub) -> None:
     c.add_argument("--bootstrap", type=_int_range("bootstrap", 0, 100_000), default=200,
                    help="cluster-bootstrap resamples of the fit (default 200)")
     c.add_argument("--no-sensitivity", dest="sensitivity", action="store_false",
-                   help="skip the +-20 %% unit-sensitivity refits (--data)")
-    c.add_argument("--sampling-dt", choices=("measured", "scene"), default="measured",
+                   help="skip the +-20 %% unit-sensitivity refits (--data, --trajectories)")
+    c.add_argument("--sampling-dt", choices=("measured", "scene"), default=None,
                    help="hopper scenes: sample the transitions at the measured dr/v0 from a pilot run, with "
                         "+-20 %% re-extractions for the sensitivity table (default), or at the scene's dt_s")
     c.add_argument("--law", choices=("auto", "paper", "logistic", "table"), default="auto",
@@ -97,6 +97,23 @@ def add_subparser(sub) -> None:
     from comparison.calibrate.own_data import add_arguments as add_own_data  # --trajectories FILE ...
 
     add_own_data(c)
+
+
+def _check_source_options(args: argparse.Namespace) -> None:
+    """Options of one source given with another are refused (silently ignored, a --set or --replicates
+    with --data would look like it had changed the result)."""
+    from comparison.pipeline.scene import SceneError
+
+    if args.scene is None:
+        other = "--data" if args.data is not None else "--trajectories"
+        for flag, given in (("--set", bool(args.overrides)), ("--replicates", args.replicates != 1),
+                            ("--workers", args.workers != 1), ("--scheduler", args.scheduler is not None),
+                            ("--sampling-dt", args.sampling_dt is not None)):
+            if given:
+                raise SceneError(f"{flag}: applies only with a SCENE (it runs the scene), not with {other}")
+    elif not args.sensitivity:
+        raise SceneError("--no-sensitivity: applies only with --data or --trajectories (a hopper scene's dt rows "
+                         "go with --sampling-dt scene)")
 
 
 def run_command(args: argparse.Namespace) -> int:
@@ -115,6 +132,7 @@ def run_command(args: argparse.Namespace) -> int:
     if n_sources > 1:
         raise SceneError("calibrate: give either SCENE or --data NAME or --trajectories FILE (exactly one, "
                          f"{n_sources} were given)")
+    _check_source_options(args)
     out = check_out_dir(args.out, command="calibrate")
     progress = Progress("calibrate", enabled=not args.quiet)
     if own:
@@ -134,7 +152,8 @@ def run_command(args: argparse.Namespace) -> int:
         cal = calibrate_scene(args.scene, out, replicates=args.replicates, workers=args.workers,
                               scheduler=args.scheduler, seed=args.seed, overrides=args.overrides,
                               members=args.members or 10, n_bootstrap=args.bootstrap, progress=progress,
-                              sampling_dt=args.sampling_dt, law=args.law, observation=args.observation)
+                              sampling_dt=args.sampling_dt or "measured", law=args.law,
+                              observation=args.observation)
     files = write_outputs(cal, out)
     calibrated, status = status_of(cal)
     from comparison.calibrate.report import stdout_summary
