@@ -30,8 +30,9 @@ EXIT_WINDOW = 1.0
 # exit line, direction, units
 # ---------------------------------------------------------------------------------------------
 
-def parse_numbers(text, n: int, name: str) -> tuple[float, ...]:
-    """``n`` finite comma-separated numbers, e.g. ``"0.4,0,-0.4,0"``."""
+def parse_numbers(text, n: int, name: str, *, limit: float | None = None) -> tuple[float, ...]:
+    """``n`` finite comma-separated numbers, e.g. ``"0.4,0,-0.4,0"``, each at most ``limit`` in size
+    if given (an exit line's coordinates: :data:`comparison.records.loaders.COORD_MAX`, as the file's)."""
     parts = str(text).replace(" ", "").split(",")
     try:
         vals = tuple(float(v) for v in parts)
@@ -39,7 +40,17 @@ def parse_numbers(text, n: int, name: str) -> tuple[float, ...]:
         vals = ()
     if len(vals) != n or not all(math.isfinite(v) for v in vals):
         raise ValueError(f"{name}: {text!r}; allowed: {n} finite numbers separated by commas")
+    if limit is not None and any(abs(v) > limit for v in vals):
+        raise ValueError(f"{name}: {text!r}; allowed: {n} numbers of at most {limit:.0e} in size (as the file's "
+                         "coordinates)")
     return vals
+
+
+def parse_exit_line(text) -> tuple[float, float, float, float]:
+    """``--exit-line X1,Y1,X2,Y2``: four numbers within the coordinates a trajectory file may have."""
+    from comparison.records.loaders import COORD_MAX
+
+    return parse_numbers(text, 4, "--exit-line", limit=COORD_MAX)
 
 
 def grain_units(record):
@@ -104,6 +115,15 @@ def calibrate_trajectories(path: str | Path, *, exit_line, fmt: str = "auto", fp
     if len(rec.events) < 2:
         raise ValueError(f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g}: only {len(rec.events)} person crosses it; "
                          "the calibration needs at least 2 passages")
+    r_ext, s = rec.extent(), rec.units.scale
+    if not rec.geometry.r0 < r_ext:
+        # the exit half-disc would hold the whole crowd: no shell outside it to fit (or a 1e300-wide one's
+        # ZeroDivisionError deep in the polygon code)
+        flag = "--exit-width" if exit_width is not None else f"--exit-line {x1:g},{y1:g},{x2:g},{y2:g} (its length)"
+        raise ValueError(f"{flag}: an exit {2 * rec.geometry.r0 / s:.4g} wide puts the whole crowd in the exit "
+                         f"half-disc (r0 = {rec.geometry.r0 / s:.4g}; 99 % of the upstream positions lie within "
+                         f"{r_ext / s:.4g} of its centre); allowed: an exit narrower than {2 * r_ext / s:.4g} "
+                         "(the file's length unit)")
     unbounded = shells_beyond_walls(rec) if rec.geometry.walkable_area is None else None
 
     def warn():
@@ -141,8 +161,10 @@ OCCUPIED_MIN = 0.8
 def shells_beyond_walls(rec, *, dr: float | None = None) -> str | None:
     """Without a walkable area the shells are whole half-annuli; where walls cut them, part of a
     shell's area holds nobody and its density comes out too low. Returns a warning naming the
-    shells (between the exit and the farthest upstream position) of which less than
-    :data:`OCCUPIED_MIN` lies within the positions' convex hull (grown by dr / 2), else None."""
+    shells the calibration builds (out to the crowd's extent, :meth:`Record.extent`) of which less
+    than :data:`OCCUPIED_MIN` lies within the convex hull (grown by dr / 2) of the positions up to
+    that extent, else None. A stray far position (one bad row at 1e6 m) neither adds shells (one
+    per dr out to it: hours of polygon work) nor stretches the hull over the walls."""
     import shapely
 
     geo, pos = rec.geometry, rec.positions
@@ -154,6 +176,10 @@ def shells_beyond_walls(rec, *, dr: float | None = None) -> str | None:
     if len(up) < 3:
         return None
     r = np.hypot(*(up - c).T)
+    r_ext = max(float(rec.extent()), geo.r0 + dr)  # the shells calibrate_crowd_record builds
+    up, r = up[r <= r_ext], r[r <= r_ext]
+    if len(up) < 3:
+        return None
     occupied = shapely.MultiPoint(up).convex_hull.buffer(dr / 2)
     # the upstream half-plane as a large box on the far side of the exit line
     t = np.array([-n[1], n[0]])
@@ -161,7 +187,7 @@ def shells_beyond_walls(rec, *, dr: float | None = None) -> str | None:
     half = shapely.Polygon([c + big * t, c + big * t - big * n, c - big * t - big * n, c - big * t])
     low = []
     k, r_out = 1, geo.r0 + dr
-    while r_out <= r.max():
+    while r_out <= r_ext:
         ring = shapely.Point(c).buffer(r_out, 256).difference(shapely.Point(c).buffer(r_out - dr, 256)).intersection(half)
         frac = ring.intersection(occupied).area / ring.area
         if frac < OCCUPIED_MIN:
@@ -232,7 +258,7 @@ def calibrate_from_args(args, progress=None):
     """``egress calibrate --trajectories``: check the options, then :func:`calibrate_trajectories`."""
     if args.exit_line is None:
         raise ValueError("--exit-line X1,Y1,X2,Y2: required with --trajectories")
-    line = parse_numbers(args.exit_line, 4, "--exit-line")
+    line = parse_exit_line(args.exit_line)
     inward = parse_numbers(args.inward, 2, "--inward") if args.inward is not None else None
     return calibrate_trajectories(args.trajectories, exit_line=line, fmt=args.traj_format, fps=args.fps,
                                   unit=args.unit, kind=args.kind, diameter=args.diameter,

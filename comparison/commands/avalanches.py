@@ -25,8 +25,8 @@ functions and seed streams as the studies (:func:`comparison.studies.evacuation.
 
 Writes ``avalanches.json``, ``report.md``, ``sizes.csv``, ``t_clog_scan.csv`` and the figures
 ``avalanche_sizes.png``, ``lapse_ccdf.png`` (times), ``t_clog_scan.png`` (times). Bad input
-(unsorted times, NaN, negative or fractional sizes, too few values) is one line, exit status 2,
-nothing written.
+(unsorted times, NaN, times beyond 1e12, negative, fractional or huge sizes, too few values) is one
+line, exit status 2, nothing written.
 """
 from __future__ import annotations
 
@@ -147,11 +147,11 @@ def read_trajectory_exits(path: str | Path, exit_line: str, *, fmt: str = "auto"
     import numpy as np
     import pandas as pd
 
-    from comparison.calibrate.own_data import parse_numbers
+    from comparison.calibrate.own_data import parse_exit_line
     from comparison.records.loaders import FORMATS, LOADERS, detect_format
     from comparison.records.record import from_file
 
-    x1, y1, x2, y2 = parse_numbers(exit_line, 4, "--exit-line")
+    x1, y1, x2, y2 = parse_exit_line(exit_line)
     if (x1, y1) == (x2, y2):
         raise ValueError(f"--exit-line {exit_line}: the two end points must differ")
     if fmt not in FORMATS:
@@ -246,6 +246,20 @@ def _t_clog_value(text) -> float | None:
     return v
 
 
+#: longest --unit label (it is printed after every time in the report and on the figures' axes)
+UNIT_MAX = 24
+
+
+def _unit_label(text) -> str | None:
+    """--unit: a short label on one line (an empty or multi-line one breaks the report's sentences and tables)."""
+    if text is None:
+        return None
+    if not (0 < len(text.strip()) and len(text) <= UNIT_MAX and text.isprintable()):
+        raise ValueError(f"--unit: {text!r}; allowed: a label of 1 to {UNIT_MAX} printable characters on one line "
+                         "(e.g. s, ms, 'sqrt(d/g)')")
+    return text
+
+
 def _tclog_choice(lapses: np.ndarray):
     from comparison.stats.avalanches import choose_t_clog
 
@@ -302,9 +316,18 @@ def analyse_times(rec: pd.DataFrame, *, t_clog=None, seed: int = 0, n_resamples:
     from comparison.stats.arrests import arrest_tail
     from comparison.stats.avalanches import avalanches_by_run, t_clog_scan, time_lapses
 
+    from comparison.records.loaders import TIME_MAX
+
     one = "run" not in rec.columns  # one run: no per-run copies of a long record
     runs = np.zeros(len(rec), np.int8) if one else rec["run"].to_numpy()
     t = rec["value"].to_numpy(float)
+    far = np.abs(t) > TIME_MAX
+    if far.any():
+        # as a trajectory file's times: beyond, a 1e300 lapse overflowed the figures and 1e17 s rounded the
+        # lapses to multiples of 16
+        i = int(np.flatnonzero(far)[0])
+        raise ValueError(f"{source}: exit time {t[i]:g} in entry {i + 1} is out of range; allowed: |t| <= "
+                         f"{TIME_MAX:.0e} (subtract the record's start)")
     for r in np.unique(runs):
         tr = t if one else t[runs == r]
         back = np.flatnonzero(np.diff(tr) < 0)
@@ -595,6 +618,7 @@ def run_command(args) -> int:
         raise ValueError(f"--{'format' if args.traj_format != 'auto' else 'fps'}: applies only with --exit-line "
                          "(a trajectory file)")
     _t_clog_value(args.t_clog)
+    _unit_label(args.unit)
     out = check_out_dir(args.out, command="avalanches")
     if trajectories:
         unit = args.unit if args.unit is not None else "s"

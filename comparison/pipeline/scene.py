@@ -18,6 +18,7 @@ any problem raises :class:`SceneError` whose message names the key and the allow
 """
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -207,37 +208,38 @@ NESTING_ERROR = "arrays or inline tables nested too deeply; allowed: a [section]
                 "strings, booleans or a flat array of numbers"
 
 
-def _parse_value(text: str) -> Any:
+def _parse_value(text: str, option: str = "--set") -> Any:
     """Parse one ``--set`` value as a TOML value; bare words are strings."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
     except (RecursionError, MemoryError):
-        raise SceneError(f"--set value {_short(text)}: {NESTING_ERROR}") from None
+        raise SceneError(f"{option} value {_short(text)}: {NESTING_ERROR}") from None
 
 
-def apply_overrides(raw: dict, overrides: Sequence[str]) -> dict:
+def apply_overrides(raw: dict, overrides: Sequence[str], *, option: str = "--set") -> dict:
     """Apply ``--set section.key=value`` (or ``key=value`` for top-level keys) to a raw scene.
 
     Values are parsed as TOML (``3``, ``0.5``, ``true``, ``"free"``, ``[1, 2]``); a bare word
-    is taken as a string. Unknown keys are caught later by :func:`validate`.
+    is taken as a string. Unknown keys are caught later by :func:`validate`. ``option``: the
+    option the items came from, named in the errors (``--vary`` for a sweep's grid values).
     """
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in raw.items()}
     for item in overrides:
         if "=" not in item:
-            raise SceneError(f"--set {item!r}: expected section.key=value")
+            raise SceneError(f"{option} {item!r}: expected section.key=value")
         path, text = item.split("=", 1)
         parts = path.strip().split(".")
         if len(parts) == 1:
-            out[parts[0]] = _parse_value(text.strip())
+            out[parts[0]] = _parse_value(text.strip(), option)
         elif len(parts) == 2:
             sec = out.setdefault(parts[0], {})
             if not isinstance(sec, dict):
-                raise SceneError(f"--set {item!r}: {parts[0]!r} is not a section")
-            sec[parts[1]] = _parse_value(text.strip())
+                raise SceneError(f"{option} {item!r}: {parts[0]!r} is not a section")
+            sec[parts[1]] = _parse_value(text.strip(), option)
         else:
-            raise SceneError(f"--set {item!r}: expected section.key=value")
+            raise SceneError(f"{option} {item!r}: expected section.key=value")
     return out
 
 
@@ -323,11 +325,38 @@ def validate(raw: Mapping[str, Any], schemas: Mapping[str, Schema]) -> dict:
     return cfg
 
 
+#: the section ``egress replay`` adds to a run's stored configuration: the record it replayed (file, sha256,
+#: clock, exit line, walkable area as WKT; comparison.commands.replay._record_config), not a scene key
+REPLAYED_RECORD = "record"
+
+
+def _check_replayed_record(where: str, value: Any) -> None:
+    """A replay's record section: a table whose walkable area, read by ``egress export``, is one valid
+    polygon and whose exit opening is four numbers."""
+    if not isinstance(value, Mapping):
+        raise SceneError(f"{where}: expected a table, got {_kind(value)} ({_short(value)})")
+    wkt = value.get("walkable_area")
+    if wkt is not None:
+        import shapely
+
+        try:
+            geom = shapely.from_wkt(wkt) if isinstance(wkt, str) else None
+        except Exception:  # noqa: BLE001 -- shapely's parse errors: one line below
+            geom = None
+        if geom is None or geom.geom_type != "Polygon" or not geom.is_valid or geom.area <= 0:
+            raise SceneError(f"{where}.walkable_area: {_short(wkt)}; allowed: one valid polygon as WKT")
+    door = value.get("exit_opening")
+    if door is not None and not (isinstance(door, list) and len(door) == 4 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in door)):
+        raise SceneError(f"{where}.exit_opening: {_short(door)}; allowed: four finite numbers x1, y1, x2, y2")
+
+
 def check_stored(config: Any, schemas: Mapping[str, Schema], *, where: str = "config") -> None:
     """Check a configuration read back from a run's record (``run.json``): the resolved form that
     :func:`validate` returned (every key present, keys of effects that are off included), each value
-    of the type and range its :class:`Field` allows. A record edited or damaged after it was written
-    raises :class:`SceneError` naming the key, rather than a TypeError deep in whatever reads it."""
+    of the type and range its :class:`Field` allows, every key of every section there (plus a replay's
+    :data:`REPLAYED_RECORD` section). A record edited or damaged after it was written raises
+    :class:`SceneError` naming the key, rather than a TypeError or KeyError deep in whatever reads it."""
     if not isinstance(config, Mapping):
         raise SceneError(f"{where}: expected a table of keys, got {_kind(config)}")
     model = config.get("model")
@@ -343,6 +372,9 @@ def check_stored(config: Any, schemas: Mapping[str, Schema], *, where: str = "co
     for key, value in config.items():
         if key in TOP_LEVEL_KEYS:
             continue
+        if key == REPLAYED_RECORD:
+            _check_replayed_record(f"{where}.{key}", value)
+            continue
         if key not in schema.sections:
             raise SceneError(f"{where}.{_name(key)}: unknown key for model {model!r}")
         if not isinstance(value, Mapping):
@@ -355,6 +387,15 @@ def check_stored(config: Any, schemas: Mapping[str, Schema], *, where: str = "co
             if v is None and f.default in (None, REQUIRED):
                 continue
             f.check(f"{where}.{key}.{k}", v)
+    # the resolved form has every key: a missing one would be a KeyError (or a silent default) in the reader
+    for key, fields in schema.sections.items():
+        value = config.get(key)
+        missing = [k for k in fields if not isinstance(value, Mapping) or k not in value]
+        if missing:
+            what = f"[{key}] is missing" if not isinstance(value, Mapping) else \
+                f"{key}.{', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''} missing"
+            raise SceneError(f"{where}: {what}; allowed: the complete configuration egress wrote (every key "
+                             f"of [{key}]: {', '.join(fields)})")
 
 
 def _run_check(schema: Schema, cfg: dict, given: frozenset[str]) -> list[str]:

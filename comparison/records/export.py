@@ -17,8 +17,9 @@ A stored run (``egress run`` with ``output.trajectories = true``) is exported by
 :func:`export_run` (``egress export RUN_DIR --format pedpy --out FILE``): the trajectories in the
 text format at the run's exact frame rate 1/``output.sample_dt`` on its own frame numbers, and the
 walkable area (the room, plus the region past the door that people walk through before they are
-removed) as WKT (``FILE.wkt``) and as a JuPedSim/JPSreport geometry XML (``FILE_geo.xml``), so
-``pedpy.load_trajectory_from_txt`` and ``pedpy.WalkableArea(wkt)`` read them unchanged.
+removed) as WKT (``STEM.wkt``, STEM = FILE without its suffix) and as a JuPedSim/JPSreport
+geometry XML (``STEM_geo.xml``), so ``pedpy.load_trajectory_from_txt`` and
+``pedpy.WalkableArea(wkt)`` read them unchanged.
 
 PedPy counts a passage through a measurement line at the first frame whose position lies beyond
 the line (``compute_n_t``); a person removed *at* the exit line is only seen crossing it if the
@@ -256,8 +257,8 @@ def run_frames(record: dict, tables: dict, *, run_dir="run") -> pd.DataFrame:
 
 
 def run_walkable_area(record: dict, frames: pd.DataFrame):
-    """Walkable area (shapely Polygon) of a stored crowd run: its room (the default room's floor, or
-    the closed subrooms of its geometry XML) joined with the hull of the positions outside the room
+    """Walkable area (shapely Polygon) of a stored crowd run: its room (the default room's floor, the
+    closed subrooms of its geometry XML, or a replay's recorded walkable area) joined with the hull of the positions outside the room
     and the door (the region people cross before they are removed), ``AREA_MARGIN`` around it; a
     run with bare wall segments: the hull of all positions plus the margin. Every position lies
     inside (checked)."""
@@ -268,7 +269,13 @@ def run_walkable_area(record: dict, frames: pd.DataFrame):
     cfg = record.get("config", {})
     c, g = cfg.get("crowd", {}), cfg.get("geometry", {}) or {}
     base, door = None, None
-    if g.get("geometry_xml"):
+    replayed = cfg.get("record") or {}  # egress replay: the recorded room it ran in, and its opening
+    if replayed.get("walkable_area"):
+        base = shapely.from_wkt(replayed["walkable_area"])
+        if replayed.get("exit_opening"):
+            x1, y1, x2, y2 = map(float, replayed["exit_opening"])
+            door = ((x1, y1), (x2, y2))
+    elif g.get("geometry_xml"):
         try:
             xg = geo.read_geometry_xml(g["geometry_xml"])
             if xg.subrooms:
@@ -508,8 +515,8 @@ def is_earlier_export(path, fmt: str) -> bool:
 
 
 #: export format -> what ``egress export`` writes (the trajectory file is ``--out``)
-FORMATS = {"pedpy": "PeTrack text (id frame x y z, exact frame rate) + the walkable area as WKT (FILE.wkt) and "
-                    "JuPedSim geometry XML (FILE_geo.xml)",
+FORMATS = {"pedpy": "PeTrack text (id frame x y z, exact frame rate) + the walkable area as WKT (STEM.wkt) and "
+                    "JuPedSim geometry XML (STEM_geo.xml)",
            "jupedsim": "JuPedSim SQLite (trajectories + walkable area; jupedsim's visualiser and PedPy open it)",
            "xyz": "extended XYZ, one block per frame (OVITO, ASE)",
            "lammps": "LAMMPS text dump, one block per frame (OVITO)"}
