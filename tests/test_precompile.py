@@ -21,8 +21,11 @@ def test_warmers_name_studies_in_the_jobs_order():
 
 def test_started_only_for_later_studies_and_stopped(monkeypatch):
     monkeypatch.delenv("EGRESS_PRECOMPILE", raising=False)
-    assert precompile.start(["continuum"]) is None  # nothing after the first study
     assert precompile.start(["shell"]) is None  # the main process is on it already
+    assert precompile.start(["experiments", "vibrated"]) is None  # nothing to warm
+    p = precompile.start(["continuum"])  # compiled from the other end
+    assert p is not None
+    precompile.stop(p)
     monkeypatch.setenv("EGRESS_PRECOMPILE", "0")
     assert precompile.start(["continuum", "shell"]) is None
     monkeypatch.setenv("EGRESS_PRECOMPILE", "1")

@@ -25,6 +25,23 @@ import numpy as np
 __all__ = ["WARMERS", "warm", "start", "stop"]
 
 
+def _continuum_backwards() -> None:
+    """The continuum's kernels in the reverse of the order the study compiles them (planar first,
+    the second-order schemes first): the main process and this one meet in the middle."""
+    from continuum.fundamental import greenshields, weidmann
+    from continuum.grid import Grid
+    from continuum.solver import FreeExit, InflowDensity, Scheme, solve
+
+    schemes = (Scheme("godunov"), Scheme("wb"), Scheme("muscl", rk=2), Scheme("muscl", rk=3), Scheme("wb2", rk=2),
+               Scheme("wb2", rk=3))
+    for geom in ("planar", "polar"):
+        for fd in (weidmann(), greenshields()):
+            g = Grid.polar(1.0, 2.0, 8) if geom == "polar" else Grid.planar(1.0, 2.0, 8)
+            for sc in reversed(schemes):
+                solve(g, fd, np.full(8, 0.1 * fd.rho_max), [0.01], inlet=InflowDensity(0.1 * fd.rho_max),
+                      exit=FreeExit(), scheme=sc)
+
+
 def _shell() -> None:
     from comparison.stats import exponential_gof
     from continuum import shell_model as sm
@@ -65,9 +82,13 @@ def _gap() -> None:
 
 #: (study, warm call): each study's kernels, in the order the main job reaches them
 WARMERS: tuple[tuple[str, Callable[[], None]], ...] = (
-    ("shell", _shell), ("experiments", _tails), ("evacuation", _crowd),
+    ("continuum", _continuum_backwards), ("shell", _shell), ("experiments", _tails), ("evacuation", _crowd),
     ("evacuation", _two_sample), ("gap", _gap),
 )
+
+
+#: studies whose warm call compiles in the reverse of the study's own order (worth running beside it)
+BACKWARDS = ("continuum",)
 
 
 def warm(studies: Sequence[str] | None = None) -> list[str]:
@@ -85,8 +106,9 @@ def warm(studies: Sequence[str] | None = None) -> list[str]:
 
 def start(studies: Sequence[str]) -> subprocess.Popen | None:
     """Launch the side process for ``studies`` after the first (the main process is already on that
-    one); None when off (``EGRESS_PRECOMPILE=0``) or nothing to warm."""
-    later = [s for s in studies[1:] if any(s == n for n, _ in WARMERS)]
+    one, unless it is in :data:`BACKWARDS`); None when off (``EGRESS_PRECOMPILE=0``) or nothing to warm."""
+    # the first study is the main process's; only the continuum's warm call runs the other way round
+    later = [s for i, s in enumerate(studies) if (i > 0 or s in BACKWARDS) and any(s == n for n, _ in WARMERS)]
     if not later or os.environ.get("EGRESS_PRECOMPILE", "1") == "0":
         return None
     try:
