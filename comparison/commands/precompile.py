@@ -132,7 +132,7 @@ def stop(proc: subprocess.Popen | None) -> None:
 
 if __name__ == "__main__":
     try:
-        os.nice(10)  # an idle core is what it is for; under load the main job goes first
+        os.nice(19)  # only an idle core: the main job and its workers always go first
     except OSError:
         pass
     bad = warm(sys.argv[1:] or None)
