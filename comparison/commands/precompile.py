@@ -11,7 +11,8 @@ process only loads the kernels and ends within seconds.
 Nothing here changes a result: the warm calls use their own seeds and their outputs are discarded.
 It is best effort: a warm call that fails is skipped (the study then compiles the kernel itself), and
 ``EGRESS_PRECOMPILE=0`` turns the side process off. The order of :data:`WARMERS` is the order of
-:data:`comparison.commands.reproduce.STUDIES`: the kernels needed soonest compile first.
+:data:`comparison.commands.reproduce.STUDIES`, except that the experiments' kernels go before the shell
+model's: the shell study's workers compile their own, the experiments' run on the main process alone.
 """
 from __future__ import annotations
 
@@ -82,7 +83,7 @@ def _gap() -> None:
 
 #: (study, warm call): each study's kernels, in the order the main job reaches them
 WARMERS: tuple[tuple[str, Callable[[], None]], ...] = (
-    ("continuum", _continuum_backwards), ("shell", _shell), ("experiments", _tails), ("evacuation", _crowd),
+    ("continuum", _continuum_backwards), ("experiments", _tails), ("shell", _shell), ("evacuation", _crowd),
     ("evacuation", _two_sample), ("gap", _gap),
 )
 

@@ -364,13 +364,14 @@ ACC_FLOW_EFFECTS = ("polydispersity", "restitution", "reinjection")
 
 SCALES: dict[str, dict[str, Any]] = {
     "quick": dict(
-        D_list=[3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0], replicates=2, duration=40.0, transient=10.0,
+        # (durations cut to issue 28's budget: 22 time units of flow per W(D) run, 18 per silo size)
+        D_list=[3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0], replicates=2, duration=32.0, transient=10.0,
         flow_keys=dict(width=25.0, fill_height=30.0),
         silo_D=5.0, widths=[10.0, 15.0, 25.0], heights=[10.0, 20.0, 30.0], silo_base_width=25.0,
-        silo_base_height=30.0, silo_replicates=1, silo_duration=35.0, n_boot=200,
+        silo_base_height=30.0, silo_replicates=1, silo_duration=28.0, n_boot=200,
         clog_keys=dict(width=10.0, fill_height=12.0, t_clog=2.0),
         clog_D=[1.5, 1.75, 2.0, 2.25], clog_main_D=1.75, clog_replicates=2, clog_duration=400.0,
-        friction=0.5, friction_D=[2.0, 2.5, 3.0], friction_duration=300.0, friction_replicates=2,
+        friction=0.5, friction_D=[2.0, 2.5, 3.0], friction_duration=240.0, friction_replicates=2,
         flow_lapse_D=3.0, t_clog_scan=[0.5, 1.0, 2.0, 3.0, 5.0],
         n_resamples=199,
         acc_keys=dict(width=15.0, fill_height=16.0), acc_reference=QUICK_REFERENCE_SOLVER,
