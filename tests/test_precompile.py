@@ -17,7 +17,8 @@ def test_warmers_name_studies_in_the_jobs_order():
     names = [n for n, _ in precompile.WARMERS]
     assert set(names) <= set(order)
     # the job's order, but the experiments' (main process only) before the shell model's (its workers')
-    order[order.index("shell")], order[order.index("experiments")] = "experiments", "shell"
+    i, j = order.index("shell"), order.index("experiments")
+    order[i], order[j] = "experiments", "shell"
     assert [order.index(n) for n in names] == sorted(order.index(n) for n in names)
 
 
