@@ -117,6 +117,7 @@ def test_readmes_observed_orders_are_the_ones_the_continuum_study_computes():
         o = orders[scheme]
         assert abs(c.value - o.min()) < 5e-4, f"{scheme}: claim {c.value} against the study's {o.min():.3f}"
         for case, v in o.items():
+            v = round(float(v), 3)  # as the study's summary keeps it
             assert f"{case} {v:.2f}" in c.text, f"{scheme}/{case}: {v:.2f} missing from the claim"
         assert f"the {scheme} scheme" in text
 

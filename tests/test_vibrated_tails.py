@@ -142,7 +142,7 @@ def test_critical_width_not_bracketed_says_so():
 
 
 def test_claims_carry_d_c_or_the_reason():
-    from comparison.reports.vibrated import vibrated_claims
+    from comparison.reports.vibrated import QUICK_PREVIEW, vibrated_claims
 
     D = [1.0, 2.0, 3.0, 4.0]
     t1 = _table(D, [1.5, 2.0, 2.5, 3.0], 0.3, ["clogged", "undecided", "flowing", "flowing"], mu=0.0, g=2.0)
@@ -153,12 +153,16 @@ def test_claims_carry_d_c_or_the_reason():
     ref = pd.DataFrame([dict(friction=0.0, D=1.0, runs=4, n_open=3, longest_ended=2.2),
                         dict(friction=0.5, D=1.0, runs=4, n_open=4, longest_ended=np.nan)])
     claims = {c.id: c for c in vibrated_claims(tails=tails, dc=dc, ref=ref, cases=None, scale="full", seed=9)}
-    c = claims["vibrated.d_c_mu0_gamma2"]
+    c = claims["vibrated.full_d_c_mu0_gamma2"]
     assert c.value == pytest.approx(2.0) and c.interval == pytest.approx((1.4, 2.6)) and c.verdict == "bracketed"
-    c = claims["vibrated.d_c_mu0_5_gamma2"]
+    c = claims["vibrated.full_d_c_mu0_5_gamma2"]
     assert c.value is None and c.reason.startswith("D_c >= 1 d or undecided") and c.verdict == "undecided"
-    a = claims["vibrated.alpha_mu0_gamma2_d3"]
+    a = claims["vibrated.full_alpha_mu0_gamma2_d3"]
     assert a.value == pytest.approx(2.5) and a.verdict == "flowing" and a.interval == pytest.approx((2.2, 2.8))
-    assert claims["vibrated.unvibrated_longest_stop_mu0"].value == pytest.approx(2.2)
-    assert claims["vibrated.unvibrated_longest_stop_mu0_5"].reason
+    assert claims["vibrated.full_unvibrated_longest_stop_mu0"].value == pytest.approx(2.2)
+    assert claims["vibrated.full_unvibrated_longest_stop_mu0_5"].reason
     assert all(c.scale == "full" and c.seeds == (9,) for c in claims.values())
+    # the quick scale: its own ids, each verdict marked a preview
+    quick = vibrated_claims(tails=tails, dc=dc, ref=ref, cases=None, scale="quick", seed=9)
+    assert {c.id.replace("vibrated.", "vibrated.full_") for c in quick} == set(claims)
+    assert all(c.text.endswith(QUICK_PREVIEW) for c in quick if c.verdict)

@@ -111,7 +111,21 @@ def vibrated_claims(*, tails: pd.DataFrame, dc: pd.DataFrame, ref: pd.DataFrame,
                               f"itself {{value}} time units (at D = {r.D:g} d); {tail_txt}",
                          value=float(r.longest_ended), interval=None, method="maximum over the reference runs",
                          seeds=[seed], command=cmd, scale=scale))
-    return out
+    return [_at_scale(c) for c in out]
+
+
+#: what a quick-scale verdict adds: one short run per width decides nothing the full scale has not
+QUICK_PREVIEW = " (quick scale, one short run per width: a preview; the full scale's claims decide)"
+
+
+def _at_scale(c: Claim) -> Claim:
+    """A full-scale claim under its own id (``vibrated.full_*``: it stands beside the quick one in
+    docs/claims.json); a quick-scale verdict marked as a preview (:data:`QUICK_PREVIEW`)."""
+    from dataclasses import replace
+
+    if c.scale == "full":
+        return replace(c, id="vibrated.full_" + c.id.split(".", 1)[1])
+    return replace(c, text=c.text + QUICK_PREVIEW) if c.verdict else c
 
 
 def vibrated_markdown(*, cfg, scale, seed, wall, sim_cpu, cases, ref, tails, dc, dist, flow, fit, **_):

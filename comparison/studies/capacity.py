@@ -23,7 +23,7 @@ quantiles of the nearest-neighbour distance of the people within 2 m of the meas
 participant series (:func:`series_bodies`: per run, that distance also measures how hard the
 crowd pressed); the 0.5 m Wuppertal door admits them.
 
-The fit (:func:`fit_search`; ``python -m comparison.studies.capacity fit --out DIR [--form F]``):
+The fit (:func:`fit_search`; ``python3 -m comparison.studies.capacity fit --out DIR [--form F]``):
 a Latin hypercube over the form's ranges (global), a second hypercube in a box of +-25 % (log
 scale for strengths and ranges) around the best global points (local), then the best points of
 each objective again with more seeds (refine; :func:`ranking_noise` reports the paired seed noise
@@ -102,7 +102,7 @@ ISSUE9 = {"A": 1000.0, "B": 0.055, "A_wall": 450.0, "B_wall": 0.018, "desired_sp
 _ELL_EFFECTS = list(EFFECTS + ("elliptical",))
 #: [Issue 18, superseded: fitted with the nearest-neighbour bodies (0.23-0.34 m) and the exit-line aim;
 #: not refitted with the published bodies and geodesic routes, so the report no longer replays it.]
-#: Stored result of ``python -m comparison.studies.capacity fit --form elliptical --out DIR`` (seed
+#: Stored result of ``python3 -m comparison.studies.capacity fit --form elliptical --out DIR`` (seed
 #: 2018, 64 global + 16 local points, 3 candidates per fit with 12 refine seeds, 8 validation seeds;
 #: bodies per participant series): each leave-one-out fit chose among its own candidates only.
 FITTED_ELLIPTICAL: dict[str, dict] = {
@@ -122,7 +122,7 @@ JOHANSSON2007 = {"A": round(80.0 * 0.11 * math.exp(-0.35 / 0.84), 3), "B": 0.84,
                  "effects": EFFECTS + ("elliptical",)}
 #: Reference sets replayed next to the fits: name -> parameters.
 REFERENCES: dict[str, dict] = {"paper": PAPER, "johansson2007": JOHANSSON2007, "issue9": ISSUE9}
-#: Stored result of ``python -m comparison.studies.capacity fit --out DIR --workers 2`` (seed 2018, the
+#: Stored result of ``python3 -m comparison.studies.capacity fit --out DIR --workers 2`` (seed 2018, the
 #: defaults of :func:`fit_search`: 40 global + 4 local points per own centre, 3 candidates per fit,
 #: refine seeds grown 6 -> 12 while tied at 3 SE, 6 validation seeds; published shoulder breadths,
 #: separated starts, geodesic routes; about 30 min on 2 shared cores, 2026-12-25;
@@ -1025,7 +1025,7 @@ def goal_claims(goal: pd.DataFrame, widths: pd.DataFrame | None, *, scale: str,
             value=100 * v["spread"], unit="%", method="seed means per width", verdict="met" if v["goal"] else "not met",
             command=cmd, scale=scale))
     if ties is not None and len(ties):
-        fit_cmd = "python -m comparison.studies.capacity fit --out DIR --workers 2"
+        fit_cmd = "python3 -m comparison.studies.capacity fit --out DIR --workers 2"
         for r, g in ties.groupby("held_out", sort=False):
             ce = 100 * g.cap_err.to_numpy(float)
             ch = g[g.chosen]
@@ -1261,11 +1261,11 @@ def ship(fit_dir: Path, to: Path | None = None, *, form: str = "circular") -> in
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m comparison.studies.capacity fit --out DIR [--form F] [--seed N] [--workers W]
+    """``python3 -m comparison.studies.capacity fit --out DIR [--form F] [--seed N] [--workers W]
     [--small] [--n-global N] [--n-local N] [--top N] [--refine-members N] [--validate-members N]
     [--resume]``: writes the stages' run tables, the validation, ranking noise, the design summary
     (``design.csv``) and the held-out predictions of tied candidates (``ties.csv``)."""
-    ap = argparse.ArgumentParser(prog="python -m comparison.studies.capacity")
+    ap = argparse.ArgumentParser(prog="python3 -m comparison.studies.capacity")
     sub = ap.add_subparsers(dest="cmd", required=True)
     f = sub.add_parser("fit", help="global + local design, refine, validate; joint and leave-one-room-out")
     f.add_argument("--out", required=True, help="output directory for the CSV tables and fit.json")
