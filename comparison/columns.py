@@ -47,9 +47,10 @@ Density profiles (continuum solver): ``t``, ``r``, ``rho``.
 """
 from __future__ import annotations
 
-from typing import Final
+from typing import TYPE_CHECKING, Final
 
-import pandas as pd
+if TYPE_CHECKING:  # annotations only: reading the column names costs no pandas import
+    import pandas as pd
 
 RUN: Final = "run"
 PARTICLE: Final = "particle"

@@ -70,17 +70,9 @@ __all__ = [
     "PTable",
 ]
 
-VARIANTS = ("paper", "particles")
-P_SHELLS = ("sending", "receiving")
-BINOMIAL_N = ("round", "stochastic")
-INFLOW_RULES = ("free_space", "eq_min")
-INITIAL = ("jammed", "empty")
-
-# A step with stopped outflow: at most half a particle left (outflow <= 0.5, the convention of
-# comparison.stats.avalanches: "<= threshold" is a stop). For integer outflows (``particles``) this is
-# exactly "zero outflow"; for continuous outflows (``paper``) it is an outflow that rounds to
-# zero particles.
-STOP_THRESHOLD = 0.5
+# the choices and limits of the model's arguments (continuum.shell_limits: no numba, for the scene schema)
+from continuum.shell_limits import (BINOMIAL_N, INFLOW_RULES, INITIAL, N_SHELLS_MAX, P_SHELLS,  # noqa: E402
+                                    R0_MAX, STEPS_MAX, STOP_THRESHOLD, VARIANTS)
 
 # Columns of ShellRun.transitions_frame(), the same as discrete.extraction's shell transitions.
 TRANSITION_COLUMNS = ("t", "dt", "shell", "r", "area", "n", "moved", "density", "n_inner", "density_inner")
@@ -92,9 +84,6 @@ CHUNK_WORK = 4_000_000
 # Transition rows buffered per chunk (memory of the record: 40 bytes per row).
 CHUNK_TRANSITION_ROWS = 2_000_000
 
-R0_MAX = 1.0e4
-N_SHELLS_MAX = 1_000_000
-STEPS_MAX = 2_000_000_000
 
 
 def _check_number(name: str, value: Any, lo: float, hi: float, *, lo_open: bool = False,

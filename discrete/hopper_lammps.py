@@ -41,6 +41,7 @@ import pymunk
 
 from discrete import _hopper_kernels as kern
 from discrete import hopper as hp
+from discrete.hopper_params import LAMMPS_DEFAULTS, LAMMPS_RANGES
 from discrete._lammps_import import lammps_class, lammps_version, new_instance
 
 __all__ = ["ENGINE", "EFFECTS", "DEFAULTS", "RANGES", "PYMUNK_ONLY", "V_IMPACT", "validate_params",
@@ -50,11 +51,9 @@ ENGINE = "lammps"
 #: Effects this engine honours (any other effect of :data:`discrete.hopper.EFFECTS` is refused).
 EFFECTS = ("friction", "restitution", "polydispersity", "reinjection", "unclogging")
 #: Engine keys (solver section) and their defaults.
-DEFAULTS: dict[str, Any] = {"overlap_target": 0.02, "steps_per_contact": 25}
-RANGES: dict[str, tuple] = {
-    "overlap_target": (float, 0.001, 0.2, False, "LAMMPS: largest collision overlap the stiffness aims at (d)"),
-    "steps_per_contact": (int, 20, 1000, False, "LAMMPS: MD steps per contact time (>= 20)"),
-}
+#: (defined in discrete.hopper_params, which the scene schema reads without this module)
+DEFAULTS: dict[str, Any] = LAMMPS_DEFAULTS
+RANGES: dict[str, tuple] = LAMMPS_RANGES
 #: pymunk solver keys a LAMMPS run cannot honour (refused when set to anything but pymunk's default).
 PYMUNK_ONLY = ("iterations", "collision_slop", "spatial_index")
 #: Impact speed (sqrt(g d)) that sets the largest overlap (fitted to the notes' two measured stiffnesses).

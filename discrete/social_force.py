@@ -67,50 +67,9 @@ from discrete import geometry as geo
 __all__ = ["EFFECTS", "DEFAULT_EFFECTS", "DEFAULTS", "SocialForceResult", "run", "interaction_forces",
            "TRAJECTORY_COLUMNS", "N_MAX", "BODIES", "SHOULDER_BREADTH", "shoulder_diameters", "route_field"]
 
-EFFECTS = ("repulsion", "body_force", "friction", "walls", "fluctuations", "anisotropy", "elliptical", "geodesic")
-DEFAULT_EFFECTS = ("repulsion", "body_force", "friction", "walls")
-TRAJECTORY_COLUMNS = (PARTICLE, "frame", TIME, "x", "y")
-N_MAX = 200_000
-DURATION_MAX = 1e5
-
-# name -> (default, lo, hi, lo_open, doc); SI units
-DEFAULTS: dict[str, tuple[Any, float | None, float | None, bool, str]] = {
-    "mass": (80.0, 0.0, 1e4, True, "body mass m (kg)"),
-    "tau": (0.5, 0.0, 100.0, True, "relaxation time tau of the driving term (s)"),
-    "A": (2000.0, 0.0, 1e6, False, "repulsion strength A (N)"),
-    "B": (0.08, 0.0, 10.0, True, "repulsion range B (m)"),
-    "A_wall": (None, 0.0, 1e6, False, "wall repulsion strength (N); default A (the paper uses one A for people and walls)"),
-    "B_wall": (None, 0.0, 10.0, True, "wall repulsion range (m); default B"),
-    "k": (1.2e5, 0.0, 1e8, False, "body-force constant k (kg/s^2)"),
-    "kappa": (2.4e5, 0.0, 1e8, False, "sliding-friction constant kappa (kg/(m s))"),
-    "diameter_min": (0.5, 0.0, 2.0, True, "smallest body diameter 2 r (m); diameters uniform in [min, max]"),
-    "diameter_max": (0.7, 0.0, 2.0, True, "largest body diameter 2 r (m)"),
-    "noise": (20.0, 0.0, 1e5, False, "fluctuation strength (N s^1/2): velocity variance per axis noise^2 tau/(2 m^2)"),
-    "lambda_aniso": (1.0, 0.0, 1.0, False, "anisotropy lambda of the psychological force: weight of a person straight "
-                     "behind (1 = isotropic; Helbing & Molnar 1995)"),
-    "dt_ellipse": (0.5, 0.0, 10.0, False, "look-ahead time Delta t of the elliptical specification II (s): the ellipse "
-                   "of j's repulsion stretches along (v_j - v_i) Delta t (Johansson, Helbing & Shukla 2007)"),
-    "cutoff": (2.0, 0.0, 20.0, True, "neighbour and wall cut-off distance (m)"),
-    "dt_max": (0.02, 0.0, 1.0, True, "largest time step (s)"),
-    "dt_safety": (0.5, 0.0, 2.0, True, "fraction of the stability limit of the step (< 1 stable)"),
-    "max_displacement": (0.03, 0.0, 10.0, True, "largest distance a person moves in one step (m)"),
-    "dt_fixed": (None, 0.0, 1.0, True, "a fixed time step (s) instead of the control (accuracy studies)"),
-    "removal_distance": (0.5, 0.0, 100.0, False, "distance past the exit line at which a person is removed (m)"),
-    "door_lookahead": (0.5, 0.0, 100.0, False, "aim point this far beyond the door line (m)"),
-    "room_width": (15.0, 1.0, 1000.0, False, "default room: wall length along the door wall (m)"),
-    "room_depth": (15.0, 1.0, 1000.0, False, "default room: distance from the back wall to the door wall (m)"),
-    "corridor_length": (0.0, 0.0, 100.0, False, "default room: corridor behind the door (m); 0 = free space"),
-    "wall_clearance": (0.05, 0.0, 10.0, False, "random starts: gap between a body and a wall (m)"),
-    "entry_gap": (0.0, 0.0, 1.0, False, "an entry (t_enter > 0) waits until this far from every body present (m)"),
-    "shell_dr": (0.6, 0.0, 100.0, True, "shell thickness dr (m), about one body diameter"),
-    "shell_dt": (None, 0.0, 1e4, True, "time between shell samples (s); default shell_dr / desired_speed"),
-    "sample_dt": (0.1, 0.0, 1e4, True, "time between trajectory samples (s)"),
-    "route_spacing": (0.05, 0.0, 10.0, True, "geodesic: grid spacing of the route field (m)"),
-    "step_budget": (None, 1.0, 1e12, False, "most time steps a run may take; a run that needs more stops there and "
-                    "reports step_budget_exhausted (a stiffness the step control cannot afford: not a result)"),
-    "route_clearance": (None, 0.0, 5.0, False, "geodesic: the route field's distance from the walls (m); default the "
-                        "median body radius rounded down to the grid, at most half the door width minus 1.5 cells"),
-}
+# the effects and keys (discrete.social_force_params: no pandas, no kernels), re-exported
+from discrete.social_force_params import (DEFAULT_EFFECTS, DEFAULTS, DURATION_MAX, EFFECTS, N_MAX,  # noqa: E402
+                                          TRAJECTORY_COLUMNS)
 
 #: Body-size rules (``bodies=``): "uniform" diameters uniform in [diameter_min, diameter_max] (the
 #: paper's 0.5-0.7 m); "shoulders" the published shoulder breadths (:data:`SHOULDER_BREADTH`).

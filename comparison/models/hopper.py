@@ -17,7 +17,7 @@ import math
 
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import Field, RunResult, Schema
-from discrete import hopper as hp
+from discrete import hopper_params as hp  # the keys and checks only: pymunk loads when a run starts
 
 __all__ = ["SCHEMA", "run", "estimate_output_bytes"]
 
@@ -29,10 +29,8 @@ def _f(key: str, default=None, *, kind=None) -> Field:
 
 
 def _lf(key: str) -> Field:
-    from discrete.hopper_lammps import DEFAULTS, RANGES  # no LAMMPS import: the module loads it lazily
-
-    k, lo, hi, lo_open, doc = RANGES[key]
-    return Field(k, DEFAULTS[key], lo=lo, hi=hi, lo_open=lo_open, doc=doc)
+    k, lo, hi, lo_open, doc = hp.LAMMPS_RANGES[key]
+    return Field(k, hp.LAMMPS_DEFAULTS[key], lo=lo, hi=hi, lo_open=lo_open, doc=doc)
 
 
 # keys one engine cannot honour (refused when a scene sets them for the other engine)
@@ -173,7 +171,9 @@ def estimate_output_bytes(config: dict) -> int:
 def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
     """Run a validated ``hopper`` scene: summary numbers and the events/clogs/shells/transitions tables."""
     keys = _keys(config)
-    res = hp.run(seed=seed, effects=config["effects"], progress=progress, **keys)
+    from discrete import hopper
+
+    res = hopper.run(seed=seed, effects=config["effects"], progress=progress, **keys)
     d = res.diagnostics
     tables = {"events": res.events, "clogs": res.clogs}
     if config["sampling"]["record_shells"]:

@@ -26,11 +26,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pandas as pd
 
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import Field, RunResult, Schema
-from continuum import shell_model as sm
+from continuum import shell_limits as sm  # choices and limits: the model loads when it runs
 
 __all__ = ["SCHEMA", "run", "estimate_output_bytes"]
 
@@ -73,8 +72,10 @@ def _depth(cfg: dict) -> int:
     s = cfg["shell"]
     if s["n_shells"] is not None:
         return int(s["n_shells"])
-    return sm.default_n_shells(s["r0_over_dr"], q_in=s["q_in"], f=s["f"], gamma=s["gamma"], epsilon=s["epsilon"],
-                               inflow="inflow" in cfg["effects"])
+    from continuum.shell_model import default_n_shells
+
+    return default_n_shells(s["r0_over_dr"], q_in=s["q_in"], f=s["f"], gamma=s["gamma"], epsilon=s["epsilon"],
+                            inflow="inflow" in cfg["effects"])
 
 
 def _check(cfg: dict, given: frozenset[str] = frozenset()) -> list[str]:
@@ -133,12 +134,15 @@ def run(config: dict, *, seed: int, progress: Progress) -> RunResult:
     """Run a validated ``shell`` scene; summary numbers and the ``outflow`` (and ``occupancy``,
     ``transitions``) tables. The model advances in chunks and reports ``progress`` between them, so
     Ctrl-C stops it within about a second."""
+    import pandas as pd
+
     from comparison.stats.avalanches import avalanche_sizes
+    from continuum import shell_model
 
     s = dict(config["shell"])
     thr = s.pop("stop_threshold")
     progress(0.0, "shell model")
-    res = sm.run(seed=seed, coordination_noise="coordination_noise" in config["effects"],
+    res = shell_model.run(seed=seed, coordination_noise="coordination_noise" in config["effects"],
                  inflow="inflow" in config["effects"], progress=progress.sub(0.0, 0.8), **s)
     progress(0.8, "avalanches")
     av = avalanche_sizes(res.outflow, threshold=thr)

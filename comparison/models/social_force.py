@@ -21,13 +21,13 @@ import numpy as np
 
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.scene import Field, RunResult, Schema
-from comparison.records.replay import REPLAYS
+from comparison.records.replay_names import REPLAYS
 
 __all__ = ["SCHEMA", "run", "estimate_output_bytes"]
 
 
 def _f(name, **kw):
-    from discrete.social_force import DEFAULTS
+    from discrete.social_force_params import DEFAULTS
 
     default, lo, hi, lo_open, doc = DEFAULTS[name]
     return Field(float, default, lo=lo, hi=hi, lo_open=lo_open, doc=doc, **kw)

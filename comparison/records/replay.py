@@ -25,9 +25,7 @@ __all__ = ["Segment", "ExperimentSetup", "EXP_DIAMETERS", "EXP_DESIRED_SPEED", "
            "nt_distance", "record_metrics", "CAP_Q", "NT_DT", "CROWD_EFFECTS", "crowd_radii", "crowd_starts",
            "crowd_task", "segment_rows"]
 
-#: Replay scene name -> shipped experiment.
-REPLAYS = {"wuppertal_040": "wuppertal2018_040_c_56_h-", "wuppertal_030": "wuppertal2018_030_c_56_h0",
-           "ao_300": "ao_300"}
+from comparison.records.replay_names import REPLAYS  # noqa: E402  (replay scene name -> shipped experiment)
 
 
 Segment = tuple[tuple[float, float], tuple[float, float]]
