@@ -1,5 +1,5 @@
-"""The command line starts without the heavy libraries: ``egress --help``, ``scenes`` and
-``validate`` of a continuum scene import none of numba, scipy, pymunk, pandas (each costs tenths
+"""The command line starts without the heavy libraries: ``egress --help``, ``scenes``, ``describe``
+(every model's schema) and ``validate`` of a continuum scene import none of numba, scipy, pymunk, pandas (each costs tenths
 of a second to seconds; a user waits for them on every command)."""
 from __future__ import annotations
 
@@ -33,7 +33,8 @@ def _probe(argv: list[str]) -> dict:
 
 
 @pytest.mark.parametrize("argv", [["--help"], [], ["scenes"], ["validate", "fig1a"], ["validate", "fig1b"],
-                                  ["run", "--help"], ["reproduce", "--help"], ["sweep", "--help"]])
+                                  ["run", "--help"], ["reproduce", "--help"], ["sweep", "--help"],
+                                  ["describe"], ["describe", "hopper"], ["describe", "social_force"]])
 def test_start_up_imports_no_heavy_library(argv):
     got = _probe(argv)
     assert got["rc"] in (0, 2), got
