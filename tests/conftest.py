@@ -1,6 +1,8 @@
 """Shared fixtures: a tiny registered model for testing the scene/CLI/store machinery."""
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 import types
 
@@ -75,3 +77,30 @@ def crowd_run(tmp_path_factory):
                  "--set", "crowd.desired_speed=1.5", "--set", "output.trajectories=true",
                  "--set", f"output.sample_dt={1 / CROWD_RUN_FPS!r}", "--set", "output.shells=false"]) == 0
     return run
+
+
+#: the kernels compiled before the xdist workers start, split in two halves of similar cost
+PRECOMPILE_HALVES = (["continuum"], ["experiments", "shell", "evacuation", "gap"])
+
+
+def pytest_configure(config):
+    """On a fresh clone every worker compiles the numba kernels its tests call, the common ones on
+    both workers at once. Compiling them once, in two processes side by side, before the workers
+    start (numba's on-disk cache then serves both) takes that off the suite's wall time; with a warm
+    cache it only loads them. Off with ``EGRESS_TEST_PRECOMPILE=0`` and without xdist workers."""
+    if hasattr(config, "workerinput") or os.environ.get("EGRESS_TEST_PRECOMPILE", "1") == "0":
+        return
+    try:
+        n = config.getoption("numprocesses")
+    except ValueError:  # xdist not loaded
+        return
+    if not n:
+        return
+    procs = [subprocess.Popen([sys.executable, "-m", "comparison.commands.precompile", *half],
+                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for half in PRECOMPILE_HALVES]
+    for proc in procs:
+        try:
+            proc.wait(timeout=600)
+        except subprocess.TimeoutExpired:
+            proc.kill()
