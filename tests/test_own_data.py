@@ -85,9 +85,11 @@ def test_shipped_file_as_trajectories_reproduces_data(tmp_path, capsys):
     assert main(["calibrate", "--data", "wuppertal2018_030_c_56_h0", "--out", str(b), *FAST]) == 0
     ja, jb = _calibration(a), _calibration(b)
     assert ja["source"] == "trajectories:wuppertal2018_030_c_56_h0.txt"
+    # the record's notes name it by its source (trajectories:FILE against experiment:NAME): the rest is equal
+    name_a, name_b = ja["source"], jb["source"]
     for key in set(ja) | set(jb):
         if key not in ("source", "extra"):
-            assert ja[key] == jb[key], key
+            assert json.loads(json.dumps(ja[key]).replace(name_a, name_b)) == jb[key], key
     own = ja["extra"].pop("own_data")
     assert ja["extra"] == jb["extra"]
     assert own["passages"] == 71 and own["fps"] == 25.0 and own["inward"] == [0.0, -1.0]
