@@ -129,3 +129,26 @@ def test_reproduce_refuses_a_claim_outside_its_section(monkeypatch, tmp_path):
     with pytest.raises(ValueError, match="must start with 'one.'"):
         rp.reproduce(tmp_path / "out", seed=1)
     assert not (tmp_path / "out" / "claims.json").exists()
+
+
+def test_update_refuses_bad_input_and_touches_nothing(tmp_path, capsys):
+    claims_file, readme = tmp_path / "claims.json", tmp_path / "README.md"
+    good = tmp_path / "run_claims.json"
+    cl.write_claims(good, [Claim(id="one.x", text="x = {value}", value=1.0, command="egress reproduce")])
+    readme.write_text(f"intro\n{cl.BEGIN}\n{cl.END}\n")
+    before = readme.read_text()
+    # a --from that does not exist, one that is not a claims file, a README without the block
+    (tmp_path / "bad.json").write_text('{"not": "claims"}')
+    for argv, text in ((["--from", str(tmp_path / "missing.json")], None),
+                       (["--from", str(tmp_path / "bad.json")], None),
+                       (["--from", str(good)], "no block here\n")):
+        if text is not None:
+            readme.write_text(text)
+        rc = cl._main(["update", *argv, "--claims", str(claims_file), "--readme", str(readme)])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.count("\n") == 1 and "error" in err, err
+        assert not claims_file.exists()
+        assert readme.read_text() == (text if text is not None else before)
+    readme.write_text(before)
+    assert cl._main(["update", "--from", str(good), "--claims", str(claims_file), "--readme", str(readme)]) == 0
+    assert [c.id for c in cl.read_claims(claims_file)] == ["one.x"] and "x = 1.00" in readme.read_text()

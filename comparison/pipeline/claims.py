@@ -298,13 +298,21 @@ def _main(argv: Sequence[str]) -> int:
     u.add_argument("--claims", default="docs/claims.json", help="the committed claims file (default docs/claims.json)")
     u.add_argument("--readme", default="README.md", help="the README whose block is re-rendered (default README.md)")
     args = p.parse_args(argv)
-    path = Path(args.claims)
-    claims = read_claims(path) if path.exists() else []
-    for src in args.sources:
-        claims = merge_claims(claims, read_claims(src))
+    path, readme = Path(args.claims), Path(args.readme)
+    # everything read and rendered first: a bad file is one line, exit 2, and neither file is touched
+    try:
+        claims = read_claims(path) if path.exists() else []
+        for src in args.sources:
+            claims = merge_claims(claims, read_claims(src))
+        text = update_readme(readme.read_text(encoding="utf-8"), claims, sections=SECTION_ORDER)
+    except (OSError, ValueError, TypeError) as exc:  # missing file, bad JSON, bad claim, no block
+        print(f"{p.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    from comparison.pipeline.store import atomic_path
+
     write_claims(path, claims)
-    readme = Path(args.readme)
-    readme.write_text(update_readme(readme.read_text(), claims, sections=SECTION_ORDER))
+    with atomic_path(readme) as tmp:
+        Path(tmp).write_text(text, encoding="utf-8")
     print(f"{len(claims)} claims in {path}; {readme} re-rendered")
     return 0
 
