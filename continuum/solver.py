@@ -431,13 +431,15 @@ def solve(grid: Grid, fd: FundamentalDiagram, rho0, times: Sequence[float], *, i
     return Solution(pd.concat(profiles, ignore_index=True), diag, rho, grid)
 
 
-def warmup() -> None:
-    """Compile every kernel path once (tiny grid), so timings exclude numba compilation."""
+def warmup(*, reverse: bool = False) -> None:
+    """Compile every kernel path once (tiny grid), so timings exclude numba compilation. ``reverse``:
+    the same calls in the opposite order (a second process compiling beside one that goes forward
+    meets it in the middle: :mod:`comparison.commands.precompile`)."""
     from continuum.fundamental import greenshields, weidmann
-    for fd in (greenshields(), weidmann()):
-        for geom in ("polar", "planar"):
-            g = Grid.polar(1.0, 2.0, 8) if geom == "polar" else Grid.planar(1.0, 2.0, 8)
-            rho0 = np.full(8, 0.1 * fd.rho_max)
-            for sc in (Scheme("godunov"), Scheme("wb"), Scheme("muscl", rk=2), Scheme("muscl", rk=3),
-                       Scheme("wb2", rk=2), Scheme("wb2", rk=3)):
-                solve(g, fd, rho0, [0.01], inlet=InflowDensity(0.1 * fd.rho_max), exit=FreeExit(), scheme=sc)
+    calls = [(fd, geom, sc) for fd in (greenshields(), weidmann()) for geom in ("polar", "planar")
+             for sc in (Scheme("godunov"), Scheme("wb"), Scheme("muscl", rk=2), Scheme("muscl", rk=3),
+                        Scheme("wb2", rk=2), Scheme("wb2", rk=3))]
+    for fd, geom, sc in reversed(calls) if reverse else calls:
+        g = Grid.polar(1.0, 2.0, 8) if geom == "polar" else Grid.planar(1.0, 2.0, 8)
+        solve(g, fd, np.full(8, 0.1 * fd.rho_max), [0.01], inlet=InflowDensity(0.1 * fd.rho_max), exit=FreeExit(),
+              scheme=sc)

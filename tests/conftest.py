@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import subprocess
 import sys
 import types
 
@@ -96,11 +95,6 @@ def pytest_configure(config):
         return
     if not n:
         return
-    procs = [subprocess.Popen([sys.executable, "-m", "comparison.commands.precompile", *half],
-                              stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-             for half in PRECOMPILE_HALVES]
-    for proc in procs:
-        try:
-            proc.wait(timeout=600)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+    from comparison.commands.precompile import compile_now
+
+    compile_now(PRECOMPILE_HALVES)

@@ -37,3 +37,11 @@ def test_started_only_for_later_studies_and_stopped(monkeypatch):
     precompile.stop(p)
     assert p.poll() is not None
     precompile.stop(None)
+
+
+def test_compile_now_waits_for_every_group():
+    import time
+
+    t0 = time.perf_counter()
+    precompile.compile_now([["vibrated"], []])  # nothing to warm, and an empty group skipped
+    assert time.perf_counter() - t0 < 60

@@ -102,14 +102,20 @@ def check_out_dir(path: str, *, command: str | None = None) -> Path:
         if command is not None:
             _check_own_output(out, command)
         return out
+    _check_creatable(out)
+    return out
+
+
+def _check_creatable(out: Path) -> None:
+    """``out`` does not exist: its nearest existing ancestor (a dangling symlink counts as one) must
+    be a writable directory."""
     parent = out.absolute().parent
-    while not parent.exists():
+    while not parent.exists() and not parent.is_symlink():
         parent = parent.parent
     if not parent.is_dir():
         raise SceneError(f"--out {out}: cannot be created ({parent} is not a directory)")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise SceneError(f"--out {out}: cannot be created ({parent} is not writable)")
-    return out
 
 
 def check_out_file(path: str, *, example: str = "run.txt") -> Path:
@@ -123,13 +129,7 @@ def check_out_file(path: str, *, example: str = "run.txt") -> Path:
         out = out.resolve()  # as check_out_dir: symlinks followed as the kernel would
     if out.is_dir():
         raise SceneError(f"--out {out}: is a directory; give a file name such as {out / example}")
-    parent = out.absolute().parent
-    while not parent.exists() and not parent.is_symlink():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise SceneError(f"--out {out}: cannot be created ({parent} is not a directory)")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise SceneError(f"--out {out}: cannot be created ({parent} is not writable)")
+    _check_creatable(out)
     return out
 
 

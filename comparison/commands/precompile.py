@@ -23,24 +23,15 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["WARMERS", "warm", "start", "stop"]
+__all__ = ["WARMERS", "warm", "start", "stop", "compile_now"]
 
 
 def _continuum_backwards() -> None:
-    """The continuum's kernels in the reverse of the order the study compiles them (planar first,
-    the second-order schemes first): the main process and this one meet in the middle."""
-    from continuum.fundamental import greenshields, weidmann
-    from continuum.grid import Grid
-    from continuum.solver import FreeExit, InflowDensity, Scheme, solve
+    """The continuum's kernels in the reverse of the order the study compiles them: the main process
+    and this one meet in the middle."""
+    from continuum.solver import warmup
 
-    schemes = (Scheme("godunov"), Scheme("wb"), Scheme("muscl", rk=2), Scheme("muscl", rk=3), Scheme("wb2", rk=2),
-               Scheme("wb2", rk=3))
-    for geom in ("planar", "polar"):
-        for fd in (weidmann(), greenshields()):
-            g = Grid.polar(1.0, 2.0, 8) if geom == "polar" else Grid.planar(1.0, 2.0, 8)
-            for sc in reversed(schemes):
-                solve(g, fd, np.full(8, 0.1 * fd.rho_max), [0.01], inlet=InflowDensity(0.1 * fd.rho_max),
-                      exit=FreeExit(), scheme=sc)
+    warmup(reverse=True)
 
 
 def _shell() -> None:
@@ -112,11 +103,30 @@ def start(studies: Sequence[str]) -> subprocess.Popen | None:
     later = [s for i, s in enumerate(studies) if (i > 0 or s in BACKWARDS) and any(s == n for n, _ in WARMERS)]
     if not later or os.environ.get("EGRESS_PRECOMPILE", "1") == "0":
         return None
+    return _spawn(later)
+
+
+def _spawn(studies: Sequence[str]) -> subprocess.Popen | None:
+    """``python -m comparison.commands.precompile STUDIES...`` (silent), None if it cannot start."""
     try:
-        return subprocess.Popen([sys.executable, "-m", "comparison.commands.precompile", *later],
+        return subprocess.Popen([sys.executable, "-m", "comparison.commands.precompile", *studies],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return None
+
+
+def compile_now(groups: Sequence[Sequence[str]], *, timeout: float = 600.0) -> None:
+    """Warm each group of studies in its own side process, all at once, and wait for them (the test
+    suite's start: ``tests/conftest.py``)."""
+    procs = [_spawn(g) for g in groups if g]  # (no studies would mean all of them)
+    for proc in procs:
+        if proc is None:
+            continue
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 def stop(proc: subprocess.Popen | None) -> None:
