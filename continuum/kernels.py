@@ -10,8 +10,14 @@ the face width (f pi r in the hopper) and D, S are demand and supply of the fund
 (the Godunov flux for a concave flux, i.e. the cell transmission model). F is the *overall*
 flow towards the exit through the face. The planar kernels (geometric source off) drop w and
 use A_i = dr_i: separate compiled specialisations (``godunov_steps_planar``;
-``muscl_stage_planar``, the MUSCL stage body inlined with ``planar`` a compile-time constant, driven
+``muscl_stage_planar``, the MUSCL stage body called with ``planar`` a constant, driven
 by ``rk_steps_muscl_planar``), not widths set to 1 and no geometry branch inside a cell loop.
+
+No function here is inlined at numba level (``inline="always"``): numba copies the inlined IR
+into every caller and types it again, which made these kernels compile in ~41 s; LLVM inlines the
+small helpers itself at -O3. Without it they compile in ~25 s (issue 28), with the same results bit
+for bit and first-order Godunov ~3x faster (``benchmarks/continuum.py --planar``), second order
+unchanged (``--second-order``).
 
 Second order: the solver steps MUSCL and wb2 with the fused, pipelined block kernels
 ``rk_steps_muscl_fused``, ``rk_steps_muscl_planar_fused``, ``rk_steps_wb2_fused`` (vectorised
@@ -46,7 +52,7 @@ LIMITERS = {"minmod": 0, "mc": 1, "vanleer": 2}
 
 
 # --- fundamental diagram -------------------------------------------------------------------
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _interp(tab, b, x):
     m = tab.shape[1] - 1
     k = int(x)
@@ -56,7 +62,7 @@ def _interp(tab, b, x):
     return tab[b, k] + s * (tab[b, k + 1] - tab[b, k])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def flux_q(rho, kind, fp, tab):
     """q(rho) = rho V(rho)."""
     if kind == 0:
@@ -68,7 +74,7 @@ def flux_q(rho, kind, fp, tab):
     return _interp(tab, 1, (rho - fp[2]) * fp[5])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def demand(rho, kind, fp, tab):
     """D(rho) = q(min(rho, rho_c))."""
     if kind == 0:
@@ -79,7 +85,7 @@ def demand(rho, kind, fp, tab):
     return _interp(tab, 0, rho * fp[4])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def supply(rho, kind, fp, tab):
     """S(rho) = q(max(rho, rho_c))."""
     if kind == 0:
@@ -92,7 +98,7 @@ def supply(rho, kind, fp, tab):
     return _interp(tab, 1, (rho - fp[2]) * fp[5])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _exit_flux(rho0, D0, w0, exit_kind, q_cap, kind, fp, tab):
     if exit_kind == 0:
         return w0 * D0
@@ -103,7 +109,7 @@ def _exit_flux(rho0, D0, w0, exit_kind, q_cap, kind, fp, tab):
     return 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _kahan(acc, comp, x):
     """One step of compensated (Kahan) summation: returns the new (sum, compensation)."""
     y = x - comp
@@ -221,14 +227,14 @@ def wb_fluxes(rho, F, w, ratio_lo, ratio_hi, kind, fp, tab, inlet_kind, rho_in, 
         F[n] = 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _minmod2(a, b):
     if a * b <= 0.0:
         return 0.0
     return a if abs(a) < abs(b) else b
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _limited(a, b, cm, cp, cs, limiter):
     """Half-cell increment delta = s dr/2 of a limited slope s, clipped to min(|a|, |b|).
 
@@ -299,13 +305,13 @@ def wb_steps(rho, F, w, inv_A, ratio_lo, ratio_hi, dt, n_steps, kind, fp, tab,
     return acc_in, acc_out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _muscl_stage_impl(src, dst, u0, a0, a1, dt, w, inv_A, planar, cm, cp, cs, limiter, kind, fp, tab,
                 inlet_kind, rho_in, exit_kind, q_cap):
     """One fused SSP-RK stage of MUSCL: dst = a0 u0 + a1 (src + dt L(src)) in a single pass.
 
-    Inlined into :func:`muscl_stage` (planar = False) and :func:`muscl_stage_planar` (planar =
-    True): ``planar`` is a compile-time constant there, so the width branch is folded away.
+    Called by :func:`muscl_stage` (planar = False) and :func:`muscl_stage_planar` (planar =
+    True) with a constant ``planar``, which LLVM folds once it has inlined the call.
 
     Same reconstruction and fluxes as :func:`muscl_fluxes` (first-order exit and inlet cells).
     ``dst`` must not alias ``src``; ``u0`` may alias ``dst``. Returns (F_in, F_exit).
@@ -528,7 +534,7 @@ FUSED_BLOCK = 2048
 # reference's 0 * u0 term: x + 0 * u0 == x for finite u0 (up to the sign of a zero).
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _fused_slopes(lim, src, dbuf, b0, kd, cm, cp, cs):
     """dbuf[k] = limited half-cell increment of cell b0 + k, k in [1, kd) (MUSCL): branch-free form
     of :func:`_limited` (sign(a) min(|limited slope|, |a|, |b|), 0 unless a b > 0) with ``lim`` a
@@ -553,7 +559,7 @@ def _fused_slopes(lim, src, dbuf, b0, kd, cm, cp, cs):
         dbuf[_u(k)] = math.copysign(mag, a) if ok else 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _wb2_delta(lim, a, b, cmi, cpi, csi, kj):
     """Limited increment of K (as :func:`_fused_slopes`, clipped to K_i): on magnitudes, which
     is the same arithmetic where a b > 0 (the only case where it is used). The clip to K_i only
@@ -574,7 +580,7 @@ def _wb2_delta(lim, a, b, cmi, cpi, csi, kj):
     return math.copysign(mag, a) if ok else 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _wb2_slopes(lim, path, src, kbuf, dbuf, fbuf, b0, kd, wqm, cm, cp, cs, rc):
     """wb2 slopes of cells i = b0 + k, k in [1, kd), stored as what the faces need.
 
@@ -734,7 +740,7 @@ def _wb2_block(src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, dt_A
     return d_next, f_first, fbuf[m]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _fused_block_impl(geo, src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, wqm, wc, inv_A,
                       cm, cp, cs, limiter, kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap,
                       kbuf, dbuf, fbuf):
@@ -817,7 +823,7 @@ def _fused_block_impl(geo, src, dst, u0, mode, a0, a1, dt, b0, m, d_c, f_c, w, w
     return dbuf[m], f_first, fbuf[m]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _rk_fused_impl(geo, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, rk, dt, n_steps,
                    kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap, kbuf, dbuf, fbuf):
     """n_steps of SSP-RK2/RK3 (Shu-Osher form), stages pipelined block by block.
@@ -891,8 +897,8 @@ def _rk_fused_impl(geo, rho, u1, u2, w, inv_w, wc, inv_A, cm, cp, cs, limiter, r
     return acc_in, acc_out
 
 
-# One compiled driver per specialisation, the block body inlined at its single call site (a
-# separate block function cost ~30 reference-count updates of its array arguments per block).
+# One compiled driver per specialisation; the block body is left for LLVM to inline at its single
+# call site (measured: the same speed as numba-level inlining, which compiled far slower).
 @njit(cache=True)
 def rk_steps_muscl_fused(rho, u1, u2, w, inv_A, cm, cp, cs, limiter, rk, dt, n_steps,
                          kind, fp, tab, inlet_kind, rho_in, exit_kind, q_cap, kbuf, dbuf, fbuf):
