@@ -373,6 +373,40 @@ def test_result_object_and_determinism():
     assert f[2] == pytest.approx(a.n_tail / a.n * 4.0 ** (1 - a.alpha))
 
 
+def test_threaded_and_serial_replicates_agree(monkeypatch):
+    """The bootstrap and the goodness of fit give the same numbers whether their replicates run on the
+    threaded kernels (large jobs) or the serial ones (small jobs, which never compile the threaded
+    ones): every replicate draws from its own seed."""
+    from numba import get_num_threads
+
+    if get_num_threads() < 2:
+        pytest.skip("one numba thread: the threaded kernels are never chosen")
+    x = synthetic_lapses(stream(16), 2.2, 400)
+    kw = dict(t_clog=T_CLOG, n_bootstrap=60, n_gof=39, seed=11)
+    serial = ar.arrest_tail(x, **kw)
+    calls = []
+    for name in ("tail_bootstrap_rows", "tail_gof_rows"):
+        real = getattr(ar, name)
+        monkeypatch.setattr(ar, name, lambda *a, _r=real, _n=name: calls.append(_n) or _r(*a))
+    monkeypatch.setattr(ar, "_THREADED_S", 0.0)  # every chunk after the first goes threaded
+    monkeypatch.setattr(ar, "_CHUNK_S", 1e-7)  # one replicate per chunk
+    threaded = ar.arrest_tail(x, **kw)
+    assert {"tail_bootstrap_rows", "tail_gof_rows"} <= set(calls)
+    assert threaded == serial
+    # and the kernels themselves, row by row
+    sd = np.sort(np.unique(x[x >= T_CLOG]))
+    pos = np.arange(sd.size, dtype=np.int64)
+    seeds = np.arange(1, 33, dtype=np.int64) * 7919
+    lv = np.log(sd)
+    a = K.tail_bootstrap_rows(lv, pos, seeds, 10, 0, -1, -1)
+    b = K.tail_bootstrap_serial(lv, pos, seeds, 10, 0, -1, -1)
+    assert np.array_equal(a, b, equal_nan=True) and np.isfinite(a).sum() > 20
+    k = sd.size // 3
+    g1 = K.tail_gof_rows(lv[:k], pos[:k], sd.size, sd.size - k, float(lv[k]), 1.2, seeds, 10, 0, True, k)
+    g2 = K.tail_gof_serial(lv[:k], pos[:k], sd.size, sd.size - k, float(lv[k]), 1.2, seeds, 10, 0, True, k)
+    assert np.array_equal(g1, g2) and np.isfinite(g1).all()
+
+
 def test_progress_reaches_one_and_interrupt_propagates():
     seen = []
     x = synthetic_lapses(stream(16), 2.0, 300)

@@ -8,8 +8,17 @@ import numpy as np
 from numba import njit, prange
 
 __all__ = ["ks_geometric_rows", "tail_suffix_sums", "tail_ks", "tail_candidates", "tail_scan_block",
-           "tail_scan_rows", "tail_scan_ragged", "tail_fixed_ragged", "tail_bootstrap_rows", "tail_gof_rows",
+           "tail_scan_rows", "tail_scan_ragged", "tail_fixed_one", "tail_fixed_ragged", "tail_bootstrap_rows",
+           "tail_bootstrap_serial", "tail_gof_rows", "tail_gof_serial",
            "cvm_from_codes"]
+
+
+@njit(cache=True, inline="always")
+def _I0():
+    """0 as a plain int64. A constant argument to another compiled function is typed as a literal
+    and compiles a specialisation of its own (three of ``tail_ks``, two of ``_scan_pass`` ...);
+    passing ``_I0()`` (or ``_I0() - 1``) keeps every callee at one specialisation."""
+    return np.int64(0)
 
 
 @njit(cache=True)
@@ -242,9 +251,9 @@ def _tail_scan_one(logv, counts, min_tail, grid, k_lo, k_hi, k_hint=-1):
     best_k, best_a, best_d = -1, np.nan, np.inf
     if k_hint >= 0 and cand.size > 0:
         j = min(np.searchsorted(cand, k_hint), cand.size - 1)
-        best_k, best_a, best_d = _scan_pass(logv, N, W, cand[j:j + 1], k_hi, 1, best_k, best_a, best_d)
+        best_k, best_a, best_d = _scan_pass(logv, N, W, cand[j:j + 1], k_hi, _I0() + 1, best_k, best_a, best_d)
     best_k, best_a, best_d = _scan_pass(logv, N, W, cand, k_hi, max(1, cand.size // 256), best_k, best_a, best_d)
-    best_k, best_a, best_d = _scan_pass(logv, N, W, cand, k_hi, 1, best_k, best_a, best_d)
+    best_k, best_a, best_d = _scan_pass(logv, N, W, cand, k_hi, _I0() + 1, best_k, best_a, best_d)
     return best_k, best_a, best_d, (N[best_k] if best_k >= 0 else 0)
 
 
@@ -277,7 +286,7 @@ def tail_scan_ragged(logv: np.ndarray, counts: np.ndarray, offsets: np.ndarray, 
     ms = np.empty(r, dtype=np.int64)
     for i in prange(r):
         lo, hi = offsets[i], offsets[i + 1]
-        _, al[i], ds[i], ms[i] = _tail_scan_one(logv[lo:hi], counts[lo:hi], min_tail, grid, 0, hi - lo)
+        _, al[i], ds[i], ms[i] = _tail_scan_one(logv[lo:hi], counts[lo:hi], min_tail, grid, _I0(), hi - lo)
     return al, ds, ms
 
 
@@ -313,29 +322,35 @@ def cvm_from_codes(codes_a: np.ndarray, n_codes: int, total_counts: np.ndarray) 
     return out
 
 
+@njit(cache=True)
+def tail_fixed_one(lv: np.ndarray, c: np.ndarray):
+    """alpha and exact KS distance of one data set whose t_min is fixed at its first value ``lv[0]``
+    (count ``c[0]`` may be 0: a t_min that is not an observation); (NaN, inf) where the tail is empty
+    or all equal to t_min. The row body of :func:`tail_fixed_ragged`, and the serial call for a
+    single set (a parallel kernel over one set would only cost its compilation)."""
+    N, W = tail_suffix_sums(lv, c)
+    m = N[0]
+    s = W[0] - m * lv[0]
+    if m == 0 or s <= 0.0:
+        return np.nan, np.inf
+    beta = m / s
+    d, _ = tail_ks(lv, N, _I0(), beta, np.inf, _I0() - 1)
+    return 1.0 + beta, d
+
+
 @njit(parallel=True, cache=True)
 def tail_fixed_ragged(logv: np.ndarray, counts: np.ndarray, offsets: np.ndarray):
     """alpha and exact KS distance of data sets whose t_min is fixed at their first value.
 
-    Set r is ``logv[offsets[r]:offsets[r + 1]]`` with its counts; its first value is t_min (it may
-    have count 0: a t_min that is not an observation). Returns (alpha, D); NaN / inf where the tail
-    is empty or all equal to t_min.
+    Set r is ``logv[offsets[r]:offsets[r + 1]]`` with its counts (:func:`tail_fixed_one` per set).
+    Returns (alpha, D); NaN / inf where the tail is empty or all equal to t_min.
     """
     r = offsets.size - 1
     al = np.empty(r)
     ds = np.empty(r)
     for i in prange(r):
         lo, hi = offsets[i], offsets[i + 1]
-        lv = logv[lo:hi]
-        N, W = tail_suffix_sums(lv, counts[lo:hi])
-        m = N[0]
-        s = W[0] - m * lv[0]
-        if m == 0 or s <= 0.0:
-            al[i], ds[i] = np.nan, np.inf
-            continue
-        beta = m / s
-        al[i] = 1.0 + beta
-        ds[i], _ = tail_ks(lv, N, 0, beta, np.inf, -1)
+        al[i], ds[i] = tail_fixed_one(logv[lo:hi], counts[lo:hi])
     return al, ds
 
 
@@ -373,6 +388,22 @@ def _resample_counts(pos2idx: np.ndarray, n_pos: int, n_draw: int, u: int) -> np
     return counts
 
 
+@njit(cache=True)
+def _bootstrap_one(logv, pos2idx, seed, min_tail, grid, k_fixed, k_hint):
+    """alpha of one bootstrap resample drawn from ``seed`` (the row body of :func:`tail_bootstrap_rows`)."""
+    u = logv.size
+    n = pos2idx.size
+    np.random.seed(seed)
+    counts = _resample_counts(pos2idx, n, n, u)
+    if k_fixed >= 0:
+        N, W = tail_suffix_sums(logv, counts)
+        m = N[k_fixed]
+        s = W[k_fixed] - m * logv[k_fixed]
+        return 1.0 + m / s if m >= min_tail and s > 0.0 else np.nan
+    k, a, _, _ = _tail_scan_one(logv, counts, min_tail, grid, _I0(), u, k_hint)
+    return a if k >= 0 else np.nan
+
+
 @njit(parallel=True, cache=True)
 def tail_bootstrap_rows(logv: np.ndarray, pos2idx: np.ndarray, seeds: np.ndarray, min_tail: int, grid: int,
                         k_fixed: int, k_hint: int):
@@ -380,23 +411,25 @@ def tail_bootstrap_rows(logv: np.ndarray, pos2idx: np.ndarray, seeds: np.ndarray
 
     ``k_fixed`` >= 0: t_min fixed at value ``k_fixed`` (alpha in closed form); -1: t_min re-chosen by
     the KS scan in every resample (``k_hint``: the sample's own choice, tried first). NaN where a
-    resample has fewer than ``min_tail`` values in the tail.
+    resample has fewer than ``min_tail`` values in the tail. Threads over resamples; the same numbers
+    as :func:`tail_bootstrap_serial` (each resample draws from its own seed).
     """
     r = seeds.size
-    u = logv.size
-    n = pos2idx.size
     al = np.empty(r)
     for i in prange(r):
-        np.random.seed(seeds[i])
-        counts = _resample_counts(pos2idx, n, n, u)
-        if k_fixed >= 0:
-            N, W = tail_suffix_sums(logv, counts)
-            m = N[k_fixed]
-            s = W[k_fixed] - m * logv[k_fixed]
-            al[i] = 1.0 + m / s if m >= min_tail and s > 0.0 else np.nan
-        else:
-            k, a, _, _ = _tail_scan_one(logv, counts, min_tail, grid, 0, u, k_hint)
-            al[i] = a if k >= 0 else np.nan
+        al[i] = _bootstrap_one(logv, pos2idx, seeds[i], min_tail, grid, k_fixed, k_hint)
+    return al
+
+
+@njit(cache=True)
+def tail_bootstrap_serial(logv: np.ndarray, pos2idx: np.ndarray, seeds: np.ndarray, min_tail: int, grid: int,
+                          k_fixed: int, k_hint: int):
+    """:func:`tail_bootstrap_rows` on one thread: for small jobs, whose run is shorter than the
+    threaded kernel's compilation (~5 s of one core, paid once per install)."""
+    r = seeds.size
+    al = np.empty(r)
+    for i in range(r):
+        al[i] = _bootstrap_one(logv, pos2idx, seeds[i], min_tail, grid, k_fixed, k_hint)
     return al
 
 
@@ -414,6 +447,44 @@ def _sorted_power_law_logs(m: int, log_t_min: float, beta: float) -> np.ndarray:
     return out
 
 
+@njit(cache=True)
+def _gof_one(logv_body, pos2idx_body, n, n_tail, log_t_min, beta, seed, min_tail, grid, chosen, k_hint):
+    """KS distance of one synthetic data set drawn from ``seed`` (the row body of :func:`tail_gof_rows`)."""
+    ub = logv_body.size
+    n_body = pos2idx_body.size
+    np.random.seed(seed)
+    if chosen and n_body > 0:
+        m = np.random.binomial(n, n_tail / n)
+        body = _resample_counts(pos2idx_body, n_body, n - m, ub)
+        tail = _sorted_power_law_logs(m, log_t_min, beta)
+        lv = np.empty(ub + m)
+        c = np.empty(ub + m, dtype=np.int64)
+        # element loops, not slice assignments: numba compiles a shape-mismatch error message for
+        # each of those (~2.5 s of compilation for this kernel)
+        for j in range(ub):
+            lv[j] = logv_body[j]
+            c[j] = body[j]
+        for j in range(m):
+            lv[ub + j] = tail[j]
+            c[ub + j] = 1
+        k, _, d, _ = _tail_scan_one(lv, c, min_tail, grid, _I0(), lv.size, k_hint)
+        return d if k >= 0 else np.inf
+    m = n_tail
+    lv = np.empty(m + 1)
+    c = np.ones(m + 1, dtype=np.int64)
+    lv[0] = log_t_min  # t_min itself, no observation: the fixed lower end
+    c[0] = 0
+    tail = _sorted_power_law_logs(m, log_t_min, beta)
+    for j in range(m):
+        lv[1 + j] = tail[j]
+    N, W = tail_suffix_sums(lv, c)
+    s = W[0] - N[0] * lv[0]
+    if N[0] < 2 or s <= 0.0:
+        return np.inf
+    d, _ = tail_ks(lv, N, _I0(), N[0] / s, np.inf, _I0() - 1)
+    return d
+
+
 @njit(parallel=True, cache=True)
 def tail_gof_rows(logv_body: np.ndarray, pos2idx_body: np.ndarray, n: int, n_tail: int, log_t_min: float,
                   beta: float, seeds: np.ndarray, min_tail: int, grid: int, chosen: bool, k_hint: int):
@@ -423,36 +494,23 @@ def tail_gof_rows(logv_body: np.ndarray, pos2idx_body: np.ndarray, n: int, n_tai
     t_min, else a draw from the body (the values below t_min: distinct ``logv_body``, ``pos2idx_body``
     over its n - n_tail values); ``chosen``: t_min re-chosen by the KS scan, else fixed (the set is the
     tail alone, n_tail values). Returns D* (inf where a set has no tail).
+    Threads over sets; the same numbers as :func:`tail_gof_serial`.
     """
     r = seeds.size
-    ub = logv_body.size
-    n_body = pos2idx_body.size
     out = np.empty(r)
     for i in prange(r):
-        np.random.seed(seeds[i])
-        if chosen and n_body > 0:
-            m = np.random.binomial(n, n_tail / n)
-            body = _resample_counts(pos2idx_body, n_body, n - m, ub)
-            tail = _sorted_power_law_logs(m, log_t_min, beta)
-            lv = np.empty(ub + m)
-            c = np.empty(ub + m, dtype=np.int64)
-            lv[:ub] = logv_body
-            c[:ub] = body
-            lv[ub:] = tail
-            c[ub:] = 1
-            k, _, d, _ = _tail_scan_one(lv, c, min_tail, grid, 0, lv.size, k_hint)
-            out[i] = d if k >= 0 else np.inf
-        else:
-            m = n_tail
-            lv = np.empty(m + 1)
-            c = np.ones(m + 1, dtype=np.int64)
-            lv[0] = log_t_min  # t_min itself, no observation: the fixed lower end
-            c[0] = 0
-            lv[1:] = _sorted_power_law_logs(m, log_t_min, beta)
-            N, W = tail_suffix_sums(lv, c)
-            s = W[0] - N[0] * lv[0]
-            if N[0] < 2 or s <= 0.0:
-                out[i] = np.inf
-            else:
-                out[i], _ = tail_ks(lv, N, 0, N[0] / s, np.inf, -1)
+        out[i] = _gof_one(logv_body, pos2idx_body, n, n_tail, log_t_min, beta, seeds[i], min_tail, grid, chosen,
+                          k_hint)
+    return out
+
+
+@njit(cache=True)
+def tail_gof_serial(logv_body: np.ndarray, pos2idx_body: np.ndarray, n: int, n_tail: int, log_t_min: float,
+                    beta: float, seeds: np.ndarray, min_tail: int, grid: int, chosen: bool, k_hint: int):
+    """:func:`tail_gof_rows` on one thread (small jobs: see :func:`tail_bootstrap_serial`)."""
+    r = seeds.size
+    out = np.empty(r)
+    for i in range(r):
+        out[i] = _gof_one(logv_body, pos2idx_body, n, n_tail, log_t_min, beta, seeds[i], min_tail, grid, chosen,
+                          k_hint)
     return out

@@ -40,7 +40,8 @@ import numpy as np
 from scipy import integrate, optimize, special, stats
 
 from ._checks import as_1d_finite, as_count, as_positive_float, as_probability, as_rng
-from ._kernels import (tail_bootstrap_rows, tail_candidates, tail_fixed_ragged, tail_gof_rows, tail_scan_block,
+from ._kernels import (tail_bootstrap_rows, tail_bootstrap_serial, tail_candidates, tail_fixed_one, tail_gof_rows,
+                       tail_gof_serial, tail_scan_block,
                        tail_suffix_sums)
 
 __all__ = ["MIN_TAIL", "T_MIN_GRID", "T_CLOG_FACTORS", "ALTERNATIVES", "TAIL_ROW_COLUMNS", "TailComparison",
@@ -59,6 +60,9 @@ SENSITIVITY_BOOTSTRAP = 100
 ALTERNATIVES = ("lognormal", "truncated_power_law", "exponential")
 #: seconds of compiled work per call between two checks for Ctrl-C and two progress reports
 _CHUNK_S = 0.25
+#: remaining work (s of one core) above which the bootstrap and goodness-of-fit replicates go to the
+#: threaded kernels (:func:`_in_chunks`)
+_THREADED_S = 20.0
 
 Progress = Callable[[float, str], None]
 
@@ -270,10 +274,13 @@ class _Sorted:
         self.N, self.W = tail_suffix_sums(self.logv, self.counts)
 
 
-def _timed_rows(total: int, per_row_s: float) -> int:
+def _timed_rows(total: int, per_row_s: float, threads: int | None = None) -> int:
+    """Replicates per compiled call of ~_CHUNK_S on ``threads`` (default: numba's) threads, given the
+    time of one replicate on one thread."""
     from numba import get_num_threads
 
-    return int(max(1, min(total, 256, math.floor(_CHUNK_S * get_num_threads() / max(per_row_s, 1e-6)))))
+    threads = get_num_threads() if threads is None else threads
+    return int(max(1, min(total, 256, math.floor(_CHUNK_S * threads / max(per_row_s, 1e-6)))))
 
 
 def _scan(sd: _Sorted, min_tail: int, grid: int) -> tuple[int, float, float]:
@@ -308,8 +315,8 @@ def _fit_given(sd: _Sorted, t_min: float) -> tuple[float, float, int]:
         return math.nan, math.inf, 0
     logv = np.concatenate(([math.log(t_min)], sd.logv[k:]))
     counts = np.concatenate(([0], sd.counts[k:])).astype(np.int64)
-    al, ds = tail_fixed_ragged(logv, counts, np.array([0, logv.size], dtype=np.int64))
-    return float(al[0]), float(ds[0]), m
+    al, ds = tail_fixed_one(logv, counts)
+    return float(al), float(ds), m
 
 
 # --------------------------------------------------------------------------------------------
@@ -489,16 +496,28 @@ def _seeds(rng: np.random.Generator, k: int) -> np.ndarray:
 
 
 def _in_chunks(total: int, per_row_s: float, run, tick, msg: str) -> np.ndarray:
-    """``run(i0, i1)`` over replicate ranges sized so that each compiled call takes ~_CHUNK_S."""
+    """``run(i0, i1, threaded)`` over replicate ranges sized so that each compiled call takes ~_CHUNK_S.
+
+    The first chunk runs on one thread; the rest go to the threaded kernel only when the remaining
+    work, timed on that chunk, exceeds :data:`_THREADED_S` of one core: a small job (every one of the
+    main job's) never compiles the threaded kernels nor starts their thread pool, nor competes with
+    the job's own worker processes for the cores. Every replicate draws from its own seed, so the
+    split changes no number (tests/test_arrest_tail.py)."""
+    from numba import get_num_threads
+
     out = []
-    rows = _timed_rows(total, per_row_s)
+    rows = _timed_rows(total, per_row_s, 1)
     b = 0
+    threaded = False
     while b < total:
         r = min(rows, total - b)
         t0 = time.perf_counter()
-        out.append(run(b, b + r))
+        out.append(run(b, b + r, threaded))
         b += r
-        rows = _timed_rows(total, (time.perf_counter() - t0) / r)
+        threads = get_num_threads() if threaded else 1
+        per_row = (time.perf_counter() - t0) / r * threads  # one thread's time per replicate
+        threaded = threaded or (get_num_threads() > 1 and per_row * (total - b) > _THREADED_S)
+        rows = _timed_rows(total, per_row, get_num_threads() if threaded else 1)
         tick(r, msg)
     return np.concatenate(out) if out else np.zeros(0)
 
@@ -517,8 +536,9 @@ def _bootstrap(sd: _Sorted, t_fixed: float | None, min_tail: int, grid: int, n_b
             logv = np.insert(sd.logv, k, math.log(t_fixed))
             pos2idx = pos2idx + (pos2idx >= k)
 
-    def run(i0, i1):
-        return tail_bootstrap_rows(logv, pos2idx, seeds[i0:i1], min_tail, grid, k, k_hint)
+    def run(i0, i1, threaded):
+        kernel = tail_bootstrap_rows if threaded else tail_bootstrap_serial
+        return kernel(logv, pos2idx, seeds[i0:i1], min_tail, grid, k, k_hint)
 
     return _in_chunks(n_boot, per_row_s, run, tick, "bootstrap of alpha (t_min re-chosen)" if k < 0 else "bootstrap")
 
@@ -532,9 +552,10 @@ def _gof(sd: _Sorted, k: int, t_min: float, alpha: float, ks: float, *, chosen: 
     logv_body = np.ascontiguousarray(sd.logv[:k_body])
     pos_body = np.ascontiguousarray(sd.pos2idx[:n_body])
 
-    def run(i0, i1):
-        return tail_gof_rows(logv_body, pos_body, sd.n, sd.n - n_body, math.log(t_min), alpha - 1.0, seeds[i0:i1],
-                             min_tail, grid, chosen, k_body)
+    def run(i0, i1, threaded):
+        kernel = tail_gof_rows if threaded else tail_gof_serial
+        return kernel(logv_body, pos_body, sd.n, sd.n - n_body, math.log(t_min), alpha - 1.0, seeds[i0:i1],
+                      min_tail, grid, chosen, k_body)
 
     d = _in_chunks(n_gof, per_row_s, run, tick, "goodness of fit (CSN bootstrap)")
     # a replicate without a tail counts as D* >= D: conservative

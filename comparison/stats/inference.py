@@ -28,7 +28,7 @@ from scipy import special, stats
 
 from . import laws
 from ._checks import as_1d_finite, as_count, as_probability, as_rng, as_sizes
-from ._kernels import _tail_scan_one, cvm_from_codes, ks_geometric_rows, tail_fixed_ragged
+from ._kernels import _tail_scan_one, cvm_from_codes, ks_geometric_rows, tail_fixed_one
 
 __all__ = [
     "GeometricFit", "exponential_gof",
@@ -578,8 +578,8 @@ def _ks_given(tail_sorted: np.ndarray, t0: float) -> float:
     v, c = np.unique(tail_sorted, return_counts=True)
     lv = np.concatenate(([np.log(t0)], np.log(v)))
     cc = np.concatenate(([0], c)).astype(np.int64)
-    _, d = tail_fixed_ragged(lv, cc, np.array([0, lv.size], dtype=np.int64))
-    return float(d[0])
+    _, d = tail_fixed_one(lv, cc)
+    return float(d)
 
 
 def tail_exponent(lapses, *, t_min: float | None = None, min_tail: int = 10, n_bootstrap: int = 0,
