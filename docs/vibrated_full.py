@@ -2,6 +2,12 @@
 
     nice -n 10 python3 docs/vibrated_full.py --cache runs/vibrated_cache --runs-only   # the runs (~45 CPU-min)
     python3 docs/vibrated_full.py --cache runs/vibrated_cache --out runs/vibrated_full  # runs (cached) + section
+    python3 -m comparison.pipeline.claims update --from runs/vibrated_full/vibrated_claims.json  # into docs/claims.json
+
+(~45 CPU-min of simulation: 144 vibrated runs of 2000 time units, 144 unvibrated reference runs of 200 and 24
+flow runs; ~80 min on one core of a shared machine.) Widths added to the measured grid go in the scale's
+``D_added``: they run after it, so the runs already cached keep their seeds. Run it from a checkout with
+``PYTHONPATH=.`` if another copy of the package is installed.
 
 The seed is the one ``egress reproduce --scale full --only vibrated`` gives the study (root 2006), so that
 command recomputes the same runs and numbers; this script only adds the cache (a stopped measurement
@@ -16,6 +22,7 @@ import time
 from pathlib import Path
 
 from comparison.commands.reproduce import study_seed
+from comparison.pipeline.claims import claims_to_json
 from comparison.pipeline.progress import Progress
 from comparison.studies import vibrated as vs
 
@@ -41,8 +48,8 @@ def main() -> None:
             return
         sec = vs.reproduce(a.out, scale=a.scale, seed=seed, workers=1, progress=pr, cache=a.cache)
     (a.out / "vibrated.md").write_text(sec.markdown)
-    claims = [c.to_json() for c in sec.claims]
-    (a.out / "vibrated_claims.json").write_text(json.dumps(claims, indent=1))
+    # the schema of docs/claims.json: `python3 -m comparison.pipeline.claims update --from` reads it
+    (a.out / "vibrated_claims.json").write_text(json.dumps(claims_to_json(sec.claims), indent=1))
     if a.docs is not None:
         a.docs.mkdir(parents=True, exist_ok=True)
         for f in list(sec.files) + ["vibrated.md", "vibrated_claims.json"]:

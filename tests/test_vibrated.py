@@ -173,3 +173,55 @@ def test_an_unresolved_case_is_no_result():
                     n_between=0)}
     a = tail_table(cases, lapses, th, min_tail=10, n_bootstrap=0)
     assert a.verdict.iloc[0] == "unresolved" and np.isnan(a.alpha.iloc[0])
+
+
+def test_widths_added_to_the_full_grid_keep_every_measured_run():
+    """``D_added`` (issue 26): the widths added to the measured full-scale grid run after it, so every
+    case already measured keeps its case index, hence its seed and its cached run (the cache is keyed
+    by the run's keywords); the quick scale has none and its tasks are those of the grid alone."""
+    from comparison.studies import vibrated as vs
+
+    assert "D_added" not in vs.SCALES["quick"]
+    full = vs.SCALES["full"]
+    assert full.get("D_added")
+    # the measured grid itself, in run order: changing it would re-seed (and re-run) every case after the change
+    assert vs._case_keys(dict(full, D_added=None)) == [
+        (mu, g, D) for mu, Ds in ((0.0, [1.6, 1.8, 2.0, 2.3, 2.6]), (0.5, [2.8, 3.2, 3.6, 4.0]))
+        for g in (1.5, 2.0) for D in Ds]
+    for name, cfg in vs.SCALES.items():
+        grid = {k: v for k, v in cfg.items() if k != "D_added"}
+        for build in (vs.arrest_tasks, vs.reference_tasks):
+            k0, t0 = build(seed=1234, cfg=grid)
+            k1, t1 = build(seed=1234, cfg=cfg)
+            assert k1[:len(k0)] == k0 and t1[:len(t0)] == t0, (name, build.__name__)
+            assert [t["seed"] for t in t1[:len(t0)]] == [t["seed"] for t in t0]
+            assert len({t["seed"] for t in t1}) == len(t1)  # the added runs have seeds of their own
+            assert {vs._task_key(t) for t in t0} <= {vs._task_key(t) for t in t1}
+            if name == "quick":
+                assert t1 == t0
+    keys = vs._case_keys(full)
+    added = keys[len(vs._case_keys(dict(full, D_added=None))):]
+    assert sorted(added) == sorted((mu, g, float(D)) for mu, Ds in full["D_added"].items() for g in full["gammas"]
+                                   for D in Ds)
+    ref = vs.reference_keys(full)
+    assert ref[:9] == sorted({(mu, D) for mu, _, D in keys[:len(keys) - len(added)]})
+    assert sorted(ref[9:]) == sorted({(mu, D) for mu, _, D in added})
+    with pytest.raises(ValueError, match="D_added"):
+        vs._case_keys(dict(full, D_added={0.0: [1.6]}))
+
+
+def test_distribution_tests_seed_cases_in_run_order():
+    """A case added after the grid takes the next Monte Carlo seed: the grid's p-values do not move,
+    and the rows come sorted by width."""
+    import pandas as pd
+
+    from comparison.studies import vibrated as vs
+
+    rng = np.random.default_rng(5)
+    frames = [pd.DataFrame(dict(friction=0.0, gamma=2.0, D=D, size=rng.geometric(0.2, 40),
+                                flow_time=rng.exponential(1.0, 40))) for D in (1.6, 1.8, 1.4)]
+    grid = [(0.0, 2.0, 1.6), (0.0, 2.0, 1.8)]
+    a = vs.distribution_tests(pd.concat(frames[:2]), n_resamples=19, seed=1)
+    b = vs.distribution_tests(pd.concat(frames), n_resamples=19, seed=1, order=grid + [(0.0, 2.0, 1.4)])
+    assert list(b.D) == [1.4, 1.6, 1.8]
+    pd.testing.assert_frame_equal(b.iloc[1:].reset_index(drop=True), a)

@@ -39,8 +39,9 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.studies import hopper as hs
 
-__all__ = ["SCALES", "VIB_EFFECTS", "amplitude", "run_cached", "arrest_runs", "arrest_data", "reference_keys",
-           "reference_runs", "reference_data", "distribution_tests", "flow_data", "reproduce"]
+__all__ = ["SCALES", "VIB_EFFECTS", "amplitude", "run_cached", "arrest_tasks", "arrest_runs", "arrest_data",
+           "reference_keys", "reference_tasks", "reference_runs", "reference_data", "distribution_tests", "flow_data",
+           "reproduce"]
 
 #: Effects of the vibrated runs: no unclogging protocol, so an arrest can end only spontaneously.
 VIB_EFFECTS = ("polydispersity", "restitution", "reinjection", "vibration")
@@ -58,11 +59,13 @@ SCALES: dict[str, dict[str, Any]] = {
         min_tail=10, n_resamples=99, n_gof=0,
     ),
     # the numbers (issue 26): arrests only, Gamma = 1.5 and 2, widths around alpha = 2 on arrests, runs long
-    # enough for ~200 arrests per width where that is affordable (~1 CPU s per 100 time units: 18 cases x 6 x
-    # 2000 units + the unvibrated reference ~ 40 CPU-minutes)
+    # enough for ~200 arrests per width where that is affordable (~1 CPU s per 100 time units: 24 cases x 6 x
+    # 2000 units + the unvibrated reference ~ 45 CPU-minutes)
     "full": dict(
         keys=dict(width=10.0, fill_height=12.0, t_clog=2.0), frequency=1.0, gammas=[1.5, 2.0], friction=0.5,
-        D={0.0: [1.6, 1.8, 2.0, 2.3, 2.6], 0.5: [2.8, 3.2, 3.6, 4.0]}, replicates=6,
+        D={0.0: [1.6, 1.8, 2.0, 2.3, 2.6], 0.5: [2.8, 3.2, 3.6, 4.0]},
+        # narrower widths to bracket D_c from below, run after the grid above: its cases keep their seeds
+        D_added={0.0: [1.4], 0.5: [2.0, 2.4]}, replicates=6,
         duration=2005.0, transient=5.0, reference_replicates=12, reference_duration=205.0,
         flow_keys=dict(width=15.0, fill_height=12.0), flow_D=[3.0, 4.0, 5.0, 6.0], flow_replicates=2,
         flow_duration=105.0, min_tail=20, n_resamples=499, n_gof=200,
@@ -83,9 +86,20 @@ def _vib_case(D: float, gamma: float, mu: float, cfg: dict) -> dict:
     return case
 
 
-def _case_keys(cfg: dict) -> list[tuple[float, float, float]]:
-    return [(mu, g, float(D)) for mu, Ds in cfg["D"].items() if mu == 0.0 or mu == cfg["friction"]
+def _grid(cfg: dict, grid: dict) -> list[tuple[float, float, float]]:
+    return [(mu, g, float(D)) for mu, Ds in grid.items() if mu == 0.0 or mu == cfg["friction"]
             for g in cfg["gammas"] for D in Ds]
+
+
+def _case_keys(cfg: dict) -> list[tuple[float, float, float]]:
+    """(friction, Gamma, D) of every vibrated case in run order, which fixes each case's seed
+    (:func:`comparison.studies.hopper._tasks`: the case's index): the grid ``cfg['D']``, then the
+    widths ``cfg['D_added']`` (optional) added to a measured grid, after every case of it so a case
+    already run keeps its index, seed and cached run. Tables are sorted by (friction, Gamma, D)."""
+    keys = _grid(cfg, cfg["D"]) + _grid(cfg, cfg.get("D_added") or {})
+    if len(set(keys)) != len(keys):
+        raise ValueError("D_added: a width already in D (or twice); every (friction, D) once")
+    return keys
 
 
 def _task_key(task: dict) -> str:
@@ -143,22 +157,37 @@ def run_cached(tasks: list[dict], *, replicates: int, workers: int | None = None
     return out  # type: ignore[return-value]
 
 
+def arrest_tasks(*, seed: int, cfg: dict, group: int = 31) -> tuple[list, list[dict]]:
+    """``(keys, tasks)`` of :func:`arrest_runs`: the case keys in run order and their run keywords."""
+    keys = _case_keys(cfg)
+    return keys, hs._tasks(seed, group, [_vib_case(D, g, mu, cfg) for mu, g, D in keys], cfg["replicates"],
+                           cfg["duration"], cfg["transient"])
+
+
 def arrest_runs(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
                 group: int = 31, cache: Path | None = None) -> tuple[list, list[dict], list[dict]]:
     """Run every (friction, Gamma, D) case of ``cfg`` ``cfg['replicates']`` times: ``(keys, tasks,
     results)`` (results as :func:`comparison.studies.hopper.run_tasks` returns them, case by case;
     ``cache``: see :func:`run_cached`)."""
-    keys = _case_keys(cfg)
-    tasks = hs._tasks(seed, group, [_vib_case(D, g, mu, cfg) for mu, g, D in keys], cfg["replicates"],
-                      cfg["duration"], cfg["transient"])
+    keys, tasks = arrest_tasks(seed=seed, cfg=cfg, group=group)
     res = run_cached(tasks, replicates=cfg["replicates"], workers=workers, progress=progress, label="vibrated silo",
                      cache=cache)
     return keys, tasks, res
 
 
 def reference_keys(cfg: dict) -> list[tuple[float, float]]:
-    """(friction, D) of every vibrated case: the unvibrated reference does not depend on Gamma."""
-    return sorted({(mu, D) for mu, _, D in _case_keys(cfg)})
+    """(friction, D) of every vibrated case: the unvibrated reference does not depend on Gamma.
+    Run order (hence seeds): the grid ``cfg['D']`` sorted, then the widths ``cfg['D_added']`` sorted."""
+    old = sorted({(mu, D) for mu, _, D in _grid(cfg, cfg["D"])})
+    return old + sorted({(mu, D) for mu, _, D in _case_keys(cfg)} - set(old))
+
+
+def reference_tasks(*, seed: int, cfg: dict, group: int = 33) -> tuple[list, list[dict]]:
+    """``(keys, tasks)`` of :func:`reference_runs`: the (friction, D) keys in run order and their run keywords."""
+    keys = reference_keys(cfg)
+    cases = [dict(_vib_case(D, 0.0, mu, cfg), vibration_amplitude=0.0) for mu, D in keys]
+    return keys, hs._tasks(seed, group, cases, int(cfg["reference_replicates"]), cfg["reference_duration"],
+                           cfg["transient"])
 
 
 def reference_runs(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
@@ -167,10 +196,8 @@ def reference_runs(*, seed: int, cfg: dict, workers: int | None = None, progress
     ``cfg['reference_replicates']`` runs of ``cfg['reference_duration']`` per (friction, D):
     ``(keys, tasks, results)``. Its arrests that end by themselves are the transient stops a
     vibrated arrest must outlast to count as one that only vibration breaks."""
-    keys = reference_keys(cfg)
-    cases = [dict(_vib_case(D, 0.0, mu, cfg), vibration_amplitude=0.0) for mu, D in keys]
+    keys, tasks = reference_tasks(seed=seed, cfg=cfg, group=group)
     R = int(cfg["reference_replicates"])
-    tasks = hs._tasks(seed, group, cases, R, cfg["reference_duration"], cfg["transient"])
     res = run_cached(tasks, replicates=R, workers=workers, progress=progress, label="unvibrated reference",
                      cache=cache)
     return keys, tasks, res
@@ -262,8 +289,13 @@ def _resolution(results: Sequence[dict]) -> dict:
     return dict(max_penetration=pen, n_outside=out, resolved=bool(pen <= MAX_PENETRATION and out == 0))
 
 
-def distribution_tests(sizes: pd.DataFrame, *, n_resamples: int = 199, seed: int = 0, min_n: int = 10) -> pd.DataFrame:
+def distribution_tests(sizes: pd.DataFrame, *, n_resamples: int = 199, seed: int = 0, min_n: int = 10,
+                       order: Sequence[tuple] | None = None) -> pd.DataFrame:
     """Exponential laws of the avalanche sizes and flow times of each (friction, gamma, D).
+
+    ``order`` (optional): the (friction, gamma, D) keys in run order (:func:`arrest_runs`' keys);
+    the j-th case of it with avalanches takes the j-th Monte Carlo seed, so widths added after a
+    measured grid leave its cases' p-values as they were (default: sorted order). Rows come sorted.
 
     Sizes: geometric law, parametric-bootstrap KS (``exponential_gof``, refit each replicate). Flow
     times (> 0): exponential with loc 0, KS by ``scipy.stats.goodness_of_fit`` (refit, Monte Carlo).
@@ -276,7 +308,10 @@ def distribution_tests(sizes: pd.DataFrame, *, n_resamples: int = 199, seed: int
     from comparison.stats import exponential_gof
 
     rows = []
-    for j, ((mu, g, D), grp) in enumerate(sizes.groupby(["friction", "gamma", "D"], sort=True)):
+    groups = dict(iter(sizes.groupby(["friction", "gamma", "D"], sort=True)))
+    keys = list(groups) if order is None else [tuple(k) for k in order if tuple(k) in groups]
+    for j, (mu, g, D) in enumerate(keys):
+        grp = groups[(mu, g, D)]
         s = grp["size"].to_numpy(np.int64)
         ft = grp["flow_time"].to_numpy(float)
         ft = ft[ft > 0]
@@ -294,7 +329,8 @@ def distribution_tests(sizes: pd.DataFrame, *, n_resamples: int = 199, seed: int
             p = row[col]
             row[k] = "too few" if not math.isfinite(p) else ("exponential" if p > 0.05 else "not exponential")
         rows.append(row)
-    return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    return _by_case(out) if len(out) else out
 
 
 def flow_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
@@ -337,6 +373,11 @@ def flow_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Pro
     return tab, fit
 
 
+def _by_case(df: pd.DataFrame) -> pd.DataFrame:
+    """``df`` sorted by (friction, gamma, D), rows of one case in their order."""
+    return df.sort_values(["friction", "gamma", "D"], kind="stable", ignore_index=True)
+
+
 def _ccdf_rows(lapses: np.ndarray, t_stop: float, **labels) -> pd.DataFrame:
     """P(T >= t | T >= t_stop) of the stops >= t_stop (one row per distinct stop length)."""
     x = np.sort(np.asarray(lapses, float))
@@ -373,10 +414,12 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2017, progress
                        n_gof=cfg.get("n_gof", 0), seed=seed, progress=progress.sub(0.9, 0.98))
     tails = tails.merge(cases[["friction", "gamma", "D", "W", "n_open", "stopped_fraction", "spontaneous"]],
                         on=["friction", "gamma", "D"])
+    # the cases ran (and their bootstrap seeds were spawned) in run order, widths added last; tables by width
+    cases, tails, sizes = (_by_case(df) for df in (cases, tails, sizes))
     dc = critical_width(tails)
-    dist = distribution_tests(sizes, n_resamples=cfg["n_resamples"], seed=seed)
+    dist = distribution_tests(sizes, n_resamples=cfg["n_resamples"], seed=seed, order=runs[0])
     t_stop = float(cfg["keys"]["t_clog"])
-    ccdf = pd.concat([_ccdf_rows(v, t_stop, friction=k[0], gamma=k[1], D=k[2]) for k, v in lapses.items()]
+    ccdf = pd.concat([_ccdf_rows(lapses[k], t_stop, friction=k[0], gamma=k[1], D=k[2]) for k in sorted(lapses)]
                      + [_ccdf_rows(v, t_stop, friction=k[0], gamma=0.0, D=k[1]) for k, v in ref_lapses.items()],
                      ignore_index=True)
     files = []
