@@ -5,7 +5,8 @@ conditions and units). A *law specification* is an escape law of
 :mod:`comparison.calibrate.units_fit` with the units it fits (``free_units``): e.g. ``("free",
 ("lam",))`` = p = 1 with the model's free speed fitted, ``("paper", ())`` = the paper's p at the
 measured units. Its parameters do not depend on the width: the law's radius enters as r/dr or r/r0,
-the units as ratios to the record's measured ones (lam = v0/v_exit, rho_fac = rho_max/rho_max(meas.)).
+the units as ratios to the record's measured ones (lam = v0/v_exit, rho_fac = rho_max/rho_max(meas.)),
+or lam scaled with the record's width (lam_D = lam / (D / dr), :func:`UnitsFit.lam_for`).
 
 :func:`leave_one_out` holds out each ``group`` (a hopper width, a room) in turn, fits the law on the
 other groups' pooled transitions (with profile intervals), and runs the shell model on every record of
@@ -31,16 +32,24 @@ from comparison.calibrate.cells import CellsRecord, simulate
 from comparison.calibrate.crossval import compare_outflows, verdict_difference
 from comparison.calibrate.units_fit import UnitsFit, fit_units
 
-__all__ = ["evacuation_verdict", "evacuation_steps", "EVAC_EXTRA", "clogging_comparison", "CLOGGING_SPECS", "LAW_SPECS", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
+__all__ = ["evacuation_verdict", "evacuation_steps", "EVAC_EXTRA", "clogging_comparison", "CLOGGING_SPECS", "LAW_SPECS", "FREE_LAM_D", "FREE_LAM_D_K", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
            "leave_one_out", "transfer_table", "PREDICTION_COLUMNS", "spec_name"]
 
 #: issue 23's goal: the held-out mean outflow within 10 % (5 % the stretch)
 TRANSFER_GOAL = 0.10
 STRETCH_GOAL = 0.05
 
-#: the law specifications compared: (law, fitted units)
+#: p = 1 with the free speed proportional to the width: lam = lam_D D / dr (units_fit.SCALED_UNITS), one
+#: parameter shared by every width
+FREE_LAM_D = ("free", ("lam_D",))
+#: the same with the width's exponent fitted: lam = lam_D (D / dr)^lam_k (and held at 0.5 in LAW_SPECS:
+#: lam proportional to Beverloo's exit speed sqrt(D))
+FREE_LAM_D_K = ("free", ("lam_D", "lam_k"))
+
+#: the law specifications compared: (law, fitted units[, held units])
 LAW_SPECS = (("paper", ()), ("paper", ("lam",)), ("free", ("lam",)), ("free", ("lam", "rho_fac")),
-             ("logistic_r0", ("lam",)), ("power_r0", ("lam", "rho_fac")))
+             ("logistic_r0", ("lam",)), ("power_r0", ("lam", "rho_fac")), FREE_LAM_D, FREE_LAM_D_K,
+             ("free", ("lam_D",), {"lam_k": 0.5}))
 
 #: columns of :func:`leave_one_out`'s table
 PREDICTION_COLUMNS = ("spec", "law", "free_units", "held_out", "record", "quantity", "discrete", "model", "effect",
@@ -139,7 +148,8 @@ def predict(rec: CellsRecord, fit: UnitsFit, *, members: int = 4, seed: int = 0,
     observed one."""
     from dataclasses import replace
 
-    lam = float(fit.parameters["lam"])
+    lam_raw = fit.lam_for(r0=rec.r0, dr=rec.dr)
+    lam = max(1.0, lam_raw)
     cells = rec.cells(float(fit.parameters["rho_fac"]))
     x0, arr, neg = rec.boundary()
     obs = rec.observed()
@@ -188,6 +198,9 @@ def predict(rec: CellsRecord, fit: UnitsFit, *, members: int = 4, seed: int = 0,
     content = pd.DataFrame({"cell": np.arange(rec.n_cells), "capacity": cells.capacity, "discrete": occ.mean(axis=0),
                             "model": np.mean([np.asarray(r.occupancy, float).mean(axis=0) for r in runs], axis=0)})
     notes = list(cells.notes)
+    if lam_raw < 1.0:
+        notes.append(f"{rec.name}: the fit's lam = {lam_raw:.3g} at D / dr = {2 * rec.r0 / rec.dr:.3g} is below 1 (the "
+                     "model's step would exceed the sampling interval): run at lam = 1")
     if clipped:
         notes.append(f"{rec.name}: {clipped} particles of the initial occupancy above the cells' capacities were left out")
     if neg:

@@ -11,6 +11,14 @@ speed that continuity sets, not the exit's. Here both are fitted with the law:
   interval dt = dr / v_exit holds lam substeps of eq. ``min``); lam = 1 is the measured value;
 - ``rho_fac`` = rho_max / rho_max(measured): the model's jam density in units of the record's
   measured one (1 = the measured value).
+- ``lam_D`` (instead of ``lam``): the free speed scaled with the width, lam = lam_D (D / dr)^lam_k per
+  row, D = 2 r0 the exit width in units of the shell thickness; ``lam_k`` held at 1 (lam proportional
+  to D / dr: one parameter) or fitted (``free_units=("lam_D", "lam_k")``), or held at another value
+  (``held={"lam_k": 0.5}``: Beverloo's sqrt(D)). Why D / dr: the record's interval dt = dr / v_exit
+  passes W dt = rho_0 D dr particles through every shell of a silo (continuity), while eq. ``min``
+  moves about one particle per substep into a shell at rho ~ rho_max (its free slots: the floor of
+  half a slot), so the substeps per interval must grow like D / dr for the same free fraction.
+  ``lam_k`` = 0 is the width-independent ``lam``.
 
 Observation model (the gap model of :mod:`comparison.calibrate.fit` over lam substeps): a row says
 ``moved`` of the ``n`` particles in shell j at t were further in at t + dt; per substep a particle
@@ -48,8 +56,8 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, special
 
-__all__ = ["LAWS", "UNIT_PARAMS", "UnitsFit", "units_table", "prepare_units", "fit_units", "heldout_units",
-           "FILL_BIN", "CAP_BIN", "LAM_BOUNDS", "RHO_FAC_BOUNDS"]
+__all__ = ["LAWS", "UNIT_PARAMS", "SCALED_UNITS", "UnitsFit", "units_table", "prepare_units", "fit_units", "heldout_units",
+           "FILL_BIN", "CAP_BIN", "LAM_BOUNDS", "RHO_FAC_BOUNDS", "LAM_D_BOUNDS", "LAM_K_BOUNDS", "lam_of_width"]
 
 CHI2_95 = 3.841458820694124
 MAX_LOG_SPAN = math.log(100.0)
@@ -60,7 +68,22 @@ LAM_BOUNDS = (1.0, 100.0)
 #: rho_max / rho_max(measured)
 RHO_FAC_BOUNDS = (0.7, 2.0)
 UNIT_PARAMS = ("lam", "rho_fac")
+#: the free speed scaled with the width: lam = lam_D (D / dr)^lam_k (module docstring)
+SCALED_UNITS = ("lam_D", "lam_k")
+#: lam_D: lam at D = dr (a width of one shell); fit_units cuts this box so that lam stays in LAM_BOUNDS at
+#: every width of the fitted table
+LAM_D_BOUNDS = (0.01, 100.0)
+#: lam_k: the exponent of the width (0: width-independent, 0.5: Beverloo's exit speed, 1: D / dr)
+LAM_K_BOUNDS = (-2.0, 4.0)
 _BOUND_TOL = 1e-3
+
+
+def lam_of_width(parameters: dict, *, r0: float, dr: float) -> float:
+    """The model's lam = v0 / v_exit for a record of exit half-width ``r0`` and shell thickness ``dr``
+    from a fit's ``parameters``: ``lam`` when fitted width-independent, else lam_D (2 r0 / dr)^lam_k."""
+    if "lam_D" in parameters:
+        return float(parameters["lam_D"]) * (2.0 * float(r0) / float(dr)) ** float(parameters.get("lam_k", 1.0))
+    return float(parameters["lam"])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -84,6 +107,7 @@ class _Groups:
     rows_k: np.ndarray
     rows_n: np.ndarray
     fold: np.ndarray | None = None  # per kept row: record/run label codes
+    log_w: np.ndarray | None = None  # log(D / dr) = log(2 r0 / dr) per group (the width's scale of lam)
 
 
 def units_table(transitions: pd.DataFrame, *, rho_max: float, r0: float, dr: float, record: str | None = None) -> pd.DataFrame:
@@ -164,9 +188,10 @@ def prepare_units(table: pd.DataFrame, *, fold_column: str | None = None) -> _Gr
         if fold_column not in df.columns:
             raise ValueError(f"fold_column: {fold_column!r} is not a column of the table")
         fold = pd.factorize(df[fold_column])[0]
+    log_w = np.log(2.0 * df["r0"].to_numpy(float) / df["dr"].to_numpy(float))[first]
     return _Groups(xdr=xdr[first], xr0=xr0[first], n=n[first], phi=mean(phi), phi_in=mean(phi_in), c_in=cg, K=K, N=N,
                    xdr_min=float(xdr.min()), log_binom=log_binom, rows=int(n.size), group=group, rows_k=k,
-                   rows_n=n, fold=fold)
+                   rows_n=n, fold=fold, log_w=log_w)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -339,9 +364,12 @@ def law_p(law: str, params: dict, fill, r_over_dr, r_over_r0, *, xdr_min: float 
 # ---------------------------------------------------------------------------------------------
 
 def _unpack(z, law: _Law, fixed: dict):
-    """Full coordinate vector (law coords, log lam, log rho_fac) from the free ones."""
+    """Full coordinate vector (law coords, log lam, log rho_fac, lam_k) from the free ones: the units
+    in ``fixed`` at their values, the others from ``z`` in that order; lam_k (the exponent of the
+    width, lam = e^(log lam) (D / dr)^lam_k) from ``fixed``, else the last entry of ``z`` when there is
+    one left, else 0 (width-independent)."""
     P = len(law.names)
-    full = np.empty(P + 2)
+    full = np.empty(P + 3)
     full[:P] = z[:P] if P else []
     j = P
     for i, nm in enumerate(UNIT_PARAMS):
@@ -350,13 +378,22 @@ def _unpack(z, law: _Law, fixed: dict):
         else:
             full[P + i] = z[j]
             j += 1
+    if "lam_k" in fixed:
+        full[P + 2] = float(fixed["lam_k"])
+    else:
+        full[P + 2] = float(z[j]) if j < len(z) else 0.0
     return full
+
+
+def _k_free(fixed: dict, scaled: bool) -> bool:
+    return scaled and "lam_k" not in fixed
 
 
 def _loglik_grad(full, law: _Law, g: _Groups, K, N, want_grad=True):
     P = len(law.names)
     th = full[:P]
-    lam = math.exp(full[P])
+    k_w = float(full[P + 2]) if full.size > P + 2 else 0.0
+    lam = np.exp(full[P] + k_w * g.log_w) if k_w != 0.0 else math.exp(full[P])
     rf = math.exp(full[P + 1])
     fill_raw = g.phi / rf
     jam = fill_raw >= 1.0
@@ -384,7 +421,10 @@ def _loglik_grad(full, law: _Law, g: _Groups, K, N, want_grad=True):
     grad = np.zeros(full.size)
     if P:
         grad[:P] = (dP1 * s * dp_dlx) @ dlx
-    grad[P] = float(np.sum(-lam * L1 * W))
+    dl = -lam * L1 * W
+    grad[P] = float(np.sum(dl))
+    if full.size > P + 2:
+        grad[P + 2] = float(np.sum(dl * g.log_w))
     dq = np.where((q_raw > floor) & (q_raw < 1.0), g.phi_in / rf, np.where(q_raw <= floor, -floor, 0.0))
     dm = np.where(m_raw < 1.0, m, 0.0)
     ds = m * dq + q * dm
@@ -394,13 +434,16 @@ def _loglik_grad(full, law: _Law, g: _Groups, K, N, want_grad=True):
     return ll, grad
 
 
-def _bounds(law: _Law, fixed: dict):
+def _bounds(law: _Law, fixed: dict, scaled: bool = False):
     lo = list(law.lo)
     hi = list(law.hi)
-    for nm, (a, b) in zip(UNIT_PARAMS, (LAM_BOUNDS, RHO_FAC_BOUNDS)):
+    for nm, (a, b) in zip(UNIT_PARAMS, (LAM_D_BOUNDS if scaled else LAM_BOUNDS, RHO_FAC_BOUNDS)):
         if nm not in fixed:
             lo.append(math.log(a))
             hi.append(math.log(b))
+    if _k_free(fixed, scaled):
+        lo.append(LAM_K_BOUNDS[0])
+        hi.append(LAM_K_BOUNDS[1])
     return np.asarray(lo, float), np.asarray(hi, float)
 
 
@@ -421,7 +464,7 @@ def _minimize(f, z0, lo, hi, maxiter: int = 500):
 def _maximise(law, g, K, N, fixed, starts, lo, hi):
     def f(z):
         ll, gr = _loglik_grad(_unpack(z, law, fixed), law, g, K, N)
-        gfree = _free_grad(gr, law, fixed)
+        gfree = _free_grad(gr, law, fixed, z.size)
         if not np.isfinite(ll):
             return 1e300, np.zeros_like(z)
         return -ll, -gfree
@@ -437,9 +480,12 @@ def _maximise(law, g, K, N, fixed, starts, lo, hi):
     return best.x, -float(best.fun)
 
 
-def _free_grad(gr, law, fixed):
+def _free_grad(gr, law, fixed, nz: int):
+    """The gradient's entries of the ``nz`` free coordinates (lam_k last when it is free)."""
     P = len(law.names)
     keep = list(range(P)) + [P + i for i, nm in enumerate(UNIT_PARAMS) if nm not in fixed]
+    if len(keep) < nz:
+        keep.append(P + 2)
     return gr[keep]
 
 
@@ -482,6 +528,11 @@ class UnitsFit:
     def law_parameters(self) -> dict:
         return {k: self.parameters[k] for k in LAWS[self.law].names}
 
+    def lam_for(self, *, r0: float, dr: float) -> float:
+        """The model's lam = v0 / v_exit for a record of exit half-width ``r0`` and shell thickness
+        ``dr`` (:func:`lam_of_width`: width-independent unless the fit scales lam with D / dr)."""
+        return lam_of_width(self.parameters, r0=r0, dr=dr)
+
     def p(self, fill, r_over_dr, r_over_r0) -> np.ndarray:
         """p at fill = rho / rho_max (the model's rho_max) and radius r/dr, r/r0."""
         return law_p(self.law, self.law_parameters, fill, r_over_dr, r_over_r0, xdr_min=self.xdr_min)
@@ -490,6 +541,8 @@ class UnitsFit:
         v = self.parameters[name]
         ci = self.ci.get(name)
         if name not in self.ci:
+            if name == "lam_k":
+                return f"{v:.4g} (held: the width's exponent of lam)"
             return f"{v:.4g} (held: {'measured' if v == 1.0 else 'not fitted'})"
         side = lambda x: "open" if x is None else f"{x:.4g}"  # noqa: E731
         txt = f"{v:.4g} [{side(ci[0]) if ci else 'open'}, {side(ci[1]) if ci else 'open'}]"
@@ -515,8 +568,10 @@ def _natural_all(law, full, g):
 
 def _natural_one(law, name, coord, g):
     """Natural value of one fitted coordinate (for interval ends)."""
-    if name == "lam" or name == "rho_fac":
+    if name in ("lam", "rho_fac", "lam_D"):
         return math.exp(coord)
+    if name == "lam_k":
+        return float(coord)
     if law.name == "paper":
         if name == "gamma":
             return 1.0 / g.xdr_min + math.exp(coord)
@@ -532,36 +587,81 @@ def fit_units(table: pd.DataFrame | _Groups, *, law: str = "logistic_r0", free_u
     parameter (True), for the named ones (a tuple; the others get no interval and are not identified),
     or none (False). ``held``: values for units that are not fitted (default 1, the measured ones),
     e.g. ``{"lam": 50}``: many substeps, the continuous-time limit of eq. ``min`` where the data
-    determine the rate lam p, not lam and p apart."""
+    determine the rate lam p, not lam and p apart.
+
+    The free speed scaled with the width: ``"lam_D"`` in ``free_units`` instead of ``"lam"`` fits
+    lam = lam_D (D / dr)^lam_k per row (D = 2 r0; :data:`SCALED_UNITS`, module docstring), lam_k held
+    at ``held.get("lam_k", 1)`` or fitted with ``"lam_k"`` in ``free_units`` as well. The fit's
+    parameters then hold ``lam_D`` and ``lam_k`` instead of ``lam`` (:func:`lam_of_width` gives a
+    record's lam)."""
     if law not in LAWS:
         raise ValueError(f"law: {law!r}; allowed: one of {', '.join(LAWS)}")
     free_units = tuple(free_units)
     for u in free_units:
-        if u not in UNIT_PARAMS:
-            raise ValueError(f"free_units: {u!r}; allowed: a subset of {UNIT_PARAMS}")
+        if u not in UNIT_PARAMS + SCALED_UNITS:
+            raise ValueError(f"free_units: {u!r}; allowed: a subset of {UNIT_PARAMS + SCALED_UNITS}")
+    scaled = "lam_D" in free_units
+    if scaled and "lam" in free_units:
+        raise ValueError("free_units: 'lam' and 'lam_D' together; allowed: one of them (lam_D scales lam with the width)")
+    if "lam_k" in free_units and not scaled:
+        raise ValueError("free_units: 'lam_k' without 'lam_D'; allowed: lam_k (the width's exponent) only with lam_D")
+    if held and "lam_k" in held and not scaled:
+        raise ValueError("held: 'lam_k' without 'lam_D' in free_units; allowed: the width's exponent only with lam_D")
     L = LAWS[law]
     g = table if isinstance(table, _Groups) else prepare_units(table)
-    fixed = {nm: float((held or {}).get(nm, 1.0)) for nm in UNIT_PARAMS if nm not in free_units}
+    internal = tuple(nm for nm in UNIT_PARAMS if nm in free_units or (nm == "lam" and scaled))
+    fixed = {nm: float((held or {}).get(nm, 1.0)) for nm in UNIT_PARAMS if nm not in internal}
+    if scaled and "lam_k" not in free_units:
+        fixed["lam_k"] = float((held or {}).get("lam_k", 1.0))
     for nm, v in fixed.items():
-        a, b = LAM_BOUNDS if nm == "lam" else RHO_FAC_BOUNDS
+        a, b = {"lam": LAM_BOUNDS, "rho_fac": RHO_FAC_BOUNDS, "lam_k": LAM_K_BOUNDS}[nm]
         if not a <= v <= b:
             raise ValueError(f"held[{nm!r}]: {v!r}; allowed: [{a:g}, {b:g}]"
                              + (" (the model's step may not exceed the sampling interval)" if nm == "lam" else ""))
-    lo, hi = _bounds(L, fixed)
+    lo, hi = _bounds(L, fixed, scaled)
+    k_free = _k_free(fixed, scaled)
+    if scaled:
+        # lam = lam_D (D / dr)^k must stay in LAM_BOUNDS at every width of the table (lam < 1: the model's
+        # step would exceed the sampling interval): with k held, lam_D's box is cut to that; with k
+        # fitted, a fit leaving it is reported on its bound (below)
+        lw = g.log_w[g.N > 0]
+        w_lo, w_hi = float(lw.min()), float(lw.max())
+        if not k_free:
+            kk = fixed["lam_k"]
+            i_l = len(L.names)
+            lo[i_l] = max(lo[i_l], math.log(LAM_BOUNDS[0]) - kk * w_lo, math.log(LAM_BOUNDS[0]) - kk * w_hi)
+            hi[i_l] = min(hi[i_l], math.log(LAM_BOUNDS[1]) - kk * w_lo, math.log(LAM_BOUNDS[1]) - kk * w_hi)
+            if lo[i_l] >= hi[i_l]:
+                raise ValueError(f"free_units: lam = lam_D (D / dr)^{kk:g} cannot stay in [{LAM_BOUNDS[0]:g}, "
+                                 f"{LAM_BOUNDS[1]:g}] over D / dr = {math.exp(w_lo):.3g} .. {math.exp(w_hi):.3g}")
     if starts is None:
         law_starts = L.starts or ((),)
         unit_starts = []
-        for lam0 in (1.5, 6.0):
+        for lam0 in ((0.7, 2.5) if scaled else (1.5, 6.0)):
             for rf0 in (1.05, 1.3):
-                unit_starts.append(tuple(math.log(v) for nm, v in (("lam", lam0), ("rho_fac", rf0)) if nm not in fixed))
+                unit_starts.append(tuple(math.log(v) for nm, v in (("lam", lam0), ("rho_fac", rf0)) if nm not in fixed)
+                                   + ((1.0,) if k_free else ()))
         # every unit start with the law's first start, the law's other starts with the first unit start
         starts = [tuple(law_starts[0]) + tuple(b) for b in unit_starts]
         starts += [tuple(a) + tuple(unit_starts[0]) for a in law_starts[1:]]
     z, ll = _maximise(L, g, g.K, g.N, fixed, starts, lo, hi)
-    names = list(L.names) + [nm for nm in UNIT_PARAMS if nm not in fixed]
+    unit_names = [("lam_D" if scaled and nm == "lam" else nm) for nm in UNIT_PARAMS if nm not in fixed]
+    names = list(L.names) + unit_names + (["lam_k"] if k_free else [])
     full = _unpack(z, L, fixed)
     prm = _natural_all(L, full, g)
+    if scaled:
+        prm = {("lam_D" if k == "lam" else k): v for k, v in prm.items()}
+        prm["lam_k"] = float(full[len(L.names) + 2])
     on_bound = [nm for i, nm in enumerate(names) if z[i] <= lo[i] + _BOUND_TOL or z[i] >= hi[i] - _BOUND_TOL]
+    bound_notes = []
+    if scaled:
+        lam_w = [math.exp(full[len(L.names)] + full[len(L.names) + 2] * w) for w in (w_lo, w_hi)]
+        if min(lam_w) < LAM_BOUNDS[0] * (1 - _BOUND_TOL) or max(lam_w) > LAM_BOUNDS[1] * (1 + _BOUND_TOL):
+            bound_notes.append(f"lam = lam_D (D / dr)^lam_k = {lam_w[0]:.3g} .. {lam_w[1]:.3g} over the table's D / dr = "
+                               f"{math.exp(w_lo):.3g} .. {math.exp(w_hi):.3g}, outside [{LAM_BOUNDS[0]:g}, "
+                               f"{LAM_BOUNDS[1]:g}] (lam < 1: the model's step would exceed the sampling interval)")
+            if "lam_D" not in on_bound:
+                on_bound.append("lam_D")
     ci, ident = {}, {}
     if profile:
         wanted = names if profile is True else [nm for nm in names if nm in tuple(profile)]
@@ -578,7 +678,8 @@ def fit_units(table: pd.DataFrame | _Groups, *, law: str = "logistic_r0", free_u
     notes = []
     if on_bound:
         notes.append(f"on a bound of the box: {', '.join(on_bound)} (not identified)")
-    return UnitsFit(law=law, free_units=tuple(nm for nm in UNIT_PARAMS if nm not in fixed), parameters=prm, ci=ci,
+    notes += bound_notes
+    return UnitsFit(law=law, free_units=tuple(unit_names + (["lam_k"] if k_free else [])), parameters=prm, ci=ci,
                     identified=ident, on_bound=on_bound, loglik=ll, n_rows=g.rows, n_params=k, aic=2 * k - 2 * ll,
                     coords=z, xdr_min=g.xdr_min, notes=notes, held=fixed)
 
@@ -601,7 +702,7 @@ def _profile(L, g, fixed, z_hat, ll_hat, i, lo, hi):
             ll, gr = _loglik_grad(_unpack(zz, L, fixed), L, g, g.K, g.N)
             if not np.isfinite(ll):
                 return 1e300, np.zeros_like(y)
-            return -ll, -_free_grad(gr, L, fixed)[others]
+            return -ll, -_free_grad(gr, L, fixed, z_hat.size)[others]
 
         r = _minimize(f, np.clip(warm[others], lo[others] + 1e-9, hi[others] - 1e-9), lo[others], hi[others],
                       maxiter=300)

@@ -8,7 +8,7 @@ Orchestration only: the records, fits, simulations and tests are in :mod:`compar
    sampled at it): the diagnostics per record (:func:`comparison.calibrate.transfer.diagnose_record`):
    exits counted at the orifice line and at the exit depth against eq. ``eleven``, eq. ``min``'s free
    fraction shell by shell, the measured-units law at its bound (the observation model rejected), the
-   free speed fitted with p = 1.
+   free speed fitted with p = 1 and its exponent in the width (lam ~ (D / dr)^k, least squares).
 2. Leave-one-width-out: each law specification (:data:`comparison.calibrate.transfer.LAW_SPECS`) fitted
    on the other widths, the shell model on the held-out width's own cells and boundary conditions.
 3. Leave-one-room-out on the real rooms (two Wuppertal 2018 runs, AO_300; full scale: and a
@@ -39,8 +39,9 @@ __all__ = ["reproduce", "SCALES", "TRANSFER", "REAL_ROOMS", "QUICK_SPECS", "widt
 REAL_ROOMS = ("wuppertal2018_040_c_56_h-", "wuppertal2018_030_c_56_h0", "ao_300")
 
 #: law specifications of the quick scale: the paper's law at the measured units (today's calibration),
-#: p = 1 with the free speed fitted, and a radius-only law in r/r0 in the continuous-time limit
-QUICK_SPECS = (("paper", ()), ("free", ("lam",)), ("radial_r0", (), {"lam": 30.0}))
+#: p = 1 with the free speed fitted (width-independent, and proportional to the width: lam = lam_D D / dr),
+#: and a radius-only law in r/r0 in the continuous-time limit
+QUICK_SPECS = (("paper", ()), ("free", ("lam",)), ("free", ("lam_D",)), ("radial_r0", (), {"lam": 30.0}))
 
 #: record sets per scale: hopper widths ``D`` (d), ``seeds`` runs per D of ``duration`` time units after a
 #: ``pilot``, silo of ``n`` disks and ``width`` d; ``members`` shell-model runs per held-out record;
@@ -215,9 +216,16 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
     n_ok = int(diag["exit_slope_consistent"].sum())
     n_depth = int(diag.get("depth_slope_consistent", pd.Series(dtype=bool)).sum())
     rej = int(diag["table_rejected"].sum())
+    # lam = v0 / v_exit fitted per record against the width: the exponent k of lam ~ (D / dr)^k (least squares
+    # on logs; 1 = lam proportional to D, 0.5 = Beverloo's exit speed sqrt(D))
+    w_d = np.array([2.0 * r.r0 / r.dr for r in hop])
+    ok_lam = np.isfinite(diag["free_lam"].to_numpy(float)) if "free_lam" in diag else np.zeros(len(hop), bool)
+    k_lam = (float(np.polyfit(np.log(w_d[ok_lam]), np.log(diag["free_lam"].to_numpy(float)[ok_lam]), 1)[0])
+             if ok_lam.sum() >= 2 and np.unique(w_d[ok_lam]).size >= 2 else float("nan"))
     summary["diagnostics"] = {"records": len(diag), "exit_line_consistent": n_ok, "exit_depth_consistent": n_depth,
                               "table_rejected": rej, "gap_worst_median": float(diag["gap_worst"].median()),
-                              "free_lam": diag[["record", "free_lam", "free_lam_lo", "free_lam_hi"]].to_dict("records")}
+                              "free_lam": diag[["record", "free_lam", "free_lam_lo", "free_lam_hi"]].to_dict("records"),
+                              "free_lam_width_exponent": k_lam}
     md.append(
         "**1. Diagnostics** (hopper, D = " + ", ".join(f"{d:g}" for d in cfg["D"]) + f" d, {cfg['seeds']} runs each, "
         f"{cfg['n']} disks, sampled at the measured dr / v_exit). Exits per interval against the exit half-disc's "
@@ -227,7 +235,9 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
         f"of each shell over the most p = 1 allows (median of the records' largest: {diag['gap_worst'].median():.3g}, "
         "figure below); the table law at the measured units sits at p = 1 with its observation model rejected in "
         f"{rej} of {len(diag)} records. With p = 1 and the model's free speed fitted, lam = v0 / v_exit per record is "
-        "in the last column.\n\n" + _diagnostics_md(diag)
+        f"in the last column; it grows with the width as (D / dr)^k with k = {k_lam:.2f} (least squares on the logs "
+        "over the records; 1: lam proportional to D, the specification `free + lam_D` below; 0.5: Beverloo's exit "
+        "speed).\n\n" + _diagnostics_md(diag)
         + "\n![moves over the bound per shell](calibration_gap_per_shell.png)\n")
 
     # 2. leave one width out ---------------------------------------------------------------------
