@@ -58,6 +58,21 @@ def _crowd() -> None:
     sf.run(n_pedestrians=6, duration=1.0, seed=1)
 
 
+def _crowd_variants() -> None:
+    """The effect sets of the later crowd sections, one compiled kernel each (flags are compile-time
+    constants): without this, each of a section's worker processes compiles the same kernel at once
+    (~10 s of one core each). The peers' "egress-nf" (no friction) and the replay rooms' set
+    (capacity, and its body-size and width studies)."""
+    from comparison.records.replay import CROWD_EFFECTS
+    from comparison.studies.capacity import FITTED as ROOM_SETS
+    from comparison.studies.peers import CROWD_ENGINES
+    from discrete import social_force as sf
+
+    sets = [list(CROWD_ENGINES["egress-nf"][1]), list(ROOM_SETS["joint"].get("effects", CROWD_EFFECTS))]
+    for eff in sets:
+        sf.run(n_pedestrians=6, duration=1.0, seed=1, effects=eff)
+
+
 def _two_sample() -> None:
     from comparison.stats.inference import two_sample
 
@@ -75,7 +90,7 @@ def _gap() -> None:
 #: (study, warm call): each study's kernels, in the order the main job reaches them
 WARMERS: tuple[tuple[str, Callable[[], None]], ...] = (
     ("continuum", _continuum_backwards), ("experiments", _tails), ("shell", _shell), ("evacuation", _crowd),
-    ("evacuation", _two_sample), ("gap", _gap),
+    ("evacuation", _two_sample), ("peers", _crowd_variants), ("gap", _gap),
 )
 
 
