@@ -103,3 +103,68 @@ def test_interrupted_move_leaves_no_summary(studies, tmp_path, monkeypatch):
         rp.reproduce(out, seed=2)
     # a record that would describe a mix of old and new files is gone, not left looking whole
     assert not (out / "summary.json").exists() and not (out / "report.md").exists()
+
+
+# --------------------------------------------------------------------------------------------
+# Studies run beside the others (a second process)
+# --------------------------------------------------------------------------------------------
+
+_FAKE = '''
+from pathlib import Path
+from comparison.pipeline.report import ReportSection
+
+def reproduce(out_dir, *, scale, seed, progress):
+    (Path(out_dir) / "{name}.csv").write_text(f"seed\\n{{seed}}\\n")
+    if {fail}:
+        raise RuntimeError("beside study failed on purpose")
+    return ReportSection(title="{name}", markdown="text {name}", key="{name}", summary={{"seed": seed}},
+                         files=["{name}.csv"])
+'''
+
+
+@pytest.fixture
+def file_studies(tmp_path, monkeypatch):
+    """Studies as importable files (the beside process imports them by name)."""
+    pkg = tmp_path / "pkgs"
+    pkg.mkdir()
+    for name, fail in (("one", False), ("two", False), ("bad", True)):
+        (pkg / f"egress_file_study_{name}.py").write_text(_FAKE.format(name=name, fail=fail))
+    monkeypatch.syspath_prepend(str(pkg))
+    monkeypatch.setenv("PYTHONPATH", str(pkg) + ":" + __import__("os").environ.get("PYTHONPATH", ""))
+    monkeypatch.setattr(rp, "STUDIES", {"one": "egress_file_study_one", "two": "egress_file_study_two"})
+    monkeypatch.setattr(rp, "BESIDE", ("two",))
+    return pkg
+
+
+def test_beside_study_same_result_as_in_process(file_studies, tmp_path, monkeypatch):
+    a = rp.reproduce(tmp_path / "a", seed=5)
+    assert a["beside_studies"] == ["two"]
+    monkeypatch.setenv("EGRESS_BESIDE", "0")
+    b = rp.reproduce(tmp_path / "b", seed=5)
+    assert b["beside_studies"] == []
+    # the same seed (the study's own), the same files, the report's order
+    assert a["studies"] == b["studies"] and a["studies"]["two"]["seed"] == rp.study_seed(5, "two")
+    assert (tmp_path / "a" / "two.csv").read_text() == (tmp_path / "b" / "two.csv").read_text()
+    report = (tmp_path / "a" / "report.md").read_text()
+    assert report.index("## one") < report.index("## two") and "two (beside the others)" in report
+    assert list(a["study_cost"]) == ["one", "two"] and a["study_cost"]["two"]["wall_s"] > 0
+    assert not list(tmp_path.glob(".a.staging-*"))
+
+
+def test_beside_failure_leaves_previous_output(file_studies, tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    rp.reproduce(out, seed=1)
+    before = (out / "summary.json").read_text()
+    monkeypatch.setitem(rp.STUDIES, "two", "egress_file_study_bad")
+    with pytest.raises(RuntimeError, match="beside study failed on purpose"):
+        rp.reproduce(out, seed=2)
+    assert (out / "summary.json").read_text() == before and (out / "two.csv").read_text() == "seed\n" + \
+        str(rp.study_seed(1, "two")) + "\n"
+    assert not list(tmp_path.glob(".out.staging-*"))
+
+
+def test_beside_only_when_something_runs_beside_it(file_studies, tmp_path):
+    assert rp.beside_studies(["one", "two"]) == ["two"]
+    assert rp.beside_studies(["two"]) == []  # alone: in this process
+    assert rp.beside_studies(["one"]) == []
+    assert rp.reproduce(tmp_path / "c", seed=3, only=["two"])["beside_studies"] == []

@@ -123,11 +123,15 @@ def start(studies: Sequence[str]) -> subprocess.Popen | None:
 
 def _spawn(studies: Sequence[str]) -> subprocess.Popen | None:
     """``python -m comparison.commands.precompile STUDIES...`` (silent), None if it cannot start."""
+    from comparison.pipeline.progress import UNMETERED_CHILDREN
+
     try:
-        return subprocess.Popen([sys.executable, "-m", "comparison.commands.precompile", *studies],
+        proc = subprocess.Popen([sys.executable, "-m", "comparison.commands.precompile", *studies],
                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     except OSError:
         return None
+    UNMETERED_CHILDREN.add(proc.pid)  # not a study's cost: the job's total counts it once reaped
+    return proc
 
 
 def compile_now(groups: Sequence[Sequence[str]], *, timeout: float = 600.0) -> None:

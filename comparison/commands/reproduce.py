@@ -59,6 +59,15 @@ STUDY_COST_S: dict[str, dict[str, float]] = {
 }
 
 
+#: Studies run beside the others, in a second process started after the first study (``BESIDE_NICE``
+#: niceness: it takes the cores the main studies leave idle, e.g. while one fits on one core). Each
+#: runs on one core or little more, so beside the others they fill the job's idle time instead of
+#: adding their wall time to it (issue 28). ``EGRESS_BESIDE=0``: every study in the main process.
+BESIDE: tuple[str, ...] = ("vibrated", "gap")
+BESIDE_NICE = 10
+#: the file the beside process leaves its sections in (in the staging directory; removed with it)
+_BESIDE_FILE = ".beside-sections.pkl"
+
 #: The whole quick run's CPU budget (issue 28: <= 10 CPU-minutes with the kernels compiling).
 CPU_BUDGET_S: dict[str, float] = {"quick": 600.0}
 #: The whole quick run's wall budget, start-up and report included (issue 28: <= 5 minutes on an idle
@@ -87,9 +96,11 @@ def budget_lines(summary: dict) -> list[str]:
     """The cost budget as a markdown table (also readable as plain text)."""
     rows = budget_rows(summary)
     lines = ["| study | wall s | CPU s | compiling CPU s (kernels) | budget wall s |", "|---|---:|---:|---:|---:|"]
+    beside = set(summary.get("beside_studies", ()))
     for r in rows:
         b = "not budgeted" if r["budget_wall_s"] is None else f"{r['budget_wall_s']:.0f}"
-        lines.append(f"| {r['study']} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | "
+        name = f"{r['study']} (beside the others)" if r["study"] in beside else r["study"]
+        lines.append(f"| {name} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | "
                      f"{r['compile_cpu_s']:.1f} ({r['kernels_compiled']}) | {b} |")
     total_b = f"{sum(r['budget_wall_s'] or 0.0 for r in rows):.0f}"
     if summary["scale"] in CPU_BUDGET_S and set(summary["study_cost"]) == set(STUDIES):
@@ -211,6 +222,117 @@ def _move_tree(src: Path, dst: Path) -> None:
             os.replace(path, target)
 
 
+def run_study(module_name: str, staging: Path, *, scale: str, seed: int,
+              progress: Progress) -> tuple[ReportSection, dict]:
+    """One study (its module's ``reproduce`` at the study's own ``seed``) into ``staging``: its section
+    and its cost (wall_s, cpu_s of this process and its workers, compile_s, compile_cpu_s,
+    kernels_compiled: numba compilations in this process)."""
+    with CostMeter() as cost, KernelCompiles(progress) as compiles:
+        module = importlib.import_module(module_name)
+        section = module.reproduce(staging, scale=scale, seed=seed, progress=progress)
+    return section, {**cost.as_dict(), "compile_s": compiles.seconds, "compile_cpu_s": compiles.cpu_seconds,
+                     "kernels_compiled": compiles.count}
+
+
+def _check_raw(section: ReportSection, raw: dict, progress: Progress) -> None:
+    # a raw nan/None in the report is a bug of the section that wrote it (say in words what is missing)
+    if lines := raw_missing(section.markdown):
+        raw[section.key] = {"lines": len(lines), "first": lines[0][:200]}
+        progress.note(f"warning: section {section.key} shows a raw nan/None on {len(lines)} line(s), "
+                      f"e.g. {lines[0][:120]!r}")
+
+
+def beside_studies(names: Sequence[str]) -> list[str]:
+    """The studies of ``names`` that run beside the others (:data:`BESIDE`); none when they would be
+    alone (nothing to run beside) or with ``EGRESS_BESIDE=0``."""
+    beside = [n for n in names if n in BESIDE]
+    if os.environ.get("EGRESS_BESIDE", "1") == "0" or len(beside) == len(names):
+        return []
+    return beside
+
+
+def _start_beside(names: Sequence[str], staging: Path, *, scale: str, seed: int):
+    """``python -m comparison.commands.reproduce --beside STAGING ...``: the studies ``names`` in a
+    second process (niceness :data:`BESIDE_NICE`), their sections left in ``STAGING/`` + _BESIDE_FILE."""
+    import subprocess
+    import sys
+
+    from comparison.pipeline.progress import UNMETERED_CHILDREN
+
+    err = open(staging / ".beside-stderr.txt", "wb")
+    try:
+        jobs = [f"{n}={STUDIES[n]}:{study_seed(seed, n)}" for n in names]
+        proc = subprocess.Popen([sys.executable, "-m", "comparison.commands.reproduce", "--beside", str(staging),
+                                 "--scale", scale, *jobs],
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+    finally:
+        err.close()
+    UNMETERED_CHILDREN.add(proc.pid)  # its sections report their own cost
+    return proc
+
+
+def _finish_beside(proc, staging: Path, progress: Progress) -> list[tuple[str, ReportSection, dict]]:
+    """Wait for the beside process (noting what is still running) and return its sections."""
+    import pickle
+    import subprocess
+
+    from comparison.pipeline.progress import UNMETERED_CHILDREN
+
+    try:
+        proc.wait(timeout=1.0)
+    except subprocess.TimeoutExpired:
+        progress.note("waiting for the studies run beside the others")
+        proc.wait()
+    UNMETERED_CHILDREN.discard(proc.pid)
+    if proc.returncode != 0:
+        tail = (staging / ".beside-stderr.txt").read_text(errors="replace").strip().splitlines()[-12:]
+        raise RuntimeError("a study run beside the others failed:\n" + "\n".join(tail))
+    with open(staging / _BESIDE_FILE, "rb") as fh:  # written by our own child in this job's staging
+        result = pickle.load(fh)
+    (staging / _BESIDE_FILE).unlink()
+    (staging / ".beside-stderr.txt").unlink(missing_ok=True)
+    return result
+
+
+def _stop_beside(proc) -> None:
+    """End the beside process if it still runs (the job failed or was interrupted)."""
+    if proc is None or proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except Exception:
+        proc.kill()
+        proc.wait()
+
+
+def _beside_main(argv: Sequence[str]) -> int:
+    """The beside process: ``--beside STAGING --scale S NAME=MODULE:SEED...`` (each study's module and
+    its own seed, as the main process computed them)."""
+    import argparse
+    import pickle
+
+    ap = argparse.ArgumentParser(prog="python -m comparison.commands.reproduce")
+    ap.add_argument("--beside", type=Path, required=True)
+    ap.add_argument("--scale", required=True)
+    ap.add_argument("studies", nargs="+", metavar="NAME=MODULE:SEED")
+    a = ap.parse_args(argv)
+    try:
+        os.nice(BESIDE_NICE)
+    except OSError:
+        pass
+    result = []
+    for job in a.studies:
+        name, rest = job.split("=", 1)
+        module_name, seed = rest.rsplit(":", 1)
+        result.append((name, *run_study(module_name, a.beside, scale=a.scale, seed=int(seed), progress=silent())))
+    tmp = a.beside / (_BESIDE_FILE + ".tmp")
+    with open(tmp, "wb") as fh:
+        pickle.dump(result, fh)
+    os.replace(tmp, a.beside / _BESIDE_FILE)
+    return 0
+
+
 def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
               only: Sequence[str] | None = None, progress: Progress | None = None) -> dict:
     """Run the studies and write figures, tables, ``report.md`` and ``summary.json``.
@@ -240,24 +362,34 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
     # the later studies' kernels compile in a side process while the first study runs (a fresh
     # install's numba compilation off the critical path; results do not depend on it)
     side = precompile.start(names)
+    beside = beside_studies(names)
+    main = [n for n in names if n not in beside]
+    lane = None
     try:
-        shares = _progress_shares(names, scale, _measured_costs(out, scale))
-        for i, name in enumerate(names):
+        shares = _progress_shares(main, scale, _measured_costs(out, scale))
+        done: dict[str, ReportSection] = {}
+        for i, name in enumerate(main):
+            if i == 1 and beside:  # after the first study: its kernels compile on both cores
+                lane = _start_beside(beside, staging, scale=scale, seed=seed)
             sub = progress.sub(*shares[i])
             sub(0.0, f"study {name}")
-            with CostMeter() as cost, KernelCompiles(sub) as compiles:
-                module = importlib.import_module(STUDIES[name])
-                section = module.reproduce(staging, scale=scale, seed=study_seed(seed, name), progress=sub)
-            timings[name] = cost.wall_s
-            costs[name] = {**cost.as_dict(), "compile_s": compiles.seconds,
-                           "compile_cpu_s": compiles.cpu_seconds, "kernels_compiled": compiles.count}
-            # a raw nan/None in the report is a bug of the section that wrote it (say in words what is missing)
-            if lines := raw_missing(section.markdown):
-                raw[section.key] = {"lines": len(lines), "first": lines[0][:200]}
-                sub.note(f"warning: section {section.key} shows a raw nan/None on {len(lines)} line(s), "
-                         f"e.g. {lines[0][:120]!r}")
-            sub(1.0, f"study {name} done in {format_duration(cost.wall_s)} ({cost.cpu_s:.0f} CPU-s)")
-            sections.append(section)
+            section, costs[name] = run_study(STUDIES[name], staging, scale=scale, seed=study_seed(seed, name),
+                                             progress=sub)
+            _check_raw(section, raw, sub)
+            sub(1.0, f"study {name} done in {format_duration(costs[name]['wall_s'])} "
+                     f"({costs[name]['cpu_s']:.0f} CPU-s)")
+            done[name] = section
+        if beside:
+            lane = lane or _start_beside(beside, staging, scale=scale, seed=seed)
+            for name, section, cost in _finish_beside(lane, staging, progress):
+                costs[name] = cost
+                _check_raw(section, raw, progress)
+                progress.note(f"study {name} (beside) done in {format_duration(cost['wall_s'])} "
+                              f"({cost['cpu_s']:.0f} CPU-s)")
+                done[name] = section
+        sections = [done[n] for n in names]  # the report's order
+        costs = {n: costs[n] for n in names}
+        timings = {n: costs[n]["wall_s"] for n in names}
         out.mkdir(parents=True, exist_ok=True)
         # The old record goes first: a move interrupted halfway leaves no summary.json/report.md
         # that would describe a mix of old and new files.
@@ -265,6 +397,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
             (out / name).unlink(missing_ok=True)
         _move_tree(staging, out)
     finally:
+        _stop_beside(lane)
         precompile.stop(side)
         shutil.rmtree(staging, ignore_errors=True)
 
@@ -279,6 +412,8 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
                     "cpus": os.cpu_count()},
         "wall_time_s": total.wall_s,
         "study_wall_time_s": timings,
+        # studies run in a second process beside the others (their wall time overlaps the others')
+        "beside_studies": beside,
         # per study: wall_s, cpu_s (this process + reaped workers), compile_s, compile_cpu_s,
         # kernels_compiled (numba compilations in this process; 0 with a warm cache)
         "study_cost": costs,
@@ -421,3 +556,9 @@ def run_command(args) -> int:
     print(json.dumps({"out": str(out), "report": str(out / "report.md"),
                       "wall_time_s": summary["wall_time_s"]}, indent=2))
     return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    sys.exit(_beside_main(sys.argv[1:]))

@@ -188,9 +188,15 @@ def silent() -> Progress:
     return Progress(enabled=False)
 
 
+#: pids of running children whose CPU is not the current piece of work's (the job's side processes:
+#: the kernel precompiler, the sections run beside the main ones); they count once reaped
+UNMETERED_CHILDREN: set[int] = set()
+
+
 def _live_children_cpu() -> float:
     """CPU seconds of this process's running children (and of the children they reaped), Linux only:
-    a worker pool kept between calls is not reaped, so ``RUSAGE_CHILDREN`` does not see it yet."""
+    a worker pool kept between calls is not reaped, so ``RUSAGE_CHILDREN`` does not see it yet.
+    Children in :data:`UNMETERED_CHILDREN` are left out while they run."""
     me = os.getpid()
     tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
     total = 0
@@ -207,7 +213,7 @@ def _live_children_cpu() -> float:
         except OSError:  # gone, or not readable
             continue
         fields = stat[stat.rfind(b")") + 2:].split()  # after "pid (comm) "
-        if len(fields) > 14 and int(fields[1]) == me:  # ppid
+        if len(fields) > 14 and int(fields[1]) == me and int(pid) not in UNMETERED_CHILDREN:  # ppid
             total += sum(int(f) for f in fields[11:15])  # utime, stime, cutime, cstime
     return total / tick
 
