@@ -55,8 +55,20 @@ def test_budget_lines_show_every_study_and_the_total():
 
 
 def test_the_quick_budget_is_five_minutes():
-    assert sum(rp.STUDY_COST_S["quick"].values()) <= 300
+    # the studies beside the others overlap them: their wall time is not added
+    beside = set(rp.beside_studies(list(rp.STUDIES)))
+    assert beside == set(rp.BESIDE)
+    assert sum(v for k, v in rp.STUDY_COST_S["quick"].items() if k not in beside) <= 300
     assert set(rp.STUDY_COST_S["quick"]) == set(rp.STUDIES)
+
+
+def test_budget_total_leaves_out_the_studies_beside():
+    cost = {"wall_s": 4.0, "cpu_s": 7.0, "compile_s": 1.0, "compile_cpu_s": 1.0, "kernels_compiled": 2}
+    summary = {"scale": "quick", "wall_time_s": 12.0, "cpu_time_s": 20.0, "beside_studies": ["gap"],
+               "study_cost": {"gap": cost, "shell": cost}}
+    lines = rp.budget_lines(summary)
+    assert lines[2].startswith("| gap (beside the others) | 4.0 |")
+    assert lines[4].endswith(f"| {rp.STUDY_COST_S['quick']['shell']:.0f} |")
 
 
 # --- no raw nan/None in report.md ---------------------------------------------------------

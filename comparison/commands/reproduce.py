@@ -50,9 +50,10 @@ STUDIES: dict[str, str] = {
 #: 67 %) and is printed beside the measured cost at the end of a run. Unlisted: 30 s.
 STUDY_COST_S: dict[str, dict[str, float]] = {
     # (measured on an idle 2-core machine, kernels compiling, the later ones in the side process of
-    # comparison.commands.precompile; 285 s in all)
-    "quick": {"continuum": 40, "shell": 50, "experiments": 5, "hopper": 56, "evacuation": 45, "calibration": 28,
-              "peers": 25, "vibrated": 7, "capacity": 17, "gap": 12},
+    # comparison.commands.precompile; 285 s for the main studies; vibrated and gap run beside them,
+    # their wall time overlapping the others', so not in the sum)
+    "quick": {"continuum": 30, "shell": 60, "experiments": 5, "hopper": 65, "evacuation": 55, "calibration": 30,
+              "peers": 25, "vibrated": 60, "capacity": 15, "gap": 130},
     # full: rough (the hopper's 1778 s measured, the others scaled from their quick share)
     "full": {"continuum": 60, "shell": 2400, "experiments": 5, "hopper": 1800, "evacuation": 900,
              "calibration": 900},
@@ -95,16 +96,16 @@ def budget_rows(summary: dict) -> list[dict]:
 def budget_lines(summary: dict) -> list[str]:
     """The cost budget as a markdown table (also readable as plain text)."""
     rows = budget_rows(summary)
-    lines = ["| study | wall s | CPU s | compiling CPU s (kernels) | budget wall s |", "|---|---:|---:|---:|---:|"]
     beside = set(summary.get("beside_studies", ()))
+    lines = ["| study | wall s | CPU s | compiling CPU s (kernels) | budget wall s |", "|---|---:|---:|---:|---:|"]
     for r in rows:
         b = "not budgeted" if r["budget_wall_s"] is None else f"{r['budget_wall_s']:.0f}"
         name = f"{r['study']} (beside the others)" if r["study"] in beside else r["study"]
         lines.append(f"| {name} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | "
                      f"{r['compile_cpu_s']:.1f} ({r['kernels_compiled']}) | {b} |")
-    total_b = f"{sum(r['budget_wall_s'] or 0.0 for r in rows):.0f}"
+    total_b = f"{sum(r['budget_wall_s'] or 0.0 for r in rows if r['study'] not in beside):.0f}"
     if summary["scale"] in CPU_BUDGET_S and set(summary["study_cost"]) == set(STUDIES):
-        total_b = (f"{total_b} of the studies, {WALL_BUDGET_S[summary['scale']]:.0f} in all "
+        total_b = (f"{total_b} of the studies{' in turn' if beside else ''}, {WALL_BUDGET_S[summary['scale']]:.0f} in all "
                    f"(and {CPU_BUDGET_S[summary['scale']]:.0f} CPU-s)")
     lines.append(f"| all (incl. start-up and report) | {summary['wall_time_s']:.1f} | {summary['cpu_time_s']:.1f} | "
                  f"{sum(r['compile_cpu_s'] for r in rows):.1f} ({sum(r['kernels_compiled'] for r in rows)}) | "
