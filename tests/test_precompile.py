@@ -26,6 +26,7 @@ def test_started_only_for_later_studies_and_stopped(monkeypatch):
     monkeypatch.delenv("EGRESS_PRECOMPILE", raising=False)
     assert precompile.start(["shell"]) is None  # the main process is on it already
     assert precompile.start(["experiments", "vibrated"]) is None  # nothing to warm
+    assert precompile.start(["experiments", "shell", "gap"]) is None  # they compile their own at once
     p = precompile.start(["continuum"])  # compiled from the other end
     assert p is not None
     precompile.stop(p)

@@ -96,6 +96,12 @@ WARMERS: tuple[tuple[str, Callable[[], None]], ...] = (
 
 #: studies whose warm call compiles in the reverse of the study's own order (worth running beside it)
 BACKWARDS = ("continuum",)
+#: studies the job's side process does not warm (the test suite's start still does): the shell model
+#: starts second, before this nice-19 process, sharing the cores with the continuum's compilation,
+#: could reach it, and the gap regime runs beside the others from the first study's end
+#: (:data:`comparison.commands.reproduce.BESIDE`) and compiles its own kernels at once; warming
+#: them here only compiled them a second time, beside, on a job that has no idle core to spare
+NOT_AHEAD = ("shell", "gap")
 
 
 def warm(studies: Sequence[str] | None = None) -> list[str]:
@@ -115,7 +121,8 @@ def start(studies: Sequence[str]) -> subprocess.Popen | None:
     """Launch the side process for ``studies`` after the first (the main process is already on that
     one, unless it is in :data:`BACKWARDS`); None when off (``EGRESS_PRECOMPILE=0``) or nothing to warm."""
     # the first study is the main process's; only the continuum's warm call runs the other way round
-    later = [s for i, s in enumerate(studies) if (i > 0 or s in BACKWARDS) and any(s == n for n, _ in WARMERS)]
+    later = [s for i, s in enumerate(studies) if (i > 0 or s in BACKWARDS) and s not in NOT_AHEAD
+             and any(s == n for n, _ in WARMERS)]
     if not later or os.environ.get("EGRESS_PRECOMPILE", "1") == "0":
         return None
     return _spawn(later)
