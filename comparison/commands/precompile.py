@@ -97,8 +97,8 @@ WARMERS: tuple[tuple[str, Callable[[], None]], ...] = (
 #: studies whose warm call compiles in the reverse of the study's own order (worth running beside it)
 BACKWARDS = ("continuum",)
 #: studies the job's side process does not warm (the test suite's start still does): the shell model
-#: starts second, before this nice-19 process, sharing the cores with the continuum's compilation,
-#: could reach it, and the gap regime runs beside the others from the first study's end
+#: starts second, before this process, busy with the continuum's kernels from the other end, could
+#: reach it, and the gap regime runs beside the others from the first study's end
 #: (:data:`comparison.commands.reproduce.BESIDE`) and compiles its own kernels at once; warming
 #: them here only compiled them a second time, beside, on a job that has no idle core to spare
 NOT_AHEAD = ("shell", "gap")
@@ -118,7 +118,7 @@ def warm(studies: Sequence[str] | None = None) -> list[str]:
 
 
 def start(studies: Sequence[str]) -> subprocess.Popen | None:
-    """Launch the side process for ``studies`` after the first (the main process is already on that
+    """Launch the side process (niceness :data:`NICE`) for ``studies`` after the first (the main process is already on that
     one, unless it is in :data:`BACKWARDS`); None when off (``EGRESS_PRECOMPILE=0``) or nothing to warm."""
     # the first study is the main process's; only the continuum's warm call runs the other way round
     later = [s for i, s in enumerate(studies) if (i > 0 or s in BACKWARDS) and s not in NOT_AHEAD
@@ -167,9 +167,17 @@ def stop(proc: subprocess.Popen | None) -> None:
         proc.wait()
 
 
+#: niceness of the side process. Not lower: the job keeps both cores busy (the studies beside the
+#: others fill the idle time, :data:`comparison.commands.reproduce.BESIDE`), and at niceness 19 this
+#: process starved until the studies it warms had compiled their kernels themselves, the crowd's in
+#: each worker at once (measured: 30 compilations and 610 CPU-s in a job against 21 and 558). Its
+#: compilations are work the job needs anyway, done once and before they are needed.
+NICE = 0
+
 if __name__ == "__main__":
     try:
-        os.nice(19)  # only an idle core: the main job and its workers always go first
+        if NICE:
+            os.nice(NICE)
     except OSError:
         pass
     bad = warm(sys.argv[1:] or None)
