@@ -13,13 +13,14 @@ def test_every_warm_call_runs():
 
 
 def test_warmers_name_studies_in_the_jobs_order():
-    order = list(STUDIES)
+    from comparison.commands.reproduce import execution_order
+
+    order = execution_order(list(STUDIES))
     names = [n for n, _ in precompile.WARMERS]
-    assert set(names) <= set(order)
-    # the job's order, but the experiments' (main process only) before the shell model's (its workers')
-    i, j = order.index("shell"), order.index("experiments")
-    order[i], order[j] = "experiments", "shell"
-    assert [order.index(n) for n in names] == sorted(order.index(n) for n in names)
+    assert set(names) <= set(order) and sorted(order) == sorted(STUDIES)
+    # the order the job runs the studies in (the studies beside the others compile their own)
+    main = [n for n in names if n not in precompile.NOT_AHEAD]
+    assert [order.index(n) for n in main] == sorted(order.index(n) for n in main)
 
 
 def test_started_only_for_later_studies_and_stopped(monkeypatch):

@@ -168,3 +168,18 @@ def test_beside_only_when_something_runs_beside_it(file_studies, tmp_path):
     assert rp.beside_studies(["two"]) == []  # alone: in this process
     assert rp.beside_studies(["one"]) == []
     assert rp.reproduce(tmp_path / "c", seed=3, only=["two"])["beside_studies"] == []
+
+
+def test_execution_order_keeps_the_report_order(file_studies, tmp_path, monkeypatch):
+    """The job may run the studies in another order than the report's; the report, the summary and
+    the seeds do not change with it."""
+    monkeypatch.setattr(rp, "BESIDE", ())
+    monkeypatch.setattr(rp, "EXECUTION_ORDER", ("two", "one"))
+    assert rp.execution_order(["one", "two"]) == ["two", "one"]
+    a = rp.reproduce(tmp_path / "a", seed=9)
+    monkeypatch.setattr(rp, "EXECUTION_ORDER", ())
+    b = rp.reproduce(tmp_path / "b", seed=9)
+    assert list(a["studies"]) == list(b["studies"]) == ["one", "two"] and a["studies"] == b["studies"]
+    assert list(a["study_cost"]) == ["one", "two"]
+    ra, rb = ((tmp_path / d / "report.md").read_text() for d in "ab")
+    assert ra.index("## one") < ra.index("## two") and rb.index("## one") < rb.index("## two")

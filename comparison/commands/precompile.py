@@ -10,9 +10,8 @@ process only loads the kernels and ends within seconds.
 
 Nothing here changes a result: the warm calls use their own seeds and their outputs are discarded.
 It is best effort: a warm call that fails is skipped (the study then compiles the kernel itself), and
-``EGRESS_PRECOMPILE=0`` turns the side process off. The order of :data:`WARMERS` is the order of
-:data:`comparison.commands.reproduce.STUDIES`, except that the experiments' kernels go before the shell
-model's: the shell study's workers compile their own, the experiments' run on the main process alone.
+``EGRESS_PRECOMPILE=0`` turns the side process off. The order of :data:`WARMERS` is the order the job
+runs the studies in (:data:`comparison.commands.reproduce.EXECUTION_ORDER`).
 """
 from __future__ import annotations
 
@@ -88,9 +87,10 @@ def _gap() -> None:
 
 
 #: (study, warm call): each study's kernels, in the order the main job reaches them
+#: (:data:`comparison.commands.reproduce.EXECUTION_ORDER`; shell and gap are only the test suite's)
 WARMERS: tuple[tuple[str, Callable[[], None]], ...] = (
-    ("continuum", _continuum_backwards), ("experiments", _tails), ("shell", _shell), ("evacuation", _crowd),
-    ("evacuation", _two_sample), ("peers", _crowd_variants), ("gap", _gap),
+    ("continuum", _continuum_backwards), ("shell", _shell), ("peers", _crowd_variants), ("experiments", _tails),
+    ("evacuation", _crowd), ("evacuation", _two_sample), ("gap", _gap),
 )
 
 

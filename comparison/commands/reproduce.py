@@ -65,6 +65,12 @@ STUDY_COST_S: dict[str, dict[str, float]] = {
 #: runs on one core or little more, so beside the others they fill the job's idle time instead of
 #: adding their wall time to it (issue 28). ``EGRESS_BESIDE=0``: every study in the main process.
 BESIDE: tuple[str, ...] = ("vibrated", "gap")
+#: The order the main process runs the studies in (the report keeps :data:`STUDIES`' order, the seeds
+#: do not depend on it): the ones that leave a core idle part of the time (the calibration's fits, the
+#: peers' engines, the capacity runs) while the studies beside still run to fill it, the ones that
+#: keep both cores busy (hopper, evacuation) last. Unlisted studies run after these, in STUDIES' order.
+EXECUTION_ORDER: tuple[str, ...] = ("continuum", "shell", "calibration", "peers", "capacity", "experiments",
+                                    "hopper", "evacuation")
 BESIDE_NICE = 10
 #: the file the beside process leaves its sections in (in the staging directory; removed with it)
 _BESIDE_FILE = ".beside-sections.pkl"
@@ -243,6 +249,13 @@ def _check_raw(section: ReportSection, raw: dict, progress: Progress) -> None:
                       f"e.g. {lines[0][:120]!r}")
 
 
+def execution_order(names: Sequence[str]) -> list[str]:
+    """``names`` in the order the job runs them (:data:`EXECUTION_ORDER`, then the rest in STUDIES' order)."""
+    rank = {n: i for i, n in enumerate(EXECUTION_ORDER)}
+    index = {n: i for i, n in enumerate(STUDIES)}
+    return sorted(names, key=lambda n: (rank.get(n, len(rank)), index.get(n, len(index))))
+
+
 def beside_studies(names: Sequence[str]) -> list[str]:
     """The studies of ``names`` that run beside the others (:data:`BESIDE`); none when they would be
     alone (nothing to run beside) or with ``EGRESS_BESIDE=0``."""
@@ -362,9 +375,10 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
 
     # the later studies' kernels compile in a side process while the first study runs (a fresh
     # install's numba compilation off the critical path; results do not depend on it)
-    side = precompile.start(names)
+    order = execution_order(names)
+    side = precompile.start(order)
     beside = beside_studies(names)
-    main = [n for n in names if n not in beside]
+    main = [n for n in order if n not in beside]
     lane = None
     try:
         shares = _progress_shares(main, scale, _measured_costs(out, scale))
