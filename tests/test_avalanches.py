@@ -276,3 +276,37 @@ def test_choose_t_clog_bad_input():
         choose_t_clog(np.ones(20), max_valley_ratio=1.5)
     with pytest.raises(ValueError, match="t_max"):
         choose_t_clog(np.arange(1, 30.0), t_max=0.0)
+
+
+def test_outflow_avalanches_match_a_step_by_step_split():
+    """The shell model's batch statistics split thousands of short outflow records through the
+    arrays behind avalanche_sizes (no table per record): the same sizes as a plain step-by-step loop
+    that adds up each flowing run and drops the ones touching either end."""
+    from comparison.analysis.shell import outflow_avalanches
+
+    def by_loop(q, th):
+        sizes, run, started_at_0, i = [], None, False, 0
+        for i, x in enumerate(q):
+            if x > th:
+                if run is None:
+                    run, started_at_0 = 0.0, i == 0
+                run += float(x)
+            elif run is not None:
+                if not started_at_0:
+                    sizes.append(run)
+                run = None
+        # a run still open at the end is censored
+        return np.rint(np.array(sizes, float)).astype(np.int64)
+
+    rng = np.random.default_rng(12)
+    for trial in range(200):
+        # binary fractions: every sum exact, so both routes round the same
+        q = rng.choice([0.0, 0.25, 0.75, 1.25, 3.0], size=int(rng.integers(1, 200)), p=[.3, .1, .2, .2, .2])
+        if trial % 4 == 0:
+            q = np.rint(q).astype(np.int64)
+        th = (0.0, 0.5)[trial % 2]
+        assert np.array_equal(outflow_avalanches(q, th), by_loop(q, th)), trial
+    with pytest.raises(ValueError, match="outflow must be >= 0"):
+        outflow_avalanches(np.array([1.0, -1.0]), 0.5)
+    with pytest.raises(ValueError, match="threshold"):
+        outflow_avalanches(np.array([1.0, 2.0]), -1.0)

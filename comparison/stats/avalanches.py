@@ -197,10 +197,11 @@ def avalanches_by_run(events: pd.DataFrame, *, t_clog: float,
     return pd.concat(parts, ignore_index=True)
 
 
-def _from_outflow(outflow, *, threshold: float, count: str) -> pd.DataFrame:
-    q = as_1d_finite(outflow, "outflow", min_len=1)
-    if np.any(q < 0):
-        raise ValueError(f"outflow must be >= 0 (particles per step), got minimum {q.min()}")
+def outflow_runs(q: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(particles, start, stop, censored) of the flowing runs of a checked outflow array ``q``: the
+    arrays behind :func:`avalanche_sizes` for an outflow record, without its table (a caller that
+    splits thousands of short records, e.g. the shell model's batch statistics, pays no DataFrame
+    per record)."""
     flowing = q > threshold
     # Run boundaries: +1 where a flowing run begins, -1 one past where it ends.
     edges = np.diff(np.concatenate(([0], flowing.astype(np.int8), [0])))
@@ -211,11 +212,19 @@ def _from_outflow(outflow, *, threshold: float, count: str) -> pd.DataFrame:
         particles = np.add.reduceat(np.where(flowing, q, 0), start)
     else:
         particles = np.zeros(0, dtype=q.dtype)
-    steps = (stop - start).astype(np.int64)
     cens = np.zeros(start.size, dtype=bool)
     if start.size:
         cens[0] |= start[0] == 0
         cens[-1] |= stop[-1] == q.size
+    return particles, start, stop, cens
+
+
+def _from_outflow(outflow, *, threshold: float, count: str) -> pd.DataFrame:
+    q = as_1d_finite(outflow, "outflow", min_len=1)
+    if np.any(q < 0):
+        raise ValueError(f"outflow must be >= 0 (particles per step), got minimum {q.min()}")
+    particles, start, stop, cens = outflow_runs(q, threshold)
+    steps = (stop - start).astype(np.int64)
     return pd.DataFrame({
         SIZE: particles if count == "particles" else steps,
         PARTICLES: particles,
