@@ -152,3 +152,16 @@ def test_update_refuses_bad_input_and_touches_nothing(tmp_path, capsys):
     readme.write_text(before)
     assert cl._main(["update", "--from", str(good), "--claims", str(claims_file), "--readme", str(readme)]) == 0
     assert [c.id for c in cl.read_claims(claims_file)] == ["one.x"] and "x = 1.00" in readme.read_text()
+
+
+def test_full_scale_calibration_claims_have_their_own_ids():
+    """The full calibration (other records: D = 2, three seeds, 150 time units) stands beside the
+    quick one in docs/claims.json instead of replacing it."""
+    from comparison.studies.calibration import at_scale
+
+    q = Claim(id="calibration.transfer_hopper.free_lam", text="x = {value}", value=1.0,
+              command="egress reproduce --only calibration", scale="quick")
+    f = Claim(id="calibration.transfer_hopper.free_lam", text="x = {value}", value=2.0,
+              command="egress reproduce --scale full --only calibration", scale="full")
+    assert at_scale(q).id == "calibration.transfer_hopper.free_lam"
+    assert at_scale(f).id == "calibration.full_transfer_hopper.free_lam" and at_scale(f).value == 2.0

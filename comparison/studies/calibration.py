@@ -33,7 +33,7 @@ from comparison.calibrate.part_common import SCALES, widths_vs_time  # noqa: F40
 from comparison.pipeline.progress import Progress
 from comparison.pipeline.report import ReportSection, markdown_table
 
-__all__ = ["reproduce", "SCALES", "TRANSFER", "REAL_ROOMS", "QUICK_SPECS", "widths_vs_time"]
+__all__ = ["reproduce", "SCALES", "TRANSFER", "REAL_ROOMS", "QUICK_SPECS", "widths_vs_time", "at_scale"]
 
 #: the three real rooms fitted and predicted (comparison/records/datasets.py)
 REAL_ROOMS = ("wuppertal2018_040_c_56_h-", "wuppertal2018_030_c_56_h0", "ao_300")
@@ -317,4 +317,13 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
     summary["wall_s"] = time.perf_counter() - t0
     progress(1.0, "calibration done")
     return ReportSection(title="Calibration: a shell model that predicts the records it was calibrated on",
-                         markdown="\n".join(md), key="calibration", summary=summary, files=files, claims=claims)
+                         markdown="\n".join(md), key="calibration", summary=summary, files=files,
+                         claims=[at_scale(c) for c in claims])
+
+
+def at_scale(c):
+    """A full-scale claim under its own id (``calibration.full_*``): it stands beside the quick one in
+    docs/claims.json (the full scale has other records: D = 2, three seeds, 150 time units)."""
+    from dataclasses import replace
+
+    return replace(c, id="calibration.full_" + c.id.split(".", 1)[1]) if c.scale == "full" else c
