@@ -917,8 +917,11 @@ def run_cells(*, capacity, p_table, exit_fraction_per_substep: float, substeps: 
     for j, (tj, cj) in enumerate(zip(p_table, cap)):
         tj = np.asarray(tj, float)
         if tj.shape != (cj + 1,) or not np.all(np.isfinite(tj)) or np.any(tj < 0) or np.any(tj > 1):
+            what = f"shape {tj.shape}" if tj.shape != (cj + 1,) else \
+                f"{int((~np.isfinite(tj)).sum())} not finite, range [{np.nanmin(tj) if np.isfinite(tj).any() else np.nan:.3g}, " \
+                f"{np.nanmax(tj) if np.isfinite(tj).any() else np.nan:.3g}]"
             raise ValueError(f"p_table[{j}]: expected {cj + 1} probabilities in [0, 1] (occupancy 0..capacity), "
-                             f"got shape {tj.shape}")
+                             f"got {what}")
         tabs.append(tj)
     tab = np.concatenate(tabs)
     tab_off = np.concatenate(([0], np.cumsum(cap + 1)[:-1])).astype(np.int64)

@@ -92,3 +92,32 @@ def test_leave_one_width_out_predicts_a_width_the_fit_never_saw(two_widths):
 def test_leave_one_out_needs_two_groups(two_widths):
     with pytest.raises(ValueError, match="at least 2"):
         tf.leave_one_out(two_widths[:2], specs=(("free", ("lam",)),))
+
+
+def test_a_law_undefined_at_a_held_out_radius_is_a_failed_fold_not_a_crash(two_widths, monkeypatch):
+    """The paper's law fitted on wider exits can have gamma < dr / r at a narrower held-out exit (a
+    negative jam term, no probability): law_tables says so by name, and leave-one-out records that
+    fold as predicting nothing (the worst record, outside the goal) instead of ending the study."""
+    cells = cl.RecordCells(radius=np.array([1.5, 2.5, 3.5]), area=np.array([3.5, 8.0, 11.0]),
+                           capacity=np.array([3, 8, 11]), r0=1.5, dr=1.0, rho_max=1.0, kappa=0.5, dt=1.0)
+
+    def p_of(fill, r_over_dr, r_over_r0):  # undefined inside r/dr = 2
+        return np.full(np.shape(fill), np.nan if r_over_dr < 2 else 0.5)
+
+    with pytest.raises(cl.LawUndefinedError, match="cell 0"):
+        cl.law_tables(cells, p_of)
+    real = tf.predict
+    bad = two_widths[0].name
+
+    def predict(rec, *a, **k):
+        if rec.name == bad:
+            raise cl.LawUndefinedError("the law gives no probability at cell 0")
+        return real(rec, *a, **k)
+
+    monkeypatch.setattr(tf, "predict", predict)
+    table, _ = tf.leave_one_out(two_widths, specs=(("free", ("lam",)),), members=2, seed=0, n_resamples=49)
+    row = table[(table["record"] == bad) & (table["quantity"] == "mean outflow per step")].iloc[0]
+    assert math.isnan(row["effect"]) and "undefined" in row["verdict"]
+    tt = tf.transfer_table(table).iloc[0]
+    assert tt["worst_record"] == bad and math.isinf(tt["max_abs_error"]) and not tt["transfers"]
+    assert tt["records_within_goal"] == len(two_widths) - 1

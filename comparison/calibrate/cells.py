@@ -179,15 +179,25 @@ def drains(shells: pd.DataFrame, *, n_cells: int, fraction: float = DRAINED_FRAC
     return bool(tot.iloc[-1] <= fraction * max(tot.max(), 1))
 
 
+class LawUndefinedError(ValueError):
+    """A fitted law gives no probability at a record's cell (e.g. the paper's eq. ``p`` with
+    gamma < dr / r at a radius smaller than any the law was fitted on: a negative jam term)."""
+
+
 def law_tables(cells: RecordCells, p_of) -> list[np.ndarray]:
     """p per cell at every occupancy 0..C_j for :func:`continuum.shell_model.run_cells`: ``p_of(fill,
     r_over_dr, r_over_r0)`` (a fitted law, e.g. :meth:`comparison.calibrate.units_fit.UnitsFit.p`) at
-    fill = N / C_j and the cell's radius."""
+    fill = N / C_j and the cell's radius. :class:`LawUndefinedError` where the law gives NaN."""
     out = []
     for j, c in enumerate(cells.capacity):
         fill = np.arange(c + 1) / c
-        out.append(np.clip(np.asarray(p_of(fill, cells.radius[j] / cells.dr, cells.radius[j] / cells.r0), float)
-                           * np.ones(c + 1), 0.0, 1.0))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            p = np.asarray(p_of(fill, cells.radius[j] / cells.dr, cells.radius[j] / cells.r0), float) * np.ones(c + 1)
+        if not np.all(np.isfinite(p) | (p == np.inf)) or np.any(np.isnan(p)):
+            raise LawUndefinedError(f"the law gives no probability at cell {j} (r/dr = {cells.radius[j] / cells.dr:.3g}, "
+                                    f"{int(np.isnan(p).sum())} of {c + 1} occupancies): outside the radii it was "
+                                    "fitted on")
+        out.append(np.clip(p, 0.0, 1.0))
     return out
 
 

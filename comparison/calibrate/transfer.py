@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from comparison.calibrate.cells import CellsRecord, simulate
+from comparison.calibrate.cells import CellsRecord, LawUndefinedError, simulate
 from comparison.calibrate.crossval import compare_outflows, verdict_difference
 from comparison.calibrate.units_fit import UnitsFit, fit_units
 
@@ -241,7 +241,15 @@ def leave_one_out(records, *, specs=LAW_SPECS, members: int = 4, seed: int = 0, 
             fits[(name, g)] = f
             unid = [p for p, ok in f.identified.items() if not ok]
             for i, rec in enumerate(r for r in records if r.group == g):
-                pr = predict(rec, f, members=members, seed=seed + 7919 * i, n_resamples=n_resamples)
+                try:
+                    pr = predict(rec, f, members=members, seed=seed + 7919 * i, n_resamples=n_resamples)
+                except LawUndefinedError as exc:  # the fold predicts nothing for this record: say so
+                    rows.append({"spec": name, "law": law, "free_units": "+".join(fu), "held_out": g,
+                                 "record": rec.name, "quantity": "mean outflow per step", "effect": math.nan,
+                                 "effect_kind": str(exc), "verdict": "law undefined at the record's radii",
+                                 "identified": not unid, "unidentified": ", ".join(unid),
+                                 "parameters": _fmt_params(f)})
+                    continue
                 for r in pr.table.to_dict("records"):
                     rows.append({"spec": name, "law": law, "free_units": "+".join(fu), "held_out": g,
                                  "record": rec.name, **{c: r[c] for c in ("quantity", "discrete", "model", "effect",
@@ -261,11 +269,13 @@ def transfer_table(table: pd.DataFrame, *, goal: float = TRANSFER_GOAL) -> pd.Da
     out = []
     q = table[table["quantity"] == "mean outflow per step"]
     for spec, g in q.groupby("spec", sort=False):
+        # a record the law predicts nothing for (undefined at its radii) counts as the worst
         e = g["effect"].astype(float)
-        ok_all = bool((e.abs() <= goal).all())
+        a = e.abs().fillna(math.inf)
+        ok_all = bool((a <= goal).all())
         ident = bool(g["identified"].all())
-        worst = g.loc[e.abs().idxmax()]
-        out.append({"spec": spec, "records": int(len(g)), "max_abs_error": float(e.abs().max()),
+        worst = g.loc[a.idxmax()]
+        out.append({"spec": spec, "records": int(len(g)), "max_abs_error": float(a.max()),
                     "worst_record": worst["record"], "within_goal": ok_all,
                     "within_stretch": bool((e.abs() <= STRETCH_GOAL).all()),
                     "records_within_goal": int((e.abs() <= goal).sum()), "identified_every_fold": ident,

@@ -69,7 +69,8 @@ def _diagnostics_md(diag: pd.DataFrame) -> str:
 
 def _transfer_md(tt: pd.DataFrame) -> str:
     t = tt.copy()
-    t["max_abs_error"] = [f"{100 * x:.1f} %" for x in t["max_abs_error"]]
+    t["max_abs_error"] = [f"{100 * x:.1f} %" if np.isfinite(x) else "undefined at a record's radii"
+                          for x in t["max_abs_error"]]
     return markdown_table(t[["spec", "records", "records_within_goal", "max_abs_error", "worst_record",
                              "identified_every_fold", "unidentified", "transfers"]])
 
@@ -102,12 +103,20 @@ def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: i
                          text=f"{group}, '{r['spec']}' transferred (leave one out): the largest |held-out mean outflow "
                               f"error| over {r['records']} records is {{value}} (worst: {r['worst_record']}); "
                               f"{r['records_within_goal']} of {r['records']} within {100 * TRANSFER_GOAL:g} %{unid}",
-                         value=100 * float(r["max_abs_error"]), unit="%", interval=None,
-                         method="leave-one-out (comparison.calibrate.transfer)", seeds=[seed],
+                         value=100 * float(r["max_abs_error"]) if np.isfinite(r["max_abs_error"]) else None,
+                         reason=None if np.isfinite(r["max_abs_error"]) else
+                         f"the law is undefined at the radii of a held-out record ({r['worst_record']})",
+                         unit="%", interval=None, method="leave-one-out (comparison.calibrate.transfer)", seeds=[seed],
                          verdict="transfers" if r["transfers"] else "does not transfer", command=cmd, scale=scale))
     spec = headline_spec(tt)
     q = tab[(tab["quantity"] == "mean outflow per step") & (tab["spec"] == spec)]
     for r in q.to_dict("records"):
+        if not np.isfinite(float(r["effect"])):  # the fold predicts nothing for this record
+            out.append(Claim(id=f"calibration.heldout_{group}.{_key(r['record'])}",
+                             text=f"{r['record']} held out, '{spec}': mean outflow (model - record) / record {{value}}",
+                             value=None, reason=str(r["effect_kind"]), unit="%", seeds=[seed],
+                             verdict=str(r["verdict"]), command=cmd, scale=scale))
+            continue
         e, lo, hi = (100 * float(r[k]) for k in ("effect", "effect_lo", "effect_hi"))
         ident = bool(r["identified"])
         within = abs(e) <= 100 * TRANSFER_GOAL
