@@ -481,8 +481,13 @@ def cost_claims(summary: dict) -> list[Claim]:
     n_kernels = int(sum(int(c.get("kernels_compiled") or 0) for c in costs.values()))
     wall_budget = WALL_BUDGET_S.get(scale)
     cpu_budget = CPU_BUDGET_S.get(scale)
-    slowest = sorted(costs.items(), key=lambda kv: -float(kv[1].get("wall_s") or 0.0))[:3]
+    # the studies beside the others overlap them: the slowest of the ones run in turn
+    beside = set(summary.get("beside_studies", ()))
+    slowest = sorted(((k, v) for k, v in costs.items() if k not in beside),
+                     key=lambda kv: -float(kv[1].get("wall_s") or 0.0))[:3]
     slow_txt = ", ".join(f"{k} {float(v.get('wall_s') or 0.0):.0f} s" for k, v in slowest)
+    if beside:
+        slow_txt += f"; {', '.join(sorted(beside))} beside them"
 
     def verdict(x, b):
         return None if b is None else (f"within the {b:g} s budget" if x <= b else f"over the {b:g} s budget")
@@ -494,7 +499,7 @@ def cost_claims(summary: dict) -> list[Claim]:
               value=wall, unit="s", digits=3, method="time.perf_counter around the run", verdict=verdict(wall, wall_budget),
               command=cmd, scale=scale),
         Claim(id="reproduce.cpu_s", text=f"its CPU time (this process and its worker pools) {{value}}, of which the "
-                                         f"kernels compiling in the main process {compile_cpu:.0f} s ({n_kernels} "
+                                         f"kernels compiling in the studies' own processes {compile_cpu:.0f} s ({n_kernels} "
                                          "compilations; 0 with a warm numba cache)",
               value=cpu, unit="s", digits=3, method="resource.getrusage (self + children)",
               verdict=verdict(cpu, cpu_budget), command=cmd, scale=scale),
