@@ -25,15 +25,10 @@ def outflow_avalanches(outflow: np.ndarray, threshold: float) -> np.ndarray:
     For the ``paper`` variant the outflow is continuous; every flowing step carries > 0.5
     particles, so a rounded avalanche has >= 1 particle.
     """
-    from comparison.stats._checks import as_1d_finite
-    from comparison.stats.avalanches import _check_threshold, outflow_runs
+    from comparison.stats.avalanches import avalanche_particles
 
-    # avalanche_sizes' checks and arrays without its table (this runs for every batch of every run)
-    q = as_1d_finite(outflow, "outflow", min_len=1)
-    if np.any(q < 0):
-        raise ValueError(f"outflow must be >= 0 (particles per step), got minimum {q.min()}")
-    particles, _, _, cens = outflow_runs(q, _check_threshold(threshold))
-    return np.rint(particles[~cens].astype(float)).astype(np.int64)
+    # avalanche_sizes' checks and numbers without its table (this runs for every batch of every run)
+    return np.rint(avalanche_particles(outflow, threshold=threshold).astype(float)).astype(np.int64)
 
 
 def summarize_regimes(df: pd.DataFrame, *, q_in: float = Q_IN, free_tol: float = 0.05) -> pd.DataFrame:

@@ -29,7 +29,7 @@ import pandas as pd
 from ._checks import as_1d_finite, as_positive_float
 from comparison.columns import ESCAPE_EVENT_COLUMNS, RUN, TIME, require_columns
 
-__all__ = ["avalanche_sizes", "avalanches_by_run", "time_lapses", "stopped_fraction", "outflow_variation",
+__all__ = ["avalanche_sizes", "avalanche_particles", "outflow_runs", "avalanches_by_run", "time_lapses", "stopped_fraction", "outflow_variation",
            "t_clog_scan", "choose_t_clog", "TClogChoice"]
 
 # Column names of avalanche tables (PedPy-style constants).
@@ -219,10 +219,22 @@ def outflow_runs(q: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarra
     return particles, start, stop, cens
 
 
-def _from_outflow(outflow, *, threshold: float, count: str) -> pd.DataFrame:
+def _checked_outflow(outflow) -> np.ndarray:
     q = as_1d_finite(outflow, "outflow", min_len=1)
     if np.any(q < 0):
         raise ValueError(f"outflow must be >= 0 (particles per step), got minimum {q.min()}")
+    return q
+
+
+def avalanche_particles(outflow, *, threshold: float = 0.0) -> np.ndarray:
+    """The ``particles`` column of :func:`avalanche_sizes` for an outflow record (censored ends
+    dropped), as a plain array: the same checks, no table (for callers that split many short records)."""
+    particles, _, _, cens = outflow_runs(_checked_outflow(outflow), _check_threshold(threshold))
+    return particles[~cens]
+
+
+def _from_outflow(outflow, *, threshold: float, count: str) -> pd.DataFrame:
+    q = _checked_outflow(outflow)
     particles, start, stop, cens = outflow_runs(q, threshold)
     steps = (stop - start).astype(np.int64)
     return pd.DataFrame({
