@@ -10,36 +10,15 @@ import pytest
 
 from comparison.calibrate import cells as cl
 from comparison.calibrate import transfer as tf
-from comparison.calibrate.units_fit import units_table
-from continuum.shell_model import run_cells
+from _calibrate_records import cells_record
 
 
 def _record(r0, *, lam=5.0, seed=0, steps=500, arrive=4, name=None):
     """A record of the cells model with p = 1 and lam substeps per interval on half-annuli around an exit
-    of half-width r0 (dr = 1, rho_max = 1), fed at ``arrive`` per interval, exits at kappa = 2 r0 dt / A0."""
-    nc = 12
-    radius = np.r_[r0, r0 + np.arange(nc - 1)]
-    area = np.r_[math.pi * r0 ** 2 / 2, math.pi * (radius[1:] + 0.5)]
-    cap = np.maximum(1, np.round(area)).astype(int)
-    kappa = 2 * r0 / area[0]
-    x0 = cap * 3 // 4
-    run = run_cells(capacity=cap, p_table=[np.ones(c + 1) for c in cap], exit_fraction_per_substep=min(1, kappa / lam),
-                    substeps=lam, steps=steps, seed=seed, initial_occupancy=x0, arrivals=np.full(steps, arrive),
-                    record_transitions=True)
-    tr = run.transitions_frame(radius=radius, area=area)
-    occ = np.vstack([x0, run.occupancy])
-    t = np.arange(steps + 1, dtype=float)
-    sh = pd.DataFrame({"t": np.repeat(t, nc), "shell": np.tile(np.arange(nc), steps + 1), "r": np.tile(radius, steps + 1),
-                       "n": occ.ravel(), "area": np.tile(area, steps + 1)})
-    # the run's exits, each at a time inside its interval
-    pas = np.repeat(np.arange(steps) + 0.5, run.outflow)
-    name = name or f"r0={r0:g} seed {seed}"
-    # the first 100 intervals are the start-up from x0: the record is taken after them
-    keep = sh["t"] >= 100
-    return cl.CellsRecord(name=name, group=f"r0={r0:g}", kind="grains",
-                          transitions=units_table(tr[tr["t"] >= 100], rho_max=1.0, r0=r0, dr=1.0), shells=sh[keep],
-                          passages=pas[pas >= 100], dt=1.0, dr=1.0, r0=r0, rho_max=1.0, v_exit=1.0, n_cells=nc,
-                          window=(100.0, float(steps)), drains=False)
+    of half-width r0 (dr = 1, rho_max = 1), fed at ``arrive`` per interval, exits at kappa = 2 r0 dt / A0;
+    the first 100 intervals are the start-up from 3/4 full: the record is taken after them."""
+    return cells_record(r0, lam=lam, seed=seed, steps=steps, arrive=arrive, start=100,
+                        name=name or f"r0={r0:g} seed {seed}", group=f"r0={r0:g}")
 
 
 def test_arrivals_are_the_change_of_content_plus_the_passages():

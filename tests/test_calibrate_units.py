@@ -8,6 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from _calibrate_records import assert_gradient_matches_differences
+
 from comparison.calibrate import units_fit as uf
 
 TRUTH = {"a": 0.5, "c": -1.0, "beta": 2.0, "a_jam": -2.0, "lam": 4.0, "rho_fac": 1.25}
@@ -51,12 +53,7 @@ def test_gradient_matches_finite_differences(law):
         z[:3] = [math.log(2.0), math.log(0.05), math.log(0.5)]
     if law == "power_r0":
         z[0] = 0.8
-    ll, gr = uf._loglik_grad(z, L, g, g.K, g.N)
-    for i in range(z.size):
-        e = np.zeros_like(z)
-        e[i] = 1e-6
-        fd = (uf._loglik_grad(z + e, L, g, g.K, g.N, False)[0] - uf._loglik_grad(z - e, L, g, g.K, g.N, False)[0]) / 2e-6
-        assert gr[i] == pytest.approx(fd, rel=1e-4, abs=1e-3)
+    assert_gradient_matches_differences(L, g, z)
 
 
 def _near(f, k, v, widen=2.0):

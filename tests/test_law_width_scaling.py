@@ -13,7 +13,7 @@ import pytest
 from comparison.calibrate import cells as cl
 from comparison.calibrate import transfer as tf
 from comparison.calibrate import units_fit as uf
-from continuum.shell_model import run_cells
+from _calibrate_records import assert_gradient_matches_differences, cells_record
 
 #: the generator's free speed per unit width: lam = LAM_D D / dr (D = 2 r0, dr = 1)
 LAM_D = 0.5
@@ -27,26 +27,9 @@ def _record(r0: float, *, seed: int, steps: int = 450, nc: int = 12) -> cl.Cells
     per interval, exits at eq. eleven's kappa = 2 r0 dt / A0 (kappa / lam per substep), fed 3 r0 per interval
     (more than the cells pass, so the outermost cell stays full and the flow is the model's transport:
     the record's arrivals are what got in)."""
-    lam = LAM_D * 2.0 * r0
-    radius = np.r_[r0, r0 + np.arange(nc - 1)]
-    area = np.r_[math.pi * r0 ** 2 / 2, math.pi * (radius[1:] + 0.5)]
-    cap = np.maximum(1, np.round(area)).astype(int)
-    kappa = 2 * r0 / area[0]
-    x0 = cap * 3 // 4
-    run = run_cells(capacity=cap, p_table=[np.ones(c + 1) for c in cap], exit_fraction_per_substep=min(1.0, kappa / lam),
-                    substeps=lam, steps=steps, seed=np.random.SeedSequence(seed, spawn_key=(int(10 * r0),)),
-                    initial_occupancy=x0, arrivals=np.full(steps, int(3 * r0)), record_transitions=True)
-    tr = run.transitions_frame(radius=radius, area=area)
-    occ = np.vstack([x0, run.occupancy])
-    t = np.arange(steps + 1, dtype=float)
-    sh = pd.DataFrame({"t": np.repeat(t, nc), "shell": np.tile(np.arange(nc), steps + 1), "r": np.tile(radius, steps + 1),
-                       "n": occ.ravel(), "area": np.tile(area, steps + 1)})
-    pas = np.repeat(np.arange(steps) + 0.5, run.outflow)
-    keep = sh["t"] >= START
-    return cl.CellsRecord(name=f"D={2 * r0:g} seed {seed}", group=f"D={2 * r0:g}", kind="grains",
-                          transitions=uf.units_table(tr[tr["t"] >= START], rho_max=1.0, r0=r0, dr=1.0),
-                          shells=sh[keep], passages=pas[pas >= START], dt=1.0, dr=1.0, r0=r0, rho_max=1.0, v_exit=1.0,
-                          n_cells=nc, window=(float(START), float(steps)), drains=False)
+    return cells_record(r0, lam=LAM_D * 2.0 * r0, seed=np.random.SeedSequence(seed, spawn_key=(int(10 * r0),)),
+                        steps=steps, arrive=int(3 * r0), start=START, name=f"D={2 * r0:g} seed {seed}",
+                        group=f"D={2 * r0:g}", nc=nc)
 
 
 @pytest.fixture(scope="module")
@@ -67,13 +50,7 @@ def test_lam_d_is_lam_over_the_width():
 def test_the_gradient_in_the_width_exponent_matches_finite_differences(records):
     g = uf.prepare_units(tf.pooled_table(records))
     L = uf.LAWS["free"]
-    z = np.array([math.log(0.6), math.log(1.1), 0.9])
-    ll, gr = uf._loglik_grad(z, L, g, g.K, g.N)
-    for i in range(z.size):
-        e = np.zeros_like(z)
-        e[i] = 1e-6
-        fd = (uf._loglik_grad(z + e, L, g, g.K, g.N, False)[0] - uf._loglik_grad(z - e, L, g, g.K, g.N, False)[0]) / 2e-6
-        assert gr[i] == pytest.approx(fd, rel=1e-4, abs=1e-3)
+    assert_gradient_matches_differences(L, g, np.array([math.log(0.6), math.log(1.1), 0.9]))
 
 
 def test_per_record_lam_grows_like_the_width_and_the_exponent_is_recovered(records):

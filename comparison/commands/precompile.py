@@ -156,15 +156,20 @@ def compile_now(groups: Sequence[Sequence[str]], *, timeout: float = 600.0) -> N
 
 
 def stop(proc: subprocess.Popen | None) -> None:
-    """End the side process if it is still running (the job is done or interrupted)."""
-    if proc is None or proc.poll() is not None:
+    """End a side process of the job if it is still running (the job is done or interrupted): this
+    one, or the studies run beside the others (:mod:`comparison.commands.reproduce`)."""
+    from comparison.pipeline.progress import UNMETERED_CHILDREN
+
+    if proc is None:
         return
-    proc.terminate()
-    try:
-        proc.wait(timeout=5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    UNMETERED_CHILDREN.discard(proc.pid)
 
 
 #: niceness of the side process. Not lower: the job keeps both cores busy (the studies beside the

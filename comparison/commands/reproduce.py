@@ -74,6 +74,7 @@ EXECUTION_ORDER: tuple[str, ...] = ("continuum", "shell", "calibration", "peers"
 BESIDE_NICE = 10
 #: the file the beside process leaves its sections in (in the staging directory; removed with it)
 _BESIDE_FILE = ".beside-sections.pkl"
+_BESIDE_ERR = ".beside-stderr.txt"
 
 #: The whole quick run's CPU budget (issue 28: <= 10 CPU-minutes with the kernels compiling).
 CPU_BUDGET_S: dict[str, float] = {"quick": 600.0}
@@ -273,7 +274,7 @@ def _start_beside(names: Sequence[str], staging: Path, *, scale: str, seed: int)
 
     from comparison.pipeline.progress import UNMETERED_CHILDREN
 
-    err = open(staging / ".beside-stderr.txt", "wb")
+    err = open(staging / _BESIDE_ERR, "wb")
     try:
         jobs = [f"{n}={STUDIES[n]}:{study_seed(seed, n)}" for n in names]
         proc = subprocess.Popen([sys.executable, "-m", "comparison.commands.reproduce", "--beside", str(staging),
@@ -299,25 +300,13 @@ def _finish_beside(proc, staging: Path, progress: Progress) -> list[tuple[str, R
         proc.wait()
     UNMETERED_CHILDREN.discard(proc.pid)
     if proc.returncode != 0:
-        tail = (staging / ".beside-stderr.txt").read_text(errors="replace").strip().splitlines()[-12:]
+        tail = (staging / _BESIDE_ERR).read_text(errors="replace").strip().splitlines()[-12:]
         raise RuntimeError("a study run beside the others failed:\n" + "\n".join(tail))
     with open(staging / _BESIDE_FILE, "rb") as fh:  # written by our own child in this job's staging
         result = pickle.load(fh)
     (staging / _BESIDE_FILE).unlink()
-    (staging / ".beside-stderr.txt").unlink(missing_ok=True)
+    (staging / _BESIDE_ERR).unlink(missing_ok=True)
     return result
-
-
-def _stop_beside(proc) -> None:
-    """End the beside process if it still runs (the job failed or was interrupted)."""
-    if proc is None or proc.poll() is not None:
-        return
-    proc.terminate()
-    try:
-        proc.wait(timeout=10)
-    except Exception:
-        proc.kill()
-        proc.wait()
 
 
 def _beside_main(argv: Sequence[str]) -> int:
@@ -412,7 +401,7 @@ def reproduce(out_dir: str | Path, *, scale: str = "quick", seed: int = 2006,
             (out / name).unlink(missing_ok=True)
         _move_tree(staging, out)
     finally:
-        _stop_beside(lane)
+        precompile.stop(lane)  # the same ending for both side processes
         precompile.stop(side)
         shutil.rmtree(staging, ignore_errors=True)
 
