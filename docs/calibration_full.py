@@ -36,9 +36,11 @@ def main() -> None:
     ap.add_argument("--docs", type=Path, default=Path("docs/calibration_full"))
     ap.add_argument("--root-seed", type=int, default=2006)
     a = ap.parse_args()
+    if not a.run_dir.is_dir():
+        ap.error(f"run_dir: {a.run_dir} is not a directory (the run's --out, or its .staging-* directory)")
     missing = [f for f in FILES if not (a.run_dir / f).exists()]
     if missing:
-        raise SystemExit(f"run_dir: {a.run_dir} lacks {', '.join(missing)} (parts 1-5 not finished)")
+        ap.error(f"run_dir: {a.run_dir} lacks {', '.join(missing)} (parts 1-5 of the full calibration not finished)")
     seed = study_seed(a.root_seed, "calibration")
     claims = []
     for group in ("hopper", "rooms"):
