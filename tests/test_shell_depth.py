@@ -67,3 +67,28 @@ def test_depth_convergence_to_the_open_limit():
         assert s.mean_outflow == pytest.approx(sm.inlet_leak(r0 + 29), rel=0.06)
     # batch means valid in the limit: batches of 2000 steps >> tau_int
     assert (summ.loc["open"].tau_int < 2000 / 10).all()
+
+
+def test_adaptive_depths_run_only_where_the_shallower_depth_has_not_converged():
+    # r0 = 2: no outflow at any depth (within at 30 shells); r0 = 5: 30 shells are inlet-limited
+    # (the leak law: 0.4 against ~1.6 per step), so only there is 40 needed. The points run must be
+    # the full grid's own numbers (same seeds), and the converged-depth table the same.
+    from comparison.analysis.shell import converged_depths, summarize_convergence
+    from comparison.studies import shell as st
+
+    kw = dict(seed=3, r0_grid=[2.0, 5.0], depths=[30, 40, None], members=2, steps=3000, workers=1)
+    full = st.depth_convergence(**kw)
+    adap = st.depth_convergence(**kw, adaptive_from=40, limit="open")
+    fb, ab = full[0], adap[0]
+    assert sorted(set(zip(ab.depth, ab.r0_over_dr))) == [("30", 2.0), ("30", 5.0), ("40", 5.0), ("open", 2.0),
+                                                         ("open", 5.0)]
+    assert list(dict.fromkeys(ab.depth)) == ["30", "40", "open"]  # the tables keep the order of depths
+    keep = fb[~((fb.depth == "40") & (fb.r0_over_dr == 2.0))].reset_index(drop=True)
+    assert keep.equals(ab)
+    assert adap[1].set_index("depth").runs.to_dict() == {"30": 4, "40": 2, "open": 4}
+    order = ["30", "40", "open"]
+    cf = converged_depths(summarize_convergence(fb, full[1], limit="open"), order)
+    ca = converged_depths(summarize_convergence(ab, adap[1], limit="open"), order)
+    assert cf.equals(ca) and ca.set_index("r0_over_dr").mean_outflow[2.0] == 30.0
+    with pytest.raises(ValueError, match="limit"):
+        st.depth_convergence(**dict(kw, depths=[30, 40]), adaptive_from=40, limit="open")

@@ -15,6 +15,18 @@ from continuum import shell_model as sm
 from figures.fig2 import format_p_value
 
 
+
+def _adaptive_note(cfg: dict, cost) -> str:
+    """The depths run only where the shallower one had not converged (the quick scale's budget)."""
+    a = cfg.get("depths_adaptive_from")
+    deep = [d for d in cfg["depths"] if d is not None and a is not None and d >= a]
+    if not deep:
+        return ""
+    runs = {str(r.depth): int(r.runs) for r in cost.itertuples()}
+    done = ", ".join(f"{d} shells at {runs.get(str(d), 0) // cfg['members']} of them" for d in deep)
+    return (f" ({done}: a depth from {a} shells on is run only at the r0 where the next shallower one is not "
+            "within in every statistic, and counts as within where it was not needed)")
+
 def ranges_text(x: pd.Series, fmt: str) -> str:
     lo, hi = float(x.min()), float(x.max())
     return format(lo, fmt) if format(lo, fmt) == format(hi, fmt) else f"{lo:{fmt}}-{hi:{fmt}}"
@@ -187,7 +199,7 @@ avalanche is the number of particles between two stopped steps (censored ends dr
 ![Fig. 2 depth convergence](fig2_convergence.png)
 
 **Depth convergence (issue 7).** {cfg['members']} runs x {cfg['steps']} recorded steps per r0 and depth
-(default burn-in of each depth), paper variant, for every r0 of Fig. 2b/c; each statistic with a 95 %
+(default burn-in of each depth), paper variant, for every r0 of Fig. 2b/c{_adaptive_note(cfg, cost)}; each statistic with a 95 %
 batch-means CI (20 batches per run, batch length {batch_len} steps against tau_int below); a depth is
 *within* when every statistic lies within {conv_summ.tolerance_factor.iloc[0]:.2f} x the combined CI of the
 deepest system ({limit} shells; the factor makes the {conv_summ.r0_over_dr.nunique() * len(CONV_STATS)} comparisons

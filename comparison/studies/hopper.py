@@ -364,8 +364,9 @@ ACC_FLOW_EFFECTS = ("polydispersity", "restitution", "reinjection")
 
 SCALES: dict[str, dict[str, Any]] = {
     "quick": dict(
-        # (durations cut to issue 28's budget: 22 time units of flow per W(D) run, 18 per silo size)
-        D_list=[3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0], replicates=2, duration=32.0, transient=10.0,
+        # (durations cut to issue 28's budget: 22 time units of flow per W(D) run, 18 per silo size;
+        # six widths over the same range, the full scale has all eight)
+        D_list=[3.0, 4.0, 5.0, 6.0, 8.0, 10.0], replicates=2, duration=32.0, transient=10.0,
         flow_keys=dict(width=25.0, fill_height=30.0),
         silo_D=5.0, widths=[10.0, 15.0, 25.0], heights=[10.0, 20.0, 30.0], silo_base_width=25.0,
         silo_base_height=30.0, silo_replicates=1, silo_duration=28.0, n_boot=200,

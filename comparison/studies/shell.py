@@ -45,8 +45,9 @@ SCALES = {
     "quick": dict(
         aval_members=4, aval_steps=40_000, n_resamples=499,
         r0_grid=[1.5, 2.0, 2.5, 2.6, 2.75, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0, 10.0],
-        # depth 640 and 1e5 steps are the full scale's (issue 28's budget); the limit here is the open system
-        members=3, steps=15_000, depths=[30, 60, 120, None], depths_particles=[30, None],
+        # depth 640 and 1e5 steps are the full scale's; the limit here is the open system. Depth 120 (as
+        # costly as the open system) only where 60 is not yet converged (issue 28's budget: -22 CPU-s)
+        members=3, steps=15_000, depths=[30, 60, 120, None], depths_adaptive_from=120, depths_particles=[30, None],
         ci_steps=[1_000, 3_000, 10_000, 30_000], ci_members=3,
         dr_list=[0.2, 0.1, 0.05, 0.025, 0.0125],
     ),
@@ -223,8 +224,12 @@ def godunov_transient(dr_list, *, r0: float = 2.0, r_in: float = 12.0, q_total: 
     return pd.DataFrame(rows)
 
 
+_BATCH_COLUMNS = ["depth", "r0_over_dr", "n_shells", "member", "batch", *CONV_STATS, "tau_int"]
+
+
 def depth_convergence(*, seed: int, r0_grid, depths, members: int, steps: int, variant: str = "paper",
-                      n_batches: int = 20, workers: int | None = None,
+                      n_batches: int = 20, workers: int | None = None, adaptive_from: int | None = None,
+                      limit: str = "open",
                       progress: Progress | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Fig. 2 statistics versus system depth (the accuracy-versus-cost study of issue 7).
 
@@ -236,17 +241,39 @@ def depth_convergence(*, seed: int, r0_grid, depths, members: int, steps: int, v
     ``shell_updates`` (cells x all steps, burn-in included) and ``wall_s`` (ensemble wall time x
     workers / runs: the single-core time of one run, measured on a shared machine); ``runs`` one row
     per run in the format of :func:`regime_data` (plus ``depth`` and ``tau_int``), the Fig. 2b/c data.
+
+    ``adaptive_from`` (an int): the depths >= it are run, shallow to deep and after all the others,
+    only at the r0/dr where the next shallower depth is not yet within its CI of ``limit`` in every
+    statistic (:func:`comparison.analysis.shell.summarize_convergence`, its Bonferroni factor over the
+    whole grid). Each (r0, member) keeps its seed at every depth, so a point that is run gives the
+    same numbers as with the full grid; a point that is skipped is taken as converged from there on,
+    which is what :func:`~comparison.analysis.shell.converged_depths` reads from it.
     """
     progress = progress or silent()
     workers = sm.default_workers() if workers is None else workers
     rows, cost, runs = [], [], []
-    for a, d in enumerate(depths):
+    depths = list(depths)
+    fixed = [d for d in depths if adaptive_from is None or d is None or d < adaptive_from]
+    deep = sorted(d for d in depths if d not in fixed)
+    if deep and limit not in ["open" if d is None else str(int(d)) for d in fixed]:
+        raise ValueError(f"limit: {limit!r} must be one of the depths below adaptive_from={adaptive_from}")
+    pending = list(r0_grid)
+    for a, d in enumerate(fixed + deep):
         label = "open" if d is None else str(int(d))
+        if d in deep:
+            # the next shallower depth's verdict per r0 decides whether this one is needed
+            prev = max(x for x in fixed + deep[:deep.index(d)] if x is not None)
+            summ = summarize_convergence(pd.DataFrame(rows, columns=_BATCH_COLUMNS), pd.DataFrame(cost), limit=limit)
+            at = summ[summ.depth == str(int(prev))]
+            ok = at[[c + "_ok" for c in CONV_STATS]].all(axis=1)
+            pending = [r0 for r0 in pending if not bool(ok[at.r0_over_dr == r0].all())]
+            if not pending:
+                continue
         t0 = time.perf_counter()
         updates = 0
         nrun = 0
-        for r0, i, res in sm.ensemble_runs(r0_over_dr=r0_grid, members=members, seed=seed, steps=steps,
-                                           variant=variant, n_shells=d, workers=workers):
+        for r0, i, res in sm.ensemble_runs(r0_over_dr=pending if d in deep else r0_grid, members=members, seed=seed,
+                                           steps=steps, variant=variant, n_shells=d, workers=workers):
             n = res.params["n_shells"]
             updates += (n + 1) * (steps + res.params["burn_in"])
             nrun += 1
@@ -264,9 +291,13 @@ def depth_convergence(*, seed: int, r0_grid, depths, members: int, steps: int, v
         cost.append(dict(depth=label, runs=nrun, shell_updates=updates,
                          wall_s=wall * min(workers, nrun) / nrun))
         progress((a + 1) / len(depths), f"depth convergence {label}")
-    batches = pd.DataFrame(rows, columns=["depth", "r0_over_dr", "n_shells", "member", "batch", *CONV_STATS,
-                                          "tau_int"])
-    return batches, pd.DataFrame(cost), pd.DataFrame(runs)
+    batches = pd.DataFrame(rows, columns=_BATCH_COLUMNS)
+    cost, runs = pd.DataFrame(cost), pd.DataFrame(runs)
+    if deep:  # the tables in the order of ``depths``, as without adaptive_from
+        rank = {("open" if d is None else str(int(d))): k for k, d in enumerate(depths)}
+        batches, cost, runs = (t.iloc[t.depth.map(rank).argsort(kind="stable")].reset_index(drop=True)
+                               for t in (batches, cost, runs))
+    return batches, cost, runs
 
 
 def free_flow_fluctuations(*, r0_over_dr: float = 7.0, steps: int = 5000, seed: int = 1) -> pd.DataFrame:
@@ -309,7 +340,8 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2006,
     order = sorted(labels, key=lambda x: sm.default_n_shells(R0_FIG2A) if x == "open" else int(x))
     limit = order[-1]
     batches, cost, runs_p = depth_convergence(seed=seed, r0_grid=cfg["r0_grid"], depths=depths, members=cfg["members"],
-                                              steps=cfg["steps"], progress=progress.sub(0.15, 0.65))
+                                              steps=cfg["steps"], adaptive_from=cfg.get("depths_adaptive_from"),
+                                              limit=limit, progress=progress.sub(0.15, 0.65))
     conv_summ = summarize_convergence(batches, cost, limit=limit)
     conv_depth = converged_depths(conv_summ, order)
     batches_q, cost_q, runs_q = depth_convergence(seed=seed, r0_grid=cfg["r0_grid"], depths=cfg["depths_particles"],
