@@ -7,7 +7,7 @@
 RUN_DIR is the run's output directory, or its staging directory while it still runs its part 6 (the
 earlier issues' parts, which the claims do not use): the transfer tables of parts 2-4 and the
 clogging tables of part 5 are final once written. The claims are made from those tables by the
-section's own claim function (``comparison.studies.calibration._claims``) at the full scale, under the
+section's own claim functions (``comparison.studies.calibration._claims`` and ``clogging_claims``) at the full scale, under the
 ``calibration.full_*`` ids (``at_scale``), and written as ``calibration_claims.json`` beside the
 tables, ready for ``python3 -m comparison.pipeline.claims update --from docs/calibration_full/calibration_claims.json``.
 """
@@ -49,6 +49,10 @@ def main() -> None:
         tab["unidentified"] = tab["unidentified"].fillna("")
         tt["unidentified"] = tt["unidentified"].fillna("")
         claims += [cs.at_scale(c) for c in cs._claims(tab, tt, group, "full", seed)]
+    # part 5: clogging threshold and the avalanche and lapse comparisons at clogging widths
+    clog = pd.read_csv(a.run_dir / "calibration_clogging.csv")
+    thr = pd.read_csv(a.run_dir / "calibration_clogging_threshold.csv")
+    claims += [cs.at_scale(c) for c in cs.clogging_claims(clog, thr, "full", seed)]
     a.docs.mkdir(parents=True, exist_ok=True)
     for f in FILES:
         shutil.copy2(a.run_dir / f, a.docs / f)

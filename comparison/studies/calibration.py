@@ -155,11 +155,59 @@ def _rooms(names, crowd_records=()):
 CLOG_SILO = dict(n=257, width=15.0, duration=300.0, seeds=3, extra=dict(t_clog=2.0, n_shells=12))
 
 
+def clogging_claims(table: pd.DataFrame, thr: pd.DataFrame, scale: str, seed: int) -> list:
+    """Part 5's claims (issue 23, item 5): per law specification the clogging threshold D_c = 2 dr / gamma
+    with its profile interval against the widest width the hopper without kicks leaves stopped, and the
+    avalanche-size and lapse comparisons of the calibrated model with the hopper, record by record
+    (``table``: :func:`comparison.calibrate.transfer.clogging_comparison`, one row per spec and record)."""
+    from comparison.pipeline.claims import Claim
+
+    cmd = f"egress reproduce --only calibration --scale {scale}"
+    out = []
+    for r in thr.to_dict("records"):
+        lo, hi, hop = float(r["D_c_lo"]), float(r["D_c_hi"]), float(r["D_stopped_hopper_no_kicks"])
+        if not r["gamma_identified"]:
+            verdict = "not identified"
+        else:
+            verdict = "agrees with the hopper" if lo <= hop <= hi else "differs from the hopper"
+        out.append(Claim(id="calibration.clogging_threshold_" + _key(r["spec"]),
+                         text=f"clogging threshold D_c = 2 dr / gamma of '{r['spec']}' fitted at clogging widths "
+                              "{value} {interval} (the hopper without kicks stays stopped at least half the time "
+                              f"up to D = {hop:g} d)", value=float(r["D_c_model"]), unit="d", interval=(lo, hi),
+                         method="profile likelihood of gamma (units_fit)", seeds=[seed], verdict=verdict,
+                         command=cmd, scale=scale))
+    for spec, g in table.groupby("spec", sort=False):
+        n = len(g)
+        for what, col in (("avalanche sizes", "avalanche_verdict"), ("lapses", "lapse_verdict")):
+            counts = g[col].value_counts().to_dict()
+            differ = int(counts.get("differs", 0))
+            parts = ", ".join(f"{counts[k]} {k}" for k in ("consistent", "differs", "inconclusive") if k in counts)
+            out.append(Claim(id=f"calibration.clogging_{'avalanches' if what[0] == 'a' else 'lapses'}_{_key(spec)}",
+                             text=f"'{spec}' calibrated at clogging widths: mean {what}, model against hopper record by "
+                                  f"record (ratio with its bootstrap interval): {{value}} of {n} records differ ({parts})",
+                             value=differ, interval=None,
+                             method="two-sample ratio of means, bootstrap (comparison.calibrate.transfer.clogging_comparison)",
+                             seeds=[seed], verdict="differs" if differ > n / 2 else
+                             ("reproduced" if differ == 0 and counts.get("consistent", 0) > n / 2 else "mixed"),
+                             command=cmd, scale=scale))
+        pm = pd.to_numeric(g["geometric_p_model"], errors="coerce")
+        ph = pd.to_numeric(g["geometric_p_hopper"], errors="coerce")
+        rej_m, n_m, rej_h, n_h = int((pm < 0.05).sum()), int(pm.notna().sum()), int((ph < 0.05).sum()), int(ph.notna().sum())
+        out.append(Claim(id=f"calibration.clogging_geometric_{_key(spec)}",
+                         text=f"'{spec}' at clogging widths: the paper's exponential (geometric) avalanche sizes "
+                              f"rejected (parametric-bootstrap KS p < 0.05) for the model on {{value}} of {n_m} records' cells, "
+                              f"and in {rej_h} of {n_h} hopper records with enough avalanches",
+                         value=rej_m, interval=None, method="parametric-bootstrap KS of the geometric law",
+                         seeds=[seed], verdict="exponential not rejected" if rej_m == 0 else
+                         ("exponential rejected" if rej_m > n_m / 2 else "exponential rejected in some"),
+                         command=cmd, scale=scale))
+    return out
+
+
 def _clogging_part(out: Path, cfg: dict, seed: int, files: list, claims: list, scale: str) -> tuple[str, dict]:
     from comparison.calibrate import transfer as tf
     from comparison.calibrate.part_hopper import NO_KICK_EFFECTS
     from comparison.calibrate.pipeline import hopper_cells_records
-    from comparison.pipeline.claims import Claim
 
     c = CLOG_SILO
     recs, runs = hopper_cells_records(cfg["clogging"], seeds=c["seeds"], duration=c["duration"], n=c["n"],
@@ -176,14 +224,7 @@ def _clogging_part(out: Path, cfg: dict, seed: int, files: list, claims: list, s
     cols = ["spec", "record", "avalanche_hopper", "avalanche_model", "avalanche_ratio", "avalanche_verdict",
             "geometric_p_hopper", "geometric_p_model", "lapse_ratio", "lapse_verdict", "stopped_hopper", "stopped_model",
             "outflow_error", "identified"]
-    for r in thr.to_dict("records"):
-        claims.append(Claim(id="calibration.clogging_threshold_" + re.sub(r"[^a-z0-9]+", "_", r["spec"].lower()).strip("_"),
-                            text=f"clogging threshold D_c = 2 dr / gamma of '{r['spec']}' fitted at clogging widths "
-                                 "{value} {interval} d (the hopper without kicks stays stopped up to D = "
-                                 f"{r['D_stopped_hopper_no_kicks']})", value=float(r["D_c_model"]),
-                            interval=(r["D_c_lo"], r["D_c_hi"]), method="profile likelihood of gamma (units_fit)",
-                            seeds=[seed], verdict="identified" if r["gamma_identified"] else "not identified",
-                            command=f"egress reproduce --only calibration --scale {scale}", scale=scale))
+    claims += clogging_claims(table, thr, scale, seed)
     md = ("**5. Avalanches at clogging widths** (the clogging scan's silo, " + ", ".join(f"{d:g}" for d in cfg["clogging"])
           + f" d, {c['seeds']} runs of {c['duration']:g} time units with the unclogging kicks; each law fitted on all "
           "of them, the model run on each record's cells and boundary conditions). Avalanche = a maximal run of "
