@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from comparison.calibrate import transfer as tf
 from comparison.commands.reproduce import study_seed
 from comparison.pipeline.claims import claims_to_json
 from comparison.studies import calibration as cs
@@ -42,12 +43,12 @@ def main() -> None:
     if missing:
         ap.error(f"run_dir: {a.run_dir} lacks {', '.join(missing)} (parts 1-5 of the full calibration not finished)")
     seed = study_seed(a.root_seed, "calibration")
-    claims = []
+    claims, summaries = [], {}
     for group in ("hopper", "rooms"):
         tab = pd.read_csv(a.run_dir / f"calibration_transfer_{group}.csv", keep_default_na=True)
-        tt = pd.read_csv(a.run_dir / f"calibration_transfer_{group}_summary.csv")
         tab["unidentified"] = tab["unidentified"].fillna("")
-        tt["unidentified"] = tt["unidentified"].fillna("")
+        # the summary from the per-record table with today's rules (transfer.outflow_errors), not the run's copy
+        summaries[group] = tt = tf.transfer_table(tab)
         claims += [cs.at_scale(c) for c in cs._claims(tab, tt, group, "full", seed)]
     # part 5: clogging threshold and the avalanche and lapse comparisons at clogging widths
     clog = pd.read_csv(a.run_dir / "calibration_clogging.csv")
@@ -55,7 +56,16 @@ def main() -> None:
     claims += [cs.at_scale(c) for c in cs.clogging_claims(clog, thr, "full", seed)]
     a.docs.mkdir(parents=True, exist_ok=True)
     for f in FILES:
-        shutil.copy2(a.run_dir / f, a.docs / f)
+        if a.run_dir.resolve() != a.docs.resolve():
+            shutil.copy2(a.run_dir / f, a.docs / f)
+    from figures.calibration import draw_transfer
+
+    for group, tt in summaries.items():
+        tt.to_csv(a.docs / f"calibration_transfer_{group}_summary.csv", index=False)
+        tab = pd.read_csv(a.docs / f"calibration_transfer_{group}.csv", keep_default_na=True)
+        what = "width" if group == "hopper" else "room"
+        draw_transfer(tf.outflow_errors(tab), a.docs / f"calibration_transfer_{group}.png",
+                      title=f"{group}, leave one {what} out (full scale): held-out outflow error per record and law")
     (a.docs / "calibration_claims.json").write_text(json.dumps(claims_to_json(claims), indent=1))
     print(f"{len(claims)} claims and {len(FILES)} files in {a.docs}")
 

@@ -186,7 +186,8 @@ def draw_heldout(table: pd.DataFrame, path: str | Path, *, title: str, goal: flo
     ax.set_xticks(range(len(records)))
     ax.set_xticklabels([r.replace("experiment:", "").replace("wuppertal2018_", "W") for r in records], rotation=30,
                        ha="right", fontsize=8)
-    ax.set_ylabel("held-out mean outflow error (%)")
+    ax.set_ylabel("held-out mean outflow error (%)" if "error_kind" not in t else
+                  "held-out outflow error (%)\n(drained before the record: N / evacuation time)")
     ax.set_title(textwrap.fill(title, 58), fontsize=10)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
@@ -219,8 +220,10 @@ def draw_gap_profile(per_shell: pd.DataFrame, path: str | Path, *, title: str) -
 def draw_transfer(table: pd.DataFrame, path: str | Path, *, title: str, goal: float = 0.10) -> None:
     """Held-out mean outflow error per record, one marker per law specification, with the 95 %
     interval and the goal's +-``goal`` band (``table``: rows of
-    :func:`comparison.calibrate.transfer.leave_one_out` with quantity ``mean outflow per step``).
-    A specification whose parameters were not all identified in that fold is drawn hollow."""
+    :func:`comparison.calibrate.transfer.leave_one_out` with quantity ``mean outflow per step``, best
+    through :func:`comparison.calibrate.transfer.outflow_errors`, which judges a record that drains by its
+    evacuation time: those points have no interval). A specification whose parameters were not all
+    identified in that fold is drawn hollow."""
     t = table[table["quantity"] == "mean outflow per step"]
     records = list(dict.fromkeys(t["record"]))
     specs = list(dict.fromkeys(t["spec"]))
@@ -246,7 +249,8 @@ def draw_transfer(table: pd.DataFrame, path: str | Path, *, title: str, goal: fl
     ax.set_xticks(range(len(records)))
     ax.set_xticklabels([str(r).replace("wuppertal2018_", "W").replace("hopper ", "") for r in records], rotation=35,
                        ha="right", fontsize=7)
-    ax.set_ylabel("held-out mean outflow error (%)")
+    ax.set_ylabel("held-out mean outflow error (%)" if "error_kind" not in t else
+                  "held-out outflow error (%)\n(drained before the record: N / evacuation time)")
     lim = np.nanmax(np.abs(100 * t["effect"].to_numpy(float))) if len(t) else 20.0
     ax.set_ylim(-min(max(30.0, 1.15 * lim), 250.0), min(max(30.0, 1.15 * lim), 250.0))
     ax.set_title(textwrap.fill(title, 70), fontsize=10)

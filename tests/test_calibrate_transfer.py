@@ -100,3 +100,26 @@ def test_a_law_undefined_at_a_held_out_radius_is_a_failed_fold_not_a_crash(two_w
     tt = tf.transfer_table(table).iloc[0]
     assert tt["worst_record"] == bad and math.isinf(tt["max_abs_error"]) and not tt["transfers"]
     assert tt["records_within_goal"] == len(two_widths) - 1
+
+
+def test_a_model_that_drains_sooner_is_judged_on_its_evacuation_time_not_the_censored_window():
+    # hand-built prediction rows (spec, record): a drained record whose model empties in half its time
+    # has the same people in the window (window error 0) but twice the flow (+100 %); a slower model keeps
+    # its window error; a model not done, or a record that does not drain (no evacuation row), too
+    def rows(rec, window_err, t_rec=None, t_mod=None):
+        base = dict(spec="s", record=rec, identified=True, unidentified="", discrete=1.0, model=1.0 + window_err)
+        out = [dict(base, quantity="mean outflow per step", effect=window_err, effect_lo=window_err - 0.1,
+                    effect_hi=window_err + 0.1)]
+        if t_rec is not None:
+            out.append(dict(base, quantity="evacuation time (steps)", discrete=t_rec, model=t_mod, effect=1.0,
+                            effect_lo=float("nan"), effect_hi=float("nan")))
+        return out
+    table = pd.DataFrame(rows("fast", 0.0, 100.0, 50.0) + rows("slow", -0.3, 100.0, 160.0)
+                         + rows("never", -0.6, 100.0, float("inf")) + rows("fed", 0.04))
+    q = tf.outflow_errors(table).set_index("record")
+    assert q.loc["fast", "effect"] == pytest.approx(1.0) and np.isnan(q.loc["fast", "effect_lo"])
+    assert "evacuation time" in q.loc["fast", "error_kind"]
+    for rec, e in (("slow", -0.3), ("never", -0.6), ("fed", 0.04)):
+        assert q.loc[rec, "effect"] == e and q.loc[rec, "error_kind"] == "window mean outflow"
+    tt = tf.transfer_table(table).iloc[0]
+    assert tt["records_within_goal"] == 1 and tt["worst_record"] == "fast" and tt["max_abs_error"] == pytest.approx(1.0)

@@ -32,7 +32,7 @@ from comparison.calibrate.cells import CellsRecord, LawUndefinedError, simulate
 from comparison.calibrate.crossval import compare_outflows, verdict_difference
 from comparison.calibrate.units_fit import UnitsFit, fit_units
 
-__all__ = ["evacuation_verdict", "evacuation_steps", "EVAC_EXTRA", "clogging_comparison", "CLOGGING_SPECS", "LAW_SPECS", "FREE_LAM_D", "FREE_LAM_D_K", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "pooled_table", "fit_pooled",
+__all__ = ["evacuation_verdict", "evacuation_steps", "EVAC_EXTRA", "clogging_comparison", "CLOGGING_SPECS", "LAW_SPECS", "FREE_LAM_D", "FREE_LAM_D_K", "TRANSFER_GOAL", "STRETCH_GOAL", "Prediction", "predict", "outflow_errors", "pooled_table", "fit_pooled",
            "leave_one_out", "transfer_table", "PREDICTION_COLUMNS", "spec_name"]
 
 #: issue 23's goal: the held-out mean outflow within 10 % (5 % the stretch)
@@ -262,12 +262,37 @@ def leave_one_out(records, *, specs=LAW_SPECS, members: int = 4, seed: int = 0, 
     return pd.DataFrame(rows, columns=list(PREDICTION_COLUMNS)), fits
 
 
+def outflow_errors(table: pd.DataFrame) -> pd.DataFrame:
+    """The held-out mean outflow error per (spec, record) that the transfer verdicts use: the rows
+    ``mean outflow per step`` of :func:`predict`'s tables, with ``effect`` replaced where the window's
+    mean cannot measure it. A record that drains ends its window at its last passage; a model that has
+    drained by then (median evacuation time <= the record's) passes the same people in the window,
+    so the window's error is 0 however much sooner it drained. There the error is that of the flow N /
+    evacuation time, t_record / t_model - 1 at the model's median time (no interval: the record is one
+    evacuation), and ``error_kind`` says so; elsewhere ``error_kind`` = "window mean outflow"."""
+    q = table[table["quantity"] == "mean outflow per step"].copy()
+    q["error_kind"] = "window mean outflow"
+    ev = table[table["quantity"] == "evacuation time (steps)"].set_index(["spec", "record"])
+    for i, r in q.iterrows():
+        key = (r["spec"], r["record"])
+        if key not in ev.index:
+            continue
+        e = ev.loc[key]
+        e = e.iloc[0] if isinstance(e, pd.DataFrame) else e
+        t_rec, t_mod = float(e["discrete"]), float(e["model"])
+        if math.isfinite(t_rec) and t_rec > 0 and math.isfinite(t_mod) and 0 < t_mod <= t_rec:
+            q.loc[i, ["effect", "effect_lo", "effect_hi"]] = [t_rec / t_mod - 1.0, math.nan, math.nan]
+            q.loc[i, "error_kind"] = (f"drained before the record's last passage: flow N / evacuation time, record "
+                                      f"{t_rec:g} against model median {t_mod:g} intervals")
+    return q
+
+
 def transfer_table(table: pd.DataFrame, *, goal: float = TRANSFER_GOAL) -> pd.DataFrame:
-    """Per law specification: the held-out mean outflow errors (largest |error|, every record within
-    ``goal``, within the stretch 5 %), the parameters identified in every fold, and ``transfers`` =
-    both. One row per spec; ``records`` the number of held-out records."""
+    """Per law specification: the held-out mean outflow errors (:func:`outflow_errors`: largest |error|,
+    every record within ``goal``, within the stretch 5 %), the parameters identified in every fold, and
+    ``transfers`` = both. One row per spec; ``records`` the number of held-out records."""
     out = []
-    q = table[table["quantity"] == "mean outflow per step"]
+    q = outflow_errors(table)
     for spec, g in q.groupby("spec", sort=False):
         # a record the law predicts nothing for (undefined at its radii) counts as the worst
         e = g["effect"].astype(float)

@@ -108,8 +108,10 @@ def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: i
                          f"the law is undefined at the radii of a held-out record ({r['worst_record']})",
                          unit="%", interval=None, method="leave-one-out (comparison.calibrate.transfer)", seeds=[seed],
                          verdict="transfers" if r["transfers"] else "does not transfer", command=cmd, scale=scale))
+    from comparison.calibrate.transfer import outflow_errors
+
     spec = headline_spec(tt)
-    q = tab[(tab["quantity"] == "mean outflow per step") & (tab["spec"] == spec)]
+    q = outflow_errors(tab[tab["spec"] == spec])
     for r in q.to_dict("records"):
         if not np.isfinite(float(r["effect"])):  # the fold predicts nothing for this record
             out.append(Claim(id=f"calibration.heldout_{group}.{_key(r['record'])}",
@@ -122,9 +124,16 @@ def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: i
         within = abs(e) <= 100 * TRANSFER_GOAL
         verdict = ("within 10 %" if within else "outside 10 %") + (", identified" if ident else
                                                                   f", not identified ({r['unidentified']})")
+        who = f"{r['record']} held out ({'its width ' + r['held_out'] if group == 'hopper' else 'the room'} not in the fit)"
+        if r["error_kind"] != "window mean outflow":  # the window's mean is censored: the drained flow instead
+            out.append(Claim(id=f"calibration.heldout_{group}.{_key(r['record'])}",
+                             text=f"{who}, '{spec}': the model {r['error_kind']}; flow (model - record) / record {{value}}",
+                             value=e, unit="%", interval=None,
+                             method="evacuation times (transfer.outflow_errors): the record's, the model runs' median",
+                             seeds=[seed], verdict=verdict, command=cmd, scale=scale))
+            continue
         out.append(Claim(id=f"calibration.heldout_{group}.{_key(r['record'])}",
-                         text=f"{r['record']} held out ({'its width ' + r['held_out'] if group == 'hopper' else 'the room'} "
-                              f"not in the fit), '{spec}': mean outflow "
+                         text=f"{who}, '{spec}': mean outflow "
                               f"(model - record) / record {{value}} {{interval}} (record {r['discrete']:.3g}, model "
                               f"{r['model']:.3g} per interval)",
                          value=e, unit="%", interval=(lo, hi),
@@ -297,7 +306,7 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
     tt_h = tf.transfer_table(tab_h)
     tab_h.to_csv(out / "calibration_transfer_hopper.csv", index=False)
     tt_h.to_csv(out / "calibration_transfer_hopper_summary.csv", index=False)
-    draw_transfer(tab_h, out / "calibration_transfer_hopper.png",
+    draw_transfer(tf.outflow_errors(tab_h), out / "calibration_transfer_hopper.png",
                   title="hopper, leave one width out: held-out mean outflow error per record and law")
     files += ["calibration_transfer_hopper.csv", "calibration_transfer_hopper_summary.csv",
               "calibration_transfer_hopper.png"]
@@ -322,7 +331,7 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
     tt_r = tf.transfer_table(tab_r)
     tab_r.to_csv(out / "calibration_transfer_rooms.csv", index=False)
     tt_r.to_csv(out / "calibration_transfer_rooms_summary.csv", index=False)
-    draw_transfer(tab_r, out / "calibration_transfer_rooms.png",
+    draw_transfer(tf.outflow_errors(tab_r), out / "calibration_transfer_rooms.png",
                   title="rooms, leave one room out: held-out mean outflow error per room and law")
     files += ["calibration_transfer_rooms.csv", "calibration_transfer_rooms_summary.csv", "calibration_transfer_rooms.png"]
     claims += _claims(tab_r, tt_r, "rooms", scale, seed)
