@@ -64,8 +64,10 @@ SCALES: dict[str, dict[str, Any]] = {
     "full": dict(
         keys=dict(width=10.0, fill_height=12.0, t_clog=2.0), frequency=1.0, gammas=[1.5, 2.0], friction=0.5,
         D={0.0: [1.6, 1.8, 2.0, 2.3, 2.6], 0.5: [2.8, 3.2, 3.6, 4.0]},
-        # narrower widths to bracket D_c from below, run after the grid above: its cases keep their seeds
-        D_added={0.0: [1.4], 0.5: [2.0, 2.4]}, replicates=6,
+        # narrower widths to bracket D_c from below, in tiers run one after the other after the grid above, so
+        # every case already measured keeps its seed; the second tier: a clogged width below every judged one
+        # (mu = 0: 1.4 d at Gamma = 2 is undecided; mu = 0.5: alpha > 2 already at 2 d)
+        D_added=[{0.0: [1.4], 0.5: [2.0, 2.4]}, {0.0: [1.2], 0.5: [1.6]}], replicates=6,
         duration=2005.0, transient=5.0, reference_replicates=12, reference_duration=205.0,
         flow_keys=dict(width=15.0, fill_height=12.0), flow_D=[3.0, 4.0, 5.0, 6.0], flow_replicates=2,
         flow_duration=105.0, min_tail=20, n_resamples=499, n_gof=200,
@@ -91,12 +93,21 @@ def _grid(cfg: dict, grid: dict) -> list[tuple[float, float, float]]:
             for g in cfg["gammas"] for D in Ds]
 
 
+def _tiers(cfg: dict) -> list[dict]:
+    """``cfg['D_added']`` as a list of grids (friction -> widths) in run order; one grid is one tier."""
+    added = cfg.get("D_added") or []
+    return [added] if isinstance(added, dict) else list(added)
+
+
 def _case_keys(cfg: dict) -> list[tuple[float, float, float]]:
     """(friction, Gamma, D) of every vibrated case in run order, which fixes each case's seed
     (:func:`comparison.studies.hopper._tasks`: the case's index): the grid ``cfg['D']``, then the
-    widths ``cfg['D_added']`` (optional) added to a measured grid, after every case of it so a case
-    already run keeps its index, seed and cached run. Tables are sorted by (friction, Gamma, D)."""
-    keys = _grid(cfg, cfg["D"]) + _grid(cfg, cfg.get("D_added") or {})
+    widths ``cfg['D_added']`` (optional; one grid or a list of grids, the tiers) added to a measured
+    grid, each tier after every case before it so a case already run keeps its index, seed and
+    cached run. Tables are sorted by (friction, Gamma, D)."""
+    keys = _grid(cfg, cfg["D"])
+    for tier in _tiers(cfg):
+        keys += _grid(cfg, tier)
     if len(set(keys)) != len(keys):
         raise ValueError("D_added: a width already in D (or twice); every (friction, D) once")
     return keys
@@ -177,9 +188,11 @@ def arrest_runs(*, seed: int, cfg: dict, workers: int | None = None, progress: P
 
 def reference_keys(cfg: dict) -> list[tuple[float, float]]:
     """(friction, D) of every vibrated case: the unvibrated reference does not depend on Gamma.
-    Run order (hence seeds): the grid ``cfg['D']`` sorted, then the widths ``cfg['D_added']`` sorted."""
-    old = sorted({(mu, D) for mu, _, D in _grid(cfg, cfg["D"])})
-    return old + sorted({(mu, D) for mu, _, D in _case_keys(cfg)} - set(old))
+    Run order (hence seeds): the grid ``cfg['D']`` sorted, then each tier of ``cfg['D_added']`` sorted."""
+    keys = sorted({(mu, D) for mu, _, D in _grid(cfg, cfg["D"])})
+    for tier in _tiers(cfg):
+        keys += sorted({(mu, D) for mu, _, D in _grid(cfg, tier)} - set(keys))
+    return keys
 
 
 def reference_tasks(*, seed: int, cfg: dict, group: int = 33) -> tuple[list, list[dict]]:
