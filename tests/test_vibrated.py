@@ -189,7 +189,7 @@ def test_widths_added_to_the_full_grid_keep_every_measured_run():
         (mu, g, D) for mu, Ds in ((0.0, [1.6, 1.8, 2.0, 2.3, 2.6]), (0.5, [2.8, 3.2, 3.6, 4.0]))
         for g in (1.5, 2.0) for D in Ds]
     for name, cfg in vs.SCALES.items():
-        grid = {k: v for k, v in cfg.items() if k != "D_added"}
+        grid = {k: v for k, v in cfg.items() if k not in ("D_added", "replicates_added")}
         for build in (vs.arrest_tasks, vs.reference_tasks):
             k0, t0 = build(seed=1234, cfg=grid)
             k1, t1 = build(seed=1234, cfg=cfg)
@@ -201,13 +201,53 @@ def test_widths_added_to_the_full_grid_keep_every_measured_run():
                 assert t1 == t0
     keys = vs._case_keys(full)
     added = keys[len(vs._case_keys(dict(full, D_added=None))):]
-    assert sorted(added) == sorted((mu, g, float(D)) for mu, Ds in full["D_added"].items() for g in full["gammas"]
-                                   for D in Ds)
+    tiers = vs._tiers(full)
+    assert sorted(added) == sorted((mu, g, float(D)) for tier in tiers for mu, Ds in tier.items()
+                                   for g in full["gammas"] for D in Ds)
     ref = vs.reference_keys(full)
     assert ref[:9] == sorted({(mu, D) for mu, _, D in keys[:len(keys) - len(added)]})
     assert sorted(ref[9:]) == sorted({(mu, D) for mu, _, D in added})
+    # each tier runs after every tier before it: adding one leaves the earlier tiers' runs as they were
+    for n in range(1, len(tiers)):
+        for build in (vs.arrest_tasks, vs.reference_tasks):
+            k0, t0 = build(seed=1234, cfg=dict(full, D_added=tiers[:n], replicates_added=None))
+            k1, t1 = build(seed=1234, cfg=dict(full, D_added=tiers[:n + 1], replicates_added=None))
+            assert k1[:len(k0)] == k0 and t1[:len(t0)] == t0, (n, build.__name__)
+    assert vs._tiers(dict(full, D_added=tiers[0])) == tiers[:1]  # one grid is one tier
     with pytest.raises(ValueError, match="D_added"):
         vs._case_keys(dict(full, D_added={0.0: [1.6]}))
+    with pytest.raises(ValueError, match="D_added"):
+        vs._case_keys(dict(full, D_added=[{0.0: [1.2]}, {0.0: [1.2]}]))
+
+
+def test_runs_added_to_a_case_keep_every_measured_run():
+    """``replicates_added`` (issue 26): a case's added runs are its replicates R, R + 1, ... on the
+    same seed stream, appended after every case's first R runs: the runs already made keep their
+    keywords, the added ones are those a scale with more replicates would have run, and
+    :func:`case_task_index` gives each case all of its runs."""
+    from comparison.studies import vibrated as vs
+
+    full = vs.SCALES["full"]
+    extra = full.get("replicates_added")
+    assert extra
+    R = full["replicates"]
+    base = dict(full, replicates_added=None)
+    k0, t0 = vs.arrest_tasks(seed=1234, cfg=base)
+    k1, t1 = vs.arrest_tasks(seed=1234, cfg=full)
+    assert k1 == k0 and t1[:len(t0)] == t0
+    assert len(t1) == len(t0) + sum(extra.values())
+    assert len({t["seed"] for t in t1}) == len(t1)
+    idx = vs.case_task_index(full, len(k1))
+    assert sorted(i for ix in idx for i in ix) == list(range(len(t1)))
+    n_more = max(extra.values())
+    _, t_more = vs.arrest_tasks(seed=1234, cfg=dict(base, replicates=R + n_more))
+    for c, key in enumerate(k1):
+        n = R + extra.get(key, 0)
+        assert len(idx[c]) == n
+        assert [t1[i] for i in idx[c]] == t_more[c * (R + n_more):c * (R + n_more) + n], key
+    assert vs.case_task_index(base, len(k0)) == [list(range(c * R, (c + 1) * R)) for c in range(len(k0))]
+    with pytest.raises(ValueError, match="replicates_added"):
+        vs.arrest_tasks(seed=1234, cfg=dict(full, replicates_added={(0.0, 1.5, 9.9): 2}))
 
 
 def test_distribution_tests_seed_cases_in_run_order():

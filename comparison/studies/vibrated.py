@@ -39,7 +39,7 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.studies import hopper as hs
 
-__all__ = ["SCALES", "VIB_EFFECTS", "amplitude", "run_cached", "arrest_tasks", "arrest_runs", "arrest_data",
+__all__ = ["SCALES", "VIB_EFFECTS", "amplitude", "run_cached", "arrest_tasks", "case_task_index", "arrest_runs", "arrest_data",
            "reference_keys", "reference_tasks", "reference_runs", "reference_data", "distribution_tests", "flow_data",
            "reproduce"]
 
@@ -68,6 +68,9 @@ SCALES: dict[str, dict[str, Any]] = {
         # every case already measured keeps its seed; the second tier: a clogged width below every judged one
         # (mu = 0: 1.4 d at Gamma = 2 is undecided; mu = 0.5: alpha > 2 already at 2 d)
         D_added=[{0.0: [1.4], 0.5: [2.0, 2.4]}, {0.0: [1.2], 0.5: [1.6]}], replicates=6,
+        # mu = 0, Gamma = 1.5: alpha < 2 up to 2 d (undecided), and 2.3 and 2.6 d had 19 and 12 arrests, too few to
+        # fit: runs added (after every case's first six, their seeds unchanged) to judge the widths above 2 d
+        replicates_added={(0.0, 1.5, 2.0): 6, (0.0, 1.5, 2.3): 18, (0.0, 1.5, 2.6): 18},
         duration=2005.0, transient=5.0, reference_replicates=12, reference_duration=205.0,
         flow_keys=dict(width=15.0, fill_height=12.0), flow_D=[3.0, 4.0, 5.0, 6.0], flow_replicates=2,
         flow_duration=105.0, min_tail=20, n_resamples=499, n_gof=200,
@@ -168,11 +171,43 @@ def run_cached(tasks: list[dict], *, replicates: int, workers: int | None = None
     return out  # type: ignore[return-value]
 
 
+def _added_runs(cfg: dict, keys: Sequence[tuple]) -> list[tuple[int, int]]:
+    """(case index, runs added) of ``cfg['replicates_added']`` ((friction, Gamma, D) -> runs), in case order."""
+    added = cfg.get("replicates_added") or {}
+    unknown = set(added) - set(keys)
+    if unknown:
+        raise ValueError(f"replicates_added: {sorted(unknown)} not a case of the scale")
+    return [(c, int(added[k])) for c, k in enumerate(keys) if int(added.get(k, 0)) > 0]
+
+
+def case_task_index(cfg: dict, n_cases: int) -> list[list[int]]:
+    """Per case (run order), the indices of its runs in :func:`arrest_tasks`' list: its
+    ``cfg['replicates']`` runs in the case-by-case block, then the runs ``cfg['replicates_added']``
+    gives it, appended after that block."""
+    R = int(cfg["replicates"])
+    idx = [list(range(c * R, (c + 1) * R)) for c in range(n_cases)]
+    j = n_cases * R
+    for c, n in _added_runs(cfg, _case_keys(cfg)):
+        idx[c] += list(range(j, j + n))
+        j += n
+    return idx
+
+
 def arrest_tasks(*, seed: int, cfg: dict, group: int = 31) -> tuple[list, list[dict]]:
-    """``(keys, tasks)`` of :func:`arrest_runs`: the case keys in run order and their run keywords."""
+    """``(keys, tasks)`` of :func:`arrest_runs`: the case keys in run order and their run keywords.
+
+    Every case's ``cfg['replicates']`` runs, case by case; then, for the cases in
+    ``cfg['replicates_added']`` (optional), their added runs: replicates R, R + 1, ... of the same
+    case, seeded by the same (group, case, replicate) stream, so no run already made changes seed
+    (:func:`case_task_index` says which tasks belong to which case)."""
     keys = _case_keys(cfg)
-    return keys, hs._tasks(seed, group, [_vib_case(D, g, mu, cfg) for mu, g, D in keys], cfg["replicates"],
-                           cfg["duration"], cfg["transient"])
+    cases = [_vib_case(D, g, mu, cfg) for mu, g, D in keys]
+    R = int(cfg["replicates"])
+    tasks = hs._tasks(seed, group, cases, R, cfg["duration"], cfg["transient"])
+    for c, n in _added_runs(cfg, keys):
+        # the seeds of replicates R .. R + n - 1 of case c: the last n runs of case c run R + n times
+        tasks += hs._tasks(seed, group, cases[:c + 1], R + n, cfg["duration"], cfg["transient"])[-n:]
+    return keys, tasks
 
 
 def arrest_runs(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
@@ -238,13 +273,14 @@ def arrest_data(*, seed: int, cfg: dict, workers: int | None = None, progress: P
 
     keys, tasks, res = runs if runs is not None else arrest_runs(seed=seed, cfg=cfg, workers=workers,
                                                                 progress=progress, group=group)
-    R = len(tasks) // max(len(keys), 1)
+    index = case_task_index(cfg, len(keys))
+    if sum(map(len, index)) != len(tasks):
+        raise ValueError(f"runs: {len(tasks)} tasks, the scale gives {sum(map(len, index))}")
     tr = float(cfg["transient"])
     rows, lapses, sizes = [], {}, []
     for c, key in enumerate(keys):
         mu, g, D = key
-        runs_c = [(np.sort(r["exit_times"]), kw["duration"], r)
-                  for kw, r in zip(tasks[c * R:(c + 1) * R], res[c * R:(c + 1) * R])]
+        runs_c = [(np.sort(res[i]["exit_times"]), tasks[i]["duration"], res[i]) for i in index[c]]
         lap, op = split_runs([(t, te) for t, te, _ in runs_c], t_start=tr)
         lapses[key] = lap
         span = sum(te - tr for _, te, _ in runs_c)
