@@ -4,9 +4,10 @@
     python3 docs/vibrated_full.py --cache runs/vibrated_cache --out runs/vibrated_full  # runs (cached) + section
     python3 -m comparison.pipeline.claims update --from runs/vibrated_full/vibrated_claims.json  # into docs/claims.json
 
-(~45 CPU-min of simulation: 144 vibrated runs of 2000 time units, 144 unvibrated reference runs of 200 and 24
-flow runs; ~80 min on one core of a shared machine.) Widths added to the measured grid go in the scale's
-``D_added``: they run after it, so the runs already cached keep their seeds. Run it from a checkout with
+(~65 CPU-min of simulation: 210 vibrated runs of 2000 time units, 168 unvibrated reference runs of 200 and 24
+flow runs; ~2 h on one core of a shared machine.) Widths added to the measured grid go in the scale's
+``D_added`` (a list of tiers, each run after the ones before), runs added to a measured case in its
+``replicates_added``: both run after what is measured, so the runs already cached keep their seeds. Run it from a checkout with
 ``PYTHONPATH=.`` if another copy of the package is installed.
 
 The seed is the one ``egress reproduce --scale full --only vibrated`` gives the study (root 2006), so that

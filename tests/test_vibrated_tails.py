@@ -27,6 +27,24 @@ def test_split_runs_ended_and_open_stops():
     assert open_ == pytest.approx([42.8, 25.0])
 
 
+def test_censored_alpha_takes_the_open_arrests_back():
+    """Arrests drawn with alpha = 1.8 (inverse CDF) and cut by a run end at a uniform time: the
+    ended ones alone overstate alpha (the longest are the ones cut), the censored MLE recovers it."""
+    rng = np.random.default_rng(11)
+    alpha, t_min, n = 1.8, 5.0, 4000
+    t = t_min * (1.0 - rng.random(n)) ** (-1.0 / (alpha - 1.0))
+    cut = rng.uniform(10.0, 300.0, n)
+    ended, open_ = t[t <= cut], cut[t > cut]
+    a, n_e, n_o = av.censored_alpha(ended, open_, t_min)
+    assert (n_e, n_o) == (ended.size, open_.size) and n_o > 200
+    assert a == pytest.approx(alpha, abs=0.06)
+    naive = 1.0 + ended.size / np.log(ended / t_min).sum()
+    assert naive > alpha + 0.1
+    # no open arrest: the plain MLE; no t_min: nothing to say
+    assert av.censored_alpha(ended, np.zeros(0), t_min)[0] == pytest.approx(naive)
+    assert math.isnan(av.censored_alpha(ended, open_, math.nan)[0])
+
+
 def test_reference_table_counts_self_ended_and_permanent_stops():
     ref = {(0.5, 3.0): [(np.array([5.0, 5.3, 9.3, 9.5, 12.0]), 100.0),   # stops 4.0, 2.5 ended; 88 open
                         (np.array([5.0, 5.1, 5.2]), 100.0)],               # 94.8 open

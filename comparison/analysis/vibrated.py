@@ -17,6 +17,8 @@ the silo and calls these.
 - :func:`tail_table` -- :func:`comparison.stats.arrests.arrest_tail` per case at that threshold
   (t_min >= t_clog by KS, re-chosen in the bootstrap, CSN goodness of fit, likelihood ratios),
   with the fit repeated at the data's threshold and at twice the used one.
+- :func:`censored_alpha` -- the tail's alpha with the arrests still open at a run's end as
+  right-censored values: the bias of leaving them out.
 - :func:`critical_width` -- D_c(Gamma) from the verdicts: bracketed between the widest clogged
   width and the narrowest width from which every wider one flows, a point estimate where alpha(D)
   crosses 2 and an interval where the bootstrap limits cross 2; otherwise "D_c >= X or undecided".
@@ -29,7 +31,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-__all__ = ["split_runs", "reference_table", "case_t_clog", "tail_table", "critical_width", "above",
+__all__ = ["split_runs", "reference_table", "case_t_clog", "tail_table", "critical_width", "censored_alpha", "above",
            "CLOGGED", "THRESHOLD_KEYS", "SENSITIVITY"]
 
 #: Verdicts that count as alpha <= 2 for D_c.
@@ -179,6 +181,22 @@ def tail_table(cases: pd.DataFrame, lapses: dict, thresholds: dict, *, min_tail:
         if progress is not None:
             progress((j + 1) / n, f"arrest tails: {j + 1}/{n} cases")
     return pd.DataFrame(rows)
+
+
+def censored_alpha(ended: np.ndarray, open_: np.ndarray, t_min: float) -> tuple[float, int, int]:
+    """alpha of the tail t >= ``t_min`` with the open arrests (runs that ended inside one) as
+    right-censored values: the continuous power-law MLE with censoring, alpha = 1 + n_ended /
+    (sum over ended and open lapses >= t_min of log(t / t_min)). The tail fit leaves the open
+    arrests out, and those are the longest where the silo stops for good, which raises alpha;
+    this is the size of that bias at the fit's own t_min. Returns (alpha, n_ended, n_open) in the
+    tail (alpha NaN without t_min or ended lapses)."""
+    if not (math.isfinite(t_min) and t_min > 0):
+        return math.nan, 0, 0
+    x = np.asarray(ended, float)
+    o = np.asarray(open_, float)
+    x, o = x[x >= t_min], o[o >= t_min]
+    s = float(np.log(x / t_min).sum() + np.log(o / t_min).sum())
+    return (1.0 + x.size / s if x.size and s > 0 else math.nan), int(x.size), int(o.size)
 
 
 def _crossing(D: np.ndarray, y: np.ndarray, level: float = 2.0) -> float:

@@ -128,6 +128,35 @@ def _at_scale(c: Claim) -> Claim:
     return replace(c, text=c.text + QUICK_PREVIEW) if c.verdict else c
 
 
+def _censored_text(tails: pd.DataFrame, dc: pd.DataFrame) -> str:
+    """The bias of leaving the open arrests out of the tail, from ``alpha_censored``."""
+    if "alpha_censored" not in tails:
+        return ""
+    t = tails[np.isfinite(tails.alpha) & np.isfinite(tails.alpha_censored)]
+    shift = t[(t.alpha - t.alpha_censored) > 0.1]
+    low = t[(t.alpha_censored <= 2) & ~t.verdict.isin(["clogged"])]
+    lab = lambda r: f"mu = {r.friction:g}, Gamma = {r.gamma:g}, D = {r.D:g}"  # noqa: E731
+    ends = []
+    for d in dc.itertuples():
+        for side, D in (("bracket_lo", d.bracket_lo), ("bracket_hi", d.bracket_hi)):
+            r = t[(t.friction == d.friction) & (t.gamma == d.gamma) & (t.D == D)]
+            if len(r):
+                r = r.iloc[0]
+                ends.append(f"{lab(r)} ({side}, {r.verdict}): {r.alpha:.2f} -> {r.alpha_censored:.2f}")
+    return ("**Open arrests** (`alpha_censored`, `n_open_tail`): the tail fit leaves out the arrests still open when "
+            "a run ended, and those are the longest where the silo stops for good. With them as right-censored values "
+            "(the power-law MLE with censoring at the fit's own t_min) alpha is lower by more than 0.1 in "
+            f"{len(shift)} of {len(t)} fitted cases"
+            + (" (" + ", ".join(f"{lab(r)}: {r.alpha:.2f} -> {r.alpha_censored:.2f} with {int(r.n_open_tail)} open"
+                                for r in shift.itertuples()) + ")" if len(shift) else "")
+            + "; it is <= 2 where the verdict is not clogged at "
+            + (", ".join(f"{lab(r)} ({r.verdict}, {r.alpha_censored:.2f})" for r in low.itertuples()) if len(low)
+               else "no width")
+            + ". So the verdicts on uncensored arrests lean towards flowing at the narrow widths, and D_c on them "
+              "leans low. At the widths that bound D_c: "
+            + ("; ".join(ends) if ends else "none fitted") + ".")
+
+
 def vibrated_markdown(*, cfg, scale, seed, wall, sim_cpu, cases, ref, tails, dc, dist, flow, fit, **_):
     """The section's Markdown and summary numbers."""
     summary: dict[str, Any] = {"scale": scale, "wall_time_s": wall, "simulation_cpu_s": sim_cpu}
@@ -145,7 +174,7 @@ def vibrated_markdown(*, cfg, scale, seed, wall, sim_cpu, cases, ref, tails, dc,
     show = tails[["friction", "gamma", "D", "W", "t_perm", "t_clog", "n_arrests", "ref_over_floor", "n_between", "t_min", "n_tail", "alpha", "ci_lo", "ci_hi", "verdict", "gof_p", "R_lognormal",
                   "p_lognormal", "R_truncated_power_law", "p_truncated_power_law", "alpha_floor", "verdict_floor",
                   "t_data", "ref_over_data", "alpha_data", "verdict_data", "alpha_2x", "verdict_2x", "n_open",
-                  "stopped_fraction"]]
+                  "stopped_fraction", "alpha_censored", "n_open_tail"]]
     few = tails[tails.n_arrests < MIN_ARRESTS_GOAL]
     width = (tails.ci_hi - tails.ci_lo).to_numpy(float)
     n_arr = tails.n_arrests.to_numpy(float)
@@ -173,6 +202,7 @@ def vibrated_markdown(*, cfg, scale, seed, wall, sim_cpu, cases, ref, tails, dc,
                         for r in dc.itertuples()},
                    alpha={f"mu={r.friction:g},Gamma={r.gamma:g},D={r.D:g}": r.alpha for r in tails.itertuples()},
                    n_arrests=n_tot, unresolved_cases=int(len(bad)))
+    cens_txt = _censored_text(tails, dc)
     vib = flow[flow.gamma > 0]
     w_txt = ("W under vibration / the unvibrated Beverloo fit (a = 3/2"
              + (f", C = {fit.C:.3f}, k = {fit.k:.2f}" if fit is not None else ", too few widths: ratio to the unvibrated W")
@@ -185,11 +215,15 @@ def vibrated_markdown(*, cfg, scale, seed, wall, sim_cpu, cases, ref, tails, dc,
                f"the power law is rejected (CSN p <= 0.1) in {len(rej)} of {int(np.isfinite(lr.gof_p).sum())} fitted "
                "cases" + (" (" + ", ".join(f"mu = {r.friction:g}, Gamma = {r.gamma:g}, D = {r.D:g}: p = {r.gof_p:.3f}"
                                              for r in rej.itertuples()) + ")" if len(rej) else ""))
+    added = cfg.get("replicates_added") or {}
+    added_txt = ("" if not added else " (runs added to judge a width: "
+                 + ", ".join(f"mu = {mu:g}, Gamma = {g:g}, D = {D:g}: {cfg['replicates'] + n} runs"
+                             for (mu, g, D), n in sorted(added.items())) + ")")
     md = f"""
 The container of the pymunk silo moves as a kinematic body, y(t) = A sin(2 pi f t) with f = {f:g} per
 sqrt(d/g), Gamma = A (2 pi f)^2 / g = {g_txt}; the unclogging protocol is off, so every arrest ends by
 itself. Silo {silo_text(cfg['keys'])}; {cfg['replicates']} run(s) x {cfg['duration'] - cfg['transient']:g}
-time units per case; beside every (friction, D) the **same silo without vibration** (amplitude 0, bit for bit
+time units per case{added_txt}; beside every (friction, D) the **same silo without vibration** (amplitude 0, bit for bit
 the unvibrated silo), {cfg['reference_replicates']} run(s) x {cfg['reference_duration'] - cfg['transient']:g}
 time units. Scale `{scale}`, seed {seed}, {wall:.0f} s wall, {sim_cpu:.0f} CPU s of simulation, {n_tot} arrests
 in all. {res_txt}
@@ -221,6 +255,8 @@ lognormal / truncated power law, p its Vuong / nested p; `n_open` runs ended ins
 length is not in the tail). {gof_txt}. Arrests per case: {few_txt}.
 
 {markdown_table(show)}
+
+{cens_txt}
 
 **Clogging transition** (`vibrated_critical_width.csv`; D_c is bracketed by the widest clogged width and the
 narrowest width from which every wider judged width flows; the point where alpha(D) crosses 2, the interval

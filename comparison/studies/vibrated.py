@@ -422,6 +422,21 @@ def flow_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Pro
     return tab, fit
 
 
+def _censored(runs, cfg: dict, tails: pd.DataFrame) -> pd.DataFrame:
+    """Per case, :func:`comparison.analysis.vibrated.censored_alpha` at the tail fit's t_min:
+    ``alpha_censored``, ``n_open_tail`` (open arrests >= t_min)."""
+    from comparison.analysis.vibrated import censored_alpha, split_runs
+
+    keys, tasks, res = runs
+    t_min = {(r.friction, r.gamma, r.D): r.t_min for r in tails.itertuples()}
+    rows = []
+    for key, ix in zip(keys, case_task_index(cfg, len(keys))):
+        lap, op = split_runs([(res[i]["exit_times"], tasks[i]["duration"]) for i in ix], t_start=float(cfg["transient"]))
+        a, _, n_o = censored_alpha(lap, op, float(t_min.get(key, math.nan)))
+        rows.append(dict(friction=key[0], gamma=key[1], D=key[2], alpha_censored=a, n_open_tail=n_o))
+    return pd.DataFrame(rows)
+
+
 def _by_case(df: pd.DataFrame) -> pd.DataFrame:
     """``df`` sorted by (friction, gamma, D), rows of one case in their order."""
     return df.sort_values(["friction", "gamma", "D"], kind="stable", ignore_index=True)
@@ -463,6 +478,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2017, progress
                        n_gof=cfg.get("n_gof", 0), seed=seed, progress=progress.sub(0.9, 0.98))
     tails = tails.merge(cases[["friction", "gamma", "D", "W", "n_open", "stopped_fraction", "spontaneous"]],
                         on=["friction", "gamma", "D"])
+    tails = tails.merge(_censored(runs, cfg, tails), on=["friction", "gamma", "D"])
     # the cases ran (and their bootstrap seeds were spawned) in run order, widths added last; tables by width
     cases, tails, sizes = (_by_case(df) for df in (cases, tails, sizes))
     dc = critical_width(tails)
