@@ -66,8 +66,9 @@ SCALES: dict[str, dict[str, Any]] = {
         D={0.0: [1.6, 1.8, 2.0, 2.3, 2.6], 0.5: [2.8, 3.2, 3.6, 4.0]},
         # narrower widths to bracket D_c from below, in tiers run one after the other after the grid above, so
         # every case already measured keeps its seed; the second tier: a clogged width below every judged one
-        # (mu = 0: 1.4 d at Gamma = 2 is undecided; mu = 0.5: alpha > 2 already at 2 d)
-        D_added=[{0.0: [1.4], 0.5: [2.0, 2.4]}, {0.0: [1.2], 0.5: [1.6]}], replicates=6,
+        # (mu = 0: 1.4 d at Gamma = 2 is undecided; mu = 0.5: alpha > 2 already at 2 d); the third: mu = 0.5 at
+        # 1.6 d is still undecided on its ended arrests (stopped 95-98 % of the time, alpha 2.1-2.2 at t_min ~ 9-22)
+        D_added=[{0.0: [1.4], 0.5: [2.0, 2.4]}, {0.0: [1.2], 0.5: [1.6]}, {0.5: [1.2]}], replicates=6,
         # mu = 0, Gamma = 1.5: alpha < 2 up to 2 d (undecided), and 2.3 and 2.6 d had 19 and 12 arrests, too few to
         # fit: runs added (after every case's first six, their seeds unchanged) to judge the widths above 2 d
         replicates_added={(0.0, 1.5, 2.0): 6, (0.0, 1.5, 2.3): 18, (0.0, 1.5, 2.6): 18},
