@@ -135,6 +135,7 @@ def _censored_text(tails: pd.DataFrame, dc: pd.DataFrame) -> str:
     t = tails[np.isfinite(tails.alpha) & np.isfinite(tails.alpha_censored)]
     shift = t[(t.alpha - t.alpha_censored) > 0.1]
     low = t[(t.alpha_censored <= 2) & ~t.verdict.isin(["clogged"])]
+    below = t[t.ci_hi_censored <= 2] if "ci_hi_censored" in t else t.iloc[:0]
     lab = lambda r: f"mu = {r.friction:g}, Gamma = {r.gamma:g}, D = {r.D:g}"  # noqa: E731
     ends = []
     for d in dc.itertuples():
@@ -152,8 +153,12 @@ def _censored_text(tails: pd.DataFrame, dc: pd.DataFrame) -> str:
             + "; it is <= 2 where the verdict is not clogged at "
             + (", ".join(f"{lab(r)} ({r.verdict}, {r.alpha_censored:.2f})" for r in low.itertuples()) if len(low)
                else "no width")
-            + ". So the verdicts on uncensored arrests lean towards flowing at the narrow widths, and D_c on them "
-              "leans low. At the widths that bound D_c: "
+            + "; its interval (a bootstrap of whole runs at that t_min, `ci_lo_censored`, `ci_hi_censored`) lies at or "
+              "below 2 at "
+            + (", ".join(f"{lab(r)} ({r.alpha_censored:.2f} [{r.ci_lo_censored:.2f}, {r.ci_hi_censored:.2f}], verdict "
+                         f"{r.verdict})" for r in below.itertuples()) if len(below) else "no width")
+            + ". So the verdicts on ended arrests lean towards flowing at the narrow widths, where runs end inside "
+              "arrests, and D_c on them leans low. At the widths that bound D_c: "
             + ("; ".join(ends) if ends else "none fitted") + ".")
 
 
@@ -174,7 +179,7 @@ def vibrated_markdown(*, cfg, scale, seed, wall, sim_cpu, cases, ref, tails, dc,
     show = tails[["friction", "gamma", "D", "W", "t_perm", "t_clog", "n_arrests", "ref_over_floor", "n_between", "t_min", "n_tail", "alpha", "ci_lo", "ci_hi", "verdict", "gof_p", "R_lognormal",
                   "p_lognormal", "R_truncated_power_law", "p_truncated_power_law", "alpha_floor", "verdict_floor",
                   "t_data", "ref_over_data", "alpha_data", "verdict_data", "alpha_2x", "verdict_2x", "n_open",
-                  "stopped_fraction", "alpha_censored", "n_open_tail"]]
+                  "stopped_fraction", "alpha_censored", "ci_lo_censored", "ci_hi_censored", "n_open_tail"]]
     few = tails[tails.n_arrests < MIN_ARRESTS_GOAL]
     width = (tails.ci_hi - tails.ci_lo).to_numpy(float)
     n_arr = tails.n_arrests.to_numpy(float)

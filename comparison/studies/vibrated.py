@@ -71,7 +71,9 @@ SCALES: dict[str, dict[str, Any]] = {
         D_added=[{0.0: [1.4], 0.5: [2.0, 2.4]}, {0.0: [1.2], 0.5: [1.6]}, {0.5: [1.2]}], replicates=6,
         # mu = 0, Gamma = 1.5: alpha < 2 up to 2 d (undecided), and 2.3 and 2.6 d had 19 and 12 arrests, too few to
         # fit: runs added (after every case's first six, their seeds unchanged) to judge the widths above 2 d
-        replicates_added={(0.0, 1.5, 2.0): 6, (0.0, 1.5, 2.3): 18, (0.0, 1.5, 2.6): 18},
+        # mu = 0.5 at 1.2 d (just above the largest grain, 1.1 d): undecided at both Gamma with 73 and 152 arrests
+        replicates_added={(0.0, 1.5, 2.0): 6, (0.0, 1.5, 2.3): 18, (0.0, 1.5, 2.6): 18, (0.5, 1.5, 1.2): 18,
+                          (0.5, 2.0, 1.2): 18},
         duration=2005.0, transient=5.0, reference_replicates=12, reference_duration=205.0,
         flow_keys=dict(width=15.0, fill_height=12.0), flow_D=[3.0, 4.0, 5.0, 6.0], flow_replicates=2,
         flow_duration=105.0, min_tail=20, n_resamples=499, n_gof=200,
@@ -324,7 +326,9 @@ def reference_data(*, seed: int, cfg: dict, workers: int | None = None, progress
     ref = {key: [(np.asarray(r["exit_times"], float), kw["duration"])
                  for kw, r in zip(tasks[c * R:(c + 1) * R], res[c * R:(c + 1) * R])] for c, key in enumerate(keys)}
     tab, lap = reference_table(ref, t_start=float(cfg["transient"]), t_stop=float(cfg["keys"]["t_clog"]))
-    tab["cpu_s"] = [float(sum(r.get("cpu_s", math.nan) for r in res[c * R:(c + 1) * R])) for c in range(len(keys))]
+    # the table's rows are sorted by (friction, D), the runs are in run order (added widths last)
+    cpu = {key: float(sum(r.get("cpu_s", math.nan) for r in res[c * R:(c + 1) * R])) for c, key in enumerate(keys)}
+    tab["cpu_s"] = [cpu[(mu, D)] for mu, D in zip(tab.friction, tab.D)]
     return tab, lap
 
 
@@ -423,18 +427,36 @@ def flow_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Pro
     return tab, fit
 
 
-def _censored(runs, cfg: dict, tails: pd.DataFrame) -> pd.DataFrame:
+def _censored(runs, cfg: dict, tails: pd.DataFrame, *, seed: int, n_bootstrap: int) -> pd.DataFrame:
     """Per case, :func:`comparison.analysis.vibrated.censored_alpha` at the tail fit's t_min:
-    ``alpha_censored``, ``n_open_tail`` (open arrests >= t_min)."""
+    ``alpha_censored``, ``n_open_tail`` (open arrests >= t_min) and ``ci_lo_censored`` /
+    ``ci_hi_censored`` (95 % bootstrap of the runs: each replicate redraws whole runs, so an open
+    arrest stays with its run; t_min held at the fit's). A sensitivity beside the verdict, not one."""
     from comparison.analysis.vibrated import censored_alpha, split_runs
 
     keys, tasks, res = runs
     t_min = {(r.friction, r.gamma, r.D): r.t_min for r in tails.itertuples()}
+    tr = float(cfg["transient"])
     rows = []
-    for key, ix in zip(keys, case_task_index(cfg, len(keys))):
-        lap, op = split_runs([(res[i]["exit_times"], tasks[i]["duration"]) for i in ix], t_start=float(cfg["transient"]))
-        a, _, n_o = censored_alpha(lap, op, float(t_min.get(key, math.nan)))
-        rows.append(dict(friction=key[0], gamma=key[1], D=key[2], alpha_censored=a, n_open_tail=n_o))
+    for j, (key, ix) in enumerate(zip(keys, case_task_index(cfg, len(keys)))):
+        per_run = [split_runs([(res[i]["exit_times"], tasks[i]["duration"])], t_start=tr) for i in ix]
+        tm = float(t_min.get(key, math.nan))
+        a, _, n_o = censored_alpha(np.concatenate([e for e, _ in per_run]), np.concatenate([o for _, o in per_run]), tm)
+        lo = hi = math.nan
+        if math.isfinite(a) and n_bootstrap > 0:
+            # a stream of its own per case (run order), apart from the tail fit's bootstrap streams
+            rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(j, 7)))
+            reps = []
+            for _ in range(int(n_bootstrap)):
+                pick = rng.integers(0, len(per_run), len(per_run))
+                reps.append(censored_alpha(np.concatenate([per_run[k][0] for k in pick]),
+                                           np.concatenate([per_run[k][1] for k in pick]), tm)[0])
+            reps = np.asarray(reps, float)
+            reps = reps[np.isfinite(reps)]
+            if reps.size:
+                lo, hi = (float(v) for v in np.quantile(reps, [0.025, 0.975]))
+        rows.append(dict(friction=key[0], gamma=key[1], D=key[2], alpha_censored=a, ci_lo_censored=lo,
+                         ci_hi_censored=hi, n_open_tail=n_o))
     return pd.DataFrame(rows)
 
 
@@ -479,7 +501,8 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2017, progress
                        n_gof=cfg.get("n_gof", 0), seed=seed, progress=progress.sub(0.9, 0.98))
     tails = tails.merge(cases[["friction", "gamma", "D", "W", "n_open", "stopped_fraction", "spontaneous"]],
                         on=["friction", "gamma", "D"])
-    tails = tails.merge(_censored(runs, cfg, tails), on=["friction", "gamma", "D"])
+    tails = tails.merge(_censored(runs, cfg, tails, seed=seed, n_bootstrap=cfg["n_resamples"]),
+                        on=["friction", "gamma", "D"])
     # the cases ran (and their bootstrap seeds were spawned) in run order, widths added last; tables by width
     cases, tails, sizes = (_by_case(df) for df in (cases, tails, sizes))
     dc = critical_width(tails)
