@@ -45,6 +45,18 @@ def test_censored_alpha_takes_the_open_arrests_back():
     assert math.isnan(av.censored_alpha(ended, open_, math.nan)[0])
 
 
+def test_runs_to_decide_scales_the_half_width_on_the_side_of_2():
+    # alpha 1.8 [1.6, 2.2] from 6 runs: the upper half-width 0.4 must shrink below 0.2: 4 x the runs
+    assert av.runs_to_decide(1.8, 1.6, 2.2, 6) == pytest.approx(24.0)
+    # above 2 the lower half-width counts
+    assert av.runs_to_decide(2.5, 1.5, 2.6, 6) == pytest.approx(6 * 4.0)
+    assert math.isinf(av.runs_to_decide(2.005, 1.5, 2.5, 6))
+    rows = pd.DataFrame(dict(friction=0.0, gamma=2.0, D=[1.4, 1.8], alpha=[1.8, 2.5], ci_lo=[1.6, 2.1],
+                             ci_hi=[2.2, 2.9], verdict=["undecided", "flowing"], n_arrests=40, n_tail=30, runs=6))
+    dc = av.critical_width(rows)
+    assert dc.to_decide.iloc[0] == "D = 1.4: 1.80 [1.60, 2.20] on 30 arrests, ~24 runs (has 6)"
+
+
 def test_reference_table_counts_self_ended_and_permanent_stops():
     ref = {(0.5, 3.0): [(np.array([5.0, 5.3, 9.3, 9.5, 12.0]), 100.0),   # stops 4.0, 2.5 ended; 88 open
                         (np.array([5.0, 5.1, 5.2]), 100.0)],               # 94.8 open

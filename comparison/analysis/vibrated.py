@@ -31,7 +31,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-__all__ = ["split_runs", "reference_table", "case_t_clog", "tail_table", "critical_width", "censored_alpha", "above",
+__all__ = ["split_runs", "reference_table", "case_t_clog", "tail_table", "critical_width", "censored_alpha", "runs_to_decide", "above",
            "CLOGGED", "THRESHOLD_KEYS", "SENSITIVITY"]
 
 #: Verdicts that count as alpha <= 2 for D_c.
@@ -213,6 +213,29 @@ def _crossing(D: np.ndarray, y: np.ndarray, level: float = 2.0) -> float:
     return float(D[i] + (level - y[i]) * (D[i + 1] - D[i]) / (y[i + 1] - y[i]))
 
 
+def runs_to_decide(alpha: float, lo: float, hi: float, runs: int) -> float:
+    """Runs an undecided width would need for its interval to exclude 2 if alpha stayed where it is
+    and the interval's half-width on the side of 2 shrank as 1/sqrt(runs): ``runs`` x (half-width /
+    |alpha - 2|)^2 (inf when alpha is at 2 to within 0.01)."""
+    gap = abs(alpha - 2.0)
+    if not (math.isfinite(alpha) and math.isfinite(lo) and math.isfinite(hi)) or gap < 0.01:
+        return math.inf
+    half = (hi - alpha) if alpha < 2.0 else (alpha - lo)
+    return float(runs) * (half / gap) ** 2
+
+
+def _to_decide(grp: pd.DataFrame) -> str:
+    """Per undecided width: alpha, interval, tail size and :func:`runs_to_decide` (needs ``runs``)."""
+    out = []
+    for r in grp[grp.verdict == "undecided"].itertuples():
+        n_runs = getattr(r, "runs", math.nan)
+        need = runs_to_decide(r.alpha, r.ci_lo, r.ci_hi, n_runs) if math.isfinite(n_runs) else math.nan
+        need_txt = ("alpha at 2: no number of runs decides" if math.isinf(need) else
+                    f"~{math.ceil(need - 1e-9)} runs (has {int(n_runs)})" if math.isfinite(need) else "runs unknown")
+        out.append(f"D = {r.D:g}: {r.alpha:.2f} [{r.ci_lo:.2f}, {r.ci_hi:.2f}] on {int(r.n_tail)} arrests, {need_txt}")
+    return "; ".join(out)
+
+
 def critical_width(tails: pd.DataFrame) -> pd.DataFrame:
     """D_c per (friction, gamma) from the arrest tails' verdicts and intervals.
 
@@ -225,6 +248,8 @@ def critical_width(tails: pd.DataFrame) -> pd.DataFrame:
     alpha = 1) and ``D_c_lo``/``D_c_hi`` where the upper / lower bootstrap limits do (a side that
     does not cross inside the scan takes the bracket's end). Otherwise D_c is NaN and
     ``statement`` says what the scan shows: "D_c >= X or undecided", "D_c <= X", "undecided".
+    ``to_decide``: per undecided width its alpha, interval and :func:`runs_to_decide` (``tails``
+    with a ``runs`` column; else "runs unknown").
     """
     rows = []
     for (mu, g), grp in tails.groupby(["friction", "gamma"], sort=True):
@@ -263,7 +288,7 @@ def critical_width(tails: pd.DataFrame) -> pd.DataFrame:
             statement = "undecided (no width clogged or flowing)"
         undecided = D[v == "undecided"]
         rows.append(dict(friction=mu, gamma=g, D_c=dc, D_c_lo=dlo, D_c_hi=dhi, bracket_lo=b_lo, bracket_hi=b_hi,
-                         bracketed=bracketed, statement=statement,
+                         bracketed=bracketed, statement=statement, to_decide=_to_decide(grp),
                          undecided_widths=", ".join(f"{x:g}" for x in undecided),
                          widths=f"{D.min():g}-{D.max():g}", n_arrests_total=int(grp.n_arrests.fillna(0).sum()),
                          n_tail_total=int(grp.n_tail.fillna(0).sum())))

@@ -202,7 +202,9 @@ def vibrated_markdown(*, cfg, scale, seed, wall, sim_cpu, cases, ref, tails, dc,
                             f"the tails)")
         else:
             dc_lines.append(f"mu = {r.friction:g}, Gamma = {r.gamma:g}: **{r.statement}** (widths {r.widths} d"
-                            + (f"; undecided at {r.undecided_widths} d" if r.undecided_widths else "") + ")")
+                            + (f"; undecided at {r.undecided_widths} d" if r.undecided_widths else "")
+                            + (f"; to decide, if alpha stayed and the interval shrank as 1/sqrt(runs): "
+                               f"{r.to_decide}" if getattr(r, "to_decide", "") else "") + ")")
     summary.update(D_c={f"mu={r.friction:g},Gamma={r.gamma:g}": (float(r.D_c) if r.bracketed else r.statement)
                         for r in dc.itertuples()},
                    alpha={f"mu={r.friction:g},Gamma={r.gamma:g},D={r.D:g}": r.alpha for r in tails.itertuples()},

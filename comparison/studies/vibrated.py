@@ -499,7 +499,7 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2017, progress
                   for r in cases.to_dict("records")}
     tails = tail_table(cases, lapses, thresholds, min_tail=cfg["min_tail"], n_bootstrap=cfg["n_resamples"],
                        n_gof=cfg.get("n_gof", 0), seed=seed, progress=progress.sub(0.9, 0.98))
-    tails = tails.merge(cases[["friction", "gamma", "D", "W", "n_open", "stopped_fraction", "spontaneous"]],
+    tails = tails.merge(cases[["friction", "gamma", "D", "runs", "W", "n_open", "stopped_fraction", "spontaneous"]],
                         on=["friction", "gamma", "D"])
     tails = tails.merge(_censored(runs, cfg, tails, seed=seed, n_bootstrap=cfg["n_resamples"]),
                         on=["friction", "gamma", "D"])
