@@ -54,7 +54,7 @@ def test_runs_to_decide_scales_the_half_width_on_the_side_of_2():
     rows = pd.DataFrame(dict(friction=0.0, gamma=2.0, D=[1.4, 1.8], alpha=[1.8, 2.5], ci_lo=[1.6, 2.1],
                              ci_hi=[2.2, 2.9], verdict=["undecided", "flowing"], n_arrests=40, n_tail=30, runs=6))
     dc = av.critical_width(rows)
-    assert dc.to_decide.iloc[0] == "D = 1.4: 1.80 [1.60, 2.20] on 30 arrests, ~24 runs (has 6)"
+    assert dc.to_decide.iloc[0] == "D = 1.4: 1.80 [1.60, 2.20] on 30 tail arrests, ~24 runs (has 6)"
 
 
 def test_reference_table_counts_self_ended_and_permanent_stops():

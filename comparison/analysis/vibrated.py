@@ -232,7 +232,7 @@ def _to_decide(grp: pd.DataFrame) -> str:
         need = runs_to_decide(r.alpha, r.ci_lo, r.ci_hi, n_runs) if math.isfinite(n_runs) else math.nan
         need_txt = ("alpha at 2: no number of runs decides" if math.isinf(need) else
                     f"~{math.ceil(need - 1e-9)} runs (has {int(n_runs)})" if math.isfinite(need) else "runs unknown")
-        out.append(f"D = {r.D:g}: {r.alpha:.2f} [{r.ci_lo:.2f}, {r.ci_hi:.2f}] on {int(r.n_tail)} arrests, {need_txt}")
+        out.append(f"D = {r.D:g}: {r.alpha:.2f} [{r.ci_lo:.2f}, {r.ci_hi:.2f}] on {int(r.n_tail)} tail arrests, {need_txt}")
     return "; ".join(out)
 
 
