@@ -17,6 +17,8 @@ the silo and calls these.
 - :func:`tail_table` -- :func:`comparison.stats.arrests.arrest_tail` per case at that threshold
   (t_min >= t_clog by KS, re-chosen in the bootstrap, CSN goodness of fit, likelihood ratios),
   with the fit repeated at the data's threshold and at twice the used one.
+- :func:`censored_alpha` -- the tail's alpha with the arrests still open at a run's end as
+  right-censored values: the bias of leaving them out.
 - :func:`critical_width` -- D_c(Gamma) from the verdicts: bracketed between the widest clogged
   width and the narrowest width from which every wider one flows, a point estimate where alpha(D)
   crosses 2 and an interval where the bootstrap limits cross 2; otherwise "D_c >= X or undecided".
@@ -29,7 +31,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-__all__ = ["split_runs", "reference_table", "case_t_clog", "tail_table", "critical_width", "above",
+__all__ = ["split_runs", "reference_table", "case_t_clog", "tail_table", "critical_width", "censored_alpha", "runs_to_decide", "above",
            "CLOGGED", "THRESHOLD_KEYS", "SENSITIVITY"]
 
 #: Verdicts that count as alpha <= 2 for D_c.
@@ -181,6 +183,22 @@ def tail_table(cases: pd.DataFrame, lapses: dict, thresholds: dict, *, min_tail:
     return pd.DataFrame(rows)
 
 
+def censored_alpha(ended: np.ndarray, open_: np.ndarray, t_min: float) -> tuple[float, int, int]:
+    """alpha of the tail t >= ``t_min`` with the open arrests (runs that ended inside one) as
+    right-censored values: the continuous power-law MLE with censoring, alpha = 1 + n_ended /
+    (sum over ended and open lapses >= t_min of log(t / t_min)). The tail fit leaves the open
+    arrests out, and those are the longest where the silo stops for good, which raises alpha;
+    this is the size of that bias at the fit's own t_min. Returns (alpha, n_ended, n_open) in the
+    tail (alpha NaN without t_min or ended lapses)."""
+    if not (math.isfinite(t_min) and t_min > 0):
+        return math.nan, 0, 0
+    x = np.asarray(ended, float)
+    o = np.asarray(open_, float)
+    x, o = x[x >= t_min], o[o >= t_min]
+    s = float(np.log(x / t_min).sum() + np.log(o / t_min).sum())
+    return (1.0 + x.size / s if x.size and s > 0 else math.nan), int(x.size), int(o.size)
+
+
 def _crossing(D: np.ndarray, y: np.ndarray, level: float = 2.0) -> float:
     """Width where the piecewise-linear y(D) rises through ``level`` for the last time (above it, y
     stays > level). NaN if y ends at or below ``level``; -inf if y > level at the smallest D."""
@@ -195,6 +213,29 @@ def _crossing(D: np.ndarray, y: np.ndarray, level: float = 2.0) -> float:
     return float(D[i] + (level - y[i]) * (D[i + 1] - D[i]) / (y[i + 1] - y[i]))
 
 
+def runs_to_decide(alpha: float, lo: float, hi: float, runs: int) -> float:
+    """Runs an undecided width would need for its interval to exclude 2 if alpha stayed where it is
+    and the interval's half-width on the side of 2 shrank as 1/sqrt(runs): ``runs`` x (half-width /
+    |alpha - 2|)^2 (inf when alpha is at 2 to within 0.01)."""
+    gap = abs(alpha - 2.0)
+    if not (math.isfinite(alpha) and math.isfinite(lo) and math.isfinite(hi)) or gap < 0.01:
+        return math.inf
+    half = (hi - alpha) if alpha < 2.0 else (alpha - lo)
+    return float(runs) * (half / gap) ** 2
+
+
+def _to_decide(grp: pd.DataFrame) -> str:
+    """Per undecided width: alpha, interval, tail size and :func:`runs_to_decide` (needs ``runs``)."""
+    out = []
+    for r in grp[grp.verdict == "undecided"].itertuples():
+        n_runs = getattr(r, "runs", math.nan)
+        need = runs_to_decide(r.alpha, r.ci_lo, r.ci_hi, n_runs) if math.isfinite(n_runs) else math.nan
+        need_txt = ("alpha at 2: no number of runs decides" if math.isinf(need) else
+                    f"~{math.ceil(need - 1e-9)} runs (has {int(n_runs)})" if math.isfinite(need) else "runs unknown")
+        out.append(f"D = {r.D:g}: {r.alpha:.2f} [{r.ci_lo:.2f}, {r.ci_hi:.2f}] on {int(r.n_tail)} tail arrests, {need_txt}")
+    return "; ".join(out)
+
+
 def critical_width(tails: pd.DataFrame) -> pd.DataFrame:
     """D_c per (friction, gamma) from the arrest tails' verdicts and intervals.
 
@@ -207,6 +248,8 @@ def critical_width(tails: pd.DataFrame) -> pd.DataFrame:
     alpha = 1) and ``D_c_lo``/``D_c_hi`` where the upper / lower bootstrap limits do (a side that
     does not cross inside the scan takes the bracket's end). Otherwise D_c is NaN and
     ``statement`` says what the scan shows: "D_c >= X or undecided", "D_c <= X", "undecided".
+    ``to_decide``: per undecided width its alpha, interval and :func:`runs_to_decide` (``tails``
+    with a ``runs`` column; else "runs unknown").
     """
     rows = []
     for (mu, g), grp in tails.groupby(["friction", "gamma"], sort=True):
@@ -245,7 +288,7 @@ def critical_width(tails: pd.DataFrame) -> pd.DataFrame:
             statement = "undecided (no width clogged or flowing)"
         undecided = D[v == "undecided"]
         rows.append(dict(friction=mu, gamma=g, D_c=dc, D_c_lo=dlo, D_c_hi=dhi, bracket_lo=b_lo, bracket_hi=b_hi,
-                         bracketed=bracketed, statement=statement,
+                         bracketed=bracketed, statement=statement, to_decide=_to_decide(grp),
                          undecided_widths=", ".join(f"{x:g}" for x in undecided),
                          widths=f"{D.min():g}-{D.max():g}", n_arrests_total=int(grp.n_arrests.fillna(0).sum()),
                          n_tail_total=int(grp.n_tail.fillna(0).sum())))

@@ -39,7 +39,7 @@ from comparison.pipeline.progress import Progress, silent
 from comparison.pipeline.report import ReportSection, markdown_table
 from comparison.studies import hopper as hs
 
-__all__ = ["SCALES", "VIB_EFFECTS", "amplitude", "run_cached", "arrest_tasks", "arrest_runs", "arrest_data",
+__all__ = ["SCALES", "VIB_EFFECTS", "amplitude", "run_cached", "arrest_tasks", "case_task_index", "arrest_runs", "arrest_data",
            "reference_keys", "reference_tasks", "reference_runs", "reference_data", "distribution_tests", "flow_data",
            "reproduce"]
 
@@ -64,8 +64,16 @@ SCALES: dict[str, dict[str, Any]] = {
     "full": dict(
         keys=dict(width=10.0, fill_height=12.0, t_clog=2.0), frequency=1.0, gammas=[1.5, 2.0], friction=0.5,
         D={0.0: [1.6, 1.8, 2.0, 2.3, 2.6], 0.5: [2.8, 3.2, 3.6, 4.0]},
-        # narrower widths to bracket D_c from below, run after the grid above: its cases keep their seeds
-        D_added={0.0: [1.4], 0.5: [2.0, 2.4]}, replicates=6,
+        # narrower widths to bracket D_c from below, in tiers run one after the other after the grid above, so
+        # every case already measured keeps its seed; the second tier: a clogged width below every judged one
+        # (mu = 0: 1.4 d at Gamma = 2 is undecided; mu = 0.5: alpha > 2 already at 2 d); the third: mu = 0.5 at
+        # 1.6 d is still undecided on its ended arrests (stopped 95-98 % of the time, alpha 2.1-2.2 at t_min ~ 9-22)
+        D_added=[{0.0: [1.4], 0.5: [2.0, 2.4]}, {0.0: [1.2], 0.5: [1.6]}, {0.5: [1.2]}], replicates=6,
+        # mu = 0, Gamma = 1.5: alpha < 2 up to 2 d (undecided), and 2.3 and 2.6 d had 19 and 12 arrests, too few to
+        # fit: runs added (after every case's first six, their seeds unchanged) to judge the widths above 2 d
+        # mu = 0.5 at 1.2 d (just above the largest grain, 1.1 d): undecided at both Gamma with 73 and 152 arrests
+        replicates_added={(0.0, 1.5, 2.0): 6, (0.0, 1.5, 2.3): 18, (0.0, 1.5, 2.6): 18, (0.5, 1.5, 1.2): 18,
+                          (0.5, 2.0, 1.2): 18},
         duration=2005.0, transient=5.0, reference_replicates=12, reference_duration=205.0,
         flow_keys=dict(width=15.0, fill_height=12.0), flow_D=[3.0, 4.0, 5.0, 6.0], flow_replicates=2,
         flow_duration=105.0, min_tail=20, n_resamples=499, n_gof=200,
@@ -91,12 +99,21 @@ def _grid(cfg: dict, grid: dict) -> list[tuple[float, float, float]]:
             for g in cfg["gammas"] for D in Ds]
 
 
+def _tiers(cfg: dict) -> list[dict]:
+    """``cfg['D_added']`` as a list of grids (friction -> widths) in run order; one grid is one tier."""
+    added = cfg.get("D_added") or []
+    return [added] if isinstance(added, dict) else list(added)
+
+
 def _case_keys(cfg: dict) -> list[tuple[float, float, float]]:
     """(friction, Gamma, D) of every vibrated case in run order, which fixes each case's seed
     (:func:`comparison.studies.hopper._tasks`: the case's index): the grid ``cfg['D']``, then the
-    widths ``cfg['D_added']`` (optional) added to a measured grid, after every case of it so a case
-    already run keeps its index, seed and cached run. Tables are sorted by (friction, Gamma, D)."""
-    keys = _grid(cfg, cfg["D"]) + _grid(cfg, cfg.get("D_added") or {})
+    widths ``cfg['D_added']`` (optional; one grid or a list of grids, the tiers) added to a measured
+    grid, each tier after every case before it so a case already run keeps its index, seed and
+    cached run. Tables are sorted by (friction, Gamma, D)."""
+    keys = _grid(cfg, cfg["D"])
+    for tier in _tiers(cfg):
+        keys += _grid(cfg, tier)
     if len(set(keys)) != len(keys):
         raise ValueError("D_added: a width already in D (or twice); every (friction, D) once")
     return keys
@@ -157,11 +174,43 @@ def run_cached(tasks: list[dict], *, replicates: int, workers: int | None = None
     return out  # type: ignore[return-value]
 
 
+def _added_runs(cfg: dict, keys: Sequence[tuple]) -> list[tuple[int, int]]:
+    """(case index, runs added) of ``cfg['replicates_added']`` ((friction, Gamma, D) -> runs), in case order."""
+    added = cfg.get("replicates_added") or {}
+    unknown = set(added) - set(keys)
+    if unknown:
+        raise ValueError(f"replicates_added: {sorted(unknown)} not a case of the scale")
+    return [(c, int(added[k])) for c, k in enumerate(keys) if int(added.get(k, 0)) > 0]
+
+
+def case_task_index(cfg: dict, n_cases: int) -> list[list[int]]:
+    """Per case (run order), the indices of its runs in :func:`arrest_tasks`' list: its
+    ``cfg['replicates']`` runs in the case-by-case block, then the runs ``cfg['replicates_added']``
+    gives it, appended after that block."""
+    R = int(cfg["replicates"])
+    idx = [list(range(c * R, (c + 1) * R)) for c in range(n_cases)]
+    j = n_cases * R
+    for c, n in _added_runs(cfg, _case_keys(cfg)):
+        idx[c] += list(range(j, j + n))
+        j += n
+    return idx
+
+
 def arrest_tasks(*, seed: int, cfg: dict, group: int = 31) -> tuple[list, list[dict]]:
-    """``(keys, tasks)`` of :func:`arrest_runs`: the case keys in run order and their run keywords."""
+    """``(keys, tasks)`` of :func:`arrest_runs`: the case keys in run order and their run keywords.
+
+    Every case's ``cfg['replicates']`` runs, case by case; then, for the cases in
+    ``cfg['replicates_added']`` (optional), their added runs: replicates R, R + 1, ... of the same
+    case, seeded by the same (group, case, replicate) stream, so no run already made changes seed
+    (:func:`case_task_index` says which tasks belong to which case)."""
     keys = _case_keys(cfg)
-    return keys, hs._tasks(seed, group, [_vib_case(D, g, mu, cfg) for mu, g, D in keys], cfg["replicates"],
-                           cfg["duration"], cfg["transient"])
+    cases = [_vib_case(D, g, mu, cfg) for mu, g, D in keys]
+    R = int(cfg["replicates"])
+    tasks = hs._tasks(seed, group, cases, R, cfg["duration"], cfg["transient"])
+    for c, n in _added_runs(cfg, keys):
+        # the seeds of replicates R .. R + n - 1 of case c: the last n runs of case c run R + n times
+        tasks += hs._tasks(seed, group, cases[:c + 1], R + n, cfg["duration"], cfg["transient"])[-n:]
+    return keys, tasks
 
 
 def arrest_runs(*, seed: int, cfg: dict, workers: int | None = None, progress: Progress | None = None,
@@ -177,9 +226,11 @@ def arrest_runs(*, seed: int, cfg: dict, workers: int | None = None, progress: P
 
 def reference_keys(cfg: dict) -> list[tuple[float, float]]:
     """(friction, D) of every vibrated case: the unvibrated reference does not depend on Gamma.
-    Run order (hence seeds): the grid ``cfg['D']`` sorted, then the widths ``cfg['D_added']`` sorted."""
-    old = sorted({(mu, D) for mu, _, D in _grid(cfg, cfg["D"])})
-    return old + sorted({(mu, D) for mu, _, D in _case_keys(cfg)} - set(old))
+    Run order (hence seeds): the grid ``cfg['D']`` sorted, then each tier of ``cfg['D_added']`` sorted."""
+    keys = sorted({(mu, D) for mu, _, D in _grid(cfg, cfg["D"])})
+    for tier in _tiers(cfg):
+        keys += sorted({(mu, D) for mu, _, D in _grid(cfg, tier)} - set(keys))
+    return keys
 
 
 def reference_tasks(*, seed: int, cfg: dict, group: int = 33) -> tuple[list, list[dict]]:
@@ -225,13 +276,14 @@ def arrest_data(*, seed: int, cfg: dict, workers: int | None = None, progress: P
 
     keys, tasks, res = runs if runs is not None else arrest_runs(seed=seed, cfg=cfg, workers=workers,
                                                                 progress=progress, group=group)
-    R = len(tasks) // max(len(keys), 1)
+    index = case_task_index(cfg, len(keys))
+    if sum(map(len, index)) != len(tasks):
+        raise ValueError(f"runs: {len(tasks)} tasks, the scale gives {sum(map(len, index))}")
     tr = float(cfg["transient"])
     rows, lapses, sizes = [], {}, []
     for c, key in enumerate(keys):
         mu, g, D = key
-        runs_c = [(np.sort(r["exit_times"]), kw["duration"], r)
-                  for kw, r in zip(tasks[c * R:(c + 1) * R], res[c * R:(c + 1) * R])]
+        runs_c = [(np.sort(res[i]["exit_times"]), tasks[i]["duration"], res[i]) for i in index[c]]
         lap, op = split_runs([(t, te) for t, te, _ in runs_c], t_start=tr)
         lapses[key] = lap
         span = sum(te - tr for _, te, _ in runs_c)
@@ -274,7 +326,9 @@ def reference_data(*, seed: int, cfg: dict, workers: int | None = None, progress
     ref = {key: [(np.asarray(r["exit_times"], float), kw["duration"])
                  for kw, r in zip(tasks[c * R:(c + 1) * R], res[c * R:(c + 1) * R])] for c, key in enumerate(keys)}
     tab, lap = reference_table(ref, t_start=float(cfg["transient"]), t_stop=float(cfg["keys"]["t_clog"]))
-    tab["cpu_s"] = [float(sum(r.get("cpu_s", math.nan) for r in res[c * R:(c + 1) * R])) for c in range(len(keys))]
+    # the table's rows are sorted by (friction, D), the runs are in run order (added widths last)
+    cpu = {key: float(sum(r.get("cpu_s", math.nan) for r in res[c * R:(c + 1) * R])) for c, key in enumerate(keys)}
+    tab["cpu_s"] = [cpu[(mu, D)] for mu, D in zip(tab.friction, tab.D)]
     return tab, lap
 
 
@@ -373,6 +427,39 @@ def flow_data(*, seed: int, cfg: dict, workers: int | None = None, progress: Pro
     return tab, fit
 
 
+def _censored(runs, cfg: dict, tails: pd.DataFrame, *, seed: int, n_bootstrap: int) -> pd.DataFrame:
+    """Per case, :func:`comparison.analysis.vibrated.censored_alpha` at the tail fit's t_min:
+    ``alpha_censored``, ``n_open_tail`` (open arrests >= t_min) and ``ci_lo_censored`` /
+    ``ci_hi_censored`` (95 % bootstrap of the runs: each replicate redraws whole runs, so an open
+    arrest stays with its run; t_min held at the fit's). A sensitivity beside the verdict, not one."""
+    from comparison.analysis.vibrated import censored_alpha, split_runs
+
+    keys, tasks, res = runs
+    t_min = {(r.friction, r.gamma, r.D): r.t_min for r in tails.itertuples()}
+    tr = float(cfg["transient"])
+    rows = []
+    for j, (key, ix) in enumerate(zip(keys, case_task_index(cfg, len(keys)))):
+        per_run = [split_runs([(res[i]["exit_times"], tasks[i]["duration"])], t_start=tr) for i in ix]
+        tm = float(t_min.get(key, math.nan))
+        a, _, n_o = censored_alpha(np.concatenate([e for e, _ in per_run]), np.concatenate([o for _, o in per_run]), tm)
+        lo = hi = math.nan
+        if math.isfinite(a) and n_bootstrap > 0:
+            # a stream of its own per case (run order), apart from the tail fit's bootstrap streams
+            rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(j, 7)))
+            reps = []
+            for _ in range(int(n_bootstrap)):
+                pick = rng.integers(0, len(per_run), len(per_run))
+                reps.append(censored_alpha(np.concatenate([per_run[k][0] for k in pick]),
+                                           np.concatenate([per_run[k][1] for k in pick]), tm)[0])
+            reps = np.asarray(reps, float)
+            reps = reps[np.isfinite(reps)]
+            if reps.size:
+                lo, hi = (float(v) for v in np.quantile(reps, [0.025, 0.975]))
+        rows.append(dict(friction=key[0], gamma=key[1], D=key[2], alpha_censored=a, ci_lo_censored=lo,
+                         ci_hi_censored=hi, n_open_tail=n_o))
+    return pd.DataFrame(rows)
+
+
 def _by_case(df: pd.DataFrame) -> pd.DataFrame:
     """``df`` sorted by (friction, gamma, D), rows of one case in their order."""
     return df.sort_values(["friction", "gamma", "D"], kind="stable", ignore_index=True)
@@ -412,7 +499,9 @@ def reproduce(out_dir: Path, *, scale: str = "quick", seed: int = 2017, progress
                   for r in cases.to_dict("records")}
     tails = tail_table(cases, lapses, thresholds, min_tail=cfg["min_tail"], n_bootstrap=cfg["n_resamples"],
                        n_gof=cfg.get("n_gof", 0), seed=seed, progress=progress.sub(0.9, 0.98))
-    tails = tails.merge(cases[["friction", "gamma", "D", "W", "n_open", "stopped_fraction", "spontaneous"]],
+    tails = tails.merge(cases[["friction", "gamma", "D", "runs", "W", "n_open", "stopped_fraction", "spontaneous"]],
+                        on=["friction", "gamma", "D"])
+    tails = tails.merge(_censored(runs, cfg, tails, seed=seed, n_bootstrap=cfg["n_resamples"]),
                         on=["friction", "gamma", "D"])
     # the cases ran (and their bootstrap seeds were spawned) in run order, widths added last; tables by width
     cases, tails, sizes = (_by_case(df) for df in (cases, tails, sizes))
