@@ -30,7 +30,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["kernels", "build_cells", "admit_entries", "seed_numba_rng", "N_PAR", "N_DIAG"]
+__all__ = ["kernels", "build_cells", "admit_entries", "seed_numba_rng", "body_extent", "N_PAR", "N_DIAG", "N_TURN"]
 
 WAITING, ACTIVE, EXITED, REMOVED = 0, 1, 2, 3
 
@@ -42,12 +42,20 @@ P_AW, P_BW = 25, 26  # wall repulsion strength and range (the paper: = A, B)
 P_LAMBDA = 27  # anisotropy lambda of the psychological force (Helbing & Molnar 1995); 1 = isotropic
 P_DT_ELLIPSE = 28  # look-ahead time Delta t of the elliptical specification II (Johansson et al. 2007)
 P_RX0, P_RY0, P_RH = 29, 30, 31  # route grid (geodesic): centre of node (0, 0) and spacing
-N_PAR = 32
+P_TURN_F, P_TURN_TAU = 32, 33  # turning: squeeze of a full turn (N), relaxation time of the torso (s)
+N_PAR = 34
+# columns of the turning state T (n, 9): half depth a_i (m), turn angle theta_i (rad), facing f_i,
+# the lateral contact pushes towards +e_perp and -e_perp (N) at this step, the turn target, and the
+# two pushes averaged over the last turn_tau (a body wedged between two jambs touches them by turns)
+T_HALF_DEPTH, T_ANGLE, T_FX, T_FY, T_SQ_POS, T_SQ_NEG, T_TARGET, T_PUSH_POS, T_PUSH_NEG = range(9)
+N_TURN = 9
+#: Largest turn of the torso against the walking direction (rad): sideways.
+TURN_MAX = 0.5 * math.pi
 # diag indices
 (D_OVL_PAIR, D_OVL_WALL, D_VMAX, D_FMAX, D_DTMIN, D_DTMAX, D_DTSUM, D_STEPS, D_CROSS, D_LIM_STIFF,
  D_LIM_DISP, D_LIM_MAX, D_NONFINITE, D_AGENT_STEPS, D_PERSON_SECONDS,
- D_DELAYED, D_DELAY_SUM, D_DELAY_MAX, D_T_1KN, D_PT_1KN, D_LOADMAX) = range(21)
-N_DIAG = 21
+ D_DELAYED, D_DELAY_SUM, D_DELAY_MAX, D_T_1KN, D_PT_1KN, D_LOADMAX, D_PT_TURNED, D_TURN_MAX) = range(23)
+N_DIAG = 23
 #: Force (N) whose exceedance time the diagnostics report (D_T_1KN: time with anybody above it,
 #: D_PT_1KN: person-seconds above it).
 F_REPORT = 1000.0
@@ -307,21 +315,35 @@ _CACHE: dict = {}
 
 
 def kernels(repulsion: bool, body_force: bool, friction: bool, walls: bool, fluctuations: bool,
-            anisotropy: bool = False, elliptical: bool = False, geodesic: bool = False):
+            anisotropy: bool = False, elliptical: bool = False, geodesic: bool = False, turning: bool = False):
     """``advance`` compiled for one effect mask (flags are compile-time constants); with
     ``max_steps = 0`` it only evaluates the forces at the current state. ``anisotropy``,
-    ``elliptical`` and ``geodesic`` off are the isotropic circular kernel aiming at the exit line,
-    code path for code path."""
+    ``elliptical``, ``geodesic`` and ``turning`` off are the isotropic circular kernel aiming at the
+    exit line, code path for code path."""
     key = (bool(repulsion), bool(body_force), bool(friction), bool(walls), bool(fluctuations), bool(anisotropy),
-           bool(elliptical), bool(geodesic))
+           bool(elliptical), bool(geodesic), bool(turning))
     if key not in _CACHE:
         _CACHE[key] = _make(*key)
     return _CACHE[key]
 
 
 @njit(cache=True, inline="always")
-def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
-           cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag, E):
+def body_extent(a, b, fx, fy, nx, ny):
+    """Extent of a body along the unit direction n: the support function of the ellipse with
+    half-axis a along its facing f and b across it,
+
+        rho(n) = sqrt(a^2 (n . f)^2 + b^2 (n . f_perp)^2),   f_perp = (-f_y, f_x),
+
+    i.e. the largest x . n over the ellipse centred at 0 (a flat wall with normal n touches it at
+    distance rho(n)); a = b is the disc of radius b."""
+    c = nx * fx + ny * fy
+    s = ny * fx - nx * fy
+    return math.sqrt(a * a * c * c + b * b * s * s)
+
+
+@njit(cache=True, inline="always")
+def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, TURN, pos, vel, rad, status, walls, vert_of, vstart, vseg, par, ig,
+           cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag, E, T):
     """Interaction forces F (pairs + walls) on the agents in the room, their stiffness sums
     K = sum of d|f_n|/dd (N/m) and overlap sums G = sum of g (m), and the distance to the
     nearest wall dmin. Returns the number of agents in the room.
@@ -338,7 +360,16 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
     (d/|d| + (d - y)/|d - y|). b = |d| at y = 0 (the circular force); f_ji = -f_ij before the
     anisotropy weight. The body force and friction stay on the centre distance. E[:, 2] gets the
     velocity coupling |df/dv| ~ (e/B) |grad b| Delta t of each person (a damping, for the step control). The cut-off is on
-    |d|: b < |d| for people closing in, so a long look-ahead needs a longer ``cutoff``."""
+    |d|: b < |d| for people closing in, so a long look-ahead needs a longer ``cutoff``.
+
+    TURN: bodies are ellipses, half-breadth r_i across the facing f_i = T[i, T_FX:T_FY+1] and
+    half-depth a_i = T[i, T_HALF_DEPTH] along it; in every pair and wall term the radius sum r_i + r_j
+    (r_i) becomes rho_i(n_ij) + rho_j(n_ij) (rho_i(n_iW)) of :func:`body_extent`. For a flat wall this
+    is the exact penetration; for two ellipses the separating-axis gap along the centre line (an
+    upper bound of the true overlap at oblique angles: contact a little early, never late). The
+    contact forces k g n are also summed by the side they push from, relative to i's desired
+    direction e_i = E[i]: T[i, T_SQ_POS] = sum max(0, k g n . e_perp), T[i, T_SQ_NEG] = sum
+    max(0, -k g n . e_perp) (the lateral squeeze that turns the torso, :func:`_turn_targets`)."""
     A = par[P_A]
     B = par[P_B]
     Aw = par[P_AW]
@@ -362,6 +393,9 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
         dmin[i] = np.inf
         if ELLIPT:
             E[i, 2] = 0.0
+        if TURN:
+            T[i, T_SQ_POS] = 0.0
+            T[i, T_SQ_NEG] = 0.0
     ovl_p = diag[D_OVL_PAIR]
     if REP or BODY or FRIC:
         for cy in range(ncy):
@@ -420,7 +454,12 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                                 d = 0.0
                                 nxx = 1.0
                                 nyy = 0.0
-                            gap = ri + rad[j] - d
+                            if TURN:  # the ellipses' extents along the centre line
+                                rsum = (body_extent(T[i, T_HALF_DEPTH], ri, T[i, T_FX], T[i, T_FY], nxx, nyy)
+                                        + body_extent(T[j, T_HALF_DEPTH], rad[j], T[j, T_FX], T[j, T_FY], nxx, nyy))
+                            else:
+                                rsum = ri + rad[j]
+                            gap = rsum - d
                             fn = 0.0
                             st = 0.0
                             rep_i = 0.0
@@ -445,7 +484,7 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                                         gmag = math.sqrt(gbx * gbx + gby * gby)
                                     # else (x_i on the segment from x_j to x_j + y, or coincident):
                                     # grad b has no direction; the centre line keeps it finite
-                                    e = A * math.exp((ri + rad[j] - bb) / B)
+                                    e = A * math.exp((rsum - bb) / B)
                                 else:
                                     e = A * math.exp(gap / B)
                                 if ANISO:
@@ -464,6 +503,18 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                                 # overlap sums: the friction's step limit and the contact load k sum g
                                 gi += gap
                                 G[j] += gap
+                                if TURN:
+                                    # the contact push k g n on i (and -k g n on j), by the side it comes from
+                                    li = kk * gap * (nyy * E[i, 0] - nxx * E[i, 1])
+                                    lj = -kk * gap * (nyy * E[j, 0] - nxx * E[j, 1])
+                                    if li > 0.0:
+                                        T[i, T_SQ_POS] += li
+                                    else:
+                                        T[i, T_SQ_NEG] -= li
+                                    if lj > 0.0:
+                                        T[j, T_SQ_POS] += lj
+                                    else:
+                                        T[j, T_SQ_NEG] -= lj
                                 if BODY:
                                     fn += kk * gap
                                     st += kk
@@ -562,7 +613,10 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                     ln = math.sqrt(nxx * nxx + nyy * nyy)
                     nxx /= ln
                     nyy /= ln
-                gap = ri - d
+                if TURN:  # exact for a flat wall: the ellipse reaches rho(n) towards it
+                    gap = body_extent(T[i, T_HALF_DEPTH], ri, T[i, T_FX], T[i, T_FY], nxx, nyy) - d
+                else:
+                    gap = ri - d
                 fn = 0.0
                 st = 0.0
                 if REP:
@@ -573,6 +627,12 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls,
                     if gap > ovl_w:
                         ovl_w = gap
                     gi += gap
+                    if TURN:
+                        li = kk * gap * (nyy * E[i, 0] - nxx * E[i, 1])
+                        if li > 0.0:
+                            T[i, T_SQ_POS] += li
+                        else:
+                            T[i, T_SQ_NEG] -= li
                     if BODY:
                         fn += kk * gap
                         st += kk
@@ -666,12 +726,40 @@ def _desired(GEO, i, pos, rad, status, par, route):
     return nx, ny
 
 
-def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
+@njit(cache=True, inline="always")
+def _turn_target(i, T, f_turn):
+    """Turn target of person i from its lateral squeeze S_i = min(P+_i, P-_i), the smaller of the
+    lateral contact pushes from its two sides averaged over the last tau_turn (T_PUSH_POS,
+    T_PUSH_NEG: dP/dt = (p(t) - P)/tau_turn; a push from one side moves a body, pushes from both
+    squeeze it, and a body wedged between two jambs touches them by turns):
+
+        theta*_i = s_i (pi/2) min(1, S_i / F_turn),
+
+    F_turn = ``turn_force`` (N). The sign s_i keeps the current turn; a body facing straight
+    (theta_i = 0) turns the shoulder on the side pushing harder back (s_i = +1, counter-clockwise,
+    when the push from the +e_perp side, P-, is the larger)."""
+    sp = T[i, T_PUSH_POS]
+    sn = T[i, T_PUSH_NEG]
+    sq = sp if sp < sn else sn
+    m = sq / f_turn
+    if m > 1.0:
+        m = 1.0
+    th = T[i, T_ANGLE]
+    if th > 1e-6:
+        sg = 1.0
+    elif th < -1e-6:
+        sg = -1.0
+    else:
+        sg = 1.0 if sn >= sp else -1.0
+    return sg * TURN_MAX * m
+
+
+def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO, TURN):
     @njit(cache=True)
     def advance(pos, vel, rad, mass, v0, status, t_enter, wait_order, wait_ptr, held, entered, t_in, exit_t,
                 walls, vert_of, vstart, vseg, par, ig,
                 cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag,
-                t, t_stop, max_steps, E, route):
+                t, t_stop, max_steps, E, route, T):
         """Advance from t towards t_stop by at most max_steps steps; returns the new time.
 
         Step size (stiffness control, docs/social_force.md): per agent omega_i^2 = 2 K_i / m_i and
@@ -681,6 +769,11 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
         safety * h over the worst agent, max_disp / v_max, time to the next stop or entry).
         A fixed step (par[P_DTFIX] > 0) replaces the control (for accuracy studies). ``route``:
         the desired directions of the route grid (GEO; :func:`_desired`).
+        TURN (``T``: :data:`N_TURN` columns per person): the torso's turn angle theta_i against the
+        desired direction e_i relaxes towards its target (:func:`_turn_target`) with the time
+        tau_turn, exactly over a step, theta <- theta* + (theta - theta*) exp(-dt / tau_turn); the
+        facing is f_i = R(theta_i) e_i. A turning body's surface moves at up to (r_i - a_i)
+        |theta* - theta| / tau_turn, which the displacement limit counts with the speeds.
         Entries: :func:`admit_entries` at the start of every step. A step that would carry a
         centre across a wall segment is undone (position kept, normal velocity removed)."""
         tau = par[P_TAU]
@@ -698,6 +791,8 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
         nx = par[P_NX]
         ny = par[P_NY]
         halfw = par[P_HALFW]
+        f_turn = par[P_TURN_F]
+        tau_turn = par[P_TURN_TAU]
         M = walls.shape[0]
         n_wait = wait_order.shape[0]
         steps = 0
@@ -707,13 +802,18 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
                           cell_start, cell_items, cell_fill, active, diag, t)
             ptr = wait_ptr[0]
             t_next_entry = t_enter[wait_order[ptr]] if ptr < n_wait else np.inf
-            if ANISO:
+            if ANISO or TURN:
                 # desired directions of everybody in the room (or just past the line) before the forces
                 for i in range(pos.shape[0]):
                     if status[i] == 1 or status[i] == 2:
                         E[i, 0], E[i, 1] = _desired(GEO, i, pos, rad, status, par, route)
-            n_act = _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, pos, vel, rad, status, walls, vert_of, vstart, vseg, par,
-                            ig, cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag, E)
+                        if TURN:  # the facing: the desired direction turned by theta_i
+                            cth = math.cos(T[i, T_ANGLE])
+                            sth = math.sin(T[i, T_ANGLE])
+                            T[i, T_FX] = cth * E[i, 0] - sth * E[i, 1]
+                            T[i, T_FY] = sth * E[i, 0] + cth * E[i, 1]
+            n_act = _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, TURN, pos, vel, rad, status, walls, vert_of, vstart,
+                            vseg, par, ig, cell_start, cell_items, cell_fill, active, F, K, G, dmin, diag, E, T)
             if forces_only:
                 return t
             if n_act == 0:
@@ -726,8 +826,15 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
             fmax = diag[D_FMAX]
             gsum_max = 0.0
             n_1kn = 0
+            vturn = 0.0
             for a in range(n_act):
                 i = active[a]
+                if TURN:
+                    tgt = _turn_target(i, T, f_turn)
+                    T[i, T_TARGET] = tgt
+                    vs = (rad[i] - T[i, T_HALF_DEPTH]) * abs(tgt - T[i, T_ANGLE]) / tau_turn
+                    if vs > vturn:
+                        vturn = vs
                 im = 1.0 / mass[i]
                 w2 = 2.0 * K[i] * im
                 if w2 > w2max:
@@ -766,7 +873,11 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
                 if safety * h < dt:
                     dt = safety * h
                     which = D_LIM_STIFF
-                if vmax * dt > maxdisp:
+                if TURN:
+                    if (vmax + vturn) * dt > maxdisp:
+                        dt = maxdisp / (vmax + vturn)
+                        which = D_LIM_DISP
+                elif vmax * dt > maxdisp:
                     dt = maxdisp / vmax
                     which = D_LIM_DISP
                 diag[which] += 1.0
@@ -784,6 +895,10 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
             sig = 0.0
             if NOISE:
                 sig = noise * math.sqrt(0.5 * tau * (1.0 - phi * phi))
+            phi_t = 1.0
+            n_turned = 0
+            if TURN:
+                phi_t = math.exp(-dt / tau_turn)
             for a in range(n_act):
                 i = active[a]
                 x = pos[i, 0]
@@ -837,6 +952,19 @@ def _make(REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO):
                         st = 2
                 if st == 2 and s_new > removal:
                     status[i] = 3
+                if TURN:
+                    tgt = T[i, T_TARGET]
+                    th = tgt + (T[i, T_ANGLE] - tgt) * phi_t
+                    T[i, T_ANGLE] = th
+                    # this step's pushes into their averages over the last tau_turn
+                    T[i, T_PUSH_POS] = T[i, T_SQ_POS] + (T[i, T_PUSH_POS] - T[i, T_SQ_POS]) * phi_t
+                    T[i, T_PUSH_NEG] = T[i, T_SQ_NEG] + (T[i, T_PUSH_NEG] - T[i, T_SQ_NEG]) * phi_t
+                    if abs(th) > 0.25 * math.pi:
+                        n_turned += 1
+                    if abs(th) > diag[D_TURN_MAX]:
+                        diag[D_TURN_MAX] = abs(th)
+            if TURN:
+                diag[D_PT_TURNED] += n_turned * dt
             if snap:
                 t = t_lim
             else:

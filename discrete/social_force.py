@@ -23,8 +23,17 @@ angle between i's desired direction and the direction to j: Helbing & Molnar, PR
 axis b of an ellipse stretched along the relative velocity, A exp[(r_ij - b_ij)/B] grad b_ij,
 2 b_ij = sqrt((d_ij + |d_ij - y_ij|)^2 - |y_ij|^2), y_ij = (v_j - v_i) ``dt_ellipse``: the
 elliptical specification II of Johansson, Helbing & Shukla, Adv. Complex Syst. 10, 271, 2007;
-b = d at dt_ellipse = 0). Each mask runs its own compiled kernel
+b = d at dt_ellipse = 0), ``geodesic`` (the desired direction from the route field,
+:mod:`discrete.routing`), ``turning`` (bodies that turn, below). Each mask runs its own compiled kernel
 (:mod:`discrete._social_force_kernels`); an effect that is off is not computed.
+
+Turning (effect ``turning``): each body is an ellipse, its shoulder breadth 2 r_i across its facing
+f_i and its depth 2 a_i = ``depth_ratio`` 2 r_i along it; in every pair and wall term r_i + r_j
+(r_i) becomes rho_i(n_ij) + rho_j(n_ij) (rho_i(n_iW)), rho(n) = sqrt(a^2 (n.f)^2 + r^2 (n.f_perp)^2)
+(the support function of the ellipse). f_i is the desired direction e_i turned by theta_i, which
+relaxes (time ``turn_tau``) towards theta*_i = +-(pi/2) min(1, S_i / ``turn_force``), S_i the
+smaller of the lateral contact pushes k g (n . e_perp) from i's two sides: a person squeezed from
+both sides turns its shoulders (up to sideways, width 2 a_i across e_i), and back when free.
 
 Time step: adaptive, from the stiffness of the current contacts (docs/social_force.md): dt =
 min(dt_max, dt_safety * 4/(gamma + sqrt(gamma^2 + 4 omega^2)), max_displacement / v_max), with
@@ -332,7 +341,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         v = scene_keys.get(name, default)
         p[name] = None if v is None else _num(name, v, lo, hi, lo_open)
     mask = _effects(effects)
-    REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO = mask
+    REP, BODY, FRIC, WALLS, NOISE, ANISO, ELLIPT, GEO, TURN = mask
     if bodies not in BODIES:
         raise ValueError(f"bodies: {bodies!r}; allowed: {', '.join(BODIES)}")
     v0 = _num("desired_speed", desired_speed, 0.0, 20.0)
@@ -388,7 +397,11 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     door_w = G.door_width
     if rad is None:
         rad = 0.5 * shoulder_diameters(n, rng, max_diameter=door_w)
-    if door_w < 2 * rad.min():
+    if TURN:  # a turned body passes a door as wide as its depth
+        if door_w < 2 * p["depth_ratio"] * rad.min():
+            raise ValueError(f"door_width: {door_w:.3g} m is narrower than every turned body (smallest depth "
+                             f"{2 * p['depth_ratio'] * rad.min():.3g} m); allowed: at least the smallest depth")
+    elif door_w < 2 * rad.min():
         raise ValueError(f"door_width: {door_w:.3g} m is narrower than every body (smallest diameter "
                          f"{2 * rad.min():.3g} m); allowed: at least the smallest diameter")
     if p["cutoff"] < 2 * rad.max():
@@ -465,8 +478,12 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     par[_k.P_BW] = p["B"] if p["B_wall"] is None else p["B_wall"]
     par[_k.P_LAMBDA] = p["lambda_aniso"]
     par[_k.P_DT_ELLIPSE] = p["dt_ellipse"]
-    E = np.zeros((n, 3))  # desired directions (anisotropy), velocity coupling (elliptical)
+    E = np.zeros((n, 3))  # desired directions (anisotropy, turning), velocity coupling (elliptical)
     route = np.zeros((1, 1, 2))
+    T = np.zeros((n, _k.N_TURN))  # turning: half depths, turn angles, facings, squeezes
+    if TURN:
+        T[:, _k.T_HALF_DEPTH] = p["depth_ratio"] * rad
+        par[_k.P_TURN_F], par[_k.P_TURN_TAU] = p["turn_force"], p["turn_tau"]
     if GEO:
         rh = p["route_spacing"]
         clear = p["route_clearance"]
@@ -547,7 +564,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         k0 = time.perf_counter()
         t = advance_k(pos, vel, rad, mass, v0a, status, t_enter, wait_order, wait_ptr, held, entered, t_in, exit_t,
                       G.walls, vert_of, vstart, vseg, par, ig, cell_start, cell_items, cell_fill, active,
-                      F, K, Gs, dmin, diag, t, t_stop, max_steps, E, route)
+                      F, K, Gs, dmin, diag, t, t_stop, max_steps, E, route, T)
         kernel_s += time.perf_counter() - k0
         if diag[_k.D_NONFINITE] > 0:
             raise FloatingPointError(f"social force: non-finite positions at t = {t:.4g} s (a blow-up; "
@@ -610,8 +627,13 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
         "outside_kernel_fraction": float(1.0 - kernel_s / loop) if loop > 0 else float("nan"),
         "agent_steps": int(diag[_k.D_AGENT_STEPS]), "person_seconds": float(diag[_k.D_PERSON_SECONDS]),
     }
+    if TURN:  # largest turn of anybody, and person-seconds turned more than 45 degrees
+        diagnostics["turn_max_deg"] = float(np.degrees(diag[_k.D_TURN_MAX]))
+        diagnostics["person_time_turned_s"] = float(diag[_k.D_PT_TURNED])
     final = pd.DataFrame({PARTICLE: np.arange(n), "status": status.astype(np.int64), "x": pos[:, 0], "y": pos[:, 1],
                           "vx": vel[:, 0], "vy": vel[:, 1], "r": rad, "t_entered": t_in})
+    if TURN:  # the torso's turn angle at the end (degrees, against the desired direction)
+        final["turn_deg"] = np.degrees(T[:, _k.T_ANGLE])
     return SocialForceResult(exit_times=exit_t[ids].copy(), events=events,
                              shells=rec.shells() if rec is not None else None,
                              transitions=rec.transitions() if rec is not None else None,
@@ -621,11 +643,12 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
 def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = DEFAULT_EFFECTS, A: float = 2000.0,
                        B: float = 0.08, k: float = 1.2e5, kappa: float = 2.4e5, cutoff: float = 2.0,
                        A_wall: float | None = None, B_wall: float | None = None, lambda_aniso: float = 1.0,
-                       dt_ellipse: float = 0.5, door=None) -> np.ndarray:
+                       dt_ellipse: float = 0.5, door=None, depth_ratio: float = 0.6, turn=None) -> np.ndarray:
     """Interaction forces (N, 2) in newtons (pairs and walls, not the driving term) on people at
     ``pos`` with velocities ``vel``, from the compiled kernel of the effect mask (for tests).
-    With ``anisotropy`` the desired directions point at ``door`` ((x1, y1), (x2, y2); default a
-    door far along +x)."""
+    With ``anisotropy`` or ``turning`` the desired directions point at ``door`` ((x1, y1), (x2, y2);
+    default a door far along +x); with ``turning`` the bodies are ellipses of half depth
+    ``depth_ratio`` r facing the desired direction turned by ``turn`` (rad, per person; default 0)."""
     pos = np.ascontiguousarray(pos, dtype=float).reshape(-1, 2)
     n = len(pos)
     vel = np.ascontiguousarray(vel, dtype=float).reshape(n, 2)
@@ -657,10 +680,14 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
         0.5 * (d1x + d2x), 0.5 * (d1y + d2y), ux, uy, nx, ny, 0.5 * dl]
     F = np.zeros((n, 2))
     one = np.ones(n)
+    T = np.zeros((n, _k.N_TURN))
+    T[:, _k.T_HALF_DEPTH] = depth_ratio * rad
+    if turn is not None:
+        T[:, _k.T_ANGLE] = np.broadcast_to(np.asarray(turn, float), (n,))
     advance_k(pos, vel, rad, one, one, np.ones(n, np.int8), np.zeros(n), np.zeros(0, np.int64), np.zeros(2, np.int64),
               np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n), np.full(n, np.nan), w, vert_of, vstart, vseg,
               par, np.array([ncx, ncy], np.int64),
               np.zeros(ncx * ncy + 1, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64), np.zeros(n, np.int64),
               F, np.zeros(n), np.zeros(n), np.full(n, np.inf), np.zeros(_k.N_DIAG), 0.0, 1.0, 0, np.zeros((n, 3)),
-              np.zeros((1, 1, 2)))
+              np.zeros((1, 1, 2)), T)
     return F

@@ -9,7 +9,8 @@ from comparison.columns import PARTICLE, TIME
 
 __all__ = ["EFFECTS", "DEFAULT_EFFECTS", "TRAJECTORY_COLUMNS", "N_MAX", "DURATION_MAX", "DEFAULTS"]
 
-EFFECTS = ("repulsion", "body_force", "friction", "walls", "fluctuations", "anisotropy", "elliptical", "geodesic")
+EFFECTS = ("repulsion", "body_force", "friction", "walls", "fluctuations", "anisotropy", "elliptical", "geodesic",
+           "turning")
 DEFAULT_EFFECTS = ("repulsion", "body_force", "friction", "walls")
 TRAJECTORY_COLUMNS = (PARTICLE, "frame", TIME, "x", "y")
 N_MAX = 200_000
@@ -32,6 +33,11 @@ DEFAULTS: dict[str, tuple[Any, float | None, float | None, bool, str]] = {
                      "behind (1 = isotropic; Helbing & Molnar 1995)"),
     "dt_ellipse": (0.5, 0.0, 10.0, False, "look-ahead time Delta t of the elliptical specification II (s): the ellipse "
                    "of j's repulsion stretches along (v_j - v_i) Delta t (Johansson, Helbing & Shukla 2007)"),
+    "depth_ratio": (0.6, 0.1, 1.0, False, "turning: body depth / shoulder breadth (chest depth ~0.25-0.28 m against "
+                    "bideltoid breadths 0.40-0.47 m, Pheasant & Haslegrave 2006 [unverified: recalled])"),
+    "turn_force": (200.0, 0.0, 1e6, True, "turning: lateral contact squeeze (N, the smaller push of the two sides) "
+                   "at which the torso turns fully sideways"),
+    "turn_tau": (0.4, 0.0, 10.0, True, "turning: relaxation time of the torso's turn angle (s)"),
     "cutoff": (2.0, 0.0, 20.0, True, "neighbour and wall cut-off distance (m)"),
     "dt_max": (0.02, 0.0, 1.0, True, "largest time step (s)"),
     "dt_safety": (0.5, 0.0, 2.0, True, "fraction of the stability limit of the step (< 1 stable)"),

@@ -55,7 +55,7 @@ _CROWD = {
                     doc="'egress' (our kernel) or a JuPedSim model (optional extra egress[peers]; issue 16)"),
 }
 _FORCES = {name: _f(name) for name in ("mass", "tau", "A", "B", "A_wall", "B_wall", "k", "kappa", "noise", "cutoff",
-                                        "lambda_aniso", "dt_ellipse")}
+                                        "lambda_aniso", "dt_ellipse", "depth_ratio", "turn_force", "turn_tau")}
 _NUMERICS = {name: _f(name) for name in ("dt_max", "dt_safety", "max_displacement", "dt_fixed",
                                         "removal_distance", "door_lookahead", "route_spacing", "route_clearance")}
 _GEOMETRY = {
@@ -159,6 +159,9 @@ SCHEMA = Schema(
                       "times forces.dt_ellipse (elliptical specification II, Johansson, Helbing & Shukla 2007)",
         "geodesic": "the desired direction along the shortest path to the exit line round walls and jambs "
                     "(-grad of a fast-marching distance field, discrete/routing.py; off: aim at the exit line)",
+        "turning": "bodies that turn: ellipses (shoulder breadth across, forces.depth_ratio times it along the "
+                   "facing) whose torso turns up to sideways when squeezed from both sides (forces.turn_force, "
+                   "forces.turn_tau)",
     },
     default_effects=("repulsion", "body_force", "friction", "walls"),
     # A and B also set the walls' repulsion when A_wall/B_wall are not given, so they are not tied to one effect
@@ -166,7 +169,8 @@ SCHEMA = Schema(
                  "forces.kappa": "friction", "forces.A_wall": "walls", "forces.B_wall": "walls",
                  "forces.noise": "fluctuations", "forces.lambda_aniso": "anisotropy",
                  "forces.dt_ellipse": "elliptical", "numerics.route_spacing": "geodesic",
-                 "numerics.route_clearance": "geodesic"},
+                 "numerics.route_clearance": "geodesic", "forces.depth_ratio": "turning",
+                 "forces.turn_force": "turning", "forces.turn_tau": "turning"},
     check=_check,
     doc="Social-force evacuation (Helbing, Farkas & Vicsek, Nature 407, 487, 2000), SI units (m, s, kg).",
 )
