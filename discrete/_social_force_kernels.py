@@ -43,7 +43,8 @@ P_LAMBDA = 27  # anisotropy lambda of the psychological force (Helbing & Molnar 
 P_DT_ELLIPSE = 28  # look-ahead time Delta t of the elliptical specification II (Johansson et al. 2007)
 P_RX0, P_RY0, P_RH = 29, 30, 31  # route grid (geodesic): centre of node (0, 0) and spacing
 P_TURN_F, P_TURN_TAU = 32, 33  # turning: squeeze of a full turn (N), relaxation time of the torso (s)
-N_PAR = 34
+P_TURN_SOCIAL = 34  # turning: 1 = the psychological repulsion sees the ellipses, 0 = the shoulders' discs
+N_PAR = 35
 # columns of the turning state T (n, 9): half depth a_i (m), turn angle theta_i (rad), facing f_i,
 # the lateral contact pushes towards +e_perp and -e_perp (N) at this step, the turn target, and the
 # two pushes averaged over the last turn_tau (a body wedged between two jambs touches them by turns)
@@ -367,6 +368,8 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, TURN, pos, vel, rad, status, 
     (r_i) becomes rho_i(n_ij) + rho_j(n_ij) (rho_i(n_iW)) of :func:`body_extent`. For a flat wall this
     is the exact penetration; for two ellipses the separating-axis gap along the centre line (an
     upper bound of the true overlap at oblique angles: contact a little early, never late). The
+    psychological repulsion A exp(. / B) uses the same extents if par[P_TURN_SOCIAL] = 1, else the
+    discs of the shoulders r_i + r_j (a private sphere, not a body: only contacts see the shape). The
     contact forces k g n are also summed by the side they push from, relative to i's desired
     direction e_i = E[i]: T[i, T_SQ_POS] = sum max(0, k g n . e_perp), T[i, T_SQ_NEG] = sum
     max(0, -k g n . e_perp) (the lateral squeeze that turns the torso, :func:`_turn_targets`)."""
@@ -380,6 +383,7 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, TURN, pos, vel, rad, status, 
     dte = par[P_DT_ELLIPSE]
     cut = par[P_CUTOFF]
     cut2 = cut * cut
+    soc = par[P_TURN_SOCIAL] > 0.5  # turning: the repulsion sees the ellipses too (else the shoulders' discs)
     ncx = ig[0]
     ncy = ig[1]
     n_act = build_cells(pos, status, par[P_GX0], par[P_GY0], par[P_GH], ncx, ncy,
@@ -457,9 +461,12 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, TURN, pos, vel, rad, status, 
                             if TURN:  # the ellipses' extents along the centre line
                                 rsum = (body_extent(T[i, T_HALF_DEPTH], ri, T[i, T_FX], T[i, T_FY], nxx, nyy)
                                         + body_extent(T[j, T_HALF_DEPTH], rad[j], T[j, T_FX], T[j, T_FY], nxx, nyy))
+                                rs = rsum if soc else ri + rad[j]
                             else:
                                 rsum = ri + rad[j]
+                                rs = rsum
                             gap = rsum - d
+                            gs = rs - d  # the repulsion's gap (= gap unless it keeps the discs)
                             fn = 0.0
                             st = 0.0
                             rep_i = 0.0
@@ -484,9 +491,9 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, TURN, pos, vel, rad, status, 
                                         gmag = math.sqrt(gbx * gbx + gby * gby)
                                     # else (x_i on the segment from x_j to x_j + y, or coincident):
                                     # grad b has no direction; the centre line keeps it finite
-                                    e = A * math.exp((rsum - bb) / B)
+                                    e = A * math.exp((rs - bb) / B)
                                 else:
-                                    e = A * math.exp(gap / B)
+                                    e = A * math.exp(gs / B)
                                 if ANISO:
                                     # cos phi: i looks towards j along -n, j looks towards i along +n
                                     rep_i = e * (lam + (1.0 - lam) * 0.5 * (1.0 - (nxx * E[i, 0] + nyy * E[i, 1])))
@@ -615,12 +622,14 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, TURN, pos, vel, rad, status, 
                     nyy /= ln
                 if TURN:  # exact for a flat wall: the ellipse reaches rho(n) towards it
                     gap = body_extent(T[i, T_HALF_DEPTH], ri, T[i, T_FX], T[i, T_FY], nxx, nyy) - d
+                    gs = gap if soc else ri - d
                 else:
                     gap = ri - d
+                    gs = gap
                 fn = 0.0
                 st = 0.0
                 if REP:
-                    e = Aw * math.exp(gap / Bw)
+                    e = Aw * math.exp(gs / Bw)
                     fn += e
                     st += e / Bw
                 if gap > 0.0:

@@ -484,6 +484,7 @@ def run(*, n_pedestrians: int | None = 200, door_width: float | None = None, des
     if TURN:
         T[:, _k.T_HALF_DEPTH] = p["depth_ratio"] * rad
         par[_k.P_TURN_F], par[_k.P_TURN_TAU] = p["turn_force"], p["turn_tau"]
+        par[_k.P_TURN_SOCIAL] = 1.0 if p["turn_social"] > 0.5 else 0.0
     if GEO:
         rh = p["route_spacing"]
         clear = p["route_clearance"]
@@ -669,6 +670,7 @@ def interaction_forces(pos, vel, radii, *, walls=None, effects: Sequence[str] = 
     par[_k.P_BW] = B if B_wall is None else B_wall
     par[_k.P_LAMBDA] = lambda_aniso
     par[_k.P_DT_ELLIPSE] = dt_ellipse
+    par[_k.P_TURN_SOCIAL] = 1.0
     (d1x, d1y), (d2x, d2y) = door if door is not None else ((1e6, -1.0), (1e6, 1.0))
     dl = math.hypot(d2x - d1x, d2y - d1y)
     ux, uy = (d2x - d1x) / dl, (d2y - d1y) / dl

@@ -38,6 +38,8 @@ DEFAULTS: dict[str, tuple[Any, float | None, float | None, bool, str]] = {
     "turn_force": (200.0, 0.0, 1e6, True, "turning: lateral contact squeeze (N, the smaller push of the two sides) "
                    "at which the torso turns fully sideways"),
     "turn_tau": (0.4, 0.0, 10.0, True, "turning: relaxation time of the torso's turn angle (s)"),
+    "turn_social": (1.0, 0.0, 1.0, False, "turning: 1 = the psychological repulsion also sees the ellipses, 0 = it "
+                    "keeps the discs of the shoulders (only contacts see the body's shape)"),
     "cutoff": (2.0, 0.0, 20.0, True, "neighbour and wall cut-off distance (m)"),
     "dt_max": (0.02, 0.0, 1.0, True, "largest time step (s)"),
     "dt_safety": (0.5, 0.0, 2.0, True, "fraction of the stability limit of the step (< 1 stable)"),

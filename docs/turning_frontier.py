@@ -1,0 +1,172 @@
+"""Does the effect ``turning`` move the frontier between the 0.5 m and the 3 m rooms?
+(docs/social_force.md, "Bodies that turn: the frontier measured")
+
+    python3 docs/turning_frontier.py compare --out DIR [--seeds 3]   # the joint set, turning off / on
+    python3 docs/turning_frontier.py scan --out DIR [--n 80]         # one Latin hypercube, three forms
+    python3 docs/turning_frontier.py confirm --out DIR [--top 4]     # the scan's best points on 3 seeds
+    python3 docs/turning_frontier.py widths --out DIR                # specific flow at 1.0 / 1.6 / 2.4 m
+
+Every replay is ``comparison.studies.capacity.room_task`` (published shoulder breadths, separated
+starts, geodesic routes), on the goal check's fresh seeds (``task_seed(2006, GOAL_GROUP, room,
+member)``, common to every set); ``compare`` runs each replay 60 s past the scene's end as
+``capacity.goal_runs`` does (``n_never``: recorded passers who never passed). Forms: ``disc`` (today),
+``turning`` (ellipses, the repulsion on the ellipses), ``turning_disc_social`` (ellipses for the
+contacts only: ``turn_social = 0``), and without the turn (``turn_force`` = 1e6: ellipses facing the
+walking direction) to tell the shape from the turn. One heavy process (``--workers 1``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from comparison.studies import capacity as C
+from comparison.studies._evacuation_core import task_seed
+from comparison.studies._evacuation_fit import design
+
+ROOT_SEED = 2006
+TURNING = list(C.EFFECTS) + ["turning"]
+#: The forms compared at the joint set: name -> the keys added to it.
+FORMS = {
+    "disc": {},
+    "turning": {"effects": TURNING},
+    "turning_disc_social": {"effects": TURNING, "turn_social": 0.0},
+    "ellipse_no_turn": {"effects": TURNING, "turn_force": 1e6},
+    "ellipse_no_turn_disc_social": {"effects": TURNING, "turn_force": 1e6, "turn_social": 0.0},
+}
+#: The scan: the circular fit's box (capacity.FIT_RANGES) and the turn's threshold.
+SCAN_RANGES = dict(C.FIT_RANGES, turn_force=(20.0, 2000.0, "log"))
+SCAN_FORMS = {"disc": {}, "turning": {"effects": TURNING},
+              "turning_disc_social": {"effects": TURNING, "turn_social": 0.0}}
+
+
+def _seed(j: int, i: int) -> int:
+    return task_seed(ROOT_SEED, C.GOAL_GROUP, j, i)
+
+
+def _runs(sets: dict[str, dict], members: int, *, extra_s: float, workers: int) -> pd.DataFrame:
+    """Every set in every room on ``members`` seeds; one row per run (capacity._record's measures,
+    ``n_never`` with ``extra_s`` > 0, the turn's diagnostics)."""
+    from comparison.runs.tasks import map_tasks
+
+    tasks, keys = [], []
+    for name, p in sets.items():
+        for j, room in enumerate(C.ROOMS):
+            for i in range(members):
+                kw = C.room_task(room, p, seed=_seed(j, i))
+                kw["duration"] = float(kw["duration"]) + extra_s
+                tasks.append(kw)
+                keys.append((name, room, i))
+    res = map_tasks(C._run, tasks, workers=workers, label="turning runs")
+    rows = []
+    for (name, room, i), out in zip(keys, res):
+        s = C._setup(room)
+        times, ids = np.asarray(out["times"], float), np.asarray(out["ids"])
+        span = times <= s.duration
+        rec = C._record(room, dict(out, times=times[span], ids=ids[span]))
+        d = out["diagnostics"]
+        rows.append(dict({k: v for k, v in sets[name].items() if k != "effects"}, set=name, room=room, member=i,
+                         seed=_seed(C.ROOMS.index(room), i), **rec,
+                         n_never=int(np.sum(~np.isin(s.exp_passers, ids))),
+                         turn_max_deg=d.get("turn_max_deg", 0.0), person_time_turned_s=d.get("person_time_turned_s", 0.0),
+                         steps=d.get("steps")))
+    return pd.DataFrame(rows)
+
+
+def summary(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per set and room: capacity error (mean, range over seeds), mean |dN|/N, lost at the scene's
+    end (n_missing, mean and max), never passed (max), largest overlap and force."""
+    g = runs.groupby(["set", "room"], sort=False)
+    return g.agg(cap_err=("cap_err", "mean"), cap_lo=("cap_err", "min"), cap_hi=("cap_err", "max"),
+                 nt_rel=("nt_rel", "mean"), lost_mean=("n_missing", "mean"), lost_max=("n_missing", "max"),
+                 never_max=("n_never", "max"), overlap_m=("max_overlap_pair_m", "max"), force_N=("max_force_N", "max"),
+                 turned_s=("person_time_turned_s", "mean"), members=("member", "count")).reset_index()
+
+
+def frontier(scan: pd.DataFrame, *, goal: float = 0.10) -> pd.DataFrame:
+    """Per form: points; within ``goal`` at AO_300 and the best Wuppertal error (mean of the two
+    rooms) among them; within ``goal`` at both Wuppertal rooms (mean) and the best AO_300 error among
+    them; the best minimax point (the smallest worst |capacity error| over the three rooms)."""
+    rows = []
+    for form, g in scan.groupby("form", sort=False):
+        w = g.pivot_table(index="point", columns="room", values="cap_err")
+        ok = g.groupby("point").wall_crossings.sum() == 0
+        w = w[ok.reindex(w.index).fillna(False)]
+        ao, w40, w30 = w["ao_300"], w["wuppertal2018_040_c_56_h-"], w["wuppertal2018_030_c_56_h0"]
+        wm = 0.5 * (w40 + w30)
+        ao_ok, w_ok = ao.abs() <= goal, wm.abs() <= goal
+        worst = pd.concat([ao.abs(), w40.abs(), w30.abs()], axis=1).max(axis=1)
+        best = worst.idxmin()
+        rows.append(dict(form=form, points=int(len(w)), ao_within=int(ao_ok.sum()),
+                         best_w_given_ao=float(wm[ao_ok].loc[wm[ao_ok].abs().idxmin()]) if ao_ok.any() else np.nan,
+                         w_within=int(w_ok.sum()),
+                         best_ao_given_w=float(ao[w_ok].loc[ao[w_ok].abs().idxmin()]) if w_ok.any() else np.nan,
+                         minimax_point=int(best), minimax_worst=float(worst[best]), minimax_ao=float(ao[best]),
+                         minimax_w040=float(w40[best]), minimax_w030=float(w30[best]),
+                         all_within=int((worst <= goal).sum())))
+    return pd.DataFrame(rows)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("step", choices=("compare", "scan", "confirm", "widths"))
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--n", type=int, default=80)
+    ap.add_argument("--top", type=int, default=4)
+    ap.add_argument("--workers", type=int, default=1)
+    a = ap.parse_args()
+    a.out.mkdir(parents=True, exist_ok=True)
+    pd.set_option("display.width", 250)
+    pd.set_option("display.max_columns", 30)
+    if a.step == "compare":
+        sets = {k: dict(C.FITTED["joint"], **v) for k, v in FORMS.items()}
+        runs = _runs(sets, a.seeds, extra_s=C.GOAL_EXTRA_S, workers=a.workers)
+        runs.to_csv(a.out / "turning_compare_runs.csv", index=False)
+        s = summary(runs)
+        s.to_csv(a.out / "turning_compare.csv", index=False)
+        print(s.round(4).to_string(index=False))
+    elif a.step == "scan":
+        pts = design(a.n, 2027, SCAN_RANGES)
+        frames = []
+        for form, extra in SCAN_FORMS.items():
+            sets = {f"{form}:{k}": dict(p, **extra) for k, p in enumerate(pts)}
+            r = _runs(sets, 1, extra_s=0.0, workers=a.workers)
+            r["form"] = form
+            r["point"] = r["set"].str.split(":").str[1].astype(int)
+            frames.append(r)
+            pd.concat(frames).to_csv(a.out / "turning_scan.csv", index=False)
+        f = frontier(pd.concat(frames))
+        f.to_csv(a.out / "turning_frontier.csv", index=False)
+        print(f.round(4).to_string(index=False))
+    elif a.step == "confirm":
+        scan = pd.read_csv(a.out / "turning_scan.csv")
+        pts = design(int(scan.point.max()) + 1, 2027, SCAN_RANGES)
+        sets = {}
+        for form, g in scan.groupby("form", sort=False):
+            w = g.pivot_table(index="point", columns="room", values="cap_err").abs().max(axis=1).nsmallest(a.top)
+            for k in w.index:
+                sets[f"{form}:{k}"] = dict(pts[int(k)], **SCAN_FORMS[form])
+        runs = _runs(sets, a.seeds, extra_s=0.0, workers=a.workers)
+        runs.to_csv(a.out / "turning_confirm_runs.csv", index=False)
+        s = summary(runs)
+        s.to_csv(a.out / "turning_confirm.csv", index=False)
+        print(s.round(4).to_string(index=False))
+        (a.out / "turning_confirm_points.json").write_text(json.dumps(sets, indent=1, default=list))
+    else:
+        rows = []
+        for name in ("disc", "turning", "turning_disc_social"):
+            p = dict(C.FITTED["joint"], **FORMS[name])
+            w = C.specific_flow_scan(p, (1.0, 1.6, 2.4), members=2, n=200, seed=ROOT_SEED, workers=a.workers)
+            w["set"] = name
+            rows.append(w)
+            v = C.specific_flow_verdict(w)
+            print(name, {k: (round(x, 3) if isinstance(x, float) else x) for k, x in v.items()}, flush=True)
+        pd.concat(rows).to_csv(a.out / "turning_widths.csv", index=False)
+
+
+if __name__ == "__main__":
+    main()
