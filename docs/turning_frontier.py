@@ -3,7 +3,8 @@
 
     python3 docs/turning_frontier.py compare --out DIR [--seeds 3]   # the joint set, turning off / on
     python3 docs/turning_frontier.py scan --out DIR [--n 80]         # one Latin hypercube, three forms
-    python3 docs/turning_frontier.py confirm --out DIR [--top 4]     # the scan's best points on 3 seeds
+    python3 docs/turning_frontier.py local --out DIR [--form turning --top 2 --n 15]  # around the best
+    python3 docs/turning_frontier.py confirm --out DIR [--top 4]     # the best points on 3 fresh seeds
     python3 docs/turning_frontier.py widths --out DIR                # specific flow at 1.0 / 1.6 / 2.4 m
 
 Every replay is ``comparison.studies.capacity.room_task`` (published shoulder breadths, separated
@@ -38,7 +39,7 @@ FORMS = {
     "ellipse_no_turn_disc_social": {"effects": TURNING, "turn_force": 1e6, "turn_social": 0.0},
 }
 #: The scan: the circular fit's box (capacity.FIT_RANGES) and the turn's threshold.
-SCAN_RANGES = dict(C.FIT_RANGES, turn_force=(20.0, 2000.0, "log"))
+SCAN_RANGES = dict(C.FIT_RANGES, turn_force=(5.0, 500.0, "log"))
 SCAN_FORMS = {"disc": {}, "turning": {"effects": TURNING},
               "turning_disc_social": {"effects": TURNING, "turn_social": 0.0}}
 
@@ -47,7 +48,7 @@ def _seed(j: int, i: int) -> int:
     return task_seed(ROOT_SEED, C.GOAL_GROUP, j, i)
 
 
-def _runs(sets: dict[str, dict], members: int, *, extra_s: float, workers: int) -> pd.DataFrame:
+def _runs(sets: dict[str, dict], members: int, *, extra_s: float, workers: int, first_member: int = 0) -> pd.DataFrame:
     """Every set in every room on ``members`` seeds; one row per run (capacity._record's measures,
     ``n_never`` with ``extra_s`` > 0, the turn's diagnostics)."""
     from comparison.runs.tasks import map_tasks
@@ -55,7 +56,7 @@ def _runs(sets: dict[str, dict], members: int, *, extra_s: float, workers: int) 
     tasks, keys = [], []
     for name, p in sets.items():
         for j, room in enumerate(C.ROOMS):
-            for i in range(members):
+            for i in range(first_member, first_member + members):
                 kw = C.room_task(room, p, seed=_seed(j, i))
                 kw["duration"] = float(kw["duration"]) + extra_s
                 tasks.append(kw)
@@ -112,7 +113,8 @@ def frontier(scan: pd.DataFrame, *, goal: float = 0.10) -> pd.DataFrame:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("step", choices=("compare", "scan", "confirm", "widths"))
+    ap.add_argument("step", choices=("compare", "scan", "local", "confirm", "widths"))
+    ap.add_argument("--form", default="turning", choices=tuple(SCAN_FORMS))
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--n", type=int, default=80)
@@ -142,15 +144,39 @@ def main() -> None:
         f = frontier(pd.concat(frames))
         f.to_csv(a.out / "turning_frontier.csv", index=False)
         print(f.round(4).to_string(index=False))
-    elif a.step == "confirm":
+    elif a.step == "local":
+        # a local Latin hypercube (capacity._local_box: +-25 %) around each of the form's best
+        # minimax points of the scan, 2 seeds a point
         scan = pd.read_csv(a.out / "turning_scan.csv")
-        pts = design(int(scan.point.max()) + 1, 2027, SCAN_RANGES)
+        frames = [pd.read_csv(a.out / "turning_local.csv")] if (a.out / "turning_local.csv").exists() else []
+        g = scan[scan.form == a.form]
+        worst = g.pivot_table(index="point", columns="room", values="cap_err").abs().max(axis=1).nsmallest(a.top)
+        sets = {}
+        for rank, k in enumerate(worst.index):
+            centre = {key: float(g[g.point == k][key].iloc[0]) for key in SCAN_RANGES}
+            for m, q in enumerate(design(a.n, 3000 + rank, C._local_box(centre, 0.25, SCAN_RANGES))):
+                sets[f"{a.form}:{1000 * (rank + 1) + m}"] = dict(q, **SCAN_FORMS[a.form])
+        r = _runs(sets, 2, extra_s=0.0, workers=a.workers)
+        r["form"] = a.form
+        r["point"] = r["set"].str.split(":").str[1].astype(int)
+        frames.append(r)
+        pd.concat(frames).to_csv(a.out / "turning_local.csv", index=False)
+        print(frontier(r.groupby(["form", "point", "room"], as_index=False)[["cap_err", "wall_crossings"]].mean())
+              .round(4).T.to_string())
+    elif a.step == "confirm":
+        # the best minimax points of the scan (1 seed) and the local scans (2 seeds) on 3 fresh seeds
+        # of the same rooms (members 2..): their errors free of the selection on the seeds they won on
+        parts = [pd.read_csv(a.out / "turning_scan.csv")]
+        if (a.out / "turning_local.csv").exists():
+            parts.append(pd.read_csv(a.out / "turning_local.csv"))
+        scan = pd.concat(parts)
         sets = {}
         for form, g in scan.groupby("form", sort=False):
-            w = g.pivot_table(index="point", columns="room", values="cap_err").abs().max(axis=1).nsmallest(a.top)
-            for k in w.index:
-                sets[f"{form}:{k}"] = dict(pts[int(k)], **SCAN_FORMS[form])
-        runs = _runs(sets, a.seeds, extra_s=0.0, workers=a.workers)
+            m = g.groupby(["point", "room"]).cap_err.mean().unstack()
+            for k in m.abs().max(axis=1).nsmallest(a.top).index:
+                row = g[g.point == k].iloc[0]
+                sets[f"{form}:{k}"] = dict({key: float(row[key]) for key in SCAN_RANGES}, **SCAN_FORMS[form])
+        runs = _runs(sets, a.seeds, extra_s=0.0, workers=a.workers, first_member=2)
         runs.to_csv(a.out / "turning_confirm_runs.csv", index=False)
         s = summary(runs)
         s.to_csv(a.out / "turning_confirm.csv", index=False)
