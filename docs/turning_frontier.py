@@ -87,19 +87,27 @@ def summary(runs: pd.DataFrame) -> pd.DataFrame:
                  turned_s=("person_time_turned_s", "mean"), members=("member", "count")).reset_index()
 
 
-def frontier(scan: pd.DataFrame, *, goal: float = 0.10) -> pd.DataFrame:
+def frontier(scan: pd.DataFrame, *, goal: float = 0.10, bounds: bool = False) -> pd.DataFrame:
     """Per form: points; within ``goal`` at AO_300 and the best Wuppertal error (mean of the two
     rooms) among them; within ``goal`` at both Wuppertal rooms (mean) and the best AO_300 error among
-    them; the best minimax point (the smallest worst |capacity error| over the three rooms)."""
+    them; the best minimax point (the smallest worst |capacity error| over the three rooms). Only
+    resolved points (no wall crossing, step budget kept); with ``bounds`` only those whose every run
+    also keeps issue 27's physical bounds (pair overlap <= 0.05 m, force <= 5 kN)."""
     rows = []
     for form, g in scan.groupby("form", sort=False):
         w = g.pivot_table(index="point", columns="room", values="cap_err")
         ok = g.groupby("point").wall_crossings.sum() == 0
+        if bounds:
+            ok &= g.groupby("point").apply(lambda x: bool((x.max_overlap_pair_m <= C.MAX_OVERLAP_M).all()
+                                                          and (x.max_force_N <= C.MAX_FORCE_N).all()))
         w = w[ok.reindex(w.index).fillna(False)]
         ao, w40, w30 = w["ao_300"], w["wuppertal2018_040_c_56_h-"], w["wuppertal2018_030_c_56_h0"]
         wm = 0.5 * (w40 + w30)
         ao_ok, w_ok = ao.abs() <= goal, wm.abs() <= goal
         worst = pd.concat([ao.abs(), w40.abs(), w30.abs()], axis=1).max(axis=1)
+        if worst.empty:
+            rows.append(dict(form=form, points=0))
+            continue
         best = worst.idxmin()
         rows.append(dict(form=form, points=int(len(w)), ao_within=int(ao_ok.sum()),
                          best_w_given_ao=float(wm[ao_ok].loc[wm[ao_ok].abs().idxmin()]) if ao_ok.any() else np.nan,
@@ -141,7 +149,8 @@ def main() -> None:
             r["point"] = r["set"].str.split(":").str[1].astype(int)
             frames.append(r)
             pd.concat(frames).to_csv(a.out / "turning_scan.csv", index=False)
-        f = frontier(pd.concat(frames))
+        f = pd.concat([frontier(pd.concat(frames)).assign(bounds=False),
+                       frontier(pd.concat(frames), bounds=True).assign(bounds=True)])
         f.to_csv(a.out / "turning_frontier.csv", index=False)
         print(f.round(4).to_string(index=False))
     elif a.step == "local":
@@ -161,8 +170,10 @@ def main() -> None:
         r["point"] = r["set"].str.split(":").str[1].astype(int)
         frames.append(r)
         pd.concat(frames).to_csv(a.out / "turning_local.csv", index=False)
-        print(frontier(r.groupby(["form", "point", "room"], as_index=False)[["cap_err", "wall_crossings"]].mean())
-              .round(4).T.to_string())
+        m = r.groupby(["form", "point", "room"], as_index=False).agg(
+            cap_err=("cap_err", "mean"), wall_crossings=("wall_crossings", "sum"),
+            max_overlap_pair_m=("max_overlap_pair_m", "max"), max_force_N=("max_force_N", "max"))
+        print(pd.concat([frontier(m), frontier(m, bounds=True)]).round(4).T.to_string())
     elif a.step == "confirm":
         # the best minimax points of the scan (1 seed) and the local scans (2 seeds) on 3 fresh seeds
         # of the same rooms (members 2..): their errors free of the selection on the seeds they won on
@@ -183,9 +194,21 @@ def main() -> None:
         print(s.round(4).to_string(index=False))
         (a.out / "turning_confirm_points.json").write_text(json.dumps(sets, indent=1, default=list))
     else:
+        # the joint set in each form, and each form's best confirmed point (smallest worst |capacity
+        # error| over the rooms on the fresh seeds)
+        sets = {f"joint:{k}": dict(C.FITTED["joint"], **FORMS[k]) for k in ("disc", "turning", "turning_disc_social")}
+        if (a.out / "turning_confirm.csv").exists():
+            conf = pd.read_csv(a.out / "turning_confirm.csv")
+            pts = json.loads((a.out / "turning_confirm_points.json").read_text())
+            # among the points whose largest force stays near the bound (<= 6 kN: no turning point kept 5 kN)
+            g = conf.assign(w=conf.cap_err.abs()).groupby("set")
+            worst = g.w.max()[g.force_N.max() <= 6000.0]
+            for form in SCAN_FORMS:
+                cand = worst[worst.index.str.startswith(form + ":")]
+                if len(cand):
+                    sets[f"best:{cand.idxmin()}"] = pts[cand.idxmin()]
         rows = []
-        for name in ("disc", "turning", "turning_disc_social"):
-            p = dict(C.FITTED["joint"], **FORMS[name])
+        for name, p in sets.items():
             w = C.specific_flow_scan(p, (1.0, 1.6, 2.4), members=2, n=200, seed=ROOT_SEED, workers=a.workers)
             w["set"] = name
             rows.append(w)
