@@ -372,7 +372,7 @@ def _forces(REP, BODY, FRIC, WALLS, ANISO, ELLIPT, TURN, pos, vel, rad, status, 
     discs of the shoulders r_i + r_j (a private sphere, not a body: only contacts see the shape). The
     contact forces k g n are also summed by the side they push from, relative to i's desired
     direction e_i = E[i]: T[i, T_SQ_POS] = sum max(0, k g n . e_perp), T[i, T_SQ_NEG] = sum
-    max(0, -k g n . e_perp) (the lateral squeeze that turns the torso, :func:`_turn_targets`)."""
+    max(0, -k g n . e_perp) (the lateral squeeze that turns the torso, :func:`_turn_target`)."""
     A = par[P_A]
     B = par[P_B]
     Aw = par[P_AW]

@@ -39,7 +39,7 @@ FORMS = {
     "ellipse_no_turn_disc_social": {"effects": TURNING, "turn_force": 1e6, "turn_social": 0.0},
 }
 #: The scan: the circular fit's box (capacity.FIT_RANGES) and the turn's threshold.
-SCAN_RANGES = dict(C.FIT_RANGES, turn_force=(5.0, 500.0, "log"))
+SCAN_RANGES = C.TURNING_RANGES
 SCAN_FORMS = {"disc": {}, "turning": {"effects": TURNING},
               "turning_disc_social": {"effects": TURNING, "turn_social": 0.0}}
 

@@ -101,6 +101,21 @@ def test_fit_search_refuses_an_unknown_form():
         C.fit_search(form="square", n_global=1)
 
 
+def test_the_turning_form_searches_the_turn_threshold_with_the_repulsion_on_the_discs(monkeypatch):
+    seen: list[dict] = []
+    fake = _fake_evaluate([])
+
+    def evaluate(points, members, **kw):
+        seen.extend(points)
+        return fake(points, members, **kw)
+
+    monkeypatch.setattr(C, "evaluate", evaluate)
+    r = C.fit_search(form="turning", **KW)
+    assert seen and all("turning" in p["effects"] and p["turn_social"] == 0.0 and 5.0 <= p["turn_force"] <= 500.0
+                        for p in seen)
+    assert set(C.TURNING_RANGES) <= set(r["fits"]["joint"])
+
+
 def test_tied_predictions_list_the_chosen_and_the_inseparable_candidates():
     rows = []
     for pi, shift in ((0, 0.0), (1, 0.0005), (2, 0.05)):

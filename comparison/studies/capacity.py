@@ -17,7 +17,9 @@ Model forms (:data:`FORMS`): "circular", Helbing-Farkas-Vicsek 2000 with the wal
 A_wall, B_wall (as in issue 9), plus the anisotropy of Helbing & Molnar (1995), w(phi) = lambda +
 (1 - lambda)(1 + cos phi)/2 (effect ``anisotropy``, ``lambda_aniso``); "elliptical", the same with
 the elliptical specification II of Johansson, Helbing & Shukla (2007) (effect ``elliptical``,
-``dt_ellipse``). Body diameters come from the data, not the fit: uniform between the 5 % and 25 %
+``dt_ellipse``); "turning", the circular form with bodies that turn (effect ``turning``, the
+repulsion on the shoulders' discs, ``turn_social`` = 0; ``turn_force`` fitted, the depth ratio
+fixed; docs/social_force.md, "Bodies that turn: the frontier measured": not fitted yet). Body diameters come from the data, not the fit: uniform between the 5 % and 25 %
 quantiles of the nearest-neighbour distance of the people within 2 m of the measurement line
 (:func:`body_diameters`), the contact distance of the densest pairs, pooled over the runs of one
 participant series (:func:`series_bodies`: per run, that distance also measures how hard the
@@ -58,7 +60,7 @@ from comparison.records.replay import (CROWD_EFFECTS, REPLAYS, capacity, crowd_r
                                       measured_passages,
                               nt_distance, record_metrics)
 
-__all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
+__all__ = ["ROOMS", "FIT_RANGES", "ELLIPTICAL_RANGES", "TURNING_RANGES", "FORMS", "FITTED", "FITTED_ELLIPTICAL", "PEER_REFERENCES",
            "peer_evaluate", "PAPER", "ISSUE9", "JOHANSSON2007", "REFERENCES", "REFERENCE_DT", "capacity", "nt_distance",
            "record_metrics", "body_diameters", "series_bodies", "on_bounds", "ship", "FITS", "specific_flow_verdict", "SERIES", "evaluate", "point_table", "ranking_noise", "tied_predictions", "fit_search", "design_summary", "load_design", "frontier_table", "body_sensitivity", "elasticity", "specific_flow_scan",
            "step_accuracy", "goal_runs", "goal_claims", "GOAL_GROUP", "STALL_S", "reproduce", "main"]
@@ -87,12 +89,16 @@ ELLIPTICAL_RANGES: dict[str, tuple[float, float, str]] = {
     "desired_speed": (0.6, 1.8, "lin"), "tau": (0.3, 1.0, "lin"), "kappa": (0.0, 2.4e5, "lin"),
     "lambda_aniso": (0.0, 1.0, "lin"), "dt_ellipse": (0.0, 2.0, "lin"),
 }
+#: The turning form's search (effect ``turning``): the circular box and the squeeze of a full turn
+#: (docs/social_force.md, "Bodies that turn: the frontier measured": its best points turn at 26-29 N).
+TURNING_RANGES: dict[str, tuple[float, float, str]] = dict(FIT_RANGES, turn_force=(5.0, 500.0, "log"))
 #: The forms a fit can search: name -> (ranges, effects, fixed keys).
 FORMS: dict[str, tuple[dict, tuple[str, ...], dict]] = {
     "circular": (FIT_RANGES, EFFECTS, {}),
     "elliptical": (ELLIPTICAL_RANGES, EFFECTS + ("elliptical",), {"cutoff": 3.0}),
+    "turning": (TURNING_RANGES, EFFECTS + ("turning",), {"turn_social": 0.0}),
 }
-_ALL_KEYS = tuple(dict.fromkeys([*FIT_RANGES, *ELLIPTICAL_RANGES]))
+_ALL_KEYS = tuple(dict.fromkeys([*FIT_RANGES, *ELLIPTICAL_RANGES, *TURNING_RANGES]))
 #: Helbing, Farkas & Vicsek (2000), with the bodies of the data and Weidmann's v0 (their 0.5-0.7 m
 #: bodies cannot pass the 0.5 m door) and isotropic (lambda = 1).
 PAPER = {"A": 2000.0, "B": 0.08, "k": 1.2e5, "kappa": 2.4e5, "tau": 0.5, "desired_speed": 1.34, "lambda_aniso": 1.0}
