@@ -111,9 +111,12 @@ def test_the_turning_form_searches_the_turn_threshold_with_the_repulsion_on_the_
 
     monkeypatch.setattr(C, "evaluate", evaluate)
     r = C.fit_search(form="turning", **KW)
-    assert seen and all("turning" in p["effects"] and p["turn_social"] == 0.0 and 5.0 <= p["turn_force"] <= 500.0
-                        for p in seen)
-    assert set(C.TURNING_RANGES) <= set(r["fits"]["joint"])
+    design = [p for p in seen if "turn_force" in p]  # (the validation also replays the reference sets)
+    assert len(design) > KW["n_global"]
+    assert all("turning" in p["effects"] and p["turn_social"] == 0.0 and 5.0 <= p["turn_force"] <= 500.0
+               for p in design)
+    joint = r["fits"]["joint"]
+    assert set(C.TURNING_RANGES) <= set(joint) and joint["turn_social"] == 0.0 and "turning" in joint["effects"]
 
 
 def test_tied_predictions_list_the_chosen_and_the_inseparable_candidates():
