@@ -2,6 +2,7 @@
 (docs/social_force.md, "Bodies that turn: the frontier measured")
 
     python3 docs/turning_frontier.py compare --out DIR [--seeds 3]   # the joint set, turning off / on
+    python3 docs/turning_frontier.py deadlocks --out DIR             # the goal check's two deadlocks
     python3 docs/turning_frontier.py scan --out DIR [--n 80]         # one Latin hypercube, three forms
     python3 docs/turning_frontier.py local --out DIR [--form turning --top 2 --n 15]  # around the best
     python3 docs/turning_frontier.py confirm --out DIR [--top 4]     # the best points on 3 fresh seeds
@@ -40,6 +41,8 @@ FORMS = {
 }
 #: The scan: the circular fit's box (capacity.FIT_RANGES) and the turn's threshold.
 SCAN_RANGES = C.TURNING_RANGES
+#: The goal check's symmetric deadlocks of the joint set (room, seed): two people never pass.
+DEADLOCKS = (("wuppertal2018_040_c_56_h-", 1388516137960241361), ("wuppertal2018_030_c_56_h0", 9064434030688380093))
 SCAN_FORMS = {"disc": {}, "turning": {"effects": TURNING},
               "turning_disc_social": {"effects": TURNING, "turn_social": 0.0}}
 
@@ -121,7 +124,7 @@ def frontier(scan: pd.DataFrame, *, goal: float = 0.10, bounds: bool = False) ->
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("step", choices=("compare", "scan", "local", "confirm", "widths"))
+    ap.add_argument("step", choices=("compare", "deadlocks", "scan", "local", "confirm", "widths"))
     ap.add_argument("--form", default="turning", choices=tuple(SCAN_FORMS))
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--seeds", type=int, default=3)
@@ -153,6 +156,21 @@ def main() -> None:
                        frontier(pd.concat(frames), bounds=True).assign(bounds=True)])
         f.to_csv(a.out / "turning_frontier.csv", index=False)
         print(f.round(4).to_string(index=False))
+    elif a.step == "deadlocks":
+        # the goal check's two symmetric deadlocks of the joint set (docs/social_force.md), +60 s
+        rows = []
+        for room, sd in DEADLOCKS:
+            s = C._setup(room)
+            for name in ("disc", "turning", "turning_disc_social"):
+                kw = C.room_task(room, dict(C.FITTED["joint"], **FORMS[name]), seed=sd)
+                kw["duration"] = float(kw["duration"]) + C.GOAL_EXTRA_S
+                out = C._run(kw)
+                d = out["diagnostics"]
+                rows.append(dict(room=room, seed=sd, set=name, n_never=int(np.sum(~np.isin(s.exp_passers, out["ids"]))),
+                                 n_left=int(d["n_present"] + d["n_waiting"]), last_passage_s=float(np.max(out["times"]))))
+        t = pd.DataFrame(rows)
+        t.to_csv(a.out / "turning_deadlocks.csv", index=False)
+        print(t.to_string(index=False))
     elif a.step == "local":
         # a local Latin hypercube (capacity._local_box: +-25 %) around each of the form's best
         # minimax points of the scan, 2 seeds a point
