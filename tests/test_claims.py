@@ -165,3 +165,20 @@ def test_full_scale_calibration_claims_have_their_own_ids():
               command="egress reproduce --scale full --only calibration", scale="full")
     assert at_scale(q).id == "calibration.transfer_hopper.free_lam"
     assert at_scale(f).id == "calibration.full_transfer_hopper.free_lam" and at_scale(f).value == 2.0
+
+
+def test_scale_agreement_pairs_each_quick_verdict_with_its_full_scale_claim():
+    from comparison.pipeline.claims import Claim, scale_agreement, scale_agreement_markdown
+
+    def c(i, verdict, scale):
+        return Claim(id=i, text="x {value}", value=1.0, command="egress reproduce", verdict=verdict, scale=scale)
+    claims = [c("hopper.a", "yes", "quick"), c("hopper.full_a", "yes", "full"),
+              c("hopper.b", "yes", "quick"), c("hopper.full_b", "no", "full"),
+              c("shell.c", "yes", "quick"), c("shell.d", None, "quick")]
+    rows = {r["id"]: r for r in scale_agreement(claims)}
+    assert set(rows) == {"hopper.a", "hopper.b", "shell.c"}  # no verdict, no row; full claims are not rows
+    assert [rows[k]["status"] for k in ("hopper.a", "hopper.b", "shell.c")] == [
+        "confirmed", "differs", "no full-scale claim"]
+    md = scale_agreement_markdown(list(rows.values()))
+    assert "| hopper | 2 | 1 | 1 | 0 |" in md and "| shell | 1 | 0 | 0 | 1 |" in md
+    assert "`hopper.b`: quick **yes**, full **no**" in md

@@ -285,9 +285,46 @@ def update_readme(readme: str, claims: Iterable[Claim], **kw) -> str:
     return head + readme_block(claims, **kw) + tail
 
 
+def scale_agreement(claims: Iterable[Claim]) -> list[dict[str, Any]]:
+    """Each quick-scale claim with a verdict beside its full-scale counterpart (the same id with
+    ``full_`` after the section, as :func:`comparison.studies.calibration.at_scale` and the vibrated
+    study name them): rows ``id, quick, full, status`` with status "confirmed" (same verdict), "differs"
+    or "no full-scale claim" (that section's full scale not measured into docs/claims.json)."""
+    by_id = {c.id: c for c in claims}
+    rows = []
+    for c in sorted(by_id.values(), key=lambda c: c.id):
+        if c.scale != "quick" or c.verdict is None:
+            continue
+        sec, rest = c.id.split(".", 1)
+        f = by_id.get(f"{sec}.full_{rest}")
+        status = ("no full-scale claim" if f is None or f.verdict is None else
+                  "confirmed" if f.verdict == c.verdict else "differs")
+        rows.append({"id": c.id, "quick": c.verdict, "full": None if f is None else f.verdict, "status": status})
+    return rows
+
+
+def scale_agreement_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """Per section the counts of :func:`scale_agreement`'s statuses, then every claim whose verdict differs."""
+    secs: dict[str, dict[str, int]] = {}
+    for r in rows:
+        d = secs.setdefault(r["id"].split(".")[0], {"confirmed": 0, "differs": 0, "no full-scale claim": 0})
+        d[r["status"]] += 1
+    out = ["| section | quick verdicts | confirmed at full | differ at full | no full-scale claim |",
+           "|---|---:|---:|---:|---:|"]
+    for sec in [x for x in SECTION_ORDER if x in secs] + sorted(set(secs) - set(SECTION_ORDER)):
+        d = secs[sec]
+        out.append(f"| {sec} | {sum(d.values())} | {d['confirmed']} | {d['differs']} | {d['no full-scale claim']} |")
+    diff = [r for r in rows if r["status"] == "differs"]
+    if diff:
+        out += ["", "Quick verdicts the full scale does not confirm:", ""]
+        out += [f"- `{r['id']}`: quick **{r['quick']}**, full **{r['full']}**" for r in diff]
+    return "\n".join(out) + "\n"
+
+
 def _main(argv: Sequence[str]) -> int:
     """``python3 -m comparison.pipeline.claims update [--from OUT/claims.json ...] [--claims docs/claims.json]
-    [--readme README.md]``: merge the claims of finished runs into the committed file and re-render README."""
+    [--readme README.md]``: merge the claims of finished runs into the committed file and re-render README;
+    ``... scales [--claims docs/claims.json]``: each quick verdict against the full scale's (markdown)."""
     import argparse
 
     p = argparse.ArgumentParser(prog="python3 -m comparison.pipeline.claims")
@@ -297,7 +334,17 @@ def _main(argv: Sequence[str]) -> int:
                    help="a claims.json written by `egress reproduce` (repeatable); its sections replace the old ones")
     u.add_argument("--claims", default="docs/claims.json", help="the committed claims file (default docs/claims.json)")
     u.add_argument("--readme", default="README.md", help="the README whose block is re-rendered (default README.md)")
+    sc = sub.add_parser("scales", help="each quick verdict against the full scale's, from docs/claims.json (markdown)")
+    sc.add_argument("--claims", default="docs/claims.json", help="the committed claims file (default docs/claims.json)")
     args = p.parse_args(argv)
+    if args.cmd == "scales":
+        try:
+            rows = scale_agreement(read_claims(args.claims))
+        except (OSError, ValueError, TypeError) as exc:
+            print(f"{p.prog}: error: {exc}", file=sys.stderr)
+            return 2
+        print(scale_agreement_markdown(rows), end="")
+        return 0
     path, readme = Path(args.claims), Path(args.readme)
     # everything read and rendered first: a bad file is one line, exit 2, and neither file is touched
     try:
