@@ -88,6 +88,10 @@ def headline_spec(tt: pd.DataFrame) -> str:
     return str(pool.sort_values(["records_within_goal", "max_abs_error"], ascending=[False, True]).iloc[0]["spec"])
 
 
+#: the quick scale's claims are a preview: the rooms' held-out verdicts there (4 model runs per record) do not all
+#: hold at the full scale (10), `python3 -m comparison.pipeline.claims scales`
+QUICK_PREVIEW = " (quick scale: fewer, shorter records and model runs, a preview; the full scale's claims decide)"
+
 def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: int):
     """The section's headline (issue 23's goal): per law specification the largest held-out error and how
     many records are within 10 %, and per held-out record the headline specification's
@@ -97,12 +101,13 @@ def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: i
 
     cmd = f"egress reproduce --only calibration --scale {scale}"
     out = []
+    pre = QUICK_PREVIEW if scale == "quick" else ""
     for r in tt.to_dict("records"):
         unid = f"; not identified in every fold: {r['unidentified']}" if not r["identified_every_fold"] else ""
         out.append(Claim(id=f"calibration.transfer_{group}.{_key(r['spec'])}",
                          text=f"{group}, '{r['spec']}' transferred (leave one out): the largest |held-out mean outflow "
                               f"error| over {r['records']} records is {{value}} (worst: {r['worst_record']}); "
-                              f"{r['records_within_goal']} of {r['records']} within {100 * TRANSFER_GOAL:g} %{unid}",
+                              f"{r['records_within_goal']} of {r['records']} within {100 * TRANSFER_GOAL:g} %{unid}{pre}",
                          value=100 * float(r["max_abs_error"]) if np.isfinite(r["max_abs_error"]) else None,
                          reason=None if np.isfinite(r["max_abs_error"]) else
                          f"the law is undefined at the radii of a held-out record ({r['worst_record']})",
@@ -115,7 +120,7 @@ def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: i
     for r in q.to_dict("records"):
         if not np.isfinite(float(r["effect"])):  # the fold predicts nothing for this record
             out.append(Claim(id=f"calibration.heldout_{group}.{_key(r['record'])}",
-                             text=f"{r['record']} held out, '{spec}': mean outflow (model - record) / record {{value}}",
+                             text=f"{r['record']} held out, '{spec}': mean outflow (model - record) / record {{value}}{pre}",
                              value=None, reason=str(r["effect_kind"]), unit="%", seeds=[seed],
                              verdict=str(r["verdict"]), command=cmd, scale=scale))
             continue
@@ -127,7 +132,7 @@ def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: i
         who = f"{r['record']} held out ({'its width ' + r['held_out'] if group == 'hopper' else 'the room'} not in the fit)"
         if r["error_kind"] != "window mean outflow":  # the window's mean is censored: the drained flow instead
             out.append(Claim(id=f"calibration.heldout_{group}.{_key(r['record'])}",
-                             text=f"{who}, '{spec}': the model {r['error_kind']}; flow (model - record) / record {{value}}",
+                             text=f"{who}, '{spec}': the model {r['error_kind']}; flow (model - record) / record {{value}}{pre}",
                              value=e, unit="%", interval=None,
                              method="evacuation times (transfer.outflow_errors): the record's, the model runs' median",
                              seeds=[seed], verdict=verdict, command=cmd, scale=scale))
@@ -135,7 +140,7 @@ def _claims(tab: pd.DataFrame, tt: pd.DataFrame, group: str, scale: str, seed: i
         out.append(Claim(id=f"calibration.heldout_{group}.{_key(r['record'])}",
                          text=f"{who}, '{spec}': mean outflow "
                               f"(model - record) / record {{value}} {{interval}} (record {r['discrete']:.3g}, model "
-                              f"{r['model']:.3g} per interval)",
+                              f"{r['model']:.3g} per interval){pre}",
                          value=e, unit="%", interval=(lo, hi),
                          method="block bootstrap of the record, whole model runs (crossval.compare_outflows)",
                          seeds=[seed], verdict=verdict, command=cmd, scale=scale))
