@@ -182,3 +182,15 @@ def test_scale_agreement_pairs_each_quick_verdict_with_its_full_scale_claim():
     md = scale_agreement_markdown(list(rows.values()))
     assert "| hopper | 2 | 1 | 1 | 0 |" in md and "| shell | 1 | 0 | 0 | 1 |" in md
     assert "`hopper.b`: quick **yes**, full **no**" in md
+
+
+def test_full_scale_claims_stand_beside_the_quick_ones():
+    from comparison.pipeline.claims import Claim, merge_claims
+
+    def c(i, v, scale):
+        return Claim(id=i, text="x {value}", value=v, command="egress reproduce", verdict="ok", scale=scale)
+    merged = {x.id: x for x in merge_claims([c("hopper.a", 1.0, "quick")], [c("hopper.a", 2.0, "full")])}
+    assert merged["hopper.a"].value == 1.0 and merged["hopper.full_a"].value == 2.0
+    # already prefixed (calibration.at_scale, the vibrated study): unchanged
+    merged = {x.id: x for x in merge_claims([], [c("vibrated.full_b", 3.0, "full")])}
+    assert set(merged) == {"vibrated.full_b"}

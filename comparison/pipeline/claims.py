@@ -262,10 +262,20 @@ def write_claims(path: str | Path, claims: Iterable[Claim]) -> None:
     write_json(Path(path), claims_to_json(claims))
 
 
+def full_scale_id(c: Claim) -> Claim:
+    """A full-scale claim under its own id, ``section.full_name`` (a study names its claims the same at
+    every scale; in docs/claims.json the full scale's stand beside the quick ones, not over them)."""
+    from dataclasses import replace
+
+    sec, rest = c.id.split(".", 1)
+    return replace(c, id=f"{sec}.full_{rest}") if c.scale == "full" and not rest.startswith("full_") else c
+
+
 def merge_claims(old: Iterable[Claim], new: Iterable[Claim]) -> list[Claim]:
-    """``old`` updated by ``new`` (by id). A rerun of a section at a scale replaces that section's
-    claims of that scale: the ones it no longer makes are dropped; other sections and scales stay."""
-    new = list(new)
+    """``old`` updated by ``new`` (by id; full-scale claims under :func:`full_scale_id`). A rerun of a
+    section at a scale replaces that section's claims of that scale: the ones it no longer makes are
+    dropped; other sections and scales stay."""
+    new = [full_scale_id(c) for c in new]
     rerun = {(c.id.split(".")[0], c.scale) for c in new}
     merged = {c.id: c for c in old if (c.id.split(".")[0], c.scale) not in rerun}
     merged.update({c.id: c for c in new})
