@@ -300,13 +300,14 @@ def scale_agreement(claims: Iterable[Claim]) -> list[dict[str, Any]]:
     ``full_`` after the section, as :func:`comparison.studies.calibration.at_scale` and the vibrated
     study name them): rows ``id, quick, full, status`` with status "confirmed" (same verdict), "differs"
     or "no full-scale claim" (that section's full scale not measured into docs/claims.json)."""
+    from dataclasses import replace
+
     by_id = {c.id: c for c in claims}
     rows = []
     for c in sorted(by_id.values(), key=lambda c: c.id):
         if c.scale != "quick" or c.verdict is None:
             continue
-        sec, rest = c.id.split(".", 1)
-        f = by_id.get(f"{sec}.full_{rest}")
+        f = by_id.get(full_scale_id(replace(c, scale="full")).id)
         status = ("no full-scale claim" if f is None or f.verdict is None else
                   "confirmed" if f.verdict == c.verdict else "differs")
         rows.append({"id": c.id, "quick": c.verdict, "full": None if f is None else f.verdict, "status": status})

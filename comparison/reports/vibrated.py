@@ -123,8 +123,10 @@ def _at_scale(c: Claim) -> Claim:
     docs/claims.json); a quick-scale verdict marked as a preview (:data:`QUICK_PREVIEW`)."""
     from dataclasses import replace
 
+    from comparison.pipeline.claims import full_scale_id
+
     if c.scale == "full":
-        return replace(c, id="vibrated.full_" + c.id.split(".", 1)[1])
+        return full_scale_id(c)
     return replace(c, text=c.text + QUICK_PREVIEW) if c.verdict else c
 
 

@@ -386,8 +386,9 @@ def reproduce(out_dir: Path, *, scale: str, seed: int, progress: Progress) -> Re
 
 
 def at_scale(c):
-    """A full-scale claim under its own id (``calibration.full_*``): it stands beside the quick one in
-    docs/claims.json (the full scale has other records: D = 2, three seeds, 150 time units)."""
-    from dataclasses import replace
+    """A full-scale claim under its own id (``calibration.full_*``, :func:`comparison.pipeline.claims.full_scale_id`):
+    it stands beside the quick one in docs/claims.json (the full scale has other records: D = 2, three seeds,
+    150 time units)."""
+    from comparison.pipeline.claims import full_scale_id
 
-    return replace(c, id="calibration.full_" + c.id.split(".", 1)[1]) if c.scale == "full" else c
+    return full_scale_id(c)
