@@ -186,8 +186,9 @@ def draw_heldout(table: pd.DataFrame, path: str | Path, *, title: str, goal: flo
     ax.set_xticks(range(len(records)))
     ax.set_xticklabels([r.replace("experiment:", "").replace("wuppertal2018_", "W") for r in records], rotation=30,
                        ha="right", fontsize=8)
-    ax.set_ylabel("held-out mean outflow error (%)" if "error_kind" not in t else
-                  "held-out outflow error (%)\n(drained before the record: N / evacuation time)")
+    drained = "error_kind" in t and bool((t["error_kind"] != "window mean outflow").any())
+    ax.set_ylabel("held-out outflow error (%)\nno bar: model drained first, N / evac. time" if drained
+                  else "held-out mean outflow error (%)")
     ax.set_title(textwrap.fill(title, 58), fontsize=10)
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
@@ -249,8 +250,9 @@ def draw_transfer(table: pd.DataFrame, path: str | Path, *, title: str, goal: fl
     ax.set_xticks(range(len(records)))
     ax.set_xticklabels([str(r).replace("wuppertal2018_", "W").replace("hopper ", "") for r in records], rotation=35,
                        ha="right", fontsize=7)
-    ax.set_ylabel("held-out mean outflow error (%)" if "error_kind" not in t else
-                  "held-out outflow error (%)\n(drained before the record: N / evacuation time)")
+    drained = "error_kind" in t and bool((t["error_kind"] != "window mean outflow").any())
+    ax.set_ylabel("held-out outflow error (%)\nno bar: model drained first, N / evac. time" if drained
+                  else "held-out mean outflow error (%)")
     lim = np.nanmax(np.abs(100 * t["effect"].to_numpy(float))) if len(t) else 20.0
     ax.set_ylim(-min(max(30.0, 1.15 * lim), 250.0), min(max(30.0, 1.15 * lim), 250.0))
     ax.set_title(textwrap.fill(title, 70), fontsize=10)
